@@ -1,0 +1,428 @@
+"""The action model Γ = {Ψ̄, σ_t, v_t, Σ_t} learnt from synchronised performances
+(thesis §4.4, eq. 4.25-4.30).
+
+Decisions where the thesis leaves room (SPEC §5):
+
+- σ_t (eq. 4.26) is the population standard deviation across the P performances
+  (ddof=0, the 1/P of the equation), taken around the unsmoothed mean.
+- Σ_t (eq. 4.29) is an expectation, so also 1/P.  The mean-performance velocity of
+  eq. 4.28 is the same for every performance, so it cancels in the covariance; what is
+  left is the covariance of the performances' own one-step differences.
+- With few performances Σ_t is rank-deficient (rank ≤ P−1).  It is regularised by
+  shrinkage toward its diagonal plus a ridge:
+  Σ_t ← (1−ρ) S_t + ρ diag(S_t) + ε I,  ε = ridge · mean_t(tr S_t / b) + 1e-12 · mean(λ),
+  ρ = ``shrinkage`` (0.1), ridge = ``ridge`` (1e-3); the tiny absolute term keeps a
+  model learnt from a single performance positive definite.  The generic covariance is
+  regularised the same way.
+- Cyclic actions: the successor of a performance's last posture is the first posture of
+  the performance whose first posture is closest to it (Euclidean in the aSpace), as
+  the thesis concatenates each cycle with "the most close performance"; the first and
+  last ``junction`` postures of Ψ̄ are then replaced by a natural cubic spline through
+  the postures on either side of the junction (periodic extension), to smooth the
+  transition between cycles (thesis §4.4, around eq. 4.25).
+- ``noise_cov[t]`` is the covariance of the error of the step arriving at t
+  (t−1 → t), so the tracker's η(Σ_{i+1}) of eq. 5.6 reads ``noise_cov[i+1]``.  For a
+  non-cyclic action, t = 0 has no arriving step and repeats t = 1.
+- v_t (eq. 4.27): d unit steps ψ̄_j − ψ̄_{j−1}, j = t−d+1..t, wrapped for cyclic actions;
+  for non-cyclic ones only the steps with j ≥ 1 are used (t = 0 uses the first step).
+  A zero step counts as a zero vector (not a unit one).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from aspace_jax import aspace as aspace_mod
+from aspace_jax.aspace import ASpace
+
+FORMAT_VERSION = 1
+KIND = "action_model"
+
+
+class ActionModel(NamedTuple):
+    """A learnt action model (pytree of arrays).
+
+    mean: (F,b) mean synchronised performance Ψ̄ in aSpace coordinates (eq. 4.25)
+    sigma: (F,b) per-dimension standard deviation across performances (eq. 4.26)
+    direction: (F,b) unit mean motion direction v_t of the last d steps (eq. 4.27)
+    noise_cov: (F,b,b) covariance Σ_t of the one-step errors arriving at t (eq. 4.28-4.29),
+        regularised positive definite
+    noise_chol: (F,b,b) lower Cholesky factor of noise_cov (for sampling η(Σ_t))
+    generic_cov: (b,b) covariance of constant-velocity errors over all training
+        performances (generic PF, §6.3.4)
+    cyclic: () bool, whether t+1 wraps from F−1 to 0 (walk, run)
+    d: () int, the history length used for v_t
+    space: the ASpace the coordinates live in
+    """
+
+    mean: jnp.ndarray
+    sigma: jnp.ndarray
+    direction: jnp.ndarray
+    noise_cov: jnp.ndarray
+    noise_chol: jnp.ndarray
+    generic_cov: jnp.ndarray
+    cyclic: jnp.ndarray
+    d: jnp.ndarray
+    space: ASpace
+
+    @property
+    def F(self) -> int:
+        return int(self.mean.shape[-2])
+
+    @property
+    def b(self) -> int:
+        return int(self.mean.shape[-1])
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def unit_steps(x, axis: int = -2):
+    """Unit step vectors between consecutive postures (zero where a step is zero).
+
+    x (…,T,b) -> (…,T−1,b).  Written to stay finite (and differentiable) at zero steps.
+    """
+    x = jnp.asarray(x)
+    dx = jnp.diff(x, axis=axis)
+    n2 = jnp.sum(dx * dx, axis=-1, keepdims=True)
+    safe = jnp.where(n2 > 0, n2, 1.0)
+    return jnp.where(n2 > 0, dx / jnp.sqrt(safe), 0.0)
+
+
+def normalise(v):
+    """v / ‖v‖ over the last axis, zero where v is zero.  (…,b) -> (…,b)."""
+    n2 = jnp.sum(v * v, axis=-1, keepdims=True)
+    safe = jnp.where(n2 > 0, n2, 1.0)
+    return jnp.where(n2 > 0, v / jnp.sqrt(safe), 0.0)
+
+
+def successor(model: ActionModel, i):
+    """Index of the posture after i in Ψ̄: (i+1) mod F if cyclic, else min(i+1, F−1)."""
+    F = model.mean.shape[-2]
+    i = jnp.asarray(i)
+    return jnp.where(model.cyclic, (i + 1) % F, jnp.minimum(i + 1, F - 1))
+
+
+def predecessor(model: ActionModel, i):
+    """Index of the posture before i in Ψ̄: (i−1) mod F if cyclic, else max(i−1, 0)."""
+    F = model.mean.shape[-2]
+    i = jnp.asarray(i)
+    return jnp.where(model.cyclic, (i - 1) % F, jnp.maximum(i - 1, 0))
+
+
+def _np_unit_steps(x):
+    dx = np.diff(x, axis=-2)
+    n = np.linalg.norm(dx, axis=-1, keepdims=True)
+    return np.where(n > 0, dx / np.where(n > 0, n, 1.0), 0.0)
+
+
+def _np_normalise(v):
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.where(n > 0, v / np.where(n > 0, n, 1.0), 0.0)
+
+
+def _natural_cubic_spline(tk, yk, te):
+    """Natural cubic spline through (tk (m,), yk (m,b)) evaluated at te (n,).  -> (n,b)."""
+    tk = np.asarray(tk, float)
+    yk = np.asarray(yk, float)
+    m = len(tk)
+    h = np.diff(tk)
+    # second derivatives M: M_0 = M_{m-1} = 0, tridiagonal system for the interior
+    A = np.zeros((m, m))
+    r = np.zeros((m,) + yk.shape[1:])
+    A[0, 0] = A[-1, -1] = 1.0
+    for k in range(1, m - 1):
+        A[k, k - 1] = h[k - 1]
+        A[k, k] = 2.0 * (h[k - 1] + h[k])
+        A[k, k + 1] = h[k]
+        r[k] = 6.0 * ((yk[k + 1] - yk[k]) / h[k] - (yk[k] - yk[k - 1]) / h[k - 1])
+    M = np.linalg.solve(A, r)
+    seg = np.clip(np.searchsorted(tk, te, side="right") - 1, 0, m - 2)
+    t0, t1 = tk[seg], tk[seg + 1]
+    hh = (t1 - t0)[:, None]
+    a = ((t1 - te) / (t1 - t0))[:, None]
+    c = ((te - t0) / (t1 - t0))[:, None]
+    return (a * yk[seg] + c * yk[seg + 1]
+            + ((a**3 - a) * M[seg] + (c**3 - c) * M[seg + 1]) * hh**2 / 6.0)
+
+
+def smooth_junction(mean, k: int):
+    """Replace the first and last k postures of a cyclic mean performance by a natural
+    cubic spline through the k postures on either side of them (periodic extension), so
+    Ψ̄ passes smoothly from ψ̄_{F−1} to ψ̄_0 (thesis §4.4).  mean (F,b) -> (F,b).
+
+    Needs F ≥ 4k; k = 0 returns the input unchanged."""
+    mean = np.asarray(mean, float)
+    F = mean.shape[0]
+    if k <= 0:
+        return mean.copy()
+    if F < 4 * k:
+        raise ValueError(f"junction: need F >= 4*junction, got F={F}, junction={k}")
+    # periodic time axis: frames F−2k..F−k−1 (anchors), F−k..F+k−1 (replaced), F+k..F+2k−1
+    left = np.arange(F - 2 * k, F - k)
+    right = np.arange(F + k, F + 2 * k)
+    tk = np.concatenate([left, right]).astype(float)
+    yk = mean[np.concatenate([left, right]) % F]
+    te = np.arange(F - k, F + k)
+    out = mean.copy()
+    out[te % F] = _natural_cubic_spline(tk, yk, te.astype(float))
+    return out
+
+
+def directions(mean, d: int, cyclic: bool):
+    """Mean motion direction v_t of the d steps ending at t (eq. 4.27).  mean (F,b) -> (F,b).
+
+    Cyclic: steps wrap around F.  Non-cyclic: only the steps j ≥ 1 inside the window are
+    averaged (t = 0 uses the first step ψ̄_1 − ψ̄_0)."""
+    mean = np.asarray(mean, float)
+    F = mean.shape[0]
+    if cyclic:
+        steps = _np_unit_steps(np.concatenate([mean[-1:], mean], axis=0))  # step arriving at j
+        idx = (np.arange(F)[:, None] - np.arange(d)[None, :]) % F  # j = t, t−1, …, t−d+1
+        return _np_normalise(steps[idx].mean(axis=1))
+    steps = _np_unit_steps(mean)  # steps[j−1] is the step arriving at j, j = 1..F−1
+    out = np.zeros_like(mean)
+    for t in range(F):
+        lo, hi = max(1, t - d + 1), max(1, t)
+        out[t] = _np_normalise(steps[lo - 1:hi].mean(axis=0))
+    return out
+
+
+def regularise_cov(S, shrinkage: float = 0.1, ridge: float = 1e-3, floor: float = 0.0):
+    """Make covariance(s) positive definite: (1−ρ)S + ρ diag(S) + εI,
+    ε = ridge · mean(tr S / b) + floor.  S (…,b,b) -> (…,b,b)."""
+    S = np.asarray(S, float)
+    b = S.shape[-1]
+    diag = np.einsum("...ii->...i", S)
+    eps = ridge * float(np.mean(diag)) + floor
+    eye = np.eye(b)
+    out = (1.0 - shrinkage) * S + shrinkage * diag[..., None, :] * eye + eps * eye
+    return 0.5 * (out + np.swapaxes(out, -1, -2))
+
+
+def one_step_errors(performances, cyclic: bool):
+    """Signed one-step differences ψ̂_t − ψ̂_{t−1} of each performance for the step arriving
+    at t (eq. 4.28 without the mean velocity, which cancels in eq. 4.29).
+
+    performances (P,F,b) -> (P,F,b); for cyclic actions the step arriving at 0 comes from
+    the last posture of each performance to the closest first posture of any performance;
+    for non-cyclic ones entry 0 repeats entry 1."""
+    X = np.asarray(performances, float)
+    prev = np.empty_like(X)
+    prev[:, 1:] = X[:, :-1]
+    nxt = np.empty_like(X)
+    nxt[:, :-1] = X[:, 1:]
+    if cyclic:
+        last, first = X[:, -1], X[:, 0]
+        j = np.argmin(((last[:, None, :] - first[None, :, :]) ** 2).sum(-1), axis=1)
+        # performance p ends, performance j[p] starts: that step arrives at t = 0
+        err = np.empty_like(X)
+        err[:, 1:] = X[:, 1:] - X[:, :-1]
+        err[:, 0] = first[j] - last
+        return err
+    err = np.empty_like(X)
+    err[:, 1:] = X[:, 1:] - X[:, :-1]
+    err[:, 0] = err[:, 1]
+    return err
+
+
+def constant_velocity_errors(sequences):
+    """Errors of the constant-velocity prediction ψ_{t+1} − (2ψ_t − ψ_{t−1}) over all
+    sequences (generic PF, §6.3.4).  list of (T_i,b) or (P,F,b) -> (M,b)."""
+    errs = []
+    for x in sequences:
+        x = np.asarray(x, float)
+        if x.shape[0] >= 3:
+            errs.append(x[2:] - 2.0 * x[1:-1] + x[:-2])
+    if not errs:
+        raise ValueError("generic_from: need at least one sequence of 3 or more postures")
+    return np.concatenate(errs, axis=0)
+
+
+def _cov(e, axis: int = 0):
+    """Covariance E[(e−Ee)(e−Ee)ᵀ] with 1/M over ``axis`` (eq. 4.29)."""
+    e = np.moveaxis(np.asarray(e, float), axis, 0)
+    c = e - e.mean(axis=0)
+    return np.einsum("m...i,m...j->...ij", c, c) / e.shape[0]
+
+
+# ----------------------------------------------------------------------------- learning
+
+
+def learn(performances, space: ASpace, d: int = 10, cyclic: bool = True, *,
+          shrinkage: float = 0.1, ridge: float = 1e-3, junction: int | None = None,
+          generic_from=None) -> ActionModel:
+    """Learn Γ = {Ψ̄, σ_t, v_t, Σ_t} from synchronised performances (eq. 4.25-4.30).
+
+    performances: (P,F,b) synchronised aSpace sequences (SyncResult.aligned);
+    space: the ASpace they live in (b must match); d: window of eq. 4.27;
+    cyclic: wrap t+1 at F and smooth the junction (walk, run);
+    shrinkage, ridge: regularisation of Σ_t and generic_cov (module docstring);
+    junction: postures smoothed on each side of the cyclic junction
+    (default max(2, round(0.03 F)); 0 disables; ignored if not cyclic);
+    generic_from: sequences (list of (T_i,b)) for generic_cov, e.g. the unsynchronised
+    training cycles at their own frame rate; default the performances themselves.
+    """
+    X = np.asarray(performances, dtype=np.float64)
+    if X.ndim != 3:
+        raise ValueError(f"performances: expected shape (P, F, b), got {X.shape}")
+    P, F, b = X.shape
+    if b != space.b:
+        raise ValueError(f"performances: have b={b} dimensions but the aSpace has b={space.b}")
+    if P < 1 or F < 3:
+        raise ValueError(f"performances: need P >= 1 and F >= 3, got P={P}, F={F}")
+    if not np.all(np.isfinite(X)):
+        raise ValueError("performances: contains NaN or inf")
+    d = int(d)
+    if not 1 <= d <= F:
+        raise ValueError(f"d: expected 1 <= d <= F={F}, got {d}")
+    cyclic = bool(cyclic)
+
+    raw_mean = X.mean(axis=0)  # eq. 4.25
+    sigma = np.sqrt(np.mean((X - raw_mean) ** 2, axis=0))  # eq. 4.26, ddof = 0
+    if cyclic:
+        k = max(2, int(round(0.03 * F))) if junction is None else int(junction)
+        k = min(k, F // 4)
+        mean = smooth_junction(raw_mean, k)
+    else:
+        mean = raw_mean
+    direction = directions(mean, d, cyclic)  # eq. 4.27
+
+    # tiny absolute floor from the aSpace scale: keeps P = 1 models positive definite
+    floor = 1e-12 * float(np.mean(np.asarray(space.eigvals, float)))
+    S = _cov(one_step_errors(X, cyclic), axis=0)  # (F,b,b), eq. 4.28-4.29
+    noise_cov = regularise_cov(S, shrinkage, ridge, floor)
+    gen = constant_velocity_errors(X if generic_from is None else generic_from)
+    if gen.shape[-1] != b:
+        raise ValueError(f"generic_from: sequences have {gen.shape[-1]} dimensions, expected {b}")
+    generic_cov = regularise_cov(_cov(gen, axis=0), shrinkage, ridge, floor)
+    noise_chol = np.linalg.cholesky(noise_cov)
+
+    return ActionModel(
+        mean=jnp.asarray(mean),
+        sigma=jnp.asarray(sigma),
+        direction=jnp.asarray(direction),
+        noise_cov=jnp.asarray(noise_cov),
+        noise_chol=jnp.asarray(noise_chol),
+        generic_cov=jnp.asarray(generic_cov),
+        cyclic=jnp.asarray(cyclic),
+        d=jnp.asarray(d),
+        space=space,
+    )
+
+
+def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
+                       max_disparity: int | None = None, mu: float | None = None,
+                       space: ASpace | None = None, F: int | None = None, **learn_kw):
+    """Train an action model from motions: directions → cycles → aSpace → project →
+    resample to F → synchronise (§4.3) → learn (§4.4).
+
+    motions: list of `Motion` (or of (T,15,3) joint arrays at 120 fps) or of pre-cut
+    performances given as joint arrays; with ``cyclic`` each motion is cut into cycles
+    (`mocap.cycles`), otherwise each motion is one performance.  b: aSpace dimensions
+    (ignored when ``space`` is given); max_disparity, mu: DSI parameters (defaults of
+    `sync.synchronise` when None); F: common length (default the longest).
+    -> (ActionModel, info dict with trials, cycles, F, b, explained, pattern, mean_sigma,
+    sync (SyncResult), seconds).
+    """
+    from aspace_jax import body, sync
+
+    t0 = time.perf_counter()
+    segments, names = [], []
+    for k, m in enumerate(motions):
+        joints = np.asarray(getattr(m, "joints", m), float)
+        name = getattr(m, "name", f"motion_{k}")
+        if cyclic and hasattr(m, "fps"):
+            from aspace_jax.mocap import cycles as find_cycles
+
+            for a, s in find_cycles(m):
+                segments.append(joints[a:s])
+                names.append((name, a, s))
+        else:
+            segments.append(joints)
+            names.append((name, 0, joints.shape[0]))
+    if not segments:
+        raise ValueError("motions: no cycles found (need at least one complete cycle)")
+    postures = [np.asarray(body.directions(j)) for j in segments]
+    if space is None:
+        space = aspace_mod.fit(np.concatenate(postures, axis=0), b=b)
+    proj = [np.asarray(aspace_mod.project(space, p)) for p in postures]
+    X = sync.resample_all(proj, F)
+    kw = {}
+    if max_disparity is not None:
+        kw["max_disparity"] = max_disparity
+    if mu is not None:
+        kw["mu"] = mu
+    res = sync.synchronise(X, **kw)
+    model = learn(res.aligned, space, d=d, cyclic=cyclic, generic_from=proj, **learn_kw)
+    info = dict(
+        trials=sorted({n for n, _, _ in names}),
+        cycles=names,
+        n_cycles=len(segments),
+        F=int(model.mean.shape[0]),
+        b=space.b,
+        explained=float(space.explained),
+        pattern=int(res.pattern),
+        mean_sigma=float(jnp.mean(model.sigma)),
+        sync=res,
+        seconds=time.perf_counter() - t0,
+    )
+    return model, info
+
+
+# ----------------------------------------------------------------------------- files
+
+
+def save(model: ActionModel, path) -> None:
+    """Write an ActionModel to ``path`` (.npz): kind, format_version, the model's arrays,
+    and its aSpace's fields prefixed ``space_``."""
+    arrays = {k: np.asarray(v) for k, v in model._asdict().items() if k != "space"}
+    arrays.update({"space_" + k: np.asarray(v) for k, v in model.space._asdict().items()})
+    np.savez(path, kind=np.array(KIND), format_version=np.array(FORMAT_VERSION), **arrays)
+
+
+def from_arrays(arrays, source="arrays") -> ActionModel:
+    """Build an ActionModel from a mapping of arrays (an opened .npz), checking every field."""
+    space = aspace_mod.from_arrays(arrays, source=source, prefix="space_")
+    fields = {}
+    for name in ActionModel._fields:
+        if name == "space":
+            continue
+        if name not in arrays:
+            raise ValueError(f"{source}: missing field {name!r} (not an action-model file?)")
+        fields[name] = np.asarray(arrays[name])
+    if fields["mean"].ndim != 2:
+        raise ValueError(f"{source}: field 'mean' has shape {fields['mean'].shape}, expected (F, b)")
+    F, b = fields["mean"].shape
+    if b != space.b:
+        raise ValueError(f"{source}: field 'mean' has b={b} but field 'space_basis' has b={space.b}")
+    expected = dict(sigma=(F, b), direction=(F, b), noise_cov=(F, b, b), noise_chol=(F, b, b),
+                    generic_cov=(b, b), cyclic=(), d=())
+    for name, shape in expected.items():
+        if fields[name].shape != shape:
+            raise ValueError(f"{source}: field {name!r} has shape {fields[name].shape}, expected {shape}")
+    return ActionModel(
+        **{k: jnp.asarray(v) for k, v in fields.items() if k not in ("cyclic", "d")},
+        cyclic=jnp.asarray(bool(fields["cyclic"])),
+        d=jnp.asarray(int(fields["d"])),
+        space=space,
+    )
+
+
+def load(path) -> ActionModel:
+    """Read an ActionModel written by `save`; ValueError naming the file and the field if
+    it is not one (or not this format version)."""
+    path = Path(path)
+    with np.load(path, allow_pickle=False) as z:
+        kind = str(z["kind"]) if "kind" in z else None
+        if kind != KIND:
+            raise ValueError(f"{path}: field 'kind' is {kind!r}, expected {KIND!r}")
+        version = int(z["format_version"]) if "format_version" in z else None
+        if version != FORMAT_VERSION:
+            raise ValueError(f"{path}: field 'format_version' is {version}, expected {FORMAT_VERSION}")
+        return from_arrays(z, source=str(path))

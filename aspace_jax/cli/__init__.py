@@ -1,0 +1,55 @@
+"""The ``aspace-jax`` command.  Each subcommand lives in its own module of this package
+and exposes ``register(subparsers)``, which adds its parser and sets ``func`` to a
+function ``run(args) -> int``.  Errors a user can cause (ValueError, FileNotFoundError)
+exit with status 2 and one sentence, not a traceback."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: subcommand modules, in the order ``--help`` lists them
+COMMANDS = (
+    "info",
+    "aspace_cmd",
+    "sync_cmd",
+    "train",
+    "gait_id",
+    "track",
+    "fit_params",
+    "experiment",
+    "demo",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="aspace-jax",
+        description="Action-specific motion priors for Bayesian 3D human body tracking.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name in COMMANDS:
+        try:
+            mod = importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as exc:  # a subcommand not written yet
+            if exc.name == f"{__name__}.{name}":
+                continue
+            raise
+        mod.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"aspace-jax {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
