@@ -1,0 +1,220 @@
+"""Which CMU trial is which action, and the train/test splits (reads ``configs/cmu.toml``).
+
+The walking model trains on straight walks only (SPEC §2); test sequences S1 and S2 of
+§6.3 are named runs of complete cycles of held-out trials. The TOML is validated when
+read: an unknown key or a value of the wrong type raises ValueError naming the key.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tomllib
+from pathlib import Path
+from typing import NamedTuple
+
+from ..data import REPO_ROOT, data_dir
+
+ACTIONS = ("walk", "run", "jump", "kick", "exercise")
+DEFAULT_PATH = REPO_ROOT / "configs" / "cmu.toml"
+_TRIAL_ID = re.compile(r"^(\d\d)_(\d\d)$")
+
+
+class Trial(NamedTuple):
+    """One catalogued trial."""
+
+    id: str
+    subject: str
+    action: str
+    straight: bool
+    in_table_4_2: bool
+    note: str
+
+
+class TestSequence(NamedTuple):
+    """``n_cycles`` complete cycles of ``trial`` starting at its cycle ``first_cycle``."""
+
+    name: str
+    trial: str
+    first_cycle: int
+    n_cycles: int
+
+
+class Split(NamedTuple):
+    """Training trials of one action and its named test sequences."""
+
+    train: tuple[str, ...]
+    test: dict[str, TestSequence]
+
+
+class Catalogue(NamedTuple):
+    """The parsed catalogue.  entries: {trial id: Trial}; splits: {action: Split}."""
+
+    entries: dict[str, Trial]
+    splits: dict[str, Split]
+    fps: float
+    source: str
+
+    def trials(self, action: str | None = "walk", split: str | None = None,
+               straight: bool | None = None) -> list[str]:
+        """Sorted trial ids of ``action`` (None: all), filtered by ``straight``.
+
+        split: None (all trials of the action), "train", "test" (the trials of every test
+        sequence) or a test-sequence name such as "S1"."""
+        if action is not None and action not in ACTIONS:
+            raise ValueError(f"action: unknown action {action!r}; expected one of {', '.join(ACTIONS)}")
+        ids = [t.id for t in self.entries.values() if action is None or t.action == action]
+        if split is not None:
+            if action is None or action not in self.splits:
+                raise ValueError(f"split: action {action!r} has no splits in {self.source}")
+            sp = self.splits[action]
+            if split == "train":
+                keep = set(sp.train)
+            elif split == "test":
+                keep = {s.trial for s in sp.test.values()}
+            elif split in sp.test:
+                keep = {sp.test[split].trial}
+            else:
+                raise ValueError(
+                    f"split: unknown split {split!r} for {action}; expected train, test or "
+                    f"{', '.join(sp.test) or '(no test sequences)'}"
+                )
+            ids = [i for i in ids if i in keep]
+        if straight is not None:
+            ids = [i for i in ids if self.entries[i].straight == straight]
+        return sorted(ids)
+
+    def test_sequence(self, name: str, action: str = "walk") -> TestSequence:
+        """The named test sequence of ``action`` (e.g. "S1")."""
+        sp = self.splits.get(action)
+        if sp is None or name not in sp.test:
+            known = ", ".join(sp.test) if sp else "none"
+            raise ValueError(f"test sequence: unknown {name!r} for {action} (known: {known})")
+        return sp.test[name]
+
+
+def _type_error(where, key, want, got):
+    return ValueError(f"{where}: key {key!r} must be {want}, got {type(got).__name__} {got!r}")
+
+
+def _check_keys(where, table, allowed, required=()):
+    for k in table:
+        if k not in allowed:
+            raise ValueError(f"{where}: unknown key {k!r} (allowed: {', '.join(allowed)})")
+    for k in required:
+        if k not in table:
+            raise ValueError(f"{where}: missing key {k!r}")
+
+
+def _parse(doc: dict, source: str) -> Catalogue:
+    _check_keys(source, doc, ("version", "fps", "trials", "splits"), ("trials",))
+    if "version" in doc and (type(doc["version"]) is not int or doc["version"] != 1):
+        raise ValueError(f"{source}: key 'version' must be the integer 1, got {doc['version']!r}")
+    fps = doc.get("fps", 120.0)
+    if type(fps) not in (int, float) or fps <= 0:
+        raise _type_error(source, "fps", "a positive number", fps)
+    if not isinstance(doc["trials"], dict):
+        raise _type_error(source, "trials", "a table", doc["trials"])
+    entries: dict[str, Trial] = {}
+    for tid, t in doc["trials"].items():
+        where = f"{source}: trials.{tid}"
+        m = _TRIAL_ID.match(tid)
+        if not m:
+            raise ValueError(f"{where}: key {tid!r} is not a trial id of the form SS_TT")
+        if not isinstance(t, dict):
+            raise _type_error(f"{source}: trials", tid, "a table", t)
+        _check_keys(where, t, ("action", "straight", "in_table_4_2", "note"), ("action", "straight"))
+        if t["action"] not in ACTIONS:
+            raise ValueError(f"{where}: key 'action' must be one of {', '.join(ACTIONS)}, got {t['action']!r}")
+        for k in ("straight", "in_table_4_2"):
+            if k in t and type(t[k]) is not bool:
+                raise _type_error(where, k, "true or false", t[k])
+        if "note" in t and not isinstance(t["note"], str):
+            raise _type_error(where, "note", "a string", t["note"])
+        entries[tid] = Trial(tid, m.group(1), t["action"], t["straight"], t.get("in_table_4_2", False),
+                             t.get("note", ""))
+    splits: dict[str, Split] = {}
+    raw_splits = doc.get("splits", {})
+    if not isinstance(raw_splits, dict):
+        raise _type_error(source, "splits", "a table", raw_splits)
+    for action, sp in raw_splits.items():
+        where = f"{source}: splits.{action}"
+        if action not in ACTIONS:
+            raise ValueError(f"{source}: splits: unknown key {action!r} (allowed: {', '.join(ACTIONS)})")
+        if not isinstance(sp, dict):
+            raise _type_error(f"{source}: splits", action, "a table", sp)
+        _check_keys(where, sp, ("train", "test"), ("train",))
+        train = sp["train"]
+        if not isinstance(train, list) or not all(isinstance(x, str) for x in train):
+            raise _type_error(where, "train", "a list of trial ids", train)
+        for x in train:
+            if x not in entries:
+                raise ValueError(f"{where}: key 'train' names {x!r}, which is not in [trials]")
+            if entries[x].action != action:
+                raise ValueError(f"{where}: key 'train' names {x!r}, a {entries[x].action} trial")
+        tests: dict[str, TestSequence] = {}
+        raw_tests = sp.get("test", {})
+        if not isinstance(raw_tests, dict):
+            raise _type_error(where, "test", "a table", raw_tests)
+        for name, ts in raw_tests.items():
+            w = f"{where}.test.{name}"
+            if not isinstance(ts, dict):
+                raise _type_error(f"{where}.test", name, "a table", ts)
+            _check_keys(w, ts, ("trial", "first_cycle", "n_cycles"), ("trial", "n_cycles"))
+            if not isinstance(ts["trial"], str) or ts["trial"] not in entries:
+                raise ValueError(f"{w}: key 'trial' must name a trial in [trials], got {ts['trial']!r}")
+            if ts["trial"] in train:
+                raise ValueError(f"{w}: key 'trial': {ts['trial']} is also in the training set")
+            for k, lo in (("first_cycle", 0), ("n_cycles", 1)):
+                v = ts.get(k, 0)
+                if type(v) is not int or v < lo:
+                    raise _type_error(w, k, f"an integer >= {lo}", v)
+            tests[name] = TestSequence(name, ts["trial"], ts.get("first_cycle", 0), ts["n_cycles"])
+        splits[action] = Split(tuple(train), tests)
+    return Catalogue(entries, splits, float(fps), source)
+
+
+def load(path: str | os.PathLike | None = None) -> Catalogue:
+    """Read and validate a catalogue TOML (default: the repository's configs/cmu.toml)."""
+    p = Path(path) if path is not None else DEFAULT_PATH
+    with open(p, "rb") as fh:
+        try:
+            doc = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{p}: {exc}") from None
+    return _parse(doc, str(p))
+
+
+def trial_path(data_root: str | os.PathLike, trial_id: str) -> Path:
+    """``<data_root>/cmu/SS/SS_TT.amc`` for trial ``SS_TT`` (data_root: see `data.data_dir`)."""
+    m = _TRIAL_ID.match(trial_id)
+    if not m:
+        raise ValueError(f"trial id {trial_id!r} is not of the form SS_TT (e.g. 16_15)")
+    return Path(data_root) / "cmu" / m.group(1) / f"{trial_id}.amc"
+
+
+def load_action(action: str = "walk", data_root: str | os.PathLike | None = None,
+                split: str | None = "train", straight: bool | None = None,
+                catalogue: Catalogue | None = None, world: bool = False):
+    """The trials of ``action`` in ``split`` as a list of `Motion` (performance frame, or
+    world frame with ``world=True``), in trial-id order."""
+    from . import load as _load, load_world as _load_world
+
+    cat = catalogue if catalogue is not None else load()
+    root = data_dir(data_root)
+    reader = _load_world if world else _load
+    return [reader(trial_path(root, t), fps=cat.fps) for t in cat.trials(action, split, straight)]
+
+
+def test_frames(motion, seq: TestSequence) -> tuple[int, int]:
+    """[start, stop) frames of test sequence ``seq`` in its trial's `Motion`."""
+    from .frames import cycles
+
+    cyc = cycles(motion)
+    last = seq.first_cycle + seq.n_cycles
+    if len(cyc) < last:
+        raise ValueError(
+            f"test sequence {seq.name}: {seq.trial} has {len(cyc)} complete cycles, "
+            f"needs cycles {seq.first_cycle}..{last - 1}"
+        )
+    return cyc[seq.first_cycle][0], cyc[last - 1][1]
