@@ -348,17 +348,22 @@ def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
             names.append((name, 0, joints.shape[0]))
     if not segments:
         raise ValueError("motions: no cycles found (need at least one complete cycle)")
-    postures = [np.asarray(body.directions(j)) for j in segments]
+    # one call on all postures (one compile), then split back into performances
+    lengths = [len(j) for j in segments]
+    postures = np.asarray(body.directions(np.concatenate(segments, axis=0)))
     if space is None:
-        space = aspace_mod.fit(np.concatenate(postures, axis=0), b=b)
-    proj = [np.asarray(aspace_mod.project(space, p)) for p in postures]
+        space = aspace_mod.fit(postures, b=b)
+    proj = np.split(np.asarray(aspace_mod.project(space, postures)), np.cumsum(lengths)[:-1])
     X = sync.resample_all(proj, F)
     kw = {}
     if max_disparity is not None:
         kw["max_disparity"] = max_disparity
     if mu is not None:
         kw["mu"] = mu
-    res = sync.synchronise(X, **kw)
+    if X.shape[0] > 1:
+        res = sync.synchronise(X, **kw)
+    else:  # a single performance is its own pattern
+        res = sync.SyncResult(0, X, jnp.zeros(X.shape[:2], jnp.int32), jnp.zeros((1, 1), X.dtype))
     model = learn(res.aligned, space, d=d, cyclic=cyclic, generic_from=proj, **learn_kw)
     info = dict(
         trials=sorted({n for n, _, _ in names}),

@@ -60,3 +60,59 @@ def action_cycles(action: str = "walk", data: str | Path | None = None, split: s
     if len(out.joints) < min_cycles:
         raise ValueError(f"action {action!r}: found {len(out.joints)} cycles, need at least {min_cycles}")
     return out
+
+
+class TestSequence(NamedTuple):
+    """A ground-truth test sequence: joints (T,15,3) m in its trial's performance frame."""
+
+    joints: np.ndarray
+    name: str
+    trial: str
+    frames: tuple  # [start, stop) in the trial
+    cycles: int
+    fps: float
+    source: str
+
+
+def test_sequence(spec: str, data: str | Path | None = None, cycles: int | None = None,
+                  action: str = "walk") -> TestSequence:
+    """A test sequence by catalogue name ("S1", "S2"), trial id ("16_16") or file path.
+
+    Named sequences take their cycles from the catalogue (``cycles`` may ask for fewer);
+    a trial or file gives its first ``cycles`` complete cycles (default 4, or as many as
+    it has).  With no data folder, "synthetic" gives a synthetic walker of a subject
+    outside the synthetic training set.
+    """
+    from aspace_jax.mocap import catalogue, cycles as find_cycles, load
+
+    if spec.lower() == "synthetic":
+        m = synthetic.walker(seed=99, n_subjects=1, n_cycles=4 if cycles is None else cycles)[0]
+        seg = find_cycles(m)
+        n = len(seg) if cycles is None else min(cycles, len(seg))
+        a, b = seg[0][0], seg[n - 1][1]
+        return TestSequence(m.joints[a:b], "synthetic", m.name, (a, b), n, m.fps, "synthetic")
+    cat = catalogue.load()
+    named = {k.lower(): k for k in cat.splits.get(action, catalogue.Split((), {})).test}
+    if spec.lower() in named:
+        seq = cat.test_sequence(named[spec.lower()], action)
+        if cycles is not None:
+            if cycles < 1 or cycles > seq.n_cycles:
+                raise ValueError(f"--cycles: test sequence {seq.name} has {seq.n_cycles} cycles, asked for {cycles}")
+            seq = seq._replace(n_cycles=cycles)
+        root = data_dir(data)
+        m = load(catalogue.trial_path(root, seq.trial), fps=cat.fps)
+        a, b = catalogue.test_frames(m, seq)
+        return TestSequence(m.joints[a:b], seq.name, seq.trial, (a, b), seq.n_cycles, m.fps, m.source)
+    path = Path(spec)
+    if not path.suffix:
+        path = catalogue.trial_path(data_dir(data), spec)
+    m = load(path)
+    seg = find_cycles(m)
+    if not seg:
+        raise ValueError(f"{path}: no complete walking cycle found")
+    want = 4 if cycles is None else cycles
+    n = min(want, len(seg))
+    if cycles is not None and n < cycles:
+        raise ValueError(f"--cycles: {path} has {len(seg)} complete cycles, asked for {cycles}")
+    a, b = seg[0][0], seg[n - 1][1]
+    return TestSequence(m.joints[a:b], m.name, m.name, (a, b), n, m.fps, m.source)

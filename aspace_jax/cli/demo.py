@@ -1,30 +1,62 @@
 """``aspace-jax demo``: the main job on whatever data is found (real CMU data, else the
-synthetic walker, and says which)."""
+synthetic walker, and says which): the walking aSpace, a walking model, and tracking of
+a held-out walk from three joints (head, left wrist, left heel) seen from the front."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from aspace_jax.cli._common import add_data_arg
+from aspace_jax.cli._common import add_data_arg, print_json, table
 
 
 def register(sub) -> None:
-    p = sub.add_parser("demo", help="run the main pipeline on the data found (or synthetic data)")
+    p = sub.add_parser("demo", help="train a walking model and track a held-out walk from 3 joints (frontal view)")
     add_data_arg(p)
-    p.add_argument("--out", default="results/demo", help="folder for the plots (default results/demo)")
+    p.add_argument("--out", default="results/demo", help="folder for the model and plots (default results/demo)")
     p.add_argument("--particles", type=int, default=500)
     p.add_argument("--runs", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from aspace_jax import datasets
     from aspace_jax.cli.aspace_cmd import aspace_report
+    from aspace_jax.cli.track import track_report
+    from aspace_jax.cli.train import train_report
     from aspace_jax.data import data_dir
+    from aspace_jax import plots
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     root = data_dir(args.data, required=False)
-    print(f"data: {root if root is not None else 'none found, using the synthetic walker'}")
+    real = root is not None
+    print(f"data: {root} (CMU motion capture)" if real else "data: none found, using the synthetic walker")
+
     print("\n== 1. walking aSpace: explained variance and reconstruction error vs b (thesis fig. 6.4a) ==")
-    aspace_report("walk", args.data, 12, synthetic_fallback=True, plot=str(out / "aspace_b.png"))
+    tab = aspace_report("walk", args.data, 12, synthetic_fallback=True, plot=str(out / "aspace_b.png"))
+
+    print("\n== 2. walking action model (thesis §4.4) ==")
+    model, summary = train_report("walk", args.data, b=5, d=10, output=str(out / "walk_model.npz"),
+                                  plot=str(out / "walk_model.png"), synthetic=not real)
+
+    seq = datasets.test_sequence("S1" if real else "synthetic", args.data)
+    print(f"\n== 3. tracking the held-out sequence {seq.name} ({seq.trial}, {seq.cycles} cycles, "
+          f"{len(seq.joints)} frames) from head, left wrist and left heel, frontal view ==")
+    rows, results = [], {}
+    for variant in ("pft", "npft"):
+        res, full = track_report(model, seq, "frontal", "3", variant, args.particles, args.runs, args.seed)
+        results[variant] = res
+        rows.append([variant.upper(), res["mean_mm"], res["max_mm"], res["min_mm"], res["std_mm"],
+                     res["estimate_std_mm"], res["acceptance"], res["ms_per_frame"]])
+        plots.tracking_figure(full, seq.joints, out / f"track_{variant}.png",
+                              title=f"{seq.name}: {variant.upper()}, frontal view, 3 joints, N={args.particles}")
+    print(table(rows, ["tracker", "mean mm", "max mm", "min mm", "std mm", "std estimate mm",
+                       "predictions/accepted", f"ms/frame ({args.runs} runs)"]))
+    print("thesis Table 6.3 (frontal, 3 joints, S1): PFT 24.42 mm, NPFT 77.08 mm")
+    print(f"\nplots and model written under {out}/")
+    if args.json:
+        print_json({"data": "cmu" if real else "synthetic", "aspace": {"b": tab["b"], "explained": tab["explained"],
+                    "error_mm": tab["error_mm"]}, "model": summary, "tracking": results})
     return 0

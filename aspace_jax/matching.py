@@ -1,0 +1,100 @@
+"""Probabilistic matching of a motion history to the mean performance (thesis §5.3.1,
+eq. 5.4-5.5).
+
+log s_i = −D_M(Ψ̄_i, Φ) + α · log(((v_Ψ̄i · v_Φ) + 1) / 2)                  (eq. 5.4)
+
+Decisions (SPEC §6.2):
+
+- Ψ̄_i = (ψ̄_{i−d+1}, …, ψ̄_i).  Cyclic models wrap the indices modulo F; non-cyclic ones
+  clamp them at 0 (so the first d−1 windows repeat ψ̄_0 at their start).
+- D_M is the sum over the d postures of the (unsquared) Mahalanobis distances with the
+  aSpace eigenvalues, as the thesis writes "the sum of the Mahalanobis distances"
+  (`aspace.mahalanobis`).
+- v_Ψ̄i is the model's learnt direction v_i (eq. 4.27, d steps ending at i); v_Φ is
+  eq. 4.27 applied to the history itself: the normalised mean of its d−1 unit steps
+  (the only steps inside Φ).  A history without motion has v_Φ = 0, so its term is
+  α·log(1/2).
+- (cos+1)/2 is clipped below at the dtype's smallest normal number, so opposite
+  directions give a large negative but finite term.
+
+The tracker matches N particles against all F windows each frame.  The history part
+(the d−1 past estimates) is the same for every particle: `window_terms` computes it
+once per frame, and `log_similarity_split` adds each particle's own terms.
+`log_similarity` is defined through the split form, so both agree exactly.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from aspace_jax import aspace as aspace_mod
+from aspace_jax.action_model import ActionModel, normalise, unit_steps
+
+DEFAULT_ALPHA = 30.0
+
+
+def window_indices(model: ActionModel, d: int):
+    """Indices of the windows Ψ̄_i: row i is (i−d+1, …, i), wrapped if cyclic else
+    clamped at 0.  -> (F,d) int."""
+    F = model.mean.shape[-2]
+    raw = jnp.arange(F)[:, None] - (d - 1) + jnp.arange(d)[None, :]
+    return jnp.where(model.cyclic, raw % F, jnp.maximum(raw, 0))
+
+
+def window_terms(model: ActionModel, past):
+    """Shared part of D_M for one frame: Σ_{k<d−1} D_M(ψ̄_{i−d+1+k}, φ̂_k) for every i.
+
+    past: (d−1,b) the last d−1 estimates, oldest first.  -> (F,).  (eq. 5.4)"""
+    past = jnp.asarray(past)
+    d = past.shape[-2] + 1
+    idx = window_indices(model, d)[:, : d - 1]  # (F,d−1)
+    dist = aspace_mod.mahalanobis(model.space, model.mean[idx], past[None, :, :])  # (F,d−1)
+    return jnp.sum(dist, axis=-1)
+
+
+def _log_cos_term(cos, alpha):
+    """α · log(((cos)+1)/2), finite at cos = −1."""
+    tiny = jnp.finfo(jnp.result_type(cos)).tiny
+    return alpha * jnp.log(jnp.maximum((cos + 1.0) / 2.0, tiny))
+
+
+def log_similarity_split(model: ActionModel, shared, past, particles, alpha=DEFAULT_ALPHA):
+    """log s_i for N particles completing the same history (eq. 5.4).
+
+    shared: (F,) from `window_terms(model, past)`; past: (d−1,b) oldest first;
+    particles: (N,b) the candidate current postures φ_n.  -> (N,F)."""
+    past = jnp.asarray(past)
+    particles = jnp.asarray(particles)
+    # the particle's own distance to ψ̄_i, the last posture of every window
+    own = aspace_mod.mahalanobis(model.space, model.mean[None, :, :], particles[:, None, :])  # (N,F)
+    # v_Φ: mean of the d−1 unit steps of Φ; the last one depends on the particle
+    past_steps = jnp.sum(unit_steps(past), axis=-2)  # (b,), zero when d ≤ 2
+    if past.shape[-2] > 0:
+        last = unit_steps(jnp.stack([jnp.broadcast_to(past[-1], particles.shape), particles], axis=-2))[:, 0]
+        n_steps = past.shape[-2]
+    else:
+        last = jnp.zeros_like(particles)
+        n_steps = 1
+    v_phi = normalise((past_steps[None, :] + last) / n_steps)  # (N,b)
+    cos = v_phi @ model.direction.T  # (N,F)
+    return -(shared[None, :] + own) + _log_cos_term(cos, alpha)
+
+
+def log_similarity(model: ActionModel, history, alpha=DEFAULT_ALPHA):
+    """log s_i of a history Φ = (φ_1..φ_d) against every window Ψ̄_i (eq. 5.4).
+
+    history: (d,b) oldest first.  -> (F,).  Vmappable over histories."""
+    history = jnp.asarray(history)
+    past = history[:-1]
+    return log_similarity_split(model, window_terms(model, past), past, history[-1:], alpha)[0]
+
+
+def sample_match(key, log_s):
+    """Draw a window index i ∝ s_i in log space (eq. 5.5).  log_s (…,F) -> (…,) int."""
+    return jax.random.categorical(key, log_s, axis=-1)
+
+
+def match_probabilities(log_s):
+    """p(Ψ̄_i | Φ) = s_i / Σ s (eq. 5.5), computed with log-sum-exp.  (…,F) -> (…,F)."""
+    return jax.nn.softmax(log_s, axis=-1)
