@@ -4,20 +4,9 @@ mean performance ± 3σ (fig. 4.12), direction vectors (fig. 4.13), confusion ma
 
 from __future__ import annotations
 
-from pathlib import Path
+import numpy as np
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-
-def _save(fig, path) -> None:
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+from aspace_jax.plots import _save, plt
 
 
 def _mean_sigma_axes(axes, model, n_dims):

@@ -28,18 +28,10 @@ def register(sub) -> None:
 
 def load_params(path):
     """TrackerParams from a TOML file with a [tracker] table (alpha, gamma, k, noise_scale)."""
-    import tomllib
-    from pathlib import Path
-
+    from aspace_jax.experiments.config import read_toml
     from aspace_jax.tracker import TrackerParams
 
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such parameter file")
-    try:
-        raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: not valid TOML ({exc})") from None
+    raw = read_toml(path, "parameter")
     tab = raw.get("tracker")
     if not isinstance(tab, dict):
         raise ValueError(f"{path}: missing table [tracker]")
