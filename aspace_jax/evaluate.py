@@ -1,0 +1,72 @@
+"""Tracking error (eq. 6.1) and summaries of repeated runs (Table 6.3)."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+
+def joint_error_mm(est, gt):
+    """Mean over the 15 joints of the 3D Euclidean distance, in mm (eq. 6.1).
+
+    est, gt: (…,15,3) in metres, broadcastable -> (…,) mm.  (The thesis calls it an
+    'average squared distance' but writes the plain norm; the norm is used, SPEC §7.)
+    """
+    d = jnp.linalg.norm(jnp.asarray(est) - jnp.asarray(gt), axis=-1)
+    return 1000.0 * jnp.mean(d, axis=-1)
+
+
+class RunSummary(NamedTuple):
+    """Table 6.3 for one experiment, in mm.
+
+    mean/max/min/std: of the per-run mean errors over the R runs; estimate_std: the
+    spread of the estimated postures across runs (see `estimate_std_mm`); runs: R.
+    """
+
+    mean: float
+    max: float
+    min: float
+    std: float
+    estimate_std: float
+    runs: int
+
+    def as_dict(self) -> dict:
+        return {k: (int(v) if k == "runs" else float(v)) for k, v in self._asdict().items()}
+
+
+def estimate_std_mm(joints) -> float:
+    """Spread of the estimates across runs (Table 6.3, 'STD Estimate'), in mm.
+
+    joints: (R,T,15,3) estimated joints of R runs of the same sequence.  For each frame,
+    the eq. 6.1 distance between the estimates of every pair of runs (r < s); its
+    standard deviation over the pairs; the mean of that over the frames.  0 for R < 2.
+    """
+    X = np.asarray(joints, dtype=np.float64)
+    R = X.shape[0]
+    if R < 2:
+        return 0.0
+    r, s = np.triu_indices(R, k=1)
+    d = 1000.0 * np.linalg.norm(X[r] - X[s], axis=-1).mean(axis=-1)  # (pairs, T)
+    return float(np.std(d, axis=0).mean())
+
+
+def summarise_runs(errors, joints=None) -> RunSummary:
+    """Table 6.3 summary of R runs.  errors (R,T) mm per run and frame; joints
+    (R,T,15,3) the runs' estimates (for estimate_std; omitted -> NaN).
+
+    The std is the population std (ddof=0) of the per-run mean errors.
+    """
+    e = np.asarray(errors, dtype=np.float64)
+    if e.ndim == 1:
+        e = e[None]
+    per_run = e.mean(axis=1)
+    return RunSummary(
+        mean=float(per_run.mean()),
+        max=float(per_run.max()),
+        min=float(per_run.min()),
+        std=float(per_run.std()),
+        estimate_std=float("nan") if joints is None else estimate_std_mm(joints),
+        runs=int(e.shape[0]),
+    )

@@ -1,0 +1,111 @@
+"""The observation model (thesis §5.4, eq. 5.8-5.10).
+
+log p(I_t | φ) = −γ · mean over observed points of ‖x_j(φ) − x^DS‖ · (z_root / f)
+
+x_j(φ): the particle's joints — reconstruct (unproject + limb renormalisation, §5.4),
+forward kinematics with the context's limb lengths and root, pinhole projection
+(eq. 5.8).  The pixel distance is converted to metres at the subject's depth by
+z_root / f (the pelvis depth over the focal length, `camera.metres_per_pixel`), so γ is
+in 1/m and does not depend on the image resolution or the camera distance.  The thesis
+writes a sum over joints (eq. 5.10); SPEC §6.5 and §6.3.3 use the mean, which keeps γ
+meaningful when the number of observed joints changes.
+
+Missing observations (mask False, or any non-finite coordinate) are left out; a frame
+with nothing observed gives log p = 0 for every particle (uniform weights).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from aspace_jax import aspace as aspace_mod
+from aspace_jax import body
+from aspace_jax import camera as camera_mod
+from aspace_jax.aspace import ASpace
+
+# Squared distances are floored here before the square root so its gradient stays
+# finite when a projected joint lands exactly on its observation.
+_TINY2 = 1e-30
+
+
+def particle_joints(space: ASpace, particles, ctx):
+    """3D joints of particles: reconstruct (§5.4) + FK.  (N,b) -> (N,15,3)."""
+    psi = aspace_mod.reconstruct(space, particles)
+    return body.forward(psi, ctx.lengths, ctx.root)
+
+
+def _fk_matrix():
+    """A (15,12): joints = root + Σ_l A[j,l] · length_l · u_l, read off `body.forward`
+    (forward kinematics is linear in the scaled limb directions)."""
+    A = np.zeros((body.N_JOINTS, body.N_LIMBS))
+    for l in range(body.N_LIMBS):
+        psi = np.zeros((body.N_LIMBS, 3))
+        psi[l, 0] = 1.0
+        A[:, l] = np.asarray(body.forward(psi.reshape(-1), np.ones(body.N_LIMBS), np.zeros(3)))[:, 0]
+    return A
+
+
+_FK = _fk_matrix()
+
+
+def project_particles(space: ASpace, particles, ctx):
+    """Projected joints X_t of particles (eq. 5.8).  (N,b) -> (N,15,2) pixels.
+
+    The same as projecting `particle_joints` (tests check it), arranged for speed:
+    reconstruction, forward kinematics and the camera rotation are folded into one
+    (N,36)×(36,45) matmul, X_c = (R·root + t) + Σ_l A_{jl} len_l R u_l.
+    """
+    dtype = particles.dtype
+    cam = ctx.camera
+    psi = aspace_mod.reconstruct(space, particles).astype(dtype)  # (N,36) unit limbs
+    R = cam.R.astype(dtype)
+    AL = jnp.asarray(_FK, dtype) * ctx.lengths.astype(dtype)[None, :]  # (15,12)
+    M = jnp.einsum("jl,kq->lqjk", AL, R).reshape(3 * body.N_LIMBS, 3 * body.N_JOINTS)
+    c0 = R @ ctx.root.astype(dtype) + cam.t.astype(dtype)
+    xc = (psi @ M).reshape(psi.shape[:-1] + (body.N_JOINTS, 3)) + c0
+    z = jnp.maximum(xc[..., 2:3], camera_mod.MIN_DEPTH)
+    return cam.f.astype(dtype) * xc[..., :2] / z + cam.c.astype(dtype)
+
+
+def valid_mask(obs):
+    """Observed points: mask and all coordinates finite.  -> (J,) bool."""
+    return jnp.asarray(obs.mask, bool) & jnp.all(jnp.isfinite(obs.points2d), axis=-1)
+
+
+def point_distances(projected, obs, unlabeled: bool = False):
+    """Pixel distance of each observed point to its model joint.
+
+    projected: (N,15,2); obs.points2d (J,2).  Labeled: J = 15, point j ↔ joint j.
+    Unlabeled: each point is mapped to its nearest projected joint (eq. 5.9).
+    -> (N,J) (entries of missing points are meaningless; see `valid_mask`).
+    """
+    valid = valid_mask(obs)
+    pts = jnp.where(valid[:, None], obs.points2d, 0.0).astype(projected.dtype)
+    if unlabeled:
+        diff = projected[:, None, :, :] - pts[None, :, None, :]  # (N,J,15,2)
+        d2 = jnp.min(jnp.sum(diff * diff, axis=-1), axis=-1)  # nearest joint, eq. 5.9
+    else:
+        if pts.shape[0] != projected.shape[-2]:
+            raise ValueError(
+                f"observation: labeled mode expects {projected.shape[-2]} points (one per joint), "
+                f"got {pts.shape[0]}; set TrackerConfig(unlabeled=True) for detections without labels"
+            )
+        diff = projected - pts[None]
+        d2 = jnp.sum(diff * diff, axis=-1)
+    return jnp.sqrt(jnp.maximum(d2, _TINY2))
+
+
+def log_likelihood(space: ASpace, particles, obs, ctx, gamma, unlabeled: bool = False):
+    """Unnormalised log weights (eq. 5.10).  particles (N,b) -> (N,).
+
+    −γ · (metres per pixel at the pelvis depth) · mean pixel distance over observed
+    points; 0 for every particle when no point is observed.
+    """
+    projected = project_particles(space, particles, ctx)
+    dist = point_distances(projected, obs, unlabeled)
+    valid = valid_mask(obs).astype(dist.dtype)
+    n = jnp.sum(valid)
+    mean = jnp.sum(dist * valid, axis=-1) / jnp.maximum(n, 1.0)
+    scale = camera_mod.metres_per_pixel(ctx.camera, ctx.root)
+    return jnp.where(n > 0, -gamma * scale * mean, 0.0)

@@ -1,0 +1,25 @@
+"""The posture filter: reject predictions outside the action's learnt variation
+(thesis §5.3.3, eq. 5.7)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from aspace_jax.action_model import ActionModel
+
+
+def accept(model: ActionModel, phi, nxt, k, b_filt: int):
+    """Accept iff |φ′_j − ψ̄_{i+1,j}| < k · σ_{i+1,j} for every j < b_filt (eq. 5.7).
+
+    phi: (M,b) predictions; nxt: (M,) the successor i+1 of each matched window;
+    k: () width in standard deviations; b_filt: static number of leading aSpace
+    dimensions checked (0 accepts everything, the NPFT).  -> (M,) bool.
+
+    The inequality is strict as in the thesis, so a dimension with σ = 0 rejects every
+    prediction (k tiny behaves the same); NaN predictions are rejected.
+    """
+    b_filt = int(b_filt)
+    if b_filt == 0:
+        return jnp.ones(phi.shape[:-1], dtype=bool)
+    dev = jnp.abs(phi[..., :b_filt] - model.mean[nxt, :b_filt])
+    return jnp.all(dev < k * model.sigma[nxt, :b_filt], axis=-1)

@@ -1,0 +1,152 @@
+"""The tracker's configuration, parameters, state, inputs and outputs (ch. 5).
+
+Following STYLE.md: `TrackerConfig` is static and hashable (it fixes shapes and code
+paths; changing it recompiles once), `TrackerParams` holds the arrays that may carry
+gradients (changing them never recompiles), the rest are NamedTuples of arrays.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from aspace_jax.camera import Camera
+
+VARIANTS = ("pft", "npft", "generic")
+RESAMPLING = ("multinomial", "systematic")
+
+
+class TrackerConfig(NamedTuple):
+    """Static settings (hashable; a static jit argument).
+
+    n_particles: N (thesis default 500);  b_filt: dimensions checked by the posture
+    filter (eq. 5.7; 3 for PFT, 0 disables it);  max_rounds: the most predictions drawn
+    for one particle slot in one frame (the thesis redraws until accepted; a slot still
+    rejected after max_rounds keeps its last prediction and is counted in
+    `StepOutput.hit_bound`);  resampling: 'multinomial' (thesis) or 'systematic';
+    variant: 'pft' | 'npft' | 'generic' (§6.3.4);  unlabeled: observed points carry no
+    joint labels and are matched to the nearest projected joint (eq. 5.9);
+    d: history length of the matching (eq. 5.4, thesis 10);  round_fraction: after the
+    first full round, each rejection round redraws at most ceil(round_fraction·N)
+    still-rejected slots (a performance knob: rounds cost O(that) instead of O(N);
+    results are the same in distribution for any value in (0, 1]).
+    """
+
+    n_particles: int = 500
+    b_filt: int = 3
+    max_rounds: int = 100
+    resampling: str = "multinomial"
+    variant: str = "pft"
+    unlabeled: bool = False
+    d: int = 10
+    round_fraction: float = 0.25
+
+    @classmethod
+    def defaults(cls, variant: str = "pft", **overrides) -> "TrackerConfig":
+        """Thesis defaults (N=500, d=10, b_filt=3 for PFT; b_filt=0 for NPFT/generic)."""
+        if variant not in VARIANTS:
+            raise ValueError(f"variant: expected one of {VARIANTS}, got {variant!r}")
+        base = dict(variant=variant, b_filt=3 if variant == "pft" else 0)
+        base.update(overrides)
+        return cls(**base).validate()
+
+    def validate(self) -> "TrackerConfig":
+        """Return self, or raise ValueError naming the offending field."""
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant: expected one of {VARIANTS}, got {self.variant!r}")
+        if self.resampling not in RESAMPLING:
+            raise ValueError(f"resampling: expected one of {RESAMPLING}, got {self.resampling!r}")
+        if int(self.n_particles) < 1:
+            raise ValueError(f"n_particles: expected >= 1, got {self.n_particles}")
+        if int(self.b_filt) < 0:
+            raise ValueError(f"b_filt: expected >= 0, got {self.b_filt}")
+        if int(self.max_rounds) < 1:
+            raise ValueError(f"max_rounds: expected >= 1, got {self.max_rounds}")
+        if int(self.d) < 3:
+            raise ValueError(f"d: expected >= 3 (the history needs two estimates), got {self.d}")
+        if not 0.0 < float(self.round_fraction) <= 1.0:
+            raise ValueError(f"round_fraction: expected a fraction in (0, 1], got {self.round_fraction}")
+        return self
+
+
+class TrackerParams(NamedTuple):
+    """Differentiable parameters (arrays; changing them never recompiles).
+
+    alpha: () direction exponent α of the similarity (eq. 5.4, thesis 30);
+    gamma: () likelihood sharpness γ in 1/m (eq. 5.10, thesis 80);
+    k: () posture-filter width k₁ in standard deviations (eq. 5.7, thesis 3);
+    noise_scale: () factor on the diffusion η(Σ) (eq. 5.6; 1 = the learnt Σ).
+    """
+
+    alpha: jnp.ndarray
+    gamma: jnp.ndarray
+    k: jnp.ndarray
+    noise_scale: jnp.ndarray
+
+    @classmethod
+    def defaults(cls, **overrides) -> "TrackerParams":
+        """Thesis defaults α=30, γ=80, k=3, noise_scale=1."""
+        vals = dict(alpha=30.0, gamma=80.0, k=3.0, noise_scale=1.0)
+        vals.update(overrides)
+        return cls(**{k: jnp.asarray(v, dtype=jnp.result_type(float)) for k, v in vals.items()})
+
+
+class TrackerState(NamedTuple):
+    """The filter's state after frame t (pytree of arrays).
+
+    particles: (N,b) φ_t in aSpace coordinates;  log_weights: (N,) unnormalised log
+    weights log p(I_t | φ_t) (eq. 5.10);  history: (d−1,b) the estimates
+    φ̂_{t−d+1..t−1} that precede the particles' frame (Algorithm 5.1 builds
+    Φ = (φ̂_{t−d+1}, …, φ̂_{t−1}, φ_t));  estimate: (b,) φ̂_t (eq. 5.3);  key: PRNG key.
+    """
+
+    particles: jnp.ndarray
+    log_weights: jnp.ndarray
+    history: jnp.ndarray
+    estimate: jnp.ndarray
+    key: jnp.ndarray
+
+
+class Observation(NamedTuple):
+    """2D evidence of one frame.
+
+    points2d: (J,2) pixels;  mask: (J,) bool, True where the point is observed.
+    Labeled mode (default): J = 15 and row j is joint j.  Unlabeled mode
+    (`TrackerConfig.unlabeled`): J is any number of detections, each matched to its
+    nearest projected joint (eq. 5.9).  Non-finite points count as missing.
+    """
+
+    points2d: jnp.ndarray
+    mask: jnp.ndarray
+
+
+class Context(NamedTuple):
+    """What the thesis takes from ground truth for one frame (§6.3.4, SPEC §7).
+
+    camera: the Camera;  root: (3,) pelvis position in the performance frame (m);
+    lengths: (12,) the subject's limb lengths (m).
+    """
+
+    camera: Camera
+    root: jnp.ndarray
+    lengths: jnp.ndarray
+
+
+class StepOutput(NamedTuple):
+    """Per-frame diagnostics (stacked over frames by `run`).
+
+    estimate: (b,) φ̂_t (eq. 5.3);  joints: (15,3) its 3D joints (reconstruct + FK with
+    the context's lengths and root);  predictions: () predictions drawn per accepted
+    particle (the thesis's 'prediction acceptance ratio', fig. 6.5b);  hit_bound: ()
+    share of slots still rejected after max_rounds;  ess: () effective sample size
+    1/Σπ²;  log_lik: () log of the mean unnormalised weight, log (1/N) Σ p(I_t|φ_n)
+    (0 when nothing is observed).
+    """
+
+    estimate: jnp.ndarray
+    joints: jnp.ndarray
+    predictions: jnp.ndarray
+    hit_bound: jnp.ndarray
+    ess: jnp.ndarray
+    log_lik: jnp.ndarray

@@ -1,0 +1,117 @@
+"""Tracker speed and accuracy vs N (thesis fig. 6.5).
+
+For N = 100 … 100000 and each variant (PFT, NPFT, generic PF): compile time, ms per
+frame after compilation (one `run` over the sequence, `block_until_ready`), and the
+mean 3D error of that run (eq. 6.1); plus the ratio to the NumPy reference step
+(tests/reference/tracker_ref.py) at small N, measured in the same process.
+Real CMU data when the data folder is found (the catalogue's first walking test
+sequence, model from its training trials), else the synthetic walker.  float32.
+
+    python benchmarks/bench_tracker.py [--frames 60] [--n 100,500,...] [--variants pft,npft,generic]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from aspace_jax import action_model, aspace, body, camera, evaluate, synthetic, tracker  # noqa: E402
+from aspace_jax.tracker import TrackerConfig, TrackerParams  # noqa: E402
+
+
+def _f32(tree):
+    return jax.tree_util.tree_map(
+        lambda a: jnp.asarray(a, jnp.float32) if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else jnp.asarray(a), tree)
+
+
+def load_problem():
+    """(model, gt joints (T,15,3), source name)."""
+    try:
+        from aspace_jax.data import data_dir
+        root = data_dir(required=False)
+        if root is not None:
+            from aspace_jax import datasets
+            train = datasets.action_cycles("walk", root, split="train")
+            test = datasets.test_sequence("S1", root)
+            model, _ = action_model.learn_from_motions(train.joints, b=5, d=10)
+            return model, np.asarray(test.joints), "cmu S1"
+    except Exception as e:  # fall back to synthetic data, saying why
+        print(f"# real data not used ({type(e).__name__}: {e}); synthetic walker instead")
+    motions = synthetic.walker(seed=0, n_subjects=3, n_cycles=4, trials_per_subject=2)
+    model, _ = action_model.learn_from_motions(motions[0::2], b=5, d=10)
+    return model, np.asarray(motions[1].joints), "synthetic"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--n", default="100,500,1000,5000,10000,100000")
+    ap.add_argument("--variants", default="pft,npft,generic")
+    ap.add_argument("--ref-n", type=int, default=20, help="N for the NumPy reference comparison")
+    args = ap.parse_args(argv)
+
+    model, gt, source = load_problem()
+    model = _f32(model)
+    d = 10
+    gt = jnp.asarray(gt[: d + args.frames], jnp.float32)
+    T = gt.shape[0] - d
+    cam = _f32(camera.lateral(np.asarray(gt[:, body.PELVIS])))
+    init = aspace.project(model.space, body.directions(gt[:d]))
+    obs = tracker.observe(cam, gt[d:])
+    ctxs = tracker.make_contexts(cam, gt[d:, body.PELVIS], body.limb_lengths(gt))
+    params = TrackerParams.defaults()
+    params = TrackerParams(*(jnp.asarray(p, jnp.float32) for p in params))
+    print(f"# source={source} F={model.mean.shape[0]} b={model.mean.shape[1]} frames={T} "
+          f"devices={jax.devices()} float32")
+    print(f"{'variant':8s} {'N':>7s} {'compile_s':>9s} {'ms/frame':>9s} {'err_mm':>7s} {'pred/acc':>8s} {'hit':>6s}")
+    rows = []
+    for v in args.variants.split(","):
+        for N in [int(n) for n in args.n.split(",")]:
+            cfg = TrackerConfig.defaults(v, n_particles=N)
+            t0 = time.perf_counter()
+            out = tracker.run(jax.random.key(0), model, init, obs, ctxs, cfg, params)
+            jax.block_until_ready(out)
+            first = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            out = tracker.run(jax.random.key(1), model, init, obs, ctxs, cfg, params)
+            jax.block_until_ready(out)
+            run_s = time.perf_counter() - t0
+            err = float(jnp.mean(evaluate.joint_error_mm(out.joints, gt[d:])))
+            ms = 1000 * run_s / T
+            rows.append((v, N, first - run_s, ms, err))
+            print(f"{v:8s} {N:7d} {first - run_s:9.2f} {ms:9.2f} {err:7.2f} "
+                  f"{float(out.predictions.mean()):8.2f} {float(out.hit_bound.mean()):6.3f}", flush=True)
+
+    # ratio to the NumPy reference step at small N (same inputs, a few frames)
+    from tests.reference import tracker_ref
+    jax.config.update("jax_enable_x64", False)
+    N = args.ref_n
+    for v in args.variants.split(","):
+        cfg = TrackerConfig.defaults(v, n_particles=N)
+        st = tracker.init(jax.random.key(2), model, init, cfg, params)
+        o0, c0 = (jax.tree_util.tree_map(lambda a: a[0], t) for t in (obs, ctxs))
+        s2, _ = tracker.step(st, o0, c0, model, cfg, params)
+        jax.block_until_ready(s2)
+        t0 = time.perf_counter()
+        for _ in range(5):
+            s2, _ = tracker.step(st, o0, c0, model, cfg, params)
+        jax.block_until_ready(s2)
+        t_jax = (time.perf_counter() - t0) / 5
+        t0 = time.perf_counter()
+        tracker_ref.step(st, o0, c0, model, cfg, params)
+        t_ref = time.perf_counter() - t0
+        print(f"# {v}: N={N} NumPy reference {1000 * t_ref:.1f} ms/frame, jax step {1000 * t_jax:.2f} ms/frame, "
+              f"speed-up x{t_ref / t_jax:.0f}")
+    return rows
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,284 @@
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from aspace_jax import action_model, aspace, body, camera, matching, synthetic, tracker
+from aspace_jax.tracker import Context, Observation, TrackerConfig, TrackerParams, dynamics, likelihood
+from aspace_jax.tracker import posture_filter, resampling
+from aspace_jax.tracker.filter import TRACE_COUNTS
+from tests.reference import tracker_ref as ref
+
+D = 10
+
+
+@pytest.fixture(scope="module")
+def setup():
+    """A walking model from synthetic trials and a held-out trial of a training subject."""
+    motions = synthetic.walker(seed=0, n_subjects=3, n_cycles=3, trials_per_subject=2)
+    model, _ = action_model.learn_from_motions(motions[0::2], b=5, d=D)
+    gt = jnp.asarray(motions[1].joints)
+    roots = gt[:, body.PELVIS]
+    cam = camera.lateral(np.asarray(roots))
+    x = aspace.project(model.space, body.directions(gt))
+    return model, gt, cam, x
+
+
+def _frame(setup, t, ids=None, unlabeled=False):
+    model, gt, cam, x = setup
+    obs = jax.tree_util.tree_map(lambda a: a[t], tracker.observe(cam, gt, ids, unlabeled))
+    ctx = Context(camera=cam, root=gt[t, 0], lengths=body.limb_lengths(gt))
+    return obs, ctx
+
+
+def _state(setup, t, N, key=0, spread=0.02):
+    model, gt, cam, x = setup
+    parts = x[t] + spread * jax.random.normal(jax.random.key(key + 100), (N, x.shape[1]))
+    lw = -jnp.abs(jax.random.normal(jax.random.key(key + 200), (N,)))
+    return tracker.TrackerState(particles=parts, log_weights=lw, history=x[t - D + 1:t],
+                                estimate=x[t], key=jax.random.key(key))
+
+
+# ----------------------------------------------------------------------------- kernels
+
+
+def test_resampling_exact_and_frequencies():
+    lw = jnp.log(jnp.asarray([0.1, 0.0, 0.5, 0.25, 0.15])) - 3.0
+    u = jax.random.uniform(jax.random.key(0), (64,))
+    np.testing.assert_array_equal(resampling.multinomial_from_uniforms(lw, u), ref.multinomial(lw, u))
+    np.testing.assert_array_equal(resampling.systematic_from_uniform(lw, 0.37, 20), ref.systematic(lw, 0.37, 20))
+    p = np.array([0.1, 0.0, 0.5, 0.25, 0.15])
+    n = 20000
+    for scheme in ("multinomial", "systematic"):
+        counts = np.zeros(5)
+        for s in range(5):
+            idx = resampling.resample(jax.random.key(s), lw, n, scheme)
+            counts += np.bincount(np.asarray(idx), minlength=5)
+        freq = counts / (5 * n)
+        se = np.sqrt(p * (1 - p) / (5 * n))
+        assert np.all(np.abs(freq - p) <= 4 * se + 1e-12), (scheme, freq)
+    # all weights −inf / NaN -> uniform, no NaN
+    bad = jnp.asarray([-jnp.inf, jnp.nan, -jnp.inf])
+    np.testing.assert_allclose(resampling.normalise(bad), 1 / 3)
+    assert np.all(np.asarray(resampling.multinomial(jax.random.key(1), bad, 10)) < 3)
+
+
+def test_sample_rows_is_inverse_cdf():
+    rng = np.random.default_rng(0)
+    for F in (1, 2, 7, 16, 143):
+        w = rng.random((5, F)) * (rng.random((5, F)) > 0.3)
+        w[:, -1] += 0.1
+        cdf = np.cumsum(w, axis=1)
+        rows = rng.integers(0, 5, 200)
+        u = rng.random(200)
+        got = np.asarray(dynamics.sample_rows(jnp.asarray(cdf), jnp.asarray(rows), jnp.asarray(u)))
+        want = [ref.sample_index(w[r], uu) for r, uu in zip(rows, u)]
+        np.testing.assert_array_equal(got, want)
+
+
+def test_match_log_s_agrees_with_matching_module(setup):
+    model, gt, cam, x = setup
+    st = _state(setup, 40, 7)
+    fast = dynamics.match_log_s(model, st.history, st.particles, 30.0)
+    slow = matching.log_similarity_split(model, matching.window_terms(model, st.history), st.history, st.particles, 30.0)
+    np.testing.assert_allclose(fast, slow, rtol=1e-9, atol=1e-6)
+    p = np.diff(np.asarray(dynamics.match_cdf(model, st.history, st.particles, 30.0)), prepend=0.0, axis=1)
+    for n in range(3):
+        np.testing.assert_allclose(p[n] / p[n].sum(), ref.match_probs(model, np.asarray(st.history), np.asarray(st.particles[n]), 30.0), atol=1e-10)
+
+
+def test_propagate_and_filter_match_reference(setup):
+    model = setup[0]
+    F, b = model.mean.shape
+    rng = np.random.default_rng(1)
+    phi = jnp.asarray(np.asarray(model.mean)[rng.integers(0, F, 9)] + 0.03 * rng.normal(size=(9, b)))
+    i = jnp.asarray(rng.integers(0, F, 9))
+    z = jnp.asarray(rng.normal(size=(9, b)))
+    new, nxt = dynamics.propagate(model, phi, i, z, 0.7)
+    ok = posture_filter.accept(model, new, nxt, 3.0, 3)
+    for n in range(9):
+        p, nx = ref.propagate(model, np.asarray(phi[n]), int(i[n]), np.asarray(z[n]), 0.7)
+        np.testing.assert_allclose(new[n], p, atol=1e-12)
+        assert int(nxt[n]) == nx
+        assert bool(ok[n]) == ref.accept(model, p, nx, 3.0, 3)
+    assert bool(jnp.all(posture_filter.accept(model, new, nxt, 3.0, 0)))
+
+
+@pytest.mark.parametrize("unlabeled", [False, True])
+def test_likelihood_matches_reference(setup, unlabeled):
+    model, gt, cam, x = setup
+    ids = body.JOINT_SETS["3"] if unlabeled else None
+    obs, ctx = _frame(setup, 30, ids, unlabeled)
+    if not unlabeled:  # one missing joint and one NaN observation
+        mask = np.asarray(obs.mask).copy()
+        mask[2] = False
+        pts = np.asarray(obs.points2d).copy()
+        pts[7] = np.nan
+        obs = Observation(points2d=jnp.asarray(pts), mask=jnp.asarray(mask))
+    parts = _state(setup, 30, 6, spread=0.1).particles
+    got = likelihood.log_likelihood(model.space, parts, obs, ctx, 80.0, unlabeled)
+    want = ref.log_likelihood(model.space, np.asarray(parts), obs, ctx, 80.0, unlabeled)
+    np.testing.assert_allclose(got, want, rtol=1e-10)
+    # the fast projection is FK + projection
+    proj = likelihood.project_particles(model.space, parts, ctx)
+    np.testing.assert_allclose(proj, camera.project(cam, likelihood.particle_joints(model.space, parts, ctx)), atol=1e-9)
+
+
+def test_weighted_mean_matches_reference():
+    rng = np.random.default_rng(2)
+    p = rng.normal(size=(8, 5))
+    lw = rng.normal(size=8) * 5
+    np.testing.assert_allclose(tracker.weighted_mean(jnp.asarray(p), jnp.asarray(lw)), ref.weighted_mean(p, lw), atol=1e-12)
+    np.testing.assert_allclose(tracker.weighted_mean(jnp.asarray(p), jnp.full(8, -jnp.inf)), p.mean(0), atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- whole step
+
+
+@pytest.mark.parametrize("variant,resampling_", [("pft", "multinomial"), ("pft", "systematic"),
+                                                  ("npft", "multinomial"), ("generic", "systematic")])
+def test_step_equals_reference(setup, variant, resampling_):
+    model = setup[0]
+    N = 6
+    cfg = TrackerConfig.defaults(variant, n_particles=N, resampling=resampling_, max_rounds=12, round_fraction=0.5)
+    params = TrackerParams.defaults(k=1.0)  # tight filter: exercises the rejection rounds
+    st = _state(setup, 40, N, spread=0.05)
+    obs, ctx = _frame(setup, 41)
+    new, out = tracker.step(st, obs, ctx, model, cfg, params)
+    phi, lw, hist, est, _, pred, hit = ref.step(st, obs, ctx, model, cfg, params)
+    np.testing.assert_allclose(new.particles, phi, atol=1e-9)
+    np.testing.assert_allclose(new.log_weights, lw, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(new.history, hist)
+    np.testing.assert_allclose(new.estimate, est, atol=1e-9)
+    assert float(out.predictions) == pytest.approx(pred)
+    assert float(out.hit_bound) == pytest.approx(hit)
+    if variant == "pft":
+        assert float(out.predictions) > 1.0  # some predictions were rejected and redrawn
+
+
+def test_accepted_predictions_satisfy_eq_5_7(setup):
+    model = setup[0]
+    cfg = TrackerConfig.defaults("pft", n_particles=400, b_filt=3)
+    params = TrackerParams.defaults(k=2.0)
+    st = _state(setup, 50, 400, spread=0.02)
+    obs, ctx = _frame(setup, 51)
+    new, out = tracker.step(st, obs, ctx, model, cfg, params)
+    assert float(out.hit_bound) == 0.0
+    mean, sigma = np.asarray(model.mean), np.asarray(model.sigma)
+    dev = np.abs(np.asarray(new.particles)[:, None, :3] - mean[None, :, :3]) < 2.0 * sigma[None, :, :3]
+    assert np.all(dev.all(-1).any(-1))  # each lies inside the bounds of some successor ψ̄_{i+1}
+
+
+# ----------------------------------------------------------------------------- robustness
+
+
+def _finite(tree):
+    return all(bool(jnp.all(jnp.isfinite(a))) for a in jax.tree_util.tree_leaves(tree) if jnp.issubdtype(a.dtype, jnp.floating))
+
+
+def test_no_nan_when_every_prediction_is_rejected(setup):
+    model = setup[0]
+    cfg = TrackerConfig.defaults("pft", n_particles=32)
+    st = _state(setup, 40, 32)
+    obs, ctx = _frame(setup, 41)
+    new, out = tracker.step(st, obs, ctx, model, cfg, TrackerParams.defaults(k=1e-9))
+    assert float(out.hit_bound) == 1.0
+    assert float(out.predictions) == pytest.approx(32 * cfg.max_rounds)
+    assert _finite(new.particles) and _finite(out)
+
+
+def test_no_nan_when_nothing_is_observed(setup):
+    model = setup[0]
+    obs, ctx = _frame(setup, 41)
+    st = _state(setup, 40, 32)
+    cfg = TrackerConfig.defaults("pft", n_particles=32)
+    new, out = tracker.step(st, obs._replace(mask=jnp.zeros(15, bool)), ctx, model, cfg, TrackerParams.defaults())
+    assert float(out.log_lik) == 0.0 and float(out.ess) == pytest.approx(32.0)
+    assert _finite(out) and _finite(new.log_weights)
+
+
+def test_no_nan_with_nan_observations(setup):
+    model = setup[0]
+    obs, ctx = _frame(setup, 41)
+    st = _state(setup, 40, 32)
+    cfg = TrackerConfig.defaults("pft", n_particles=32)
+    nan_obs = obs._replace(points2d=obs.points2d.at[3].set(jnp.nan))
+    new, out = tracker.step(st, nan_obs, ctx, model, cfg, TrackerParams.defaults())
+    ref_new, ref_out = tracker.step(st, obs._replace(mask=obs.mask.at[3].set(False)), ctx, model, cfg, TrackerParams.defaults())
+    assert _finite(out)
+    np.testing.assert_allclose(new.log_weights, ref_new.log_weights)
+    all_nan = obs._replace(points2d=jnp.full_like(obs.points2d, jnp.nan))
+    _, out2 = tracker.step(st, all_nan, ctx, model, cfg, TrackerParams.defaults())
+    assert _finite(out2) and float(out2.log_lik) == 0.0
+
+
+def test_no_nan_when_weights_underflow(setup):
+    model = setup[0]
+    obs, ctx = _frame(setup, 41)
+    st = _state(setup, 40, 32)
+    for gamma in (1e6, 1e300):
+        new, out = tracker.step(st, obs, ctx, model, TrackerConfig.defaults("pft", n_particles=32),
+                                TrackerParams.defaults(gamma=gamma))
+        assert _finite(out.estimate) and _finite(out.joints) and _finite(out.ess)
+        assert 1.0 <= float(out.ess) <= 32.0
+    new, out = tracker.step(st, obs, ctx, model, TrackerConfig.defaults("pft", n_particles=32),
+                            TrackerParams.defaults(gamma=jnp.inf))  # every weight −inf
+    assert _finite(out.estimate) and float(out.ess) == pytest.approx(32.0)
+
+
+# ----------------------------------------------------------------------------- compilation, batching, accuracy
+
+
+def test_n_is_static_one_trace_per_n(setup):
+    model, gt, cam, x = setup
+    obs = tracker.observe(cam, gt[D:D + 5])
+    ctxs = tracker.make_contexts(cam, gt[D:D + 5, 0], body.limb_lengths(gt))
+    before = TRACE_COUNTS["run"]
+    for N in (8, 8, 16):
+        for seed in (0, 1):
+            cfg = TrackerConfig.defaults("npft", n_particles=N)
+            out = tracker.run(jax.random.key(seed), model, x[:D], obs, ctxs, cfg, TrackerParams.defaults(gamma=80.0 + seed))
+            assert out.estimate.shape == (5, x.shape[1])
+    assert TRACE_COUNTS["run"] - before == 2
+
+
+def test_run_batch_over_keys_and_sequences(setup):
+    model, gt, cam, x = setup
+    T = 5
+    obs = tracker.observe(cam, gt[D:D + T])
+    ctxs = tracker.make_contexts(cam, gt[D:D + T, 0], body.limb_lengths(gt))
+    cfg = TrackerConfig.defaults("npft", n_particles=8)
+    p = TrackerParams.defaults()
+    keys = jax.random.split(jax.random.key(3), 3)
+    outs = tracker.run_batch(keys, model, x[:D], obs, ctxs, cfg, p)
+    assert outs.joints.shape == (3, T, 15, 3)
+    single = tracker.run(keys[1], model, x[:D], obs, ctxs, cfg, p)
+    np.testing.assert_allclose(outs.estimate[1], single.estimate, atol=1e-9)
+    stack = lambda t: jax.tree_util.tree_map(lambda a: jnp.stack([a] * 3), t)
+    outs2 = tracker.run_batch(keys, model, stack(x[:D]), stack(obs), stack(ctxs), cfg, p, batch_sequences=True)
+    np.testing.assert_allclose(outs2.estimate, outs.estimate, atol=1e-9)
+
+
+def test_tracking_synthetic_walk_is_accurate_and_pft_beats_generic(setup):
+    model, gt, cam, x = setup
+    seq = gt[:130]
+    errs = {}
+    for variant in ("pft", "generic"):
+        res = tracker.track_sequence(jax.random.key(0), model, seq, "lateral", None,
+                                     TrackerConfig.defaults(variant, n_particles=200), TrackerParams.defaults(), runs=3)
+        assert res.errors.shape == (3, 120) and np.all(np.isfinite(res.errors))
+        errs[variant] = res.summary.mean
+    assert errs["pft"] < 20.0, errs  # measured 14.9 mm (generic 28.5 mm)
+    assert errs["pft"] <= errs["generic"], errs
+
+
+def test_config_errors_name_the_field():
+    with pytest.raises(ValueError, match="variant"):
+        TrackerConfig.defaults("kalman")
+    with pytest.raises(ValueError, match="resampling"):
+        TrackerConfig.defaults(resampling="stratified")
+    with pytest.raises(ValueError, match="round_fraction"):
+        TrackerConfig.defaults(round_fraction=0.0)
+    assert TrackerConfig.defaults("npft").b_filt == 0 and TrackerConfig.defaults().n_particles == 500
