@@ -32,3 +32,16 @@ def data_dir(explicit: str | os.PathLike | None = None, *, required: bool = True
             f"no motion-capture data found: pass --data DIR, set ASPACE_DATA, or place it at {DEFAULT_DATA}"
         )
     return None
+
+
+def read_toml(path, what: str = "config") -> dict:
+    """Parse a TOML file; FileNotFoundError / ValueError naming the file otherwise."""
+    import tomllib
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such {what} file")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML ({exc})") from None

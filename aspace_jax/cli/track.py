@@ -28,7 +28,7 @@ def register(sub) -> None:
 
 def load_params(path):
     """TrackerParams from a TOML file with a [tracker] table (alpha, gamma, k, noise_scale)."""
-    from aspace_jax.experiments.config import read_toml
+    from aspace_jax.data import read_toml
     from aspace_jax.tracker import TrackerParams
 
     raw = read_toml(path, "parameter")
