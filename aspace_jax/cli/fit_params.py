@@ -1,0 +1,105 @@
+"""``aspace-jax fit-params``: learn the tracker's α, γ, k and noise scale by gradient
+descent through the differentiable filter, on 2D observations of the catalogue's
+walking training trials (never the test sequences)."""
+
+from __future__ import annotations
+
+import time
+
+from aspace_jax.cli._common import add_data_arg, print_json, table
+
+
+def register(sub) -> None:
+    p = sub.add_parser("fit-params", help="learn tracker parameters (alpha, gamma, k, noise_scale) with optax")
+    p.add_argument("--model", required=True, help="action model (.npz) from 'aspace-jax train'")
+    add_data_arg(p)
+    p.add_argument("--action", default="walk", help="catalogue action whose training trials are used")
+    p.add_argument("--steps", type=int, default=40)
+    p.add_argument("--particles", type=int, default=100)
+    p.add_argument("--frames", type=int, default=100, help="frames per training window (after the d initial ones)")
+    p.add_argument("--windows", type=int, default=12, help="training windows (round-robin over trials)")
+    p.add_argument("--keys", type=int, default=1, help="fixed filter keys per step (common random numbers)")
+    p.add_argument("--lr", type=float, default=0.05, help="Adam learning rate on the log-parameters")
+    p.add_argument("--objective", choices=("reprojection", "marginal_likelihood"), default="reprojection")
+    p.add_argument("--use-3d", action="store_true", help="objective on 3D ground-truth joints instead of 2D")
+    p.add_argument("--views", default="lateral,frontal", help="comma list of training views")
+    p.add_argument("--joint-sets", default="all,3", help="comma list of training joint sets")
+    p.add_argument("--filter", choices=("sigmoid", "hard"), default="sigmoid",
+                   help="posture filter in training (k learns only with sigmoid)")
+    p.add_argument("--temperature", type=float, default=0.25, help="sigmoid filter temperature (std units)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-o", "--output", required=True, help="TOML with a [tracker] table (for 'track --params')")
+    p.add_argument("--plot", metavar="PNG", default=None, help="objective over steps")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import jax
+    import optax
+
+    from aspace_jax import action_model, learn
+    from aspace_jax.tracker import TrackerConfig, TrackerParams
+    from aspace_jax.tracker.differentiable import GradConfig
+
+    for name in ("steps", "particles", "frames", "windows", "keys"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name} must be positive, got {getattr(args, name)}")
+    if not args.lr > 0:
+        raise ValueError(f"--lr must be positive, got {args.lr}")
+    model = action_model.load(args.model)
+    views = tuple(v.strip() for v in args.views.split(",") if v.strip())
+    jsets = tuple(v.strip() for v in args.joint_sets.split(",") if v.strip())
+    seqs, trials = learn.load_train_sequences(model, args.data, args.action, args.frames, views, jsets, args.windows)
+    config = TrackerConfig.defaults("pft", n_particles=args.particles, d=int(model.d))
+    grad = GradConfig(filter=args.filter, temperature=args.temperature)
+    init = TrackerParams.defaults()
+    if not args.json:
+        print(f"fitting tracker parameters on {seqs.joints.shape[0]} windows x {seqs.joints.shape[1]} frames of "
+              f"{', '.join(trials)} ({args.objective}, N={args.particles}, {args.steps} steps)")
+    t0 = time.perf_counter()
+    every = max(1, args.steps // 10)
+
+    def progress(s, val, p):
+        if not args.json and (s % every == 0 or s == args.steps - 1):
+            print(f"step {s:4d}  objective {val:10.4f}  alpha {float(p.alpha):7.3f}  gamma {float(p.gamma):8.3f}  "
+                  f"k {float(p.k):6.3f}  noise_scale {float(p.noise_scale):6.3f}  ({time.perf_counter() - t0:.0f} s)",
+                  flush=True)
+
+    params, hist = learn.fit_tracker_params(
+        model, seqs, init, optax.adam(args.lr), args.steps, jax.random.PRNGKey(args.seed), config=config,
+        grad=grad, objective=args.objective, use_3d=args.use_3d, n_keys=args.keys, callback=progress)
+    comment = (f"learnt by aspace-jax fit-params: objective {args.objective}, {args.steps} steps, "
+               f"N={args.particles}, trials {', '.join(trials)}\n"
+               f"objective {hist['objective'][0]:.4f} -> {hist['objective'][-1]:.4f}")
+    text = learn.params_toml(params, comment)
+    from pathlib import Path
+
+    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.output).write_text(text)
+    out = {f: float(getattr(params, f)) for f in TrackerParams._fields}
+    out.update(objective=args.objective, initial=float(hist["objective"][0]), final=float(hist["objective"][-1]),
+               steps=args.steps, output=args.output, seconds=time.perf_counter() - t0)
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        ax.plot(hist["objective"], marker=".")
+        ax.set_xlabel("step")
+        ax.set_ylabel("reprojection error (mm)" if args.objective == "reprojection" else "−log p̂(I) per frame")
+        ax.set_title("fit-params")
+        fig.tight_layout()
+        fig.savefig(args.plot, dpi=120)
+        plt.close(fig)
+        out["plot"] = args.plot
+    if args.json:
+        print_json(out)
+    else:
+        print(table([[out[f] for f in TrackerParams._fields]], list(TrackerParams._fields), floatfmt=".4f"))
+        print(f"objective {out['initial']:.4f} -> {out['final']:.4f}; saved: {args.output}")
+        if args.plot:
+            print(f"plot: {args.plot}")
+    return 0
