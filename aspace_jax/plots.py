@@ -67,3 +67,78 @@ def tracking_figure(res, gt, path, title: str = "", n_figures: int = 8) -> None:
     ax2.set_axis_off()
     ax2.legend(loc="upper right")
     _save(fig, path)
+
+
+def error_curves(panels, path, title: str = "", ncols: int = 2) -> None:
+    """Mean ± std over runs of the 3D joint error per frame, one panel per (sequence, view),
+    one line per tracker (figs. 6.6/6.7: PFT solid blue, NPFT dashed red).
+    panels: list of dicts {title, curves: [{label, frames, mean, std}]}."""
+    import numpy as np
+
+    styles = {"PFT": ("tab:blue", "-"), "NPFT": ("tab:red", "--"), "GENERIC": ("tab:green", ":")}
+    n = len(panels)
+    ncols = min(ncols, n)
+    nrows = (n + ncols - 1) // ncols
+    fig, axes = plt.subplots(nrows, ncols, figsize=(5.5 * ncols, 3.4 * nrows), squeeze=False)
+    for ax, panel in zip(axes.ravel(), panels):
+        for c in panel["curves"]:
+            color, ls = styles.get(c["label"].upper(), (None, "-"))
+            f, m, s = (np.asarray(c[k], float) for k in ("frames", "mean", "std"))
+            ax.plot(f, m, ls, color=color, label=c["label"])
+            ax.fill_between(f, m - s, m + s, color=color, alpha=0.15)
+        ax.set_title(panel["title"])
+        ax.set_xlabel("frame")
+        ax.set_ylabel("3D joint error (mm)")
+        ax.legend(loc="upper left")
+    for ax in axes.ravel()[n:]:
+        ax.set_axis_off()
+    if title:
+        fig.suptitle(title)
+    _save(fig, path)
+
+
+def lines_vs(x, series, path, xlabel: str, ylabel: str, title: str = "", logx: bool = False,
+             logy: bool = False, thesis=None) -> None:
+    """One line per series over x (figs. 6.4b, 6.5).  series: {label: y list};
+    thesis: optional {label: (x list, y list)} drawn as hollow markers."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for label, y in series.items():
+        ax.plot(x, y, "o-", label=label)
+    for label, (tx, ty) in (thesis or {}).items():
+        ax.plot(tx, ty, "s", mfc="none", label=f"{label} (thesis)")
+    if logx:
+        ax.set_xscale("log")
+    if logy:
+        ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    ax.legend()
+    _save(fig, path)
+
+
+def bars_vs_thesis(labels, ours: dict, thesis: dict, path, ylabel: str = "mean 3D joint error (mm)",
+                   title: str = "") -> None:
+    """Grouped bars: our value per label and series, the thesis's as hollow bars beside it
+    (Table 6.3 at a glance).  ours, thesis: {series: [value or None per label]}."""
+    import numpy as np
+
+    x = np.arange(len(labels))
+    k = len(ours)
+    w = 0.8 / (2 * k)
+    fig, ax = plt.subplots(figsize=(max(7, 0.7 * len(labels) + 2), 4))
+    for i, (name, vals) in enumerate(ours.items()):
+        pos = x - 0.4 + w * (2 * i + 0.5)
+        bars = ax.bar(pos, [np.nan if v is None else v for v in vals], w, label=name)
+        th = thesis.get(name)
+        if th is not None:
+            ax.bar(pos + w, [np.nan if v is None else v for v in th], w, fill=False,
+                   edgecolor=bars.patches[0].get_facecolor(), hatch="//", label=f"{name} (thesis)")
+    ax.set_xticks(x)
+    ax.set_xticklabels(labels, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    ax.legend(fontsize=8)
+    _save(fig, path)
