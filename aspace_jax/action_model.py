@@ -338,10 +338,10 @@ def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
         joints = np.asarray(getattr(m, "joints", m), float)
         name = getattr(m, "name", f"motion_{k}")
         if cyclic and hasattr(m, "fps"):
-            from aspace_jax.mocap import cycles as find_cycles
+            from aspace_jax.mocap import cycle_performances
 
-            for a, s in find_cycles(m):
-                segments.append(joints[a:s])
+            for seg, (a, s) in zip(*cycle_performances(m)):
+                segments.append(np.asarray(seg))
                 names.append((name, a, s))
         else:
             segments.append(joints)

@@ -36,7 +36,7 @@ def action_cycles(action: str = "walk", data: str | Path | None = None, split: s
     ``data``: the data folder (else ``$ASPACE_DATA``, else ``../shared/data``).  With
     ``synthetic_fallback`` and no folder found, synthetic walkers stand in (source says so).
     """
-    from aspace_jax.mocap import catalogue, cycles
+    from aspace_jax.mocap import catalogue, cycle_performances
 
     root = data_dir(data, required=not synthetic_fallback)
     if root is None:
@@ -53,8 +53,8 @@ def action_cycles(action: str = "walk", data: str | Path | None = None, split: s
         subj = [m.name.split("_")[0] for m in motions]
     out = Cycles([], [], [], source)
     for m, s in zip(motions, subj):
-        for a, b in cycles(m):
-            out.joints.append(np.asarray(m.joints[a:b]))
+        for joints in cycle_performances(m)[0]:
+            out.joints.append(np.asarray(joints))
             out.trial.append(m.name)
             out.subject.append(s)
     if len(out.joints) < min_cycles:
@@ -63,7 +63,8 @@ def action_cycles(action: str = "walk", data: str | Path | None = None, split: s
 
 
 class TestSequence(NamedTuple):
-    """A ground-truth test sequence: joints (T,15,3) m in its trial's performance frame."""
+    """A ground-truth test sequence: joints (T,15,3) m in its own performance frame (the
+    frame of its first posture, as every training cycle is in its own)."""
 
     joints: np.ndarray
     name: str
@@ -83,14 +84,14 @@ def test_sequence(spec: str, data: str | Path | None = None, cycles: int | None 
     it has).  With no data folder, "synthetic" gives a synthetic walker of a subject
     outside the synthetic training set.
     """
-    from aspace_jax.mocap import catalogue, cycles as find_cycles, load
+    from aspace_jax.mocap import catalogue, cycles as find_cycles, load, to_performance_frame
 
     if spec.lower() == "synthetic":
         m = synthetic.walker(seed=99, n_subjects=1, n_cycles=4 if cycles is None else cycles)[0]
         seg = find_cycles(m)
         n = len(seg) if cycles is None else min(cycles, len(seg))
         a, b = seg[0][0], seg[n - 1][1]
-        return TestSequence(m.joints[a:b], "synthetic", m.name, (a, b), n, m.fps, "synthetic")
+        return TestSequence(to_performance_frame(m.joints[a:b]), "synthetic", m.name, (a, b), n, m.fps, "synthetic")
     cat = catalogue.load()
     named = {k.lower(): k for k in cat.splits.get(action, catalogue.Split((), {})).test}
     if spec.lower() in named:
@@ -102,7 +103,7 @@ def test_sequence(spec: str, data: str | Path | None = None, cycles: int | None 
         root = data_dir(data)
         m = load(catalogue.trial_path(root, seq.trial), fps=cat.fps)
         a, b = catalogue.test_frames(m, seq)
-        return TestSequence(m.joints[a:b], seq.name, seq.trial, (a, b), seq.n_cycles, m.fps, m.source)
+        return TestSequence(to_performance_frame(m.joints[a:b]), seq.name, seq.trial, (a, b), seq.n_cycles, m.fps, m.source)
     path = Path(spec)
     if not path.suffix:
         path = catalogue.trial_path(data_dir(data), spec)
@@ -115,4 +116,4 @@ def test_sequence(spec: str, data: str | Path | None = None, cycles: int | None 
     if cycles is not None and n < cycles:
         raise ValueError(f"--cycles: {path} has {len(seg)} complete cycles, asked for {cycles}")
     a, b = seg[0][0], seg[n - 1][1]
-    return TestSequence(m.joints[a:b], m.name, m.name, (a, b), n, m.fps, m.source)
+    return TestSequence(to_performance_frame(m.joints[a:b]), m.name, m.name, (a, b), n, m.fps, m.source)

@@ -262,7 +262,7 @@ def load_walking(data=None, straight: bool = True):
     """Every walking cycle of the catalogue's walking trials (straight ones by default)
     from the data folder, with subject names.  -> (cycles list of (T,15,3), subjects,
     names, trial ids)."""
-    from aspace_jax.mocap import catalogue, cycles
+    from aspace_jax.mocap import catalogue, cycle_performances
 
     cat = catalogue.load()
     root_trials = cat.trials("walk", None, straight if straight else None)
@@ -270,8 +270,8 @@ def load_walking(data=None, straight: bool = True):
                                     catalogue=cat)
     out_c, out_s, out_n = [], [], []
     for tid, m in zip(root_trials, motions):
-        for a, b in cycles(m):
-            out_c.append(np.asarray(m.joints[a:b]))
+        for joints, (a, b) in zip(*cycle_performances(m)):
+            out_c.append(np.asarray(joints))
             out_s.append(cat.entries[tid].subject)
             out_n.append(f"{tid}:{a}-{b}")
     return out_c, out_s, out_n, root_trials
@@ -280,15 +280,15 @@ def load_walking(data=None, straight: bool = True):
 def synthetic_walking(seed: int = 0, n_subjects: int = 3, n_cycles: int = 4, trials_per_subject: int = 1):
     """Cycles of synthetic subjects (`synthetic.walker`), same outputs as `load_walking`."""
     from aspace_jax import synthetic
-    from aspace_jax.mocap import cycles
+    from aspace_jax.mocap import cycle_performances
 
     motions = synthetic.walker(seed=seed, n_subjects=n_subjects, n_cycles=n_cycles,
                                trials_per_subject=trials_per_subject)
     out_c, out_s, out_n = [], [], []
     for m in motions:
         subj = m.name.split("_")[1]
-        for a, b in cycles(m):
-            out_c.append(np.asarray(m.joints[a:b]))
+        for joints, (a, b) in zip(*cycle_performances(m)):
+            out_c.append(np.asarray(joints))
             out_s.append(subj)
             out_n.append(f"{m.name}:{a}-{b}")
     return out_c, out_s, out_n, [m.name for m in motions]

@@ -14,7 +14,7 @@ def _last_json(capsys):
 
 def test_help_lists_every_command():
     text = build_parser().format_help()
-    for cmd in ("info", "aspace", "sync", "train", "gait-id", "track", "demo"):
+    for cmd in ("info", "aspace", "sync", "train", "gait-id", "track", "fit-params", "experiment", "report", "demo"):
         assert cmd in text
 
 
@@ -50,6 +50,21 @@ def test_track_params_file(synthetic_model, tmp_path, capsys):
 
     p = load_params(good)
     assert float(p.gamma) == 60.0 and float(p.k) == 2.5 and float(p.alpha) == 30.0
+    neg = tmp_path / "neg.toml"
+    neg.write_text("[tracker]\ngamma = -1.0\n")
+    with pytest.raises(ValueError, match="tracker.gamma' must be positive"):
+        load_params(neg)
+    # the file reaches the tracker: a much sharper likelihood changes the estimates
+    sharp = tmp_path / "sharp.toml"
+    sharp.write_text("[tracker]\ngamma = 2000.0\n")
+    common = ["track", "--model", str(synthetic_model), "--test", "synthetic", "--cycles", "1",
+              "--particles", "64", "--runs", "2", "--json"]
+    capsys.readouterr()
+    assert main(common) == 0
+    base = _last_json(capsys)
+    assert main(common + ["--params", str(sharp)]) == 0
+    tuned = _last_json(capsys)
+    assert tuned["mean_mm"] != base["mean_mm"]
 
 
 def test_track_user_errors(tmp_path, capsys):

@@ -500,11 +500,13 @@ def test_fk_of_ik_reproduces_cmu_joints(walks):
 
 
 @pytest.mark.realdata
-def test_limb_lengths_plausible_every_walking_subject(data_root, cat):
+def test_limb_lengths_plausible_every_subject(data_root, cat):
+    """Every subject of the data folder (walkers and the others), from one of its trials."""
     subjects = {}
-    for t in cat.trials("walk"):
+    for t in sorted(cat.entries):
         subjects.setdefault(cat.entries[t].subject, t)
-    assert set(subjects) == {"02", "09", "10", "16", "35"}
+    on_disk = {p.name for p in (data_root / "cmu").iterdir() if p.is_dir() and any(p.glob("*.amc"))}
+    assert set(subjects) == on_disk and {"02", "09", "10", "13", "14", "16", "35", "49"} <= on_disk
     for s, t in subjects.items():
         L = np.asarray(body.limb_lengths(mocap.load(_trial(data_root, t)).joints))
         for limb in ("l_thigh", "r_thigh", "l_leg", "r_leg"):

@@ -42,6 +42,8 @@ def load_params(path):
             raise ValueError(f"{path}: unknown key 'tracker.{k}'; expected {sorted(allowed)}")
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise ValueError(f"{path}: key 'tracker.{k}' must be a number, got {v!r}")
+        if not v > 0:
+            raise ValueError(f"{path}: key 'tracker.{k}' must be positive, got {v!r}")
         vals[k] = float(v)
     return TrackerParams.defaults(**vals)
 

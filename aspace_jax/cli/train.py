@@ -33,13 +33,13 @@ def train_report(action: str = "walk", data=None, b: int = 5, d: int = 10, outpu
     if b < 1 or d < 1:
         raise ValueError(f"--b and --d must be positive, got b={b}, d={d}")
     if synthetic:
-        from aspace_jax.mocap import cycles
+        from aspace_jax.mocap import cycle_performances
 
         motions = synth.walker(seed=0, n_subjects=4, n_cycles=4, trials_per_subject=2)
         joints, trials = [], []
         for m in motions:
-            for a, s in cycles(m):
-                joints.append(m.joints[a:s])
+            for seg in cycle_performances(m)[0]:
+                joints.append(seg)
                 trials.append(m.name)
         source = "synthetic"
     else:

@@ -145,6 +145,19 @@ def cycles(motion_or_joints, fps=None, *, min_gap_s=0.4, max_len_s=2.0, smooth_s
     ]
 
 
+def cycle_performances(motion_or_joints, fps=None, **kw):
+    """The complete cycles of a walk, each as its own performance (§4.1: "each cycle is
+    segmented and considered as a performance of the action"), re-expressed in its own
+    performance frame (fig. 4.2: origin at the cycle's first pelvis, z′ along its first
+    hip axis).  -> (list of joints (T_i,15,3), list of (start, stop) in the input).
+
+    Giving every cycle its own frame removes the slow heading drift of a trial from the
+    postures, which would otherwise show up as spurious variance in the aSpace."""
+    joints, fps = _as_joints_fps(motion_or_joints, fps)
+    spans = cycles(joints, fps, **kw)
+    return [to_performance_frame(joints[a:b]) for a, b in spans], spans
+
+
 def mean_speed(joints_world, fps):
     """Mean ground speed (m/s) of the pelvis.  joints (T,15,3) Y up -> float."""
     p = np.asarray(joints_world, float)[:, body.PELVIS][:, [0, 2]]
