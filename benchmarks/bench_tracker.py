@@ -8,6 +8,11 @@ Real CMU data when the data folder is found (the catalogue's first walking test
 sequence, model from its training trials), else the synthetic walker.  float32.
 
     python benchmarks/bench_tracker.py [--frames 60] [--n 100,500,...] [--variants pft,npft,generic]
+        [--repeats 3] [--batch 30 --batch-n 500 --batch-frames 0]
+
+ms/frame is the minimum over --repeats runs (the machine is shared; say `uptime`).
+--batch R also times the experiment runner's case: R runs vmapped (`run_batch`) at
+N = --batch-n over --batch-frames frames (0: the whole sequence), seconds per cell.
 """
 
 from __future__ import annotations
@@ -56,11 +61,16 @@ def main(argv=None):
     ap.add_argument("--n", default="100,500,1000,5000,10000,100000")
     ap.add_argument("--variants", default="pft,npft,generic")
     ap.add_argument("--ref-n", type=int, default=20, help="N for the NumPy reference comparison")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--batch", type=int, default=0, help="also time R vmapped runs (run_batch)")
+    ap.add_argument("--batch-n", type=int, default=500)
+    ap.add_argument("--batch-frames", type=int, default=0)
     args = ap.parse_args(argv)
 
     model, gt, source = load_problem()
     model = _f32(model)
     d = 10
+    gt_all = np.asarray(gt)
     gt = jnp.asarray(gt[: d + args.frames], jnp.float32)
     T = gt.shape[0] - d
     cam = _f32(camera.lateral(np.asarray(gt[:, body.PELVIS])))
@@ -80,15 +90,39 @@ def main(argv=None):
             out = tracker.run(jax.random.key(0), model, init, obs, ctxs, cfg, params)
             jax.block_until_ready(out)
             first = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            out = tracker.run(jax.random.key(1), model, init, obs, ctxs, cfg, params)
-            jax.block_until_ready(out)
-            run_s = time.perf_counter() - t0
+            run_s = float("inf")
+            for r in range(args.repeats):
+                t0 = time.perf_counter()
+                out = tracker.run(jax.random.key(1 + r), model, init, obs, ctxs, cfg, params)
+                jax.block_until_ready(out)
+                run_s = min(run_s, time.perf_counter() - t0)
             err = float(jnp.mean(evaluate.joint_error_mm(out.joints, gt[d:])))
             ms = 1000 * run_s / T
             rows.append((v, N, first - run_s, ms, err))
             print(f"{v:8s} {N:7d} {first - run_s:9.2f} {ms:9.2f} {err:7.2f} "
                   f"{float(out.predictions.mean()):8.2f} {float(out.hit_bound.mean()):6.3f}", flush=True)
+
+    if args.batch:
+        bf = args.batch_frames or gt_all.shape[0] - d
+        g = jnp.asarray(gt_all[: d + bf], jnp.float32)
+        bcam = _f32(camera.lateral(np.asarray(g[:, body.PELVIS])))
+        binit = aspace.project(model.space, body.directions(g[:d]))
+        bobs = tracker.observe(bcam, g[d:])
+        bctx = tracker.make_contexts(bcam, g[d:, body.PELVIS], body.limb_lengths(g))
+        print(f"# {args.batch} runs vmapped (run_batch), N={args.batch_n}, {bf} frames")
+        for v in args.variants.split(","):
+            cfg = TrackerConfig.defaults(v, n_particles=args.batch_n)
+            keys = lambda s: jax.random.split(jax.random.key(s), args.batch)
+            t0 = time.perf_counter()
+            jax.block_until_ready(tracker.run_batch(keys(0), model, binit, bobs, bctx, cfg, params))
+            first = time.perf_counter() - t0
+            best = float("inf")
+            for r in range(args.repeats):
+                t0 = time.perf_counter()
+                out = jax.block_until_ready(tracker.run_batch(keys(1 + r), model, binit, bobs, bctx, cfg, params))
+                best = min(best, time.perf_counter() - t0)
+            print(f"{v:8s} batch {args.batch}x{args.batch_n}: compile {first - best:.2f} s, {best:.2f} s/cell, "
+                  f"{1000 * best / bf:.2f} ms/frame, pred/acc {float(out.predictions.mean()):.2f}", flush=True)
 
     # ratio to the NumPy reference step at small N (same inputs, a few frames)
     from tests.reference import tracker_ref

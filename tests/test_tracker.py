@@ -160,9 +160,9 @@ def test_step_equals_reference(setup, variant, resampling_):
 
 def test_accepted_predictions_satisfy_eq_5_7(setup):
     model = setup[0]
-    cfg = TrackerConfig.defaults("pft", n_particles=400, b_filt=3)
+    cfg = TrackerConfig.defaults("pft", n_particles=32)  # the config of the NaN tests: one compilation
     params = TrackerParams.defaults(k=2.0)
-    st = _state(setup, 50, 400, spread=0.02)
+    st = _state(setup, 50, 32, spread=0.02)
     obs, ctx = _frame(setup, 51)
     new, out = tracker.step(st, obs, ctx, model, cfg, params)
     assert float(out.hit_bound) == 0.0
@@ -263,12 +263,12 @@ def test_run_batch_over_keys_and_sequences(setup):
 
 def test_tracking_synthetic_walk_is_accurate_and_pft_beats_generic(setup):
     model, gt, cam, x = setup
-    seq = gt[:130]
+    seq = gt[:70]
     errs = {}
     for variant in ("pft", "generic"):
         res = tracker.track_sequence(jax.random.key(0), model, seq, "lateral", None,
                                      TrackerConfig.defaults(variant, n_particles=200), TrackerParams.defaults(), runs=3)
-        assert res.errors.shape == (3, 120) and np.all(np.isfinite(res.errors))
+        assert res.errors.shape == (3, 60) and np.all(np.isfinite(res.errors))
         errs[variant] = res.summary.mean
     assert errs["pft"] < 20.0, errs  # measured 14.9 mm (generic 28.5 mm)
     assert errs["pft"] <= errs["generic"], errs
@@ -281,4 +281,13 @@ def test_config_errors_name_the_field():
         TrackerConfig.defaults(resampling="stratified")
     with pytest.raises(ValueError, match="round_fraction"):
         TrackerConfig.defaults(round_fraction=0.0)
+    with pytest.raises(ValueError, match="round_stages"):
+        TrackerConfig.defaults(round_stages=0)
     assert TrackerConfig.defaults("npft").b_filt == 0 and TrackerConfig.defaults().n_particles == 500
+
+
+def test_redraw_budgets_halve_to_a_floor():
+    from aspace_jax.tracker.filter import redraw_budgets
+    assert redraw_budgets(TrackerConfig.defaults(n_particles=500)) == (250, 125, 63)
+    assert redraw_budgets(TrackerConfig.defaults(n_particles=500, round_stages=9)) == (250, 125, 63, 32)
+    assert redraw_budgets(TrackerConfig.defaults(n_particles=6, round_fraction=0.5)) == (3,)

@@ -4,7 +4,7 @@ the generic constant-velocity model of §6.3.4.
 Every random kernel takes its draws explicitly (uniforms, standard normals) so it can
 be compared exactly with a NumPy reference; the filter draws them from its key.
 
-Why the matching CDF is computed once per frame: the window matched for a selected
+Why the matching CDF is computed once per frame (`match_table`): the window matched for a selected
 particle depends only on that particle and on the shared history (eq. 5.4), not on
 the round of the rejection loop.  So the N×F similarities of the *current* particles
 (every possible parent) are computed once per frame, turned into per-row cumulative
@@ -34,28 +34,79 @@ def match_log_s(model: ActionModel, history, particles, alpha, shared=None):
     (N,F,b) broadcast; the direction term is a second matmul.  The shared history
     part comes from `matching.window_terms` (once per frame).
     """
+    return _log_s(model, history, particles, alpha, shared, 0)
+
+
+def _log_s(model: ActionModel, history, particles, alpha, shared, pad: int):
+    """`match_log_s` with `pad` extra dummy windows (log s = −inf) at the end.  -> (N,F+pad)."""
     if shared is None:
         shared = matching.window_terms(model, history)  # (F,)
     dtype = particles.dtype
     inv_sd = jax.lax.rsqrt(model.space.eigvals).astype(dtype)
     p = particles * inv_sd
     mu = model.mean.astype(dtype) * inv_sd  # (F,b)
+    dirs = model.direction.astype(dtype)
+    shared = shared.astype(dtype)
+    if pad:
+        mu = jnp.pad(mu, ((0, pad), (0, 0)))
+        dirs = jnp.pad(dirs, ((0, pad), (0, 0)))
+        shared = jnp.pad(shared, (0, pad), constant_values=jnp.inf)
     d2 = jnp.sum(p * p, axis=-1, keepdims=True) - 2.0 * (p @ mu.T) + jnp.sum(mu * mu, axis=-1)[None, :]
     own = jnp.sqrt(jnp.maximum(d2, 0.0) + 1e-30)  # as aspace.mahalanobis
     # v_Φ: normalised mean of the d−1 unit steps of Φ, the last one per particle
     past_steps = jnp.sum(unit_steps(history), axis=-2)  # (b,)
     last = unit_steps(jnp.stack([jnp.broadcast_to(history[-1], particles.shape), particles], axis=-2))[:, 0]
     v_phi = normalise((past_steps[None, :] + last) / history.shape[-2])
-    cos = v_phi @ model.direction.astype(dtype).T  # (N,F)
+    cos = v_phi @ dirs.T  # (N,F)
     tiny = jnp.finfo(dtype).tiny
-    return -(shared.astype(dtype)[None, :] + own) + alpha * jnp.log(jnp.maximum((cos + 1.0) / 2.0, tiny))
+    return -(shared[None, :] + own) + alpha * jnp.log(jnp.maximum((cos + 1.0) / 2.0, tiny))
+
+
+_BLOCK = 16  # block width of the two-level row cumsum
 
 
 def _cumsum_rows(w):
-    """Row-wise cumulative sum by a triangular matmul (faster than lax.cumsum on CPU
-    for F of a few hundred).  (N,F) -> (N,F)."""
+    """Row-wise cumulative sum by a triangular matmul.  (N,F) -> (N,F)."""
     F = w.shape[-1]
     return w @ jnp.triu(jnp.ones((F, F), w.dtype))
+
+
+def _cumsum_blocks(w):
+    """Row-wise cumulative sum of (N, B·K) in two levels: a (K,K) triangular matmul
+    inside blocks of K = _BLOCK columns, then the block offsets by a (B,B) one.
+    O(N·F·K) instead of O(N·F²) for the plain triangular matmul."""
+    N, FP = w.shape
+    K = _BLOCK
+    B = FP // K
+    within = (w.reshape(N * B, K) @ jnp.triu(jnp.ones((K, K), w.dtype))).reshape(N, B, K)
+    off = within[..., -1] @ jnp.triu(jnp.ones((B, B), w.dtype), 1)
+    return (within + off[..., None]).reshape(N, FP)
+
+
+def padded_windows(F: int) -> int:
+    """Width of the padded match table (`match_table`) for F windows."""
+    return -(-int(F) // _BLOCK) * _BLOCK
+
+
+def match_table(model: ActionModel, history, particles, alpha):
+    """The per-frame match table used by the filter: as `match_cdf` but with the F
+    columns padded to a multiple of 16 by zero-weight windows (so the padded columns
+    repeat the row total and `sample_rows(..., n_valid=F)` never returns them).
+    -> (N, padded_windows(F)).
+
+    Each row is scaled by its maximum (log-sum-exp, no overflow or underflow); a row
+    with no finite log s (NaN input) is uniform over the F windows.  No data-dependent
+    branch, so the cost is the same inside vmap (where a lax.cond runs both branches).
+    """
+    F = model.mean.shape[-2]
+    FP = padded_windows(F)
+    log_s = _log_s(model, history, particles, alpha, None, FP - F)
+    log_s = jnp.where(jnp.isnan(log_s), -jnp.inf, log_s)
+    m = jnp.max(log_s, axis=-1, keepdims=True)
+    ok = jnp.isfinite(m)
+    real = (jnp.arange(FP) < F).astype(log_s.dtype)
+    w = jnp.where(ok, jnp.exp(log_s - jnp.where(ok, m, 0.0)), real[None, :])
+    return _cumsum_blocks(w)
 
 
 def match_cdf(model: ActionModel, history, particles, alpha):
@@ -63,28 +114,15 @@ def match_cdf(model: ActionModel, history, particles, alpha):
 
     history: (d−1,b) past estimates, oldest first; particles: (N,b) the candidates φ_n.
     -> (N,F) row-wise cumulative sums of s_i·c_n (last column > 0) for some positive
-    per-row constant c_n, which does not change the distribution of eq. 5.5.
-
-    s_i ≤ 1 (eq. 5.4 is a product of two factors in [0,1]), so exp(log s) cannot
-    overflow and is used directly (one pass, no row maximum).  If any row underflows
-    (total below 1e-30, a particle far from every window), the whole table is
-    recomputed with each row scaled by its maximum (log-sum-exp), and a row with no
-    finite log s (NaN input) becomes uniform over the F windows.
+    per-row constant c_n (1/max_i s_i), which does not change the distribution of
+    eq. 5.5.  A row with no finite log s (NaN input) becomes uniform over the F windows.
+    (The filter uses the padded `match_table`; this is its first F columns.)
     """
-    log_s = match_log_s(model, history, particles, alpha)
-    log_s = jnp.where(jnp.isnan(log_s), -jnp.inf, log_s)
-    cdf = _cumsum_rows(jnp.exp(log_s))
-
-    def rescaled(_):
-        m = jnp.max(log_s, axis=-1, keepdims=True)
-        ok = jnp.isfinite(m)
-        w = jnp.where(ok, jnp.exp(log_s - jnp.where(ok, m, 0.0)), 1.0)
-        return _cumsum_rows(w)
-
-    return jax.lax.cond(jnp.any(cdf[:, -1] < 1e-30), rescaled, lambda _: cdf, None)
+    F = model.mean.shape[-2]
+    return match_table(model, history, particles, alpha)[:, :F]
 
 
-def sample_rows(cdf, rows, u):
+def sample_rows(cdf, rows, u, n_valid: int | None = None):
     """Inverse-CDF draw in chosen rows of a cumulative table (eq. 5.5).
 
     cdf: (N,F) row-wise non-decreasing, last column > 0; rows: (M,) int row of each
@@ -92,9 +130,11 @@ def sample_rows(cdf, rows, u):
     i.e. the smallest i with cdf[r,i] > u·cdf[r,F−1] (np.searchsorted side='right').
 
     A branch-free binary search with ceil(log2 F) gathers per draw, so no (M,F) row
-    copy is made.
+    copy is made.  n_valid: only the first n_valid columns are real windows (a padded
+    `match_table`, whose extra columns repeat the row total); the result is < n_valid.
     """
     N, F = cdf.shape
+    n_valid = F if n_valid is None else int(n_valid)
     flat = cdf.reshape(-1)
     base = rows.astype(jnp.int32) * F
     target = u * flat[base + (F - 1)]
@@ -105,7 +145,7 @@ def sample_rows(cdf, rows, u):
         right = flat[base + mid] <= target  # answer lies above mid
         lo = jnp.where(right, mid + 1, lo)
         hi = jnp.where(right, hi, mid)
-    return jnp.minimum(lo, F - 1)
+    return jnp.minimum(lo, n_valid - 1)
 
 
 def propagate(model: ActionModel, phi, i, z, noise_scale):

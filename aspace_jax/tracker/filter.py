@@ -7,11 +7,18 @@ One step, from the particles at t−1 to those at t (SPEC §6):
 2. match Φ = (φ̂_{t−d+1..t−1}, φ_parent) to a window i of Ψ̄, i ∝ s_i (eq. 5.4-5.5);
 3. propagate φ′ = φ + (ψ̄_{i+1} − ψ̄_i) + noise_scale · η(Σ_{i+1}) (eq. 5.6);
 4. posture filter (eq. 5.7): a rejected slot redoes 1-3 with a new parent, match and
-   noise.  Rounds are vectorised: the first covers all N slots, each further one up to
-   ceil(round_fraction·N) still-rejected slots (found with a static-size nonzero), in a
-   `lax.while_loop` that ends when every slot is accepted or has drawn `max_rounds`
-   predictions.  A slot that reaches the bound keeps its last (rejected) prediction;
-   the share of such slots is reported (`StepOutput.hit_bound`);
+   noise, until one is accepted or it has drawn `max_rounds` predictions.  Vectorised:
+   the first round covers all N slots; then stages with static budgets D
+   (`redraw_budgets`: ceil(round_fraction·N), halving, then a `lax.while_loop` at the
+   last budget until no slot is pending).  A stage serves the c = min(#pending, D)
+   lowest-numbered pending slots (ranked by a cumsum, no nonzero) and gives each
+   G = D // c tries at once: prediction j is try g = j // c of served slot j mod c, and
+   the slot takes its first accepted try (counting g+1 predictions) or, if none of its
+   allowed tries is accepted, its last allowed one.  Tries are i.i.d., so this is the
+   thesis's one-at-a-time redraw in distribution and in the prediction count, while
+   the tail (few slots left) costs a few stages instead of many rounds.  A slot that
+   reaches the bound keeps its last (rejected) prediction; the share of such slots is
+   reported (`StepOutput.hit_bound`);
 5. weight every prediction by eq. 5.10 (see `likelihood`);
 6. estimate φ̂_t = Σ π_n φ_n (eq. 5.3).
 
@@ -99,15 +106,66 @@ def weighted_mean(particles, log_weights):
 
 
 def _predict_learnt(key, state: TrackerState, model: ActionModel, cdf, parents, params: TrackerParams, b_filt: int):
-    """Steps 2-4 for given parents: match, propagate, filter.  -> (φ′ (M,b), ok (M,))."""
+    """Steps 2-4 for given parents: match, propagate, filter.  -> (φ′ (M,b), ok (M,)).
+
+    cdf: the frame's match table (`dynamics.match_table`, padded columns allowed)."""
     ku, kz = jax.random.split(key)
     dtype = state.particles.dtype
     M = parents.shape[0]
-    i = dynamics.sample_rows(cdf, parents, jax.random.uniform(ku, (M,), dtype=dtype))
+    F = model.mean.shape[-2]
+    i = dynamics.sample_rows(cdf, parents, jax.random.uniform(ku, (M,), dtype=dtype), n_valid=F)
     z = dynamics.draw_normals(kz, (M, state.particles.shape[1]), dtype)
     phi, nxt = dynamics.propagate(model, state.particles[parents], i, z, params.noise_scale)
     ok = posture_filter.accept(model, phi, nxt, params.k, b_filt)
     return phi, ok
+
+
+def redraw_budgets(config: TrackerConfig):
+    """Static draw budgets of the rejection stages after the first round.
+
+    The first stage draws D₁ = ceil(round_fraction·N) predictions, each later one half
+    as many, down to a floor of min(D₁, 32), for at most `round_stages` stages; the last
+    budget is also that of the fallback `lax.while_loop` that runs until every slot is
+    accepted or at the bound.  -> tuple of ints."""
+    N = int(config.n_particles)
+    D = max(1, min(N, math.ceil(float(config.round_fraction) * N)))
+    floor_ = min(D, 32)
+    out = [D]
+    while len(out) < int(config.round_stages) and D > floor_:
+        D = max(floor_, math.ceil(D / 2))
+        out.append(D)
+    return tuple(out)
+
+
+def _redraw_stage(carry, D: int, state, model, cdf, res_cdf, params, b_filt: int, max_rounds: int):
+    """One rejection stage with a static budget of D predictions (see `_predict`)."""
+    phi, ok, draws, key = carry
+    N = phi.shape[0]
+    dtype = phi.dtype
+    key, k_par, k_pred = jax.random.split(key, 3)
+    pend = (~ok) & (draws < max_rounds)
+    pos = jnp.cumsum(pend.astype(jnp.int32)) - 1  # rank of each pending slot
+    c = jnp.minimum(pos[-1] + 1, D)  # slots served: the c lowest-numbered pending ones
+    lst = jnp.full((D,), N, jnp.int32).at[jnp.where(pend & (pos < D), pos, D)].set(
+        jnp.arange(N, dtype=jnp.int32), mode="drop")  # (D,) served slots, N = unused
+    cs = jnp.maximum(c, 1)
+    G = D // cs  # predictions per served slot
+    new_parents = resampling.multinomial_from_cdf(res_cdf, jax.random.uniform(k_par, (D,), dtype=dtype))
+    cand_phi, cand_ok = _predict_learnt(k_pred, state, model, cdf, new_parents, params, b_filt)
+    j = jnp.arange(D, dtype=jnp.int32)
+    l, g = j % cs, j // cs  # prediction j is the g-th try of served slot l
+    allowed = max_rounds - draws[jnp.minimum(lst, N - 1)]  # (D,) tries left per served slot
+    n_try = jnp.minimum(G, allowed)
+    valid = (l < c) & (g < n_try[l])
+    first = jnp.full((D,), G, jnp.int32).at[l].min(jnp.where(valid & cand_ok, g, G))
+    success = first < G
+    g_used = jnp.where(success, first, n_try - 1)  # the first accepted try, else the last
+    pick = j + cs * jnp.maximum(g_used, 0)
+    target = jnp.where(j < c, lst, N)
+    phi = phi.at[target].set(cand_phi[jnp.minimum(pick, D - 1)], mode="drop")
+    ok = ok.at[target].set(success, mode="drop")
+    draws = draws.at[target].add(jnp.where(success, first + 1, n_try), mode="drop")
+    return phi, ok, draws, key
 
 
 def _predict(key, state: TrackerState, model: ActionModel, config: TrackerConfig, params: TrackerParams):
@@ -126,36 +184,32 @@ def _predict(key, state: TrackerState, model: ActionModel, config: TrackerConfig
 
     b_filt = min(int(config.b_filt), b)
     # once per frame: every current particle's match distribution (see dynamics)
-    cdf = dynamics.match_cdf(model, state.history, state.particles, params.alpha)
+    cdf = dynamics.match_table(model, state.history, state.particles, params.alpha)
     phi, ok = _predict_learnt(k_first, state, model, cdf, parents, params, b_filt)
     draws = jnp.ones((N,), jnp.int32)
 
     if b_filt > 0 and config.max_rounds > 1:
-        M = max(1, min(N, math.ceil(float(config.round_fraction) * N)))
         max_rounds = int(config.max_rounds)
-        res_cdf = resampling.cumulative(state.log_weights)  # once per frame, reused by every round
+        res_cdf = resampling.cumulative(state.log_weights)  # once per frame, reused by every stage
+        budgets = redraw_budgets(config)
 
-        def pending(c):
+        def pending_any(c):
             _, ok_, draws_, _ = c
-            return (~ok_) & (draws_ < max_rounds)
+            return jnp.any((~ok_) & (draws_ < max_rounds))
 
-        def cond(c):
-            return jnp.any(pending(c))
+        def stage(D):
+            return lambda c: _redraw_stage(c, D, state, model, cdf, res_cdf, params, b_filt, max_rounds)
 
-        def body_fn(c):
-            phi_, ok_, draws_, key_ = c
-            key_, k_par, k_pred = jax.random.split(key_, 3)
-            # the (up to M) lowest-numbered slots still waiting; N marks unused entries,
-            # which mode='drop' discards on the scatters below
-            slots = jnp.nonzero(pending(c), size=M, fill_value=N)[0]
-            new_parents = resampling.multinomial_from_cdf(res_cdf, jax.random.uniform(k_par, (M,), dtype=dtype))
-            new_phi, new_ok = _predict_learnt(k_pred, state, model, cdf, new_parents, params, b_filt)
-            phi_ = phi_.at[slots].set(new_phi, mode="drop")
-            ok_ = ok_.at[slots].set(new_ok, mode="drop")
-            draws_ = draws_.at[slots].add(1, mode="drop")
-            return phi_, ok_, draws_, key_
-
-        phi, ok, draws, _ = jax.lax.while_loop(cond, body_fn, (phi, ok, draws, k_loop))
+        carry = (phi, ok, draws, k_loop)
+        for D in budgets:
+            # run the stage only if some slot is pending: a while_loop of at most one
+            # iteration, which (unlike lax.cond) is also skipped inside vmap when no run
+            # needs it
+            carry = jax.lax.while_loop(lambda c: c[0] & pending_any(c[1]),
+                                       lambda c, D=D: (jnp.asarray(False), stage(D)(c[1])),
+                                       (jnp.asarray(True), carry))[1]
+        carry = jax.lax.while_loop(pending_any, stage(budgets[-1]), carry)
+        phi, ok, draws, _ = carry
 
     n_ok = jnp.sum(ok)
     predictions = jnp.sum(draws).astype(dtype) / jnp.maximum(n_ok, 1).astype(dtype)

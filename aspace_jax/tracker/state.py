@@ -28,9 +28,10 @@ class TrackerConfig(NamedTuple):
     variant: 'pft' | 'npft' | 'generic' (§6.3.4);  unlabeled: observed points carry no
     joint labels and are matched to the nearest projected joint (eq. 5.9);
     d: history length of the matching (eq. 5.4, thesis 10);  round_fraction: after the
-    first full round, each rejection round redraws at most ceil(round_fraction·N)
-    still-rejected slots (a performance knob: rounds cost O(that) instead of O(N);
-    results are the same in distribution for any value in (0, 1]).
+    first full round, the first rejection stage draws ceil(round_fraction·N)
+    predictions, each later stage half as many (see `filter.redraw_budgets`);
+    round_stages: the most such static stages before the fallback while_loop (both are
+    performance knobs: results are the same in distribution for any values).
     """
 
     n_particles: int = 500
@@ -40,7 +41,8 @@ class TrackerConfig(NamedTuple):
     variant: str = "pft"
     unlabeled: bool = False
     d: int = 10
-    round_fraction: float = 0.25
+    round_fraction: float = 0.5
+    round_stages: int = 3
 
     @classmethod
     def defaults(cls, variant: str = "pft", **overrides) -> "TrackerConfig":
@@ -67,6 +69,8 @@ class TrackerConfig(NamedTuple):
             raise ValueError(f"d: expected >= 3 (the history needs two estimates), got {self.d}")
         if not 0.0 < float(self.round_fraction) <= 1.0:
             raise ValueError(f"round_fraction: expected a fraction in (0, 1], got {self.round_fraction}")
+        if int(self.round_stages) < 1:
+            raise ValueError(f"round_stages: expected >= 1, got {self.round_stages}")
         return self
 
 

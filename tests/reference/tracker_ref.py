@@ -184,19 +184,40 @@ def step(state, obs, ctx, model, config, params):
         ok = np.array([a for _, a in first])
         draws = np.ones(N, int)
         if b_filt > 0 and config.max_rounds > 1:
-            M = max(1, min(N, math.ceil(float(config.round_fraction) * N)))
+            # stages with budgets D (filter.redraw_budgets; the last one repeats): the
+            # c = min(#pending, D) lowest-numbered pending slots each get G = D // c
+            # tries, try g of slot l being prediction l + c·g; a slot takes its first
+            # accepted try, else its last allowed one
+            R = int(config.max_rounds)
+            N_ = N
+            D = max(1, min(N_, math.ceil(float(config.round_fraction) * N_)))
+            floor_ = min(D, 32)
+            budgets = [D]
+            while len(budgets) < int(config.round_stages) and D > floor_:
+                D = max(floor_, math.ceil(D / 2))
+                budgets.append(D)
             key_ = k_loop
+            r = 0
             while True:
-                pending = [n for n in range(N) if not ok[n] and draws[n] < config.max_rounds]
+                pending = [n for n in range(N) if not ok[n] and draws[n] < R]
                 if not pending:
                     break
+                D = budgets[min(r, len(budgets) - 1)]
+                r += 1
                 key_, k_par, k_p = jax.random.split(key_, 3)
-                slots = pending[:M]
-                pars = multinomial(logw0, np.asarray(jax.random.uniform(k_par, (M,), dtype=dt)))
+                slots = pending[:D]
+                c = len(slots)
+                G = D // c
+                pars = multinomial(logw0, np.asarray(jax.random.uniform(k_par, (D,), dtype=dt)))
                 res = predict(k_p, pars)
-                for m, n in enumerate(slots):
-                    phi[n], ok[n] = res[m]
-                    draws[n] += 1
+                for l, n in enumerate(slots):
+                    n_try = min(G, R - draws[n])
+                    for g in range(n_try):
+                        p, a = res[l + c * g]
+                        if a:
+                            break
+                    phi[n], ok[n] = p, a
+                    draws[n] += g + 1
         predictions = draws.sum() / max(ok.sum(), 1)
         hit = float(np.mean(~ok))
 
