@@ -85,3 +85,24 @@ def test_sync_cli_real_data(data_root, tmp_path, capsys):
     before = [v for k, v in out.items() if "before" in k and isinstance(v, (int, float))]
     after = [v for k, v in out.items() if "after" in k and isinstance(v, (int, float))]
     assert before and after and all(a < b for a, b in zip(after, before)), text
+
+
+def test_track_sequence_rejects_inconsistent_input(synthetic_model):
+    import jax
+
+    from aspace_jax import action_model, datasets
+    from aspace_jax.tracker import TrackerConfig, TrackerParams, track_sequence
+
+    model = action_model.load(synthetic_model)
+    gt = datasets.test_sequence("synthetic", cycles=1).joints
+    key = jax.random.PRNGKey(0)
+    bad = gt.copy()
+    bad[5, 3, 1] = np.nan
+    with pytest.raises(ValueError, match="joints_gt: contains NaN"):
+        track_sequence(key, model, bad, runs=1)
+    with pytest.raises(ValueError, match="config.d"):
+        track_sequence(key, model, gt, config=TrackerConfig.defaults("pft", d=8), runs=1)
+    with pytest.raises(ValueError, match="config.b_filt"):
+        track_sequence(key, model, gt, config=TrackerConfig.defaults("pft", b_filt=9), runs=1)
+    with pytest.raises(ValueError, match="params.gamma"):
+        track_sequence(key, model, gt, params=TrackerParams.defaults(gamma=-1.0), runs=1)

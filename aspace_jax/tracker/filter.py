@@ -366,6 +366,16 @@ def track_sequence(key, model: ActionModel, joints_gt, camera="lateral", joint_i
         raise ValueError(f"joints_gt: expected shape (T, {body.N_JOINTS}, 3), got {tuple(gt.shape)}")
     if gt.shape[0] <= d:
         raise ValueError(f"joints_gt: need more than d={d} frames to track, got {gt.shape[0]}")
+    if not bool(jnp.all(jnp.isfinite(gt))):
+        raise ValueError("joints_gt: contains NaN or inf (the ground truth gives root, limb lengths and the error)")
+    if d != int(model.d):
+        raise ValueError(f"config.d: the model's directions were learnt with d={int(model.d)}, got d={d}")
+    if int(config.b_filt) > int(model.mean.shape[-1]):
+        raise ValueError(f"config.b_filt: {config.b_filt} exceeds the model's b={int(model.mean.shape[-1])}")
+    for name in ("alpha", "gamma", "k", "noise_scale"):
+        v = np.asarray(getattr(params, name))
+        if not np.all(v > 0):
+            raise ValueError(f"params.{name}: expected a positive value, got {v}")
     dtype = model.mean.dtype
     gt = gt.astype(dtype)
     roots = gt[:, body.PELVIS]
