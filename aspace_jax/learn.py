@@ -27,7 +27,7 @@ from aspace_jax.tracker import differentiable as diff
 from aspace_jax.tracker.filter import make_contexts, observe
 from aspace_jax.tracker.state import Context, Observation, TrackerConfig, TrackerParams
 
-OBJECTIVES = ("reprojection", "marginal_likelihood")
+OBJECTIVES = ("reprojection", "marginal_likelihood", "heldout_joints")
 
 
 class TrainSequences(NamedTuple):
@@ -35,13 +35,16 @@ class TrainSequences(NamedTuple):
 
     initial_postures: (S,d,b); observations: Observation (S,T,15,2),(S,T,15);
     contexts: Context (S,T,…); joints: (S,T,15,3) ground truth (m; used only by the
-    objective when use_3d=True, and for reporting).
+    objective when use_3d=True, and for reporting); points2d: (S,T,15,2) the 2D
+    points of ALL 15 joints (the observations before the joint-set mask) — what the
+    'heldout_joints' objective scores the joints hidden from the tracker against.
     """
 
     initial_postures: jnp.ndarray
     observations: Observation
     contexts: Context
     joints: jnp.ndarray
+    points2d: jnp.ndarray
 
 
 def make_train_sequences(model: ActionModel, motions, frames: int = 120, views=("lateral", "frontal"),
@@ -68,7 +71,7 @@ def make_train_sequences(model: ActionModel, motions, frames: int = 120, views=(
     if max_windows is not None:
         windows = windows[: int(max_windows)]
     V, J = len(views), len(joint_sets)
-    ips, obss, ctxs, gts = [], [], [], []
+    ips, obss, ctxs, gts, pts = [], [], [], [], []
     for w, seg in enumerate(windows):
         gt = jnp.asarray(seg, dtype)
         roots = gt[:, body.PELVIS]
@@ -79,8 +82,9 @@ def make_train_sequences(model: ActionModel, motions, frames: int = 120, views=(
         obss.append(observe(cam, gt[d:], ids))
         ctxs.append(make_contexts(cam, roots[d:], body.limb_lengths(gt)))
         gts.append(gt[d:])
+        pts.append(observe(cam, gt[d:]).points2d)
     stack = lambda xs: jax.tree_util.tree_map(lambda *a: jnp.stack(a), *xs)
-    return TrainSequences(jnp.stack(ips), stack(obss), stack(ctxs), jnp.stack(gts))
+    return TrainSequences(jnp.stack(ips), stack(obss), stack(ctxs), jnp.stack(gts), jnp.stack(pts))
 
 
 def load_train_sequences(model: ActionModel, data=None, action: str = "walk", frames: int = 120,
@@ -111,31 +115,54 @@ def from_log(theta: TrackerParams) -> TrackerParams:
     return jax.tree_util.tree_map(jnp.exp, theta)
 
 
+def objectives(theta: TrackerParams, keys, model: ActionModel, seqs: TrainSequences, config: TrackerConfig,
+               grad: diff.GradConfig, ref_theta: TrackerParams | None = None) -> dict:
+    """Every objective of `objective` from ONE filter pass per (sequence, key).  -> dict
+    name -> () with 'reprojection', 'heldout_joints', 'marginal_likelihood' and '3d'
+    (the use_3d error).  ref_theta: optional log-params at which every discrete choice
+    is made (`differentiable.run`'s ref_params) — fixed draws, for finite differences.
+    Under jit the unused objectives are dead code, so fitting one costs no more."""
+    params = from_log(theta)
+    ref = None if ref_theta is None else from_log(ref_theta)
+
+    def one(key, ip, obs, ctx, gt, pts):
+        outs = diff.run(key, model, ip, obs, ctx, config, params, grad, ref)
+        held = (~jnp.asarray(obs.mask, bool)).astype(pts.dtype)  # (T,15) joints hidden from the tracker
+        mpp = jax.vmap(camera_mod.metres_per_pixel)(ctx.camera, ctx.root)  # (T,)
+        dist = jnp.linalg.norm(outs.points2d - pts, axis=-1) * mpp[:, None]
+        n = jnp.sum(held)
+        return {
+            "reprojection": 1000.0 * jnp.mean(outs.reproj),
+            "heldout_joints": jnp.where(n > 0, 1000.0 * jnp.sum(dist * held) / jnp.maximum(n, 1.0), jnp.nan),
+            "marginal_likelihood": -diff.log_marginal(outs) / outs.log_lik.shape[0],
+            "3d": 1000.0 * jnp.mean(jnp.linalg.norm(outs.joints - gt, axis=-1)),
+        }
+
+    per_key = jax.vmap(one, in_axes=(0, None, None, None, None, None))
+    per_seq = jax.vmap(per_key, in_axes=(None, 0, 0, 0, 0, 0))
+    vals = per_seq(keys, seqs.initial_postures, seqs.observations, seqs.contexts, seqs.joints, seqs.points2d)
+    # windows without a value (non-finite; no hidden joints for heldout_joints) are left out
+    return {k: jnp.nanmean(jnp.where(jnp.isfinite(v), v, jnp.nan)) for k, v in vals.items()}
+
+
 def objective(theta: TrackerParams, keys, model: ActionModel, seqs: TrainSequences, config: TrackerConfig,
               grad: diff.GradConfig, objective: str = "reprojection", use_3d: bool = False):
     """Loss to minimise, averaged over S sequences and K keys.  theta: log-params.
 
     'reprojection': mean distance (mm at the subject's depth) between the observed 2D
     points and the reprojected weighted-mean estimate (eq. 5.3, 5.8); with use_3d the
-    mean 3D joint error (mm, eq. 6.1) instead.  'marginal_likelihood': minus the
-    normalised log marginal likelihood per frame, −(1/T) Σ_t log p̂(I_t | I_{1:t−1})
-    including the γ normaliser (`differentiable.log_normaliser`).  -> ().
+    mean 3D joint error (mm, eq. 6.1) instead.  'heldout_joints': the same 2D
+    distance, but on the joints NOT given to the tracker (``~observations.mask``,
+    against ``seqs.points2d``) — a 2D validation error that cannot be lowered by
+    overfitting the observed points; windows observing every joint have none and are
+    left out of the mean.  'marginal_likelihood': minus the normalised log marginal
+    likelihood per frame, −(1/T) Σ_t log p̂(I_t | I_{1:t−1}) including the γ
+    normaliser (`differentiable.log_normaliser`).  -> ().
     """
-    params = from_log(theta)
-
-    def one(key, ip, obs, ctx, gt):
-        outs = diff.run(key, model, ip, obs, ctx, config, params, grad)
-        if objective == "marginal_likelihood":
-            return -diff.log_marginal(outs) / outs.log_lik.shape[0]
-        if use_3d:
-            return 1000.0 * jnp.mean(jnp.linalg.norm(outs.joints - gt, axis=-1))
-        return 1000.0 * jnp.mean(outs.reproj)
-
-    per_key = jax.vmap(one, in_axes=(0, None, None, None, None))
-    per_seq = jax.vmap(per_key, in_axes=(None, 0, 0, 0, 0))
-    vals = per_seq(keys, seqs.initial_postures, seqs.observations, seqs.contexts, seqs.joints)
-    vals = jnp.where(jnp.isfinite(vals), vals, jnp.nan)
-    return jnp.nanmean(vals)
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective: expected one of {OBJECTIVES}, got {objective!r}")
+    vals = objectives(theta, keys, model, seqs, config, grad)
+    return vals["3d"] if use_3d and objective == "reprojection" else vals[objective]
 
 
 def fit_tracker_params(model: ActionModel, train_sequences: TrainSequences, init_params: TrackerParams, optimizer,
@@ -158,7 +185,15 @@ def fit_tracker_params(model: ActionModel, train_sequences: TrainSequences, init
     filter.  'marginal_likelihood' is the textbook alternative; it needs the γ
     normaliser (p(I|φ) ∝ exp(−γ·dist) is not a density in γ), and even normalised it
     treats the observed points as independent, so it pushes γ far above what tracks
-    best.  The 3D ground truth enters only with use_3d=True.
+    best.  The 3D ground truth enters only with use_3d=True.  'heldout_joints' scores
+    the 2D error on joints hidden from the tracker (no 3D; needs partial joint sets).
+
+    Held-out finding (S1 frontal/3 joints, PFT, N=500, 30 runs): none of the options —
+    all four on 2D, α and s only on 2D, use_3d, heldout_joints — beat the thesis
+    defaults; α and s alone came closest.  Learning all four on 2D drives γ and k up
+    (the 2D fit always improves with sharper weights and a looser filter) and loses
+    about 2 mm.  `aspace-jax fit-params` therefore defaults to learn=('alpha',
+    'noise_scale'); this function keeps all four so callers choose explicitly.
 
     history: dict with 'objective' (steps+1,) — the loss before each step and after
     the last — and 'params' (steps+1, 4) α, γ, k, noise_scale along the way.
@@ -196,7 +231,9 @@ def fit_tracker_params(model: ActionModel, train_sequences: TrainSequences, init
         if callback is not None:
             callback(s, vals[-1], from_log(theta))
     trace.append([float(v) for v in from_log(theta)])
-    vals.append(float(jax.jit(loss)(theta, keys)))
+    # the final value through the same compiled update (its step is discarded): one
+    # compilation per fit instead of two
+    vals.append(float(update(theta, state)[2]))
     return from_log(theta), {"objective": np.asarray(vals), "params": np.asarray(trace)}
 
 

@@ -1,5 +1,16 @@
 """The differentiable filter: forward value equals the main tracker's, gradients equal
-central finite differences (float64, fixed draws), soft resampling at λ=1, refinement."""
+central finite differences (in test_learn, through the learning objectives), soft
+resampling at λ=1, refinement.
+
+Kept fast (compilation dominates: every distinct static config / GradConfig / jit
+wrapper is one XLA compile of the whole scan): N=16 particles, T=5 tracked frames,
+one model shared with tests/test_learn.py (`synthetic_case`), each gradient check a
+single compiled function evaluated many times; the main tracker is compiled once
+(`_main_tracker_runs`, also reused by test_learn's compare_params test).  Everything is float64 (conftest):
+the FD check needs it, and one dtype lets test_learn reuse these compilations.
+"""
+
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -11,82 +22,105 @@ from aspace_jax.tracker import TrackerConfig, TrackerParams
 from aspace_jax.tracker import differentiable as diff
 
 D = 10
-T = 8  # tracked frames
+T = 5  # tracked frames
+N = 16  # particles
+TH0 = np.log([30.0, 80.0, 3.0, 1.0])  # thesis defaults, log α, γ, k, s
+
+
+@functools.lru_cache(maxsize=None)
+def synthetic_case():
+    """(model, motions): a b=5, d=10 walking model learnt from synthetic subjects 0 and
+    2; motions[1] is a held-out trial.  Cached per process (shared with test_learn)."""
+    motions = synthetic.walker(seed=0, n_subjects=3, n_cycles=3, trials_per_subject=2)
+    model, _ = action_model.learn_from_motions(motions[0::2], b=5, d=D)
+    return model, motions
 
 
 @pytest.fixture(scope="module")
 def case():
-    """A synthetic walking model, and a trial of a training subject observed laterally."""
-    motions = synthetic.walker(seed=0, n_subjects=3, n_cycles=3, trials_per_subject=2)
-    model, _ = action_model.learn_from_motions(motions[0::2], b=5, d=D)
+    """The synthetic model, and T frames of a held-out trial observed frontally (3
+    joints), exactly as `tracker.track_sequence` observes it."""
+    model, motions = synthetic_case()
     gt = jnp.asarray(motions[1].joints[: D + T])
-    cam = camera.lateral(np.asarray(gt[:, body.PELVIS]))
+    cam = camera.viewpoint("frontal", np.asarray(gt[:, body.PELVIS]))
     ip = aspace.project(model.space, body.directions(gt[:D]))
     obs = tracker.observe(cam, gt[D:], body.parse_joint_set("3"))
     ctx = tracker.make_contexts(cam, gt[D:, body.PELVIS], body.limb_lengths(gt))
     return model, ip, obs, ctx, gt
 
 
-@pytest.mark.parametrize("variant,over", [("pft", dict(max_rounds=1)), ("npft", {})])
-def test_forward_equals_main_tracker(case, variant, over):
-    """stop_gradient estimator, hard filter, no rejection rounds: the same log marginal
-    likelihood and estimates as tracker.run for the same key (to 1e-10)."""
+# the main tracker is compiled once for the whole file and test_learn: through
+# track_sequence (run_batch), frontal / 3 joints / N / max_rounds=1 / 2 runs
+CFG1 = TrackerConfig.defaults("pft", n_particles=N, max_rounds=1)
+RUNS = 2
+
+
+def _main_tracker_runs(cfg, key):
+    model, motions = synthetic_case()
+    res = tracker.track_sequence(key, model, motions[1].joints[: D + T], "frontal", body.parse_joint_set("3"), cfg,
+                                 runs=RUNS)
+    _, k_runs = jax.random.split(key)
+    return res, jax.random.split(k_runs, RUNS)
+
+
+def _forward_check(case, cfg):
     model, ip, obs, ctx, _ = case
-    cfg = TrackerConfig.defaults(variant, n_particles=64, **over)
-    p = TrackerParams.defaults()
-    key = jax.random.PRNGKey(3)
-    ref = tracker.run(key, model, ip, obs, ctx, cfg, p)
-    out = diff.run(key, model, ip, obs, ctx, cfg, p, diff.GradConfig(filter="hard"))
-    np.testing.assert_allclose(out.log_lik, ref.log_lik, atol=1e-10)
-    np.testing.assert_allclose(out.estimate, ref.estimate, atol=1e-10)
-    # soft resampling with λ = 1 is standard resampling in value
-    soft = diff.run(key, model, ip, obs, ctx, cfg, p, diff.GradConfig(filter="hard", resampling_grad="soft", soft_mix=1.0))
-    np.testing.assert_allclose(soft.log_lik, ref.log_lik, atol=1e-10)
+    res, keys = _main_tracker_runs(cfg, jax.random.PRNGKey(3))
+    ref = res.outputs
+    assert np.all(np.isfinite(ref.log_lik)) and not np.allclose(ref.estimate[0, 0], ref.estimate[0, -1])
+    for r in range(RUNS):
+        out = diff.run(keys[r], model, ip, obs, ctx, cfg, TrackerParams.defaults(), diff.GradConfig(filter="hard"))
+        np.testing.assert_allclose(out.log_lik, ref.log_lik[r], atol=1e-10)
+        np.testing.assert_allclose(out.estimate, ref.estimate[r], atol=1e-10)
 
 
-def _loss(th, th0, case, cfg, grad, which):
-    model, ip, obs, ctx, _ = case
-    outs = diff.run(jax.random.PRNGKey(1), model, ip, obs, ctx, cfg, TrackerParams(*jnp.exp(th)), grad,
-                    TrackerParams(*jnp.exp(th0)))
-    return jnp.mean(outs.reproj) if which == "reproj" else -diff.log_marginal(outs)
+def test_forward_equals_main_tracker_pft(case):
+    """stop_gradient estimator, hard filter, no rejection rounds (max_rounds=1): the
+    same per-frame log marginal likelihood and estimates as the main tracker
+    (track_sequence's vmapped runs) for the same keys (atol 1e-10)."""
+    _forward_check(case, CFG1)
 
 
-@pytest.mark.parametrize("which", ["reproj", "ml"])
-def test_gradient_matches_finite_differences(case, which):
-    """jax.grad w.r.t. (log α, log γ, log k, log s) equals central differences of the
-    same objective with the draws fixed at θ0 (ref_params), N=64, sigmoid filter,
-    stop-gradient estimator; tolerance rtol 1e-5 + atol 1e-6·max|g| (float64, ε=1e-5).
-    At θ = θ0 that gradient is the estimator's own (checked too)."""
-    model, ip, obs, ctx, _ = case
-    cfg = TrackerConfig.defaults("pft", n_particles=64)
-    grad = diff.GradConfig(filter="sigmoid", resampling_grad="stop_gradient")
-    th0 = jnp.log(jnp.array([30.0, 80.0, 3.0, 1.0]))
-    g = jax.grad(_loss)(th0, th0, case, cfg, grad, which)
-    eps = 1e-5
-    fd = np.array([(_loss(th0.at[j].add(eps), th0, case, cfg, grad, which)
-                    - _loss(th0.at[j].add(-eps), th0, case, cfg, grad, which)) / (2 * eps) for j in range(4)])
-    assert np.all(np.isfinite(g)) and np.all(np.abs(g) > 0)
-    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6 * np.max(np.abs(fd)))
-
-    def est(th):
-        outs = diff.run(jax.random.PRNGKey(1), model, ip, obs, ctx, cfg, TrackerParams(*jnp.exp(th)), grad)
-        return jnp.mean(outs.reproj) if which == "reproj" else -diff.log_marginal(outs)
-
-    np.testing.assert_allclose(jax.grad(est)(th0), g, rtol=1e-9, atol=1e-12)
+@pytest.mark.slow
+def test_forward_equals_main_tracker_npft(case):
+    """The same for NPFT (b_filt=0: no posture filter at all)."""
+    _forward_check(case, TrackerConfig.defaults("npft", n_particles=N))
 
 
+def test_soft_resampling_proposal():
+    """Soft resampling's proposal q = λπ + (1−λ)/N: at λ = 1 it is π itself (so the
+    forward pass is standard resampling, weight factor π_a/q_a = 1); at λ = 0.5 the
+    mixture, normalised."""
+    log_pi = jnp.log(jnp.array([0.7, 0.2, 0.1, 0.0]))
+    one = diff._log_q(log_pi, 4, diff.GradConfig(resampling_grad="soft", soft_mix=1.0))
+    np.testing.assert_array_equal(one, log_pi)
+    half = np.exp(diff._log_q(log_pi, 4, diff.GradConfig(resampling_grad="soft", soft_mix=0.5)))
+    np.testing.assert_allclose(half, 0.5 * np.array([0.7, 0.2, 0.1, 0.0]) + 0.125, rtol=1e-12)
+    np.testing.assert_array_equal(diff._log_q(log_pi, 4, diff.GradConfig()), log_pi)
+
+
+# the finite-difference check of the gradients is tests/test_learn.py::
+# test_objective_gradients_match_finite_differences (all four learning objectives
+# through this filter, one compilation)
+
+
+@pytest.mark.slow
 def test_hard_filter_gives_k_no_gradient_and_no_nan(case):
+    """With rejection rounds (max_rounds=5, so slots are redrawn) and the soft (λ=0.5)
+    resampling factor (redrawn slots divide by π, the others by q): the gradient is
+    finite, exactly 0 for k (the hard filter is a step function of k) and non-zero for
+    α, γ and s."""
     model, ip, obs, ctx, _ = case
-    cfg = TrackerConfig.defaults("pft", n_particles=32, max_rounds=5)
-    th0 = jnp.log(jnp.array([30.0, 80.0, 3.0, 1.0]))
-    for grad in (diff.GradConfig(filter="hard"), diff.GradConfig(resampling_grad="soft", soft_mix=0.5)):
-        def f(th):
-            outs = diff.run(jax.random.PRNGKey(2), model, ip, obs, ctx, cfg, TrackerParams(*jnp.exp(th)), grad)
-            return jnp.mean(outs.reproj)
-        g = jax.grad(f)(th0)
-        assert np.all(np.isfinite(g))
-        if grad.filter == "hard":
-            assert g[2] == 0.0
+    cfg = TrackerConfig.defaults("pft", n_particles=N, max_rounds=5)
+    th0 = jnp.asarray(TH0)
+
+    def f(th, grad):
+        outs = diff.run(jax.random.PRNGKey(2), model, ip, obs, ctx, cfg, TrackerParams(*jnp.exp(th)), grad)
+        return jnp.mean(outs.reproj)
+
+    g = np.asarray(jax.jit(jax.grad(lambda th: f(th, diff.GradConfig(filter="hard", resampling_grad="soft",
+                                                                      soft_mix=0.5))))(th0))
+    assert np.all(np.isfinite(g)) and g[2] == 0.0 and np.all(g[[0, 1, 3]] != 0.0)
 
 
 def test_gradconfig_errors_name_the_field():
@@ -96,28 +130,37 @@ def test_gradconfig_errors_name_the_field():
         diff.GradConfig(soft_mix=0.0).validate()
     with pytest.raises(ValueError, match="filter"):
         diff.GradConfig(filter="x").validate()
+    with pytest.raises(ValueError, match="temperature"):
+        diff.GradConfig(temperature=0.0).validate()
 
 
 def test_refine_estimate_raises_log_posterior(case):
+    """20 Adam steps from a perturbed start raise the log-posterior by more than 1."""
     model, ip, obs, ctx, gt = case
     p = TrackerParams.defaults()
     o = jax.tree_util.tree_map(lambda a: a[0], obs)
     c = jax.tree_util.tree_map(lambda a: a[0], ctx)
-    mean, cov = diff.prior_from_history(model, ip, p)
-    start = mean + 0.05 * jnp.ones_like(mean)
-    prec = jnp.linalg.inv(cov)
-    before = diff.log_posterior(start, o, c, model, mean, prec, p.gamma)
-    new = diff.refine_estimate(start, o, c, model, mean, cov, p, steps=20, lr=0.01)
-    after = diff.log_posterior(new, o, c, model, mean, prec, p.gamma)
+
+    @jax.jit
+    def before_after(ip):
+        mean, cov = diff.prior_from_history(model, ip, p)
+        start = mean + 0.05 * jnp.ones_like(mean)
+        prec = jnp.linalg.inv(cov)
+        new = diff.refine_estimate(start, o, c, model, mean, cov, p, steps=20, lr=0.01)
+        return (diff.log_posterior(start, o, c, model, mean, prec, p.gamma),
+                diff.log_posterior(new, o, c, model, mean, prec, p.gamma))
+
+    before, after = before_after(ip)
     assert float(after) > float(before) + 1.0
 
 
-def test_run_refined_returns_both(case):
-    model, ip, obs, ctx, _ = case
-    motions = synthetic.walker(seed=0, n_subjects=3, n_cycles=3, trials_per_subject=2)
-    gt = motions[1].joints[: D + 12]
-    cfg = TrackerConfig.defaults("pft", n_particles=32)
-    res, ref = diff.run_refined(jax.random.PRNGKey(0), model, gt, "lateral", None, cfg, runs=2,
-                                refine=diff.RefineConfig(steps=5))
-    assert ref.errors.shape == res.errors.shape == (2, 12)
+def test_run_refined_returns_both():
+    """Refinement changes the per-frame errors and keeps them finite.  (The same
+    sequence length, N, runs and RefineConfig as test_learn's compare_params test, so
+    the two share their compilations.)"""
+    model, motions = synthetic_case()
+    gt = motions[1].joints[: D + T]
+    res, ref = diff.run_refined(jax.random.PRNGKey(0), model, gt, "frontal", body.parse_joint_set("3"), CFG1,
+                                runs=RUNS, refine=diff.RefineConfig(steps=3))
+    assert ref.errors.shape == res.errors.shape == (2, T)
     assert np.all(np.isfinite(ref.errors)) and not np.allclose(ref.errors, res.errors)

@@ -87,10 +87,9 @@ def test_every_config_loads(path):
     cfg = config.load(path)
     assert cfg["experiment"]["name"] == path.stem
     config.check_values(config.apply_quick(cfg))
-    if cfg["experiment"]["kind"] in runner.REGISTRY:
-        assert cfg["quick"], f"{path.name}: needs a [quick] table"
-        mod = runner.module_for(cfg["experiment"]["kind"])
-        assert callable(mod.run) and callable(mod.markdown)
+    assert cfg["quick"], f"{path.name}: needs a [quick] table"
+    mod = runner.module_for(cfg["experiment"]["kind"])  # every config can run
+    assert callable(mod.run) and callable(mod.markdown)
 
 
 def test_every_kind_has_a_config():

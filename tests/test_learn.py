@@ -1,37 +1,59 @@
-"""fit_tracker_params decreases its objective; TOML round trip; compare_params."""
+"""fit_tracker_params decreases its objective; the other objectives are finite with
+gradients equal finite differences; TOML round trip; compare_params.
+
+Small on purpose (compilation dominates): the synthetic model of test_differentiable
+(shared, cached), 4 training windows of 5 frames, N=16-32, one compiled update per
+fit (the final objective reuses it)."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import optax
 import pytest
 
-from aspace_jax import action_model, learn, synthetic
+from aspace_jax import learn
 from aspace_jax.cli.track import load_params
 from aspace_jax.tracker import TrackerConfig, TrackerParams
 from aspace_jax.tracker import differentiable as diff
+from tests.test_differentiable import TH0, D, N, T, synthetic_case
 
 
 @pytest.fixture(scope="module")
 def small():
-    motions = synthetic.walker(seed=0, n_subjects=3, n_cycles=3, trials_per_subject=2)
-    model, _ = action_model.learn_from_motions(motions[0::2], b=5, d=10)
-    seqs = learn.make_train_sequences(model, [m.joints for m in motions[0::2]], frames=20, max_windows=4)
+    model, motions = synthetic_case()
+    # 4 windows: lateral/all, frontal/all, lateral/3, frontal/3
+    seqs = learn.make_train_sequences(model, [m.joints for m in motions[0::2]], frames=T, max_windows=4)
     return model, seqs, motions
 
 
-def test_fit_decreases_objective(small):
-    """From a deliberately poor noise scale (s=0.1) 8 Adam steps lower the 2D
-    reprojection objective (by 1 % here; asserted 0.5 %) (only s moves: the other parameters'
-    objective is flat enough at this size that common-random-number noise dominates)."""
+def test_train_sequences_shapes(small):
     model, seqs, _ = small
-    cfg = TrackerConfig.defaults("pft", n_particles=32)
-    init = TrackerParams.defaults(noise_scale=0.1)
-    params, hist = learn.fit_tracker_params(model, seqs, init, optax.adam(0.1), 8, jax.random.PRNGKey(0),
-                                            config=cfg, grad=diff.GradConfig(), n_keys=1, learn=("noise_scale",))
+    assert seqs.initial_postures.shape == (4, D, model.mean.shape[1])
+    assert seqs.points2d.shape == (4, T, 15, 2) and seqs.joints.shape == (4, T, 15, 3)
+    # the first two windows observe every joint, the last two only the 3-joint set
+    assert seqs.observations.mask[:2].all() and seqs.observations.mask[2:, 0].sum(-1).tolist() == [3, 3]
+    np.testing.assert_allclose(np.where(seqs.observations.mask[..., None], seqs.points2d, 0.0),
+                               np.where(seqs.observations.mask[..., None], seqs.observations.points2d, 0.0))
+
+
+def test_fit_decreases_objective(small):
+    """From a deliberately poor start (noise scale s=0.3; the thesis γ=80) 6 Adam steps
+    (lr 0.2) on log γ and log s lower the 2D reprojection objective clearly.  The
+    objective is deterministic for fixed θ (2 fixed filter keys, common random
+    numbers), so the decrease is the parameters'; observed 9.49 -> ~7.3 mm, asserted
+    at least 10 %, with both parameters moving up (the objective falls with both at
+    this size: wider predictions and sharper weights)."""
+    model, seqs, _ = small
+    cfg = TrackerConfig.defaults("pft", n_particles=2 * N)
+    init = TrackerParams.defaults(noise_scale=0.3)
+    params, hist = learn.fit_tracker_params(model, seqs, init, optax.adam(0.2), 6, jax.random.PRNGKey(0),
+                                            config=cfg, grad=diff.GradConfig(), n_keys=2,
+                                            learn=("gamma", "noise_scale"))
     h = hist["objective"]
-    assert h.shape == (9,) and np.all(np.isfinite(h))
-    assert h[-1] < 0.995 * h[0]  # observed 13.19 -> 13.05 mm
-    assert float(params.noise_scale) > 0.1 and float(params.gamma) == pytest.approx(80.0)
+    assert h.shape == (7,) and np.all(np.isfinite(h)) and hist["params"].shape == (7, 4)
+    assert h[-1] < 0.9 * h[0], h
+    assert float(params.noise_scale) > 0.3 and float(params.gamma) > 80.0
+    assert float(params.alpha) == pytest.approx(30.0) and float(params.k) == pytest.approx(3.0)
 
 
 def test_objective_errors_and_toml_roundtrip(small, tmp_path):
@@ -40,6 +62,9 @@ def test_objective_errors_and_toml_roundtrip(small, tmp_path):
     with pytest.raises(ValueError, match="objective"):
         learn.fit_tracker_params(model, seqs, TrackerParams.defaults(), optax.adam(0.1), 1, jax.random.PRNGKey(0),
                                  config=cfg, objective="nope")
+    with pytest.raises(ValueError, match="learn"):
+        learn.fit_tracker_params(model, seqs, TrackerParams.defaults(), optax.adam(0.1), 1, jax.random.PRNGKey(0),
+                                 config=cfg, learn=("beta",))
     p = TrackerParams.defaults(alpha=12.5, gamma=101.0, k=2.5, noise_scale=1.3)
     f = tmp_path / "p.toml"
     f.write_text(learn.params_toml(p, "test"))
@@ -48,22 +73,56 @@ def test_objective_errors_and_toml_roundtrip(small, tmp_path):
         assert float(getattr(q, name)) == pytest.approx(float(getattr(p, name)))
 
 
-def test_marginal_likelihood_objective_is_finite(small):
+NAMES = ("reprojection", "heldout_joints", "marginal_likelihood", "3d")
+
+
+@pytest.mark.slow
+def test_objective_gradients_match_finite_differences(small):
+    """The Jacobian of all four learning objectives (`learn.objectives`: reprojection,
+    heldout_joints, marginal_likelihood, 3d) w.r.t. (log α, log γ, log k, log s) equals
+    central differences of the same objectives with every draw fixed at θ0
+    (ref_theta), over the 4 training windows, N=16, T=5, sigmoid filter, stop-gradient
+    estimator; tolerance rtol 1e-5 + atol 1e-6·max|J_row| (float64, ε=1e-5).  At θ = θ0
+    that Jacobian is the estimator's own (ref_theta=None, what fitting uses; to 1e-9).
+    Also: all finite and every parameter moves every objective.  (~25 s: two
+    compilations of the filter's gradient, one of them with the reference filter.)"""
     model, seqs, _ = small
-    cfg = TrackerConfig.defaults("pft", n_particles=16)
-    theta = learn.to_log(TrackerParams.defaults())
-    v, g = jax.value_and_grad(learn.objective)(theta, jax.random.split(jax.random.PRNGKey(0), 1), model, seqs, cfg,
-                                               diff.GradConfig(), "marginal_likelihood")
-    assert np.isfinite(float(v)) and all(np.isfinite(float(x)) for x in g)
+    cfg = TrackerConfig.defaults("pft", n_particles=N)
+    grad = diff.GradConfig(filter="sigmoid", resampling_grad="stop_gradient")
+    keys = jax.random.split(jax.random.PRNGKey(1), 1)
+
+    def vec(th, ref):
+        o = learn.objectives(TrackerParams(*th), keys, model, seqs, cfg, grad,
+                             None if ref is None else TrackerParams(*ref))
+        return jnp.stack([o[k] for k in NAMES])
+
+    th0 = jnp.asarray(TH0)
+    # one compilation: values and Jacobian together, evaluated at θ0 and the 8 FD points
+    val_jac = jax.jit(lambda th, r: (vec(th, r), jax.jacrev(vec)(th, r)))
+    v0, jac = map(np.asarray, val_jac(th0, th0))
+    eps = 1e-5
+    fd = np.stack([(np.asarray(val_jac(th0.at[j].add(eps), th0)[0]) - np.asarray(val_jac(th0.at[j].add(-eps), th0)[0]))
+                   / (2 * eps) for j in range(4)], axis=1)  # (objectives, params)
+    assert np.all(np.isfinite(v0)) and np.all(np.isfinite(jac)) and np.all(np.abs(jac) > 0)
+    for row, name in enumerate(NAMES):
+        np.testing.assert_allclose(jac[row], fd[row], rtol=1e-5, atol=1e-6 * np.max(np.abs(fd[row])), err_msg=name)
+    assert np.all(v0[[0, 1, 3]] > 0.0)
+
+    est = jax.jit(jax.jacrev(lambda th: vec(th, None)))(th0)
+    np.testing.assert_allclose(est, jac, rtol=1e-9, atol=1e-12)
 
 
 def test_compare_params_structure(small):
     from aspace_jax.datasets import TestSequence
 
     model, _, motions = small
-    seq = TestSequence(motions[1].joints[:30], "t", "t", (0, 30), 1, 120.0, "synthetic")
+    # the same length / N / max_rounds / runs / RefineConfig as test_differentiable's
+    # run_refined and forward tests: their compilations are reused
+    seq = TestSequence(motions[1].joints[: D + T], "t", "t", (0, D + T), 1, 120.0, "synthetic")
     out = learn.compare_params(model, seq, TrackerParams.defaults(), TrackerParams.defaults(gamma=100.0),
-                               [("pft", "frontal", "3")], runs=2, particles=16, refine=diff.RefineConfig(steps=3))
+                               [("pft", "frontal", "3")], runs=2, particles=N, refine=diff.RefineConfig(steps=3),
+                               max_rounds=1)
     row = out["pft/frontal/3"]
     assert set(row) >= {"thesis_mm", "learnt_mm", "thesis_refined_mm", "learnt_refined_mm"}
     assert all(np.isfinite(v) for v in row.values())
+    assert row["thesis_mm"] != row["learnt_mm"]

@@ -1,6 +1,17 @@
 """``aspace-jax fit-params``: learn the tracker's α, γ, k and noise scale by gradient
 descent through the differentiable filter, on 2D observations of the catalogue's
-walking training trials (never the test sequences)."""
+walking training trials (never the test sequences).
+
+Default: the 2D reprojection objective moving only α and the noise scale
+(``--learn alpha,noise_scale``; γ and k keep the thesis values).  Why: on held-out S1
+(frontal, 3 joints, PFT, N=500, 30 runs, seed 0) NO learning option beat the thesis
+defaults — fitting all four on 2D pushes γ and k up without bound (sharper weights and
+a looser posture filter always fit the observed points better: γ≈290, k≈8, +2 mm),
+the 3D objective on training trials (``--use-3d``) and the held-out-joints 2D
+objective (``--objective heldout_joints``) also lost (+0.8 to +5 mm); learning α and
+s alone came closest (+0.4 to +0.5 mm, within about one run-std).  It is the least
+harmful default, not a gain: for tracking, the thesis values remain the better choice.
+"""
 
 from __future__ import annotations
 
@@ -20,10 +31,17 @@ def register(sub) -> None:
     p.add_argument("--windows", type=int, default=12, help="training windows (round-robin over trials)")
     p.add_argument("--keys", type=int, default=1, help="fixed filter keys per step (common random numbers)")
     p.add_argument("--lr", type=float, default=0.05, help="Adam learning rate on the log-parameters")
-    p.add_argument("--objective", choices=("reprojection", "marginal_likelihood"), default="reprojection")
+    p.add_argument("--objective", choices=("reprojection", "heldout_joints", "marginal_likelihood"),
+                   default="reprojection",
+                   help="reprojection: 2D error on the observed joints; heldout_joints: 2D error on the joints "
+                        "NOT given to the tracker (needs a partial joint set); marginal_likelihood: -log p(I)")
+    p.add_argument("--learn", default="alpha,noise_scale",
+                   help="comma list of the parameters that move (the others keep the thesis defaults); "
+                        "default alpha,noise_scale: with a 2D objective gamma and k overfit (see module doc)")
     p.add_argument("--use-3d", action="store_true", help="objective on 3D ground-truth joints instead of 2D")
     p.add_argument("--views", default="lateral,frontal", help="comma list of training views")
-    p.add_argument("--joint-sets", default="all,3", help="comma list of training joint sets")
+    p.add_argument("--joint-sets", default=None,
+                   help="comma list of training joint sets (default all,3; 3 for heldout_joints)")
     p.add_argument("--filter", choices=("sigmoid", "hard"), default="sigmoid",
                    help="posture filter in training (k learns only with sigmoid)")
     p.add_argument("--temperature", type=float, default=0.25, help="sigmoid filter temperature (std units)")
@@ -49,7 +67,13 @@ def run(args) -> int:
         raise ValueError(f"--lr must be positive, got {args.lr}")
     model = action_model.load(args.model)
     views = tuple(v.strip() for v in args.views.split(",") if v.strip())
-    jsets = tuple(v.strip() for v in args.joint_sets.split(",") if v.strip())
+    jsets_arg = args.joint_sets or ("3" if args.objective == "heldout_joints" else "all,3")
+    jsets = tuple(v.strip() for v in jsets_arg.split(",") if v.strip())
+    learn_names = tuple(v.strip() for v in args.learn.split(",") if v.strip())
+    if args.objective == "heldout_joints" and "all" in jsets:
+        raise ValueError("--joint-sets: heldout_joints needs joints hidden from the tracker; drop 'all'")
+    if args.use_3d and args.objective != "reprojection":
+        raise ValueError("--use-3d replaces the reprojection objective; leave --objective at its default")
     seqs, trials = learn.load_train_sequences(model, args.data, args.action, args.frames, views, jsets, args.windows)
     config = TrackerConfig.defaults("pft", n_particles=args.particles, d=int(model.d))
     grad = GradConfig(filter=args.filter, temperature=args.temperature)
@@ -68,8 +92,11 @@ def run(args) -> int:
 
     params, hist = learn.fit_tracker_params(
         model, seqs, init, optax.adam(args.lr), args.steps, jax.random.PRNGKey(args.seed), config=config,
-        grad=grad, objective=args.objective, use_3d=args.use_3d, n_keys=args.keys, callback=progress)
-    comment = (f"learnt by aspace-jax fit-params: objective {args.objective}, {args.steps} steps, "
+        grad=grad, objective=args.objective, use_3d=args.use_3d, n_keys=args.keys, learn=learn_names,
+        callback=progress)
+    obj_name = "3d_joint_error" if args.use_3d else args.objective
+    comment = (f"learnt by aspace-jax fit-params: objective {obj_name}, learn {','.join(learn_names)}, "
+               f"{args.steps} steps, windows {args.windows}x{args.frames} frames, joint sets {','.join(jsets)}, "
                f"N={args.particles}, trials {', '.join(trials)}\n"
                f"objective {hist['objective'][0]:.4f} -> {hist['objective'][-1]:.4f}")
     text = learn.params_toml(params, comment)

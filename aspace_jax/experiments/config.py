@@ -84,6 +84,10 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "particles": (int, 200),
         "train_frames": (int, 120),
         "objective": (str, "reprojection"),
+        "params": ([str], ["alpha", "noise_scale"]),
+        "windows": (int, 12),
+        "refine_steps": (int, 10),
+        "refine_lr": (_NUM, 0.02),
     },
 }
 #: sections a [quick] table may override

@@ -24,8 +24,9 @@ TITLES = {
     "table_6_1_2": "Gait identification (§6.2, Tables 6.1 and 6.2)",
     "fig_6_4": "Choosing b (§6.3.3, fig. 6.4)",
     "fig_6_5": "Error, time and acceptance vs N (§6.3.4, fig. 6.5)",
-    "table_6_3": "Tracking error, PFT vs NPFT (§6.3.4, Table 6.3)",
+    "table_6_3": "Tracking error, PFT vs NPFT vs generic PF (§6.3.4, Table 6.3)",
     "fig_6_6_7": "Error per frame (§6.3.4, figs. 6.6 and 6.7)",
+    "learnt_vs_thesis": "Learnt vs thesis-tuned tracker parameters (differentiable tracking)",
 }
 _IMG = re.compile(r"!\[([^\]]*)\]\(([^)/]+)\)")
 
@@ -55,11 +56,7 @@ def build(cfg_dir, out_root, quick: bool = False, only=None, reuse: bool = False
     for path in config_files(cfg_dir):
         cfg = config.load(path)
         name = cfg["experiment"]["name"]
-        try:
-            runner.module_for(cfg["experiment"]["kind"], f"configs/{path.name}")
-        except ValueError as exc:  # a config whose experiment module is not written yet
-            sections.append((name, path, f"Not run: {exc}"))
-            continue
+        runner.module_for(cfg["experiment"]["kind"], f"configs/{path.name}")  # fails loudly on an unknown kind
         out = base / name
         have = (out / "results.json").is_file() and (out / "table.md").is_file()
         want = run and (name in only if only is not None else not (reuse and have))

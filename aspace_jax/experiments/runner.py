@@ -28,6 +28,7 @@ REGISTRY = {
     "fig_6_6_7": "aspace_jax.experiments.fig_6_6_7",
     "table_6_1_2": "aspace_jax.experiments.table_6_1_2",
     "sync_4_11": "aspace_jax.experiments.sync_4_11",
+    "learnt_vs_thesis": "aspace_jax.experiments.learnt_vs_thesis",
 }
 
 
