@@ -106,3 +106,14 @@ def test_track_sequence_rejects_inconsistent_input(synthetic_model):
         track_sequence(key, model, gt, config=TrackerConfig.defaults("pft", b_filt=9), runs=1)
     with pytest.raises(ValueError, match="params.gamma"):
         track_sequence(key, model, gt, params=TrackerParams.defaults(gamma=-1.0), runs=1)
+
+
+def test_track_refine_option(synthetic_model, capsys):
+    capsys.readouterr()
+    assert main(["track", "--model", str(synthetic_model), "--test", "synthetic", "--cycles", "1",
+                 "--particles", "32", "--runs", "2", "--refine", "3", "--json"]) == 0
+    out = _last_json(capsys)
+    assert out["refine_steps"] == 3
+    assert np.isfinite(out["refined_mean_mm"]) and out["refined_mean_mm"] != out["mean_mm"]
+    assert abs(out["refined_mean_mm"] - out["mean_mm"]) < 0.5 * out["mean_mm"]
+    assert main(["track", "--model", str(synthetic_model), "--test", "synthetic", "--refine", "-1"]) == 2
