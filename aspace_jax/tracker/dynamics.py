@@ -16,6 +16,7 @@ of the cost.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -88,24 +89,110 @@ def padded_windows(F: int) -> int:
     return -(-int(F) // _BLOCK) * _BLOCK
 
 
-def match_table(model: ActionModel, history, particles, alpha):
-    """The per-frame match table used by the filter: as `match_cdf` but with the F
-    columns padded to a multiple of 16 by zero-weight windows (so the padded columns
-    repeat the row total and `sample_rows(..., n_valid=F)` never returns them).
-    -> (N, padded_windows(F)).
+def match_weights(model: ActionModel, history, particles, alpha):
+    """The per-frame match table in the form the filter samples from: per-row scaled
+    weights w (N, padded_windows(F)) (zero in the padded columns) and the cumulative
+    sums of their blocks of 16 columns, (N, padded_windows(F)/16).
 
     Each row is scaled by its maximum (log-sum-exp, no overflow or underflow); a row
     with no finite log s (NaN input) is uniform over the F windows.  No data-dependent
     branch, so the cost is the same inside vmap (where a lax.cond runs both branches).
+    The full row cumsum is not formed: `sample_weights` finds the block from the block
+    sums and sums the 16 weights of that block only (one contiguous row segment).
+
+    The N×F part (`_weights_core`) has its own batching rule: under vmap over runs
+    (`run_batch`) the R·N particles go through one flat (R·N,b)×(b,F) matmul instead of
+    a batched one, which XLA's CPU backend runs about twice as fast.
     """
     F = model.mean.shape[-2]
     FP = padded_windows(F)
-    log_s = _log_s(model, history, particles, alpha, None, FP - F)
+    dtype = particles.dtype
+    shared = matching.window_terms(model, history).astype(dtype)
+    shared = jnp.pad(shared, (0, FP - F), constant_values=jnp.inf)
+    inv_sd = jax.lax.rsqrt(model.space.eigvals).astype(dtype)
+    mu = jnp.pad(model.mean.astype(dtype) * inv_sd, ((0, FP - F), (0, 0)))  # (FP,b)
+    dirs = jnp.pad(model.direction.astype(dtype), ((0, FP - F), (0, 0)))
+    past_steps = jnp.sum(unit_steps(history), axis=-2)  # (b,)
+    last = unit_steps(jnp.stack([jnp.broadcast_to(history[-1], particles.shape), particles], axis=-2))[:, 0]
+    v_phi = normalise((past_steps[None, :] + last) / history.shape[-2])
+    alpha = jnp.asarray(alpha, dtype)
+    return _weights_core(shared, v_phi, particles * inv_sd, mu, dirs, alpha, F)
+
+
+def _weights_rows(shared, v, p, mu, dirs, alpha, F: int):
+    """The N×F work of `match_weights` for R runs at once, as flat matmuls.
+    shared (R,FP); v, p (R,N,b); alpha (R,) -> w (R,N,FP), block cumsums (R,N,FP/16)."""
+    R, N, b = p.shape
+    FP = mu.shape[0]
+    dtype = p.dtype
+    pf = p.reshape(R * N, b)
+    d2 = jnp.sum(pf * pf, axis=-1, keepdims=True) - 2.0 * (pf @ mu.T) + jnp.sum(mu * mu, axis=-1)[None, :]
+    own = jnp.sqrt(jnp.maximum(d2, 0.0) + 1e-30).reshape(R, N, FP)  # as aspace.mahalanobis
+    cos = (v.reshape(R * N, b) @ dirs.T).reshape(R, N, FP)
+    tiny = jnp.finfo(dtype).tiny
+    log_s = -(shared[:, None, :] + own) + alpha[:, None, None] * jnp.log(jnp.maximum((cos + 1.0) / 2.0, tiny))
     log_s = jnp.where(jnp.isnan(log_s), -jnp.inf, log_s)
     m = jnp.max(log_s, axis=-1, keepdims=True)
     ok = jnp.isfinite(m)
-    real = (jnp.arange(FP) < F).astype(log_s.dtype)
-    w = jnp.where(ok, jnp.exp(log_s - jnp.where(ok, m, 0.0)), real[None, :])
+    real = (jnp.arange(FP) < F).astype(dtype)
+    w = jnp.where(ok, jnp.exp(log_s - jnp.where(ok, m, 0.0)), real)
+    B = FP // _BLOCK
+    bsum = jnp.sum(w.reshape(R, N, B, _BLOCK), axis=-1)
+    return w, bsum @ jnp.triu(jnp.ones((B, B), dtype))
+
+
+def _weights_core(shared, v, p, mu, dirs, alpha, F: int):
+    return _weights_core_cv_F(F)(shared, v, p, mu, dirs, alpha)
+
+
+@functools.lru_cache(maxsize=None)
+def _weights_core_cv_F(F: int):
+    @jax.custom_batching.custom_vmap
+    def core(shared, v, p, mu, dirs, alpha):
+        w, bc = _weights_rows(shared[None], v[None], p[None], mu, dirs, alpha[None], F)
+        return w[0], bc[0]
+
+    @core.def_vmap
+    def rule(axis_size, in_batched, shared, v, p, mu, dirs, alpha):
+        sb, vb, pb, mb, db, ab = in_batched
+        R = axis_size
+        if mb or db:  # a batch of models: plain vmap of the unbatched computation
+            def one(s_, v_, p_, m_, d_, a_):
+                w, bc = _weights_rows(s_[None], v_[None], p_[None], m_, d_, a_[None], F)
+                return w[0], bc[0]
+            out = jax.vmap(one, in_axes=tuple(0 if b_ else None for b_ in in_batched))(shared, v, p, mu, dirs, alpha)
+            return out, (True, True)
+        bcast = lambda a, b_, shape: a if b_ else jnp.broadcast_to(a, (R,) + shape)
+        w, bc = _weights_rows(bcast(shared, sb, shared.shape), bcast(v, vb, v.shape), bcast(p, pb, p.shape),
+                              mu, dirs, bcast(alpha, ab, alpha.shape), F)
+        return (w, bc), (True, True)
+
+    return core
+
+
+def sample_weights(w, bcum, rows, u, n_valid: int):
+    """`sample_rows` on the table of `match_weights`: the smallest i with
+    cdf[r,i] > u·cdf[r,F−1], cdf the row cumsum of w.  -> (M,) int32 < n_valid."""
+    N, FP = w.shape
+    B = bcum.shape[-1]
+    rows = rows.astype(jnp.int32)
+    bc = bcum[rows]  # (M,B)
+    target = u * bc[:, -1]
+    k = jnp.minimum(jnp.sum((bc <= target[:, None]).astype(jnp.int32), axis=-1), B - 1)
+    off = jnp.where(k > 0, jnp.take_along_axis(bc, jnp.maximum(k - 1, 0)[:, None], axis=-1)[:, 0], 0.0)
+    seg = w.reshape(N * B, _BLOCK)[rows * B + k]  # (M,16) the block's weights
+    cs = jnp.cumsum(seg, axis=-1) + off[:, None]
+    j = jnp.minimum(jnp.sum((cs <= target[:, None]).astype(jnp.int32), axis=-1), _BLOCK - 1)
+    return jnp.minimum(k * _BLOCK + j, n_valid - 1).astype(jnp.int32)
+
+
+def match_table(model: ActionModel, history, particles, alpha):
+    """The match table as row-wise cumulative sums: as `match_cdf` but with the F
+    columns padded to a multiple of 16 by zero-weight windows (so the padded columns
+    repeat the row total and `sample_rows(..., n_valid=F)` never returns them).
+    -> (N, padded_windows(F)).  (The filter samples from `match_weights` directly.)
+    """
+    w, _ = match_weights(model, history, particles, alpha)
     return _cumsum_blocks(w)
 
 

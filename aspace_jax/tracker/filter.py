@@ -108,12 +108,12 @@ def weighted_mean(particles, log_weights):
 def _predict_learnt(key, state: TrackerState, model: ActionModel, cdf, parents, params: TrackerParams, b_filt: int):
     """Steps 2-4 for given parents: match, propagate, filter.  -> (φ′ (M,b), ok (M,)).
 
-    cdf: the frame's match table (`dynamics.match_table`, padded columns allowed)."""
+    cdf: the frame's match table, the pair (w, block cumsums) of `dynamics.match_weights`."""
     ku, kz = jax.random.split(key)
     dtype = state.particles.dtype
     M = parents.shape[0]
     F = model.mean.shape[-2]
-    i = dynamics.sample_rows(cdf, parents, jax.random.uniform(ku, (M,), dtype=dtype), n_valid=F)
+    i = dynamics.sample_weights(*cdf, parents, jax.random.uniform(ku, (M,), dtype=dtype), n_valid=F)
     z = dynamics.draw_normals(kz, (M, state.particles.shape[1]), dtype)
     phi, nxt = dynamics.propagate(model, state.particles[parents], i, z, params.noise_scale)
     ok = posture_filter.accept(model, phi, nxt, params.k, b_filt)
@@ -184,7 +184,7 @@ def _predict(key, state: TrackerState, model: ActionModel, config: TrackerConfig
 
     b_filt = min(int(config.b_filt), b)
     # once per frame: every current particle's match distribution (see dynamics)
-    cdf = dynamics.match_table(model, state.history, state.particles, params.alpha)
+    cdf = dynamics.match_weights(model, state.history, state.particles, params.alpha)
     phi, ok = _predict_learnt(k_first, state, model, cdf, parents, params, b_filt)
     draws = jnp.ones((N,), jnp.int32)
 

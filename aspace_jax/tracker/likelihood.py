@@ -96,15 +96,59 @@ def point_distances(projected, obs, unlabeled: bool = False):
     return jnp.sqrt(jnp.maximum(d2, _TINY2))
 
 
+def _projected_xy(space: ASpace, particles, ctx):
+    """`project_particles` as two (N,15) arrays (x and y pixels), the layout the
+    likelihood uses: the unprojection is done per coordinate (three (N,12) blocks of
+    limb components), so the limb norms and the camera coordinates are plain (N,·)
+    element-wise work with no trailing axis of 3 or 2."""
+    dtype = particles.dtype
+    cam = ctx.camera
+    L = body.N_LIMBS
+    perm = np.arange(3 * L).reshape(L, 3).T.reshape(-1)  # [x of every limb, y…, z…]
+    basis = space.basis.astype(dtype)[perm]  # (36,b)
+    mean = space.mean.astype(dtype)[perm]
+    u = mean + particles @ basis.T  # (N,36) in component-major order
+    ux, uy, uz = u[:, :L], u[:, L:2 * L], u[:, 2 * L:]
+    n = jnp.sqrt(ux * ux + uy * uy + uz * uz)
+    inv_ok = n > body._EPS
+    den = jnp.maximum(n, body._EPS)
+    un = jnp.concatenate([jnp.where(inv_ok, c / den, 0.0) for c in (ux, uy, uz)], axis=-1)  # (N,36)
+    R = cam.R.astype(dtype)
+    AL = jnp.asarray(_FK, dtype) * ctx.lengths.astype(dtype)[None, :]  # (15,12)
+    M = jnp.einsum("jl,kq->qlkj", AL, R).reshape(3 * L, 3 * body.N_JOINTS)  # rows (q,l), cols (k,j)
+    c0 = R @ ctx.root.astype(dtype) + cam.t.astype(dtype)
+    xc = un @ M  # (N,45): x_c of the 15 joints, then y_c, then z_c
+    J = body.N_JOINTS
+    z = jnp.maximum(xc[:, 2 * J:] + c0[2], camera_mod.MIN_DEPTH)
+    f, c = cam.f.astype(dtype), cam.c.astype(dtype)
+    return f * (xc[:, :J] + c0[0]) / z + c[0], f * (xc[:, J:2 * J] + c0[1]) / z + c[1]
+
+
 def log_likelihood(space: ASpace, particles, obs, ctx, gamma, unlabeled: bool = False):
     """Unnormalised log weights (eq. 5.10).  particles (N,b) -> (N,).
 
     −γ · (metres per pixel at the pelvis depth) · mean pixel distance over observed
-    points; 0 for every particle when no point is observed.
+    points; 0 for every particle when no point is observed.  (The same as
+    `point_distances(project_particles(...))`, in a (N,15)-per-coordinate layout.)
     """
-    projected = project_particles(space, particles, ctx)
-    dist = point_distances(projected, obs, unlabeled)
-    valid = valid_mask(obs).astype(dist.dtype)
+    px, py = _projected_xy(space, particles, ctx)
+    valid = valid_mask(obs)
+    pts = jnp.where(valid[:, None], obs.points2d, 0.0).astype(px.dtype)
+    if unlabeled:
+        dx = px[:, None, :] - pts[None, :, 0, None]  # (N,J,15)
+        dy = py[:, None, :] - pts[None, :, 1, None]
+        d2 = jnp.min(dx * dx + dy * dy, axis=-1)  # nearest joint, eq. 5.9
+    else:
+        if pts.shape[0] != px.shape[-1]:
+            raise ValueError(
+                f"observation: labeled mode expects {px.shape[-1]} points (one per joint), "
+                f"got {pts.shape[0]}; set TrackerConfig(unlabeled=True) for detections without labels"
+            )
+        dx = px - pts[None, :, 0]
+        dy = py - pts[None, :, 1]
+        d2 = dx * dx + dy * dy
+    dist = jnp.sqrt(jnp.maximum(d2, _TINY2))
+    valid = valid.astype(dist.dtype)
     n = jnp.sum(valid)
     mean = jnp.sum(dist * valid, axis=-1) / jnp.maximum(n, 1.0)
     scale = camera_mod.metres_per_pixel(ctx.camera, ctx.root)
