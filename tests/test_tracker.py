@@ -291,3 +291,34 @@ def test_redraw_budgets_halve_to_a_floor():
     assert redraw_budgets(TrackerConfig.defaults(n_particles=500)) == (250, 125, 63)
     assert redraw_budgets(TrackerConfig.defaults(n_particles=500, round_stages=9)) == (250, 125, 63, 32)
     assert redraw_budgets(TrackerConfig.defaults(n_particles=6, round_fraction=0.5)) == (3,)
+
+
+def test_block_sampling_equals_full_inverse_cdf(setup):
+    """`sample_weights` (block sums) draws the same index as `sample_rows` on the full
+    row cumsum, for the same uniforms; the weights are the normalised eq. 5.4 scores."""
+    model, gt, cam, x = setup
+    st = _state(setup, 40, 9)
+    F = model.mean.shape[0]
+    w, bcum = dynamics.match_weights(model, st.history, st.particles, 30.0)
+    cdf = dynamics.match_table(model, st.history, st.particles, 30.0)
+    rows = jnp.asarray(np.random.default_rng(0).integers(0, 9, 4000))
+    u = jax.random.uniform(jax.random.key(3), (4000,))
+    a = np.asarray(dynamics.sample_weights(w, bcum, rows, u, F))
+    b = np.asarray(dynamics.sample_rows(cdf, rows, u, n_valid=F))
+    assert np.array_equal(a, b) and a.max() < F
+    p = np.asarray(w[:, :F]) / np.asarray(w[:, :F]).sum(1, keepdims=True)
+    for n in range(3):
+        np.testing.assert_allclose(p[n], ref.match_probs(model, np.asarray(st.history), np.asarray(st.particles[n]), 30.0), atol=1e-10)
+
+
+def test_batched_match_weights_equal_unbatched(setup):
+    """The flat batching rule of the match table (R runs at once) gives each run's table."""
+    model, gt, cam, x = setup
+    states = [_state(setup, 30 + 5 * r, 6, key=r) for r in range(3)]
+    hist = jnp.stack([s.history for s in states])
+    parts = jnp.stack([s.particles for s in states])
+    wb, cb = jax.vmap(lambda h, p: dynamics.match_weights(model, h, p, 30.0))(hist, parts)
+    for r in range(3):
+        w1, c1 = dynamics.match_weights(model, hist[r], parts[r], 30.0)
+        np.testing.assert_allclose(wb[r], w1, rtol=1e-10, atol=1e-14)
+        np.testing.assert_allclose(cb[r], c1, rtol=1e-10, atol=1e-14)
