@@ -81,13 +81,15 @@ def test_sequence(spec: str, data: str | Path | None = None, cycles: int | None 
 
     Named sequences take their cycles from the catalogue (``cycles`` may ask for fewer);
     a trial or file gives its first ``cycles`` complete cycles (default 4, or as many as
-    it has).  With no data folder, "synthetic" gives a synthetic walker of a subject
-    outside the synthetic training set.
+    it has).  "synthetic" gives a held-out synthetic trial of a subject of the synthetic
+    training set (the demo's fallback when no data folder is found).
     """
     from aspace_jax.mocap import catalogue, cycles as find_cycles, load, to_performance_frame
 
     if spec.lower() == "synthetic":
-        m = synthetic.walker(seed=99, n_subjects=1, n_cycles=4 if cycles is None else cycles)[0]
+        # a third trial of the first synthetic training subject (training uses its first
+        # two): held out, its subject in training, as S1 is
+        m = synthetic.walker(seed=0, n_subjects=1, n_cycles=4 if cycles is None else cycles, trials_per_subject=3)[2]
         seg = find_cycles(m)
         n = len(seg) if cycles is None else min(cycles, len(seg))
         a, b = seg[0][0], seg[n - 1][1]
