@@ -18,9 +18,10 @@ relative to the working directory, replaces them).
 from __future__ import annotations
 
 import copy
-import tomllib
 from pathlib import Path
 from types import MappingProxyType
+
+from aspace_jax.data import read_toml
 
 # section -> key -> (type or tuple of types, default); a list type is written [type]
 _NUM = (int, float)
@@ -205,13 +206,7 @@ def validate(raw: dict, source: str = "config") -> dict:
 def load(path) -> dict:
     """Read and validate an experiment config (TOML).  -> nested dict of plain values."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such config file")
-    try:
-        raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: not valid TOML ({exc})") from None
-    return validate(raw, str(path))
+    return validate(read_toml(path, "config"), str(path))
 
 
 def apply_quick(cfg: dict) -> dict:

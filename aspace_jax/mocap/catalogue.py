@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import os
 import re
-import tomllib
 from pathlib import Path
 from typing import NamedTuple
 
-from ..data import REPO_ROOT, data_dir
+from ..data import REPO_ROOT, data_dir, read_toml
 
 ACTIONS = ("walk", "run", "jump", "kick", "exercise")
 DEFAULT_PATH = REPO_ROOT / "configs" / "cmu.toml"
@@ -177,12 +176,7 @@ def _parse(doc: dict, source: str) -> Catalogue:
 def load(path: str | os.PathLike | None = None) -> Catalogue:
     """Read and validate a catalogue TOML (default: the repository's configs/cmu.toml)."""
     p = Path(path) if path is not None else DEFAULT_PATH
-    with open(p, "rb") as fh:
-        try:
-            doc = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{p}: {exc}") from None
-    return _parse(doc, str(p))
+    return _parse(read_toml(p, "catalogue"), str(p))
 
 
 def trial_path(data_root: str | os.PathLike, trial_id: str) -> Path:
