@@ -131,17 +131,22 @@ def mahalanobis(space: ASpace, x, y, squared: bool = False):
     return jnp.sqrt(jnp.maximum(d2, 0.0) + 1e-30)
 
 
-def reconstruction_error_mm(space: ASpace, psi, lengths, root=None):
+def reconstruction_error_mm(space: ASpace, psi, lengths, root=None, b=None):
     """Mean 3D joint error (eq. 6.1, mm) of posture(s) after an aSpace round trip.
 
-    psi (T,36) unit-limb postures, lengths (12,) m, root (T,3) m or None (origin).
-    The reference is FK of ψ itself with the same lengths and root, so only the aSpace
-    truncation is measured, not the limb-length averaging.  -> (T,) errors in mm.
+    psi (…,36) unit-limb postures, lengths (12,) or (…,12) m, root (…,3) m or None
+    (origin); b: keep only the first b coordinates (may be traced; None = all of
+    ``space``).  The reference is FK of ψ itself with the same lengths and root, so only
+    the aSpace truncation is measured, not the limb-length averaging.  -> (…,) mm.
     """
     psi = jnp.asarray(psi)
     root = jnp.zeros(psi.shape[:-1] + (3,), psi.dtype) if root is None else jnp.asarray(root)
+    x = project(space, psi)
+    if b is not None:
+        # zeroing trailing coordinates equals truncating the basis, and keeps shapes fixed
+        x = jnp.where(jnp.arange(space.b) < b, x, 0.0)
     ref = body.forward(psi, lengths, root)
-    rec = body.forward(reconstruct(space, project(space, psi)), lengths, root)
+    rec = body.forward(reconstruct(space, x), lengths, root)
     return 1000.0 * jnp.mean(jnp.linalg.norm(rec - ref, axis=-1), axis=-1)
 
 

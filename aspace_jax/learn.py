@@ -79,10 +79,11 @@ def make_train_sequences(model: ActionModel, motions, frames: int = 120, views=(
         cam = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), cam)
         ids = body.parse_joint_set(joint_sets[(w // V) % J])
         ips.append(aspace_mod.project(model.space, body.directions(gt[:d])))
-        obss.append(observe(cam, gt[d:], ids))
+        o = observe(cam, gt[d:], ids)  # labelled: all 15 points, the mask selects the observed
+        obss.append(o)
         ctxs.append(make_contexts(cam, roots[d:], body.limb_lengths(gt)))
         gts.append(gt[d:])
-        pts.append(observe(cam, gt[d:]).points2d)
+        pts.append(o.points2d)
     stack = lambda xs: jax.tree_util.tree_map(lambda *a: jnp.stack(a), *xs)
     return TrainSequences(jnp.stack(ips), stack(obss), stack(ctxs), jnp.stack(gts), jnp.stack(pts))
 

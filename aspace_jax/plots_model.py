@@ -22,16 +22,6 @@ def _mean_sigma_axes(axes, model, n_dims):
     axes[0].legend(loc="upper right", fontsize=8)
 
 
-def mean_performance(model, path, n_dims: int = 6, title: str = "") -> None:
-    """Mean performance Ψ̄ and ±3σ_t of the first ``n_dims`` aSpace dimensions (fig. 4.12)."""
-    n_dims = min(n_dims, int(np.asarray(model.mean).shape[1]))
-    fig, axes = plt.subplots(n_dims, 1, figsize=(7, 1.6 * n_dims + 0.6), sharex=True, squeeze=False)
-    _mean_sigma_axes(axes[:, 0], model, n_dims)
-    if title:
-        axes[0, 0].set_title(title)
-    _save(fig, path)
-
-
 def _directions_axes(ax, model, every: int, scale: float):
     mean = np.asarray(model.mean)
     v = np.asarray(model.direction)

@@ -6,22 +6,13 @@ from __future__ import annotations
 from typing import Sequence
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from aspace_jax import aspace, body
 
 
-@jax.jit
-def _errors_mm(space: aspace.ASpace, psi, lengths, root, b):
-    """Per-posture reconstruction error (eq. 6.1, mm) keeping the first b dimensions.
-    psi (M,36), lengths (M,12), root (M,3), b traced int -> (M,)."""
-    # zeroing the trailing coordinates equals truncating the basis, and compiles once for all b
-    keep = jnp.arange(space.b) < b
-    x = jnp.where(keep, aspace.project(space, psi), 0.0)
-    ref = body.forward(psi, lengths, root)
-    rec = body.forward(aspace.reconstruct(space, x), lengths, root)
-    return 1000.0 * jnp.mean(jnp.linalg.norm(rec - ref, axis=-1), axis=-1)
+# one compilation serves every b (b is traced, see `aspace.reconstruction_error_mm`)
+_errors_mm = jax.jit(aspace.reconstruction_error_mm)
 
 
 def reconstruction_table(cycles: Sequence[np.ndarray], bs: Sequence[int] = tuple(range(1, 13))) -> dict:

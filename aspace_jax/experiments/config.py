@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import copy
 from pathlib import Path
-from types import MappingProxyType
 
 from aspace_jax.data import read_toml
 
@@ -229,8 +228,3 @@ def override(cfg: dict, **sections) -> dict:
                 raise ValueError(f"override: unknown key '{section}.{k}'")
             out[section][k] = _check(section, k, v, SCHEMA[section][k], "override")
     return check_values(out, "override")
-
-
-def freeze(cfg: dict):
-    """A read-only view (the runner passes configs around as values, never mutates them)."""
-    return MappingProxyType({k: MappingProxyType(v) if isinstance(v, dict) else v for k, v in cfg.items()})

@@ -66,12 +66,6 @@ def _log_s(model: ActionModel, history, particles, alpha, shared, pad: int):
 _BLOCK = 16  # block width of the two-level row cumsum
 
 
-def _cumsum_rows(w):
-    """Row-wise cumulative sum by a triangular matmul.  (N,F) -> (N,F)."""
-    F = w.shape[-1]
-    return w @ jnp.triu(jnp.ones((F, F), w.dtype))
-
-
 def _cumsum_blocks(w):
     """Row-wise cumulative sum of (N, B·K) in two levels: a (K,K) triangular matmul
     inside blocks of K = _BLOCK columns, then the block offsets by a (B,B) one.

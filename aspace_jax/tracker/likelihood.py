@@ -36,13 +36,18 @@ def particle_joints(space: ASpace, particles, ctx):
 
 
 def _fk_matrix():
-    """A (15,12): joints = root + Σ_l A[j,l] · length_l · u_l, read off `body.forward`
-    (forward kinematics is linear in the scaled limb directions)."""
+    """A (15,12): joints = root + Σ_l A[j,l] · length_l · u_l, the linear form of
+    `body.forward` (hips and shoulders centred on pelvis and neck, every other joint its
+    parent plus its limb).  Built with NumPy so importing the tracker compiles nothing."""
     A = np.zeros((body.N_JOINTS, body.N_LIMBS))
-    for l in range(body.N_LIMBS):
-        psi = np.zeros((body.N_LIMBS, 3))
-        psi[l, 0] = 1.0
-        A[:, l] = np.asarray(body.forward(psi.reshape(-1), np.ones(body.N_LIMBS), np.zeros(3)))[:, 0]
+    A[body.L_HIP, 0], A[body.R_HIP, 0] = -0.5, 0.5
+    A[body.NECK, 1] = 1.0
+    A[body.L_SHOULDER], A[body.R_SHOULDER] = A[body.NECK], A[body.NECK]
+    A[body.L_SHOULDER, 2], A[body.R_SHOULDER, 2] = -0.5, 0.5
+    for l, (_, start, end) in enumerate(body.LIMBS):
+        if l >= 3:  # LIMBS lists every parent before its children
+            A[end] = A[start]
+            A[end, l] += 1.0
     return A
 
 
