@@ -142,3 +142,24 @@ def bars_vs_thesis(labels, ours: dict, thesis: dict, path, ylabel: str = "mean 3
         ax.set_title(title)
     ax.legend(fontsize=8)
     _save(fig, path)
+
+
+def sync_figure(before, after, path, pattern: int | None = None, dims: int = 4) -> None:
+    """The first ``dims`` aSpace coordinates of every performance before (linear resampling)
+    and after synchronisation (thesis fig. 4.11).  before, after: (P,F,b); pattern: the
+    index drawn in black."""
+    import numpy as np
+
+    dims = min(dims, before.shape[-1])
+    fig, axes = plt.subplots(dims, 2, figsize=(9, 1.9 * dims + 0.6), sharex=True, squeeze=False)
+    t = np.arange(before.shape[1])
+    for col, (data, title) in enumerate(((before, "before (linear resampling)"), (after, "after synchronisation"))):
+        for k in range(dims):
+            ax = axes[k, col]
+            for i, x in enumerate(data):
+                main = i == pattern
+                ax.plot(t, x[:, k], color="k" if main else None, lw=1.8 if main else 0.8, alpha=1.0 if main else 0.6)
+            ax.set_ylabel(f"x{k + 1}")
+        axes[0, col].set_title(title)
+        axes[-1, col].set_xlabel("frame")
+    _save(fig, path)

@@ -74,36 +74,10 @@ def sync_report(action: str, data, b: int = 16, max_disparity: int | None = None
         "seconds": seconds,
     }
     if plot:
-        plot_sync(np.asarray(X), np.asarray(res.aligned), plot, pattern=n)
+        from aspace_jax import plots
+
+        plots.sync_figure(np.asarray(X), np.asarray(res.aligned), plot, pattern=n)
     return out
-
-
-def plot_sync(before, after, path, pattern: int | None = None, dims: int = 4) -> None:
-    """The first ``dims`` aSpace coordinates of every performance before (linear resampling)
-    and after synchronisation (thesis fig. 4.11). before, after: (P, F, b)."""
-    from pathlib import Path
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    dims = min(dims, before.shape[-1])
-    fig, axes = plt.subplots(dims, 2, figsize=(9, 1.9 * dims + 0.6), sharex=True, squeeze=False)
-    t = np.arange(before.shape[1])
-    for col, (data, title) in enumerate(((before, "before (linear resampling)"), (after, "after synchronisation"))):
-        for k in range(dims):
-            ax = axes[k, col]
-            for i, x in enumerate(data):
-                main = i == pattern
-                ax.plot(t, x[:, k], color="k" if main else None, lw=1.8 if main else 0.8, alpha=1.0 if main else 0.6)
-            ax.set_ylabel(f"x{k + 1}")
-        axes[0, col].set_title(title)
-        axes[-1, col].set_xlabel("frame")
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def run(args) -> int:
