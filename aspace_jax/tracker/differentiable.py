@@ -122,15 +122,6 @@ def _sg(x):
     return jax.lax.stop_gradient(x)
 
 
-def _log_normalise(log_weights):
-    """log π from unnormalised log weights (log-sum-exp; uniform if none is finite)."""
-    lw = jnp.where(jnp.isnan(log_weights), -jnp.inf, log_weights)
-    m = jnp.max(lw)
-    ok = jnp.isfinite(m)
-    lw = jnp.where(ok, lw, 0.0)
-    return lw - jax.nn.logsumexp(lw)
-
-
 def log_normaliser(obs: Observation, ctx: Context, gamma):
     """Log normaliser of the observation density implied by eq. 5.10.  -> ().
 
@@ -197,7 +188,7 @@ def _draws(key, ref: DiffState, model, config, params, grad) -> Draws:
     b = ref.particles.shape[1]
     dtype = ref.particles.dtype
     k_res, k_first, k_loop = jax.random.split(key, 3)
-    log_pi = _log_normalise(ref.log_weights)
+    log_pi = resampling.log_normalise(ref.log_weights)
     log_q = _log_q(log_pi, N, grad)
     parents = resampling.resample(k_res, log_q, N, config.resampling)
     no = jnp.zeros((N,), bool)
@@ -248,7 +239,7 @@ def _apply(state: DiffState, draws: Draws, obs: Observation, ctx: Context, model
     N = int(config.n_particles)
     b = state.particles.shape[1]
     dtype = state.particles.dtype
-    log_pi = _log_normalise(state.log_weights)
+    log_pi = resampling.log_normalise(state.log_weights)
     a = draws.parents
     # resampling factor: π_a / π_a^ref (DiffPF) or π_a / q_a (soft); redrawn slots drew from π
     if grad.resampling_grad == "soft":
@@ -277,7 +268,7 @@ def _apply(state: DiffState, draws: Draws, obs: Observation, ctx: Context, model
     logw = log_f + ll
     # log (1/N) Σ ŵ p: the DiffPF marginal-likelihood increment (ŵ = exp(log_f))
     log_lik = resampling.log_mean_weight(logw)
-    w = jnp.exp(_log_normalise(logw))
+    w = jnp.exp(resampling.log_normalise(logw))
     estimate = jnp.sum(jnp.where(w[:, None] > 0, w[:, None] * phi, 0.0), axis=0)
     joints = body.forward(aspace_mod.reconstruct(model.space, estimate), ctx.lengths, ctx.root)
     pts = camera_mod.project(ctx.camera, joints)

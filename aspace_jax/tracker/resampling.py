@@ -25,6 +25,15 @@ def normalise(log_weights):
     return w / jnp.sum(w)
 
 
+def log_normalise(log_weights):
+    """log π from unnormalised log weights (log-sum-exp; uniform if none is finite; NaN
+    counts as −inf).  (N,) -> (N,).  The log-space twin of `normalise`, for gradients."""
+    lw = jnp.where(jnp.isnan(log_weights), -jnp.inf, log_weights)
+    ok = jnp.isfinite(jnp.max(lw))
+    lw = jnp.where(ok, lw, 0.0)
+    return lw - jax.nn.logsumexp(lw)
+
+
 def log_mean_weight(log_weights):
     """log((1/N) Σ exp(log w)) — the log-likelihood increment.  (N,) -> ().
 
