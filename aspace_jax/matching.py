@@ -49,8 +49,13 @@ def window_terms(model: ActionModel, past):
     past = jnp.asarray(past)
     d = past.shape[-2] + 1
     idx = window_indices(model, d)[:, : d - 1]  # (F,d−1)
-    dist = aspace_mod.mahalanobis(model.space, model.mean[idx], past[None, :, :])  # (F,d−1)
-    return jnp.sum(dist, axis=-1)
+    # the Mahalanobis distances of aspace.mahalanobis, summed over the b axis laid out
+    # first: XLA's CPU backend vectorises along the long (F,d−1) axes, not a trailing b
+    inv_sd = jax.lax.rsqrt(model.space.eigvals)
+    win = (model.mean * inv_sd).T[:, idx]  # (b,F,d−1)
+    diff = win - (past * inv_sd).T[:, None, :]
+    d2 = jnp.sum(diff * diff, axis=0)
+    return jnp.sum(jnp.sqrt(jnp.maximum(d2, 0.0) + 1e-30), axis=-1)
 
 
 def _log_cos_term(cos, alpha):

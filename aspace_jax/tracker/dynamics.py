@@ -83,13 +83,14 @@ def padded_windows(F: int) -> int:
     return -(-int(F) // _BLOCK) * _BLOCK
 
 
-def match_weights(model: ActionModel, history, particles, alpha):
+def match_weights(model: ActionModel, history, particles, alpha, shared=None):
     """The per-frame match table in the form the filter samples from: per-row scaled
     weights w (N, padded_windows(F)) (zero in the padded columns) and the cumulative
     sums of their blocks of 16 columns, (N, padded_windows(F)/16).
 
     Each row is scaled by its maximum (log-sum-exp, no overflow or underflow); a row
-    with no finite log s (NaN input) is uniform over the F windows.  No data-dependent
+    with no finite log s (NaN input) is NaN, and `sample_weights` (like `match_table`)
+    treats it as uniform over the F windows.  No data-dependent
     branch, so the cost is the same inside vmap (where a lax.cond runs both branches).
     The full row cumsum is not formed: `sample_weights` finds the block from the block
     sums and sums the 16 weights of that block only (one contiguous row segment).
@@ -97,12 +98,17 @@ def match_weights(model: ActionModel, history, particles, alpha):
     The N×F part (`_weights_core`) has its own batching rule: under vmap over runs
     (`run_batch`) the R·N particles go through one flat (R·N,b)×(b,F) matmul instead of
     a batched one, which XLA's CPU backend runs about twice as fast.
+
+    shared: (F,) `matching.window_terms(model, history)` if already computed.  The filter
+    passes it in from the scan carry: computed in the same kernel, XLA fuses the
+    window sums into the N×F loop and recomputes them for every particle.
     """
     F = model.mean.shape[-2]
     FP = padded_windows(F)
     dtype = particles.dtype
-    shared = matching.window_terms(model, history).astype(dtype)
-    shared = jnp.pad(shared, (0, FP - F), constant_values=jnp.inf)
+    if shared is None:
+        shared = matching.window_terms(model, history)
+    shared = jnp.pad(shared.astype(dtype), (0, FP - F), constant_values=jnp.inf)
     inv_sd = jax.lax.rsqrt(model.space.eigvals).astype(dtype)
     mu = jnp.pad(model.mean.astype(dtype) * inv_sd, ((0, FP - F), (0, 0)))  # (FP,b)
     dirs = jnp.pad(model.direction.astype(dtype), ((0, FP - F), (0, 0)))
@@ -115,24 +121,32 @@ def match_weights(model: ActionModel, history, particles, alpha):
 
 def _weights_rows(shared, v, p, mu, dirs, alpha, F: int):
     """The N×F work of `match_weights` for R runs at once, as flat matmuls.
-    shared (R,FP); v, p (R,N,b); alpha (R,) -> w (R,N,FP), block cumsums (R,N,FP/16)."""
+    shared (R,FP); v, p (R,N,b); alpha () or (R,) -> w (R,N,FP), block cumsums (R,N,FP/16).
+
+    The per-particle part (own distance and direction term) is formed on the flat
+    (R·N,FP) table and the per-run shared part is subtracted after reshaping: XLA's CPU
+    backend fuses that arrangement about twice as well as one (R,N,FP) expression."""
     R, N, b = p.shape
     FP = mu.shape[0]
     dtype = p.dtype
     pf = p.reshape(R * N, b)
     d2 = jnp.sum(pf * pf, axis=-1, keepdims=True) - 2.0 * (pf @ mu.T) + jnp.sum(mu * mu, axis=-1)[None, :]
-    own = jnp.sqrt(jnp.maximum(d2, 0.0) + 1e-30).reshape(R, N, FP)  # as aspace.mahalanobis
-    cos = (v.reshape(R * N, b) @ dirs.T).reshape(R, N, FP)
+    own = jnp.sqrt(jnp.maximum(d2, 0.0) + 1e-30)  # as aspace.mahalanobis
+    cos = v.reshape(R * N, b) @ dirs.T
+    a = jnp.repeat(alpha, N)[:, None] if jnp.ndim(alpha) else alpha
     tiny = jnp.finfo(dtype).tiny
-    log_s = -(shared[:, None, :] + own) + alpha[:, None, None] * jnp.log(jnp.maximum((cos + 1.0) / 2.0, tiny))
-    log_s = jnp.where(jnp.isnan(log_s), -jnp.inf, log_s)
+    part = -own + a * jnp.log(jnp.maximum((cos + 1.0) / 2.0, tiny))
+    log_s = part.reshape(R, N, FP) - shared[:, None, :]
+    # a row with NaN (NaN particle or history) or no finite score gets a NaN max and so
+    # NaN weights; `sample_weights` draws uniformly from such rows, which spares a
+    # masking pass over the whole table
     m = jnp.max(log_s, axis=-1, keepdims=True)
-    ok = jnp.isfinite(m)
-    real = (jnp.arange(FP) < F).astype(dtype)
-    w = jnp.where(ok, jnp.exp(log_s - jnp.where(ok, m, 0.0)), real)
+    w = jnp.exp(log_s - m)
+    # block cumsums straight from w by one (FP,B) 0/1 matmul (column b sums blocks ≤ b):
+    # XLA's CPU reductions over a trailing axis of 16 are slow
     B = FP // _BLOCK
-    bsum = jnp.sum(w.reshape(R, N, B, _BLOCK), axis=-1)
-    return w, bsum @ jnp.triu(jnp.ones((B, B), dtype))
+    upto = (jnp.arange(FP)[:, None] // _BLOCK <= jnp.arange(B)[None, :]).astype(dtype)
+    return w, (w.reshape(R * N, FP) @ upto).reshape(R, N, B)
 
 
 def _weights_core(shared, v, p, mu, dirs, alpha, F: int):
@@ -143,7 +157,7 @@ def _weights_core(shared, v, p, mu, dirs, alpha, F: int):
 def _weights_core_cv_F(F: int):
     @jax.custom_batching.custom_vmap
     def core(shared, v, p, mu, dirs, alpha):
-        w, bc = _weights_rows(shared[None], v[None], p[None], mu, dirs, alpha[None], F)
+        w, bc = _weights_rows(shared[None], v[None], p[None], mu, dirs, alpha, F)
         return w[0], bc[0]
 
     @core.def_vmap
@@ -152,13 +166,13 @@ def _weights_core_cv_F(F: int):
         R = axis_size
         if mb or db:  # a batch of models: plain vmap of the unbatched computation
             def one(s_, v_, p_, m_, d_, a_):
-                w, bc = _weights_rows(s_[None], v_[None], p_[None], m_, d_, a_[None], F)
+                w, bc = _weights_rows(s_[None], v_[None], p_[None], m_, d_, a_, F)
                 return w[0], bc[0]
             out = jax.vmap(one, in_axes=tuple(0 if b_ else None for b_ in in_batched))(shared, v, p, mu, dirs, alpha)
             return out, (True, True)
         bcast = lambda a, b_, shape: a if b_ else jnp.broadcast_to(a, (R,) + shape)
         w, bc = _weights_rows(bcast(shared, sb, shared.shape), bcast(v, vb, v.shape), bcast(p, pb, p.shape),
-                              mu, dirs, bcast(alpha, ab, alpha.shape), F)
+                              mu, dirs, alpha, F)
         return (w, bc), (True, True)
 
     return core
@@ -166,7 +180,9 @@ def _weights_core_cv_F(F: int):
 
 def sample_weights(w, bcum, rows, u, n_valid: int):
     """`sample_rows` on the table of `match_weights`: the smallest i with
-    cdf[r,i] > u·cdf[r,F−1], cdf the row cumsum of w.  -> (M,) int32 < n_valid."""
+    cdf[r,i] > u·cdf[r,F−1], cdf the row cumsum of w.  -> (M,) int32 < n_valid.
+    A row whose total is not a positive number (NaN input) gives i = floor(u·n_valid),
+    a uniform draw over the real windows."""
     N, FP = w.shape
     B = bcum.shape[-1]
     rows = rows.astype(jnp.int32)
@@ -175,9 +191,12 @@ def sample_weights(w, bcum, rows, u, n_valid: int):
     k = jnp.minimum(jnp.sum((bc <= target[:, None]).astype(jnp.int32), axis=-1), B - 1)
     off = jnp.where(k > 0, jnp.take_along_axis(bc, jnp.maximum(k - 1, 0)[:, None], axis=-1)[:, 0], 0.0)
     seg = w.reshape(N * B, _BLOCK)[rows * B + k]  # (M,16) the block's weights
-    cs = jnp.cumsum(seg, axis=-1) + off[:, None]
+    # a (16,16) triangular matmul: XLA's CPU cumsum (a reduce-window) is several times slower
+    cs = seg @ jnp.triu(jnp.ones((_BLOCK, _BLOCK), seg.dtype)) + off[:, None]
     j = jnp.minimum(jnp.sum((cs <= target[:, None]).astype(jnp.int32), axis=-1), _BLOCK - 1)
-    return jnp.minimum(k * _BLOCK + j, n_valid - 1).astype(jnp.int32)
+    ok = bc[:, -1] > 0  # False for NaN
+    uniform = jnp.floor(u * n_valid).astype(jnp.int32)
+    return jnp.minimum(jnp.where(ok, k * _BLOCK + j, uniform), n_valid - 1).astype(jnp.int32)
 
 
 def match_table(model: ActionModel, history, particles, alpha):
@@ -186,7 +205,10 @@ def match_table(model: ActionModel, history, particles, alpha):
     repeat the row total and `sample_rows(..., n_valid=F)` never returns them).
     -> (N, padded_windows(F)).  (The filter samples from `match_weights` directly.)
     """
-    w, _ = match_weights(model, history, particles, alpha)
+    w, bcum = match_weights(model, history, particles, alpha)
+    F = model.mean.shape[-2]
+    real = (jnp.arange(w.shape[-1]) < F).astype(w.dtype)
+    w = jnp.where(bcum[:, -1:] > 0, w, real)  # NaN rows: uniform over the F windows
     return _cumsum_blocks(w)
 
 
@@ -260,5 +282,9 @@ def propagate_generic(phi, velocity, chol, z, noise_scale):
 
 
 def draw_normals(key, shape, dtype):
-    """Standard normals for η (kept here so the filter and its tests draw alike)."""
-    return jax.random.normal(key, shape, dtype=dtype)
+    """Standard normals for η (kept here so the filter and its tests draw alike).
+
+    Drawn flat and reshaped: the same values as ``jax.random.normal(key, shape)`` (the
+    counter-based threefry fills the flattened shape in order), but under vmap a 1-D
+    draw runs about twice as fast on the CPU as a 2-D one."""
+    return jax.random.normal(key, (math.prod(shape),), dtype=dtype).reshape(shape)

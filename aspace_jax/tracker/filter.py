@@ -7,18 +7,16 @@ One step, from the particles at t−1 to those at t (SPEC §6):
 2. match Φ = (φ̂_{t−d+1..t−1}, φ_parent) to a window i of Ψ̄, i ∝ s_i (eq. 5.4-5.5);
 3. propagate φ′ = φ + (ψ̄_{i+1} − ψ̄_i) + noise_scale · η(Σ_{i+1}) (eq. 5.6);
 4. posture filter (eq. 5.7): a rejected slot redoes 1-3 with a new parent, match and
-   noise, until one is accepted or it has drawn `max_rounds` predictions.  Vectorised:
-   the first round covers all N slots; then stages with static budgets D
+   noise until one is accepted, the frame drawing at most max_rounds·N predictions.
+   Vectorised: the first round covers all N slots; then stages with static budgets D
    (`redraw_budgets`: ceil(round_fraction·N), halving, then a `lax.while_loop` at the
-   last budget until no slot is pending).  A stage serves the c = min(#pending, D)
-   lowest-numbered pending slots (ranked by a cumsum, no nonzero) and gives each
-   G = D // c tries at once: prediction j is try g = j // c of served slot j mod c, and
-   the slot takes its first accepted try (counting g+1 predictions) or, if none of its
-   allowed tries is accepted, its last allowed one.  Tries are i.i.d., so this is the
-   thesis's one-at-a-time redraw in distribution and in the prediction count, while
-   the tail (few slots left) costs a few stages instead of many rounds.  A slot that
-   reaches the bound keeps its last (rejected) prediction; the share of such slots is
-   reported (`StepOutput.hit_bound`);
+   last budget until no slot is pending) each draw D i.i.d. predictions, and the j-th
+   accepted one fills the j-th pending slot.  Every redraw is an i.i.d. draw from the
+   same proposal, so each rejected slot ends with a draw from the proposal restricted to
+   the band, and the number of predictions drawn (counted up to the one that filled the
+   last slot) has the distribution of the thesis's slot-by-slot redraw.  A slot still
+   rejected when the frame's total is spent keeps its rejected prediction; the share of
+   such slots is reported (`StepOutput.hit_bound`);
 5. weight every prediction by eq. 5.10 (see `likelihood`);
 6. estimate φ̂_t = Σ π_n φ_n (eq. 5.3).
 
@@ -45,6 +43,7 @@ import numpy as np
 from aspace_jax import aspace as aspace_mod
 from aspace_jax import body
 from aspace_jax import camera as camera_mod
+from aspace_jax import matching
 from aspace_jax.action_model import ActionModel
 from aspace_jax.evaluate import RunSummary, joint_error_mm, summarise_runs
 from aspace_jax.tracker import dynamics, likelihood, posture_filter, resampling
@@ -137,39 +136,38 @@ def redraw_budgets(config: TrackerConfig):
     return tuple(out)
 
 
-def _redraw_stage(carry, D: int, state, model, cdf, res_cdf, params, b_filt: int, max_rounds: int):
-    """One rejection stage with a static budget of D predictions (see `_predict`)."""
-    phi, ok, draws, key = carry
-    N = phi.shape[0]
+def _redraw_stage(carry, D: int, state, model, cdf, res_cdf, params, b_filt: int, max_total: int):
+    """One rejection stage with a static budget of D predictions (see `_predict`).
+
+    carry: (φ′ (N,b), ok (N,), predictions drawn so far (), key).  The stage draws D
+    i.i.d. predictions (new parent, match and noise each); the j-th accepted one goes to
+    the j-th pending slot (lowest-numbered first).  It counts the predictions up to the
+    one that filled the last pending slot (the rest were never needed), else all of
+    them, and never draws past the frame's total of max_total."""
+    phi, ok, total, key = carry
     dtype = phi.dtype
     key, k_par, k_pred = jax.random.split(key, 3)
-    pend = (~ok) & (draws < max_rounds)
+    pend = ~ok
     pos = jnp.cumsum(pend.astype(jnp.int32)) - 1  # rank of each pending slot
-    c = jnp.minimum(pos[-1] + 1, D)  # slots served: the c lowest-numbered pending ones
-    lst = jnp.full((D,), N, jnp.int32).at[jnp.where(pend & (pos < D), pos, D)].set(
-        jnp.arange(N, dtype=jnp.int32), mode="drop")  # (D,) served slots, N = unused
-    cs = jnp.maximum(c, 1)
-    G = D // cs  # predictions per served slot
+    n_pend = pos[-1] + 1
+    budget = jnp.minimum(D, max_total - total)
     new_parents = resampling.multinomial_from_cdf(res_cdf, jax.random.uniform(k_par, (D,), dtype=dtype))
     cand_phi, cand_ok = _predict_learnt(k_pred, state, model, cdf, new_parents, params, b_filt)
     j = jnp.arange(D, dtype=jnp.int32)
-    l, g = j % cs, j // cs  # prediction j is the g-th try of served slot l
-    allowed = max_rounds - draws[jnp.minimum(lst, N - 1)]  # (D,) tries left per served slot
-    n_try = jnp.minimum(G, allowed)
-    valid = (l < c) & (g < n_try[l])
-    first = jnp.full((D,), G, jnp.int32).at[l].min(jnp.where(valid & cand_ok, g, G))
-    success = first < G
-    g_used = jnp.where(success, first, n_try - 1)  # the first accepted try, else the last
-    pick = j + cs * jnp.maximum(g_used, 0)
-    target = jnp.where(j < c, lst, N)
-    phi = phi.at[target].set(cand_phi[jnp.minimum(pick, D - 1)], mode="drop")
-    ok = ok.at[target].set(success, mode="drop")
-    draws = draws.at[target].add(jnp.where(success, first + 1, n_try), mode="drop")
-    return phi, ok, draws, key
+    acc = cand_ok & (j < budget)
+    rank = jnp.cumsum(acc.astype(jnp.int32)) - 1  # rank of each accepted prediction
+    n_acc = rank[-1] + 1
+    which = jnp.zeros((D,), jnp.int32).at[jnp.where(acc, rank, D)].set(j, mode="drop")  # j-th accepted
+    filled = pend & (pos < n_acc)
+    phi = jnp.where(filled[:, None], cand_phi[which[jnp.clip(pos, 0, D - 1)]], phi)
+    used = jnp.where(n_acc >= n_pend, which[jnp.clip(n_pend - 1, 0, D - 1)] + 1, budget)
+    return phi, ok | filled, total + used, key
 
 
-def _predict(key, state: TrackerState, model: ActionModel, config: TrackerConfig, params: TrackerParams):
-    """Steps 1-4 for all N slots.  -> (φ′ (N,b), predictions (), hit_bound ())."""
+def _predict(key, state: TrackerState, model: ActionModel, config: TrackerConfig, params: TrackerParams,
+             shared=None):
+    """Steps 1-4 for all N slots.  shared: the frame's `matching.window_terms` (F,) or
+    None.  -> (φ′ (N,b), predictions (), hit_bound ())."""
     N = int(config.n_particles)
     b = state.particles.shape[1]
     dtype = state.particles.dtype
@@ -184,23 +182,23 @@ def _predict(key, state: TrackerState, model: ActionModel, config: TrackerConfig
 
     b_filt = min(int(config.b_filt), b)
     # once per frame: every current particle's match distribution (see dynamics)
-    cdf = dynamics.match_weights(model, state.history, state.particles, params.alpha)
+    cdf = dynamics.match_weights(model, state.history, state.particles, params.alpha, shared)
     phi, ok = _predict_learnt(k_first, state, model, cdf, parents, params, b_filt)
-    draws = jnp.ones((N,), jnp.int32)
+    total = jnp.asarray(N, jnp.int32)
 
     if b_filt > 0 and config.max_rounds > 1:
-        max_rounds = int(config.max_rounds)
+        max_total = min(int(config.max_rounds) * N, 2**31 - 1)  # an int32 count
         res_cdf = resampling.cumulative(state.log_weights)  # once per frame, reused by every stage
         budgets = redraw_budgets(config)
 
         def pending_any(c):
-            _, ok_, draws_, _ = c
-            return jnp.any((~ok_) & (draws_ < max_rounds))
+            _, ok_, total_, _ = c
+            return jnp.any(~ok_) & (total_ < max_total)
 
         def stage(D):
-            return lambda c: _redraw_stage(c, D, state, model, cdf, res_cdf, params, b_filt, max_rounds)
+            return lambda c: _redraw_stage(c, D, state, model, cdf, res_cdf, params, b_filt, max_total)
 
-        carry = (phi, ok, draws, k_loop)
+        carry = (phi, ok, total, k_loop)
         for D in budgets:
             # run the stage only if some slot is pending: a while_loop of at most one
             # iteration, which (unlike lax.cond) is also skipped inside vmap when no run
@@ -209,17 +207,18 @@ def _predict(key, state: TrackerState, model: ActionModel, config: TrackerConfig
                                        lambda c, D=D: (jnp.asarray(False), stage(D)(c[1])),
                                        (jnp.asarray(True), carry))[1]
         carry = jax.lax.while_loop(pending_any, stage(budgets[-1]), carry)
-        phi, ok, draws, _ = carry
+        phi, ok, total, _ = carry
 
     n_ok = jnp.sum(ok)
-    predictions = jnp.sum(draws).astype(dtype) / jnp.maximum(n_ok, 1).astype(dtype)
+    predictions = total.astype(dtype) / jnp.maximum(n_ok, 1).astype(dtype)
     hit_bound = jnp.mean((~ok).astype(dtype))
     return phi, predictions, hit_bound
 
 
-def _step(state: TrackerState, obs: Observation, ctx: Context, model: ActionModel, config: TrackerConfig, params: TrackerParams):
+def _step(state: TrackerState, obs: Observation, ctx: Context, model: ActionModel, config: TrackerConfig,
+          params: TrackerParams, shared=None):
     key, k_pred = jax.random.split(state.key)
-    phi, predictions, hit_bound = _predict(k_pred, state, model, config, params)
+    phi, predictions, hit_bound = _predict(k_pred, state, model, config, params, shared)
     logw = likelihood.log_likelihood(model.space, phi, obs, ctx, params.gamma, bool(config.unlabeled))
     logw = jnp.where(jnp.isnan(logw), -jnp.inf, logw).astype(phi.dtype)
     estimate = weighted_mean(phi, logw)
@@ -242,6 +241,14 @@ def _step(state: TrackerState, obs: Observation, ctx: Context, model: ActionMode
     return new_state, out
 
 
+def _window_terms(state: TrackerState, model: ActionModel, config: TrackerConfig):
+    """The shared part of eq. 5.4 for the state's history ((F,); zeros for the generic PF,
+    which does not match)."""
+    if config.variant == "generic":
+        return jnp.zeros(model.mean.shape[-2], state.particles.dtype)
+    return matching.window_terms(model, state.history).astype(state.particles.dtype)
+
+
 @partial(jax.jit, static_argnames=("config",))
 def step(state: TrackerState, obs: Observation, ctx: Context, model: ActionModel, config: TrackerConfig, params: TrackerParams):
     """One frame of Algorithm 5.1 (pure).  -> (TrackerState, StepOutput).
@@ -258,11 +265,15 @@ def step(state: TrackerState, obs: Observation, ctx: Context, model: ActionModel
 def _run(key, model, initial_postures, observations, contexts, config, params):
     state = init(key, model, initial_postures, config, params)
 
-    def body_fn(s, xs):
+    # the window sums of the next frame travel in the scan carry: a carry is a
+    # materialised buffer, so XLA cannot fuse (and repeat) them into the N×F match kernel
+    def body_fn(carry, xs):
+        s, shared = carry
         obs, ctx = xs
-        return _step(s, obs, ctx, model, config, params)
+        s, out = _step(s, obs, ctx, model, config, params, shared)
+        return (s, _window_terms(s, model, config)), out
 
-    _, outs = jax.lax.scan(body_fn, state, (observations, contexts))
+    _, outs = jax.lax.scan(body_fn, (state, _window_terms(state, model, config)), (observations, contexts))
     return outs
 
 

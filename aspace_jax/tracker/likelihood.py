@@ -102,31 +102,32 @@ def point_distances(projected, obs, unlabeled: bool = False):
 
 
 def _projected_xy(space: ASpace, particles, ctx):
-    """`project_particles` as two (N,15) arrays (x and y pixels), the layout the
-    likelihood uses: the unprojection is done per coordinate (three (N,12) blocks of
-    limb components), so the limb norms and the camera coordinates are plain (N,·)
-    element-wise work with no trailing axis of 3 or 2."""
+    """`project_particles` as two (15,N) arrays (x and y pixels, joint-major), the
+    layout the likelihood uses: the unprojection is done per coordinate (three (12,N)
+    blocks of limb components), so the limb norms, the camera coordinates and the sum
+    over joints are element-wise work along the long particle axis (XLA's CPU backend
+    vectorises that axis; a trailing axis of 15, 3 or 2 it does not)."""
     dtype = particles.dtype
     cam = ctx.camera
     L = body.N_LIMBS
     perm = np.arange(3 * L).reshape(L, 3).T.reshape(-1)  # [x of every limb, y…, z…]
     basis = space.basis.astype(dtype)[perm]  # (36,b)
     mean = space.mean.astype(dtype)[perm]
-    u = mean + particles @ basis.T  # (N,36) in component-major order
-    ux, uy, uz = u[:, :L], u[:, L:2 * L], u[:, 2 * L:]
+    u = mean[:, None] + basis @ particles.T  # (36,N) in component-major order
+    ux, uy, uz = u[:L], u[L:2 * L], u[2 * L:]
     n = jnp.sqrt(ux * ux + uy * uy + uz * uz)
     inv_ok = n > body._EPS
     den = jnp.maximum(n, body._EPS)
-    un = jnp.concatenate([jnp.where(inv_ok, c / den, 0.0) for c in (ux, uy, uz)], axis=-1)  # (N,36)
+    un = jnp.concatenate([jnp.where(inv_ok, c / den, 0.0) for c in (ux, uy, uz)], axis=0)  # (36,N)
     R = cam.R.astype(dtype)
     AL = jnp.asarray(_FK, dtype) * ctx.lengths.astype(dtype)[None, :]  # (15,12)
-    M = jnp.einsum("jl,kq->qlkj", AL, R).reshape(3 * L, 3 * body.N_JOINTS)  # rows (q,l), cols (k,j)
+    M = jnp.einsum("jl,kq->kjql", AL, R).reshape(3 * body.N_JOINTS, 3 * L)  # rows (k,j), cols (q,l)
     c0 = R @ ctx.root.astype(dtype) + cam.t.astype(dtype)
-    xc = un @ M  # (N,45): x_c of the 15 joints, then y_c, then z_c
+    xc = M @ un  # (45,N): x_c of the 15 joints, then y_c, then z_c
     J = body.N_JOINTS
-    z = jnp.maximum(xc[:, 2 * J:] + c0[2], camera_mod.MIN_DEPTH)
-    f, c = cam.f.astype(dtype), cam.c.astype(dtype)
-    return f * (xc[:, :J] + c0[0]) / z + c[0], f * (xc[:, J:2 * J] + c0[1]) / z + c[1]
+    fz = cam.f.astype(dtype) / jnp.maximum(xc[2 * J:] + c0[2], camera_mod.MIN_DEPTH)  # one division per joint
+    c = cam.c.astype(dtype)
+    return fz * (xc[:J] + c0[0]) + c[0], fz * (xc[J:2 * J] + c0[1]) + c[1]
 
 
 def log_likelihood(space: ASpace, particles, obs, ctx, gamma, unlabeled: bool = False):
@@ -134,27 +135,27 @@ def log_likelihood(space: ASpace, particles, obs, ctx, gamma, unlabeled: bool = 
 
     −γ · (metres per pixel at the pelvis depth) · mean pixel distance over observed
     points; 0 for every particle when no point is observed.  (The same as
-    `point_distances(project_particles(...))`, in a (N,15)-per-coordinate layout.)
+    `point_distances(project_particles(...))`, in a joint-major (15,N) layout.)
     """
-    px, py = _projected_xy(space, particles, ctx)
+    px, py = _projected_xy(space, particles, ctx)  # (15,N) each
     valid = valid_mask(obs)
     pts = jnp.where(valid[:, None], obs.points2d, 0.0).astype(px.dtype)
     if unlabeled:
-        dx = px[:, None, :] - pts[None, :, 0, None]  # (N,J,15)
-        dy = py[:, None, :] - pts[None, :, 1, None]
-        d2 = jnp.min(dx * dx + dy * dy, axis=-1)  # nearest joint, eq. 5.9
+        dx = px[None, :, :] - pts[:, 0, None, None]  # (J,15,N)
+        dy = py[None, :, :] - pts[:, 1, None, None]
+        d2 = jnp.min(dx * dx + dy * dy, axis=1)  # nearest joint, eq. 5.9
     else:
-        if pts.shape[0] != px.shape[-1]:
+        if pts.shape[0] != px.shape[0]:
             raise ValueError(
-                f"observation: labeled mode expects {px.shape[-1]} points (one per joint), "
+                f"observation: labeled mode expects {px.shape[0]} points (one per joint), "
                 f"got {pts.shape[0]}; set TrackerConfig(unlabeled=True) for detections without labels"
             )
-        dx = px - pts[None, :, 0]
-        dy = py - pts[None, :, 1]
+        dx = px - pts[:, 0, None]
+        dy = py - pts[:, 1, None]
         d2 = dx * dx + dy * dy
-    dist = jnp.sqrt(jnp.maximum(d2, _TINY2))
+    dist = jnp.sqrt(jnp.maximum(d2, _TINY2))  # (J,N)
     valid = valid.astype(dist.dtype)
     n = jnp.sum(valid)
-    mean = jnp.sum(dist * valid, axis=-1) / jnp.maximum(n, 1.0)
+    mean = jnp.sum(dist * valid[:, None], axis=0) / jnp.maximum(n, 1.0)
     scale = camera_mod.metres_per_pixel(ctx.camera, ctx.root)
     return jnp.where(n > 0, -gamma * scale * mean, 0.0)

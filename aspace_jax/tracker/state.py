@@ -21,15 +21,16 @@ class TrackerConfig(NamedTuple):
     """Static settings (hashable; a static jit argument).
 
     n_particles: N (thesis default 500);  b_filt: dimensions checked by the posture
-    filter (eq. 5.7; 3 for PFT, 0 disables it);  max_rounds: the most predictions drawn
-    for one particle slot in one frame (the thesis redraws until accepted; a slot still
-    rejected after max_rounds keeps its last prediction and is counted in
-    `StepOutput.hit_bound`);  resampling: 'multinomial' (thesis) or 'systematic';
+    filter (eq. 5.7; 3 for PFT, 0 disables it);  max_rounds: bounds the rejection
+    redraws of one frame to max_rounds·N predictions in all, max_rounds per slot on
+    average (the thesis redraws until accepted; a slot still rejected when the frame's
+    total is spent keeps a rejected prediction and is counted in `StepOutput.hit_bound`);  resampling: 'multinomial' (thesis) or 'systematic';
     variant: 'pft' | 'npft' | 'generic' (§6.3.4);  unlabeled: observed points carry no
     joint labels and are matched to the nearest projected joint (eq. 5.9);
     d: history length of the matching (eq. 5.4, thesis 10);  round_fraction: after the
     first full round, the first rejection stage draws ceil(round_fraction·N)
-    predictions, each later stage half as many (see `filter.redraw_budgets`);
+    predictions, each later stage half as many (see `filter.redraw_budgets`; with about
+    a third of the predictions rejected, 0.75 fills every slot in one stage most frames);
     round_stages: the most such static stages before the fallback while_loop (both are
     performance knobs: results are the same in distribution for any values).
     """

@@ -182,15 +182,13 @@ def step(state, obs, ctx, model, config, params):
         first = predict(k_first, parents)
         phi = np.array([p for p, _ in first])
         ok = np.array([a for _, a in first])
-        draws = np.ones(N, int)
+        total = N
         if b_filt > 0 and config.max_rounds > 1:
-            # stages with budgets D (filter.redraw_budgets; the last one repeats): the
-            # c = min(#pending, D) lowest-numbered pending slots each get G = D // c
-            # tries, try g of slot l being prediction l + c·g; a slot takes its first
-            # accepted try, else its last allowed one
-            R = int(config.max_rounds)
-            N_ = N
-            D = max(1, min(N_, math.ceil(float(config.round_fraction) * N_)))
+            # stages with budgets D (filter.redraw_budgets; the last one repeats), each D
+            # i.i.d. predictions; the j-th accepted one fills the j-th pending slot; the
+            # frame draws at most max_rounds·N predictions
+            max_total = int(config.max_rounds) * N
+            D = max(1, min(N, math.ceil(float(config.round_fraction) * N)))
             floor_ = min(D, 32)
             budgets = [D]
             while len(budgets) < int(config.round_stages) and D > floor_:
@@ -199,26 +197,20 @@ def step(state, obs, ctx, model, config, params):
             key_ = k_loop
             r = 0
             while True:
-                pending = [n for n in range(N) if not ok[n] and draws[n] < R]
-                if not pending:
+                pending = [n for n in range(N) if not ok[n]]
+                if not pending or total >= max_total:
                     break
                 D = budgets[min(r, len(budgets) - 1)]
                 r += 1
                 key_, k_par, k_p = jax.random.split(key_, 3)
-                slots = pending[:D]
-                c = len(slots)
-                G = D // c
+                budget = min(D, max_total - total)
                 pars = multinomial(logw0, np.asarray(jax.random.uniform(k_par, (D,), dtype=dt)))
                 res = predict(k_p, pars)
-                for l, n in enumerate(slots):
-                    n_try = min(G, R - draws[n])
-                    for g in range(n_try):
-                        p, a = res[l + c * g]
-                        if a:
-                            break
-                    phi[n], ok[n] = p, a
-                    draws[n] += g + 1
-        predictions = draws.sum() / max(ok.sum(), 1)
+                accepted = [j for j in range(budget) if res[j][1]]
+                for n, j in zip(pending, accepted):
+                    phi[n], ok[n] = res[j][0], True
+                total += accepted[len(pending) - 1] + 1 if len(accepted) >= len(pending) else budget
+        predictions = total / max(ok.sum(), 1)
         hit = float(np.mean(~ok))
 
     logw = log_likelihood(model.space, phi, obs, ctx, gamma, bool(config.unlabeled))
