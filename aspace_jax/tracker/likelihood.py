@@ -156,6 +156,8 @@ def log_likelihood(space: ASpace, particles, obs, ctx, gamma, unlabeled: bool = 
     dist = jnp.sqrt(jnp.maximum(d2, _TINY2))  # (J,N)
     valid = valid.astype(dist.dtype)
     n = jnp.sum(valid)
-    mean = jnp.sum(dist * valid[:, None], axis=0) / jnp.maximum(n, 1.0)
+    # the masked sum over joints as a (J,)·(J,N) product: as a reduction over the leading
+    # axis, XLA's CPU backend is slow for large N
+    mean = (valid @ dist) / jnp.maximum(n, 1.0)
     scale = camera_mod.metres_per_pixel(ctx.camera, ctx.root)
     return jnp.where(n > 0, -gamma * scale * mean, 0.0)
