@@ -24,13 +24,13 @@ class TrackerConfig(NamedTuple):
     filter (eq. 5.7; 3 for PFT, 0 disables it);  max_rounds: bounds the rejection
     redraws of one frame to max_rounds·N predictions in all, max_rounds per slot on
     average (the thesis redraws until accepted; a slot still rejected when the frame's
-    total is spent keeps a rejected prediction and is counted in `StepOutput.hit_bound`);  resampling: 'multinomial' (thesis) or 'systematic';
-    variant: 'pft' | 'npft' | 'generic' (§6.3.4);  unlabeled: observed points carry no
-    joint labels and are matched to the nearest projected joint (eq. 5.9);
+    total is spent keeps a rejected prediction and is counted in `StepOutput.hit_bound`);
+    resampling: 'multinomial' (thesis) or 'systematic';  variant: 'pft' | 'npft' |
+    'generic' (§6.3.4);  unlabeled: observed points carry no joint labels and are
+    matched to the nearest projected joint (eq. 5.9);
     d: history length of the matching (eq. 5.4, thesis 10);  round_fraction: after the
     first full round, the first rejection stage draws ceil(round_fraction·N)
-    predictions, each later stage half as many (see `filter.redraw_budgets`; with about
-    a third of the predictions rejected, 0.75 fills every slot in one stage most frames);
+    predictions, each later stage half as many (see `filter.redraw_budgets`);
     round_stages: the most such static stages before the fallback while_loop (both are
     performance knobs: results are the same in distribution for any values).
     """
@@ -144,9 +144,9 @@ class StepOutput(NamedTuple):
     estimate: (b,) φ̂_t (eq. 5.3);  joints: (15,3) its 3D joints (reconstruct + FK with
     the context's lengths and root);  predictions: () predictions drawn per accepted
     particle (the thesis's 'prediction acceptance ratio', fig. 6.5b);  hit_bound: ()
-    share of slots still rejected after max_rounds;  ess: () effective sample size
-    1/Σπ²;  log_lik: () log of the mean unnormalised weight, log (1/N) Σ p(I_t|φ_n)
-    (0 when nothing is observed).
+    share of slots still rejected when the frame's max_rounds·N predictions are spent;
+    ess: () effective sample size 1/Σπ²;  log_lik: () log of the mean unnormalised
+    weight, log (1/N) Σ p(I_t|φ_n) (0 when nothing is observed).
     """
 
     estimate: jnp.ndarray
