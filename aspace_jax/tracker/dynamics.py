@@ -4,8 +4,8 @@ the generic constant-velocity model of §6.3.4.
 Every random kernel takes its draws explicitly (uniforms, standard normals) so it can
 be compared exactly with a NumPy reference; the filter draws them from its key.
 
-Why the matching CDF is computed once per frame (`match_table`): the window matched for a selected
-particle depends only on that particle and on the shared history (eq. 5.4), not on
+Why the match table is computed once per frame (`match_weights`): the window matched
+for a selected particle depends only on that particle and on the shared history (eq. 5.4), not on
 the round of the rejection loop.  So the N×F similarities of the *current* particles
 (every possible parent) are computed once per frame, turned into per-row cumulative
 sums, and each prediction — first try or redraw after a rejection — only draws a
@@ -35,32 +35,25 @@ def match_log_s(model: ActionModel, history, particles, alpha, shared=None):
     (N,F,b) broadcast; the direction term is a second matmul.  The shared history
     part comes from `matching.window_terms` (once per frame).
     """
-    return _log_s(model, history, particles, alpha, shared, 0)
-
-
-def _log_s(model: ActionModel, history, particles, alpha, shared, pad: int):
-    """`match_log_s` with `pad` extra dummy windows (log s = −inf) at the end.  -> (N,F+pad)."""
     if shared is None:
         shared = matching.window_terms(model, history)  # (F,)
     dtype = particles.dtype
     inv_sd = jax.lax.rsqrt(model.space.eigvals).astype(dtype)
     p = particles * inv_sd
     mu = model.mean.astype(dtype) * inv_sd  # (F,b)
-    dirs = model.direction.astype(dtype)
-    shared = shared.astype(dtype)
-    if pad:
-        mu = jnp.pad(mu, ((0, pad), (0, 0)))
-        dirs = jnp.pad(dirs, ((0, pad), (0, 0)))
-        shared = jnp.pad(shared, (0, pad), constant_values=jnp.inf)
     d2 = jnp.sum(p * p, axis=-1, keepdims=True) - 2.0 * (p @ mu.T) + jnp.sum(mu * mu, axis=-1)[None, :]
     own = jnp.sqrt(jnp.maximum(d2, 0.0) + 1e-30)  # as aspace.mahalanobis
-    # v_Φ: normalised mean of the d−1 unit steps of Φ, the last one per particle
+    cos = _v_phi(history, particles) @ model.direction.astype(dtype).T  # (N,F)
+    tiny = jnp.finfo(dtype).tiny
+    return -(shared.astype(dtype)[None, :] + own) + alpha * jnp.log(jnp.maximum((cos + 1.0) / 2.0, tiny))
+
+
+def _v_phi(history, particles):
+    """v_Φ of eq. 5.4 for each particle: the normalised mean of the d−1 unit steps of
+    Φ = (history, φ_n), the last step per particle.  (d−1,b),(N,b) -> (N,b)."""
     past_steps = jnp.sum(unit_steps(history), axis=-2)  # (b,)
     last = unit_steps(jnp.stack([jnp.broadcast_to(history[-1], particles.shape), particles], axis=-2))[:, 0]
-    v_phi = normalise((past_steps[None, :] + last) / history.shape[-2])
-    cos = v_phi @ dirs.T  # (N,F)
-    tiny = jnp.finfo(dtype).tiny
-    return -(shared[None, :] + own) + alpha * jnp.log(jnp.maximum((cos + 1.0) / 2.0, tiny))
+    return normalise((past_steps[None, :] + last) / history.shape[-2])
 
 
 _BLOCK = 16  # block width of the two-level row cumsum
@@ -112,11 +105,8 @@ def match_weights(model: ActionModel, history, particles, alpha, shared=None):
     inv_sd = jax.lax.rsqrt(model.space.eigvals).astype(dtype)
     mu = jnp.pad(model.mean.astype(dtype) * inv_sd, ((0, FP - F), (0, 0)))  # (FP,b)
     dirs = jnp.pad(model.direction.astype(dtype), ((0, FP - F), (0, 0)))
-    past_steps = jnp.sum(unit_steps(history), axis=-2)  # (b,)
-    last = unit_steps(jnp.stack([jnp.broadcast_to(history[-1], particles.shape), particles], axis=-2))[:, 0]
-    v_phi = normalise((past_steps[None, :] + last) / history.shape[-2])
     alpha = jnp.asarray(alpha, dtype)
-    return _weights_core(shared, v_phi, particles * inv_sd, mu, dirs, alpha, F)
+    return _weights_core(shared, _v_phi(history, particles), particles * inv_sd, mu, dirs, alpha, F)
 
 
 def _weights_rows(shared, v, p, mu, dirs, alpha, F: int):

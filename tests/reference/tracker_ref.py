@@ -12,6 +12,7 @@ import math
 import jax
 import numpy as np
 
+from aspace_jax.tracker.filter import redraw_budgets
 from tests.reference import body_ref, model_ref
 
 MIN_DEPTH = 1e-3
@@ -184,16 +185,11 @@ def step(state, obs, ctx, model, config, params):
         ok = np.array([a for _, a in first])
         total = N
         if b_filt > 0 and config.max_rounds > 1:
-            # stages with budgets D (filter.redraw_budgets; the last one repeats), each D
+            # stages with budgets D (the last one repeats), each D
             # i.i.d. predictions; the j-th accepted one fills the j-th pending slot; the
             # frame draws at most max_rounds·N predictions
             max_total = int(config.max_rounds) * N
-            D = max(1, min(N, math.ceil(float(config.round_fraction) * N)))
-            floor_ = min(D, 32)
-            budgets = [D]
-            while len(budgets) < int(config.round_stages) and D > floor_:
-                D = max(floor_, math.ceil(D / 2))
-                budgets.append(D)
+            budgets = redraw_budgets(config)  # a static schedule (its own test), not a kernel
             key_ = k_loop
             r = 0
             while True:
