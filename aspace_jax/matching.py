@@ -58,32 +58,37 @@ def window_terms(model: ActionModel, past):
     return jnp.sum(jnp.sqrt(jnp.maximum(d2, 0.0) + 1e-30), axis=-1)
 
 
-def _log_cos_term(cos, alpha):
-    """α · log(((cos)+1)/2), finite at cos = −1."""
+def log_cos_term(cos, alpha):
+    """α · log(((cos)+1)/2) of eq. 5.4, finite at cos = −1 (clipped at the dtype's
+    smallest normal number).  The one place this term is written."""
     tiny = jnp.finfo(jnp.result_type(cos)).tiny
     return alpha * jnp.log(jnp.maximum((cos + 1.0) / 2.0, tiny))
+
+
+def v_phi(past, particles):
+    """v_Φ of eq. 5.4 for each particle: the normalised mean of the d−1 unit steps of
+    Φ = (past, φ_n); only the last step depends on the particle.  past (d−1,b),
+    particles (N,b) -> (N,b).  A history without motion gives 0."""
+    past_steps = jnp.sum(unit_steps(past), axis=-2)  # (b,), zero when d ≤ 2
+    if past.shape[-2] == 0:
+        return normalise(jnp.zeros_like(particles))
+    last = unit_steps(jnp.stack([jnp.broadcast_to(past[-1], particles.shape), particles], axis=-2))[:, 0]
+    return normalise((past_steps[None, :] + last) / past.shape[-2])
 
 
 def log_similarity_split(model: ActionModel, shared, past, particles, alpha=DEFAULT_ALPHA):
     """log s_i for N particles completing the same history (eq. 5.4).
 
     shared: (F,) from `window_terms(model, past)`; past: (d−1,b) oldest first;
-    particles: (N,b) the candidate current postures φ_n.  -> (N,F)."""
+    particles: (N,b) the candidate current postures φ_n.  -> (N,F).  The primitive
+    form; the tracker's match table (`tracker.dynamics.match_weights`) is the same
+    quantity in a fast layout."""
     past = jnp.asarray(past)
     particles = jnp.asarray(particles)
     # the particle's own distance to ψ̄_i, the last posture of every window
     own = aspace_mod.mahalanobis(model.space, model.mean[None, :, :], particles[:, None, :])  # (N,F)
-    # v_Φ: mean of the d−1 unit steps of Φ; the last one depends on the particle
-    past_steps = jnp.sum(unit_steps(past), axis=-2)  # (b,), zero when d ≤ 2
-    if past.shape[-2] > 0:
-        last = unit_steps(jnp.stack([jnp.broadcast_to(past[-1], particles.shape), particles], axis=-2))[:, 0]
-        n_steps = past.shape[-2]
-    else:
-        last = jnp.zeros_like(particles)
-        n_steps = 1
-    v_phi = normalise((past_steps[None, :] + last) / n_steps)  # (N,b)
-    cos = v_phi @ model.direction.T  # (N,F)
-    return -(shared[None, :] + own) + _log_cos_term(cos, alpha)
+    cos = v_phi(past, particles) @ model.direction.T  # (N,F)
+    return -(shared[None, :] + own) + log_cos_term(cos, alpha)
 
 
 def log_similarity(model: ActionModel, history, alpha=DEFAULT_ALPHA):

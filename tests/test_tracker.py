@@ -1,3 +1,4 @@
+import functools
 import math
 
 import jax
@@ -8,10 +9,22 @@ import pytest
 from aspace_jax import action_model, aspace, body, camera, matching, synthetic, tracker
 from aspace_jax.tracker import Context, Observation, TrackerConfig, TrackerParams, dynamics, likelihood
 from aspace_jax.tracker import posture_filter, resampling
-from aspace_jax.tracker.filter import TRACE_COUNTS
+from tests.reference import model_ref
 from tests.reference import tracker_ref as ref
 
 D = 10
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def jstep(state, obs, ctx, model, config, params):
+    """The default tracker's step, compiled once per config (model, params traced)."""
+    return tracker.build(model, config, params).step(state, obs, ctx)
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def jrun(key, model, initial, obs, ctxs, config, params):
+    trk = tracker.build(model, config, params)
+    return trk.run(trk.init(key, initial), obs, ctxs)[1]
 
 
 @pytest.fixture(scope="module")
@@ -65,28 +78,21 @@ def test_resampling_exact_and_frequencies():
     assert np.all(np.asarray(resampling.multinomial(jax.random.key(1), bad, 10)) < 3)
 
 
-def test_sample_rows_is_inverse_cdf():
-    rng = np.random.default_rng(0)
-    for F in (1, 2, 7, 16, 143):
-        w = rng.random((5, F)) * (rng.random((5, F)) > 0.3)
-        w[:, -1] += 0.1
-        cdf = np.cumsum(w, axis=1)
-        rows = rng.integers(0, 5, 200)
-        u = rng.random(200)
-        got = np.asarray(dynamics.sample_rows(jnp.asarray(cdf), jnp.asarray(rows), jnp.asarray(u)))
-        want = [ref.sample_index(w[r], uu) for r, uu in zip(rows, u)]
-        np.testing.assert_array_equal(got, want)
-
-
-def test_match_log_s_agrees_with_matching_module(setup):
+def test_match_table_agrees_with_primitive_and_reference(setup):
+    """The fast match table (`dynamics.match_weights`, both batching paths) is eq. 5.4's
+    primitive `matching.log_similarity_split` in another layout, and both equal the
+    NumPy reference."""
     model, gt, cam, x = setup
     st = _state(setup, 40, 7)
-    fast = dynamics.match_log_s(model, st.history, st.particles, 30.0)
-    slow = matching.log_similarity_split(model, matching.window_terms(model, st.history), st.history, st.particles, 30.0)
-    np.testing.assert_allclose(fast, slow, rtol=1e-9, atol=1e-6)
-    p = np.diff(np.asarray(dynamics.match_cdf(model, st.history, st.particles, 30.0)), prepend=0.0, axis=1)
+    F = model.mean.shape[0]
+    log_s = matching.log_similarity_split(model, matching.window_terms(model, st.history), st.history, st.particles, 30.0)
+    want = np.asarray(jax.nn.softmax(log_s, axis=-1))
+    for fast in (True, False):
+        w, _ = dynamics.match_weights(model, st.history, st.particles, 30.0, fast=fast)
+        p = np.asarray(w[:, :F]) / np.asarray(w[:, :F]).sum(1, keepdims=True)
+        np.testing.assert_allclose(p, want, rtol=1e-9, atol=1e-12)
     for n in range(3):
-        np.testing.assert_allclose(p[n] / p[n].sum(), ref.match_probs(model, np.asarray(st.history), np.asarray(st.particles[n]), 30.0), atol=1e-10)
+        np.testing.assert_allclose(want[n], ref.match_probs(model, np.asarray(st.history), np.asarray(st.particles[n]), 30.0), atol=1e-10)
 
 
 def test_propagate_and_filter_match_reference(setup):
@@ -146,7 +152,7 @@ def test_step_equals_reference(setup, variant, resampling_):
     params = TrackerParams.defaults(k=1.0)  # tight filter: exercises the rejection rounds
     st = _state(setup, 40, N, spread=0.05)
     obs, ctx = _frame(setup, 41)
-    new, out = tracker.step(st, obs, ctx, model, cfg, params)
+    new, out = jstep(st, obs, ctx, model, cfg, params)
     phi, lw, hist, est, _, pred, hit = ref.step(st, obs, ctx, model, cfg, params)
     np.testing.assert_allclose(new.particles, phi, atol=1e-9)
     np.testing.assert_allclose(new.log_weights, lw, rtol=1e-9, atol=1e-12)
@@ -164,7 +170,7 @@ def test_accepted_predictions_satisfy_eq_5_7(setup):
     params = TrackerParams.defaults(k=2.0)
     st = _state(setup, 50, 32, spread=0.02)
     obs, ctx = _frame(setup, 51)
-    new, out = tracker.step(st, obs, ctx, model, cfg, params)
+    new, out = jstep(st, obs, ctx, model, cfg, params)
     assert float(out.hit_bound) == 0.0
     mean, sigma = np.asarray(model.mean), np.asarray(model.sigma)
     dev = np.abs(np.asarray(new.particles)[:, None, :3] - mean[None, :, :3]) < 2.0 * sigma[None, :, :3]
@@ -183,7 +189,7 @@ def test_no_nan_when_every_prediction_is_rejected(setup):
     cfg = TrackerConfig.defaults("pft", n_particles=32)
     st = _state(setup, 40, 32)
     obs, ctx = _frame(setup, 41)
-    new, out = tracker.step(st, obs, ctx, model, cfg, TrackerParams.defaults(k=1e-9))
+    new, out = jstep(st, obs, ctx, model, cfg, TrackerParams.defaults(k=1e-9))
     assert float(out.hit_bound) == 1.0
     assert float(out.predictions) == pytest.approx(32 * cfg.max_rounds)
     assert _finite(new.particles) and _finite(out)
@@ -194,7 +200,7 @@ def test_no_nan_when_nothing_is_observed(setup):
     obs, ctx = _frame(setup, 41)
     st = _state(setup, 40, 32)
     cfg = TrackerConfig.defaults("pft", n_particles=32)
-    new, out = tracker.step(st, obs._replace(mask=jnp.zeros(15, bool)), ctx, model, cfg, TrackerParams.defaults())
+    new, out = jstep(st, obs._replace(mask=jnp.zeros(15, bool)), ctx, model, cfg, TrackerParams.defaults())
     assert float(out.log_lik) == 0.0 and float(out.ess) == pytest.approx(32.0)
     assert _finite(out) and _finite(new.log_weights)
 
@@ -205,12 +211,12 @@ def test_no_nan_with_nan_observations(setup):
     st = _state(setup, 40, 32)
     cfg = TrackerConfig.defaults("pft", n_particles=32)
     nan_obs = obs._replace(points2d=obs.points2d.at[3].set(jnp.nan))
-    new, out = tracker.step(st, nan_obs, ctx, model, cfg, TrackerParams.defaults())
-    ref_new, ref_out = tracker.step(st, obs._replace(mask=obs.mask.at[3].set(False)), ctx, model, cfg, TrackerParams.defaults())
+    new, out = jstep(st, nan_obs, ctx, model, cfg, TrackerParams.defaults())
+    ref_new, ref_out = jstep(st, obs._replace(mask=obs.mask.at[3].set(False)), ctx, model, cfg, TrackerParams.defaults())
     assert _finite(out)
     np.testing.assert_allclose(new.log_weights, ref_new.log_weights)
     all_nan = obs._replace(points2d=jnp.full_like(obs.points2d, jnp.nan))
-    _, out2 = tracker.step(st, all_nan, ctx, model, cfg, TrackerParams.defaults())
+    _, out2 = jstep(st, all_nan, ctx, model, cfg, TrackerParams.defaults())
     assert _finite(out2) and float(out2.log_lik) == 0.0
 
 
@@ -219,11 +225,11 @@ def test_no_nan_when_weights_underflow(setup):
     obs, ctx = _frame(setup, 41)
     st = _state(setup, 40, 32)
     for gamma in (1e6, 1e300):
-        new, out = tracker.step(st, obs, ctx, model, TrackerConfig.defaults("pft", n_particles=32),
+        new, out = jstep(st, obs, ctx, model, TrackerConfig.defaults("pft", n_particles=32),
                                 TrackerParams.defaults(gamma=gamma))
         assert _finite(out.estimate) and _finite(out.joints) and _finite(out.ess)
         assert 1.0 <= float(out.ess) <= 32.0
-    new, out = tracker.step(st, obs, ctx, model, TrackerConfig.defaults("pft", n_particles=32),
+    new, out = jstep(st, obs, ctx, model, TrackerConfig.defaults("pft", n_particles=32),
                             TrackerParams.defaults(gamma=jnp.inf))  # every weight −inf
     assert _finite(out.estimate) and float(out.ess) == pytest.approx(32.0)
 
@@ -231,34 +237,70 @@ def test_no_nan_when_weights_underflow(setup):
 # ----------------------------------------------------------------------------- compilation, batching, accuracy
 
 
-def test_n_is_static_one_trace_per_n(setup):
+def test_n_is_static_one_compilation_per_n(setup):
+    """track_sequence's compiled batch is reused for new params and keys; a new N
+    compiles once."""
+    from aspace_jax.tracker.filter import _batch_outputs
     model, gt, cam, x = setup
-    obs = tracker.observe(cam, gt[D:D + 5])
-    ctxs = tracker.make_contexts(cam, gt[D:D + 5, 0], body.limb_lengths(gt))
-    before = TRACE_COUNTS["run"]
+    before = _batch_outputs._cache_size()
     for N in (8, 8, 16):
         for seed in (0, 1):
             cfg = TrackerConfig.defaults("npft", n_particles=N)
-            out = tracker.run(jax.random.key(seed), model, x[:D], obs, ctxs, cfg, TrackerParams.defaults(gamma=80.0 + seed))
-            assert out.estimate.shape == (5, x.shape[1])
-    assert TRACE_COUNTS["run"] - before == 2
+            res = tracker.track_sequence(jax.random.key(seed), model, gt[:D + 5], "lateral", None, cfg,
+                                         TrackerParams.defaults(gamma=80.0 + seed), runs=2)
+            assert res.estimates.shape == (2, 5, x.shape[1])
+    assert _batch_outputs._cache_size() - before == 2
 
 
-def test_run_batch_over_keys_and_sequences(setup):
+def test_run_is_a_scan_of_step_and_batches(setup):
+    """run(state, …) equals a Python loop of step; run_batch equals single runs, over
+    keys and over stacked sequences."""
     model, gt, cam, x = setup
     T = 5
     obs = tracker.observe(cam, gt[D:D + T])
     ctxs = tracker.make_contexts(cam, gt[D:D + T, 0], body.limb_lengths(gt))
-    cfg = TrackerConfig.defaults("npft", n_particles=8)
-    p = TrackerParams.defaults()
+    cfg = TrackerConfig.defaults("pft", n_particles=8, max_rounds=4)
+    p = TrackerParams.defaults(k=1.5)
+    trk = tracker.build(model, cfg, p)
+    state0 = trk.init(jax.random.key(7), x[:D])
+    final, outs = jax.jit(trk.run)(state0, obs, ctxs)
+    step = jax.jit(trk.step)
+    st = state0
+    for t in range(T):
+        st, out = step(st, *(jax.tree_util.tree_map(lambda a: a[t], v) for v in (obs, ctxs)))
+        for f in out._fields:
+            np.testing.assert_allclose(getattr(outs, f)[t], getattr(out, f), rtol=1e-12, atol=1e-12, err_msg=f)
+    for a, b in zip(jax.tree_util.tree_leaves(final), jax.tree_util.tree_leaves(st)):
+        if jnp.issubdtype(a.dtype, jnp.floating) or jnp.issubdtype(a.dtype, jnp.integer):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    assert float(outs.predictions.mean()) > 1.0  # rejections happened
+
     keys = jax.random.split(jax.random.key(3), 3)
-    outs = tracker.run_batch(keys, model, x[:D], obs, ctxs, cfg, p)
-    assert outs.joints.shape == (3, T, 15, 3)
-    single = tracker.run(keys[1], model, x[:D], obs, ctxs, cfg, p)
-    np.testing.assert_allclose(outs.estimate[1], single.estimate, atol=1e-9)
+    _, bouts = jax.jit(trk.run_batch)(keys, x[:D], obs, ctxs)
+    assert bouts.joints.shape == (3, T, 15, 3)
+    _, single = jax.jit(trk.run)(trk.init(keys[1], x[:D]), obs, ctxs)
+    np.testing.assert_allclose(bouts.estimate[1], single.estimate, atol=1e-9)
     stack = lambda t: jax.tree_util.tree_map(lambda a: jnp.stack([a] * 3), t)
-    outs2 = tracker.run_batch(keys, model, stack(x[:D]), stack(obs), stack(ctxs), cfg, p, batch_sequences=True)
-    np.testing.assert_allclose(outs2.estimate, outs.estimate, atol=1e-9)
+    _, bouts2 = jax.jit(functools.partial(trk.run_batch, batch_sequences=True))(keys, stack(x[:D]), stack(obs), stack(ctxs))
+    np.testing.assert_allclose(bouts2.estimate, bouts.estimate, atol=1e-9)
+
+
+def test_accepted_predictions_lie_in_their_matched_band(setup):
+    """eq. 5.7 for the window each particle was matched to (state.aux['window'])."""
+    model = setup[0]
+    cfg = TrackerConfig.defaults("pft", n_particles=32)
+    params = TrackerParams.defaults(k=2.0)
+    st = _state(setup, 50, 32, spread=0.02)
+    obs, ctx = _frame(setup, 51)
+    new, out = jstep(st, obs, ctx, model, cfg, params)
+    assert float(out.hit_bound) == 0.0 and float(out.predictions) > 1.0
+    nxt = np.asarray(new.aux["window"])
+    mean, sigma = np.asarray(model.mean), np.asarray(model.sigma)
+    dev = np.abs(np.asarray(new.particles)[:, :3] - mean[nxt, :3])
+    assert np.all(dev < 2.0 * sigma[nxt, :3])
+    # and the matched windows are the reference's
+    ref_nxt = ref.step(st, obs, ctx, model, cfg, params, return_windows=True)[-1]
+    np.testing.assert_array_equal(nxt, ref_nxt)
 
 
 def test_tracking_synthetic_walk_is_accurate_and_pft_beats_generic(setup):
@@ -274,7 +316,9 @@ def test_tracking_synthetic_walk_is_accurate_and_pft_beats_generic(setup):
     assert errs["pft"] <= errs["generic"], errs
 
 
-def test_config_errors_name_the_field():
+def test_config_errors_name_the_field(setup):
+    with pytest.raises(ValueError, match="variant"):
+        TrackerConfig(variant="kalman")
     with pytest.raises(ValueError, match="variant"):
         TrackerConfig.defaults("kalman")
     with pytest.raises(ValueError, match="resampling"):
@@ -282,8 +326,17 @@ def test_config_errors_name_the_field():
     with pytest.raises(ValueError, match="round_fraction"):
         TrackerConfig.defaults(round_fraction=0.0)
     with pytest.raises(ValueError, match="round_stages"):
-        TrackerConfig.defaults(round_stages=0)
+        TrackerConfig(round_stages=0)
+    with pytest.raises(ValueError, match="n_particles"):
+        TrackerConfig(n_particles=2.5)
+    with pytest.raises(ValueError, match="n_particles"):
+        TrackerConfig.defaults().replace(n_particles=0)
     assert TrackerConfig.defaults("npft").b_filt == 0 and TrackerConfig.defaults().n_particles == 500
+    model = setup[0]
+    with pytest.raises(ValueError, match="config.d"):
+        tracker.build(model, TrackerConfig.defaults(d=8))
+    with pytest.raises(ValueError, match="b_filt"):
+        tracker.build(model, TrackerConfig.defaults(b_filt=9))
 
 
 def test_redraw_budgets_halve_to_a_floor():
@@ -293,22 +346,26 @@ def test_redraw_budgets_halve_to_a_floor():
     assert redraw_budgets(TrackerConfig.defaults(n_particles=6, round_fraction=0.5)) == (3,)
 
 
-def test_block_sampling_equals_full_inverse_cdf(setup):
-    """`sample_weights` (block sums) draws the same index as `sample_rows` on the full
-    row cumsum, for the same uniforms; the weights are the normalised eq. 5.4 scores."""
+def test_block_sampling_is_the_inverse_cdf(setup):
+    """`sample_weights` (block sums) draws the smallest i with cdf_i > u·cdf_F (NumPy's
+    searchsorted on the full row cumsum), for rows of the real table and for a row with
+    zero weights outside one block; a NaN row draws uniformly."""
     model, gt, cam, x = setup
     st = _state(setup, 40, 9)
     F = model.mean.shape[0]
     w, bcum = dynamics.match_weights(model, st.history, st.particles, 30.0)
-    cdf = dynamics.match_table(model, st.history, st.particles, 30.0)
-    rows = jnp.asarray(np.random.default_rng(0).integers(0, 9, 4000))
-    u = jax.random.uniform(jax.random.key(3), (4000,))
-    a = np.asarray(dynamics.sample_weights(w, bcum, rows, u, F))
-    b = np.asarray(dynamics.sample_rows(cdf, rows, u, n_valid=F))
-    assert np.array_equal(a, b) and a.max() < F
-    p = np.asarray(w[:, :F]) / np.asarray(w[:, :F]).sum(1, keepdims=True)
-    for n in range(3):
-        np.testing.assert_allclose(p[n], ref.match_probs(model, np.asarray(st.history), np.asarray(st.particles[n]), 30.0), atol=1e-10)
+    w = np.asarray(w).copy()
+    w[8] = 0.0
+    w[8, 20:23] = [0.2, 0.0, 0.5]  # mass in one block only
+    w[7] = np.nan
+    bcum = np.stack([w.reshape(9, -1, 16).sum(-1).cumsum(-1)[r] for r in range(9)])
+    rows = np.random.default_rng(0).integers(0, 9, 4000)
+    u = np.asarray(jax.random.uniform(jax.random.key(3), (4000,)))
+    got = np.asarray(dynamics.sample_weights(jnp.asarray(w), jnp.asarray(bcum), jnp.asarray(rows), jnp.asarray(u), F))
+    for r, uu, g in zip(rows, u, got):
+        want = int(np.floor(uu * F)) if r == 7 else ref.sample_index(w[r, :F], uu)
+        assert g == want, (r, uu, g, want)
+    assert got.max() < F and set(got[rows == 8]) <= {20, 22}
 
 
 def test_batched_match_weights_equal_unbatched(setup):

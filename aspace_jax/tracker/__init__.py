@@ -1,38 +1,39 @@
 """The particle-filter tracker of thesis ch. 5 (Algorithm 5.1) and its variants
-(PFT, NPFT, generic PF, §6.3.4).
+(PFT, NPFT, generic PF, §6.3.4), as a composable kernel.
 
     config = TrackerConfig.defaults("pft")          # static: N, b_filt, variant, ...
     params = TrackerParams.defaults()               # arrays: alpha, gamma, k, noise_scale
-    state = init(key, model, initial_postures, config, params)
-    state, out = step(state, obs, ctx, model, config, params)
-    outs = run(key, model, initial_postures, observations, contexts, config, params)
-    outs = run_batch(keys, model, initial_postures, observations, contexts, config, params)
+    trk = build(model, config, params)              # parts optional: proposal=, log_likelihood=, resample=
+    state = trk.init(key, initial_postures)
+    state, out = trk.step(state, observation, context)
+    state, outs = trk.run(state, observations, contexts)        # lax.scan of step
+    state, outs = trk.run_batch(keys, initial_postures, observations, contexts)
     result = track_sequence(key, model, joints_gt, "lateral", joint_ids, config, params, runs=30)
 """
 
+from aspace_jax.tracker import proposals
 from aspace_jax.tracker.filter import (
-    TRACE_COUNTS,
     TrackResult,
-    init,
+    build,
     make_contexts,
     observe,
-    run,
-    run_batch,
-    step,
+    redraw_budgets,
     track_sequence,
     weighted_mean,
 )
+from aspace_jax.tracker.proposals import Proposal
 from aspace_jax.tracker.state import (
     Context,
     Observation,
     StepOutput,
+    Tracker,
     TrackerConfig,
     TrackerParams,
     TrackerState,
 )
 
 __all__ = [
-    "TRACE_COUNTS", "TrackResult", "init", "make_contexts", "observe", "run", "run_batch", "step",
-    "track_sequence", "weighted_mean", "Context", "Observation", "StepOutput", "TrackerConfig",
+    "Proposal", "TrackResult", "build", "make_contexts", "observe", "proposals", "redraw_budgets",
+    "track_sequence", "weighted_mean", "Context", "Observation", "StepOutput", "Tracker", "TrackerConfig",
     "TrackerParams", "TrackerState",
 ]

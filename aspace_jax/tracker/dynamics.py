@@ -8,8 +8,8 @@ Why the match table is computed once per frame (`match_weights`): the window mat
 for a selected particle depends only on that particle and on the shared history (eq. 5.4), not on
 the round of the rejection loop.  So the N×F similarities of the *current* particles
 (every possible parent) are computed once per frame, turned into per-row cumulative
-sums, and each prediction — first try or redraw after a rejection — only draws a
-parent, a uniform and a binary search in that parent's row (O(log F)).  That is the
+sums of blocks, and each prediction — first try or redraw after a rejection — only
+draws a parent, a uniform and a search in that parent's row.  That is the
 same distribution as re-matching each selected particle from scratch, at a fraction
 of the cost.
 """
@@ -23,67 +23,24 @@ import jax
 import jax.numpy as jnp
 
 from aspace_jax import matching
-from aspace_jax.action_model import ActionModel, normalise, successor, unit_steps
-
-
-def match_log_s(model: ActionModel, history, particles, alpha, shared=None):
-    """log s_i of eq. 5.4 for N particles completing the same history.  -> (N,F).
-
-    The same quantity as `matching.log_similarity_split` (tests check they agree),
-    arranged for speed: the particle's own Mahalanobis distance to ψ̄_i is expanded as
-    ‖φ̃‖² − 2 φ̃·ψ̃_i + ‖ψ̃_i‖² (φ̃ = φ/√λ), one (N,b)×(b,F) matmul instead of an
-    (N,F,b) broadcast; the direction term is a second matmul.  The shared history
-    part comes from `matching.window_terms` (once per frame).
-    """
-    if shared is None:
-        shared = matching.window_terms(model, history)  # (F,)
-    dtype = particles.dtype
-    inv_sd = jax.lax.rsqrt(model.space.eigvals).astype(dtype)
-    p = particles * inv_sd
-    mu = model.mean.astype(dtype) * inv_sd  # (F,b)
-    d2 = jnp.sum(p * p, axis=-1, keepdims=True) - 2.0 * (p @ mu.T) + jnp.sum(mu * mu, axis=-1)[None, :]
-    own = jnp.sqrt(jnp.maximum(d2, 0.0) + 1e-30)  # as aspace.mahalanobis
-    cos = _v_phi(history, particles) @ model.direction.astype(dtype).T  # (N,F)
-    tiny = jnp.finfo(dtype).tiny
-    return -(shared.astype(dtype)[None, :] + own) + alpha * jnp.log(jnp.maximum((cos + 1.0) / 2.0, tiny))
-
-
-def _v_phi(history, particles):
-    """v_Φ of eq. 5.4 for each particle: the normalised mean of the d−1 unit steps of
-    Φ = (history, φ_n), the last step per particle.  (d−1,b),(N,b) -> (N,b)."""
-    past_steps = jnp.sum(unit_steps(history), axis=-2)  # (b,)
-    last = unit_steps(jnp.stack([jnp.broadcast_to(history[-1], particles.shape), particles], axis=-2))[:, 0]
-    return normalise((past_steps[None, :] + last) / history.shape[-2])
+from aspace_jax.action_model import ActionModel, successor
 
 
 _BLOCK = 16  # block width of the two-level row cumsum
 
 
-def _cumsum_blocks(w):
-    """Row-wise cumulative sum of (N, B·K) in two levels: a (K,K) triangular matmul
-    inside blocks of K = _BLOCK columns, then the block offsets by a (B,B) one.
-    O(N·F·K) instead of O(N·F²) for the plain triangular matmul."""
-    N, FP = w.shape
-    K = _BLOCK
-    B = FP // K
-    within = (w.reshape(N * B, K) @ jnp.triu(jnp.ones((K, K), w.dtype))).reshape(N, B, K)
-    off = within[..., -1] @ jnp.triu(jnp.ones((B, B), w.dtype), 1)
-    return (within + off[..., None]).reshape(N, FP)
-
-
 def padded_windows(F: int) -> int:
-    """Width of the padded match table (`match_table`) for F windows."""
+    """Width of the padded match table (`match_weights`) for F windows."""
     return -(-int(F) // _BLOCK) * _BLOCK
 
 
-def match_weights(model: ActionModel, history, particles, alpha, shared=None):
+def match_weights(model: ActionModel, history, particles, alpha, shared=None, fast: bool = True):
     """The per-frame match table in the form the filter samples from: per-row scaled
     weights w (N, padded_windows(F)) (zero in the padded columns) and the cumulative
     sums of their blocks of 16 columns, (N, padded_windows(F)/16).
 
     Each row is scaled by its maximum (log-sum-exp, no overflow or underflow); a row
-    with no finite log s (NaN input) is NaN, and `sample_weights` (like `match_table`)
-    treats it as uniform over the F windows.  No data-dependent
+    with no finite log s (NaN input) is NaN, and `sample_weights` treats it as uniform over the F windows.  No data-dependent
     branch, so the cost is the same inside vmap (where a lax.cond runs both branches).
     The full row cumsum is not formed: `sample_weights` finds the block from the block
     sums and sums the 16 weights of that block only (one contiguous row segment).
@@ -95,6 +52,10 @@ def match_weights(model: ActionModel, history, particles, alpha, shared=None):
     shared: (F,) `matching.window_terms(model, history)` if already computed.  The filter
     passes it in from the scan carry: computed in the same kernel, XLA fuses the
     window sums into the N×F loop and recomputes them for every particle.
+
+    fast: use the custom batching rule (`jax.custom_batching.custom_vmap`, which has no
+    differentiation rule); False computes the same table with plain vmappable and
+    differentiable operations (the differentiable mode, on stop-gradient inputs).
     """
     F = model.mean.shape[-2]
     FP = padded_windows(F)
@@ -106,7 +67,11 @@ def match_weights(model: ActionModel, history, particles, alpha, shared=None):
     mu = jnp.pad(model.mean.astype(dtype) * inv_sd, ((0, FP - F), (0, 0)))  # (FP,b)
     dirs = jnp.pad(model.direction.astype(dtype), ((0, FP - F), (0, 0)))
     alpha = jnp.asarray(alpha, dtype)
-    return _weights_core(shared, _v_phi(history, particles), particles * inv_sd, mu, dirs, alpha, F)
+    v = matching.v_phi(history, particles)
+    if not fast:
+        w, bc = _weights_rows(shared[None], v[None], (particles * inv_sd)[None], mu, dirs, alpha, F)
+        return w[0], bc[0]
+    return _weights_core(shared, v, particles * inv_sd, mu, dirs, alpha, F)
 
 
 def _weights_rows(shared, v, p, mu, dirs, alpha, F: int):
@@ -124,8 +89,7 @@ def _weights_rows(shared, v, p, mu, dirs, alpha, F: int):
     own = jnp.sqrt(jnp.maximum(d2, 0.0) + 1e-30)  # as aspace.mahalanobis
     cos = v.reshape(R * N, b) @ dirs.T
     a = jnp.repeat(alpha, N)[:, None] if jnp.ndim(alpha) else alpha
-    tiny = jnp.finfo(dtype).tiny
-    part = -own + a * jnp.log(jnp.maximum((cos + 1.0) / 2.0, tiny))
+    part = -own + matching.log_cos_term(cos, a)
     log_s = part.reshape(R, N, FP) - shared[:, None, :]
     # a row with NaN (NaN particle or history) or no finite score gets a NaN max and so
     # NaN weights; `sample_weights` draws uniformly from such rows, which spares a
@@ -169,8 +133,9 @@ def _weights_core_cv_F(F: int):
 
 
 def sample_weights(w, bcum, rows, u, n_valid: int):
-    """`sample_rows` on the table of `match_weights`: the smallest i with
-    cdf[r,i] > u·cdf[r,F−1], cdf the row cumsum of w.  -> (M,) int32 < n_valid.
+    """Inverse-CDF draw (eq. 5.5) in chosen rows of the table of `match_weights`: the
+    smallest i with cdf[r,i] > u·cdf[r,F−1], cdf the row cumsum of w (np.searchsorted
+    side='right').  w (N,FP), bcum (N,FP/16), rows (M,) int, u (M,) in [0,1).  -> (M,) int32 < n_valid.
     A row whose total is not a positive number (NaN input) gives i = floor(u·n_valid),
     a uniform draw over the real windows."""
     N, FP = w.shape
@@ -187,58 +152,6 @@ def sample_weights(w, bcum, rows, u, n_valid: int):
     ok = bc[:, -1] > 0  # False for NaN
     uniform = jnp.floor(u * n_valid).astype(jnp.int32)
     return jnp.minimum(jnp.where(ok, k * _BLOCK + j, uniform), n_valid - 1).astype(jnp.int32)
-
-
-def match_table(model: ActionModel, history, particles, alpha):
-    """The match table as row-wise cumulative sums: as `match_cdf` but with the F
-    columns padded to a multiple of 16 by zero-weight windows (so the padded columns
-    repeat the row total and `sample_rows(..., n_valid=F)` never returns them).
-    -> (N, padded_windows(F)).  (The filter samples from `match_weights` directly.)
-    """
-    w, bcum = match_weights(model, history, particles, alpha)
-    F = model.mean.shape[-2]
-    real = (jnp.arange(w.shape[-1]) < F).astype(w.dtype)
-    w = jnp.where(bcum[:, -1:] > 0, w, real)  # NaN rows: uniform over the F windows
-    return _cumsum_blocks(w)
-
-
-def match_cdf(model: ActionModel, history, particles, alpha):
-    """Per-particle cumulative match weights (eq. 5.4-5.5).
-
-    history: (d−1,b) past estimates, oldest first; particles: (N,b) the candidates φ_n.
-    -> (N,F) row-wise cumulative sums of s_i·c_n (last column > 0) for some positive
-    per-row constant c_n (1/max_i s_i), which does not change the distribution of
-    eq. 5.5.  A row with no finite log s (NaN input) becomes uniform over the F windows.
-    (The filter uses the padded `match_table`; this is its first F columns.)
-    """
-    F = model.mean.shape[-2]
-    return match_table(model, history, particles, alpha)[:, :F]
-
-
-def sample_rows(cdf, rows, u, n_valid: int | None = None):
-    """Inverse-CDF draw in chosen rows of a cumulative table (eq. 5.5).
-
-    cdf: (N,F) row-wise non-decreasing, last column > 0; rows: (M,) int row of each
-    draw; u: (M,) uniforms in [0,1).  -> (M,) int32 i with P(i) ∝ cdf[r,i] − cdf[r,i−1],
-    i.e. the smallest i with cdf[r,i] > u·cdf[r,F−1] (np.searchsorted side='right').
-
-    A branch-free binary search with ceil(log2 F) gathers per draw, so no (M,F) row
-    copy is made.  n_valid: only the first n_valid columns are real windows (a padded
-    `match_table`, whose extra columns repeat the row total); the result is < n_valid.
-    """
-    N, F = cdf.shape
-    n_valid = F if n_valid is None else int(n_valid)
-    flat = cdf.reshape(-1)
-    base = rows.astype(jnp.int32) * F
-    target = u * flat[base + (F - 1)]
-    lo = jnp.zeros_like(base)
-    hi = jnp.full_like(base, F - 1)
-    for _ in range(max(1, math.ceil(math.log2(F)))):
-        mid = (lo + hi) // 2
-        right = flat[base + mid] <= target  # answer lies above mid
-        lo = jnp.where(right, mid + 1, lo)
-        hi = jnp.where(right, hi, mid)
-    return jnp.minimum(lo, n_valid - 1)
 
 
 def propagate(model: ActionModel, phi, i, z, noise_scale):

@@ -1,7 +1,9 @@
-"""The particle filter of Algorithm 5.1: `init`, a stateless `step`, `run` (lax.scan over
-frames) and `run_batch` (vmap over keys and, optionally, sequences).
+"""The particle filter of Algorithm 5.1.  `build(model, config, params, *, proposal,
+log_likelihood, resample, gradient)` returns a `Tracker` of pure functions: `init`, a
+stateless `step`, `run` (`lax.scan` of `step` over frames) and `run_batch` (vmap of
+init + run over keys and, optionally, sequences).
 
-One step, from the particles at t−1 to those at t (SPEC §6):
+One step, from the particles at t−1 to those at t (the default parts):
 
 1. resample parents by weight (multinomial or systematic, in log space);
 2. match Φ = (φ̂_{t−d+1..t−1}, φ_parent) to a window i of Ψ̄, i ∝ s_i (eq. 5.4-5.5);
@@ -24,14 +26,13 @@ Redrawn parents are always multinomial (the thesis's "a new particle is
 stochastically selected"); systematic resampling applies to the first round.
 
 The generic PF (§6.3.4) replaces 2-4 by φ′ = φ + (φ̂_{t−1} − φ̂_{t−2}) + η(Σ_generic).
-
-`TRACE_COUNTS` counts how often `run`/`run_batch`/`step` are traced (tests use it to
-check that N is static: one compilation per N, never one per frame).
+Steps 2-4 are the proposal (`proposals`), step 5 the likelihood, step 1 the resampler:
+each can be replaced at `build`; the rejection redraws of step 4 are the filter's and
+apply to any proposal that can reject.
 """
 
 from __future__ import annotations
 
-import collections
 import math
 from functools import partial
 from typing import NamedTuple
@@ -43,56 +44,21 @@ import numpy as np
 from aspace_jax import aspace as aspace_mod
 from aspace_jax import body
 from aspace_jax import camera as camera_mod
-from aspace_jax import matching
 from aspace_jax.action_model import ActionModel
 from aspace_jax.evaluate import RunSummary, joint_error_mm, summarise_runs
-from aspace_jax.tracker import dynamics, likelihood, posture_filter, resampling
+from aspace_jax.tracker import likelihood, proposals, resampling
 from aspace_jax.tracker.state import (
     Context,
     Observation,
     StepOutput,
+    Tracker,
     TrackerConfig,
     TrackerParams,
     TrackerState,
 )
 
-TRACE_COUNTS: collections.Counter = collections.Counter()
 
-
-# ----------------------------------------------------------------------------- init
-
-
-def init(key, model: ActionModel, initial_postures, config: TrackerConfig, params: TrackerParams | None = None):
-    """Initial state from the first d postures (ground truth, as in the thesis).
-
-    initial_postures: (d,b) aSpace postures φ_1..φ_d, oldest first, or a pair
-    ((d−1,b) history, (b,) current).  Every particle starts at φ_d with equal weight;
-    the history holds φ_1..φ_{d−1}.  params is accepted for API symmetry (unused).
-    """
-    del params
-    if isinstance(initial_postures, (tuple, list)):
-        past, current = (jnp.asarray(a) for a in initial_postures)
-    else:
-        x = jnp.asarray(initial_postures)
-        past, current = x[:-1], x[-1]
-    d = int(config.d)
-    if past.ndim != 2 or past.shape[0] != d - 1:
-        raise ValueError(f"initial_postures: expected {d} postures (config.d), got {past.shape[0] + 1}")
-    if current.shape != (model.mean.shape[-1],):
-        raise ValueError(f"initial_postures: expected postures of b={model.mean.shape[-1]}, got {current.shape}")
-    N = int(config.n_particles)
-    dtype = current.dtype if jnp.issubdtype(current.dtype, jnp.floating) else jnp.result_type(float)
-    current = current.astype(dtype)
-    return TrackerState(
-        particles=jnp.broadcast_to(current, (N, current.shape[0])),
-        log_weights=jnp.zeros((N,), dtype),
-        history=past.astype(dtype),
-        estimate=current,
-        key=key,
-    )
-
-
-# ----------------------------------------------------------------------------- step
+# ----------------------------------------------------------------------------- pieces
 
 
 def weighted_mean(particles, log_weights):
@@ -102,21 +68,6 @@ def weighted_mean(particles, log_weights):
     do not contribute."""
     w = resampling.normalise(log_weights)
     return jnp.sum(jnp.where(w[:, None] > 0, w[:, None] * particles, 0.0), axis=0)
-
-
-def _predict_learnt(key, state: TrackerState, model: ActionModel, cdf, parents, params: TrackerParams, b_filt: int):
-    """Steps 2-4 for given parents: match, propagate, filter.  -> (φ′ (M,b), ok (M,)).
-
-    cdf: the frame's match table, the pair (w, block cumsums) of `dynamics.match_weights`."""
-    ku, kz = jax.random.split(key)
-    dtype = state.particles.dtype
-    M = parents.shape[0]
-    F = model.mean.shape[-2]
-    i = dynamics.sample_weights(*cdf, parents, jax.random.uniform(ku, (M,), dtype=dtype), n_valid=F)
-    z = dynamics.draw_normals(kz, (M, state.particles.shape[1]), dtype)
-    phi, nxt = dynamics.propagate(model, state.particles[parents], i, z, params.noise_scale)
-    ok = posture_filter.accept(model, phi, nxt, params.k, b_filt)
-    return phi, ok
 
 
 def redraw_budgets(config: TrackerConfig):
@@ -136,170 +87,265 @@ def redraw_budgets(config: TrackerConfig):
     return tuple(out)
 
 
-def _redraw_stage(carry, D: int, state, model, cdf, res_cdf, params, b_filt: int, max_total: int):
-    """One rejection stage with a static budget of D predictions (see `_predict`).
+def _fill(filled, idx, new, old):
+    """Slot n takes new[idx[n]] where filled[n] (every leaf of a pytree)."""
+    return jax.tree_util.tree_map(
+        lambda a, b: jnp.where(filled.reshape(filled.shape + (1,) * (a.ndim - 1)), a[idx], b), new, old)
 
-    carry: (φ′ (N,b), ok (N,), predictions drawn so far (), key).  The stage draws D
-    i.i.d. predictions (new parent, match and noise each); the j-th accepted one goes to
-    the j-th pending slot (lowest-numbered first).  It counts the predictions up to the
-    one that filled the last pending slot (the rest were never needed), else all of
-    them, and never draws past the frame's total of max_total."""
-    phi, ok, total, key = carry
-    dtype = phi.dtype
+
+def _redraw_stage(carry, D: int, sample, res_cdf, max_total: int, track_parents: bool):
+    """One rejection stage with a static budget of D predictions.
+
+    carry: (slots, ok (N,), predictions drawn so far (), key) with slots = (φ′ (N,b),
+    aux, parent (N,), redrawn (N,)).  The stage draws D i.i.d. predictions (new parent,
+    then `sample`); the j-th accepted one goes to the j-th pending slot
+    (lowest-numbered first).  It counts the predictions up to the one that filled the
+    last pending slot (the rest were never needed), else all of them, and never draws
+    past the frame's total of max_total.  Nothing changes when no slot is pending."""
+    slots, ok, total, key = carry
+    dtype = slots[0].dtype
     key, k_par, k_pred = jax.random.split(key, 3)
     pend = ~ok
     pos = jnp.cumsum(pend.astype(jnp.int32)) - 1  # rank of each pending slot
     n_pend = pos[-1] + 1
     budget = jnp.minimum(D, max_total - total)
+    # redrawn parents are always multinomial (the thesis's "a new particle is
+    # stochastically selected")
     new_parents = resampling.multinomial_from_cdf(res_cdf, jax.random.uniform(k_par, (D,), dtype=dtype))
-    cand_phi, cand_ok = _predict_learnt(k_pred, state, model, cdf, new_parents, params, b_filt)
+    cand_phi, cand_ok, cand_aux = sample(k_pred, new_parents)
     j = jnp.arange(D, dtype=jnp.int32)
     acc = cand_ok & (j < budget)
     rank = jnp.cumsum(acc.astype(jnp.int32)) - 1  # rank of each accepted prediction
     n_acc = rank[-1] + 1
     which = jnp.zeros((D,), jnp.int32).at[jnp.where(acc, rank, D)].set(j, mode="drop")  # j-th accepted
     filled = pend & (pos < n_acc)
-    phi = jnp.where(filled[:, None], cand_phi[which[jnp.clip(pos, 0, D - 1)]], phi)
+    idx = which[jnp.clip(pos, 0, D - 1)]
+    if track_parents:
+        slots = _fill(filled, idx, (cand_phi, cand_aux, new_parents, jnp.ones((D,), bool)), slots)
+    else:
+        slots = _fill(filled, idx, (cand_phi, cand_aux), slots[:2]) + slots[2:]
     used = jnp.where(n_acc >= n_pend, which[jnp.clip(n_pend - 1, 0, D - 1)] + 1, budget)
-    return phi, ok | filled, total + used, key
+    return slots, ok | filled, total + jnp.where(n_pend > 0, used, 0), key
 
 
-def _predict(key, state: TrackerState, model: ActionModel, config: TrackerConfig, params: TrackerParams,
-             shared=None):
-    """Steps 1-4 for all N slots.  shared: the frame's `matching.window_terms` (F,) or
-    None.  -> (φ′ (N,b), predictions (), hit_bound ())."""
-    N = int(config.n_particles)
-    b = state.particles.shape[1]
-    dtype = state.particles.dtype
-    k_res, k_first, k_loop = jax.random.split(key, 3)
-    parents = resampling.resample(k_res, state.log_weights, N, config.resampling)
+def _log_q(log_pi, N: int, gradient):
+    """Soft-resampling proposal log q = log(λ·π + (1−λ)/N); log π when not soft."""
+    if gradient is not None and gradient.resampling_grad == "soft" and float(gradient.soft_mix) < 1.0:
+        lam = float(gradient.soft_mix)
+        return jnp.logaddexp(math.log(lam) + log_pi, math.log(1.0 - lam) - math.log(N))
+    return log_pi
 
-    if config.variant == "generic":
-        velocity = state.estimate - state.history[-1]
-        z = dynamics.draw_normals(k_first, (N, b), dtype)
-        phi = dynamics.propagate_generic(state.particles[parents], velocity, dynamics.generic_chol(model).astype(dtype), z, params.noise_scale)
-        return phi, jnp.asarray(1.0, dtype), jnp.asarray(0.0, dtype)
 
+# ----------------------------------------------------------------------------- build
+
+
+def _default_resampler(config: TrackerConfig):
+    return resampling.RESAMPLERS[config.resampling]
+
+
+def _model_d(model: ActionModel):
+    """The model's d as an int, or None inside a trace (checked before tracing)."""
+    try:
+        return int(model.d)
+    except (TypeError, jax.errors.ConcretizationTypeError):
+        return None
+
+
+def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | None = None, *,
+          proposal=None, log_likelihood=None, resample=None, gradient=None) -> Tracker:
+    """Build a tracker: pure `init` / `step` / `run` / `run_batch` closed over the model,
+    the config, the parameters and the parts (Algorithm 5.1).
+
+    model: the ActionModel (b aSpace dims, F frames);  config: TrackerConfig (static);
+    params: TrackerParams (default: thesis values; they stay traced when `build` is
+    called inside the jitted function).  The parts, each optional:
+
+    - proposal: a `proposals.Proposal` or a function ``(key, state, parents (M,),
+      context) -> (predictions (M,b), accepted (M,) bool, aux)``; default: the
+      config's variant (`proposals.for_variant`).  Rejected slots are redrawn (new
+      parent, new proposal draw) until accepted or the frame's max_rounds·N budget is
+      spent (eq. 5.7).
+    - log_likelihood: ``(joints (N,15,3), observation, context, params) -> (N,)``
+      unnormalised log weights; default eq. 5.10 (`likelihood.eq_5_10`, which also has
+      a fast path on aSpace coordinates).
+    - resample: ``(key, log_weights (N,), n) -> indices (n,)``; default the config's
+      scheme (`resampling.multinomial` / `systematic`).  Parents redrawn after a
+      rejection are always multinomial.
+    - gradient: None for the fast filter (not differentiable: the match table uses a
+      custom batching rule and the redraws a while-loop), or a
+      `differentiable.GradConfig`: the same step with its discrete choices kept out of
+      the gradient and corrected by zero-valued score factors (DiffPF) or soft
+      resampling, and the posture filter either hard (static redraw stages only, no
+      fallback loop; k gets no gradient) or a sigmoid (no rejection).  `jax.grad`
+      through `run` works in this mode.
+
+    Raises ValueError when the config does not fit the model (d, b_filt).
+    """
+    if not isinstance(config, TrackerConfig):
+        raise ValueError(f"config: expected a TrackerConfig, got {type(config).__name__}")
+    params = TrackerParams.defaults() if params is None else params
+    d, b = int(config.d), int(model.mean.shape[-1])
+    md = _model_d(model)
+    if md is not None and md != d:
+        raise ValueError(f"config.d: the model's directions were learnt with d={md}, got d={d}")
+    if int(config.b_filt) > b:
+        raise ValueError(f"config.b_filt: {config.b_filt} exceeds the model's b={b}")
+    if gradient is not None:
+        gradient = gradient.validate()
     b_filt = min(int(config.b_filt), b)
-    # once per frame: every current particle's match distribution (see dynamics)
-    cdf = dynamics.match_weights(model, state.history, state.particles, params.alpha, shared)
-    phi, ok = _predict_learnt(k_first, state, model, cdf, parents, params, b_filt)
-    total = jnp.asarray(N, jnp.int32)
+    prop = (proposals.for_variant(config.variant, model, params, b_filt, gradient) if proposal is None
+            else proposals.as_proposal(proposal))
+    loglik = likelihood.eq_5_10(model.space, bool(config.unlabeled)) if log_likelihood is None else log_likelihood
+    resample_fn = _default_resampler(config) if resample is None else resample
+    N = int(config.n_particles)
+    sg = jax.lax.stop_gradient
 
-    if b_filt > 0 and config.max_rounds > 1:
-        max_total = min(int(config.max_rounds) * N, 2**31 - 1)  # an int32 count
-        res_cdf = resampling.cumulative(state.log_weights)  # once per frame, reused by every stage
-        budgets = redraw_budgets(config)
+    def weigh(phi, obs, ctx):
+        fast = getattr(loglik, "on_particles", None)
+        if fast is not None:
+            return fast(phi, obs, ctx, params)
+        return loglik(likelihood.particle_joints(model.space, phi, ctx), obs, ctx, params)
 
-        def pending_any(c):
-            _, ok_, total_, _ = c
-            return jnp.any(~ok_) & (total_ < max_total)
+    def init(key, initial_postures) -> TrackerState:
+        if isinstance(initial_postures, (tuple, list)):
+            past, current = (jnp.asarray(a) for a in initial_postures)
+        else:
+            x = jnp.asarray(initial_postures)
+            past, current = x[:-1], x[-1]
+        if past.ndim != 2 or past.shape[0] != d - 1:
+            raise ValueError(f"initial_postures: expected {d} postures (config.d), got {past.shape[0] + 1}")
+        if current.shape != (b,):
+            raise ValueError(f"initial_postures: expected postures of b={b}, got {current.shape}")
+        dtype = current.dtype if jnp.issubdtype(current.dtype, jnp.floating) else jnp.result_type(float)
+        current = current.astype(dtype)
+        state = TrackerState(
+            particles=jnp.broadcast_to(current, (N, b)),
+            log_weights=jnp.zeros((N,), dtype),
+            history=past.astype(dtype),
+            estimate=current,
+            key=key,
+        )
+        return _complete(state)
 
-        def stage(D):
-            return lambda c: _redraw_stage(c, D, state, model, cdf, res_cdf, params, b_filt, max_total)
+    def _complete(state):
+        """Fill a state's cache and aux when they are None (a state made by hand)."""
+        if state.cache is None:
+            state = state._replace(cache=prop.cache(state))
+        if state.aux is None:
+            state = state._replace(aux=prop.initial_aux(state))
+        return state
 
-        carry = (phi, ok, total, k_loop)
-        for D in budgets:
-            # run the stage only if some slot is pending: a while_loop of at most one
-            # iteration, which (unlike lax.cond) is also skipped inside vmap when no run
-            # needs it
-            carry = jax.lax.while_loop(lambda c: c[0] & pending_any(c[1]),
-                                       lambda c, D=D: (jnp.asarray(False), stage(D)(c[1])),
-                                       (jnp.asarray(True), carry))[1]
-        carry = jax.lax.while_loop(pending_any, stage(budgets[-1]), carry)
-        phi, ok, total, _ = carry
+    def predict(key, state, ctx):
+        """Steps 1-4 for all N slots.  -> (φ′ (N,b), aux, log resampling factor (N,),
+        predictions (), hit_bound ())."""
+        dtype = state.particles.dtype
+        k_res, k_first, k_loop = jax.random.split(key, 3)
+        lw = state.log_weights if gradient is None else sg(state.log_weights)
+        log_pi = resampling.log_normalise(state.log_weights)
+        soft = gradient is not None and gradient.resampling_grad == "soft"
+        parents = resample_fn(k_res, sg(_log_q(log_pi, N, gradient)) if soft else lw, N)
+        frame = prop.prepare(state, ctx)
 
-    n_ok = jnp.sum(ok)
-    predictions = total.astype(dtype) / jnp.maximum(n_ok, 1).astype(dtype)
-    hit_bound = jnp.mean((~ok).astype(dtype))
-    return phi, predictions, hit_bound
+        def sample(k, par):
+            return prop.sample(k, state, par, ctx, frame)
 
+        phi, ok, aux = sample(k_first, parents)
+        total = jnp.asarray(N, jnp.int32)
+        slots = (phi, aux, parents, jnp.zeros((N,), bool))
+        if prop.can_reject and int(config.max_rounds) > 1:
+            max_total = min(int(config.max_rounds) * N, 2**31 - 1)  # an int32 count
+            res_cdf = resampling.cumulative(lw)  # once per frame, reused by every stage
+            budgets = redraw_budgets(config)
 
-def _step(state: TrackerState, obs: Observation, ctx: Context, model: ActionModel, config: TrackerConfig,
-          params: TrackerParams, shared=None):
-    key, k_pred = jax.random.split(state.key)
-    phi, predictions, hit_bound = _predict(k_pred, state, model, config, params, shared)
-    logw = likelihood.log_likelihood(model.space, phi, obs, ctx, params.gamma, bool(config.unlabeled))
-    logw = jnp.where(jnp.isnan(logw), -jnp.inf, logw).astype(phi.dtype)
-    estimate = weighted_mean(phi, logw)
-    joints = body.forward(aspace_mod.reconstruct(model.space, estimate), ctx.lengths, ctx.root)
-    new_state = TrackerState(
-        particles=phi,
-        log_weights=logw,
-        history=jnp.concatenate([state.history[1:], state.estimate[None]], axis=0),
-        estimate=estimate,
-        key=key,
-    )
-    out = StepOutput(
-        estimate=estimate,
-        joints=joints,
-        predictions=predictions,
-        hit_bound=hit_bound,
-        ess=resampling.ess(logw),
-        log_lik=resampling.log_mean_weight(logw),
-    )
-    return new_state, out
+            def pending_any(c):
+                _, ok_, total_, _ = c
+                return jnp.any(~ok_) & (total_ < max_total)
 
+            def stage(D):
+                return lambda c: _redraw_stage(c, D, sample, res_cdf, max_total, gradient is not None)
 
-def _window_terms(state: TrackerState, model: ActionModel, config: TrackerConfig):
-    """The shared part of eq. 5.4 for the state's history ((F,); zeros for the generic PF,
-    which does not match)."""
-    if config.variant == "generic":
-        return jnp.zeros(model.mean.shape[-2], state.particles.dtype)
-    return matching.window_terms(model, state.history).astype(state.particles.dtype)
+            carry = (slots, ok, total, k_loop)
+            if gradient is None:
+                for D in budgets:
+                    # run the stage only if some slot is pending: a while_loop of at most
+                    # one iteration, which (unlike lax.cond) is also skipped inside vmap
+                    # when no run needs it
+                    carry = jax.lax.while_loop(lambda c: c[0] & pending_any(c[1]),
+                                               lambda c, D=D: (jnp.asarray(False), stage(D)(c[1])),
+                                               (jnp.asarray(True), carry))[1]
+                carry = jax.lax.while_loop(pending_any, stage(budgets[-1]), carry)
+            else:
+                # reverse-mode differentiation needs a static number of stages: the
+                # stages run unconditionally (a stage with nothing pending changes
+                # nothing) and there is no fallback loop
+                for D in budgets:
+                    carry = stage(D)(carry)
+            slots, ok, total, _ = carry
+        phi, aux, parents, redrawn = slots
+        n_ok = jnp.sum(ok)
+        predictions = total.astype(dtype) / jnp.maximum(n_ok, 1).astype(dtype)
+        hit_bound = jnp.mean((~ok).astype(dtype))
+        if gradient is None:
+            log_f = jnp.zeros((N,), dtype)
+        else:
+            # the DiffPF factor π_a / sg(π_a) (value 1), or π_a / q_a for soft resampling;
+            # redrawn slots drew their parent from π
+            log_den = sg(log_pi[parents])
+            if soft:
+                log_den = jnp.where(redrawn, log_den, _log_q(log_pi, N, gradient)[parents])
+            log_f = log_pi[parents] - log_den
+        return phi, aux, log_f, predictions, hit_bound
 
+    def step(state: TrackerState, observation: Observation, context: Context):
+        state = _complete(state)
+        key, k_pred = jax.random.split(state.key)
+        phi, aux, log_f, predictions, hit_bound = predict(k_pred, state, context)
+        ll = weigh(phi, observation, context)
+        ll = jnp.where(jnp.isnan(ll), -jnp.inf, ll).astype(phi.dtype)
+        logw = ll
+        if gradient is not None:
+            logw = logw + log_f
+        aux = dict(aux)
+        if "log_weight" in aux:
+            logw = logw + aux.pop("log_weight").astype(phi.dtype)
+        estimate = weighted_mean(phi, logw)
+        joints = body.forward(aspace_mod.reconstruct(model.space, estimate), context.lengths, context.root)
+        new = TrackerState(
+            particles=phi,
+            log_weights=logw,
+            history=jnp.concatenate([state.history[1:], state.estimate[None]], axis=0),
+            estimate=estimate,
+            key=key,
+            aux=aux,
+        )
+        new = new._replace(cache=prop.cache(new))
+        out = StepOutput(
+            estimate=estimate,
+            joints=joints,
+            predictions=predictions,
+            hit_bound=hit_bound,
+            ess=resampling.ess(logw),
+            log_lik=resampling.log_mean_weight(logw),
+        )
+        return new, out
 
-@partial(jax.jit, static_argnames=("config",))
-def step(state: TrackerState, obs: Observation, ctx: Context, model: ActionModel, config: TrackerConfig, params: TrackerParams):
-    """One frame of Algorithm 5.1 (pure).  -> (TrackerState, StepOutput).
+    def run(state: TrackerState, observations: Observation, contexts: Context):
+        return jax.lax.scan(lambda s, xs: step(s, *xs), _complete(state), (observations, contexts))
 
-    state: particles (N,b) at t−1; obs: Observation of frame t; ctx: Context of frame t.
-    """
-    TRACE_COUNTS["step"] += 1
-    return _step(state, obs, ctx, model, config, params)
+    def run_batch(keys, initial_postures, observations: Observation, contexts: Context, batch_sequences: bool = False):
+        seq_axis = 0 if batch_sequences else None
+        fn = jax.vmap(lambda k, ip, ob, cx: run(init(k, ip), ob, cx), in_axes=(0, seq_axis, seq_axis, seq_axis))
+        return fn(keys, initial_postures, observations, contexts)
 
-
-# ----------------------------------------------------------------------------- run
-
-
-def _run(key, model, initial_postures, observations, contexts, config, params):
-    state = init(key, model, initial_postures, config, params)
-
-    # the window sums of the next frame travel in the scan carry: a carry is a
-    # materialised buffer, so XLA cannot fuse (and repeat) them into the N×F match kernel
-    def body_fn(carry, xs):
-        s, shared = carry
-        obs, ctx = xs
-        s, out = _step(s, obs, ctx, model, config, params, shared)
-        return (s, _window_terms(s, model, config)), out
-
-    _, outs = jax.lax.scan(body_fn, (state, _window_terms(state, model, config)), (observations, contexts))
-    return outs
-
-
-@partial(jax.jit, static_argnames=("config",))
-def run(key, model: ActionModel, initial_postures, observations: Observation, contexts: Context, config: TrackerConfig, params: TrackerParams):
-    """Track a sequence: `init` then `lax.scan` of `step` over T frames.
-
-    initial_postures: (d,b) (see `init`); observations: Observation with (T,J,2),(T,J)
-    leaves; contexts: Context with a leading T axis on every leaf (`make_contexts`).
-    -> StepOutput with a leading T axis.
-    """
-    TRACE_COUNTS["run"] += 1
-    return _run(key, model, initial_postures, observations, contexts, config, params)
+    return Tracker(init=init, step=step, run=run, run_batch=run_batch)
 
 
 @partial(jax.jit, static_argnames=("config", "batch_sequences"))
-def run_batch(keys, model: ActionModel, initial_postures, observations: Observation, contexts: Context,
-              config: TrackerConfig, params: TrackerParams, batch_sequences: bool = False):
-    """R runs in one vmapped call.  keys: (R,) keys.  With batch_sequences, the initial
-    postures, observations and contexts carry a leading R axis too (one sequence per
-    key); otherwise every run tracks the same sequence.  -> StepOutput (R,T,…)."""
-    TRACE_COUNTS["run_batch"] += 1
-    seq_axis = 0 if batch_sequences else None
-    fn = jax.vmap(lambda k, ip, ob, cx: _run(k, model, ip, ob, cx, config, params),
-                  in_axes=(0, seq_axis, seq_axis, seq_axis))
-    return fn(keys, initial_postures, observations, contexts)
+def _batch_outputs(keys, model, params, initial_postures, observations, contexts, config, batch_sequences=False):
+    """The default tracker's `run_batch` outputs, compiled once per config and shapes
+    (model and params are traced arguments, so new values never recompile)."""
+    trk = build(model, config, params)
+    return trk.run_batch(keys, initial_postures, observations, contexts, batch_sequences)[1]
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -369,7 +415,7 @@ def track_sequence(key, model: ActionModel, joints_gt, camera="lateral", joint_i
     aSpace) initialise the tracker, frames d..T−1 are tracked.  All `runs` runs go
     through one vmapped `run_batch` call.
     """
-    config = (config or TrackerConfig.defaults()).validate()
+    config = config or TrackerConfig.defaults()
     params = params or TrackerParams.defaults()
     gt = jnp.asarray(joints_gt)
     d = int(config.d)
@@ -379,10 +425,7 @@ def track_sequence(key, model: ActionModel, joints_gt, camera="lateral", joint_i
         raise ValueError(f"joints_gt: need more than d={d} frames to track, got {gt.shape[0]}")
     if not bool(jnp.all(jnp.isfinite(gt))):
         raise ValueError("joints_gt: contains NaN or inf (the ground truth gives root, limb lengths and the error)")
-    if d != int(model.d):
-        raise ValueError(f"config.d: the model's directions were learnt with d={int(model.d)}, got d={d}")
-    if int(config.b_filt) > int(model.mean.shape[-1]):
-        raise ValueError(f"config.b_filt: {config.b_filt} exceeds the model's b={int(model.mean.shape[-1])}")
+    build(model, config, params)  # checks the config against the model
     for name in ("alpha", "gamma", "k", "noise_scale"):
         v = np.asarray(getattr(params, name))
         if not np.all(v > 0):
@@ -399,7 +442,7 @@ def track_sequence(key, model: ActionModel, joints_gt, camera="lateral", joint_i
     obs = observe(camera, gt[d:], joint_ids, bool(config.unlabeled), noise_px, k_obs)
     ctxs = make_contexts(camera, roots[d:], lengths)
     keys = jax.random.split(k_runs, int(runs))
-    outs = run_batch(keys, model, init_post, obs, ctxs, config, params)
+    outs = _batch_outputs(keys, model, params, init_post, obs, ctxs, config)
     errors = joint_error_mm(outs.joints, gt[d:][None])
     outs = jax.tree_util.tree_map(np.asarray, outs)
     errors = np.asarray(errors)

@@ -7,14 +7,16 @@ forward kinematics with the context's limb lengths and root, pinhole projection
 (eq. 5.8).  The pixel distance is converted to metres at the subject's depth by
 z_root / f (the pelvis depth over the focal length, `camera.metres_per_pixel`), so γ is
 in 1/m and does not depend on the image resolution or the camera distance.  The thesis
-writes a sum over joints (eq. 5.10); SPEC §6.5 and §6.3.3 use the mean, which keeps γ
-meaningful when the number of observed joints changes.
+writes a sum over joints (eq. 5.10); we use the mean, which keeps γ meaningful when
+the number of observed joints changes (the thesis's γ was tuned for one joint set).
 
 Missing observations (mask False, or any non-finite coordinate) are left out; a frame
 with nothing observed gives log p = 0 for every particle (uniform weights).
 """
 
 from __future__ import annotations
+
+from typing import Callable, NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
@@ -161,3 +163,40 @@ def log_likelihood(space: ASpace, particles, obs, ctx, gamma, unlabeled: bool = 
     mean = (valid @ dist) / jnp.maximum(n, 1.0)
     scale = camera_mod.metres_per_pixel(ctx.camera, ctx.root)
     return jnp.where(n > 0, -gamma * scale * mean, 0.0)
+
+
+def log_likelihood_joints(joints, obs, ctx, gamma, unlabeled: bool = False):
+    """eq. 5.10 on 3D joints: −γ · (metres per pixel at the pelvis depth) · mean pixel
+    distance over observed points.  joints (N,15,3) -> (N,).  The same value as
+    `log_likelihood` on the particles the joints came from."""
+    proj = camera_mod.project(ctx.camera, joints)  # (N,15,2)
+    dist = point_distances(proj, obs, unlabeled)  # (N,J)
+    valid = valid_mask(obs).astype(dist.dtype)
+    n = jnp.sum(valid)
+    mean = (dist @ valid) / jnp.maximum(n, 1.0)
+    scale = camera_mod.metres_per_pixel(ctx.camera, ctx.root)
+    return jnp.where(n > 0, -gamma * scale * mean, 0.0)
+
+
+class Likelihood(NamedTuple):
+    """A log-likelihood part of the tracker with an optional fast path.
+
+    Called as ``(joints (N,15,3), observation, context, params) -> (N,)`` like any
+    user likelihood; ``on_particles(particles (N,b), observation, context, params)``
+    computes the same from aspace coordinates, which the filter prefers when present
+    (it folds reconstruction, kinematics and projection into one matmul)."""
+
+    on_joints: Callable
+    on_particles: Callable | None = None
+
+    def __call__(self, joints, observation, context, params):
+        return self.on_joints(joints, observation, context, params)
+
+
+def eq_5_10(space: ASpace, unlabeled: bool = False) -> Likelihood:
+    """The thesis's likelihood (eq. 5.10 with the mean over observed points) as a
+    tracker part; γ = params.gamma."""
+    return Likelihood(
+        on_joints=lambda j, o, c, p: log_likelihood_joints(j, o, c, p.gamma, unlabeled),
+        on_particles=lambda x, o, c, p: log_likelihood(space, x, o, c, p.gamma, unlabeled),
+    )

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from aspace_jax.action_model import ActionModel
@@ -23,3 +24,17 @@ def accept(model: ActionModel, phi, nxt, k, b_filt: int):
         return jnp.ones(phi.shape[:-1], dtype=bool)
     dev = jnp.abs(phi[..., :b_filt] - model.mean[nxt, :b_filt])
     return jnp.all(dev < k * model.sigma[nxt, :b_filt], axis=-1)
+
+
+def soft_accept_log(model: ActionModel, phi, nxt, k, b_filt: int, temperature: float):
+    """Smooth stand-in for eq. 5.7 (differentiable training only): Σ_{j<b_filt} log
+    sigmoid((k − |φ′_j − ψ̄_{i+1,j}|/σ_{i+1,j}) / τ).  phi (M,b), nxt (M,) -> (M,) log
+    factor.  τ in standard deviations; τ → 0 recovers the indicator of eq. 5.7 as an
+    importance weight instead of a redraw."""
+    b_filt = int(b_filt)
+    if b_filt == 0:
+        return jnp.zeros(phi.shape[:-1], phi.dtype)
+    sigma = jnp.maximum(model.sigma[nxt, :b_filt], jnp.finfo(phi.dtype).tiny)
+    # a smooth |x| keeps the gradient finite where a prediction sits on the mean
+    dev = jnp.sqrt((phi[..., :b_filt] - model.mean[nxt, :b_filt]) ** 2 + 1e-12) / sigma
+    return jnp.sum(jax.nn.log_sigmoid((k - dev) / temperature), axis=-1)

@@ -7,9 +7,13 @@ gradients (changing them never recompiles), the rest are NamedTuples of arrays.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, NamedTuple
 
 import jax.numpy as jnp
+import numpy as np
 
 from aspace_jax.camera import Camera
 
@@ -17,22 +21,25 @@ VARIANTS = ("pft", "npft", "generic")
 RESAMPLING = ("multinomial", "systematic")
 
 
-class TrackerConfig(NamedTuple):
-    """Static settings (hashable; a static jit argument).
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Static settings (frozen and hashable: a static jit argument).  Checked on
+    construction: a bad value raises ValueError naming the field.
 
     n_particles: N (thesis default 500);  b_filt: dimensions checked by the posture
     filter (eq. 5.7; 3 for PFT, 0 disables it);  max_rounds: bounds the rejection
     redraws of one frame to max_rounds·N predictions in all, max_rounds per slot on
     average (the thesis redraws until accepted; a slot still rejected when the frame's
     total is spent keeps a rejected prediction and is counted in `StepOutput.hit_bound`);
-    resampling: 'multinomial' (thesis) or 'systematic';  variant: 'pft' | 'npft' |
-    'generic' (§6.3.4);  unlabeled: observed points carry no joint labels and are
-    matched to the nearest projected joint (eq. 5.9);
-    d: history length of the matching (eq. 5.4, thesis 10);  round_fraction: after the
-    first full round, the first rejection stage draws ceil(round_fraction·N)
-    predictions, each later stage half as many (see `filter.redraw_budgets`);
-    round_stages: the most such static stages before the fallback while_loop (both are
-    performance knobs: results are the same in distribution for any values).
+    resampling: 'multinomial' (thesis) or 'systematic' (the default resampler of
+    `build`);  variant: 'pft' | 'npft' | 'generic' (§6.3.4), the default proposal of
+    `build`;  unlabeled: observed points carry no joint labels and are matched to the
+    nearest projected joint (eq. 5.9);  d: history length of the matching (eq. 5.4,
+    thesis 10; must equal the model's);  round_fraction: after the first full round,
+    the first rejection stage draws ceil(round_fraction·N) predictions, each later
+    stage half as many (see `filter.redraw_budgets`);  round_stages: the most such
+    static stages before the fallback while_loop (both are performance knobs: results
+    are the same in distribution for any values).
     """
 
     n_particles: int = 500
@@ -45,6 +52,21 @@ class TrackerConfig(NamedTuple):
     round_fraction: float = 0.5
     round_stages: int = 3
 
+    def __post_init__(self):
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant: expected one of {VARIANTS}, got {self.variant!r}")
+        if self.resampling not in RESAMPLING:
+            raise ValueError(f"resampling: expected one of {RESAMPLING}, got {self.resampling!r}")
+        for name, low in (("n_particles", 1), ("b_filt", 0), ("max_rounds", 1), ("d", 3), ("round_stages", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise ValueError(f"{name}: expected an integer, got {v!r}")
+            if int(v) < low:
+                why = " (the history needs two estimates)" if name == "d" else ""
+                raise ValueError(f"{name}: expected >= {low}{why}, got {v}")
+        if not 0.0 < float(self.round_fraction) <= 1.0:
+            raise ValueError(f"round_fraction: expected a fraction in (0, 1], got {self.round_fraction}")
+
     @classmethod
     def defaults(cls, variant: str = "pft", **overrides) -> "TrackerConfig":
         """Thesis defaults (N=500, d=10, b_filt=3 for PFT; b_filt=0 for NPFT/generic)."""
@@ -52,26 +74,14 @@ class TrackerConfig(NamedTuple):
             raise ValueError(f"variant: expected one of {VARIANTS}, got {variant!r}")
         base = dict(variant=variant, b_filt=3 if variant == "pft" else 0)
         base.update(overrides)
-        return cls(**base).validate()
+        return cls(**base)
+
+    def replace(self, **changes) -> "TrackerConfig":
+        """A copy with some fields changed (checked again)."""
+        return dataclasses.replace(self, **changes)
 
     def validate(self) -> "TrackerConfig":
-        """Return self, or raise ValueError naming the offending field."""
-        if self.variant not in VARIANTS:
-            raise ValueError(f"variant: expected one of {VARIANTS}, got {self.variant!r}")
-        if self.resampling not in RESAMPLING:
-            raise ValueError(f"resampling: expected one of {RESAMPLING}, got {self.resampling!r}")
-        if int(self.n_particles) < 1:
-            raise ValueError(f"n_particles: expected >= 1, got {self.n_particles}")
-        if int(self.b_filt) < 0:
-            raise ValueError(f"b_filt: expected >= 0, got {self.b_filt}")
-        if int(self.max_rounds) < 1:
-            raise ValueError(f"max_rounds: expected >= 1, got {self.max_rounds}")
-        if int(self.d) < 3:
-            raise ValueError(f"d: expected >= 3 (the history needs two estimates), got {self.d}")
-        if not 0.0 < float(self.round_fraction) <= 1.0:
-            raise ValueError(f"round_fraction: expected a fraction in (0, 1], got {self.round_fraction}")
-        if int(self.round_stages) < 1:
-            raise ValueError(f"round_stages: expected >= 1, got {self.round_stages}")
+        """Return self (a TrackerConfig is checked when it is made)."""
         return self
 
 
@@ -96,6 +106,38 @@ class TrackerParams(NamedTuple):
         vals.update(overrides)
         return cls(**{k: jnp.asarray(v, dtype=jnp.result_type(float)) for k, v in vals.items()})
 
+    @classmethod
+    def from_toml(cls, path) -> "TrackerParams":
+        """Read a [tracker] table (alpha, gamma, k, noise_scale; missing keys keep the
+        thesis defaults).  Raises ValueError naming the file and key."""
+        from aspace_jax.data import read_toml
+
+        raw = read_toml(path, "parameter")
+        tab = raw.get("tracker")
+        if not isinstance(tab, dict):
+            raise ValueError(f"{path}: missing table [tracker]")
+        vals = {}
+        for k, v in tab.items():
+            if k not in cls._fields:
+                raise ValueError(f"{path}: unknown key 'tracker.{k}'; expected {sorted(cls._fields)}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ValueError(f"{path}: key 'tracker.{k}' must be a number, got {v!r}")
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{path}: key 'tracker.{k}' must be a positive finite number, got {v!r}")
+            vals[k] = float(v)
+        return cls.defaults(**vals)
+
+    def to_toml(self, comment: str = "") -> str:
+        """The [tracker] table that `from_toml` reads (comment lines first)."""
+        lines = [f"# {c}" for c in comment.splitlines()] if comment else []
+        lines.append("[tracker]")
+        for f in self._fields:
+            v = float(getattr(self, f))
+            if not math.isfinite(v):
+                raise ValueError(f"params: {f} is not finite ({v})")
+            lines.append(f"{f} = {v!r}")
+        return "\n".join(lines) + "\n"
+
 
 class TrackerState(NamedTuple):
     """The filter's state after frame t (pytree of arrays).
@@ -103,7 +145,14 @@ class TrackerState(NamedTuple):
     particles: (N,b) φ_t in aSpace coordinates;  log_weights: (N,) unnormalised log
     weights log p(I_t | φ_t) (eq. 5.10);  history: (d−1,b) the estimates
     φ̂_{t−d+1..t−1} that precede the particles' frame (Algorithm 5.1 builds
-    Φ = (φ̂_{t−d+1}, …, φ̂_{t−1}, φ_t));  estimate: (b,) φ̂_t (eq. 5.3);  key: PRNG key.
+    Φ = (φ̂_{t−d+1}, …, φ̂_{t−1}, φ_t));  estimate: (b,) φ̂_t (eq. 5.3);  key: PRNG key;
+    cache: what the proposal precomputes from the history for the next frame (the
+    PFT/NPFT: the (F,) window sums of eq. 5.4; the generic PF: nothing).  It travels in
+    the scan carry, a materialised buffer, so XLA cannot fuse (and repeat) it into the
+    N×F match kernel.  None means "not computed yet": `step` computes it;
+    aux: the proposal's per-particle state (a dict of (N,…) arrays; the PFT/NPFT:
+    "window", the successor window each particle was propagated to).  None: not set
+    yet (`step` sets it).
     """
 
     particles: jnp.ndarray
@@ -111,6 +160,8 @@ class TrackerState(NamedTuple):
     history: jnp.ndarray
     estimate: jnp.ndarray
     key: jnp.ndarray
+    cache: Any = None
+    aux: Any = None
 
 
 class Observation(NamedTuple):
@@ -155,3 +206,25 @@ class StepOutput(NamedTuple):
     hit_bound: jnp.ndarray
     ess: jnp.ndarray
     log_lik: jnp.ndarray
+
+
+class Tracker(NamedTuple):
+    """A built tracker (`tracker.build`): four pure functions closed over the model, the
+    config, the parameters and the parts.  None is jitted: wrap them in `jax.jit` (or
+    call them inside a jitted function, which also keeps the parameters traced).
+
+    init(key, initial_postures) -> TrackerState
+        initial_postures (d,b) oldest first, or a pair ((d−1,b), (b,)).
+    step(state, observation, context) -> (TrackerState, StepOutput)
+        one frame of Algorithm 5.1.
+    run(state, observations, contexts) -> (TrackerState, StepOutput)
+        `lax.scan(step, state, (observations, contexts))`: leaves with a leading T axis.
+    run_batch(keys, initial_postures, observations, contexts) -> (TrackerState, StepOutput)
+        vmap of init + run over keys (R,); the other arguments carry a leading R axis
+        when `batch_sequences` was set at `build`, else they are shared by every run.
+    """
+
+    init: Callable
+    step: Callable
+    run: Callable
+    run_batch: Callable

@@ -12,13 +12,23 @@ import math
 import jax
 import numpy as np
 
-from aspace_jax.tracker.filter import redraw_budgets
 from tests.reference import body_ref, model_ref
 
 MIN_DEPTH = 1e-3
 
 
 # --------------------------------------------------------------------------- weights
+
+
+def stage_budgets(N, round_fraction, round_stages):
+    """The redraw stages' sizes: ceil(round_fraction·N) (at most N), then halving
+    (rounded up) while above min(first, 32), at most round_stages of them; the last
+    size repeats until the frame is done."""
+    first = max(1, min(N, math.ceil(round_fraction * N)))
+    sizes = [first]
+    while len(sizes) < round_stages and sizes[-1] > min(first, 32):
+        sizes.append(max(min(first, 32), math.ceil(sizes[-1] / 2)))
+    return sizes
 
 
 def normalise(logw):
@@ -141,9 +151,10 @@ def log_likelihood(space, particles, obs, ctx, gamma, unlabeled=False):
 # --------------------------------------------------------------------------- step
 
 
-def step(state, obs, ctx, model, config, params):
+def step(state, obs, ctx, model, config, params, return_windows=False):
     """Algorithm 5.1 for one frame, mirroring the filter's random draws.
-    -> (particles, log_weights, history, estimate, key, predictions, hit_bound)."""
+    -> (particles, log_weights, history, estimate, key, predictions, hit_bound), and the
+    (N,) successor window of each slot's prediction with return_windows."""
     particles = np.asarray(state.particles, float)
     logw0 = np.asarray(state.log_weights, float)
     history = np.asarray(state.history, float)
@@ -159,6 +170,7 @@ def step(state, obs, ctx, model, config, params):
         parents = systematic(logw0, float(jax.random.uniform(k_res, (), dtype=dt)), N)
 
     predictions, hit = 1.0, 0.0
+    windows = None
     if config.variant == "generic":
         vel = est0 - history[-1]
         z = np.asarray(jax.random.normal(k_first, (N, b), dtype=dt))
@@ -177,19 +189,20 @@ def step(state, obs, ctx, model, config, params):
             for m in range(M):
                 i = sample_index(probs[pars[m]], u[m])
                 p, nxt = propagate(model, particles[pars[m]], i, z[m], ns)
-                res.append((p, accept(model, p, nxt, k, b_filt)))
+                res.append((p, accept(model, p, nxt, k, b_filt), nxt))
             return res
 
         first = predict(k_first, parents)
-        phi = np.array([p for p, _ in first])
-        ok = np.array([a for _, a in first])
+        phi = np.array([p for p, _, _ in first])
+        ok = np.array([a for _, a, _ in first])
+        windows = np.array([w for _, _, w in first])
         total = N
         if b_filt > 0 and config.max_rounds > 1:
             # stages with budgets D (the last one repeats), each D
             # i.i.d. predictions; the j-th accepted one fills the j-th pending slot; the
             # frame draws at most max_rounds·N predictions
             max_total = int(config.max_rounds) * N
-            budgets = redraw_budgets(config)  # a static schedule (its own test), not a kernel
+            budgets = stage_budgets(N, float(config.round_fraction), int(config.round_stages))
             key_ = k_loop
             r = 0
             while True:
@@ -204,7 +217,7 @@ def step(state, obs, ctx, model, config, params):
                 res = predict(k_p, pars)
                 accepted = [j for j in range(budget) if res[j][1]]
                 for n, j in zip(pending, accepted):
-                    phi[n], ok[n] = res[j][0], True
+                    phi[n], ok[n], windows[n] = res[j][0], True, res[j][2]
                 total += accepted[len(pending) - 1] + 1 if len(accepted) >= len(pending) else budget
         predictions = total / max(ok.sum(), 1)
         hit = float(np.mean(~ok))
@@ -212,4 +225,6 @@ def step(state, obs, ctx, model, config, params):
     logw = log_likelihood(model.space, phi, obs, ctx, gamma, bool(config.unlabeled))
     est = weighted_mean(phi, logw)
     new_hist = np.concatenate([history[1:], est0[None]], axis=0)
+    if return_windows:
+        return phi, logw, new_hist, est, key, predictions, hit, windows
     return phi, logw, new_hist, est, key, predictions, hit

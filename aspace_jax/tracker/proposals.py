@@ -1,0 +1,175 @@
+"""Proposals: how particles move from frame t−1 to frame t (Algorithm 5.1 steps 2-4).
+
+A proposal is a `Proposal`, four parts the filter calls:
+
+- ``cache(state) -> pytree``: what the proposal precomputes from the history for the
+  next frame (carried in `TrackerState.cache`);
+- ``prepare(state, context) -> frame``: tables shared by every draw of one frame (the
+  PFT's N×F match table), computed once per frame and reused by every rejection stage;
+- ``sample(key, state, parents, context, frame) -> (predictions (M,b), accepted (M,)
+  bool, aux)``: one prediction per parent index (M,).  ``aux`` is a dict of
+  per-prediction arrays (leading axis M) that the filter keeps per slot through the
+  rejection redraws; its entry ``"log_weight"`` (M,), when present, is added to the
+  prediction's log weight (an importance correction, or a zero-valued factor that
+  carries a gradient, see `differentiable`); the other entries are per-particle state
+  kept in `TrackerState.aux` for the next frame;
+- ``can_reject``: a static bool; False skips the rejection stages altogether;
+- ``init_aux(state) -> dict``: that per-particle state before the first frame (the
+  same keys, shapes and dtypes as ``sample`` returns for N particles).
+
+A plain function ``(key, state, parents, context) -> (predictions, accepted, aux)`` is
+a proposal too (`from_function`: no cache, no per-frame tables, and only
+aux["log_weight"] is used).
+
+The thesis's variants (§6.3.4) are built here from the same pieces: `pft` (match +
+learnt dynamics + posture filter), `npft` (the same without the filter) and `generic`
+(constant velocity + fixed noise, no matching).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from aspace_jax import matching
+from aspace_jax.action_model import ActionModel
+from aspace_jax.tracker import dynamics, posture_filter
+from aspace_jax.tracker.state import TrackerParams
+
+
+class Proposal(NamedTuple):
+    """The parts of a proposal (see the module docstring for each signature)."""
+
+    cache: Callable
+    prepare: Callable
+    sample: Callable
+    can_reject: bool = True
+    init_aux: Callable = None
+
+    def initial_aux(self, state) -> dict:
+        """`init_aux(state)`, or {} when the proposal keeps no per-particle state."""
+        return {} if self.init_aux is None else self.init_aux(state)
+
+
+def _nothing(*_):
+    return ()
+
+
+def _weight_only(aux):
+    return {k: v for k, v in dict(aux).items() if k == "log_weight"}
+
+
+def from_function(fn, can_reject: bool = True) -> Proposal:
+    """A `Proposal` from a plain ``fn(key, state, parents, context) -> (predictions
+    (M,b), accepted (M,), aux)``; nothing is cached or prepared per frame."""
+    def sample(key, state, parents, context, frame):
+        phi, ok, aux = fn(key, state, parents, context)
+        return phi, ok, _weight_only(aux or {})
+
+    return Proposal(cache=_nothing, prepare=_nothing, sample=sample, can_reject=can_reject)
+
+
+def as_proposal(p) -> Proposal:
+    """A `Proposal` as it is, a plain function wrapped by `from_function`."""
+    if isinstance(p, Proposal):
+        return p
+    if not callable(p):
+        raise ValueError(f"proposal: expected a Proposal or a function (key, state, parents, context), got {p!r}")
+    return from_function(p)
+
+
+def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None) -> Proposal:
+    """Match (eq. 5.4-5.5), learnt dynamics (eq. 5.6) and posture filter (eq. 5.7 on
+    the first b_filt aSpace dimensions; 0 accepts everything).
+
+    gradient: None (the fast path: the match table has its own batching rule and is
+    not differentiable) or a `differentiable.GradConfig`: the draws are made on
+    stop-gradient values, predictions are reparameterised (φ′ differentiable in φ and
+    noise_scale), and aux["log_weight"] carries the score of the match choice (value 0)
+    and, under filter='sigmoid', the smooth stand-in of eq. 5.7 (then nothing is
+    rejected).
+
+    Per-particle state (aux): "window" (N,) int32, the successor i+1 of the window each
+    particle was matched to (−1 before the first frame)."""
+    b_filt = int(b_filt)
+    F = model.mean.shape[-2]
+    soft = gradient is not None and gradient.filter == "sigmoid"
+    sg = jax.lax.stop_gradient
+
+    def cache(state):
+        return matching.window_terms(model, state.history).astype(state.particles.dtype)
+
+    def prepare(state, context):
+        if gradient is None:
+            return dynamics.match_weights(model, state.history, state.particles, params.alpha, state.cache)
+        return dynamics.match_weights(model, sg(state.history), sg(state.particles), sg(params.alpha),
+                                      sg(state.cache), fast=False)
+
+    def sample(key, state, parents, context, frame):
+        ku, kz = jax.random.split(key)
+        dtype = state.particles.dtype
+        M = parents.shape[0]
+        i = dynamics.sample_weights(*frame, parents, jax.random.uniform(ku, (M,), dtype=dtype), n_valid=F)
+        z = dynamics.draw_normals(kz, (M, state.particles.shape[1]), dtype)
+        parent_phi = state.particles[parents]
+        phi, nxt = dynamics.propagate(model, parent_phi, i, z, params.noise_scale)
+        if soft:
+            ok = jnp.ones((M,), bool)
+        else:
+            ok = posture_filter.accept(model, phi, nxt, params.k, b_filt)
+        aux = {"window": nxt.astype(jnp.int32)}
+        if gradient is None:
+            return phi, ok, aux
+        log_f = jnp.zeros((M,), dtype)
+        if gradient.match_score:
+            log_s = matching.log_similarity_split(model, state.cache, state.history, parent_phi, params.alpha)
+            logp = jnp.take_along_axis(jax.nn.log_softmax(log_s, axis=-1), i[:, None], axis=-1)[:, 0]
+            log_f = log_f + (logp - sg(logp))
+        if soft:
+            log_f = log_f + posture_filter.soft_accept_log(model, phi, nxt, params.k, b_filt,
+                                                           float(gradient.temperature))
+        return phi, ok, {**aux, "log_weight": log_f}
+
+    def init_aux(state):
+        return {"window": jnp.full(state.particles.shape[:1], -1, jnp.int32)}
+
+    return Proposal(cache=cache, prepare=prepare, sample=sample, can_reject=b_filt > 0 and not soft,
+                    init_aux=init_aux)
+
+
+def pft(model: ActionModel, params: TrackerParams, b_filt: int = 3, gradient=None) -> Proposal:
+    """The thesis's tracker (PFT): `learnt` with the posture filter on b_filt dims."""
+    return learnt(model, params, b_filt, gradient)
+
+
+def npft(model: ActionModel, params: TrackerParams, gradient=None) -> Proposal:
+    """The tracker without the posture filter (NPFT, §6.3.4)."""
+    return learnt(model, params, 0, gradient)
+
+
+def generic(model: ActionModel, params: TrackerParams) -> Proposal:
+    """The generic PF of §6.3.4: φ′ = φ + (φ̂_{t−1} − φ̂_{t−2}) + noise_scale·η(Σ_generic)
+    (`dynamics.propagate_generic`); no matching, nothing rejected."""
+    chol = dynamics.generic_chol(model)
+
+    def sample(key, state, parents, context, frame):
+        dtype = state.particles.dtype
+        velocity = state.estimate - state.history[-1]
+        z = dynamics.draw_normals(key, (parents.shape[0], state.particles.shape[1]), dtype)
+        phi = dynamics.propagate_generic(state.particles[parents], velocity, chol.astype(dtype), z, params.noise_scale)
+        return phi, jnp.ones((parents.shape[0],), bool), {}
+
+    return Proposal(cache=_nothing, prepare=_nothing, sample=sample, can_reject=False)
+
+
+def for_variant(variant: str, model: ActionModel, params: TrackerParams, b_filt: int, gradient=None) -> Proposal:
+    """The proposal of a `TrackerConfig.variant` ('pft' | 'npft' | 'generic').  The PFT
+    and NPFT differ only in b_filt (`TrackerConfig.defaults` sets 0 for the NPFT), so
+    both take the config's."""
+    if variant == "generic":
+        return generic(model, params)
+    if variant in ("pft", "npft"):
+        return learnt(model, params, b_filt, gradient)
+    raise ValueError(f"variant: expected 'pft', 'npft' or 'generic', got {variant!r}")
