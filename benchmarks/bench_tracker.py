@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -37,10 +38,27 @@ def _f32(tree):
         lambda a: jnp.asarray(a, jnp.float32) if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else jnp.asarray(a), tree)
 
 
+@partial(jax.jit, static_argnames=("config",))
+def run_one(key, model, init, obs, ctxs, config, params):
+    """One run of the default tracker (`tracker.build`), compiled once per config."""
+    trk = tracker.build(model, config, params)
+    return trk.run(trk.init(key, init), obs, ctxs)[1]
+
+
+@partial(jax.jit, static_argnames=("config",))
+def run_many(keys, model, init, obs, ctxs, config, params):
+    return tracker.build(model, config, params).run_batch(keys, init, obs, ctxs)[1]
+
+
+@partial(jax.jit, static_argnames=("config",))
+def step_one(state, obs, ctx, model, config, params):
+    return tracker.build(model, config, params).step(state, obs, ctx)
+
+
 def load_problem():
     """(model, gt joints (T,15,3), source name)."""
     try:
-        from aspace_jax.data import data_dir
+        from aspace_jax.datasets import data_dir
         root = data_dir(required=False)
         if root is not None:
             from aspace_jax import datasets
@@ -87,13 +105,13 @@ def main(argv=None):
         for N in [int(n) for n in args.n.split(",")]:
             cfg = TrackerConfig.defaults(v, n_particles=N)
             t0 = time.perf_counter()
-            out = tracker.run(jax.random.key(0), model, init, obs, ctxs, cfg, params)
+            out = run_one(jax.random.key(0), model, init, obs, ctxs, cfg, params)
             jax.block_until_ready(out)
             first = time.perf_counter() - t0
             run_s = float("inf")
             for r in range(args.repeats):
                 t0 = time.perf_counter()
-                out = tracker.run(jax.random.key(1 + r), model, init, obs, ctxs, cfg, params)
+                out = run_one(jax.random.key(1 + r), model, init, obs, ctxs, cfg, params)
                 jax.block_until_ready(out)
                 run_s = min(run_s, time.perf_counter() - t0)
             err = float(jnp.mean(evaluate.joint_error_mm(out.joints, gt[d:])))
@@ -114,12 +132,12 @@ def main(argv=None):
             cfg = TrackerConfig.defaults(v, n_particles=args.batch_n)
             keys = lambda s: jax.random.split(jax.random.key(s), args.batch)
             t0 = time.perf_counter()
-            jax.block_until_ready(tracker.run_batch(keys(0), model, binit, bobs, bctx, cfg, params))
+            jax.block_until_ready(run_many(keys(0), model, binit, bobs, bctx, cfg, params))
             first = time.perf_counter() - t0
             best = float("inf")
             for r in range(args.repeats):
                 t0 = time.perf_counter()
-                out = jax.block_until_ready(tracker.run_batch(keys(1 + r), model, binit, bobs, bctx, cfg, params))
+                out = jax.block_until_ready(run_many(keys(1 + r), model, binit, bobs, bctx, cfg, params))
                 best = min(best, time.perf_counter() - t0)
             print(f"{v:8s} batch {args.batch}x{args.batch_n}: compile {first - best:.2f} s, {best:.2f} s/cell, "
                   f"{1000 * best / bf:.2f} ms/frame, pred/acc {float(out.predictions.mean()):.2f}", flush=True)
@@ -130,13 +148,13 @@ def main(argv=None):
     N = args.ref_n
     for v in args.variants.split(","):
         cfg = TrackerConfig.defaults(v, n_particles=N)
-        st = tracker.init(jax.random.key(2), model, init, cfg, params)
+        st = tracker.build(model, cfg, params).init(jax.random.key(2), init)
         o0, c0 = (jax.tree_util.tree_map(lambda a: a[0], t) for t in (obs, ctxs))
-        s2, _ = tracker.step(st, o0, c0, model, cfg, params)
+        s2, _ = step_one(st, o0, c0, model, cfg, params)
         jax.block_until_ready(s2)
         t0 = time.perf_counter()
         for _ in range(5):
-            s2, _ = tracker.step(st, o0, c0, model, cfg, params)
+            s2, _ = step_one(st, o0, c0, model, cfg, params)
         jax.block_until_ready(s2)
         t_jax = (time.perf_counter() - t0) / 5
         t0 = time.perf_counter()

@@ -1,6 +1,6 @@
-"""The differentiable filter: forward value equals the main tracker's, gradients equal
-central finite differences (in test_learn, through the learning objectives), soft
-resampling at λ=1, refinement.
+"""The tracker's differentiable mode: forward value equals the fast filter's, which
+parameters get gradients, soft resampling at λ=1, refinement.  (Its gradient against
+an exact oracle, the Kalman filter, is in test_tracker_parts.)
 
 Kept fast (compilation dominates: every distinct static config / GradConfig / jit
 wrapper is one XLA compile of the whole scan): N=16 particles, T=5 tracked frames,
@@ -20,6 +20,8 @@ import pytest
 from aspace_jax import action_model, aspace, body, camera, synthetic, tracker
 from aspace_jax.tracker import TrackerConfig, TrackerParams
 from aspace_jax.tracker import differentiable as diff
+from aspace_jax.tracker import refine
+from aspace_jax.tracker.filter import _log_q
 
 D = 10
 T = 5  # tracked frames
@@ -92,16 +94,30 @@ def test_soft_resampling_proposal():
     forward pass is standard resampling, weight factor π_a/q_a = 1); at λ = 0.5 the
     mixture, normalised."""
     log_pi = jnp.log(jnp.array([0.7, 0.2, 0.1, 0.0]))
-    one = diff._log_q(log_pi, 4, diff.GradConfig(resampling_grad="soft", soft_mix=1.0))
+    one = _log_q(log_pi, 4, diff.GradConfig(resampling_grad="soft", soft_mix=1.0))
     np.testing.assert_array_equal(one, log_pi)
-    half = np.exp(diff._log_q(log_pi, 4, diff.GradConfig(resampling_grad="soft", soft_mix=0.5)))
+    half = np.exp(_log_q(log_pi, 4, diff.GradConfig(resampling_grad="soft", soft_mix=0.5)))
     np.testing.assert_allclose(half, 0.5 * np.array([0.7, 0.2, 0.1, 0.0]) + 0.125, rtol=1e-12)
-    np.testing.assert_array_equal(diff._log_q(log_pi, 4, diff.GradConfig()), log_pi)
+    np.testing.assert_array_equal(_log_q(log_pi, 4, diff.GradConfig()), log_pi)
 
 
-# the finite-difference check of the gradients is tests/test_learn.py::
-# test_objective_gradients_match_finite_differences (all four learning objectives
-# through this filter, one compilation)
+def test_sigmoid_filter_gradients_and_match_score(case):
+    """Sigmoid filter, stop-gradient estimator: every parameter moves the reprojection
+    objective (k too, through the smooth filter); α reaches it only through the match
+    choice's score factor, so without that factor its gradient is exactly 0."""
+    model, ip, obs, ctx, _ = case
+    cfg = TrackerConfig.defaults("pft", n_particles=N)
+    th0 = jnp.asarray(TH0)
+
+    def g(grad):
+        f = lambda th: jnp.mean(diff.run(jax.random.PRNGKey(2), model, ip, obs, ctx, cfg,
+                                         TrackerParams(*jnp.exp(th)), grad).reproj)
+        return np.asarray(jax.jit(jax.grad(f))(th0))
+
+    with_score = g(diff.GradConfig(filter="sigmoid"))
+    without = g(diff.GradConfig(filter="sigmoid", match_score=False))
+    assert np.all(np.isfinite(with_score)) and np.all(with_score != 0.0)
+    assert without[0] == 0.0 and np.all(without[1:] != 0.0)
 
 
 @pytest.mark.slow
@@ -143,12 +159,12 @@ def test_refine_estimate_raises_log_posterior(case):
 
     @jax.jit
     def before_after(ip):
-        mean, cov = diff.prior_from_history(model, ip, p)
+        mean, cov = refine.prior_from_history(model, ip, p)
         start = mean + 0.05 * jnp.ones_like(mean)
         prec = jnp.linalg.inv(cov)
-        new = diff.refine_estimate(start, o, c, model, mean, cov, p, steps=20, lr=0.01)
-        return (diff.log_posterior(start, o, c, model, mean, prec, p.gamma),
-                diff.log_posterior(new, o, c, model, mean, prec, p.gamma))
+        new = refine.refine_estimate(start, o, c, model, mean, cov, p, steps=20, lr=0.01)
+        return (refine.log_posterior(start, o, c, model, mean, prec, p.gamma),
+                refine.log_posterior(new, o, c, model, mean, prec, p.gamma))
 
     before, after = before_after(ip)
     assert float(after) > float(before) + 1.0
@@ -160,7 +176,7 @@ def test_run_refined_returns_both():
     the two share their compilations.)"""
     model, motions = synthetic_case()
     gt = motions[1].joints[: D + T]
-    res, ref = diff.run_refined(jax.random.PRNGKey(0), model, gt, "frontal", body.parse_joint_set("3"), CFG1,
-                                runs=RUNS, refine=diff.RefineConfig(steps=3))
+    res, ref = refine.run_refined(jax.random.PRNGKey(0), model, gt, "frontal", body.parse_joint_set("3"), CFG1,
+                                runs=RUNS, refine=refine.RefineConfig(steps=3))
     assert ref.errors.shape == res.errors.shape == (2, T)
     assert np.all(np.isfinite(ref.errors)) and not np.allclose(ref.errors, res.errors)

@@ -127,9 +127,10 @@ def test_likelihood_matches_reference(setup, unlabeled):
     got = likelihood.log_likelihood(model.space, parts, obs, ctx, 80.0, unlabeled)
     want = ref.log_likelihood(model.space, np.asarray(parts), obs, ctx, 80.0, unlabeled)
     np.testing.assert_allclose(got, want, rtol=1e-10)
-    # the fast projection is FK + projection
-    proj = likelihood.project_particles(model.space, parts, ctx)
-    np.testing.assert_allclose(proj, camera.project(cam, likelihood.particle_joints(model.space, parts, ctx)), atol=1e-9)
+    # the joints form of the same likelihood (what a user part receives) agrees
+    on_joints = likelihood.log_likelihood_joints(likelihood.particle_joints(model.space, parts, ctx), obs, ctx, 80.0,
+                                                 unlabeled)
+    np.testing.assert_allclose(on_joints, want, rtol=1e-9)
 
 
 def test_weighted_mean_matches_reference():

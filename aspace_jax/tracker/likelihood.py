@@ -56,25 +56,6 @@ def _fk_matrix():
 _FK = _fk_matrix()
 
 
-def project_particles(space: ASpace, particles, ctx):
-    """Projected joints X_t of particles (eq. 5.8).  (N,b) -> (N,15,2) pixels.
-
-    The same as projecting `particle_joints` (tests check it), arranged for speed:
-    reconstruction, forward kinematics and the camera rotation are folded into one
-    (N,36)×(36,45) matmul, X_c = (R·root + t) + Σ_l A_{jl} len_l R u_l.
-    """
-    dtype = particles.dtype
-    cam = ctx.camera
-    psi = aspace_mod.reconstruct(space, particles).astype(dtype)  # (N,36) unit limbs
-    R = cam.R.astype(dtype)
-    AL = jnp.asarray(_FK, dtype) * ctx.lengths.astype(dtype)[None, :]  # (15,12)
-    M = jnp.einsum("jl,kq->lqjk", AL, R).reshape(3 * body.N_LIMBS, 3 * body.N_JOINTS)
-    c0 = R @ ctx.root.astype(dtype) + cam.t.astype(dtype)
-    xc = (psi @ M).reshape(psi.shape[:-1] + (body.N_JOINTS, 3)) + c0
-    z = jnp.maximum(xc[..., 2:3], camera_mod.MIN_DEPTH)
-    return cam.f.astype(dtype) * xc[..., :2] / z + cam.c.astype(dtype)
-
-
 def valid_mask(obs):
     """Observed points: mask and all coordinates finite.  -> (J,) bool."""
     return jnp.asarray(obs.mask, bool) & jnp.all(jnp.isfinite(obs.points2d), axis=-1)
@@ -104,8 +85,9 @@ def point_distances(projected, obs, unlabeled: bool = False):
 
 
 def _projected_xy(space: ASpace, particles, ctx):
-    """`project_particles` as two (15,N) arrays (x and y pixels, joint-major), the
-    layout the likelihood uses: the unprojection is done per coordinate (three (12,N)
+    """The particles' projected joints X_t (eq. 5.8) as two (15,N) arrays (x and y
+    pixels, joint-major), the layout the likelihood uses: reconstruction, forward
+    kinematics and the camera rotation are folded into one (45,36)×(36,N) matmul, and the unprojection is done per coordinate (three (12,N)
     blocks of limb components), so the limb norms, the camera coordinates and the sum
     over joints are element-wise work along the long particle axis (XLA's CPU backend
     vectorises that axis; a trailing axis of 15, 3 or 2 it does not)."""
@@ -137,7 +119,7 @@ def log_likelihood(space: ASpace, particles, obs, ctx, gamma, unlabeled: bool = 
 
     −γ · (metres per pixel at the pelvis depth) · mean pixel distance over observed
     points; 0 for every particle when no point is observed.  (The same as
-    `point_distances(project_particles(...))`, in a joint-major (15,N) layout.)
+    `log_likelihood_joints(particle_joints(...))`, in a joint-major (15,N) layout.)
     """
     px, py = _projected_xy(space, particles, ctx)  # (15,N) each
     valid = valid_mask(obs)

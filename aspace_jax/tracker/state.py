@@ -31,8 +31,8 @@ class TrackerConfig:
     redraws of one frame to max_rounds·N predictions in all, max_rounds per slot on
     average (the thesis redraws until accepted; a slot still rejected when the frame's
     total is spent keeps a rejected prediction and is counted in `StepOutput.hit_bound`);
-    resampling: 'multinomial' (thesis) or 'systematic' (the default resampler of
-    `build`);  variant: 'pft' | 'npft' | 'generic' (§6.3.4), the default proposal of
+    resampling: the scheme of `build`'s default resampler, 'multinomial' (thesis)
+    or 'systematic';  variant: 'pft' | 'npft' | 'generic' (§6.3.4), the default proposal of
     `build`;  unlabeled: observed points carry no joint labels and are matched to the
     nearest projected joint (eq. 5.9);  d: history length of the matching (eq. 5.4,
     thesis 10; must equal the model's);  round_fraction: after the first full round,
