@@ -1,7 +1,7 @@
 """The action model Γ = {Ψ̄, σ_t, v_t, Σ_t} learnt from synchronised performances
 (thesis §4.4, eq. 4.25-4.30).
 
-Decisions where the thesis leaves room (SPEC §5):
+Decisions where the thesis leaves room:
 
 - σ_t (eq. 4.26) is the population standard deviation across the P performances
   (ddof=0, the 1/P of the equation), taken around the unsmoothed mean.
@@ -34,10 +34,12 @@ import time
 from pathlib import Path
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from aspace_jax import aspace as aspace_mod
+from aspace_jax import sync
 from aspace_jax.aspace import ASpace
 
 FORMAT_VERSION = 1
@@ -126,31 +128,6 @@ def _np_normalise(v):
     return np.where(n > 0, v / np.where(n > 0, n, 1.0), 0.0)
 
 
-def _natural_cubic_spline(tk, yk, te):
-    """Natural cubic spline through (tk (m,), yk (m,b)) evaluated at te (n,).  -> (n,b)."""
-    tk = np.asarray(tk, float)
-    yk = np.asarray(yk, float)
-    m = len(tk)
-    h = np.diff(tk)
-    # second derivatives M: M_0 = M_{m-1} = 0, tridiagonal system for the interior
-    A = np.zeros((m, m))
-    r = np.zeros((m,) + yk.shape[1:])
-    A[0, 0] = A[-1, -1] = 1.0
-    for k in range(1, m - 1):
-        A[k, k - 1] = h[k - 1]
-        A[k, k] = 2.0 * (h[k - 1] + h[k])
-        A[k, k + 1] = h[k]
-        r[k] = 6.0 * ((yk[k + 1] - yk[k]) / h[k] - (yk[k] - yk[k - 1]) / h[k - 1])
-    M = np.linalg.solve(A, r)
-    seg = np.clip(np.searchsorted(tk, te, side="right") - 1, 0, m - 2)
-    t0, t1 = tk[seg], tk[seg + 1]
-    hh = (t1 - t0)[:, None]
-    a = ((t1 - te) / (t1 - t0))[:, None]
-    c = ((te - t0) / (t1 - t0))[:, None]
-    return (a * yk[seg] + c * yk[seg + 1]
-            + ((a**3 - a) * M[seg] + (c**3 - c) * M[seg + 1]) * hh**2 / 6.0)
-
-
 def smooth_junction(mean, k: int):
     """Replace the first and last k postures of a cyclic mean performance by a natural
     cubic spline through the k postures on either side of them (periodic extension), so
@@ -170,7 +147,9 @@ def smooth_junction(mean, k: int):
     yk = mean[np.concatenate([left, right]) % F]
     te = np.arange(F - k, F + k)
     out = mean.copy()
-    out[te % F] = _natural_cubic_spline(tk, yk, te.astype(float))
+    # learn works in float64 NumPy whatever the JAX default; keep the spline in float64 too
+    with jax.enable_x64(True):
+        out[te % F] = np.asarray(sync.natural_cubic_spline(tk, yk, te.astype(float)))
     return out
 
 
@@ -330,7 +309,7 @@ def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
     -> (ActionModel, info dict with trials, cycles, F, b, explained, pattern, mean_sigma,
     sync (SyncResult), seconds).
     """
-    from aspace_jax import body, sync
+    from aspace_jax import body
 
     t0 = time.perf_counter()
     segments, names = [], []

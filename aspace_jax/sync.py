@@ -143,54 +143,68 @@ def effective_disparity(max_disparity: int | None, n_frames: int) -> int:
 # --------------------------------------------------------------------------- resampling
 
 
+@jax.jit
+def natural_cubic_spline(knots, values, at, n_knots=None) -> jax.Array:
+    """Natural cubic spline through (knots, values), evaluated at ``at`` (eq. 4.10).
+
+    knots (T,) strictly increasing, values (T, b), at (n,) -> (n, b). n_knots () int: the
+    spline goes through the first n_knots knots only (default T; may be traced, so
+    sequences padded to one length vmap under one static shape). Outside the knots the end
+    cubics are extended; one knot gives a constant, two a straight line.
+    """
+    knots = jnp.asarray(knots)
+    values = jnp.asarray(values)
+    dt = jnp.result_type(knots.dtype, values.dtype, jnp.asarray(at).dtype, float)
+    knots, values, at = knots.astype(dt), values.astype(dt), jnp.asarray(at, dt)
+    T = knots.shape[0]
+    n = T if n_knots is None else jnp.asarray(n_knots, jnp.int32)
+    k = jnp.arange(T)
+    h = jnp.diff(knots)  # (T-1,)
+    slope = jnp.diff(values, axis=0) / h[:, None]  # (T-1, b)
+    # Second derivatives M: h_{k-1} M_{k-1} + 2 (h_{k-1} + h_k) M_k + h_k M_{k+1} =
+    # 6 (slope_k - slope_{k-1}) for interior knots 1 <= k <= n-2. Every other row is an
+    # identity row with zero right-hand side: it pins the natural end conditions
+    # M_0 = M_{n-1} = 0 and keeps the padding out of the solve.
+    interior = (k >= 1) & (k <= n - 2)
+    zero = jnp.zeros((1,), dt)
+    h_lo = jnp.concatenate([zero, h])  # h_{k-1}
+    h_hi = jnp.concatenate([h, zero])  # h_k
+    dl = jnp.where(interior, h_lo, 0.0)
+    du = jnp.where(interior, h_hi, 0.0)
+    d = jnp.where(interior, 2.0 * (h_lo + h_hi), 1.0)
+    zrow = jnp.zeros((1,) + values.shape[1:], dt)
+    rhs = 6.0 * (jnp.concatenate([slope, zrow]) - jnp.concatenate([zrow, slope]))
+    rhs = jnp.where(interior[:, None], rhs, 0.0)
+    M = lax.linalg.tridiagonal_solve(dl, d, du, rhs)  # (T, b)
+
+    last = jnp.maximum(n - 1, 0)
+    seg = jnp.clip(jnp.searchsorted(knots, at, side="right") - 1, 0, jnp.maximum(n - 2, 0))
+    nxt = jnp.minimum(seg + 1, last)
+    t0, t1 = knots[seg], knots[nxt]
+    # With one knot seg = nxt: a safe width and c = 0 return that knot's value exactly.
+    one = nxt == seg
+    width = jnp.where(one, 1.0, t1 - t0)[:, None]
+    c = jnp.where(one, 0.0, at - t0)[:, None] / width
+    a = 1.0 - c
+    cubic = (a * a * a - a) * M[seg] + (c * c * c - c) * M[nxt]
+    return a * values[seg] + c * values[nxt] + cubic * (width * width) / 6.0
+
+
 @partial(jax.jit, static_argnames=("n_frames",))
 def _spline_batch(y: jax.Array, lengths: jax.Array, n_frames: int) -> jax.Array:
-    """Natural cubic splines through knots 0..T_i-1 of each y[i] (P, T, b), sampled at F
-    uniform points from the first to the last knot -> (P, F, b) (eq. 4.10)."""
-    P, T, b = y.shape
+    """Natural cubic splines through knots 0..T_i-1 of each y[i] (P, T, b) with T_i =
+    lengths[i] (P,), sampled at F uniform points from the first to the last knot ->
+    (P, F, b) (eq. 4.10)."""
+    T = y.shape[1]
     dt = y.dtype
-    i = jnp.arange(T)
-    L = lengths[:, None]
-    interior = (i[None, :] >= 1) & (i[None, :] <= L - 2)  # (P, T)
-    y_prev = jnp.concatenate([y[:, :1], y[:, :-1]], axis=1)
-    y_next = jnp.concatenate([y[:, 1:], y[:, -1:]], axis=1)
-    rhs = jnp.where(interior[..., None], 6.0 * (y_next - 2.0 * y + y_prev), 0.0).astype(dt)
-    # Rows outside the interior are identity rows with zero right-hand side: they pin the
-    # natural end conditions M_0 = M_{T_i-1} = 0 and pad shorter sequences.
-    sub = jnp.where(interior, 1.0, 0.0).astype(dt)
-    diag = jnp.where(interior, 4.0, 1.0).astype(dt)
-    sup = sub
-
-    def forward(carry, row):
-        c_prev, d_prev = carry
-        a, bb, c, d = row
-        denom = bb - a * c_prev
-        c_new = c / denom
-        d_new = (d - a[:, None] * d_prev) / denom[:, None]
-        return (c_new, d_new), (c_new, d_new)
-
-    rows = (sub.T, diag.T, sup.T, jnp.moveaxis(rhs, 1, 0))
-    init = (jnp.zeros((P,), dt), jnp.zeros((P, b), dt))
-    _, (cp, dp) = lax.scan(forward, init, rows)
-
-    def backward(m_next, row):
-        c, d = row
-        m = d - c[:, None] * m_next
-        return m, m
-
-    _, M = lax.scan(backward, jnp.zeros((P, b), dt), (cp, dp), reverse=True)
-    M = jnp.moveaxis(M, 0, 1)  # (P, T, b) second derivatives
-
-    f = jnp.arange(n_frames, dtype=dt)
-    span = (lengths - 1).astype(dt)[:, None]
-    s = f[None, :] * span / max(n_frames - 1, 1)  # (P, F) spline parameter
-    seg = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, jnp.maximum(lengths[:, None] - 2, 0))
-    t = (s - seg.astype(dt))[..., None]
-    nxt = jnp.minimum(seg + 1, lengths[:, None] - 1)
-    take = lambda a, idx: jnp.take_along_axis(a, idx[..., None], axis=1)
-    y0, y1, m0, m1 = take(y, seg), take(y, nxt), take(M, seg), take(M, nxt)
-    u = 1.0 - t
-    return u * y0 + t * y1 + ((u * u * u - u) * m0 + (t * t * t - t) * m1) / 6.0
+    # s = f (T_i - 1) / (F - 1) split into whole and fractional knots in integers: a frame
+    # that falls on a knot lands on it exactly (XLA may turn the float division into a
+    # multiply by the reciprocal fused with later subtractions, which is off by an ulp).
+    num = jnp.arange(n_frames, dtype=jnp.int32)[None, :] * (lengths[:, None] - 1)  # (P, F)
+    den = max(n_frames - 1, 1)
+    s = (num // den).astype(dt) + (num % den).astype(dt) / den
+    spline = jax.vmap(natural_cubic_spline, in_axes=(None, 0, 0, 0))
+    return spline(jnp.arange(T, dtype=dt), y, s, lengths)
 
 
 def resample(x, n_frames: int) -> jax.Array:

@@ -7,7 +7,8 @@ Cells are counted as P² · F · (2D+1), the size of the full trellises; the JAX
 skips the part of each trellis no valid path reaches, so its "ns per cell" is per
 nominal cell. The plain-loop reference (tests/reference/sync_ref.py) is timed on a few
 pairs and extrapolated to all P² - P pairs; a NumPy version vectorised over pairs and
-disparities (loop over p only) runs the full problem once.
+disparities (loop over p only) runs the full problem once. The spline resampling that
+precedes synchronisation (eq. 4.10) is timed on P performances of uneven length.
 """
 
 from __future__ import annotations
@@ -91,6 +92,15 @@ def main(argv=None) -> int:
 
     first_sync, sync_s = timed(lambda: sync.synchronise(X, D, args.mu).aligned, args.repeat)
 
+    # resampling (eq. 4.10) of P performances of uneven length onto F frames, against
+    # scipy's CubicSpline called once per performance
+    seqs = [X64[i, : int(T)].astype(np.float32) for i, T in enumerate(rng.integers(F // 2, F + 1, P))]
+    first_res, res_s = timed(lambda: sync.resample_all(seqs, F), args.repeat)
+    t0 = time.perf_counter()
+    res_ref = [sync_ref.natural_spline(q, F) for q in seqs]
+    res_ref_s = time.perf_counter() - t0
+    res_err = float(np.max(np.abs(np.asarray(sync.resample_all(seqs, F)) - np.stack(res_ref))))
+
     t0 = time.perf_counter()
     C_np = numpy_allpairs(X64.astype(np.float32), D, np.float32(args.mu))
     np_s = time.perf_counter() - t0
@@ -116,6 +126,9 @@ def main(argv=None) -> int:
         print(f"{name:<44}{s:>10.4f}{1e3 * s / n_pairs:>10.4f}{1e9 * s / cells:>10.3f}{s / jax_s:>10.1f}")
     print(f"compile pairwise_costs: {compile_s:.2f} s (first call, incl. run)")
     print(f"synchronise (all pairs + {P} aligned paths): {sync_s:.4f} s after compile; first call {first_sync:.2f} s")
+    print(f"resample_all ({P} performances, T_i in [{F // 2}, {F}] -> F={F}): {1e3 * res_s:.3f} ms after compile; "
+          f"first call {first_res:.2f} s; scipy CubicSpline per performance {1e3 * res_ref_s:.3f} ms; "
+          f"max abs. difference {res_err:.2e}")
     print(f"max rel. cost difference: vs vectorised numpy (float32) {np_err:.2e}; "
           f"vs plain-loop reference (float64) {ref_err:.2e}")
     print(f"target all-pairs <= 0.11 s: {'met' if jax_s <= 0.11 else 'NOT met'} ({jax_s:.4f} s)")

@@ -1,5 +1,6 @@
 """Action model Γ (eq. 4.25-4.30) against the NumPy twin, and its file format."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -80,6 +81,27 @@ def test_junction_smoothing():
     t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
     mean = np.stack([np.sin(t), np.cos(2 * t)], -1)
     np.testing.assert_allclose(am.smooth_junction(mean, 5), mean, atol=1e-3)
+
+
+@pytest.mark.parametrize("k", [1, 2, 4, 15])
+def test_smooth_junction_matches_scipy(k):
+    X = performances(P=5, F=60, b=3)
+    X[:, -3:] += 0.5
+    mean = ref.mean_perf(X)
+    np.testing.assert_allclose(am.smooth_junction(mean, k), ref.smooth_junction(mean, k), rtol=1e-12, atol=1e-12)
+    m = am.learn(X, make_space(3), d=5, junction=k)
+    smoothed = ref.smooth_junction(mean, k)
+    np.testing.assert_allclose(m.mean, smoothed, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(m.direction, ref.direction(smoothed, 5, True), atol=1e-10, rtol=0)
+
+
+def test_smooth_junction_float64_without_x64():
+    # learn is float64 NumPy throughout; the spline must not drop to JAX's float32 default
+    mean = ref.mean_perf(performances(P=3, F=40, b=2))
+    with jax.enable_x64(False):
+        out = am.smooth_junction(mean, 5)
+    assert out.dtype == np.float64
+    np.testing.assert_allclose(out, ref.smooth_junction(mean, 5), rtol=1e-12, atol=1e-12)
 
 
 def test_successor_predecessor():

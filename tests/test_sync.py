@@ -1,9 +1,11 @@
-"""aspace_jax.sync against the plain-loop NumPy twin (tests/reference/sync_ref.py)."""
+"""aspace_jax.sync against the plain-loop NumPy twin (tests/reference/sync_ref.py) and,
+for the spline, scipy's CubicSpline."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from scipy.interpolate import CubicSpline
 
 from aspace_jax import sync
 from tests.reference import sync_ref
@@ -165,6 +167,59 @@ def test_resample_all_defaults_to_longest():
     for x, s in zip(np.asarray(X), seqs):
         np.testing.assert_allclose(x, sync_ref.natural_spline(s, 12), rtol=1e-12, atol=1e-12)
     assert sync.resample_all(seqs, 30).shape == (5, 30, 2)
+
+
+@pytest.mark.parametrize("T", [2, 3, 4, 11])
+def test_natural_cubic_spline_matches_scipy_on_uneven_knots(T):
+    rng = np.random.default_rng(T)
+    knots = np.cumsum(rng.uniform(0.2, 3.0, T))
+    y = rng.standard_normal((T, 3))
+    # inside the knots, on them, and a little outside (the end cubics extended, as scipy does)
+    at = np.concatenate([np.linspace(knots[0] - 0.5, knots[-1] + 0.5, 37), knots])
+    out = sync.natural_cubic_spline(knots, y, at)
+    want = CubicSpline(knots, y, bc_type="natural")(at)
+    np.testing.assert_allclose(np.asarray(out), want, rtol=1e-12, atol=1e-12)
+
+
+def test_natural_cubic_spline_padded_under_jit_and_vmap():
+    # one static shape (P, T, b) for sequences of 1..T knots: padding must not leak in
+    rng = np.random.default_rng(4)
+    T, b = 9, 2
+    lengths = np.array([1, 2, 3, 5, 9])
+    y = rng.standard_normal((len(lengths), T, b))
+    at = rng.uniform(0.0, 8.0, (len(lengths), 13))
+    f = jax.jit(jax.vmap(sync.natural_cubic_spline, in_axes=(None, 0, 0, 0)))
+    out = np.asarray(f(jnp.arange(T, dtype=float), y, at, lengths))
+    for i, n in enumerate(lengths):
+        x = np.clip(at[i], 0, n - 1)  # stay inside each spline's own knots
+        got = np.asarray(sync.natural_cubic_spline(np.arange(T, dtype=float), y[i], x, n))
+        want = np.repeat(y[i, :1], len(x), 0) if n == 1 else CubicSpline(np.arange(n), y[i, :n], bc_type="natural")(x)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(out[-1], CubicSpline(np.arange(T), y[-1], bc_type="natural")(at[-1]), rtol=1e-12, atol=1e-12)
+
+
+def test_resample_edge_cases():
+    # a constant series stays constant to the last bit; three samples are a real cubic
+    c = np.full((6, 2), 3.25)
+    np.testing.assert_array_equal(np.asarray(sync.resample(c, 17)), np.full((17, 2), 3.25))
+    y = np.array([[0.0], [1.0], [0.0]])
+    np.testing.assert_allclose(np.asarray(sync.resample(y, 5))[:, 0], [0.0, 0.6875, 1.0, 0.6875, 0.0], rtol=1e-14)
+    # traced inputs skip the finiteness check: a NaN stays in its own column
+    x = np.random.default_rng(2).standard_normal((9, 2))
+    x[4, 1] = np.nan
+    out = np.asarray(jax.jit(lambda a: sync.resample(a, 12))(x))
+    assert np.all(np.isfinite(out[:, 0])) and np.all(np.isnan(out[:, 1]))
+    np.testing.assert_allclose(out[:, 0], sync_ref.natural_spline(x[:, :1], 12)[:, 0], rtol=1e-12, atol=1e-12)
+
+
+def test_resample_under_jit_vmap_and_float32():
+    xs = np.random.default_rng(6).standard_normal((3, 10, 2)).cumsum(axis=1)
+    out = jax.jit(jax.vmap(lambda a: sync.resample(a, 25)))(xs)
+    for x, o in zip(xs, np.asarray(out)):
+        np.testing.assert_allclose(o, sync_ref.natural_spline(x, 25), rtol=1e-12, atol=1e-12)
+    o32 = sync.resample(xs[0].astype(np.float32), 25)
+    assert o32.dtype == jnp.float32
+    np.testing.assert_allclose(np.asarray(o32), sync_ref.natural_spline(xs[0], 25), rtol=1e-5, atol=1e-5)
 
 
 def _curve(t, period):

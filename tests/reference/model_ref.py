@@ -1,9 +1,10 @@
 """Plain NumPy twins of aspace_jax.action_model and aspace_jax.matching (loops, no
-vectorisation).  Junction smoothing is not reproduced: compare with junction=0."""
+vectorisation).  Junction smoothing uses scipy's CubicSpline as an independent spline."""
 
 import math
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 
 def _unit(v):
@@ -19,6 +20,20 @@ def mean_perf(X):
             m[t] += X[p, t]
         m[t] /= P
     return m
+
+
+def smooth_junction(mean, k):
+    """Frames F-k..F+k-1 (mod F) of a cyclic mean replaced by the natural spline through
+    frames F-2k..F-k-1 and F+k..F+2k-1 of its periodic extension."""
+    mean = np.array(mean, float)
+    F = mean.shape[0]
+    if k == 0:
+        return mean
+    anchors = [F - 2 * k + i for i in range(k)] + [F + k + i for i in range(k)]
+    spline = CubicSpline(np.array(anchors, float), mean[[a % F for a in anchors]], bc_type="natural")
+    for t in range(F - k, F + k):
+        mean[t % F] = spline(float(t))
+    return mean
 
 
 def sigma(X):

@@ -1,36 +1,25 @@
 """Plain-loop NumPy twin of ``aspace_jax.sync`` (thesis eq. 4.10-4.23).
 
-Deliberately naive: the full (F, 2 min(D, F-1) + 1) trellis, one cell at a time, and a
-dense linear solve for the spline. Same tie-break as the library: candidates compared in
-the order k = 0, k = -1, k = +1 with a strict ``<``.
+Deliberately naive: the full (F, 2 min(D, F-1) + 1) trellis, one cell at a time, and
+scipy's ``CubicSpline`` (a different solver and parametrisation) for the spline. Same
+tie-break as the library: candidates compared in the order k = 0, k = -1, k = +1 with a
+strict ``<``.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 
 def natural_spline(y: np.ndarray, n_frames: int) -> np.ndarray:
     """Natural cubic spline through y (T, b) at knots 0..T-1, sampled at F uniform points."""
     y = np.asarray(y, dtype=float)
     T = y.shape[0]
-    if T == 1:
+    if T == 1:  # CubicSpline needs two knots; one sample is held
         return np.repeat(y, n_frames, axis=0)
     s = np.linspace(0.0, T - 1.0, n_frames) if n_frames > 1 else np.zeros(1)
-    # Second derivatives M with M_0 = M_{T-1} = 0 (dense system, knots spaced 1 apart).
-    A = np.eye(T)
-    rhs = np.zeros_like(y)
-    for i in range(1, T - 1):
-        A[i, i - 1], A[i, i], A[i, i + 1] = 1.0, 4.0, 1.0
-        rhs[i] = 6.0 * (y[i + 1] - 2.0 * y[i] + y[i - 1])
-    M = np.linalg.solve(A, rhs)
-    out = np.empty((n_frames, y.shape[1]))
-    for f, sf in enumerate(s):
-        i = min(int(np.floor(sf)), T - 2)
-        t = sf - i
-        a, c = 1.0 - t, t
-        out[f] = a * y[i] + c * y[i + 1] + ((a**3 - a) * M[i] + (c**3 - c) * M[i + 1]) / 6.0
-    return out
+    return CubicSpline(np.arange(T, dtype=float), y, bc_type="natural")(s)
 
 
 def dsi(x_n: np.ndarray, x_m: np.ndarray, max_disparity: int | None, mu: float):
