@@ -1,7 +1,7 @@
 """The action space (aSpace): per-action PCA of 36-D postures (thesis §4.2, eq. 4.4-4.8).
 
 Distances between postures in the aSpace are Mahalanobis with the PCA eigenvalues
-(diagonal), SPEC §3.
+(diagonal).
 """
 
 from __future__ import annotations
@@ -120,7 +120,7 @@ def reconstruct(space: ASpace, x):
 
 def mahalanobis(space: ASpace, x, y, squared: bool = False):
     """Mahalanobis distance between aSpace points with the PCA eigenvalues as the
-    (diagonal) covariance (SPEC §3).  x, y (…,b) broadcastable -> (…,).
+    (diagonal) covariance.  x, y (…,b) broadcastable -> (…,).
 
     ``squared=True`` returns Σ_j (x_j − y_j)² / λ_j without the square root.
     """

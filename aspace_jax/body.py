@@ -4,7 +4,7 @@ A posture ψ is 12 unit direction vectors (one per limb), i.e. 36 direction cosi
 (eq. 3.1-3.3), expressed in the performance frame. Limb lengths are per subject and fixed
 in time; forward kinematics turns (ψ, lengths, root position) back into 15 joints.
 
-Joint order (0-based) and limb order follow SPEC §1. The hip and shoulder limbs are
+Joint order (0-based) and limb order are fixed in this module. The hip and shoulder limbs are
 centred on the pelvis and on the neck joint respectively, so the tree is rooted at the
 pelvis and every other joint hangs off a parent already placed.
 """
@@ -61,7 +61,7 @@ LIMB_INDEX = {name: i for i, name in enumerate(LIMB_NAMES)}
 LIMB_START = np.array([s for _, s, _ in LIMBS])
 LIMB_END = np.array([e for _, _, e in LIMBS])
 
-#: Joint sets used by the experiments (SPEC §8: head, left wrist, left heel).
+#: Joint sets used by the experiments (§6.3.4: head, left wrist, left heel).
 JOINT_SETS: dict[str, tuple[int, ...]] = {
     "all": tuple(range(N_JOINTS)),
     "3": (HEAD, L_WRIST, L_HEEL),

@@ -4,10 +4,10 @@ Conventions (OpenCV-like, right-handed): camera coordinates X_c = R X + t, with 
 the image right, y_c down and z_c along the optical axis (depth); the image point is
 u = f · x_c / z_c + c_x, v = f · y_c / z_c + c_y, in pixels.
 
-World coordinates are the performance frame of SPEC §2: x′ forward (the walking
+World coordinates are the performance frame (fig. 4.2): x′ forward (the walking
 direction), y′ up, z′ from the left hip to the right hip (the subject's right).
 
-Metres at the subject's depth (SPEC §6.5): a pixel distance δ between two image points
+Metres at the subject's depth: a pixel distance δ between two image points
 near the subject corresponds to δ · z_root / f metres in a plane parallel to the image
 at the depth z_root of the pelvis.  `metres_per_pixel` gives that factor; the tracker's
 likelihood multiplies pixel distances by it so that γ is in 1/m whatever f and the
@@ -64,7 +64,7 @@ def project(camera: Camera, points):
 def metres_per_pixel(camera: Camera, point):
     """Metres per pixel in the fronto-parallel plane through ``point`` (3,) -> ().
 
-    That is z_c(point) / f; the likelihood uses it with the pelvis (SPEC §6.5)."""
+    That is z_c(point) / f; the likelihood uses it with the pelvis."""
     return depth(camera, point) / camera.f
 
 

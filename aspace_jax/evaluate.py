@@ -12,7 +12,7 @@ def joint_error_mm(est, gt):
     """Mean over the 15 joints of the 3D Euclidean distance, in mm (eq. 6.1).
 
     est, gt: (…,15,3) in metres, broadcastable -> (…,) mm.  (The thesis calls it an
-    'average squared distance' but writes the plain norm; the norm is used, SPEC §7.)
+    'average squared distance' but writes the plain norm; the norm is used.)
     """
     d = jnp.linalg.norm(jnp.asarray(est) - jnp.asarray(gt), axis=-1)
     return 1000.0 * jnp.mean(d, axis=-1)

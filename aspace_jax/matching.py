@@ -3,7 +3,7 @@ eq. 5.4-5.5).
 
 log s_i = −D_M(Ψ̄_i, Φ) + α · log(((v_Ψ̄i · v_Φ) + 1) / 2)                  (eq. 5.4)
 
-Decisions (SPEC §6.2):
+Decisions where the thesis leaves room:
 
 - Ψ̄_i = (ψ̄_{i−d+1}, …, ψ̄_i).  Cyclic models wrap the indices modulo F; non-cyclic ones
   clamp them at 0 (so the first d−1 windows repeat ψ̄_0 at their start).

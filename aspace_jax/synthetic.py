@@ -3,7 +3,7 @@
 It is a test fixture and the demo's fallback when no motion-capture data is found, not a
 substitute for real data.  Each subject has its own limb lengths, cadence, speed and
 swing amplitudes; each trial adds cycle-to-cycle jitter and a little sensor-like noise.
-Joints are generated directly in the performance frame of SPEC §2 (x′ forward, y′ up,
+Joints are generated directly in the performance frame (fig. 4.2) (x′ forward, y′ up,
 z′ from the left hip to the right hip), with cycles starting at a maximum of the
 thigh angle with the left leg behind, as the cycle segmentation of §4.1.2 expects.
 """

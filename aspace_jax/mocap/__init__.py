@@ -1,6 +1,6 @@
 """Motion-capture import (§3.4): ASF/AMC and BVH files -> `Motion` (15 joints, metres).
 
-`load` returns the performance frame of fig. 4.2 (SPEC §2); `load_world` the capture's
+`load` returns the performance frame of fig. 4.2; `load_world` the capture's
 own world frame (Y up). Both raise ValueError naming file and line on malformed input and
 never return a partial motion.
 """
@@ -49,6 +49,6 @@ def load_world(path: str | os.PathLike, skeleton: str | os.PathLike | None = Non
 
 
 def load(path: str | os.PathLike, skeleton: str | os.PathLike | None = None, **kw) -> Motion:
-    """Like `load_world`, with the joints in the performance frame (fig. 4.2, SPEC §2)."""
+    """Like `load_world`, with the joints in the performance frame (fig. 4.2)."""
     m = load_world(path, skeleton, **kw)
     return m._replace(joints=to_performance_frame(m.joints))

@@ -29,7 +29,7 @@ from .. import body
 
 INCH = 0.0254
 
-#: 15-joint mapping of SPEC §2: joint -> (bone, fraction along the bone); hips, knees,
+#: 15-joint mapping of the body model (`body`): joint -> (bone, fraction along the bone); hips, knees,
 #: ankles, shoulders, elbows and wrists are bone ends, the head is its bone's midpoint.
 JOINT_BONES: dict[str, tuple[str, float]] = {
     "l_hip": ("lhipjoint", 1.0),
@@ -407,7 +407,7 @@ def bone_transforms(skel: Skeleton, amc: AMC):
 
 
 def joints_from_bones(skel: Skeleton, starts, ends):
-    """The 15 joints of SPEC §2 from bone starts/ends (T,B,3) -> (T,15,3)."""
+    """The 15 joints of the body model from bone starts/ends (T,B,3) -> (T,15,3)."""
     check_joint_bones(skel)
     idx = {n: i for i, n in enumerate(skel.bones)}
     T = starts.shape[0]

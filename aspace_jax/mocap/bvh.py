@@ -8,7 +8,7 @@ Conventions (those of the common BVH readers and of the CMU "cgspeed" conversion
 - units: by default the cgspeed convention, i.e. the CMU ASF length unit, scaled to
   metres by 2.54/100/0.45 ≈ 0.056444 (the same factor as the ASF/AMC reader). A BVH in
   another unit needs ``scale=`` (metres per file unit; 0.01 for centimetres).
-- joints (SPEC §2): LeftUpLeg/RightUpLeg hips, LeftLeg/RightLeg knees, LeftFoot/RightFoot
+- joints: LeftUpLeg/RightUpLeg hips, LeftLeg/RightLeg knees, LeftFoot/RightFoot
   ankles, LeftArm/RightArm shoulders, LeftForeArm/RightForeArm elbows, LeftHand/RightHand
   wrists, Head + half the offset of its End Site (or first child) for the head.
 """
@@ -256,7 +256,7 @@ def joint_transforms(bvh: BVH, scale: float = CGSPEED_SCALE):
 
 
 def joints_from_bvh(bvh: BVH, scale: float = CGSPEED_SCALE):
-    """The 15 joints (T,15,3) metres, world frame, of a parsed BVH (SPEC §2)."""
+    """The 15 joints (T,15,3) metres, world frame, of a parsed BVH."""
     h = bvh.hierarchy
     idx = {n: i for i, n in enumerate(h.names)}
     missing = [n for n in JOINT_NAMES.values() if n not in idx]

@@ -1,7 +1,7 @@
 """The `Motion` record, the performance frame (fig. 4.2) and walking-cycle segmentation
 (§4.1.2).
 
-A `Motion` holds the 15 joints of SPEC §1 for every frame, in metres. `load` in this
+A `Motion` holds the 15 joints of the body model (`body`) for every frame, in metres. `load` in this
 package returns it in the performance frame; `load_world` keeps the capture's world frame
 (Y up), which the tests use to check heights and speeds.
 """

@@ -1,6 +1,6 @@
 """The tracker's configuration, parameters, state, inputs and outputs (ch. 5).
 
-Following STYLE.md: `TrackerConfig` is static and hashable (it fixes shapes and code
+`TrackerConfig` is static and hashable (it fixes shapes and code
 paths; changing it recompiles once), `TrackerParams` holds the arrays that may carry
 gradients (changing them never recompiles), the rest are NamedTuples of arrays.
 """
@@ -178,7 +178,7 @@ class Observation(NamedTuple):
 
 
 class Context(NamedTuple):
-    """What the thesis takes from ground truth for one frame (§6.3.4, SPEC §7).
+    """What the thesis takes from ground truth for one frame (§6.3.4).
 
     camera: the Camera;  root: (3,) pelvis position in the performance frame (m);
     lengths: (12,) the subject's limb lengths (m).
