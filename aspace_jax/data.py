@@ -1,37 +1,17 @@
-"""Where the motion-capture data lives: ``--data DIR``, else ``$ASPACE_DATA``, else
-``../shared/data`` relative to the repository (all with the layout of that folder:
-``cmu/INDEX.csv``, ``cmu/<SS>/<SS>.asf``, ``cmu/<SS>/<SS>_<TT>.amc``)."""
+"""The repository's own files: its root folder, the one TOML reader of the configs,
+the catalogue and parameter files, and the generic check of a TOML table against a
+typed structure (`parse_table`).  The motion-capture data (finding its folder, loading
+trials and test sequences) is `aspace_jax.datasets`."""
 
 from __future__ import annotations
 
-import os
+import dataclasses
+import typing
+from dataclasses import field
 from pathlib import Path
+from typing import Literal
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_DATA = REPO_ROOT.parent / "shared" / "data"
-
-
-def data_dir(explicit: str | os.PathLike | None = None, *, required: bool = True) -> Path | None:
-    """The data folder to use, or None when none is found and ``required`` is False.
-
-    Raises ValueError naming the folder when one was asked for (argument or
-    ``ASPACE_DATA``) but does not hold ``cmu/``.
-    """
-    if explicit is not None:
-        cand, why = Path(explicit), "--data"
-    elif os.environ.get("ASPACE_DATA"):
-        cand, why = Path(os.environ["ASPACE_DATA"]), "ASPACE_DATA"
-    else:
-        cand, why = DEFAULT_DATA, None
-    if (cand / "cmu").is_dir():
-        return cand
-    if why is not None:
-        raise ValueError(f"{why}: data folder {cand} has no cmu/ subfolder (expected the layout of shared/data)")
-    if required:
-        raise ValueError(
-            f"no motion-capture data found: pass --data DIR, set ASPACE_DATA, or place it at {DEFAULT_DATA}"
-        )
-    return None
 
 
 def read_toml(path, what: str = "config") -> dict:
@@ -45,3 +25,84 @@ def read_toml(path, what: str = "config") -> dict:
         return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: not valid TOML ({exc})") from None
+
+
+def toml_key(default=dataclasses.MISSING, *, min=None, nonempty: bool = False):
+    """A config key: its default (none: required) and the range the loader checks.
+    min: lowest allowed value (of every item, for a list); nonempty: a list needs an item."""
+    return field(default=default, metadata={"min": min, "nonempty": nonempty})
+
+
+def _describe(tp) -> str:
+    if typing.get_origin(tp) is Literal:
+        return f"one of {list(typing.get_args(tp))}"
+    if typing.get_origin(tp) is tuple:
+        return "a list of " + _describe(typing.get_args(tp)[0]).replace("one of", "items from")
+    return {bool: "bool (true/false)", int: "int", float: "a number", str: "str"}[tp]
+
+
+_BAD = object()
+
+
+def _scalar(tp, value):
+    """value as a ``tp`` (an int is a float; a bool is no number), else _BAD."""
+    if typing.get_origin(tp) is Literal:
+        return value if isinstance(value, str) and value in typing.get_args(tp) else _BAD
+    if tp not in (bool, int, float, str):
+        raise TypeError(f"parse_table: unsupported annotation {tp!r}")
+    if tp is bool or isinstance(value, bool):
+        return value if tp is bool and isinstance(value, bool) else _BAD
+    if tp is float and isinstance(value, int):
+        return float(value)
+    return value if isinstance(value, tp) else _BAD
+
+
+def _value(tp, value, meta, source: str, key: str):
+    """One TOML value checked against its annotation and range.  -> the typed value."""
+    if dataclasses.is_dataclass(tp):
+        return parse_table(tp, value, source, key)
+    where = f"{source}: key '{key}'"
+    if typing.get_origin(tp) is tuple:
+        items = [_scalar(typing.get_args(tp)[0], v) for v in value] if isinstance(value, list) else [_BAD]
+        if any(v is _BAD for v in items):
+            raise ValueError(f"{where} must be {_describe(tp)}, got {value!r}")
+        if meta.get("nonempty") and not items:
+            raise ValueError(f"{where} must be a non-empty list, got []")
+    else:
+        items = [_scalar(tp, value)]
+        if items[0] is _BAD:
+            raise ValueError(f"{where} must be {_describe(tp)}, got {type(value).__name__} {value!r}")
+    low = meta.get("min")
+    if low is not None and any(v < low for v in items):
+        raise ValueError(f"{where} must be >= {low}" + (" (every item)" if len(items) != 1 else "")
+                         + f", got {value!r}")
+    return tuple(items) if typing.get_origin(tp) is tuple else items[0]
+
+
+def parse_table(cls, raw, source: str, where: str = "", partial: bool = False):
+    """A TOML table read into the frozen dataclass ``cls`` from its field annotations
+    (bool, int, float, str, Literal, tuple of those, nested dataclasses) and `key`
+    metadata: unknown keys, types, ranges and missing required keys are ValueError
+    naming the file and the dotted key.  A field named ``quick`` is left to the caller.
+    partial: -> a dict of the given keys only (overrides)."""
+    label = f"key '{where}'" if where else "the top level"
+    if not isinstance(raw, dict):
+        raise ValueError(f"{source}: {label} must be a table, got {type(raw).__name__} {raw!r}")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls) if f.name != "quick"]
+    path = (lambda k: f"{where}.{k}") if where else (lambda k: k)
+    for k in raw:
+        if k not in names:
+            raise ValueError(f"{source}: unknown {'key' if where else 'section'} '{path(k)}'; "
+                             f"expected one of {names}")
+    out = {}
+    for f in dataclasses.fields(cls):
+        if f.name in raw:
+            out[f.name] = _value(hints[f.name], raw[f.name], f.metadata, source, path(f.name))
+        elif partial or f.name == "quick":
+            continue
+        elif dataclasses.is_dataclass(hints[f.name]):
+            out[f.name] = parse_table(hints[f.name], {}, source, path(f.name))  # its defaults, or a missing key
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ValueError(f"{source}: missing key '{path(f.name)}'")
+    return out if partial else cls(**out)

@@ -1,65 +1,187 @@
-"""Training and test material from the data folder (or the synthetic walker): the trials
-of an action per the catalogue (configs/cmu.toml), loaded and cut into cycles."""
+"""Data access, all of it: where the motion-capture data lives, how names resolve to
+files, and the training and test material cut from the trials (or from the synthetic
+walker).
+
+Data folder: ``--data DIR``, else ``$ASPACE_DATA``, else ``../shared/data`` relative to
+the repository, all with the layout of that folder (``cmu/INDEX.csv``,
+``cmu/<SS>/<SS>.asf``, ``cmu/<SS>/<SS>_<TT>.amc``).  Which trial is which action, the
+training split and the named test sequences (S1, S2) come from the catalogue
+(`mocap.catalogue`, configs/cmu.toml), which this module reads and never duplicates.
+"""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
-from aspace_jax import synthetic
-from aspace_jax.data import data_dir
+from aspace_jax.data import REPO_ROOT
+
+DEFAULT_DATA = REPO_ROOT.parent / "shared" / "data"
+
+
+def data_dir(explicit: str | os.PathLike | None = None, *, required: bool = True) -> Path | None:
+    """The data folder to use, or None when none is found and ``required`` is False.
+
+    Raises ValueError naming the folder when one was asked for (argument or
+    ``ASPACE_DATA``) but does not hold ``cmu/``.
+    """
+    if explicit is not None:
+        cand, why = Path(explicit), "--data"
+    elif os.environ.get("ASPACE_DATA"):
+        cand, why = Path(os.environ["ASPACE_DATA"]), "ASPACE_DATA"
+    else:
+        cand, why = DEFAULT_DATA, None
+    if (cand / "cmu").is_dir():
+        return cand
+    if why is not None:
+        raise ValueError(f"{why}: data folder {cand} has no cmu/ subfolder (expected cmu/<subject>/<trial>.amc files and their .asf skeletons)")
+    if required:
+        raise ValueError(
+            f"no motion-capture data found: pass --data DIR, set ASPACE_DATA, or place it at {DEFAULT_DATA}"
+        )
+    return None
+
+
+def trial_path(data_root: str | os.PathLike, trial_id: str) -> Path:
+    """``<data_root>/cmu/SS/SS_TT.amc`` for trial ``SS_TT`` (data_root: see `data_dir`)."""
+    from aspace_jax.mocap import catalogue
+
+    subject = catalogue.trial_subject(trial_id)
+    return Path(data_root) / "cmu" / subject / f"{trial_id}.amc"
+
+
+def motion_path(spec: str | os.PathLike, data: str | os.PathLike | None = None) -> Path:
+    """A motion file named by its path (.amc, .bvh) or by a CMU trial id such as 16_15
+    (then looked up in the data folder)."""
+    p = Path(spec)
+    if p.suffix or p.exists():
+        return p
+    return trial_path(data_dir(data), str(spec))
+
+
+def motion_summary(path, skeleton=None) -> dict:
+    """What one motion file (.amc with its ASF, .bvh) holds: file, name, frames, fps,
+    duration_s, cycles and their cycle_frames, limb_lengths_mm (per limb of `body.LIMB_NAMES`)."""
+    from aspace_jax import body, mocap
+
+    m = mocap.load(path, skeleton)
+    cyc = mocap.cycles(m)
+    lengths = np.asarray(body.limb_lengths(m.joints)) * 1000.0
+    return {
+        "file": str(path),
+        "name": m.name,
+        "frames": int(m.joints.shape[0]),
+        "fps": float(m.fps),
+        "duration_s": float(m.joints.shape[0] / m.fps),
+        "cycles": len(cyc),
+        "cycle_frames": [list(c) for c in cyc],
+        "limb_lengths_mm": {n: round(float(v), 2) for n, v in zip(body.LIMB_NAMES, lengths)},
+    }
+
+
+def load_action(action: str = "walk", data: str | os.PathLike | None = None, split: str | None = "train",
+                straight: bool | None = None, catalogue=None, world: bool = False) -> list:
+    """The catalogued trials of ``action`` in ``split`` (see `Catalogue.trials`) as a list
+    of `Motion` (performance frame, or world frame with ``world=True``), in trial-id order."""
+    from aspace_jax import mocap
+    from aspace_jax.mocap import catalogue as catalogue_mod
+
+    cat = catalogue if catalogue is not None else catalogue_mod.load()
+    ids = cat.trials(action, split, straight)
+    if not ids:
+        raise ValueError(f"catalogue {cat.source}: no trials of action {action!r} in split {split!r}")
+    root = data_dir(data)
+    reader = mocap.load_world if world else mocap.load
+    return [reader(trial_path(root, t), fps=cat.fps) for t in ids]
+
+
+# ----------------------------------------------------------------------------- training cycles
 
 
 class Cycles(NamedTuple):
-    """Performances of one action: ``joints[i]`` (T_i,15,3) m in the performance frame of
-    its trial, ``trial[i]`` the trial id, ``subject[i]`` the subject id."""
+    """Performances of one action, one per complete cycle: ``joints[i]`` (T_i,15,3) m in
+    the performance frame of that cycle, ``trial[i]`` its trial id, ``subject[i]`` its
+    subject id, ``frames[i]`` its [start, stop) frames in the trial; ``read``: every trial
+    read, in order, including any without a complete cycle."""
 
     joints: list
     trial: list
     subject: list
     source: str  # "cmu:<folder>" or "synthetic"
+    frames: list
+    read: list
+
+    def names(self) -> list:
+        """One label per cycle, "<trial>:<start>-<stop>"."""
+        return [f"{t}:{a}-{b}" for t, (a, b) in zip(self.trial, self.frames)]
+
+    def trials(self) -> list:
+        """The trial ids that gave cycles, sorted."""
+        return sorted(set(self.trial))
 
 
-def load_trials(trials, root: Path):
-    """Motions of the given trial ids from the data folder ``root``."""
-    from aspace_jax.mocap import catalogue, load
+def _cut_cycles(motions, subjects, source: str) -> Cycles:
+    """Every motion cut into its complete cycles (`mocap.cycle_performances`)."""
+    from aspace_jax.mocap import cycle_performances
 
-    return [load(catalogue.trial_path(root, t)) for t in trials]
-
-
-def action_cycles(action: str = "walk", data: str | Path | None = None, split: str = "train",
-                  synthetic_fallback: bool = False, min_cycles: int = 1) -> Cycles:
-    """All cycles of the catalogue's ``split`` trials of ``action``.
-
-    ``data``: the data folder (else ``$ASPACE_DATA``, else ``../shared/data``).  With
-    ``synthetic_fallback`` and no folder found, synthetic walkers stand in (source says so).
-    """
-    from aspace_jax.mocap import catalogue, cycle_performances
-
-    root = data_dir(data, required=not synthetic_fallback)
-    if root is None:
-        motions = synthetic.walker(seed=0, n_subjects=4, n_cycles=4, trials_per_subject=2)
-        source = "synthetic"
-        subj = [m.name.split("_")[1] for m in motions]
-    else:
-        cat = catalogue.load()
-        ids = cat.trials(action=action, split=split)
-        if not ids:
-            raise ValueError(f"catalogue: no trials of action {action!r} in split {split!r}")
-        motions = load_trials(ids, root)
-        source = f"cmu:{root}"
-        subj = [m.name.split("_")[0] for m in motions]
-    out = Cycles([], [], [], source)
-    for m, s in zip(motions, subj):
-        for joints in cycle_performances(m)[0]:
+    out = Cycles([], [], [], source, [], [m.name for m in motions])
+    for m, s in zip(motions, subjects):
+        for joints, (a, b) in zip(*cycle_performances(m)):
             out.joints.append(np.asarray(joints))
             out.trial.append(m.name)
             out.subject.append(s)
+            out.frames.append((int(a), int(b)))
+    return out
+
+
+def synthetic_cycles(seed: int = 0, n_subjects: int = 4, n_cycles: int = 4, trials_per_subject: int = 2) -> Cycles:
+    """Cycles of synthetic walkers (`synthetic.walker`); subject ids "00", "01", …"""
+    from aspace_jax import synthetic
+
+    motions = synthetic.walker(seed=seed, n_subjects=n_subjects, n_cycles=n_cycles,
+                               trials_per_subject=trials_per_subject)
+    return _cut_cycles(motions, [m.name.split("_")[1] for m in motions], "synthetic")
+
+
+def action_cycles(action: str = "walk", data: str | Path | None = None, split: str | None = "train",
+                  straight: bool | None = None, synthetic_fallback: bool = False, min_cycles: int = 1) -> Cycles:
+    """All cycles of the catalogue's ``split`` trials of ``action`` (split None: every
+    trial of the action; ``straight`` filters on the catalogue's flag).
+
+    ``data``: the data folder (see `data_dir`).  With ``synthetic_fallback`` and no folder
+    found, the synthetic walkers of `synthetic_cycles` stand in (``source`` says so).
+    """
+    from aspace_jax.mocap import catalogue
+
+    root = data_dir(data, required=not synthetic_fallback)
+    if root is None:
+        out = synthetic_cycles()
+    else:
+        cat = catalogue.load()
+        motions = load_action(action, root, split, straight, catalogue=cat)
+        out = _cut_cycles(motions, [cat.entries[m.name].subject for m in motions], f"cmu:{root}")
     if len(out.joints) < min_cycles:
         raise ValueError(f"action {action!r}: found {len(out.joints)} cycles, need at least {min_cycles}")
     return out
+
+
+def load_train_sequences(model, data=None, action: str = "walk", frames: int = 120,
+                         views=("lateral", "frontal"), joint_sets=("all", "3"), max_windows: int | None = None):
+    """Observed training windows (`learn.make_train_sequences`) from the catalogue's
+    training split of ``action``: whole trials, not cycles, so windows can span several
+    cycles.  -> (TrainSequences, trial ids)."""
+    from aspace_jax.learn import make_train_sequences
+
+    motions = load_action(action, data, split="train")
+    seqs = make_train_sequences(model, [np.asarray(m.joints) for m in motions], frames, views, joint_sets,
+                                max_windows)
+    return seqs, [m.name for m in motions]
+
+
+# ----------------------------------------------------------------------------- test sequences
 
 
 class TestSequence(NamedTuple):
@@ -75,6 +197,21 @@ class TestSequence(NamedTuple):
     source: str
 
 
+def test_frames(motion, spec) -> tuple[int, int]:
+    """[start, stop) frames in its trial's `Motion` of a catalogued test sequence
+    (``spec``: a `catalogue.SequenceSpec`)."""
+    from aspace_jax.mocap import cycles
+
+    cyc = cycles(motion)
+    last = spec.first_cycle + spec.n_cycles
+    if len(cyc) < last:
+        raise ValueError(
+            f"test sequence {spec.name}: {spec.trial} has {len(cyc)} complete cycles, "
+            f"needs cycles {spec.first_cycle}..{last - 1}"
+        )
+    return cyc[spec.first_cycle][0], cyc[last - 1][1]
+
+
 def test_sequence(spec: str, data: str | Path | None = None, cycles: int | None = None,
                   action: str = "walk") -> TestSequence:
     """A test sequence by catalogue name ("S1", "S2"), trial id ("16_16") or file path.
@@ -84,16 +221,18 @@ def test_sequence(spec: str, data: str | Path | None = None, cycles: int | None 
     it has).  "synthetic" gives a held-out synthetic trial of a subject of the synthetic
     training set (the demo's fallback when no data folder is found).
     """
-    from aspace_jax.mocap import catalogue, cycles as find_cycles, load, to_performance_frame
+    from aspace_jax import mocap, synthetic
+    from aspace_jax.mocap import catalogue
 
     if spec.lower() == "synthetic":
         # a third trial of the first synthetic training subject (training uses its first
         # two): held out, its subject in training, as S1 is
         m = synthetic.walker(seed=0, n_subjects=1, n_cycles=4 if cycles is None else cycles, trials_per_subject=3)[2]
-        seg = find_cycles(m)
+        seg = mocap.cycles(m)
         n = len(seg) if cycles is None else min(cycles, len(seg))
         a, b = seg[0][0], seg[n - 1][1]
-        return TestSequence(to_performance_frame(m.joints[a:b]), "synthetic", m.name, (a, b), n, m.fps, "synthetic")
+        return TestSequence(mocap.to_performance_frame(m.joints[a:b]), "synthetic", m.name, (a, b), n, m.fps,
+                            "synthetic")
     cat = catalogue.load()
     named = {k.lower(): k for k in cat.splits.get(action, catalogue.Split((), {})).test}
     if spec.lower() in named:
@@ -102,15 +241,13 @@ def test_sequence(spec: str, data: str | Path | None = None, cycles: int | None 
             if cycles < 1 or cycles > seq.n_cycles:
                 raise ValueError(f"--cycles: test sequence {seq.name} has {seq.n_cycles} cycles, asked for {cycles}")
             seq = seq._replace(n_cycles=cycles)
-        root = data_dir(data)
-        m = load(catalogue.trial_path(root, seq.trial), fps=cat.fps)
-        a, b = catalogue.test_frames(m, seq)
-        return TestSequence(to_performance_frame(m.joints[a:b]), seq.name, seq.trial, (a, b), seq.n_cycles, m.fps, m.source)
-    path = Path(spec)
-    if not path.suffix:
-        path = catalogue.trial_path(data_dir(data), spec)
-    m = load(path)
-    seg = find_cycles(m)
+        m = mocap.load(trial_path(data_dir(data), seq.trial), fps=cat.fps)
+        a, b = test_frames(m, seq)
+        return TestSequence(mocap.to_performance_frame(m.joints[a:b]), seq.name, seq.trial, (a, b), seq.n_cycles,
+                            m.fps, m.source)
+    path = motion_path(spec, data)
+    m = mocap.load(path)
+    seg = mocap.cycles(m)
     if not seg:
         raise ValueError(f"{path}: no complete walking cycle found")
     want = 4 if cycles is None else cycles
@@ -118,4 +255,4 @@ def test_sequence(spec: str, data: str | Path | None = None, cycles: int | None 
     if cycles is not None and n < cycles:
         raise ValueError(f"--cycles: {path} has {len(seg)} complete cycles, asked for {cycles}")
     a, b = seg[0][0], seg[n - 1][1]
-    return TestSequence(to_performance_frame(m.joints[a:b]), m.name, m.name, (a, b), n, m.fps, m.source)
+    return TestSequence(mocap.to_performance_frame(m.joints[a:b]), m.name, m.name, (a, b), n, m.fps, m.source)

@@ -25,10 +25,10 @@ as in the thesis); only the action models leave the test cycle out.  A subject n
 least two cycles.  A model learnt from a single cycle is that cycle itself (σ = 0; Σ_t
 then holds only its regularisation), which matching does not use.
 
-Data (`load_walking`): every straight walk of the catalogue (configs/cmu.toml), cut into
-complete cycles by `mocap.cycles`.  With the CMU folder of this project that is 02_01,
-02_02, 10_04, 16_15, 16_16, 16_21, 16_22, 16_31, 16_32 and 35_01: S02 (3 cycles), S10 (2),
-S16 (10), S35 (2).  The thesis notes that S16 and S35 are the same actor.
+Data (`identification_report`): every straight walk of the catalogue (configs/cmu.toml),
+cut into complete cycles by `datasets.action_cycles`.  With the CMU folder of this
+project that is 02_01, 02_02, 10_04, 16_15, 16_16, 16_21, 16_22, 16_31, 16_32 and 35_01:
+S02 (3 cycles), S10 (2), S16 (10), S35 (2).  The thesis notes that S16 and S35 are the same actor.
 
 Confusion matrices are in percent, rows the true subject, columns the predicted one;
 accuracies are in percent: ``*_accuracy`` pools all tests, ``*_diag_mean`` is the mean
@@ -158,8 +158,7 @@ def full_cycle_scores(models, test, alpha=matching.DEFAULT_ALPHA):
     def one(model):
         dm = jnp.sum(aspace_mod.mahalanobis(model.space, model.mean, test), axis=-1)
         cos = jnp.dot(_whole_direction(model.mean), _whole_direction(test))
-        tiny = jnp.finfo(cos.dtype).tiny
-        return -dm + alpha * jnp.log(jnp.maximum((cos + 1.0) / 2.0, tiny))
+        return -dm + matching.log_cos_term(cos, alpha)
 
     return jax.vmap(one)(models)
 
@@ -258,37 +257,43 @@ def identify(gs: GaitSet, d: int = DEFAULT_D, repeats: int = 10, key=None, alpha
     )
 
 
-def load_walking(data=None, straight: bool = True):
-    """Every walking cycle of the catalogue's walking trials (straight ones by default)
-    from the data folder, with subject names.  -> (cycles list of (T,15,3), subjects,
-    names, trial ids)."""
-    from aspace_jax.mocap import catalogue, cycle_performances
+def identification_report(data=None, b: int = DEFAULT_B, d: int = DEFAULT_D, repeats: int = 10, seed: int = 0,
+                          alpha: float = 30.0, straight: bool = True, synthetic: bool = False,
+                          synthetic_fallback: bool = False, plot: str | None = None,
+                          progress=None) -> tuple[dict, GaitResult]:
+    """Both experiments of §6.2 (`identify`) on the catalogue's walks (straight ones unless
+    ``straight`` is False) or, with ``synthetic`` (or ``synthetic_fallback`` and no data
+    folder), on the synthetic walkers of `datasets.synthetic_cycles`.
 
-    cat = catalogue.load()
-    root_trials = cat.trials("walk", None, straight if straight else None)
-    motions = catalogue.load_action("walk", data, split=None, straight=straight if straight else None,
-                                    catalogue=cat)
-    out_c, out_s, out_n = [], [], []
-    for tid, m in zip(root_trials, motions):
-        for joints, (a, b) in zip(*cycle_performances(m)):
-            out_c.append(np.asarray(joints))
-            out_s.append(cat.entries[tid].subject)
-            out_n.append(f"{tid}:{a}-{b}")
-    return out_c, out_s, out_n, root_trials
+    -> (JSON-ready dict: source, trials, subjects, cycles_per_subject, F, b, d, repeats,
+    alpha, the accuracies and diagonal means (percent), n_full_tests, n_subseq_tests, the
+    (S,S) confusion matrices (percent, two decimals) and ``plot`` when one was saved;
+    the `GaitResult` at full precision).  progress: optional callable(str) for each step."""
+    from aspace_jax import datasets
 
+    if b < 1 or d < 2 or repeats < 0:
+        raise ValueError(f"need b >= 1, d >= 2, repeats >= 0; got b={b}, d={d}, repeats={repeats}")
+    if synthetic:
+        cyc = datasets.synthetic_cycles()
+    else:
+        cyc = datasets.action_cycles("walk", data, split=None, straight=True if straight else None,
+                                     synthetic_fallback=synthetic_fallback)
+    gs = prepare(cyc.joints, cyc.subject, b=b, names=cyc.names())
+    if d > gs.X.shape[1]:
+        raise ValueError(f"--d {d} is longer than a cycle (F={gs.X.shape[1]})")
+    res = identify(gs, d=d, repeats=repeats, key=jax.random.PRNGKey(seed), alpha=alpha, progress=progress)
+    out = dict(
+        source=cyc.source, trials=cyc.read, subjects=list(gs.subjects),
+        cycles_per_subject={s: int((gs.subject == k).sum()) for k, s in enumerate(gs.subjects)},
+        F=int(gs.X.shape[1]), b=gs.space.b, d=d, repeats=repeats, alpha=alpha,
+        full_cycle_accuracy=res.full_cycle_accuracy, subsequence_accuracy=res.subsequence_accuracy,
+        full_cycle_diag_mean=res.full_cycle_diag_mean, subsequence_diag_mean=res.subsequence_diag_mean,
+        n_full_tests=res.n_full_tests, n_subseq_tests=res.n_subseq_tests,
+        confusion_full=res.confusion_full.round(2).tolist(), confusion_subseq=res.confusion_subseq.round(2).tolist(),
+    )
+    if plot:
+        from aspace_jax import plots_model
 
-def synthetic_walking(seed: int = 0, n_subjects: int = 3, n_cycles: int = 4, trials_per_subject: int = 1):
-    """Cycles of synthetic subjects (`synthetic.walker`), same outputs as `load_walking`."""
-    from aspace_jax import synthetic
-    from aspace_jax.mocap import cycle_performances
-
-    motions = synthetic.walker(seed=seed, n_subjects=n_subjects, n_cycles=n_cycles,
-                               trials_per_subject=trials_per_subject)
-    out_c, out_s, out_n = [], [], []
-    for m in motions:
-        subj = m.name.split("_")[1]
-        for joints, (a, b) in zip(*cycle_performances(m)):
-            out_c.append(np.asarray(joints))
-            out_s.append(subj)
-            out_n.append(f"{m.name}:{a}-{b}")
-    return out_c, out_s, out_n, [m.name for m in motions]
+        plots_model.gait_confusions(res, plot)
+        out["plot"] = plot
+    return out, res

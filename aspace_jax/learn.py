@@ -11,7 +11,6 @@ objective itself sees only 2D unless ``use_3d=True``.
 
 from __future__ import annotations
 
-import math
 from functools import partial
 from typing import NamedTuple
 
@@ -24,6 +23,7 @@ from aspace_jax import body
 from aspace_jax import camera as camera_mod
 from aspace_jax.action_model import ActionModel
 from aspace_jax.tracker import differentiable as diff
+from aspace_jax.refine import RefineConfig, run_refined
 from aspace_jax.tracker.filter import make_contexts, observe
 from aspace_jax.tracker.state import Context, Observation, TrackerConfig, TrackerParams
 
@@ -88,20 +88,8 @@ def make_train_sequences(model: ActionModel, motions, frames: int = 120, views=(
     return TrainSequences(jnp.stack(ips), stack(obss), stack(ctxs), jnp.stack(gts), jnp.stack(pts))
 
 
-def load_train_sequences(model: ActionModel, data=None, action: str = "walk", frames: int = 120,
-                         views=("lateral", "frontal"), joint_sets=("all", "3"), max_windows: int | None = None):
-    """Training windows from the catalogue's training split of `action` (whole trials,
-    not cycles, so windows can span several cycles).  -> (TrainSequences, trial ids)."""
-    from aspace_jax import datasets
-    from aspace_jax.data import data_dir
-    from aspace_jax.mocap import catalogue
-
-    root = data_dir(data)
-    ids = catalogue.load().trials(action=action, split="train")
-    if not ids:
-        raise ValueError(f"catalogue: no trials of action {action!r} in split 'train'")
-    motions = [np.asarray(mo.joints) for mo in datasets.load_trials(ids, root)]
-    return make_train_sequences(model, motions, frames, views, joint_sets, max_windows), list(ids)
+# loading the training trials is data access, which lives in one module
+from aspace_jax.datasets import load_train_sequences  # noqa: E402,F401
 
 
 # ----------------------------------------------------------------------------- objective
@@ -117,17 +105,15 @@ def from_log(theta: TrackerParams) -> TrackerParams:
 
 
 def objectives(theta: TrackerParams, keys, model: ActionModel, seqs: TrainSequences, config: TrackerConfig,
-               grad: diff.GradConfig, ref_theta: TrackerParams | None = None) -> dict:
+               grad: diff.GradConfig) -> dict:
     """Every objective of `objective` from ONE filter pass per (sequence, key).  -> dict
     name -> () with 'reprojection', 'heldout_joints', 'marginal_likelihood' and '3d'
-    (the use_3d error).  ref_theta: optional log-params at which every discrete choice
-    is made (`differentiable.run`'s ref_params) — fixed draws, for finite differences.
-    Under jit the unused objectives are dead code, so fitting one costs no more."""
+    (the use_3d error).  Under jit the unused objectives are dead code, so fitting one
+    costs no more."""
     params = from_log(theta)
-    ref = None if ref_theta is None else from_log(ref_theta)
 
     def one(key, ip, obs, ctx, gt, pts):
-        outs = diff.run(key, model, ip, obs, ctx, config, params, grad, ref)
+        outs = diff.run(key, model, ip, obs, ctx, config, params, grad)
         held = (~jnp.asarray(obs.mask, bool)).astype(pts.dtype)  # (T,15) joints hidden from the tracker
         mpp = jax.vmap(camera_mod.metres_per_pixel)(ctx.camera, ctx.root)  # (T,)
         dist = jnp.linalg.norm(outs.points2d - pts, axis=-1) * mpp[:, None]
@@ -212,7 +198,11 @@ def fit_tracker_params(model: ActionModel, train_sequences: TrainSequences, init
     dtype = model.mean.dtype
     theta = to_log(jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), init_params))
     keys = jax.random.split(key, int(n_keys))
-    opt = optax.chain(optax.zero_nans(), optax.clip_by_global_norm(1.0), optimizer)
+    # the parameters not learnt get no update at all (optax.masked + set_to_zero), so
+    # neither the clipping nor the optimiser's state sees them
+    frozen = TrackerParams(*[not m for m in mask])
+    opt = optax.chain(optax.zero_nans(), optax.masked(optax.set_to_zero(), frozen),
+                      optax.clip_by_global_norm(1.0), optimizer)
     state = opt.init(theta)
     loss = partial(_loss, model=model, seqs=train_sequences, config=config, grad=grad,
                    objective_name=objective, use_3d=use_3d)
@@ -220,7 +210,6 @@ def fit_tracker_params(model: ActionModel, train_sequences: TrainSequences, init
     @jax.jit
     def update(theta, state):
         val, g = jax.value_and_grad(loss)(theta, keys)
-        g = jax.tree_util.tree_map(lambda gi, m: jnp.where(m, gi, 0.0), g, mask)
         upd, state = opt.update(g, state, theta)
         return optax.apply_updates(theta, upd), state, val
 
@@ -246,14 +235,17 @@ def _loss(theta, keys, *, model, seqs, config, grad, objective_name, use_3d):
 
 
 def compare_params(model: ActionModel, seq, thesis_params: TrackerParams, learnt_params: TrackerParams, cells,
-                   runs: int = 30, particles: int = 500, seed: int = 0, refine: diff.RefineConfig | None = None,
-                   max_rounds: int | None = None) -> dict:
+                   runs: int = 30, particles: int = 500, seed: int = 0, refine: RefineConfig | None = None,
+                   max_rounds: int | None = None, configs: dict[str, TrackerConfig] | None = None) -> dict:
     """Held-out 3D error (eq. 6.1) of thesis vs learnt parameters on Table 6.3 cells.
 
     seq: a `datasets.TestSequence` (S1/S2, never used for training); cells: iterable of
     (variant, view, joints) e.g. ('pft', 'frontal', '3'); the same key (seed) for both
     parameter sets, so the comparison uses common random numbers.  With refine
     (steps > 0) the refined estimates (`differentiable.run_refined`) are scored too.
+    configs: variant -> the `TrackerConfig` to track with (an experiment passes its
+    [tracker] table's N, b_filt, max_rounds and resampling, `experiments.common.tracker_setup`);
+    without it, `TrackerConfig.defaults(variant)` with particles and max_rounds.
     -> {"pft/frontal/3": {"thesis_mm", "learnt_mm", "thesis_std_mm", "learnt_std_mm",
     ["thesis_refined_mm", "learnt_refined_mm"]}, …}.
     """
@@ -263,12 +255,13 @@ def compare_params(model: ActionModel, seq, thesis_params: TrackerParams, learnt
     key = jax.random.PRNGKey(int(seed))
     for variant, view, joints in cells:
         over = {} if max_rounds is None else {"max_rounds": int(max_rounds)}
-        config = TrackerConfig.defaults(variant, n_particles=int(particles), d=int(model.d), **over)
+        config = (configs[variant] if configs is not None
+                  else TrackerConfig.defaults(variant, n_particles=int(particles), d=int(model.d), **over))
         ids = body.parse_joint_set(joints)
         row = {}
         for name, p in (("thesis", thesis_params), ("learnt", learnt_params)):
             if refine is not None and int(refine.steps) > 0:
-                res, ref = diff.run_refined(key, model, seq.joints, view, ids, config, p, runs=runs, refine=refine)
+                res, ref = run_refined(key, model, seq.joints, view, ids, config, p, runs=runs, refine=refine)
                 row[f"{name}_refined_mm"] = float(ref.summary.mean)
                 row[f"{name}_refined_std_mm"] = float(ref.summary.std)
             else:
@@ -277,15 +270,3 @@ def compare_params(model: ActionModel, seq, thesis_params: TrackerParams, learnt
             row[f"{name}_std_mm"] = float(res.summary.std)
         out[f"{variant}/{view}/{joints}"] = row
     return out
-
-
-def params_toml(params: TrackerParams, comment: str = "") -> str:
-    """A [tracker] table readable by `cli.track.load_params`."""
-    lines = [f"# {c}" for c in comment.splitlines()] if comment else []
-    lines.append("[tracker]")
-    for f in TrackerParams._fields:
-        v = float(getattr(params, f))
-        if not math.isfinite(v):
-            raise ValueError(f"params: {f} is not finite ({v})")
-        lines.append(f"{f} = {v!r}")
-    return "\n".join(lines) + "\n"

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from aspace_jax import aspace, body, synthetic
-from aspace_jax.experiments.aspace_table import reconstruction_table
+from aspace_jax.aspace import reconstruction_table
 from tests.reference import body_ref
 
 

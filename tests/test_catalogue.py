@@ -1,10 +1,12 @@
-"""Tests of the CMU trial catalogue (configs/cmu.toml) and its validation."""
+"""Tests of the CMU trial catalogue (configs/cmu.toml) and its validation, and of the data
+access built on it (`aspace_jax.datasets`: the data folder, names, cycles, test sequences)."""
 
 import csv
+from pathlib import Path
 
 import pytest
 
-from aspace_jax import mocap
+from aspace_jax import datasets, mocap
 from aspace_jax.mocap import catalogue
 
 TABLE_4_2_PRESENT = {"02_01", "02_02", "16_15", "16_16", "16_21", "16_22", "16_31", "16_32", "35_01"}
@@ -43,28 +45,88 @@ def test_catalogue_matches_index(cat, data_root):
         assert e.action == to_action.get(r["category"], "exercise"), r["trial"]
         assert e.in_table_4_2 == (r["in_table_4_2"] == "yes"), r["trial"]
         assert e.subject == r["subject"]
-        assert catalogue.trial_path(data_root, r["trial"]) == data_root / r["file"]
+        assert datasets.trial_path(data_root, r["trial"]) == data_root / r["file"]
 
 
 @pytest.mark.realdata
 def test_test_sequences_exist(cat, data_root):
     for name in ("S1", "S2"):
         seq = cat.test_sequence(name)
-        m = mocap.load(catalogue.trial_path(data_root, seq.trial))
-        a, b = catalogue.test_frames(m, seq)
+        m = mocap.load(datasets.trial_path(data_root, seq.trial))
+        a, b = datasets.test_frames(m, seq)
         assert 0 <= a < b <= len(m.joints)
         assert 0.8 * seq.n_cycles < (b - a) / m.fps < 1.4 * seq.n_cycles
 
 
 @pytest.mark.realdata
 def test_load_action(cat, data_root):
-    ms = catalogue.load_action("walk", data_root, split="train")
+    ms = datasets.load_action("walk", data_root, split="train")
     assert [m.name for m in ms] == cat.trials("walk", "train")
 
 
 def test_trial_path_rejects_bad_id(tmp_path):
     with pytest.raises(ValueError, match="16-15"):
-        catalogue.trial_path(tmp_path, "16-15")
+        datasets.trial_path(tmp_path, "16-15")
+
+
+def test_data_dir(tmp_path, monkeypatch):
+    (tmp_path / "cmu").mkdir()
+    monkeypatch.delenv("ASPACE_DATA", raising=False)
+    assert datasets.data_dir(tmp_path) == tmp_path
+    monkeypatch.setenv("ASPACE_DATA", str(tmp_path))
+    assert datasets.data_dir() == tmp_path
+    with pytest.raises(ValueError, match=r"--data: data folder .*empty has no cmu/"):
+        datasets.data_dir(tmp_path / "empty")
+    monkeypatch.setenv("ASPACE_DATA", str(tmp_path / "empty"))
+    with pytest.raises(ValueError, match="ASPACE_DATA"):
+        datasets.data_dir(required=False)  # a folder asked for by name must exist
+    monkeypatch.delenv("ASPACE_DATA")
+    monkeypatch.setattr(datasets, "DEFAULT_DATA", tmp_path / "nowhere")
+    assert datasets.data_dir(required=False) is None
+    with pytest.raises(ValueError, match="no motion-capture data found"):
+        datasets.data_dir()
+
+
+def test_motion_path(tmp_path):
+    (tmp_path / "cmu").mkdir()
+    assert datasets.motion_path("some/file.bvh") == Path("some/file.bvh")
+    assert datasets.motion_path("16_15", tmp_path) == tmp_path / "cmu" / "16" / "16_15.amc"
+    with pytest.raises(ValueError, match="'walk' is not of the form SS_TT"):
+        datasets.motion_path("walk", tmp_path)
+
+
+def test_synthetic_cycles_and_test_sequence():
+    cyc = datasets.synthetic_cycles(seed=0, n_subjects=2, n_cycles=3, trials_per_subject=1)
+    assert cyc.source == "synthetic" and set(cyc.subject) == {"00", "01"}
+    assert len(cyc.joints) == len(cyc.trial) == len(cyc.frames) > 0
+    assert all(j.shape == (b - a, 15, 3) for j, (a, b) in zip(cyc.joints, cyc.frames))
+    assert cyc.names()[0] == f"{cyc.trial[0]}:{cyc.frames[0][0]}-{cyc.frames[0][1]}"
+    assert cyc.trials() == sorted(set(cyc.trial)) == cyc.read == ["synthetic_00_00", "synthetic_01_00"]
+    seq = datasets.test_sequence("synthetic", cycles=1)
+    assert isinstance(seq, datasets.TestSequence) and seq.cycles == 1
+    assert seq.joints.shape == (seq.frames[1] - seq.frames[0], 15, 3)
+
+
+@pytest.mark.realdata
+def test_walking_cycles_cover_every_straight_walk(cat, data_root):
+    cyc = datasets.action_cycles("walk", data_root, split=None, straight=True)
+    assert cyc.read == cyc.trials() == cat.trials("walk", straight=True)  # every straight walk gives cycles
+    assert cyc.source == f"cmu:{data_root}"
+    assert all(cat.entries[t].subject == s for t, s in zip(cyc.trial, cyc.subject))
+    train = datasets.action_cycles("walk", data_root)
+    assert train.trials() == cat.trials("walk", "train") and len(train.joints) < len(cyc.joints)
+
+
+@pytest.mark.realdata
+def test_named_test_sequences(cat, data_root):
+    s1 = datasets.test_sequence("s1", data_root)  # names are case-insensitive
+    spec = cat.test_sequence("S1")
+    assert (s1.name, s1.trial, s1.cycles) == ("S1", spec.trial, spec.n_cycles)
+    assert datasets.test_sequence("S1", data_root, cycles=1).frames[0] == s1.frames[0]
+    with pytest.raises(ValueError, match="--cycles: test sequence S1"):
+        datasets.test_sequence("S1", data_root, cycles=spec.n_cycles + 1)
+    by_id = datasets.test_sequence(spec.trial, data_root, cycles=1)
+    assert by_id.trial == spec.trial and by_id.cycles == 1
 
 
 def test_trials_rejects_unknown(cat):
@@ -99,7 +161,7 @@ def _cat(tmp_path, text):
 def test_small_catalogue(tmp_path):
     c = _cat(tmp_path, GOOD)
     assert c.trials("walk", "train") == ["01_01"]
-    assert c.test_sequence("S1") == catalogue.TestSequence("S1", "01_02", 0, 2)
+    assert c.test_sequence("S1") == catalogue.SequenceSpec("S1", "01_02", 0, 2)
 
 
 @pytest.mark.parametrize("old,new,key", [

@@ -1,28 +1,94 @@
-"""End-to-end checks of the ``aspace-jax`` subcommands the lead owns (sync, track, demo)."""
+"""End-to-end checks of the ``aspace-jax`` subcommands the lead owns (sync, track, demo),
+the options every subcommand shares, and the layering (experiments never import the CLI)."""
 
+import argparse
+import ast
+import contextlib
+import io
 import json
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from aspace_jax.cli import build_parser, main
 
+COMMANDS = {"info", "aspace", "sync", "train", "gait-id", "track", "fit-params", "experiment", "report", "demo"}
+#: the --json keys of `aspace-jax track` (with --refine also refine_steps and refined_*_mm)
+TRACK_KEYS = {"sequence", "trial", "view", "joints", "tracker", "particles", "runs", "seed", "mean_mm", "max_mm",
+              "min_mm", "std_mm", "estimate_std_mm", "acceptance", "bound_hits", "frames", "ms_per_frame",
+              "compile_s"}
+REFINE_KEYS = {"refine_steps", "refined_mean_mm", "refined_max_mm", "refined_min_mm", "refined_std_mm",
+               "refined_estimate_std_mm"}
+TRAIN_KEYS = {"action", "source", "trials", "cycles", "F", "b", "d", "explained", "pattern", "pattern_trial",
+              "mean_sigma", "seconds", "output"}
+
 
 def _last_json(capsys):
     return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
 
 
+def _subparsers():
+    parser = build_parser()
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return action.choices
+
+
 def test_help_lists_every_command():
     text = build_parser().format_help()
-    for cmd in ("info", "aspace", "sync", "train", "gait-id", "track", "fit-params", "experiment", "report", "demo"):
-        assert cmd in text
+    # the subcommand lines of the COMMAND group: four spaces, the name, then its help
+    # (on the same line or, for a long name, indented further on the next)
+    listed = {m.group(1) for m in re.finditer(r"^ {4}(\S+)", text, re.M)}
+    assert listed == COMMANDS
+    assert set(_subparsers()) == COMMANDS
+
+
+def test_shared_options_declared_alike():
+    for name, p in _subparsers().items():
+        opts = {o: a for a in p._actions for o in a.option_strings}
+        assert opts["--data"].metavar == "DIR" and opts["--data"].default is None, name
+        if name != "report":
+            assert opts["--json"].default is False, name
+        if "--plot" in opts:
+            assert opts["--plot"].metavar == "PNG" and opts["--plot"].default is None, name
+        if "--output" in opts:
+            assert opts["-o"] is opts["--output"] and opts["--output"].required, name
+    subs = _subparsers()
+    assert {n for n, p in subs.items() if "--plot" in p.format_help()} == {"aspace", "sync", "train", "gait-id",
+                                                                          "track", "fit-params"}
+    outs = {n: a.default for n, p in subs.items() for a in p._actions if "--out" in a.option_strings}
+    assert outs == {"experiment": None, "report": "results", "demo": "results/demo"}
+
+
+def test_experiments_never_import_the_cli():
+    root = Path(__file__).resolve().parents[1] / "aspace_jax" / "experiments"
+    for path in sorted(root.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            assert not any(n == "aspace_jax.cli" or n.startswith("aspace_jax.cli.") for n in names), path.name
 
 
 @pytest.fixture(scope="module")
-def synthetic_model(tmp_path_factory):
+def synthetic_train(tmp_path_factory):
     out = tmp_path_factory.mktemp("model") / "walk.npz"
-    assert main(["train", "--synthetic", "--b", "5", "-o", str(out)]) == 0
-    return out
+    text = io.StringIO()
+    with contextlib.redirect_stdout(text):
+        assert main(["train", "--synthetic", "--b", "5", "-o", str(out), "--json"]) == 0
+    return out, json.loads(text.getvalue().strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="module")
+def synthetic_model(synthetic_train):
+    return synthetic_train[0]
+
+
+def test_train_json(synthetic_train):
+    path, summary = synthetic_train
+    assert set(summary) == TRAIN_KEYS
+    assert summary["source"] == "synthetic" and summary["output"] == str(path) and summary["b"] == 5
+    assert summary["cycles"] == 32 and 0.5 < summary["explained"] <= 1.0
 
 
 def test_track_synthetic_json(synthetic_model, capsys):
@@ -30,9 +96,11 @@ def test_track_synthetic_json(synthetic_model, capsys):
     assert main(["track", "--model", str(synthetic_model), "--test", "synthetic", "--cycles", "1",
                  "--view", "frontal", "--joints", "3", "--particles", "64", "--runs", "3", "--json"]) == 0
     out = _last_json(capsys)
+    assert set(out) == TRACK_KEYS
     for k in ("mean_mm", "max_mm", "min_mm", "std_mm", "estimate_std_mm", "acceptance", "bound_hits",
               "frames", "ms_per_frame", "compile_s"):
-        assert k in out and np.isfinite(out[k]), k
+        assert np.isfinite(out[k]), k
+    assert (out["sequence"], out["tracker"], out["particles"], out["runs"], out["seed"]) == ("synthetic", "pft", 64, 3, 0)
     assert out["min_mm"] <= out["mean_mm"] <= out["max_mm"]
     assert out["acceptance"] >= 1.0 and 0.0 <= out["bound_hits"] <= 1.0
     assert out["mean_mm"] < 80.0  # a tracked synthetic walk, not a lost one
@@ -52,7 +120,7 @@ def test_track_params_file(synthetic_model, tmp_path, capsys):
     assert float(p.gamma) == 60.0 and float(p.k) == 2.5 and float(p.alpha) == 30.0
     neg = tmp_path / "neg.toml"
     neg.write_text("[tracker]\ngamma = -1.0\n")
-    with pytest.raises(ValueError, match="tracker.gamma' must be positive"):
+    with pytest.raises(ValueError, match=r"tracker\.gamma' must be .*positive"):
         load_params(neg)
     # the file reaches the tracker: a much sharper likelihood changes the estimates
     sharp = tmp_path / "sharp.toml"
@@ -113,7 +181,32 @@ def test_track_refine_option(synthetic_model, capsys):
     assert main(["track", "--model", str(synthetic_model), "--test", "synthetic", "--cycles", "1",
                  "--particles", "32", "--runs", "2", "--refine", "3", "--json"]) == 0
     out = _last_json(capsys)
+    assert set(out) == TRACK_KEYS | REFINE_KEYS
     assert out["refine_steps"] == 3
     assert np.isfinite(out["refined_mean_mm"]) and out["refined_mean_mm"] != out["mean_mm"]
     assert abs(out["refined_mean_mm"] - out["mean_mm"]) < 0.5 * out["mean_mm"]
     assert main(["track", "--model", str(synthetic_model), "--test", "synthetic", "--refine", "-1"]) == 2
+
+
+def test_cli_and_experiments_track_through_one_function(synthetic_model, capsys):
+    """`aspace-jax track --json` is `tracking.track_test_sequence`'s row plus trial, seed
+    and timings; a second equal call compiles nothing and skips the timing pass."""
+    from aspace_jax import action_model, datasets
+    from aspace_jax.tracker import TrackerConfig, TrackerParams
+    from aspace_jax.tracking import track_test_sequence
+
+    args = ["track", "--model", str(synthetic_model), "--test", "synthetic", "--cycles", "1", "--view", "frontal",
+            "--joints", "3", "--tracker", "npft", "--particles", "48", "--runs", "2", "--seed", "3", "--json"]
+    capsys.readouterr()
+    assert main(args) == 0
+    cli = _last_json(capsys)
+    model = action_model.load(synthetic_model)
+    seq = datasets.test_sequence("synthetic", cycles=1)
+    config = TrackerConfig.defaults("npft", n_particles=48, d=int(model.d))
+    run = track_test_sequence(model, seq, "frontal", "3", config, TrackerParams.defaults(), seed=3, runs=2)
+    assert set(cli) == set(run.row) | {"trial", "seed", "ms_per_frame", "compile_s"}
+    for k, v in run.row.items():
+        assert cli[k] == v, k  # the same key and program: the same numbers
+    assert run.timing["compiled"] is False and run.timing["compile_s"] is None  # compiled by the CLI call
+    assert run.timing["steady_s"] == run.timing["seconds"]
+    assert run.result.errors.shape[0] == 2

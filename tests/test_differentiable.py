@@ -20,7 +20,7 @@ import pytest
 from aspace_jax import action_model, aspace, body, camera, synthetic, tracker
 from aspace_jax.tracker import TrackerConfig, TrackerParams
 from aspace_jax.tracker import differentiable as diff
-from aspace_jax.tracker import refine
+from aspace_jax import refine
 from aspace_jax.tracker.filter import _log_q
 
 D = 10

@@ -2,25 +2,31 @@
 
 The stored quick result ``tests/fixtures/quick/table_6_3.json`` comes from the reduced
 table_6_3 run of `_tiny_table_cfg` in this test environment (float64, see conftest).
-Regenerate it after an intended change of the tracker or the model with
+Regenerate it after an intended change of the tracker or the model (and say why in the
+commit) with
 
     ASPACE_REGEN_FIXTURES=1 python -m pytest tests/test_experiments.py -k fixture
+
+which rewrites the file and reports the regeneration as skipped; the comparison with the
+stored file is skipped in that run and is checked by the next run without the variable.
 """
 
+import dataclasses
 import json
 import os
-import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from aspace_jax.cli import main
+from aspace_jax.data import read_toml
 from aspace_jax.experiments import config, report, runner
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = sorted(p for p in (REPO / "configs").glob("*.toml") if p.name != "cmu.toml")
 FIXTURE = REPO / "tests" / "fixtures" / "quick" / "table_6_3.json"
+REGEN = bool(os.environ.get("ASPACE_REGEN_FIXTURES"))
 
 MINIMAL = {"experiment": {"name": "x", "kind": "table_6_3"}}
 
@@ -48,8 +54,16 @@ def _raw(**sections):
     (_raw(data={"frames": 5}), "data.frames"),
     (_raw(quick={"eval": {"rnus": 2}}), "quick.eval.rnus"),
     (_raw(quick={"experiment": {"seed": 2}}), "quick.experiment"),
-    (_raw(quick={"eval": {"runs": -1}}), "eval.runs"),
+    (_raw(quick={"eval": {"runs": -1}}), "quick.eval.runs"),
+    (_raw(quick={"data": {"frames": 5}}), "data.frames"),
+    (_raw(tracker={"resampling": "stratified"}), "tracker.resampling"),
+    (_raw(model={"mu": "small"}), "model.mu"),
+    ({**MINIMAL, "eval": [1, 2]}, "eval"),
+    (_raw(data={"straight": True}), "data.straight"),  # a key of gait identification only
     ({"experiment": {"kind": "table_6_3"}}, "experiment.name"),
+    ({"experiment": {"name": "x"}}, "experiment.kind"),
+    ({"experiment": {"name": "x", "kind": "table_9_9"}}, "experiment.kind"),
+    ({"experiment": {"name": "x", "kind": "sync_4_11"}, "tracker": {"particles": 5}}, "tracker"),
 ])
 def test_validation_errors_name_the_key(raw, key):
     with pytest.raises(ValueError, match=key.replace(".", r"\.")):
@@ -61,10 +75,45 @@ def test_unknown_section_is_named():
         config.validate(_raw(trackr={"particles": 5}), "cfg.toml")
 
 
-def test_unknown_kind_is_named(tmp_path):
-    cfg = config.validate({"experiment": {"name": "x", "kind": "table_9_9"}})
+def test_unknown_kind_is_named():
     with pytest.raises(ValueError, match="experiment.kind"):
-        runner.run_experiment(cfg, tmp_path)
+        runner.module_for("table_9_9")
+
+
+def _toml(tmp_path, text: str) -> Path:
+    path = tmp_path / "cfg.toml"
+    path.write_text('[experiment]\nname = "x"\nkind = "table_6_3"\n' + text)
+    return path
+
+
+@pytest.mark.parametrize("text, key, what", [
+    ("[eval]\nrnus = 2\n", "eval.rnus", "unknown key"),
+    ("[tracker]\nparticles = 50.0\n", "tracker.particles", "must be int"),
+    ("[quick.eval]\nruns = true\n", "quick.eval.runs", "must be int"),
+    ("[model]\nbs = 5\n", "model.bs", "must be a list of int"),
+])
+def test_loader_errors_name_file_and_key(tmp_path, text, key, what):
+    path = _toml(tmp_path, text)
+    with pytest.raises(ValueError) as exc:
+        config.load(path)
+    msg = str(exc.value)
+    assert msg.startswith(f"{path}: ") and f"'{key}'" in msg and what in msg, msg
+
+
+def test_loader_missing_key_names_file_and_key(tmp_path):
+    path = tmp_path / "cfg.toml"
+    path.write_text('[experiment]\nkind = "sync_4_11"\n[sync]\nb = 8\n')
+    with pytest.raises(ValueError, match=rf"^{path}: missing key 'experiment\.name'$"):
+        config.load(path)
+
+
+def test_loader_types_follow_the_annotations():
+    cfg = config.validate(_raw(tracker={"alpha": 30, "variants": ["npft"]}, model={"mu": 0}))
+    assert isinstance(cfg, config.TrackingConfig) and type(cfg.experiment) is config.Experiment
+    assert cfg.tracker.alpha == 30.0 and isinstance(cfg.tracker.alpha, float) and isinstance(cfg.model.mu, float)
+    assert cfg.tracker.variants == ("npft",) and cfg.eval == config.Eval()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.tracker.particles = 5  # noqa: B003 (frozen: a run cannot change its config)
 
 
 def test_cli_bad_config_exits_2_naming_the_key(tmp_path, capsys):
@@ -77,24 +126,85 @@ def test_cli_bad_config_exits_2_naming_the_key(tmp_path, capsys):
 
 def test_override_is_checked():
     cfg = config.validate(MINIMAL)
-    assert config.override(cfg, eval={"runs": 2})["eval"]["runs"] == 2
-    with pytest.raises(ValueError, match="eval.rnus"):
+    small = config.override(cfg, eval={"runs": 2})
+    assert small.eval.runs == 2 and cfg.eval.runs == 30 and small.tracker == cfg.tracker
+    with pytest.raises(ValueError, match=r"override: unknown key 'eval\.rnus'"):
         config.override(cfg, eval={"rnus": 2})
+    with pytest.raises(ValueError, match=r"override: key 'data\.frames'"):
+        config.override(cfg, data={"frames": 5})
 
 
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.stem)
 def test_every_config_loads(path):
     cfg = config.load(path)
-    assert cfg["experiment"]["name"] == path.stem
-    config.check_values(config.apply_quick(cfg))
-    assert cfg["quick"], f"{path.name}: needs a [quick] table"
-    mod = runner.module_for(cfg["experiment"]["kind"])  # every config can run
+    assert cfg.experiment.name == path.stem
+    assert isinstance(cfg, config.KINDS[cfg.experiment.kind])
+    assert cfg.quick, f"{path.name}: needs a [quick] table"
+    quick = config.apply_quick(cfg)
+    assert not quick.quick and quick.experiment == cfg.experiment
+    for section, vals in cfg.quick.items():
+        assert {k: getattr(getattr(quick, section), k) for k in vals} == dict(vals)
+    mod = runner.module_for(cfg.experiment.kind)  # every config can run
     assert callable(mod.run) and callable(mod.markdown)
 
 
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.stem)
+def test_every_config_round_trips(path):
+    """File -> typed config -> JSON (as config.json writes it, plus [quick]) -> the same
+    typed config; every key of the file is in it with the file's value."""
+    cfg = config.load(path)
+    doc = json.loads(json.dumps(config.to_dict(cfg)))
+    doc["quick"] = {s: dict(v) for s, v in cfg.quick.items()}
+    assert config.validate(json.loads(json.dumps(doc)), "round trip") == cfg
+    raw = read_toml(path)
+    for section, vals in raw.items():
+        for k, v in vals.items():
+            if section == "quick":
+                assert cfg.quick[k] == {kk: (tuple(vv) if isinstance(vv, list) else vv) for kk, vv in v.items()}
+            else:
+                assert doc[section][k] == v, f"{section}.{k}"
+
+
+def test_learnt_vs_thesis_tracks_with_the_tracker_table(monkeypatch, tmp_path):
+    """The learnt-vs-thesis comparison and the fit track with the [tracker] table's N,
+    b_filt, max_rounds and resampling (`common.tracker_setup`, as every other
+    experiment), not with the tracker's defaults.  Training, data and the fit are stubbed:
+    this checks what reaches `learn.compare_params` and `learn.fit_tracker_params`."""
+    from types import SimpleNamespace
+
+    from aspace_jax import learn, plots
+    from aspace_jax.experiments import common, learnt_vs_thesis
+    from aspace_jax.tracker import TrackerParams
+
+    cfg = config.override(config.load(REPO / "configs" / "learnt_vs_thesis.toml"),
+                          tracker={"resampling": "systematic", "b_filt": 2, "particles": 64, "max_rounds": 7})
+    seq = SimpleNamespace(name="S1", trial="t", frames=(0, 40), joints=np.zeros((40, 15, 3)), cycles=1, source="cmu")
+    seen = {}
+
+    def fit(*args, config, **kwargs):
+        seen["fit"] = config
+        return TrackerParams.defaults(), {"objective": np.zeros(3)}
+
+    def compare(*args, configs, **kwargs):
+        seen["compare"] = configs
+        return {}
+
+    monkeypatch.setattr(common, "train_model", lambda cfg, data=None: (SimpleNamespace(d=10), {}))
+    monkeypatch.setattr(common, "test_sequences", lambda cfg, data=None: [seq])
+    monkeypatch.setattr(learn, "load_train_sequences", lambda *args: (None, ["t"]))
+    monkeypatch.setattr(learn, "fit_tracker_params", fit)
+    monkeypatch.setattr(learn, "compare_params", compare)
+    monkeypatch.setattr(plots, "lines_vs", lambda *args, **kwargs: None)
+    learnt_vs_thesis.run(cfg, tmp_path, lambda total, label="": SimpleNamespace(update=lambda: None, close=lambda: None))
+    got = {v: (c.n_particles, c.b_filt, c.max_rounds, c.resampling, c.variant) for v, c in seen["compare"].items()}
+    assert got == {"pft": (64, 2, 7, "systematic", "pft"), "npft": (64, 0, 7, "systematic", "npft")}
+    f = seen["fit"]
+    assert (f.n_particles, f.b_filt, f.max_rounds, f.resampling) == (cfg.learn.particles, 2, 7, "systematic")
+
+
 def test_every_kind_has_a_config():
-    kinds = {config.load(p)["experiment"]["kind"] for p in CONFIGS}
-    assert set(runner.REGISTRY) <= kinds
+    kinds = {config.load(p).experiment.kind for p in CONFIGS}
+    assert set(config.KINDS) == kinds
 
 
 # ----------------------------------------------------------------------------- end to end
@@ -103,7 +213,7 @@ def test_every_kind_has_a_config():
 def _tiny_table_cfg():
     """configs/table_6_3.toml with its [quick] table shrunk further: S1 only, PFT, lateral,
     both joint sets (2 cells, one compilation), 30 frames, N=50, 3 runs."""
-    raw = tomllib.loads((REPO / "configs" / "table_6_3.toml").read_text())
+    raw = read_toml(REPO / "configs" / "table_6_3.toml")
     q = raw.setdefault("quick", {})
     q.setdefault("data", {}).update(tests=["S1"], frames=30)
     q.setdefault("tracker", {}).update(particles=50, variants=["pft"])
@@ -142,38 +252,48 @@ def test_table_6_3_quick_is_deterministic(tiny_table):
     assert (a / "results.json").read_bytes() == (b / "results.json").read_bytes()
 
 
-def _numbers(obj, path=""):
-    """Flatten the numeric leaves of a JSON object: {path: value}."""
+def _leaves(obj, path=""):
+    """Flatten a JSON object: {path: leaf}."""
     if isinstance(obj, dict):
-        out = {}
-        for k, v in obj.items():
-            out.update(_numbers(v, f"{path}.{k}"))
-        return out
+        return {k: v for key, val in obj.items() for k, v in _leaves(val, f"{path}.{key}").items()}
     if isinstance(obj, list):
-        out = {}
-        for i, v in enumerate(obj):
-            out.update(_numbers(v, f"{path}[{i}]"))
-        return out
-    if isinstance(obj, (int, float)) and not isinstance(obj, bool):
-        return {path: float(obj)}
-    return {}
+        return {k: v for i, val in enumerate(obj) for k, v in _leaves(val, f"{path}[{i}]").items()}
+    return {path: obj}
+
+
+def _assert_close(got, want, what: str):
+    """Same keys and leaves; numbers to rel 1e-6 (a refactor may move the last digits)."""
+    g, w = _leaves(got), _leaves(want)
+    assert g.keys() == w.keys(), what
+    for k, v in w.items():
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            assert g[k] == pytest.approx(v, rel=1e-6, abs=1e-9), f"{what}{k}"
+        else:
+            assert g[k] == v, f"{what}{k}"
 
 
 @pytest.mark.realdata
 @pytest.mark.slow
+@pytest.mark.skipif(REGEN, reason="ASPACE_REGEN_FIXTURES is set: the fixture is rewritten, not compared")
 def test_table_6_3_quick_matches_stored_fixture(tiny_table):
     """REPORT numbers re-derived: the quick cells equal the stored quick result."""
     _, (out, _), _ = tiny_table
     got = json.loads((out / "results.json").read_text())
-    if os.environ.get("ASPACE_REGEN_FIXTURES"):
-        FIXTURE.parent.mkdir(parents=True, exist_ok=True)
-        FIXTURE.write_text(json.dumps(got, sort_keys=True, indent=1) + "\n")
     want = json.loads(FIXTURE.read_text())
-    g, w = _numbers(got["cells"]), _numbers(want["cells"])
-    assert g.keys() == w.keys()
-    for k in w:
-        assert g[k] == pytest.approx(w[k], rel=1e-6, abs=1e-9), k
-    assert got["train"] == want["train"]
+    _assert_close(got["cells"], want["cells"], "cells")
+    _assert_close(got["train"], want["train"], "train")
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+@pytest.mark.skipif(not REGEN, reason="set ASPACE_REGEN_FIXTURES=1 to rewrite the stored fixture")
+def test_table_6_3_quick_regenerate_fixture(tiny_table):
+    """Rewrites the stored quick result from this run; never a comparison (it would
+    compare the file with itself), so it ends as a skip that says what it wrote."""
+    _, (out, _), _ = tiny_table
+    FIXTURE.parent.mkdir(parents=True, exist_ok=True)
+    FIXTURE.write_text(json.dumps(json.loads((out / "results.json").read_text()), sort_keys=True, indent=1) + "\n")
+    pytest.skip(f"regenerated {FIXTURE.relative_to(REPO)}; run again without ASPACE_REGEN_FIXTURES to compare")
 
 
 @pytest.mark.realdata

@@ -1,18 +1,16 @@
 """Gait identification (§6.2, Tables 6.1-6.2) on synthetic subjects and on CMU walks."""
 
-import json
-
 import jax
 import numpy as np
 import pytest
 
-from aspace_jax import gait_id, sync
+from aspace_jax import datasets, gait_id, sync
 
 
 @pytest.fixture(scope="module")
 def synthetic_set():
-    cyc, subj, names, _ = gait_id.synthetic_walking(seed=0, n_subjects=3, n_cycles=3)
-    return gait_id.prepare(cyc, subj, b=10, names=names)
+    cyc = datasets.synthetic_cycles(seed=0, n_subjects=3, n_cycles=3, trials_per_subject=1)
+    return gait_id.prepare(cyc.joints, cyc.subject, b=10, names=cyc.names())
 
 
 def test_synthetic_identification(synthetic_set):
@@ -44,25 +42,31 @@ def test_confusion_percent():
 
 
 def test_prepare_needs_two_subjects():
-    cyc, subj, _, _ = gait_id.synthetic_walking(seed=1, n_subjects=2, n_cycles=2)
-    subj = ["a"] * (len(cyc) - 1) + ["b"]  # "b" has one cycle: dropped, one subject left
+    cyc = datasets.synthetic_cycles(seed=1, n_subjects=2, n_cycles=2, trials_per_subject=1)
+    subj = ["a"] * (len(cyc.joints) - 1) + ["b"]  # "b" has one cycle: dropped, one subject left
     with pytest.raises(ValueError, match="at least 2 subjects"):
-        gait_id.prepare(cyc, subj)
+        gait_id.prepare(cyc.joints, subj)
 
 
 @pytest.mark.realdata
 @pytest.mark.slow
 def test_real_gait_identification(data_root):
-    cyc, subj, names, trials = gait_id.load_walking(data_root)
-    gs = gait_id.prepare(cyc, subj, b=10, names=names)
-    S = len(gs.subjects)
-    assert S >= 3 and gs.X.shape[2] == 10
-    res = gait_id.identify(gs, d=10, repeats=2, key=jax.random.PRNGKey(0))
-    assert res.confusion_full.shape == res.confusion_subseq.shape == (S, S)
-    assert res.n_full_tests == len(gs.X)
+    out, _ = gait_id.identification_report(data_root, b=10, d=10, repeats=2, seed=0)
+    S = len(out["subjects"])
+    counts = out["cycles_per_subject"]
+    assert S >= 3 and out["b"] == 10 and out["source"] == f"cmu:{data_root}"
+    full, subseq = np.asarray(out["confusion_full"]), np.asarray(out["confusion_subseq"])
+    assert full.shape == subseq.shape == (S, S)
+    np.testing.assert_allclose(full.sum(axis=1), 100.0, atol=0.05)  # percent of each row, 2 decimals
+    np.testing.assert_allclose(subseq.sum(axis=1), 100.0, atol=0.05)
+    assert out["n_full_tests"] == sum(counts.values())
+    assert out["n_subseq_tests"] == 2 * S * (out["F"] - 10 + 1)
     chance = 100.0 / S
-    # measured on the straight CMU walks (S02, S10, S16, S35): 100 % full cycles,
-    # ~90 % subsequences with 2 repeats (S16 and S35 are the same actor, §6.2)
-    assert res.full_cycle_accuracy >= 80.0 > chance + 40
-    assert res.subsequence_accuracy >= 75.0
-    json.dumps(res.confusion_subseq.tolist())
+    # measured on the straight CMU walks (S02 3 cycles, S10 2, S16 10, S35 2; seed 0):
+    # every full cycle right (100 %), 81.1 % of the subsequences with 2 repeats, the
+    # lowest subsequence diagonal 69.1 % (S35, confused with S16: the same actor, §6.2).
+    # Guessing the largest subject would give 59 % full cycles and a 0 % diagonal.
+    assert out["full_cycle_accuracy"] >= 90.0  # at most one of the 17 cycles wrong
+    assert out["subsequence_accuracy"] >= 75.0 > chance + 40
+    assert np.diag(subseq).min() > 2 * chance
+    assert np.diag(full).min() >= 50.0

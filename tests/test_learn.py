@@ -14,7 +14,7 @@ import pytest
 from aspace_jax import learn
 from aspace_jax.tracker import TrackerConfig, TrackerParams
 from aspace_jax.tracker import differentiable as diff
-from aspace_jax.tracker.refine import RefineConfig
+from aspace_jax.refine import RefineConfig
 from tests.test_differentiable import TH0, D, N, T, synthetic_case
 
 

@@ -7,7 +7,7 @@ import re
 import numpy as np
 import pytest
 
-from aspace_jax import body, cli, mocap
+from aspace_jax import body, cli, datasets, mocap
 from aspace_jax.mocap import asf_amc, catalogue
 from tests.reference import fk_ref
 
@@ -15,7 +15,7 @@ WALK = "16_15"  # a straight Table 4.2 walk
 
 
 def _trial(root, tid):
-    return catalogue.trial_path(root, tid)
+    return datasets.trial_path(root, tid)
 
 
 @pytest.fixture(scope="session")

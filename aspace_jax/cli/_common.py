@@ -1,20 +1,44 @@
-"""Helpers shared by the subcommands: data option, JSON output, tables, progress."""
+"""Helpers shared by the subcommands: the shared options, JSON or text output, tables."""
 
 from __future__ import annotations
 
 import json
-import sys
-import time
 
 
-def add_data_arg(p) -> None:
+def add_shared_args(p, *, json_out: bool = True, plot: str | None = None, output: tuple[str, str] | None = None,
+                    out: tuple[str | None, str] | None = None) -> None:
+    """Declare on parser ``p`` the options the subcommands share, the same way in each:
+    ``--data DIR`` always; ``--json`` unless ``json_out`` is False; ``--plot PNG`` with
+    help ``plot``; a required ``-o/--output`` with ``output`` = (metavar, help); ``--out
+    DIR`` with ``out`` = (default, help)."""
     p.add_argument("--data", metavar="DIR", default=None,
-                   help="data folder with the layout of shared/data (default: $ASPACE_DATA, else ../shared/data)")
+                   help="data folder holding cmu/<subject>/ motion files (default: $ASPACE_DATA, else ../shared/data beside the repository)")
+    if json_out:
+        p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    if plot is not None:
+        p.add_argument("--plot", metavar="PNG", default=None, help=plot)
+    if output is not None:
+        metavar, help_text = output
+        p.add_argument("-o", "--output", required=True, metavar=metavar, help=help_text)
+    if out is not None:
+        default, help_text = out
+        p.add_argument("--out", metavar="DIR", default=default, help=help_text)
 
 
 def print_json(obj) -> None:
     """One JSON object as the last line of stdout."""
     print(json.dumps(obj, sort_keys=True, default=float))
+
+
+def emit(args, summary: dict, text: str) -> None:
+    """A command's result: with ``--json`` the ``summary`` as the JSON line, else ``text``
+    and the path of the plot when ``--plot`` saved one."""
+    if args.json:
+        print_json(summary)
+        return
+    print(text)
+    if getattr(args, "plot", None):
+        print(f"plot: {args.plot}")
 
 
 def table(rows, headers, floatfmt: str = ".2f") -> str:
@@ -29,21 +53,3 @@ def table(rows, headers, floatfmt: str = ".2f") -> str:
     line = lambda r: "| " + " | ".join(c.rjust(w[i]) for i, c in enumerate(r)) + " |"  # noqa: E731
     sep = "|" + "|".join("-" * (x + 2) for x in w) + "|"
     return "\n".join([line(headers), sep] + [line(r) for r in cells])
-
-
-class Progress:
-    """A one-line progress counter on stderr (quiet when stderr is not a terminal)."""
-
-    def __init__(self, total: int, label: str = ""):
-        self.total, self.label, self.n, self.t0 = total, label, 0, time.perf_counter()
-        self.tty = sys.stderr.isatty()
-
-    def update(self, k: int = 1) -> None:
-        self.n += k
-        if self.tty:
-            el = time.perf_counter() - self.t0
-            print(f"\r{self.label} {self.n}/{self.total} ({el:.1f} s)", end="", file=sys.stderr, flush=True)
-
-    def close(self) -> None:
-        if self.tty:
-            print(file=sys.stderr)

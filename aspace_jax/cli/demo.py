@@ -6,40 +6,40 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from aspace_jax.cli._common import add_data_arg, print_json, table
+from aspace_jax.cli._common import add_shared_args, print_json, table
 
 
 def register(sub) -> None:
     p = sub.add_parser("demo", help="train a walking model and track a held-out walk from 3 joints (frontal view)")
-    add_data_arg(p)
-    p.add_argument("--out", default="results/demo", help="folder for the model and plots (default results/demo)")
     p.add_argument("--particles", type=int, default=500)
     p.add_argument("--runs", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    add_shared_args(p, out=("results/demo", "folder for the model and plots (default results/demo)"))
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from aspace_jax import datasets
-    from aspace_jax.cli.aspace_cmd import aspace_report
+    from aspace_jax import datasets, plots
+    from aspace_jax.cli import aspace_cmd, train
     from aspace_jax.cli.track import track_report
-    from aspace_jax.cli.train import train_report
-    from aspace_jax.data import data_dir
-    from aspace_jax import plots
+    from aspace_jax.training import aspace_report, train_report
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    root = data_dir(args.data, required=False)
+    root = datasets.data_dir(args.data, required=False)
     real = root is not None
     print(f"data: {root} (CMU motion capture)" if real else "data: none found, using the synthetic walker")
 
     print("\n== 1. walking aSpace: explained variance and reconstruction error vs b (thesis fig. 6.4a) ==")
     tab = aspace_report("walk", args.data, 12, synthetic_fallback=True, plot=str(out / "aspace_b.png"))
+    print(aspace_cmd.report_text(tab))
+    print(f"plot: {out / 'aspace_b.png'}")
 
     print("\n== 2. walking action model (thesis §4.4) ==")
     model, summary = train_report("walk", args.data, b=5, d=10, output=str(out / "walk_model.npz"),
                                   plot=str(out / "walk_model.png"), synthetic=not real)
+    print(train.report_text(summary))
+    print(f"plot: {summary['plot']}")
 
     seq = datasets.test_sequence("S1" if real else "synthetic", args.data)
     print(f"\n== 3. tracking the held-out sequence {seq.name} ({seq.trial}, {seq.cycles} cycles, "

@@ -6,19 +6,17 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from aspace_jax.cli._common import Progress, add_data_arg, print_json
+from aspace_jax.cli._common import add_shared_args, print_json
+
 
 def register(sub) -> None:
     p = sub.add_parser("experiment", help="run one thesis experiment from its config (configs/*.toml)")
     p.add_argument("config", help="experiment config (TOML), e.g. configs/table_6_3.toml")
-    p.add_argument("--out", default=None, help="output folder (default results/<name>, results/quick/<name> with --quick)")
     p.add_argument("--quick", action="store_true", help="apply the config's [quick] table (reduced N, runs, frames)")
-    add_data_arg(p)
-    p.add_argument("--json", action="store_true", help="print the results as one JSON object as the last line")
+    add_shared_args(p, out=(None, "output folder (default results/<name>, results/quick/<name> with --quick)"))
     p.set_defaults(func=run)
 
     r = sub.add_parser("report", help="run every experiment config and write the report with thesis numbers beside ours")
-    r.add_argument("--out", default="results", help="results folder (default results)")
     r.add_argument("--quick", action="store_true", help="quick configs, into <out>/quick/ (REPORT.md is not touched)")
     r.add_argument("--only", default=None, help="comma list of experiment names to (re)run")
     r.add_argument("--reuse", action="store_true", help="reuse results already in the out folder instead of re-running")
@@ -27,7 +25,7 @@ def register(sub) -> None:
     r.add_argument("--report", default=None,
                    help="Markdown file whose generated section is rewritten (default REPORT.md of the repository "
                         "for full runs; none for --quick)")
-    add_data_arg(r)
+    add_shared_args(r, json_out=False, out=("results", "results folder (default results)"))
     r.set_defaults(func=run_report)
 
 
@@ -38,12 +36,13 @@ def default_out(name: str, quick: bool, root="results") -> Path:
 
 def run(args) -> int:
     from aspace_jax.experiments import config, runner
+    from aspace_jax.experiments.common import Progress
 
     cfg = config.load(args.config)
-    name = cfg["experiment"]["name"]
+    name = cfg.experiment.name
     out = Path(args.out) if args.out else default_out(name, args.quick)
     if not args.json:
-        print(f"experiment {name} ({cfg['experiment']['kind']}){' [quick]' if args.quick else ''} -> {out}",
+        print(f"experiment {name} ({cfg.experiment.kind}){' [quick]' if args.quick else ''} -> {out}",
               file=sys.stderr)
     res = runner.run_experiment(cfg, out, quick=args.quick, progress=Progress, data=args.data)
     if args.json:
@@ -57,6 +56,7 @@ def run(args) -> int:
 def run_report(args) -> int:
     from aspace_jax.data import REPO_ROOT
     from aspace_jax.experiments import report
+    from aspace_jax.experiments.common import Progress
 
     cfg_dir = Path(args.configs) if args.configs else REPO_ROOT / "configs"
     only = [s.strip() for s in args.only.split(",")] if args.only else None

@@ -17,13 +17,12 @@ from __future__ import annotations
 
 import time
 
-from aspace_jax.cli._common import add_data_arg, print_json, table
+from aspace_jax.cli._common import add_shared_args, print_json, table
 
 
 def register(sub) -> None:
     p = sub.add_parser("fit-params", help="learn tracker parameters (alpha, gamma, k, noise_scale) with optax")
     p.add_argument("--model", required=True, help="action model (.npz) from 'aspace-jax train'")
-    add_data_arg(p)
     p.add_argument("--action", default="walk", help="catalogue action whose training trials are used")
     p.add_argument("--steps", type=int, default=40)
     p.add_argument("--particles", type=int, default=100)
@@ -46,9 +45,8 @@ def register(sub) -> None:
                    help="posture filter in training (k learns only with sigmoid)")
     p.add_argument("--temperature", type=float, default=0.25, help="sigmoid filter temperature (std units)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("-o", "--output", required=True, help="TOML with a [tracker] table (for 'track --params')")
-    p.add_argument("--plot", metavar="PNG", default=None, help="objective over steps")
-    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    add_shared_args(p, plot="objective over steps",
+                    output=("TOML", "TOML with a [tracker] table (for 'track --params')"))
     p.set_defaults(func=run)
 
 
@@ -56,7 +54,7 @@ def run(args) -> int:
     import jax
     import optax
 
-    from aspace_jax import action_model, learn
+    from aspace_jax import action_model, datasets, learn
     from aspace_jax.tracker import TrackerConfig, TrackerParams
     from aspace_jax.tracker.differentiable import GradConfig
 
@@ -74,7 +72,7 @@ def run(args) -> int:
         raise ValueError("--joint-sets: heldout_joints needs joints hidden from the tracker; drop 'all'")
     if args.use_3d and args.objective != "reprojection":
         raise ValueError("--use-3d replaces the reprojection objective; leave --objective at its default")
-    seqs, trials = learn.load_train_sequences(model, args.data, args.action, args.frames, views, jsets, args.windows)
+    seqs, trials = datasets.load_train_sequences(model, args.data, args.action, args.frames, views, jsets, args.windows)
     config = TrackerConfig.defaults("pft", n_particles=args.particles, d=int(model.d))
     grad = GradConfig(filter=args.filter, temperature=args.temperature)
     init = TrackerParams.defaults()
@@ -99,7 +97,7 @@ def run(args) -> int:
                f"{args.steps} steps, windows {args.windows}x{args.frames} frames, joint sets {','.join(jsets)}, "
                f"N={args.particles}, trials {', '.join(trials)}\n"
                f"objective {hist['objective'][0]:.4f} -> {hist['objective'][-1]:.4f}")
-    text = learn.params_toml(params, comment)
+    text = params.to_toml(comment)
     from pathlib import Path
 
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)

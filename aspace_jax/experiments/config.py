@@ -1,10 +1,17 @@
-"""Experiment configurations: TOML files in ``configs/``, validated on load.
+"""Experiment configurations: TOML files in ``configs/``, read into typed, frozen structures.
 
 Every parameter of an experiment lives in its file: data selection and split, aSpace and
-model sizes, tracker settings, runs, seed, views and joint sets.  A ``[quick]`` table
-overrides values for the reduced end-to-end check (``--quick``), section by section
-(``[quick.eval] runs = 2``).  Unknown sections, unknown keys, wrong types and values out
-of range are errors that name the key (``ValueError``).
+model sizes, tracker settings, runs, seed, views and joint sets.  Each table of the file
+is a section structure below (`Experiment`, `Data`, `Model`, `Tracker`, `Eval`, `Gait`,
+`GaitData`, `Sync`, `Learn`) and each ``experiment.kind`` reads one top-level structure
+of the sections it uses (`KINDS`: `TrackingConfig`, `LearnConfig`, `GaitConfig`,
+`SyncConfig`).  `load` / `validate` check a file against the structure's own field annotations
+(`data.parse_table`, the project's one typed-TOML check): an unknown section or key, a wrong type, a missing
+required key and a value out of range (a field's ``min``, a ``Literal``'s choices) are
+``ValueError`` naming the file and the key (``configs/x.toml: key 'eval.runs' ...``).
+
+A ``[quick]`` table overrides values for the reduced end-to-end check (``--quick``),
+section by section (``[quick.eval] runs = 2``); `apply_quick` gives the config with them.
 
 Conventions where TOML has no null: ``model.max_disparity = 0`` and
 ``sync.max_disparity = 0`` mean the synchroniser's default (unbounded, `sync`);
@@ -17,214 +24,254 @@ relative to the working directory, replaces them).
 
 from __future__ import annotations
 
-import copy
+import dataclasses
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
+from typing import Literal
 
-from aspace_jax.data import read_toml
+from aspace_jax.data import parse_table, read_toml, toml_key
 
-# section -> key -> (type or tuple of types, default); a list type is written [type]
-_NUM = (int, float)
-SCHEMA: dict[str, dict[str, tuple]] = {
-    "experiment": {
-        "name": (str, None),
-        "kind": (str, None),
-        "seed": (int, 0),
-        "description": (str, ""),
-    },
-    "data": {
-        "action": (str, "walk"),
-        "train_split": (str, "train"),
-        "tests": ([str], ["S1", "S2"]),
-        "test_cycles": (int, 0),
-        "frames": (int, 0),
-        "straight": (bool, True),
-    },
-    "model": {
-        "b": (int, 5),
-        "d": (int, 10),
-        "max_disparity": (int, 0),
-        "mu": (_NUM, 0.01),
-        "bs": ([int], list(range(3, 13))),
-    },
-    "tracker": {
-        "particles": (int, 500),
-        "particle_counts": ([int], [100, 500, 1000, 5000, 10000]),
-        "alpha": (_NUM, 30.0),
-        "gamma": (_NUM, 80.0),
-        "k": (_NUM, 3.0),
-        "noise_scale": (_NUM, 1.0),
-        "b_filt": (int, 3),
-        "max_rounds": (int, 100),
-        "resampling": (str, "multinomial"),
-        "variants": ([str], ["pft", "npft"]),
-        "params_file": (str, ""),
-    },
-    "eval": {
-        "runs": (int, 30),
-        "views": ([str], ["lateral", "frontal"]),
-        "joint_sets": ([str], ["all", "3"]),
-        "timing_pass": (bool, True),
-    },
-    "gait": {
-        "b": (int, 10),
-        "d": (int, 10),
-        "repeats": (int, 10),
-        "alpha": (_NUM, 30.0),
-    },
-    "sync": {
-        "action": (str, "walk"),
-        "b": (int, 16),
-        "max_disparity": (int, 0),
-        "mu": (_NUM, 0.01),
-        "timing_repeats": (int, 5),
-    },
-    "learn": {
-        "steps": (int, 60),
-        "learning_rate": (_NUM, 0.05),
-        "particles": (int, 200),
-        "train_frames": (int, 120),
-        "objective": (str, "reprojection"),
-        "params": ([str], ["alpha", "noise_scale"]),
-        "windows": (int, 12),
-        "refine_steps": (int, 10),
-        "refine_lr": (_NUM, 0.02),
-    },
+Variant = Literal["pft", "npft", "generic"]
+View = Literal["lateral", "frontal"]
+Resampling = Literal["multinomial", "systematic"]
+
+
+def _section(cls):
+    """A section field of a top-level structure: the section's defaults when the table is absent."""
+    return field(default_factory=cls)
+
+
+# ----------------------------------------------------------------------------- sections
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """[experiment]: which module runs (``kind``, a key of `KINDS`), its output name and seed."""
+    name: str = toml_key()
+    kind: str = toml_key()
+    seed: int = 0
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class Data:
+    """[data] of the tracking experiments: the training split and the test sequences."""
+    action: str = "walk"
+    train_split: str = "train"
+    tests: tuple[str, ...] = toml_key(("S1", "S2"), nonempty=True)
+    test_cycles: int = toml_key(0, min=0)
+    frames: int = toml_key(0, min=0)
+
+
+@dataclass(frozen=True)
+class GaitData:
+    """[data] of gait identification: the catalogue's walks (all, or only straight ones)."""
+    action: Literal["walk"] = "walk"
+    straight: bool = True
+
+
+@dataclass(frozen=True)
+class Model:
+    """[model]: the action model Γ (§4.4), b aSpace dims (``bs`` for a sweep over b), d history."""
+    b: int = toml_key(5, min=1)
+    d: int = toml_key(10, min=3)  # the tracker's history needs two estimates
+    max_disparity: int = toml_key(0, min=0)
+    mu: float = toml_key(0.01, min=0)
+    bs: tuple[int, ...] = toml_key(tuple(range(3, 13)), min=1, nonempty=True)
+
+
+@dataclass(frozen=True)
+class Tracker:
+    """[tracker]: `TrackerConfig` (N, b_filt, rounds, resampling) and `TrackerParams` values."""
+    particles: int = toml_key(500, min=1)
+    particle_counts: tuple[int, ...] = toml_key((100, 500, 1000, 5000, 10000), min=1, nonempty=True)
+    alpha: float = 30.0
+    gamma: float = 80.0
+    k: float = 3.0
+    noise_scale: float = 1.0
+    b_filt: int = toml_key(3, min=0)
+    max_rounds: int = toml_key(100, min=1)
+    resampling: Resampling = "multinomial"
+    variants: tuple[Variant, ...] = toml_key(("pft", "npft"), nonempty=True)
+    params_file: str = ""
+
+
+@dataclass(frozen=True)
+class Eval:
+    """[eval]: runs per cell, the views and joint sets of the 2D evidence, the timing pass."""
+    runs: int = toml_key(30, min=1)
+    views: tuple[View, ...] = toml_key(("lateral", "frontal"), nonempty=True)
+    joint_sets: tuple[str, ...] = toml_key(("all", "3"), nonempty=True)
+    timing_pass: bool = True
+
+
+@dataclass(frozen=True)
+class Gait:
+    """[gait]: gait identification (§6.2), b aSpace dims, d-posture subsequences."""
+    b: int = toml_key(10, min=1)
+    d: int = toml_key(10, min=1)
+    repeats: int = toml_key(10, min=0)
+    alpha: float = 30.0
+
+
+@dataclass(frozen=True)
+class Sync:
+    """[sync]: synchronisation of a training set (§4.3) and its timing repeats."""
+    action: str = "walk"
+    b: int = toml_key(16, min=1)
+    max_disparity: int = toml_key(0, min=0)
+    mu: float = toml_key(0.01, min=0)
+    timing_repeats: int = toml_key(5, min=1)
+
+
+@dataclass(frozen=True)
+class Learn:
+    """[learn]: the optax fit of the tracker parameters and the post-hoc refinement."""
+    steps: int = toml_key(60, min=0)
+    learning_rate: float = 0.05
+    particles: int = toml_key(200, min=1)
+    train_frames: int = toml_key(120, min=1)
+    objective: str = "reprojection"
+    params: tuple[str, ...] = ("alpha", "noise_scale")
+    windows: int = toml_key(12, min=1)
+    refine_steps: int = toml_key(10, min=0)
+    refine_lr: float = 0.02
+
+
+# ----------------------------------------------------------------------------- experiment kinds
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """What every kind has: [experiment] and the checked [quick] overrides
+    (section -> key -> value, read-only)."""
+    experiment: Experiment
+    quick: Mapping[str, Mapping[str, object]] = field(default_factory=lambda: MappingProxyType({}))
+
+    def check(self, source: str = "config") -> "ExperimentConfig":
+        """Checks across sections.  -> self, or ValueError naming the key."""
+        return self
+
+
+@dataclass(frozen=True)
+class TrackingConfig(ExperimentConfig):
+    """A trained model tracking test sequences: Table 6.3, figs. 6.4-6.7."""
+    data: Data = _section(Data)
+    model: Model = _section(Model)
+    tracker: Tracker = _section(Tracker)
+    eval: Eval = _section(Eval)
+
+    def check(self, source: str = "config") -> "TrackingConfig":
+        from aspace_jax import body
+
+        def bad(key, msg):
+            raise ValueError(f"{source}: key '{key}' {msg}")
+
+        if self.data.frames and self.data.frames <= self.model.d:
+            bad("data.frames", f"must be 0 (all) or more than model.d={self.model.d}, got {self.data.frames}")
+        if self.model.b < self.tracker.b_filt:
+            bad("tracker.b_filt", f"must be <= model.b={self.model.b}, got {self.tracker.b_filt}")
+        for js in self.eval.joint_sets:
+            try:
+                body.parse_joint_set(js)
+            except ValueError as exc:
+                bad("eval.joint_sets", f"has an unknown joint set {js!r} ({exc})")
+        return self
+
+
+@dataclass(frozen=True)
+class LearnConfig(TrackingConfig):
+    """Tracking with parameters learnt by gradient descent (learnt_vs_thesis)."""
+    learn: Learn = _section(Learn)
+
+
+@dataclass(frozen=True)
+class GaitConfig(ExperimentConfig):
+    """Gait identification (Tables 6.1, 6.2)."""
+    data: GaitData = _section(GaitData)
+    gait: Gait = _section(Gait)
+
+
+@dataclass(frozen=True)
+class SyncConfig(ExperimentConfig):
+    """Synchronisation of a training set (fig. 4.11)."""
+    sync: Sync = _section(Sync)
+
+
+#: experiment.kind -> its structure; the module that runs it is aspace_jax.experiments.<kind>
+KINDS: dict[str, type[ExperimentConfig]] = {
+    "sync_4_11": SyncConfig,
+    "table_6_1_2": GaitConfig,
+    "fig_6_4": TrackingConfig,
+    "fig_6_5": TrackingConfig,
+    "table_6_3": TrackingConfig,
+    "fig_6_6_7": TrackingConfig,
+    "learnt_vs_thesis": LearnConfig,
 }
-#: sections a [quick] table may override
-QUICK_SECTIONS = ("data", "model", "tracker", "eval", "gait", "sync", "learn")
-
-_VARIANTS = ("pft", "npft", "generic")
-_VIEWS = ("lateral", "frontal")
-_RESAMPLING = ("multinomial", "systematic")
 
 
-def _check(section: str, key: str, value, spec, source: str):
-    typ, _ = spec
-    where = f"{source}: key '{section}.{key}'"
-    if isinstance(typ, list):
-        inner = typ[0]
-        if not isinstance(value, list) or not all(isinstance(v, inner) and not isinstance(v, bool) for v in value):
-            raise ValueError(f"{where} must be a list of {inner.__name__}, got {value!r}")
-        return list(value)
-    if typ is bool:
-        if not isinstance(value, bool):
-            raise ValueError(f"{where} must be bool (true/false), got {type(value).__name__} {value!r}")
-        return value
-    types = typ if isinstance(typ, tuple) else (typ,)
-    if isinstance(value, bool) or not isinstance(value, types):
-        names = "/".join(t.__name__ for t in types)
-        raise ValueError(f"{where} must be {names}, got {type(value).__name__} {value!r}")
-    return float(value) if types == _NUM else value
+# ----------------------------------------------------------------------------- the loader
 
 
-def check_values(cfg: dict, source: str = "config") -> dict:
-    """Range and choice checks of a filled config (after `validate`, and again after
-    `apply_quick`).  -> cfg, or ValueError naming the key."""
-    def bad(key, msg):
-        raise ValueError(f"{source}: key '{key}' {msg}")
-
-    positive = [("model", "b"), ("model", "d"), ("tracker", "particles"), ("tracker", "max_rounds"),
-                ("eval", "runs"), ("gait", "b"), ("gait", "d"), ("sync", "b"), ("sync", "timing_repeats")]
-    for sec, key in positive:
-        if cfg[sec][key] < 1:
-            bad(f"{sec}.{key}", f"must be >= 1, got {cfg[sec][key]}")
-    for sec, key in [("data", "test_cycles"), ("data", "frames"), ("model", "max_disparity"),
-                     ("tracker", "b_filt"), ("gait", "repeats"), ("sync", "max_disparity")]:
-        if cfg[sec][key] < 0:
-            bad(f"{sec}.{key}", f"must be >= 0, got {cfg[sec][key]}")
-    if cfg["data"]["frames"] and cfg["data"]["frames"] <= cfg["model"]["d"]:
-        bad("data.frames", f"must be 0 (all) or more than model.d={cfg['model']['d']}, got {cfg['data']['frames']}")
-    if cfg["model"]["d"] < 3:
-        bad("model.d", f"must be >= 3 (the tracker's history needs two estimates), got {cfg['model']['d']}")
-    if cfg["model"]["b"] < cfg["tracker"]["b_filt"]:
-        bad("tracker.b_filt", f"must be <= model.b={cfg['model']['b']}, got {cfg['tracker']['b_filt']}")
-    for sec, key in [("model", "bs"), ("tracker", "particle_counts")]:
-        vals = cfg[sec][key]
-        if not vals or any(v < 1 for v in vals):
-            bad(f"{sec}.{key}", f"must be a non-empty list of positive integers, got {vals}")
-    if not cfg["data"]["tests"]:
-        bad("data.tests", "must name at least one test sequence")
-    for sec, key, allowed in [("tracker", "variants", _VARIANTS), ("eval", "views", _VIEWS)]:
-        vals = cfg[sec][key]
-        if not vals or any(v not in allowed for v in vals):
-            bad(f"{sec}.{key}", f"must be a non-empty list of {list(allowed)}, got {vals}")
-    if cfg["tracker"]["resampling"] not in _RESAMPLING:
-        bad("tracker.resampling", f"must be one of {list(_RESAMPLING)}, got {cfg['tracker']['resampling']!r}")
-    from aspace_jax import body
-
-    if not cfg["eval"]["joint_sets"]:
-        bad("eval.joint_sets", "must name at least one joint set")
-    for js in cfg["eval"]["joint_sets"]:
-        try:
-            body.parse_joint_set(js)
-        except ValueError as exc:
-            bad("eval.joint_sets", f"has an unknown joint set {js!r} ({exc})")
-    for sec in ("model", "sync"):
-        if cfg[sec]["mu"] < 0:
-            bad(f"{sec}.mu", f"must be >= 0, got {cfg[sec]['mu']}")
-    return cfg
+def _overrides(cfg: ExperimentConfig, tables, source: str, where: str) -> dict:
+    """Checked override tables {section: {key: value}} (a [quick] table, `override`);
+    every section of the kind but [experiment] may be overridden."""
+    if not isinstance(tables, dict):
+        raise ValueError(f"{source}: key '{where}' must be a table")
+    hints = typing.get_type_hints(type(cfg))
+    sections = {f.name: hints[f.name] for f in dataclasses.fields(cfg) if f.name not in ("experiment", "quick")}
+    out = {}
+    for name, vals in tables.items():
+        key = f"{where}.{name}" if where else name
+        if name not in sections:
+            raise ValueError(f"{source}: unknown key '{key}'; expected tables {list(sections)}")
+        out[name] = MappingProxyType(parse_table(sections[name], vals, source, key, partial=True))
+    return out
 
 
-def validate(raw: dict, source: str = "config") -> dict:
-    """Fill defaults and check every key, type and range of a parsed config.  -> nested dict."""
+def _replace(cfg: ExperimentConfig, tables: Mapping, source: str):
+    """cfg with checked override tables applied, the cross-section checks run again."""
+    new = {name: dataclasses.replace(getattr(cfg, name), **vals) for name, vals in tables.items()}
+    return dataclasses.replace(cfg, **new).check(source)
+
+
+def validate(raw: dict, source: str = "config") -> ExperimentConfig:
+    """A parsed TOML document -> the typed config of its ``experiment.kind`` (`KINDS`),
+    defaults filled; its [quick] table is checked too.  ValueError naming the key."""
     if not isinstance(raw, dict):
         raise ValueError(f"{source}: expected a table at the top level")
-    unknown = set(raw) - set(SCHEMA) - {"quick"}
-    if unknown:
-        raise ValueError(f"{source}: unknown section(s) {sorted(unknown)}; expected {sorted(SCHEMA)} or [quick]")
-    cfg: dict = {}
-    for section, keys in SCHEMA.items():
-        given = raw.get(section, {})
-        if not isinstance(given, dict):
-            raise ValueError(f"{source}: key '{section}' must be a table")
-        for k in given:
-            if k not in keys:
-                raise ValueError(f"{source}: unknown key '{section}.{k}'; expected one of {sorted(keys)}")
-        cfg[section] = {k: (_check(section, k, given[k], spec, source) if k in given else copy.deepcopy(spec[1]))
-                        for k, spec in keys.items()}
-    for req in ("name", "kind"):
-        if cfg["experiment"][req] is None:
-            raise ValueError(f"{source}: missing key 'experiment.{req}'")
-    quick = raw.get("quick", {})
-    if not isinstance(quick, dict):
-        raise ValueError(f"{source}: key 'quick' must be a table")
-    cfg["quick"] = {}
-    for section, vals in quick.items():
-        if section not in QUICK_SECTIONS or not isinstance(vals, dict):
-            raise ValueError(f"{source}: unknown key 'quick.{section}'; expected tables {list(QUICK_SECTIONS)}")
-        cfg["quick"][section] = {}
-        for k, v in vals.items():
-            if k not in SCHEMA[section]:
-                raise ValueError(f"{source}: unknown key 'quick.{section}.{k}'; expected one of {sorted(SCHEMA[section])}")
-            cfg["quick"][section][k] = _check(section, k, v, SCHEMA[section][k], source)
-    check_values(cfg, source)
-    check_values(apply_quick(cfg), f"{source} [quick]")
-    return cfg
+    exp = parse_table(Experiment, raw.get("experiment", {}), source, "experiment")
+    cls = KINDS.get(exp.kind)
+    if cls is None:
+        raise ValueError(f"{source}: key 'experiment.kind' must be one of {sorted(KINDS)}, got {exp.kind!r}")
+    body = {k: v for k, v in raw.items() if k != "quick"}
+    cfg = parse_table(cls, body, source).check(source)
+    quick = _overrides(cfg, raw.get("quick", {}), source, "quick")
+    _replace(cfg, quick, f"{source} [quick]")
+    return dataclasses.replace(cfg, quick=MappingProxyType(quick))
 
 
-def load(path) -> dict:
-    """Read and validate an experiment config (TOML).  -> nested dict of plain values."""
+def load(path) -> ExperimentConfig:
+    """Read and check an experiment config (TOML).  -> its typed config (`validate`)."""
     path = Path(path)
     return validate(read_toml(path, "config"), str(path))
 
 
-def apply_quick(cfg: dict) -> dict:
-    """The config with its ``[quick]`` overrides applied."""
-    out = copy.deepcopy(cfg)
-    for section, vals in cfg.get("quick", {}).items():
-        out[section].update(vals)
-    return out
+def apply_quick(cfg: ExperimentConfig) -> ExperimentConfig:
+    """The config with its ``[quick]`` overrides applied (and none left)."""
+    return dataclasses.replace(_replace(cfg, cfg.quick, f"{cfg.experiment.name} [quick]"),
+                               quick=MappingProxyType({}))
 
 
-def override(cfg: dict, **sections) -> dict:
+def override(cfg: ExperimentConfig, **sections) -> ExperimentConfig:
     """A copy of ``cfg`` with some values replaced, e.g. ``override(cfg, eval={"runs": 2})``;
     checked like a file (unknown keys, types, ranges).  Used by tests to shrink a run."""
-    out = copy.deepcopy(cfg)
-    for section, vals in sections.items():
-        if section not in SCHEMA:
-            raise ValueError(f"override: unknown section '{section}'")
-        for k, v in vals.items():
-            if k not in SCHEMA[section]:
-                raise ValueError(f"override: unknown key '{section}.{k}'")
-            out[section][k] = _check(section, k, v, SCHEMA[section][k], "override")
-    return check_values(out, "override")
+    return _replace(cfg, _overrides(cfg, sections, "override", ""), "override")
+
+
+def to_dict(cfg: ExperimentConfig) -> dict:
+    """The config as run, {section: {key: value}} without [quick] (config.json)."""
+    return {f.name: dataclasses.asdict(getattr(cfg, f.name)) for f in dataclasses.fields(cfg) if f.name != "quick"}

@@ -1,5 +1,5 @@
 """Figure 6.4: choosing b (thesis §6.3.3).  (a) reconstruction error of the training
-postures vs b (`aspace_table.reconstruction_table`, eq. 6.1, mm) with the variance kept
+postures vs b (`aspace.reconstruction_table`, eq. 6.1, mm) with the variance kept
 (eq. 4.7); (b) tracking error vs b: for each b a model is trained (same split, d) and
 PFT tracks the test sequence (N = tracker.particles, eval.views[0], eval.joint_sets[0]).
 
@@ -8,28 +8,28 @@ the tracking error is lowest at b = 5, growing as dimensions are added."""
 
 from __future__ import annotations
 
-from aspace_jax.experiments import common
+from aspace_jax.experiments import common, config
 
 THESIS = {"b": 5, "explained_pct": 94.55, "reconstruction_mm": 7.68}
 
 
-def run(cfg: dict, out_dir, progress, data=None) -> dict:
+def run(cfg: config.TrackingConfig, out_dir, progress, data=None) -> dict:
     from aspace_jax import datasets, plots
-    from aspace_jax.experiments.aspace_table import reconstruction_table
+    from aspace_jax.aspace import reconstruction_table
 
-    bs = [int(b) for b in cfg["model"]["bs"]]
-    cyc = datasets.action_cycles(cfg["data"]["action"], data, split=cfg["data"]["train_split"], min_cycles=2)
+    bs = list(cfg.model.bs)
+    cyc = datasets.action_cycles(cfg.data.action, data, split=cfg.data.train_split, min_cycles=2)
     tab = reconstruction_table(cyc.joints, bs)
-    tab["action"] = cfg["data"]["action"]
+    tab["action"] = cfg.data.action
     plots.reconstruction_boxplot(tab, out_dir / "fig_6_4a.png")
     seq = common.test_sequences(cfg, data)[0]
-    variant = cfg["tracker"]["variants"][0]
-    view, joints = cfg["eval"]["views"][0], cfg["eval"]["joint_sets"][0]
-    bar = progress(len(bs), cfg["experiment"]["name"])
+    variant = cfg.tracker.variants[0]
+    view, joints = cfg.eval.views[0], cfg.eval.joint_sets[0]
+    bar = progress(len(bs), cfg.experiment.name)
     rows, timing = [], []
     for b in bs:
-        if b < cfg["tracker"]["b_filt"] and variant == "pft":
-            raise ValueError(f"key 'model.bs': b={b} is below tracker.b_filt={cfg['tracker']['b_filt']}")
+        if b < cfg.tracker.b_filt and variant == "pft":
+            raise ValueError(f"key 'model.bs': b={b} is below tracker.b_filt={cfg.tracker.b_filt}")
         model, _ = common.train_model(cfg, data, b=b)
         row, _, tim = common.track_cell(cfg, model, seq, variant, view, joints)
         row["b"] = b

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from aspace_jax.experiments import common
+from aspace_jax.experiments import common, config
 
 THESIS = {
     "particles": [100, 10000],
@@ -26,15 +26,15 @@ THESIS = {
 }
 
 
-def run(cfg: dict, out_dir, progress, data=None) -> dict:
+def run(cfg: config.TrackingConfig, out_dir, progress, data=None) -> dict:
     from aspace_jax import plots
 
     model, train = common.train_model(cfg, data)
     seq = common.test_sequences(cfg, data)[0]
-    view, joints = cfg["eval"]["views"][0], cfg["eval"]["joint_sets"][0]
-    counts = [int(n) for n in cfg["tracker"]["particle_counts"]]
-    variants = list(cfg["tracker"]["variants"])
-    bar = progress(len(counts) * len(variants), cfg["experiment"]["name"])
+    view, joints = cfg.eval.views[0], cfg.eval.joint_sets[0]
+    counts = list(cfg.tracker.particle_counts)
+    variants = list(cfg.tracker.variants)
+    bar = progress(len(counts) * len(variants), cfg.experiment.name)
     rows, timing, curves = [], [], {}
     for variant in variants:
         for n in counts:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from aspace_jax.experiments import common, table_6_3
+from aspace_jax.experiments import common, config, table_6_3
 
 
 def _curves(row, res):
@@ -38,7 +38,7 @@ def figures(results: dict, out_dir) -> list:
     return out
 
 
-def run(cfg: dict, out_dir, progress, data=None) -> dict:
+def run(cfg: config.TrackingConfig, out_dir, progress, data=None) -> dict:
     results, timing = table_6_3.run_grid(cfg, progress, data, keep=_curves)
     results["figures"] = figures(results, out_dir)
     results["timing"] = timing

@@ -6,56 +6,60 @@ observations of the catalogue's walking training trials (never the test sequence
 objective ``learn.objective`` moving only ``learn.params`` (default α and the noise
 scale: with a 2D objective γ and k overfit, see `aspace_jax.cli.fit_params`).  Both
 parameter sets then track every Table 6.3 cell of the config with the same N, runs and
-key (`learn.compare_params`), with and without the post-hoc gradient refinement of the
-estimates (`tracker.differentiable.run_refined`, ``learn.refine_steps`` Adam steps).
+key (`learn.compare_params`) and the same `TrackerConfig` per variant as every other
+experiment (`common.tracker_setup`: [tracker] N, b_filt, max_rounds, resampling), with and
+without the post-hoc gradient refinement of the estimates (`refine.run_refined`,
+``learn.refine_steps`` Adam steps).  The fit itself tracks with PFT as configured in
+[tracker], at ``learn.particles`` particles.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
-from aspace_jax.experiments import common
+from aspace_jax.experiments import common, config
 
 
-def run(cfg: dict, out_dir, progress, data=None) -> dict:
+def run(cfg: config.LearnConfig, out_dir, progress, data=None) -> dict:
     import jax
     import optax
 
     from aspace_jax import learn
-    from aspace_jax.tracker import TrackerConfig, TrackerParams
-    from aspace_jax.tracker.differentiable import GradConfig, RefineConfig
+    from aspace_jax.tracker import TrackerParams
+    from aspace_jax.tracker.differentiable import GradConfig
+    from aspace_jax.refine import RefineConfig
 
-    L, t, e = cfg["learn"], cfg["tracker"], cfg["eval"]
+    L, t, e = cfg.learn, cfg.tracker, cfg.eval
     model, msum = common.train_model(cfg, data)
-    thesis = TrackerParams.defaults(alpha=t["alpha"], gamma=t["gamma"], k=t["k"], noise_scale=t["noise_scale"])
-    seqs, trials = learn.load_train_sequences(model, data, cfg["data"]["action"], int(L["train_frames"]),
-                                              tuple(e["views"]), tuple(e["joint_sets"]), int(L["windows"]))
-    fit_config = TrackerConfig.defaults("pft", n_particles=int(L["particles"]), d=int(model.d))
-    seed = int(cfg["experiment"]["seed"])
-    cells = list(itertools.product(t["variants"], e["views"], e["joint_sets"]))
+    thesis = TrackerParams.defaults(alpha=t.alpha, gamma=t.gamma, k=t.k, noise_scale=t.noise_scale)
+    seqs, trials = learn.load_train_sequences(model, data, cfg.data.action, L.train_frames, e.views, e.joint_sets,
+                                              L.windows)
+    fit_config, _ = common.tracker_setup(cfg, "pft", model.d, particles=L.particles)
+    configs = {v: common.tracker_setup(cfg, v, model.d)[0] for v in t.variants}
+    seed = cfg.experiment.seed
+    cells = list(itertools.product(t.variants, e.views, e.joint_sets))
     tests = common.test_sequences(cfg, data)
-    bar = progress(1 + len(tests), cfg["experiment"]["name"])
+    bar = progress(1 + len(tests), cfg.experiment.name)
     learnt, hist = learn.fit_tracker_params(
-        model, seqs, thesis, optax.adam(float(L["learning_rate"])), int(L["steps"]), jax.random.PRNGKey(seed),
-        config=fit_config, grad=GradConfig(), objective=L["objective"], use_3d=False, n_keys=1,
-        learn=tuple(L["params"]))
+        model, seqs, thesis, optax.adam(L.learning_rate), L.steps, jax.random.PRNGKey(seed),
+        config=fit_config, grad=GradConfig(), objective=L.objective, use_3d=False, n_keys=1, learn=L.params)
     bar.update()
-    refine = RefineConfig(steps=int(L["refine_steps"]), lr=float(L["refine_lr"])) if L["refine_steps"] > 0 else None
+    refine = RefineConfig(steps=L.refine_steps, lr=L.refine_lr) if L.refine_steps > 0 else None
     comparisons = {}
     for seq in tests:
-        comparisons[seq.name] = learn.compare_params(model, seq, thesis, learnt, cells, runs=int(e["runs"]),
-                                                     particles=int(t["particles"]), seed=seed, refine=refine,
-                                                     max_rounds=int(t["max_rounds"]))
+        comparisons[seq.name] = learn.compare_params(model, seq, thesis, learnt, cells, runs=e.runs, seed=seed,
+                                                     refine=refine, configs=configs)
         bar.update()
     bar.close()
     from aspace_jax import plots
 
-    plots.lines_vs(list(range(len(hist["objective"]))), {f"{L['objective']} objective": list(hist["objective"])},
+    plots.lines_vs(list(range(len(hist["objective"]))), {f"{L.objective} objective": list(hist["objective"])},
                    out_dir / "objective.png", "optax step", "training objective",
-                   title=f"fit on {len(trials)} training trials, N = {L['particles']}")
+                   title=f"fit on {len(trials)} training trials, N = {L.particles}")
     as_dict = lambda p: {f: float(getattr(p, f)) for f in TrackerParams._fields}  # noqa: E731
     return {
-        "model": msum, "training_trials": list(trials), "learn": dict(L),
+        "model": msum, "training_trials": list(trials), "learn": dataclasses.asdict(L),
         "thesis_params": as_dict(thesis), "learnt_params": as_dict(learnt),
         "objective": [float(v) for v in hist["objective"]],
         "sequences": [common.sequence_info(s) for s in tests],

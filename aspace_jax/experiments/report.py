@@ -55,8 +55,8 @@ def build(cfg_dir, out_root, quick: bool = False, only=None, reuse: bool = False
     sections, written = [], []
     for path in config_files(cfg_dir):
         cfg = config.load(path)
-        name = cfg["experiment"]["name"]
-        runner.module_for(cfg["experiment"]["kind"], f"configs/{path.name}")  # fails loudly on an unknown kind
+        name = cfg.experiment.name
+        runner.module_for(cfg.experiment.kind, f"configs/{path.name}")  # fails loudly on a kind without a module
         out = base / name
         have = (out / "results.json").is_file() and (out / "table.md").is_file()
         want = run and (name in only if only is not None else not (reuse and have))

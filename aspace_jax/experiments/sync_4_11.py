@@ -1,5 +1,5 @@
 """Synchronisation of a training set (thesis §4.3, fig. 4.11; timings of §6.1) through
-`aspace_jax.cli.sync_cmd.sync_report`: the action's training cycles in a b-D aSpace,
+`aspace_jax.training.sync_report`: the action's training cycles in a b-D aSpace,
 resampled to F frames, synchronised onto the pattern n* (eq. 4.23); before/after plot.
 
 Timing (timing.json): the whole set and one pair (`sync.dsi`), each after a warm-up
@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from aspace_jax.experiments import common
+from aspace_jax.experiments import common, config
 
 THESIS = {"pair_s": 1.5e-2, "set_s": 0.6, "set_size": 51}
 
@@ -27,28 +27,28 @@ def _best(fn, repeats: int) -> float:
     return best
 
 
-def run(cfg: dict, out_dir, progress, data=None) -> dict:
+def run(cfg: config.SyncConfig, out_dir, progress, data=None) -> dict:
     import jax
 
     from aspace_jax import aspace, body, datasets, sync
-    from aspace_jax.cli.sync_cmd import sync_report
+    from aspace_jax.training import sync_report
 
-    s = cfg["sync"]
-    D = common.sync_disparity(s["max_disparity"])
-    bar = progress(3, cfg["experiment"]["name"])
-    rep = sync_report(s["action"], data, int(s["b"]), D, float(s["mu"]), plot=str(out_dir / "fig_4_11.png"))
+    s = cfg.sync
+    D = common.sync_disparity(s.max_disparity)
+    bar = progress(3, cfg.experiment.name)
+    rep = sync_report(s.action, data, s.b, D, s.mu, plot=str(out_dir / "fig_4_11.png"))
     bar.update()
     rep.pop("seconds", None)
     rep["source"] = common.source_label(rep["source"])
     # the same inputs as sync_report, for steady-state timings
-    cyc = datasets.action_cycles(s["action"], data, split="train", min_cycles=2)
+    cyc = datasets.action_cycles(s.action, data, split="train", min_cycles=2)
     psi = [np.asarray(body.directions(j)).reshape(len(j), -1) for j in cyc.joints]
-    space = aspace.fit(np.concatenate(psi), b=int(s["b"]))
+    space = aspace.fit(np.concatenate(psi), b=s.b)
     X = sync.resample_all([np.asarray(aspace.project(space, p)) for p in psi])
-    reps = int(s["timing_repeats"])
-    set_s = _best(lambda: jax.block_until_ready(sync.synchronise(X, D, float(s["mu"])).aligned), reps)
+    reps = s.timing_repeats
+    set_s = _best(lambda: jax.block_until_ready(sync.synchronise(X, D, s.mu).aligned), reps)
     bar.update()
-    pair_s = _best(lambda: jax.block_until_ready(sync.dsi(X[0], X[1], D, float(s["mu"])).cost), reps)
+    pair_s = _best(lambda: jax.block_until_ready(sync.dsi(X[0], X[1], D, s.mu).cost), reps)
     bar.update()
     bar.close()
     rep["figures"] = ["fig_4_11.png"]

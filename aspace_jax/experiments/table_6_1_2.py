@@ -1,5 +1,5 @@
 """Tables 6.1 and 6.2: gait identification by probabilistic matching (thesis §6.2),
-through `aspace_jax.cli.gait_id.gait_id_report` (per-subject models in one shared
+through `aspace_jax.gait_id.identification_report` (per-subject models in one shared
 aSpace, b = gait.b; full cycles leave-one-out, then every d-window of a random test
 cycle per subject, gait.repeats times).
 
@@ -8,22 +8,20 @@ Thesis: 11 CMU subjects, 126 cycles; diagonal mean 81 % (Table 6.1) and 88 % (Ta
 
 from __future__ import annotations
 
-from aspace_jax.experiments import common
+from aspace_jax.experiments import common, config
 
 #: thesis diagonal entries (percent) of the subjects we also have: (Table 6.1, Table 6.2)
 THESIS_DIAG = {"02": (66.7, 91.28), "16": (40.0, 64.17), "35": (92.86, 69.28)}
 THESIS_MEAN = (81.0, 88.0)
 
 
-def run(cfg: dict, out_dir, progress, data=None) -> dict:
-    from aspace_jax.cli.gait_id import gait_id_report
+def run(cfg: config.GaitConfig, out_dir, progress, data=None) -> dict:
+    from aspace_jax.gait_id import identification_report
 
-    g = cfg["gait"]
-    bar = progress(1, cfg["experiment"]["name"])
-    out = gait_id_report(data, b=int(g["b"]), d=int(g["d"]), repeats=int(g["repeats"]),
-                         seed=int(cfg["experiment"]["seed"]), alpha=float(g["alpha"]),
-                         straight=bool(cfg["data"]["straight"]), plot=str(out_dir / "confusions.png"),
-                         as_json=True)
+    g = cfg.gait
+    bar = progress(1, cfg.experiment.name)
+    out, _ = identification_report(data, b=g.b, d=g.d, repeats=g.repeats, seed=cfg.experiment.seed, alpha=g.alpha,
+                                   straight=cfg.data.straight, plot=str(out_dir / "confusions.png"))
     bar.update()
     bar.close()
     out["plot"] = "confusions.png"

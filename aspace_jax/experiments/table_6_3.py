@@ -11,9 +11,10 @@ the estimates (the text: NPFT's estimates vary far more than PFT's).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
-from aspace_jax.experiments import common
+from aspace_jax.experiments import common, config
 
 #: (joint set, view, sequence) -> stat -> (NPFT, PFT), mm (thesis Table 6.3)
 THESIS = {
@@ -44,19 +45,18 @@ def thesis_value(variant: str, joints: str, view: str, seq: str, stat: str):
     return None if col is None or row is None else row[stat][col]
 
 
-def cells(cfg: dict, seqs):
+def cells(cfg: config.TrackingConfig, seqs):
     """The grid, outermost first: joint set, view, sequence, variant (Table 6.3's order)."""
-    return list(itertools.product(cfg["eval"]["joint_sets"], cfg["eval"]["views"], seqs,
-                                  cfg["tracker"]["variants"]))
+    return list(itertools.product(cfg.eval.joint_sets, cfg.eval.views, seqs, cfg.tracker.variants))
 
 
-def run_grid(cfg: dict, progress, data=None, keep=None):
+def run_grid(cfg: config.TrackingConfig, progress, data=None, keep=None):
     """Track every cell.  keep(row, TrackResult) -> extra dict stored with the row (per-frame
     curves for figs. 6.6/6.7).  -> (results dict, timing dict)."""
     model, train = common.train_model(cfg, data)
     seqs = common.test_sequences(cfg, data)
     grid = cells(cfg, seqs)
-    bar = progress(len(grid), cfg["experiment"]["name"])
+    bar = progress(len(grid), cfg.experiment.name)
     rows, timing_rows = [], []
     for joints, view, seq, variant in grid:
         row, res, tim = common.track_cell(cfg, model, seq, variant, view, joints)
@@ -70,10 +70,10 @@ def run_grid(cfg: dict, progress, data=None, keep=None):
     bar.close()
     steady = sum(t["steady_s"] for t in timing_rows)
     timing = {"cells": timing_rows, "total_s": sum(t["seconds"] for t in timing_rows),
-              "total_steady_s": steady, "timing_pass": bool(cfg["eval"]["timing_pass"]),
+              "total_steady_s": steady, "timing_pass": cfg.eval.timing_pass,
               "compiles": sum(t["compiled"] for t in timing_rows)}
     results = {"train": train, "sequences": [common.sequence_info(s) for s in seqs], "cells": rows,
-               "tracker": dict(cfg["tracker"]), "runs": int(cfg["eval"]["runs"])}
+               "tracker": dataclasses.asdict(cfg.tracker), "runs": cfg.eval.runs}
     return results, timing
 
 
@@ -93,7 +93,7 @@ def figure(results: dict, out_dir) -> list:
     return ["table_6_3.png"]
 
 
-def run(cfg: dict, out_dir, progress, data=None) -> dict:
+def run(cfg: config.TrackingConfig, out_dir, progress, data=None) -> dict:
     """Run the table; -> results (with a 'timing' entry the runner moves to timing.json)."""
     results, timing = run_grid(cfg, progress, data)
     results["figures"] = figure(results, out_dir)

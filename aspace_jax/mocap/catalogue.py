@@ -1,8 +1,9 @@
 """Which CMU trial is which action, and the train/test splits (reads ``configs/cmu.toml``).
 
-The walking model trains on straight walks only (SPEC §2); test sequences S1 and S2 of
+The walking model trains on straight walks only (Table 4.2); test sequences S1 and S2 of
 §6.3 are named runs of complete cycles of held-out trials. The TOML is validated when
 read: an unknown key or a value of the wrong type raises ValueError naming the key.
+Finding and loading the trials themselves is `aspace_jax.datasets`.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import re
 from pathlib import Path
 from typing import NamedTuple
 
-from ..data import REPO_ROOT, data_dir, read_toml
+from ..data import REPO_ROOT, read_toml
 
 ACTIONS = ("walk", "run", "jump", "kick", "exercise")
 DEFAULT_PATH = REPO_ROOT / "configs" / "cmu.toml"
@@ -30,8 +31,9 @@ class Trial(NamedTuple):
     note: str
 
 
-class TestSequence(NamedTuple):
-    """``n_cycles`` complete cycles of ``trial`` starting at its cycle ``first_cycle``."""
+class SequenceSpec(NamedTuple):
+    """A named test sequence as catalogued: ``n_cycles`` complete cycles of ``trial``
+    starting at its cycle ``first_cycle`` (`datasets.test_sequence` loads it)."""
 
     name: str
     trial: str
@@ -43,7 +45,7 @@ class Split(NamedTuple):
     """Training trials of one action and its named test sequences."""
 
     train: tuple[str, ...]
-    test: dict[str, TestSequence]
+    test: dict[str, SequenceSpec]
 
 
 class Catalogue(NamedTuple):
@@ -83,13 +85,21 @@ class Catalogue(NamedTuple):
             ids = [i for i in ids if self.entries[i].straight == straight]
         return sorted(ids)
 
-    def test_sequence(self, name: str, action: str = "walk") -> TestSequence:
+    def test_sequence(self, name: str, action: str = "walk") -> SequenceSpec:
         """The named test sequence of ``action`` (e.g. "S1")."""
         sp = self.splits.get(action)
         if sp is None or name not in sp.test:
             known = ", ".join(sp.test) if sp else "none"
             raise ValueError(f"test sequence: unknown {name!r} for {action} (known: {known})")
         return sp.test[name]
+
+
+def trial_subject(trial_id: str, where: str = "trial id") -> str:
+    """The subject "SS" of a trial id "SS_TT"; ValueError naming ``where`` otherwise."""
+    m = _TRIAL_ID.match(trial_id)
+    if not m:
+        raise ValueError(f"{where} {trial_id!r} is not of the form SS_TT (e.g. 16_15)")
+    return m.group(1)
 
 
 def _type_error(where, key, want, got):
@@ -117,9 +127,7 @@ def _parse(doc: dict, source: str) -> Catalogue:
     entries: dict[str, Trial] = {}
     for tid, t in doc["trials"].items():
         where = f"{source}: trials.{tid}"
-        m = _TRIAL_ID.match(tid)
-        if not m:
-            raise ValueError(f"{where}: key {tid!r} is not a trial id of the form SS_TT")
+        subject = trial_subject(tid, f"{where}: key")
         if not isinstance(t, dict):
             raise _type_error(f"{source}: trials", tid, "a table", t)
         _check_keys(where, t, ("action", "straight", "in_table_4_2", "note"), ("action", "straight"))
@@ -130,7 +138,7 @@ def _parse(doc: dict, source: str) -> Catalogue:
                 raise _type_error(where, k, "true or false", t[k])
         if "note" in t and not isinstance(t["note"], str):
             raise _type_error(where, "note", "a string", t["note"])
-        entries[tid] = Trial(tid, m.group(1), t["action"], t["straight"], t.get("in_table_4_2", False),
+        entries[tid] = Trial(tid, subject, t["action"], t["straight"], t.get("in_table_4_2", False),
                              t.get("note", ""))
     splits: dict[str, Split] = {}
     raw_splits = doc.get("splits", {})
@@ -151,7 +159,7 @@ def _parse(doc: dict, source: str) -> Catalogue:
                 raise ValueError(f"{where}: key 'train' names {x!r}, which is not in [trials]")
             if entries[x].action != action:
                 raise ValueError(f"{where}: key 'train' names {x!r}, a {entries[x].action} trial")
-        tests: dict[str, TestSequence] = {}
+        tests: dict[str, SequenceSpec] = {}
         raw_tests = sp.get("test", {})
         if not isinstance(raw_tests, dict):
             raise _type_error(where, "test", "a table", raw_tests)
@@ -168,7 +176,7 @@ def _parse(doc: dict, source: str) -> Catalogue:
                 v = ts.get(k, 0)
                 if type(v) is not int or v < lo:
                     raise _type_error(w, k, f"an integer >= {lo}", v)
-            tests[name] = TestSequence(name, ts["trial"], ts.get("first_cycle", 0), ts["n_cycles"])
+            tests[name] = SequenceSpec(name, ts["trial"], ts.get("first_cycle", 0), ts["n_cycles"])
         splits[action] = Split(tuple(train), tests)
     return Catalogue(entries, splits, float(fps), source)
 
@@ -177,38 +185,3 @@ def load(path: str | os.PathLike | None = None) -> Catalogue:
     """Read and validate a catalogue TOML (default: the repository's configs/cmu.toml)."""
     p = Path(path) if path is not None else DEFAULT_PATH
     return _parse(read_toml(p, "catalogue"), str(p))
-
-
-def trial_path(data_root: str | os.PathLike, trial_id: str) -> Path:
-    """``<data_root>/cmu/SS/SS_TT.amc`` for trial ``SS_TT`` (data_root: see `data.data_dir`)."""
-    m = _TRIAL_ID.match(trial_id)
-    if not m:
-        raise ValueError(f"trial id {trial_id!r} is not of the form SS_TT (e.g. 16_15)")
-    return Path(data_root) / "cmu" / m.group(1) / f"{trial_id}.amc"
-
-
-def load_action(action: str = "walk", data_root: str | os.PathLike | None = None,
-                split: str | None = "train", straight: bool | None = None,
-                catalogue: Catalogue | None = None, world: bool = False):
-    """The trials of ``action`` in ``split`` as a list of `Motion` (performance frame, or
-    world frame with ``world=True``), in trial-id order."""
-    from . import load as _load, load_world as _load_world
-
-    cat = catalogue if catalogue is not None else load()
-    root = data_dir(data_root)
-    reader = _load_world if world else _load
-    return [reader(trial_path(root, t), fps=cat.fps) for t in cat.trials(action, split, straight)]
-
-
-def test_frames(motion, seq: TestSequence) -> tuple[int, int]:
-    """[start, stop) frames of test sequence ``seq`` in its trial's `Motion`."""
-    from .frames import cycles
-
-    cyc = cycles(motion)
-    last = seq.first_cycle + seq.n_cycles
-    if len(cyc) < last:
-        raise ValueError(
-            f"test sequence {seq.name}: {seq.trial} has {len(cyc)} complete cycles, "
-            f"needs cycles {seq.first_cycle}..{last - 1}"
-        )
-    return cyc[seq.first_cycle][0], cyc[last - 1][1]

@@ -158,5 +158,3 @@ def log_marginal(outs: DiffOutput, normalised: bool = True):
     ll = jnp.sum(outs.log_lik, axis=-1)
     return ll + jnp.sum(outs.log_norm, axis=-1) if normalised else ll
 
-
-from aspace_jax.tracker.refine import RefineConfig, run_refined  # noqa: E402,F401  (callers being moved)

@@ -1,0 +1,110 @@
+"""Tracking a ground-truth test sequence from its projected 2D joints, scored against the
+ground truth (thesis §6.3.4; one entry of Table 6.3).  The one function behind
+``aspace-jax track``, the demo and every tracking cell of the experiments."""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+#: jax.monitoring events that mark work a repeated call would not redo
+_COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/backend_compile_duration")
+
+
+class TrackingRun(NamedTuple):
+    """Outcome of `track_test_sequence`.
+
+    row: the Table 6.3 entry: sequence, view, joints, tracker, particles, runs; mean_mm,
+    max_mm, min_mm, std_mm (of the per-run mean errors, eq. 6.1), estimate_std_mm;
+    acceptance (predictions per accepted particle, fig. 6.5b), bound_hits (fraction of
+    slots at the rejection bound), frames; with refinement also refine_steps and
+    refined_{mean,max,min,std,estimate_std}_mm.  No wall times, so equal inputs give an
+    equal row.
+    result: the TrackResult (the refined one when refined).
+    timing: seconds (first call), compiled (whether it traced or compiled anything),
+    steady_s (a second call when it compiled and ``timing_pass`` is set, else the first),
+    compile_s (seconds - steady_s; None without that second call), ms_per_frame (steady,
+    the batch of runs together), ms_per_frame_per_run.
+    """
+
+    row: dict
+    result: object
+    timing: dict
+
+
+@contextlib.contextmanager
+def _compile_count():
+    """Counts traces and XLA compilations inside the block: -> a one-element list."""
+    import jax
+
+    count = [0]
+
+    def listen(event, duration, **kwargs):
+        if event in _COMPILE_EVENTS:
+            count[0] += 1
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        yield count
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+
+
+def track_test_sequence(model, seq, view: str, joints: str, config, params, *, seed: int = 0, runs: int = 30,
+                        timing_pass: bool = True, refine=None) -> TrackingRun:
+    """``runs`` runs of the tracker on test sequence ``seq`` in ONE vmapped call
+    (`tracker.track_sequence`) from the 2D observations of joint set ``joints`` ("all",
+    "3" or a comma list) seen from ``view`` ("lateral", "frontal").
+
+    model: the ActionModel; seq: a `datasets.TestSequence` (joints (T,15,3) m);
+    config/params: TrackerConfig and TrackerParams; key ``jax.random.PRNGKey(seed)``, so a
+    cell of an experiment and ``aspace-jax track --seed`` give the same runs.  refine: a
+    `refine.RefineConfig`; with steps > 0 each frame's estimate is also refined by
+    gradient steps on its log-posterior (`refine.run_refined`, a post-hoc
+    smoothing of the output, not a change to the filter).  -> `TrackingRun`.
+    """
+    import jax
+
+    from aspace_jax import body
+    from aspace_jax.tracker import track_sequence
+
+    ids = body.parse_joint_set(joints)
+    key = jax.random.PRNGKey(int(seed))
+
+    def call():
+        with _compile_count() as compiles:
+            t0 = time.perf_counter()
+            res = track_sequence(key, model, seq.joints, view, ids, config, params, runs=runs)
+            seconds = time.perf_counter() - t0
+        return res, seconds, compiles[0] > 0
+
+    res, seconds, compiled = call()
+    steady = seconds
+    if compiled and timing_pass:
+        # the same key gives the same runs: only the time of the second call is kept
+        _, steady, _ = call()
+    s = res.summary
+    n_frames = int(len(res.frames))
+    row = {
+        "sequence": seq.name, "view": view, "joints": joints, "tracker": str(config.variant),
+        "particles": int(config.n_particles), "runs": int(runs),
+        "mean_mm": s.mean, "max_mm": s.max, "min_mm": s.min, "std_mm": s.std, "estimate_std_mm": s.estimate_std,
+        "acceptance": float(np.mean(res.outputs.predictions)),
+        "bound_hits": float(np.mean(res.outputs.hit_bound)),
+        "frames": n_frames,
+    }
+    n = max(n_frames, 1)
+    timing = {"seconds": seconds, "compiled": bool(compiled), "steady_s": steady,
+              "compile_s": max(seconds - steady, 0.0) if compiled and timing_pass else None,
+              "ms_per_frame": 1000.0 * steady / n, "ms_per_frame_per_run": 1000.0 * steady / n / runs}
+    if refine is not None and int(refine.steps) > 0:
+        from aspace_jax.refine import run_refined
+
+        _, res = run_refined(key, model, seq.joints, view, ids, config, params, runs=runs, refine=refine)
+        r = res.summary
+        row.update(refine_steps=int(refine.steps), refined_mean_mm=r.mean, refined_max_mm=r.max,
+                   refined_min_mm=r.min, refined_std_mm=r.std, refined_estimate_std_mm=r.estimate_std)
+    return TrackingRun(row, res, timing)
