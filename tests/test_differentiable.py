@@ -180,3 +180,22 @@ def test_run_refined_returns_both():
                                 runs=RUNS, refine=refine.RefineConfig(steps=3))
     assert ref.errors.shape == res.errors.shape == (2, T)
     assert np.all(np.isfinite(ref.errors)) and not np.allclose(ref.errors, res.errors)
+
+
+def test_hard_filter_with_redraws_forward_equals_fast_filter(case):
+    """Differentiable mode, hard filter, rejections redrawn in its static stages: the
+    same forward pass as the fast filter (whose fallback loop is not needed here: one
+    stage of N candidates fills every pending slot), and a finite gradient."""
+    model, ip, obs, ctx, _ = case
+    cfg = TrackerConfig.defaults("pft", n_particles=N, max_rounds=5, round_fraction=1.0)
+    p = TrackerParams.defaults(k=2.0)
+    trk = tracker.build(model, cfg, p)
+    _, fast = jax.jit(trk.run)(trk.init(jax.random.PRNGKey(4), ip), obs, ctx)
+    assert float(jnp.max(fast.predictions)) > 1.0  # slots were redrawn
+    out = diff.run(jax.random.PRNGKey(4), model, ip, obs, ctx, cfg, p, diff.GradConfig(filter="hard"))
+    np.testing.assert_allclose(out.log_lik, fast.log_lik, atol=1e-10)
+    np.testing.assert_allclose(out.estimate, fast.estimate, atol=1e-10)
+    g = jax.jit(jax.grad(lambda th: jnp.mean(diff.run(jax.random.PRNGKey(4), model, ip, obs, ctx, cfg,
+                                                       TrackerParams(*jnp.exp(th)),
+                                                       diff.GradConfig(filter="hard")).reproj)))(jnp.asarray(TH0))
+    assert np.all(np.isfinite(np.asarray(g))) and float(g[2]) == 0.0

@@ -333,6 +333,9 @@ def test_config_errors_name_the_field(setup):
     with pytest.raises(ValueError, match="n_particles"):
         TrackerConfig.defaults().replace(n_particles=0)
     assert TrackerConfig.defaults("npft").b_filt == 0 and TrackerConfig.defaults().n_particles == 500
+    assert TrackerConfig(variant="npft").b_filt == 0 and TrackerConfig().b_filt == 3
+    with pytest.raises(ValueError, match="b_filt"):
+        TrackerConfig(variant="npft", b_filt=3)  # would silently run the PFT
     model = setup[0]
     with pytest.raises(ValueError, match="config.d"):
         tracker.build(model, TrackerConfig.defaults(d=8))

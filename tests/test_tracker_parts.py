@@ -98,7 +98,8 @@ CFG = TrackerConfig(n_particles=N, d=D, b_filt=0, variant="generic")
 
 
 def _tracker(A, gradient=None):
-    return tracker.build(toy_model(), CFG, TrackerParams.defaults(), proposal=random_walk(A),
+    return tracker.build(toy_model(), CFG, TrackerParams.defaults(),
+                         proposal=tracker.proposals.from_function(random_walk(A), can_reject=False),
                          log_likelihood=TOY_LIK, resample=stratified, gradient=gradient)
 
 
@@ -188,3 +189,32 @@ def test_readme_library_example_runs(capsys):
     err_mm = float(out.split("mean 3D error", 1)[1].split()[0])
     assert ns["outs"].joints.shape == (8, 60, 15, 3)
     assert err_mm < 40.0, out
+
+
+def test_joints_likelihood_part_equals_fast_path_and_differentiates():
+    """A likelihood of the documented joints signature, (joints (N,15,3), observation,
+    context, params) -> (N,): eq. 5.10 written that way gives the default tracker's
+    run, and jax.grad reaches γ through it in the differentiable mode."""
+    from aspace_jax import action_model, body, synthetic
+
+    walks = synthetic.walker(seed=0, n_subjects=3, n_cycles=3, trials_per_subject=2)
+    model, _ = action_model.learn_from_motions(walks[0::2], b=5, d=10)
+    gt = jnp.asarray(walks[1].joints[:18])
+    cam = camera.viewpoint("frontal", np.asarray(gt[:, 0]))
+    obs = tracker.observe(cam, gt[10:], (4, 7, 12))
+    ctx = tracker.make_contexts(cam, gt[10:, 0], body.limb_lengths(gt))
+    init = aspace.project(model.space, body.directions(gt[:10]))
+    cfg = TrackerConfig.defaults("pft", n_particles=32)
+    on_joints = lambda j, o, c, p: likelihood.log_likelihood_joints(j, o, c, p.gamma)
+
+    def run(params, ll=None, gradient=None):
+        trk = tracker.build(model, cfg, params, log_likelihood=ll, gradient=gradient)
+        return trk.run(trk.init(jax.random.key(5), init), obs, ctx)[1]
+
+    a = jax.jit(lambda p: run(p))(TrackerParams.defaults())
+    b = jax.jit(lambda p: run(p, on_joints))(TrackerParams.defaults())
+    np.testing.assert_allclose(b.estimate, a.estimate, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(b.log_lik, a.log_lik, rtol=1e-7, atol=1e-9)
+    g = jax.jit(jax.grad(lambda gam: jnp.sum(run(TrackerParams.defaults(gamma=gam), on_joints,
+                                                  GradConfig(filter="sigmoid")).log_lik)))(80.0)
+    assert np.isfinite(float(g)) and float(g) != 0.0

@@ -177,7 +177,13 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
       the gradient and corrected by zero-valued score factors (DiffPF) or soft
       resampling, and the posture filter either hard (static redraw stages only, no
       fallback loop; k gets no gradient) or a sigmoid (no rejection).  `jax.grad`
-      through `run` works in this mode.
+      through `run` works in this mode.  The gradient settings reach the default
+      proposal only: a proposal of your own must be built for them
+      (``proposals.pft(model, params, gradient=...)``).
+
+    The functions close over ``params``: to differentiate with respect to them (or to
+    change them without recompiling), call `build` inside the function you differentiate
+    or jit; a tracker built outside sees them as constants, and their gradient is zero.
 
     Raises ValueError when the config does not fit the model (d, b_filt).
     """
@@ -188,7 +194,7 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
     md = _model_d(model)
     if md is not None and md != d:
         raise ValueError(f"config.d: the model's directions were learnt with d={md}, got d={d}")
-    if int(config.b_filt) > b:
+    if int(config.b_filt) > b and proposal is None:
         raise ValueError(f"config.b_filt: {config.b_filt} exceeds the model's b={b}")
     if gradient is not None:
         gradient = gradient.validate()
@@ -203,8 +209,13 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
     def weigh(phi, obs, ctx):
         fast = getattr(loglik, "on_particles", None)
         if fast is not None:
-            return fast(phi, obs, ctx, params)
-        return loglik(likelihood.particle_joints(model.space, phi, ctx), obs, ctx, params)
+            ll = fast(phi, obs, ctx, params)
+        else:
+            ll = loglik(likelihood.particle_joints(model.space, phi, ctx), obs, ctx, params)
+        if jnp.shape(ll) != (N,):
+            raise ValueError(f"log_likelihood: must return one log weight per particle, shape ({N},), "
+                             f"got {jnp.shape(ll)}")
+        return ll
 
     def init(key, initial_postures) -> TrackerState:
         if isinstance(initial_postures, (tuple, list)):
@@ -247,7 +258,17 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
         frame = prop.prepare(state, ctx)
 
         def sample(k, par):
-            return prop.sample(k, state, par, ctx, frame)
+            phi_, ok_, aux_ = prop.sample(k, state, par, ctx, frame)
+            M = par.shape[0]
+            phi_ = jnp.asarray(phi_)
+            if phi_.shape != (M, b) or phi_.dtype != dtype:
+                raise ValueError(f"proposal: predictions must be ({M}, {b}) {dtype} (one per parent, the "
+                                 f"state's dtype), got {phi_.shape} {phi_.dtype}")
+            if jnp.shape(ok_) != (M,):
+                raise ValueError(f"proposal: accepted must have shape ({M},), got {jnp.shape(ok_)}")
+            if not isinstance(aux_, dict):
+                raise ValueError(f"proposal: aux must be a dict of per-prediction arrays, got {type(aux_).__name__}")
+            return phi_, jnp.asarray(ok_, bool), aux_
 
         phi, ok, aux = sample(k_first, parents)
         total = jnp.asarray(N, jnp.int32)

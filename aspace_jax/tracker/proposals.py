@@ -1,6 +1,6 @@
 """Proposals: how particles move from frame t−1 to frame t (Algorithm 5.1 steps 2-4).
 
-A proposal is a `Proposal`, four parts the filter calls:
+A proposal is a `Proposal`, five parts the filter uses:
 
 - ``cache(state) -> pytree``: what the proposal precomputes from the history for the
   next frame (carried in `TrackerState.cache`);
@@ -15,11 +15,13 @@ A proposal is a `Proposal`, four parts the filter calls:
   kept in `TrackerState.aux` for the next frame;
 - ``can_reject``: a static bool; False skips the rejection stages altogether;
 - ``init_aux(state) -> dict``: that per-particle state before the first frame (the
-  same keys, shapes and dtypes as ``sample`` returns for N particles).
+  keys, shapes and dtypes that ``sample`` returns for N particles, without
+  "log_weight").
 
 A plain function ``(key, state, parents, context) -> (predictions, accepted, aux)`` is
-a proposal too (`from_function`: no cache, no per-frame tables, and only
-aux["log_weight"] is used).
+a proposal too (`from_function`: no cache, no per-frame tables; aux may hold only
+"log_weight").  One that never rejects should say so, ``from_function(fn,
+can_reject=False)``: the filter then skips the redraw stages.
 
 The thesis's variants (§6.3.4) are built here from the same pieces: `pft` (match +
 learnt dynamics + posture filter), `npft` (the same without the filter) and `generic`
@@ -57,16 +59,16 @@ def _nothing(*_):
     return ()
 
 
-def _weight_only(aux):
-    return {k: v for k, v in dict(aux).items() if k == "log_weight"}
-
-
 def from_function(fn, can_reject: bool = True) -> Proposal:
     """A `Proposal` from a plain ``fn(key, state, parents, context) -> (predictions
     (M,b), accepted (M,), aux)``; nothing is cached or prepared per frame."""
     def sample(key, state, parents, context, frame):
         phi, ok, aux = fn(key, state, parents, context)
-        return phi, ok, _weight_only(aux or {})
+        aux = {} if aux is None else aux
+        if not isinstance(aux, dict) or set(aux) - {"log_weight"}:
+            raise ValueError(f"proposal: a plain-function proposal's aux must be {{}} or {{'log_weight': (M,)}}, "
+                             f"got {aux!r}; keep per-particle state with a Proposal and its init_aux")
+        return phi, ok, aux
 
     return Proposal(cache=_nothing, prepare=_nothing, sample=sample, can_reject=can_reject)
 
@@ -165,9 +167,8 @@ def generic(model: ActionModel, params: TrackerParams) -> Proposal:
 
 
 def for_variant(variant: str, model: ActionModel, params: TrackerParams, b_filt: int, gradient=None) -> Proposal:
-    """The proposal of a `TrackerConfig.variant` ('pft' | 'npft' | 'generic').  The PFT
-    and NPFT differ only in b_filt (`TrackerConfig.defaults` sets 0 for the NPFT), so
-    both take the config's."""
+    """The proposal of a `TrackerConfig.variant` ('pft' | 'npft' | 'generic'); the PFT
+    and NPFT differ only in b_filt (0 for the NPFT)."""
     if variant == "generic":
         return generic(model, params)
     if variant in ("pft", "npft"):

@@ -27,7 +27,7 @@ class TrackerConfig:
     construction: a bad value raises ValueError naming the field.
 
     n_particles: N (thesis default 500);  b_filt: dimensions checked by the posture
-    filter (eq. 5.7; 3 for PFT, 0 disables it);  max_rounds: bounds the rejection
+    filter (eq. 5.7; default 3 for the PFT; the NPFT and generic PF have none, 0);  max_rounds: bounds the rejection
     redraws of one frame to max_rounds·N predictions in all, max_rounds per slot on
     average (the thesis redraws until accepted; a slot still rejected when the frame's
     total is spent keeps a rejected prediction and is counted in `StepOutput.hit_bound`);
@@ -43,7 +43,7 @@ class TrackerConfig:
     """
 
     n_particles: int = 500
-    b_filt: int = 3
+    b_filt: int | None = None
     max_rounds: int = 100
     resampling: str = "multinomial"
     variant: str = "pft"
@@ -57,6 +57,11 @@ class TrackerConfig:
             raise ValueError(f"variant: expected one of {VARIANTS}, got {self.variant!r}")
         if self.resampling not in RESAMPLING:
             raise ValueError(f"resampling: expected one of {RESAMPLING}, got {self.resampling!r}")
+        if self.b_filt is None:  # the variant's own: the PFT filters 3 dimensions, the others none
+            object.__setattr__(self, "b_filt", 3 if self.variant == "pft" else 0)
+        elif self.variant != "pft" and not isinstance(self.b_filt, bool) and self.b_filt != 0:
+            raise ValueError(f"b_filt: the {self.variant!r} variant has no posture filter, so b_filt must be 0, "
+                             f"got {self.b_filt}")
         for name, low in (("n_particles", 1), ("b_filt", 0), ("max_rounds", 1), ("d", 3), ("round_stages", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
@@ -143,13 +148,15 @@ class TrackerState(NamedTuple):
     """The filter's state after frame t (pytree of arrays).
 
     particles: (N,b) φ_t in aSpace coordinates;  log_weights: (N,) unnormalised log
-    weights log p(I_t | φ_t) (eq. 5.10);  history: (d−1,b) the estimates
+    weights log p(I_t | φ_t) (eq. 5.10; in the differentiable mode plus the gradient
+    factors of `differentiable`, and the proposal's aux["log_weight"]);  history: (d−1,b) the estimates
     φ̂_{t−d+1..t−1} that precede the particles' frame (Algorithm 5.1 builds
     Φ = (φ̂_{t−d+1}, …, φ̂_{t−1}, φ_t));  estimate: (b,) φ̂_t (eq. 5.3);  key: PRNG key;
     cache: what the proposal precomputes from the history for the next frame (the
     PFT/NPFT: the (F,) window sums of eq. 5.4; the generic PF: nothing).  It travels in
     the scan carry, a materialised buffer, so XLA cannot fuse (and repeat) it into the
-    N×F match kernel.  None means "not computed yet": `step` computes it;
+    N×F match kernel.  None means "not computed yet": `step` computes it (set it to
+    None after changing the history of a state by hand, or it is stale);
     aux: the proposal's per-particle state (a dict of (N,…) arrays; the PFT/NPFT:
     "window", the successor window each particle was propagated to).  None: not set
     yet (`step` sets it).
@@ -218,10 +225,12 @@ class Tracker(NamedTuple):
     step(state, observation, context) -> (TrackerState, StepOutput)
         one frame of Algorithm 5.1.
     run(state, observations, contexts) -> (TrackerState, StepOutput)
-        `lax.scan(step, state, (observations, contexts))`: leaves with a leading T axis.
-    run_batch(keys, initial_postures, observations, contexts) -> (TrackerState, StepOutput)
-        vmap of init + run over keys (R,); the other arguments carry a leading R axis
-        when `batch_sequences` was set at `build`, else they are shared by every run.
+        `step` scanned over frames (`lax.scan`): leaves with a leading T axis; equal to a
+        Python loop of `step`.
+    run_batch(keys, initial_postures, observations, contexts, batch_sequences=False)
+        -> (TrackerState, StepOutput): vmap of init + run over keys (R,); with
+        batch_sequences (a Python bool: under jit, a static argument) the other
+        arguments carry a leading R axis, else every run tracks the same sequence.
     """
 
     init: Callable
