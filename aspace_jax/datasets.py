@@ -137,6 +137,16 @@ def _cut_cycles(motions, subjects, source: str) -> Cycles:
     return out
 
 
+def _with_mirrors(motions, subjects):
+    """Motions followed by their mirror images (`mocap.mirror`), re-expressed in their
+    performance frame."""
+    from aspace_jax import mocap
+
+    mirrored = [m._replace(joints=mocap.to_performance_frame(mocap.mirror(m.joints)), name=f"{m.name}~m")
+                for m in motions]
+    return list(motions) + mirrored, list(subjects) + [f"{s}~m" for s in subjects]
+
+
 def synthetic_cycles(seed: int = 0, n_subjects: int = 4, n_cycles: int = 4, trials_per_subject: int = 2) -> Cycles:
     """Cycles of synthetic walkers (`synthetic.walker`); subject ids "00", "01", …"""
     from aspace_jax import synthetic
@@ -147,12 +157,15 @@ def synthetic_cycles(seed: int = 0, n_subjects: int = 4, n_cycles: int = 4, tria
 
 
 def action_cycles(action: str = "walk", data: str | Path | None = None, split: str | None = "train",
-                  straight: bool | None = None, synthetic_fallback: bool = False, min_cycles: int = 1) -> Cycles:
+                  straight: bool | None = None, synthetic_fallback: bool = False, min_cycles: int = 1,
+                  mirror: bool = False) -> Cycles:
     """All cycles of the catalogue's ``split`` trials of ``action`` (split None: every
     trial of the action; ``straight`` filters on the catalogue's flag).
 
     ``data``: the data folder (see `data_dir`).  With ``synthetic_fallback`` and no folder
     found, the synthetic walkers of `synthetic_cycles` stand in (``source`` says so).
+    ``mirror``: add every trial's left-right mirror image (`mocap.mirror`, trial id
+    "<id>~m", subject "<subject>~m") cut into its own cycles.
     """
     from aspace_jax.mocap import catalogue
 
@@ -162,7 +175,10 @@ def action_cycles(action: str = "walk", data: str | Path | None = None, split: s
     else:
         cat = catalogue.load()
         motions = load_action(action, root, split, straight, catalogue=cat)
-        out = _cut_cycles(motions, [cat.entries[m.name].subject for m in motions], f"cmu:{root}")
+        subjects = [cat.entries[m.name].subject for m in motions]
+        if mirror:
+            motions, subjects = _with_mirrors(motions, subjects)
+        out = _cut_cycles(motions, subjects, f"cmu:{root}")
     if len(out.joints) < min_cycles:
         raise ValueError(f"action {action!r}: found {len(out.joints)} cycles, need at least {min_cycles}")
     return out

@@ -54,7 +54,7 @@ def _compile_count():
 
 
 def track_test_sequence(model, seq, view: str, joints: str, config, params, *, seed: int = 0, runs: int = 30,
-                        timing_pass: bool = True, refine=None) -> TrackingRun:
+                        timing_pass: bool = True, refine=None, adapt=None) -> TrackingRun:
     """``runs`` runs of the tracker on test sequence ``seq`` in ONE vmapped call
     (`tracker.track_sequence`) from the 2D observations of joint set ``joints`` ("all",
     "3" or a comma list) seen from ``view`` ("lateral", "frontal").
@@ -64,7 +64,10 @@ def track_test_sequence(model, seq, view: str, joints: str, config, params, *, s
     cell of an experiment and ``aspace-jax track --seed`` give the same runs.  refine: a
     `refine.RefineConfig`; with steps > 0 each frame's estimate is also refined by
     gradient steps on its log-posterior (`refine.run_refined`, a post-hoc
-    smoothing of the output, not a change to the filter).  -> `TrackingRun`.
+    smoothing of the output, not a change to the filter).  adapt: a
+    `calibration.AdaptConfig`; with steps > 0 the runs learn the subject's posture offset
+    online (`calibration.track_sequence_adaptive`; the row gains ``adapt_steps`` and
+    ``offset_norm``, the mean norm of the final offsets).  -> `TrackingRun`.
     """
     import jax
 
@@ -74,10 +77,20 @@ def track_test_sequence(model, seq, view: str, joints: str, config, params, *, s
     ids = body.parse_joint_set(joints)
     key = jax.random.PRNGKey(int(seed))
 
+    adaptive = adapt is not None and int(adapt.steps) > 0
+    offsets = None
+
     def call():
+        nonlocal offsets
         with _compile_count() as compiles:
             t0 = time.perf_counter()
-            res = track_sequence(key, model, seq.joints, view, ids, config, params, runs=runs)
+            if adaptive:
+                from aspace_jax.calibration import track_sequence_adaptive
+
+                res, offsets = track_sequence_adaptive(key, model, seq.joints, view, ids, config, params, runs=runs,
+                                                       adapt=adapt)
+            else:
+                res = track_sequence(key, model, seq.joints, view, ids, config, params, runs=runs)
             seconds = time.perf_counter() - t0
         return res, seconds, compiles[0] > 0
 
@@ -96,6 +109,8 @@ def track_test_sequence(model, seq, view: str, joints: str, config, params, *, s
         "bound_hits": float(np.mean(res.outputs.hit_bound)),
         "frames": n_frames,
     }
+    if adaptive:
+        row.update(adapt_steps=int(adapt.steps), offset_norm=float(np.mean(np.linalg.norm(offsets, axis=-1))))
     n = max(n_frames, 1)
     timing = {"seconds": seconds, "compiled": bool(compiled), "steady_s": steady,
               "compile_s": max(seconds - steady, 0.0) if compiled and timing_pass else None,

@@ -94,10 +94,11 @@ def sync_report(action: str, data=None, b: int = 16, max_disparity: int | None =
 
 def train_report(action: str = "walk", data=None, b: int = 5, d: int = 10, output: str | None = None,
                  plot: str | None = None, max_disparity: int | None = None, mu: float | None = None,
-                 synthetic: bool = False, synthetic_fallback: bool = False):
+                 synthetic: bool = False, synthetic_fallback: bool = False, mirror: bool = False):
     """Learn the action model Γ of ``action`` (`action_model.learn_from_motions`) from its
     training cycles (``synthetic``: the synthetic walkers), save it to ``output`` (.npz)
-    and its figures to ``plot`` when given.
+    and its figures to ``plot`` when given.  mirror: add the cycles' left-right mirror
+    images (`mocap.mirror`) to the training set.
 
     -> (ActionModel, summary dict: action, source, trials, cycles, F, b, d, explained,
     pattern, pattern_trial, mean_sigma, seconds, output[, plot])."""
@@ -108,7 +109,8 @@ def train_report(action: str = "walk", data=None, b: int = 5, d: int = 10, outpu
     if synthetic:
         cyc = datasets.synthetic_cycles()
     else:
-        cyc = datasets.action_cycles(action, data, split="train", synthetic_fallback=synthetic_fallback, min_cycles=2)
+        cyc = datasets.action_cycles(action, data, split="train", synthetic_fallback=synthetic_fallback, min_cycles=2,
+                                     mirror=mirror)
     model, info = action_model.learn_from_motions(cyc.joints, b=b, d=d, cyclic=action in CYCLIC_ACTIONS,
                                                   max_disparity=max_disparity, mu=mu)
     if output:
@@ -117,7 +119,7 @@ def train_report(action: str = "walk", data=None, b: int = 5, d: int = 10, outpu
         action=action, source=cyc.source, trials=cyc.trials(), cycles=info["n_cycles"],
         F=info["F"], b=info["b"], d=d, explained=info["explained"], pattern=info["pattern"],
         pattern_trial=cyc.trial[info["pattern"]], mean_sigma=info["mean_sigma"],
-        seconds=info["seconds"], output=output,
+        seconds=info["seconds"], output=output, mirror=bool(mirror),
     )
     if plot:
         from aspace_jax import plots_model

@@ -22,7 +22,7 @@ TRACK_KEYS = {"sequence", "trial", "view", "joints", "tracker", "particles", "ru
 REFINE_KEYS = {"refine_steps", "refined_mean_mm", "refined_max_mm", "refined_min_mm", "refined_std_mm",
                "refined_estimate_std_mm"}
 TRAIN_KEYS = {"action", "source", "trials", "cycles", "F", "b", "d", "explained", "pattern", "pattern_trial",
-              "mean_sigma", "seconds", "output"}
+              "mean_sigma", "seconds", "output", "mirror"}
 
 
 def _last_json(capsys):
@@ -186,6 +186,19 @@ def test_track_refine_option(synthetic_model, capsys):
     assert np.isfinite(out["refined_mean_mm"]) and out["refined_mean_mm"] != out["mean_mm"]
     assert abs(out["refined_mean_mm"] - out["mean_mm"]) < 0.5 * out["mean_mm"]
     assert main(["track", "--model", str(synthetic_model), "--test", "synthetic", "--refine", "-1"]) == 2
+
+
+def test_track_adapt_option(synthetic_model, capsys):
+    """--adapt learns a subject offset online: the JSON says so, the offset is non-zero,
+    the tracking still follows the walk; bad values exit 2."""
+    capsys.readouterr()
+    assert main(["track", "--model", str(synthetic_model), "--test", "synthetic", "--cycles", "1",
+                 "--particles", "32", "--runs", "2", "--adapt", "5", "--json"]) == 0
+    out = _last_json(capsys)
+    assert set(out) == TRACK_KEYS | {"adapt_steps", "offset_norm"}
+    assert out["adapt_steps"] == 5 and 0.0 < out["offset_norm"] < 1.0 and out["mean_mm"] < 80.0
+    assert main(["track", "--model", str(synthetic_model), "--test", "synthetic", "--adapt", "3",
+                 "--adapt-prior", "0"]) == 2
 
 
 def test_cli_and_experiments_track_through_one_function(synthetic_model, capsys):

@@ -315,3 +315,35 @@ def test_report_assembles_from_existing_results(tiny_table, tmp_path):
     assert "results/quick/table_6_3/table_6_3.png" in text
     assert "aspace-jax experiment configs/table_6_3.toml --quick" in text
     assert (tmp_path / "results" / "quick" / "REPORT.md") in written
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_loso_leaves_the_subject_out(data_root, tmp_path):
+    """Leave-one-subject-out: each fold trains on every other subject's straight cycles
+    (mirror images of the subject left out included among what is left out) and tracks
+    the subject's own trials; the quick run writes per-subject rows and the mean."""
+    from aspace_jax import datasets
+    from aspace_jax.experiments import loso
+
+    cfg = config.load(REPO / "configs" / "loso.toml")
+    cyc = datasets.action_cycles("walk", data_root, split=None, straight=True)
+    folds, _ = loso.folds(cfg, data_root)
+    assert [f[0] for f in folds] == ["02", "10", "16", "35"]
+    for subject, train, trials in folds:
+        assert len(train) == sum(s != subject for s in cyc.subject)
+        assert trials and all(t.startswith(subject + "_") for t in trials)
+    mirrored, _ = loso.folds(config.override(cfg, model={"mirror": True}), data_root)
+    cyc_m = datasets.action_cycles("walk", data_root, split=None, straight=True, mirror=True)
+    assert {s for s in cyc_m.subject if s.endswith("~m")} == {s + "~m" for s in set(cyc.subject)}
+    for (s, train, _), (_, train_m, _) in zip(folds, mirrored):
+        # the others and their mirror images; neither the subject nor its mirror image
+        assert len(train_m) == sum(sub.split("~")[0] != s for sub in cyc_m.subject) > len(train)
+    quick = config.override(cfg, data={"subjects": ["35"], "frames": 40},
+                            tracker={"particles": 30, "variants": ["pft"]},
+                            eval={"runs": 2, "views": ["lateral"], "joint_sets": ["3"], "timing_pass": False})
+    res = runner.run_experiment(quick, tmp_path, data=data_root)
+    (row,) = res["cells"]
+    assert row["subject"] == "35" and 5.0 < row["mean_mm"] < 80.0
+    assert res["subjects"][0]["floor_mm"] > 0 and res["summary"][0]["mean_mm"] == pytest.approx(row["mean_mm"])
+    assert (tmp_path / "table.md").read_text().count("| 35 |") == 1

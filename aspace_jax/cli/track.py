@@ -21,6 +21,12 @@ def register(sub) -> None:
     p.add_argument("--refine", type=int, default=0, metavar="STEPS",
                    help="gradient steps refining each frame's estimate on its log-posterior (default 0: off)")
     p.add_argument("--refine-lr", type=float, default=0.02, help="Adam step size of the refinement")
+    p.add_argument("--adapt", type=int, default=0, metavar="STEPS",
+                   help="learn the subject's posture offset online: Adam steps after every --adapt-chunk "
+                        "frames (default 0: off; see aspace_jax.calibration)")
+    p.add_argument("--adapt-chunk", type=int, default=20, help="frames between two calibration updates")
+    p.add_argument("--adapt-prior", type=float, default=0.1,
+                   help="prior std of each offset coordinate (direction cosines; default 0.1)")
     add_shared_args(p, plot="error per frame and stick figures")
     p.set_defaults(func=run)
 
@@ -33,7 +39,7 @@ def load_params(path):
 
 
 def track_report(model, seq, view: str, joints: str, variant: str, particles: int, runs: int, seed: int,
-                 params=None, refine_steps: int = 0, refine_lr: float = 0.02) -> tuple[dict, object]:
+                 params=None, refine_steps: int = 0, refine_lr: float = 0.02, adapt=None) -> tuple[dict, object]:
     """The command's options -> `tracking.track_test_sequence` (default config of
     ``variant``, thesis parameters unless ``params``) -> (the --json dict, TrackResult):
     the run's row plus trial, seed, ms_per_frame and compile_s."""
@@ -47,7 +53,8 @@ def track_report(model, seq, view: str, joints: str, variant: str, particles: in
         raise ValueError(f"--refine must be >= 0 and --refine-lr positive, got {refine_steps} and {refine_lr}")
     config = TrackerConfig.defaults(variant, n_particles=particles, d=int(model.d))
     run = track_test_sequence(model, seq, view, joints, config, params if params is not None else TrackerParams.defaults(),
-                              seed=seed, runs=runs, refine=RefineConfig(steps=int(refine_steps), lr=float(refine_lr)))
+                              seed=seed, runs=runs, refine=RefineConfig(steps=int(refine_steps), lr=float(refine_lr)),
+                              adapt=adapt)
     t = run.timing
     out = dict(run.row, trial=seq.trial, seed=seed, ms_per_frame=t["ms_per_frame"],
                compile_s=t["compile_s"] if t["compile_s"] is not None else 0.0)
@@ -60,8 +67,16 @@ def run(args) -> int:
     model = action_model.load(args.model)
     seq = datasets.test_sequence(args.test, args.data, args.cycles)
     params = load_params(args.params) if args.params else None
+    adapt = None
+    if args.adapt:
+        from aspace_jax.calibration import AdaptConfig
+
+        if args.adapt < 0 or args.adapt_chunk < 1 or not args.adapt_prior > 0:
+            raise ValueError(f"--adapt must be >= 0, --adapt-chunk >= 1 and --adapt-prior positive, got "
+                             f"{args.adapt}, {args.adapt_chunk}, {args.adapt_prior}")
+        adapt = AdaptConfig(chunk=args.adapt_chunk, steps=args.adapt, prior_std=args.adapt_prior)
     out, res = track_report(model, seq, args.view, args.joints, args.tracker, args.particles, args.runs,
-                            args.seed, params, refine_steps=args.refine, refine_lr=args.refine_lr)
+                            args.seed, params, refine_steps=args.refine, refine_lr=args.refine_lr, adapt=adapt)
     if not args.json:
         print(f"tracking {seq.name} ({seq.trial}, frames {seq.frames[0]}-{seq.frames[1]}, {seq.cycles} cycles) "
               f"with {args.tracker.upper()}, N={args.particles}, {args.view} view, joints={args.joints}, {args.runs} runs")
@@ -73,6 +88,9 @@ def run(args) -> int:
                      out["refined_min_mm"], out["refined_std_mm"], out["refined_estimate_std_mm"]]]
             head = ["estimate"] + head
         print(table(rows, head))
+        if "offset_norm" in out:
+            print(f"subject calibration: {out['adapt_steps']} steps every {args.adapt_chunk} frames, "
+                  f"final offset norm {out['offset_norm']:.3f}")
         print(f"predictions per accepted particle {out['acceptance']:.2f}, slots at the rejection bound "
               f"{100 * out['bound_hits']:.2f} %, {out['frames']} frames, {out['ms_per_frame']:.2f} ms/frame "
               f"for {args.runs} runs (compile {out['compile_s']:.1f} s)")

@@ -16,6 +16,8 @@ def register(sub) -> None:
     p.add_argument("--max-disparity", type=int, default=None, help="DSI disparity range D (default: sync's)")
     p.add_argument("--mu", type=float, default=None, help="DSI smoothness weight µ (default: sync's)")
     p.add_argument("--synthetic", action="store_true", help="train on the synthetic walker instead of CMU data")
+    p.add_argument("--mirror", action="store_true",
+                   help="also train on the cycles' left-right mirror images (mirror-image bodies)")
     add_shared_args(p, plot="save mean performance ±3σ (fig. 4.12) and direction vectors (fig. 4.13)",
                     output=("NPZ", "where to save the model (.npz)"))
     p.set_defaults(func=run)
@@ -25,7 +27,7 @@ def report_text(summary: dict) -> str:
     """The text form of a `training.train_report` summary (with where it was saved)."""
     rows = [
         ["trials", f"{len(summary['trials'])} ({', '.join(summary['trials'])})"],
-        ["cycles", summary["cycles"]],
+        ["cycles", summary["cycles"] if not summary.get("mirror") else f"{summary['cycles']} (half mirror images)"],
         ["F (frames per cycle)", summary["F"]],
         ["b (aSpace dims)", summary["b"]],
         ["explained variance %", f"{100 * summary['explained']:.2f}"],
@@ -43,6 +45,6 @@ def run(args) -> int:
     from aspace_jax.training import train_report
 
     _, summary = train_report(args.action, args.data, args.b, args.d, args.output, args.plot,
-                              args.max_disparity, args.mu, synthetic=args.synthetic)
+                              args.max_disparity, args.mu, synthetic=args.synthetic, mirror=args.mirror)
     emit(args, summary, report_text(summary))
     return 0

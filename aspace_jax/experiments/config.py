@@ -67,6 +67,15 @@ class Data:
 
 
 @dataclass(frozen=True)
+class LosoData:
+    """[data] of leave-one-subject-out: the subjects left out in turn (empty: every
+    subject with complete straight cycles of ``action``), frames tracked per trial."""
+    action: str = "walk"
+    subjects: tuple[str, ...] = ()
+    frames: int = toml_key(0, min=0)
+
+
+@dataclass(frozen=True)
 class GaitData:
     """[data] of gait identification: the catalogue's walks (all, or only straight ones)."""
     action: Literal["walk"] = "walk"
@@ -81,6 +90,7 @@ class Model:
     max_disparity: int = toml_key(0, min=0)
     mu: float = toml_key(0.01, min=0)
     bs: tuple[int, ...] = toml_key(tuple(range(3, 13)), min=1, nonempty=True)
+    mirror: bool = False  # train on the cycles' left-right mirror images too (`mocap.mirror`)
 
 
 @dataclass(frozen=True)
@@ -189,6 +199,22 @@ class LearnConfig(TrackingConfig):
 
 
 @dataclass(frozen=True)
+class Adapt:
+    """[adapt]: online subject calibration (`calibration.AdaptConfig`; steps = 0: off)."""
+    chunk: int = toml_key(20, min=1)
+    steps: int = toml_key(0, min=0)
+    lr: float = toml_key(0.02, min=0)
+    prior_std: float = toml_key(0.1, min=0)
+
+
+@dataclass(frozen=True)
+class LosoConfig(TrackingConfig):
+    """Leave-one-subject-out tracking: train on every other subject, track the one left out."""
+    data: LosoData = _section(LosoData)
+    adapt: Adapt = _section(Adapt)
+
+
+@dataclass(frozen=True)
 class GaitConfig(ExperimentConfig):
     """Gait identification (Tables 6.1, 6.2)."""
     data: GaitData = _section(GaitData)
@@ -210,6 +236,7 @@ KINDS: dict[str, type[ExperimentConfig]] = {
     "table_6_3": TrackingConfig,
     "fig_6_6_7": TrackingConfig,
     "learnt_vs_thesis": LearnConfig,
+    "loso": LosoConfig,
 }
 
 

@@ -18,7 +18,7 @@ BEGIN = "<!-- BEGIN GENERATED: aspace-jax report -->"
 END = "<!-- END GENERATED -->"
 
 #: the report's order (configs not listed follow, alphabetically)
-ORDER = ("sync_4_11", "table_6_1_2", "fig_6_4", "fig_6_5", "table_6_3", "fig_6_6_7")
+ORDER = ("sync_4_11", "table_6_1_2", "fig_6_4", "fig_6_5", "table_6_3", "fig_6_6_7", "learnt_vs_thesis", "loso")
 TITLES = {
     "sync_4_11": "Synchronisation of the training set (§4.3, fig. 4.11, §6.1)",
     "table_6_1_2": "Gait identification (§6.2, Tables 6.1 and 6.2)",
@@ -27,6 +27,7 @@ TITLES = {
     "table_6_3": "Tracking error, PFT vs NPFT vs generic PF (§6.3.4, Table 6.3)",
     "fig_6_6_7": "Error per frame (§6.3.4, figs. 6.6 and 6.7)",
     "learnt_vs_thesis": "Learnt vs thesis-tuned tracker parameters (differentiable tracking)",
+    "loso": "Leave-one-subject-out: people the model has never seen",
 }
 _IMG = re.compile(r"!\[([^\]]*)\]\(([^)/]+)\)")
 

@@ -11,7 +11,8 @@ import os
 from pathlib import Path
 
 from . import asf_amc, bvh
-from .frames import Motion, cycle_peaks, cycle_performances, cycles, heading_thigh_angle, mean_speed, to_performance_frame
+from .frames import (Motion, cycle_peaks, cycle_performances, cycles, heading_thigh_angle, mean_speed, mirror,
+                     to_performance_frame)
 
 __all__ = [
     "Motion", "load", "load_world", "to_performance_frame", "cycles", "cycle_performances", "cycle_peaks",

@@ -164,3 +164,21 @@ def mean_speed(joints_world, fps):
     if len(p) < 2:
         return 0.0
     return float(np.linalg.norm(p[-1] - p[0]) / ((len(p) - 1) / fps))
+
+
+#: joint permutation that swaps left and right (the pelvis, neck and head stay)
+MIRROR_JOINTS = np.array([body.JOINT_INDEX[n.replace("l_", "#").replace("r_", "l_").replace("#", "r_")]
+                          for n in body.JOINTS])
+
+
+def mirror(joints, axis: int = 2):
+    """The left-right mirror image of a motion: coordinate ``axis`` negated (a horizontal
+    axis; 2 is z′, the hip axis of the performance frame) and every left joint swapped
+    with its right twin.  (…,15,3) -> (…,15,3).
+
+    A mirrored walk is a valid walk of a mirror-image body: limb lengths are kept with
+    left and right exchanged, and its cycles (which start with the left leg behind) start
+    half a cycle later.  Used to augment training with bodies the data does not hold."""
+    out = np.array(joints, dtype=float)[..., MIRROR_JOINTS, :]
+    out[..., axis] = -out[..., axis]
+    return out
