@@ -48,12 +48,40 @@ class AdaptConfig(NamedTuple):
     chunk: frames tracked between two calibration updates; steps: Adam steps per update
     (0 turns calibration off); lr: Adam step size (direction-cosine units); prior_std:
     the prior's standard deviation of each coordinate of δ (direction cosines; 0.1 is a
-    limb tilted by about 6°)."""
+    limb tilted by about 6°); symmetric: keep δ left-right symmetric (`symmetric`)."""
 
     chunk: int = 20
     steps: int = 10
     lr: float = 0.02
     prior_std: float = 0.1
+    symmetric: bool = False
+
+
+def _mirror_matrix():
+    """(36,36) M: the direction cosines of the left-right mirror image of a posture
+    (`mocap.mirror` with z′ negated): left and right limbs swap; a limb between a left
+    and a right joint (hip, shoulder line) also reverses."""
+    import numpy as np
+
+    M = np.zeros((body.N_PARAMS, body.N_PARAMS))
+    flip = np.diag([1.0, 1.0, -1.0])
+    for i, name in enumerate(body.LIMB_NAMES):
+        twin = name.replace("l_", "#").replace("r_", "l_").replace("#", "r_")
+        j = body.LIMB_INDEX[twin]
+        sign = -1.0 if name in ("hip", "shoulder") else 1.0
+        M[3 * j:3 * j + 3, 3 * i:3 * i + 3] = sign * flip
+    return M
+
+
+_MIRROR = _mirror_matrix()
+
+
+def symmetric(delta):
+    """The left-right symmetric part (δ + Mδ)/2 of an offset (`_mirror_matrix`).  A
+    person's static carriage is symmetric to first order, while an asymmetric offset of
+    one swinging limb is indistinguishable from an error in its gait phase, which the
+    filter, not the calibration, must explain.  (…,36) -> (…,36)."""
+    return 0.5 * (delta + delta @ jnp.asarray(_MIRROR, delta.dtype).T)
 
 
 def complement(space: aspace_mod.ASpace, delta):
@@ -67,6 +95,11 @@ def with_offset(model: ActionModel, delta) -> ActionModel:
     delta (36,) -> ActionModel (aSpace coordinates unchanged)."""
     space = model.space
     return model._replace(space=space._replace(mean=space.mean + complement(space, delta)))
+
+
+def _constrain(space, delta, adapt):
+    d = symmetric(delta) if adapt.symmetric else delta
+    return complement(space, d)
 
 
 def offset_objective(delta, model: ActionModel, estimates, seen, observations: Observation, contexts, gamma,
@@ -97,7 +130,7 @@ def fit_offset(delta, model, estimates, seen, observations, contexts, gamma, ada
         g = jax.grad(f)(d)
         g = jnp.where(jnp.isfinite(g), g, 0.0)
         upd, st = opt.update(g, st, d)
-        return (complement(model.space, optax.apply_updates(d, upd)), st), None
+        return (_constrain(model.space, optax.apply_updates(d, upd), adapt), st), None
 
     (d, _), _ = jax.lax.scan(body_fn, (delta, opt.init(delta)), None, length=int(adapt.steps))
     return d

@@ -120,3 +120,21 @@ def test_mirrored_cycles_are_walks():
     model, _ = _case()
     e = lambda j: _error(model.space, body.directions(jnp.asarray(j)), jnp.asarray(j))
     assert e(mocap.to_performance_frame(m)) < 1.2 * e(walk.joints) + 1.0
+
+
+def test_symmetric_offsets_are_mirror_invariant():
+    """The mirror map of direction cosines is the one of `mocap.mirror` (an involution);
+    `symmetric` keeps exactly the mirror-invariant part."""
+    walk = synthetic.walker(seed=2, n_subjects=1, n_cycles=1, trials_per_subject=1)[0].joints[:20]
+    M = calibration._MIRROR
+    np.testing.assert_allclose(np.asarray(body.directions(mocap.mirror(walk))),
+                               np.asarray(body.directions(walk)) @ M.T, atol=1e-12)
+    np.testing.assert_allclose(M @ M, np.eye(36), atol=0)
+    d = jnp.asarray(np.random.default_rng(0).normal(size=36))
+    s = calibration.symmetric(d)
+    np.testing.assert_allclose(s @ M.T, s, atol=1e-12)
+    np.testing.assert_allclose(calibration.symmetric(s), s, atol=1e-12)
+    # an offset of the left forearm alone is half kept, mirrored onto the right one
+    one = jnp.zeros(36).at[3 * body.LIMB_INDEX["l_forearm"]].set(1.0)
+    s1 = np.asarray(calibration.symmetric(one)).reshape(12, 3)
+    assert s1[body.LIMB_INDEX["l_forearm"], 0] == 0.5 and s1[body.LIMB_INDEX["r_forearm"], 0] == 0.5

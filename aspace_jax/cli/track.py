@@ -27,6 +27,7 @@ def register(sub) -> None:
     p.add_argument("--adapt-chunk", type=int, default=20, help="frames between two calibration updates")
     p.add_argument("--adapt-prior", type=float, default=0.1,
                    help="prior std of each offset coordinate (direction cosines; default 0.1)")
+    p.add_argument("--adapt-symmetric", action="store_true", help="keep the learnt offset left-right symmetric")
     add_shared_args(p, plot="error per frame and stick figures")
     p.set_defaults(func=run)
 
@@ -74,7 +75,8 @@ def run(args) -> int:
         if args.adapt < 0 or args.adapt_chunk < 1 or not args.adapt_prior > 0:
             raise ValueError(f"--adapt must be >= 0, --adapt-chunk >= 1 and --adapt-prior positive, got "
                              f"{args.adapt}, {args.adapt_chunk}, {args.adapt_prior}")
-        adapt = AdaptConfig(chunk=args.adapt_chunk, steps=args.adapt, prior_std=args.adapt_prior)
+        adapt = AdaptConfig(chunk=args.adapt_chunk, steps=args.adapt, prior_std=args.adapt_prior,
+                            symmetric=args.adapt_symmetric)
     out, res = track_report(model, seq, args.view, args.joints, args.tracker, args.particles, args.runs,
                             args.seed, params, refine_steps=args.refine, refine_lr=args.refine_lr, adapt=adapt)
     if not args.json:

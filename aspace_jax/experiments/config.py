@@ -205,6 +205,7 @@ class Adapt:
     steps: int = toml_key(0, min=0)
     lr: float = toml_key(0.02, min=0)
     prior_std: float = toml_key(0.1, min=0)
+    symmetric: bool = False
 
 
 @dataclass(frozen=True)

@@ -55,7 +55,8 @@ def track(cfg: config.LosoConfig, model, seq, variant: str, view: str, joints: s
     from aspace_jax.calibration import AdaptConfig
 
     a = cfg.adapt
-    adapt = AdaptConfig(chunk=a.chunk, steps=a.steps, lr=a.lr, prior_std=a.prior_std) if a.steps else None
+    adapt = (AdaptConfig(chunk=a.chunk, steps=a.steps, lr=a.lr, prior_std=a.prior_std, symmetric=a.symmetric)
+             if a.steps else None)
     return common.track_cell(cfg, model, seq, variant, view, joints, adapt=adapt)[0]
 
 
@@ -147,6 +148,7 @@ def markdown(results: dict) -> str:
         f"Model: b = {results['model']['b']}, mirrored training cycles: {'yes' if results['model']['mirror'] else 'no'}; "
         f"online subject calibration: " + (f"{results['adapt']['steps']} Adam steps every {results['adapt']['chunk']} "
                                            f"frames, prior std {results['adapt']['prior_std']}"
+                                           + (", symmetric" if results['adapt'].get('symmetric') else "")
                                            if results['adapt']['steps'] else "off") + ".",
         "",
         common.md_table(body, head),
