@@ -242,7 +242,7 @@ def compare_params(model: ActionModel, seq, thesis_params: TrackerParams, learnt
     seq: a `datasets.TestSequence` (S1/S2, never used for training); cells: iterable of
     (variant, view, joints) e.g. ('pft', 'frontal', '3'); the same key (seed) for both
     parameter sets, so the comparison uses common random numbers.  With refine
-    (steps > 0) the refined estimates (`differentiable.run_refined`) are scored too.
+    (steps > 0) the refined estimates (`refine.run_refined`) are scored too.
     configs: variant -> the `TrackerConfig` to track with (an experiment passes its
     [tracker] table's N, b_filt, max_rounds and resampling, `experiments.common.tracker_setup`);
     without it, `TrackerConfig.defaults(variant)` with particles and max_rounds.
