@@ -399,14 +399,39 @@ def from_arrays(arrays, source="arrays") -> ActionModel:
 
 
 def load(path) -> ActionModel:
-    """Read an ActionModel written by `save`; ValueError naming the file and the field if
-    it is not one (or not this format version)."""
+    """Read an ActionModel written by `save`; ValueError naming the file (and the field)
+    if it is not one: not a file, not an .npz archive (checked by its first bytes before
+    anything is parsed; pickled data is never loaded), truncated or corrupt, another
+    kind or format version."""
+    import zipfile
+
     path = Path(path)
-    with np.load(path, allow_pickle=False) as z:
-        kind = str(z["kind"]) if "kind" in z else None
-        if kind != KIND:
-            raise ValueError(f"{path}: field 'kind' is {kind!r}, expected {KIND!r}")
-        version = int(z["format_version"]) if "format_version" in z else None
-        if version != FORMAT_VERSION:
-            raise ValueError(f"{path}: field 'format_version' is {version}, expected {FORMAT_VERSION}")
-        return from_arrays(z, source=str(path))
+    if path.is_dir():
+        raise ValueError(f"{path}: is a directory, not an aspace_jax model file")
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such model file")
+    with open(path, "rb") as fh:
+        magic = fh.read(4)
+    if magic != b"PK\x03\x04":  # every .npz is a zip archive
+        raise ValueError(f"not an aspace_jax model file: {path} (expected an .npz written by 'aspace-jax train')")
+    try:
+        z = np.load(path, allow_pickle=False)
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+        raise ValueError(f"not an aspace_jax model file: {path} (truncated or corrupt: {exc})") from None
+    try:
+        return _from_npz(z, path)
+    except (zipfile.BadZipFile, OSError, EOFError, KeyError) as exc:
+        raise ValueError(f"not an aspace_jax model file: {path} (truncated or corrupt: {exc})") from None
+    finally:
+        z.close()
+
+
+def _from_npz(z, path) -> ActionModel:
+    """The model of an opened .npz, its kind and format version checked first."""
+    kind = str(z["kind"]) if "kind" in z else None
+    if kind != KIND:
+        raise ValueError(f"{path}: field 'kind' is {kind!r}, expected {KIND!r} (not an aspace_jax model file)")
+    version = int(z["format_version"]) if "format_version" in z else None
+    if version != FORMAT_VERSION:
+        raise ValueError(f"{path}: field 'format_version' is {version}, expected {FORMAT_VERSION}")
+    return from_arrays(z, source=str(path))

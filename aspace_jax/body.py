@@ -93,11 +93,13 @@ def limb_vectors(joints):
 def directions(joints):
     """Direction cosines of the 12 limbs (eq. 3.1-3.3).  joints (…,15,3) -> ψ (…,36).
 
-    A zero-length limb (degenerate input) gets the zero vector rather than NaN.
+    A zero-length limb (degenerate input) gets the zero vector rather than NaN; a limb
+    with a NaN joint stays NaN (missing data must not pass as a direction: downstream
+    checks such as `aspace.fit`'s see it).
     """
     v = limb_vectors(joints)
     n = jnp.linalg.norm(v, axis=-1, keepdims=True)
-    u = jnp.where(n > _EPS, v / jnp.maximum(n, _EPS), 0.0)
+    u = jnp.where(n > _EPS, v / jnp.maximum(n, _EPS), jnp.where(jnp.isnan(n), jnp.nan, 0.0))
     return u.reshape(u.shape[:-2] + (N_PARAMS,))
 
 

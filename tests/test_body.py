@@ -61,3 +61,21 @@ def test_thigh_angle_left_behind_positive(walk):
     lk, rk = walk[:, body.L_KNEE, 0], walk[:, body.R_KNEE, 0]
     behind = lk < rk - 0.05
     assert np.all(a[behind] > 0)
+
+
+def test_directions_keep_nan_and_zero_limbs_apart():
+    """A NaN joint gives NaN directions for its limbs (not a zero vector that would pass
+    every NaN check); a zero-length limb gives the zero vector; the other limbs are
+    unaffected."""
+    import numpy as np
+
+    from aspace_jax import body, synthetic
+
+    j = np.array(synthetic.walker(seed=0, n_subjects=1, n_cycles=1, trials_per_subject=1)[0].joints[:2])
+    j[0, body.HEAD] = np.nan
+    j[1, body.L_HEEL] = j[1, body.L_KNEE]
+    u = np.asarray(body.directions(j)).reshape(2, 12, 3)
+    assert np.all(np.isnan(u[0, body.LIMB_INDEX["neck"]]))
+    assert np.all(np.isfinite(np.delete(u[0], body.LIMB_INDEX["neck"], axis=0)))
+    np.testing.assert_array_equal(u[1, body.LIMB_INDEX["l_leg"]], 0.0)
+    assert np.all(np.isfinite(u[1]))

@@ -9,6 +9,7 @@ import json
 import re
 from pathlib import Path
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -223,3 +224,37 @@ def test_cli_and_experiments_track_through_one_function(synthetic_model, capsys)
     assert run.timing["compiled"] is False and run.timing["compile_s"] is None  # compiled by the CLI call
     assert run.timing["steady_s"] == run.timing["seconds"]
     assert run.result.errors.shape[0] == 2
+
+
+@pytest.mark.parametrize("make", ["text", "toml_renamed", "truncated", "directory", "other_npz"])
+def test_model_file_that_is_not_one_exits_2_naming_it(make, tmp_path, synthetic_train, capsys):
+    """--model given something that is not a model: a clear message naming the file,
+    exit 2, and numpy's pickle advice never shows."""
+    path = tmp_path / "m.npz"
+    if make == "text":
+        path.write_text("hello\n")
+    elif make == "toml_renamed":
+        path.write_text("[tracker]\nalpha = 30.0\n")
+    elif make == "truncated":
+        good, _ = synthetic_train
+        path.write_bytes(good.read_bytes()[:300])
+    elif make == "directory":
+        path.mkdir()
+    else:
+        np.savez(path, x=np.zeros(3))
+    capsys.readouterr()
+    assert main(["track", "--model", str(path), "--test", "synthetic", "--runs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and "aspace_jax model file" in err and "pickle" not in err, err
+    assert "Traceback" not in err
+
+
+def test_json_output_is_strict(capsys):
+    """print_json writes null for a non-finite number (NaN / Infinity are not JSON)."""
+    import json
+    from aspace_jax.cli._common import print_json
+
+    print_json({"a": float("nan"), "b": [1.0, float("inf")], "c": np.float32(2.5), "d": jnp.asarray(3.0)})
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    assert "NaN" not in line and "Infinity" not in line
+    assert json.loads(line) == {"a": None, "b": [1.0, None], "c": 2.5, "d": 3.0}

@@ -325,6 +325,20 @@ def test_amc_non_numeric(tmp_path, small_amc):
 
 
 @pytest.mark.realdata
+@pytest.mark.parametrize("value,kind", [("nan", "non-finite"), ("inf", "non-finite"), ("-inf", "non-finite"),
+                                        ("1e300", "absurd")])
+def test_amc_non_finite_or_absurd(tmp_path, small_amc, value, kind):
+    """A corrupted value never loads: nan, inf or 1e300 in a bone's values is an error
+    naming the file and line (float() accepts all three)."""
+    lines = list(small_amc[1])
+    i = next(k for k, l in enumerate(lines) if l.startswith("lfemur"))
+    lines[i] = f"lfemur 1.0 {value} 2.0"
+    p = _amc_case(tmp_path, small_amc, lines)
+    with pytest.raises(ValueError, match=_msg(p, i + 1) + f" bone 'lfemur': {kind} value '{value}'"):
+        mocap.load(p)
+
+
+@pytest.mark.realdata
 def test_amc_no_frames(tmp_path, small_amc):
     p = _amc_case(tmp_path, small_amc, small_amc[1][:3])
     with pytest.raises(ValueError, match=re.escape(str(p)) + r":\d+: motion: no frames"):
@@ -418,6 +432,18 @@ def test_bvh_non_numeric(tmp_path):
     lines[-2] = lines[-2].replace("10", "1O", 1)
     p = _bvh_case(tmp_path, "\n".join(lines))
     with pytest.raises(ValueError, match=_msg(p, len(lines) - 1) + " frame values: non-numeric value '1O' in column 2"):
+        mocap.load(p)
+
+
+@pytest.mark.parametrize("value,kind", [("nan", "non-finite"), ("inf", "non-finite"), ("1e300", "absurd")])
+def test_bvh_non_finite_or_absurd(tmp_path, value, kind):
+    text = TINY + _tiny_frames({}, {})
+    lines = text.split("\n")
+    vals = lines[-2].split()
+    vals[1] = value
+    lines[-2] = " ".join(vals)
+    p = _bvh_case(tmp_path, "\n".join(lines))
+    with pytest.raises(ValueError, match=_msg(p, len(lines) - 1) + f" frame values: {kind} value '{value}' in column 2"):
         mocap.load(p)
 
 

@@ -26,8 +26,11 @@ def add_shared_args(p, *, json_out: bool = True, plot: str | None = None, output
 
 
 def print_json(obj) -> None:
-    """One JSON object as the last line of stdout."""
-    print(json.dumps(obj, sort_keys=True, default=float))
+    """One JSON object as the last line of stdout, strict JSON: a non-finite number is
+    null (never the NaN / Infinity tokens that other JSON readers reject)."""
+    from aspace_jax.experiments.common import clean
+
+    print(json.dumps(clean(obj), sort_keys=True, allow_nan=False))
 
 
 def emit(args, summary: dict, text: str) -> None:

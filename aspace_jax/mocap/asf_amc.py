@@ -19,6 +19,7 @@ Lengths are scaled to metres by (1/length)·2.54/100, ``length`` being the ASF's
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import NamedTuple
@@ -100,12 +101,24 @@ def _lines(path):
     return text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
 
 
+#: the largest magnitude a motion-file number may have (degrees, inches, lengths): far
+#: above any real one, so a larger value is a corrupted file, not a pose
+ABSURD = 1e6
+
+
 def _floats(path, lineno, field, tokens):
+    """The tokens as floats; ValueError naming file, line and field for a non-numeric,
+    non-finite (nan, inf) or absurd (|v| > ABSURD) value."""
     try:
-        return [float(t) for t in tokens]
+        vals = [float(t) for t in tokens]
     except ValueError:
         bad = next(t for t in tokens if not _is_float(t))
         raise ValueError(f"{path}:{lineno}: {field}: non-numeric value {bad!r}") from None
+    for t, v in zip(tokens, vals):
+        if not math.isfinite(v) or abs(v) > ABSURD:
+            kind = "non-finite" if not math.isfinite(v) else "absurd"
+            raise ValueError(f"{path}:{lineno}: {field}: {kind} value {t!r}")
+    return vals
 
 
 def _is_float(t):

@@ -21,7 +21,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import body
-from .asf_amc import INCH, _lines, rotation
+from .asf_amc import ABSURD, INCH, _lines, rotation
 
 CGSPEED_SCALE = INCH / 0.45
 
@@ -97,9 +97,13 @@ def _parse_hierarchy(path, lines, motion_idx) -> Hierarchy:
         for _ in range(n):
             t, ln = take(desc=field)
             try:
-                out.append(float(t))
+                v = float(t)
             except ValueError:
                 raise ValueError(f"{path}:{ln}: {field}: non-numeric value {t!r}") from None
+            if not np.isfinite(v) or abs(v) > ABSURD:
+                raise ValueError(f"{path}:{ln}: {field}: {'non-finite' if not np.isfinite(v) else 'absurd'} "
+                                 f"value {t!r}")
+            out.append(v)
         return out
 
     names, parents, offsets, channels, first, end = [], [], [], [], [], []
@@ -225,6 +229,11 @@ def read_bvh(path: str | os.PathLike) -> BVH:
                 except ValueError:
                     raise ValueError(f"{path}:{ln}: frame values: non-numeric value {t!r} in column {k + 1}") from None
         raise  # pragma: no cover
+    bad = ~np.isfinite(frames) | (np.abs(frames) > ABSURD)
+    if bad.any():
+        r, k = (int(i) for i in np.argwhere(bad)[0])
+        kind = "non-finite" if not np.isfinite(frames[r, k]) else "absurd"
+        raise ValueError(f"{path}:{data[r][0]}: frame values: {kind} value {split[r][k]!r} in column {k + 1}")
     return BVH(hierarchy=hier, frames=frames, frame_time=dt, source=path)
 
 
