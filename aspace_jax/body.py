@@ -81,6 +81,9 @@ def parse_joint_set(spec: str) -> tuple[int, ...]:
             f"joints: unknown joint name(s) {unknown or spec!r}; expected 'all', '3' or a "
             f"comma list of {', '.join(JOINTS)}"
         )
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"joints: joint(s) {', '.join(dup)} listed twice in {spec!r}; each joint is observed once")
     return tuple(JOINT_INDEX[n] for n in names)
 
 

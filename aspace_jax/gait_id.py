@@ -271,8 +271,9 @@ def identification_report(data=None, b: int = DEFAULT_B, d: int = DEFAULT_D, rep
     the `GaitResult` at full precision).  progress: optional callable(str) for each step."""
     from aspace_jax import datasets
 
-    if b < 1 or d < 2 or repeats < 0:
-        raise ValueError(f"need b >= 1, d >= 2, repeats >= 0; got b={b}, d={d}, repeats={repeats}")
+    if b < 1 or d < 2 or repeats < 1 or not alpha >= 0:
+        raise ValueError(f"--b must be >= 1, --d >= 2, --repeats >= 1 and --alpha >= 0; got b={b}, d={d}, "
+                         f"repeats={repeats}, alpha={alpha}")
     if synthetic:
         cyc = datasets.synthetic_cycles()
     else:

@@ -8,6 +8,7 @@ the synthetic walker; ``source`` in every summary says which."""
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -104,8 +105,13 @@ def train_report(action: str = "walk", data=None, b: int = 5, d: int = 10, outpu
     pattern, pattern_trial, mean_sigma, seconds, output[, plot])."""
     from aspace_jax import action_model, datasets
 
-    if b < 1 or d < 1:
-        raise ValueError(f"--b and --d must be positive, got b={b}, d={d}")
+    if b < 1:
+        raise ValueError(f"--b must be positive, got {b}")
+    if d < 3:
+        raise ValueError(f"--d must be at least 3 (the tracker's history needs two estimates), got {d}")
+    if output and Path(output).suffix != ".npz":
+        # numpy would append .npz silently: say the name the file gets, everywhere
+        raise ValueError(f"-o {output}: a model file ends in .npz (e.g. {output}.npz)")
     if synthetic:
         cyc = datasets.synthetic_cycles()
     else:

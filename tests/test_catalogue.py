@@ -91,8 +91,9 @@ def test_motion_path(tmp_path):
     (tmp_path / "cmu").mkdir()
     assert datasets.motion_path("some/file.bvh") == Path("some/file.bvh")
     assert datasets.motion_path("16_15", tmp_path) == tmp_path / "cmu" / "16" / "16_15.amc"
-    with pytest.raises(ValueError, match="'walk' is not of the form SS_TT"):
+    with pytest.raises(ValueError, match="'walk': expected a motion file .*a CMU trial id such as 16_15.*S1, S2"):
         datasets.motion_path("walk", tmp_path)
+    assert datasets.motion_path("s1", tmp_path) == tmp_path / "cmu" / "16" / "16_16.amc"  # a catalogue name
 
 
 def test_synthetic_cycles_and_test_sequence():

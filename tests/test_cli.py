@@ -258,3 +258,34 @@ def test_json_output_is_strict(capsys):
     line = capsys.readouterr().out.strip().splitlines()[-1]
     assert "NaN" not in line and "Infinity" not in line
     assert json.loads(line) == {"a": None, "b": [1.0, None], "c": 2.5, "d": 3.0}
+
+
+@pytest.mark.parametrize("argv,named", [
+    (["train", "--synthetic", "--d", "2", "-o", "{tmp}/m.npz"], "--d"),
+    (["train", "--synthetic", "-o", "{tmp}/model_noext"], "model_noext.npz"),
+    (["gait-id", "--synthetic", "--repeats", "0"], "--repeats"),
+    (["gait-id", "--synthetic", "--alpha", "-1"], "--alpha"),
+    (["demo", "--particles", "0", "--out", "{tmp}/demo"], "--particles"),
+    (["track", "--model", "{model}", "--test", "S9"], "S1, S2"),
+    (["track", "--model", "{model}", "--test", "synthetic", "--joints", "head,head"], "head"),
+])
+def test_user_errors_exit_2_before_any_work(argv, named, tmp_path, synthetic_train, capsys):
+    """Bad option values are refused up front, naming the option (and the valid names)."""
+    model, _ = synthetic_train
+    argv = [a.format(tmp=tmp_path, model=model) for a in argv]
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert named in err and "Traceback" not in err, err
+    assert not (tmp_path / "demo").exists() and not list(tmp_path.glob("model_noext*"))
+
+
+def test_info_and_track_resolve_the_same_names(data_root, capsys):
+    """`info S1` reads the trial `track --test S1` tracks; an unknown name lists the valid ones."""
+    capsys.readouterr()
+    assert main(["info", "S1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert "16_16" in json.dumps(out)
+    assert main(["info", "S9"]) == 2
+    err = capsys.readouterr().err
+    assert "S1, S2" in err and "16_15" in err

@@ -24,6 +24,8 @@ def run(args) -> int:
     from aspace_jax.cli.track import track_report
     from aspace_jax.training import aspace_report, train_report
 
+    if args.particles < 1 or args.runs < 1:  # checked before minutes of training and plotting
+        raise ValueError(f"--particles and --runs must be positive, got {args.particles} and {args.runs}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     root = datasets.data_dir(args.data, required=False)

@@ -123,7 +123,7 @@ class Gait:
     """[gait]: gait identification (§6.2), b aSpace dims, d-posture subsequences."""
     b: int = toml_key(10, min=1)
     d: int = toml_key(10, min=1)
-    repeats: int = toml_key(10, min=0)
+    repeats: int = toml_key(10, min=1)
     alpha: float = 30.0
 
 
