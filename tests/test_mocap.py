@@ -636,3 +636,21 @@ def test_cli_info(data_root, capsys):
 def test_cli_info_error(tmp_path, capsys):
     assert cli.main(["info", str(tmp_path / "none.amc")]) == 2
     assert "none.amc" in capsys.readouterr().err
+
+
+@pytest.mark.realdata
+def test_amc_cut_mid_line_says_truncated(tmp_path, small_amc):
+    lines = list(small_amc[1])
+    i = next(k for k, l in enumerate(lines) if l.startswith("rfemur"))
+    lines = lines[:i] + [lines[i].rsplit(" ", 1)[0]]  # the file ends inside rfemur's line
+    p = _amc_case(tmp_path, small_amc, lines)
+    p.write_text(p.read_text().rstrip("\n"))
+    with pytest.raises(ValueError, match=_msg(p, i + 1) + r" bone 'rfemur': expected 3 value\(s\), got 2 \(file truncated mid-line\)"):
+        mocap.load(p)
+
+
+def test_a_directory_is_not_a_motion_file(tmp_path):
+    d = tmp_path / "walk.amc"
+    d.mkdir()
+    with pytest.raises(ValueError, match=re.escape(str(d)) + ": is a directory"):
+        mocap.load(d)

@@ -31,6 +31,8 @@ def load_world(path: str | os.PathLike, skeleton: str | os.PathLike | None = Non
     ``scale`` metres per unit (default: cgspeed/CMU units, see `bvh`)."""
     p = Path(path)
     ext = p.suffix.lower()
+    if p.is_dir():
+        raise ValueError(f"{p}: is a directory, not a motion file (.amc, .bvh)")
     if not p.is_file():
         raise FileNotFoundError(f"{p}: no such file")
     if ext == ".amc":

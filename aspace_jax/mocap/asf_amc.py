@@ -359,8 +359,10 @@ def read_amc(path: str | os.PathLike, skel: Skeleton) -> AMC:
         if name in current:
             raise ValueError(f"{path}:{lineno}: bone {name!r}: listed twice in frame {len(frames)}")
         if len(tok) - 1 != ndof[name]:
+            # the last line of a file without its final newline was cut in the middle
+            cut = " (file truncated mid-line)" if lineno == len(lines) and lines[-1].strip() else ""
             raise ValueError(
-                f"{path}:{lineno}: bone {name!r}: expected {ndof[name]} value(s), got {len(tok) - 1}"
+                f"{path}:{lineno}: bone {name!r}: expected {ndof[name]} value(s), got {len(tok) - 1}{cut}"
             )
         current[name] = _floats(path, lineno, f"bone {name!r}", tok[1:])
     if not frames:
