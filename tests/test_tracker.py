@@ -197,6 +197,8 @@ def test_no_nan_when_every_prediction_is_rejected(setup):
 
 
 def test_no_nan_when_nothing_is_observed(setup):
+    """A frame with no valid observation: uniform weights, finite outputs, and the frame
+    flagged as unobserved (`StepOutput.observed`); an observed frame is not."""
     model = setup[0]
     obs, ctx = _frame(setup, 41)
     st = _state(setup, 40, 32)
@@ -204,6 +206,12 @@ def test_no_nan_when_nothing_is_observed(setup):
     new, out = jstep(st, obs._replace(mask=jnp.zeros(15, bool)), ctx, model, cfg, TrackerParams.defaults())
     assert float(out.log_lik) == 0.0 and float(out.ess) == pytest.approx(32.0)
     assert _finite(out) and _finite(new.log_weights)
+    assert not bool(out.observed)
+    _, seen = jstep(st, obs, ctx, model, cfg, TrackerParams.defaults())
+    assert bool(seen.observed)
+    _, nan_all = jstep(st, obs._replace(points2d=jnp.full_like(obs.points2d, jnp.nan)), ctx, model, cfg,
+                       TrackerParams.defaults())
+    assert not bool(nan_all.observed)
 
 
 def test_no_nan_with_nan_observations(setup):

@@ -347,6 +347,8 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
             hit_bound=hit_bound,
             ess=resampling.ess(logw),
             log_lik=resampling.log_mean_weight(logw),
+            observed=(jnp.any(likelihood.valid_mask(observation)) if isinstance(observation, Observation)
+                      else jnp.asarray(True)),
         )
         return new, out
 

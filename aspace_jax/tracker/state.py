@@ -204,7 +204,10 @@ class StepOutput(NamedTuple):
     particle (the thesis's 'prediction acceptance ratio', fig. 6.5b);  hit_bound: ()
     share of slots still rejected when the frame's max_rounds·N predictions are spent;
     ess: () effective sample size 1/Σπ²;  log_lik: () log of the mean unnormalised
-    weight, log (1/N) Σ p(I_t|φ_n) (0 when nothing is observed).
+    weight, log (1/N) Σ p(I_t|φ_n) (0 when nothing is observed);  observed: () bool,
+    False when the frame had no valid observation (every point masked or non-finite):
+    its estimate is the prior's prediction alone, not evidence (always True for an
+    observation that is not an `Observation`).
     """
 
     estimate: jnp.ndarray
@@ -213,6 +216,7 @@ class StepOutput(NamedTuple):
     hit_bound: jnp.ndarray
     ess: jnp.ndarray
     log_lik: jnp.ndarray
+    observed: jnp.ndarray
 
 
 class Tracker(NamedTuple):
