@@ -367,7 +367,10 @@ def save(model: ActionModel, path) -> None:
     and its aSpace's fields prefixed ``space_``."""
     arrays = {k: np.asarray(v) for k, v in model._asdict().items() if k != "space"}
     arrays.update({"space_" + k: np.asarray(v) for k, v in model.space._asdict().items()})
-    np.savez(path, kind=np.array(KIND), format_version=np.array(FORMAT_VERSION), **arrays)
+    from aspace_jax.data import atomic_write
+
+    # an open file: numpy then writes exactly `path` (it appends .npz to a bare name)
+    atomic_write(path, lambda fh: np.savez(fh, kind=np.array(KIND), format_version=np.array(FORMAT_VERSION), **arrays))
 
 
 def from_arrays(arrays, source="arrays") -> ActionModel:

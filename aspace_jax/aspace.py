@@ -152,13 +152,12 @@ def reconstruction_error_mm(space: ASpace, psi, lengths, root=None, b=None):
 
 
 def save(space: ASpace, path) -> None:
-    """Write an ASpace to ``path`` (.npz)."""
-    np.savez(
-        path,
-        kind=np.array("aspace"),
-        format_version=np.array(FORMAT_VERSION),
-        **{k: np.asarray(v) for k, v in space._asdict().items()},
-    )
+    """Write an ASpace to ``path`` (.npz), all at once (`data.atomic_write`)."""
+    from aspace_jax.data import atomic_write
+
+    arrays = {k: np.asarray(v) for k, v in space._asdict().items()}
+    atomic_write(path, lambda fh: np.savez(fh, kind=np.array("aspace"), format_version=np.array(FORMAT_VERSION),
+                                           **arrays))
 
 
 def from_arrays(arrays, source="arrays", prefix: str = "") -> ASpace:

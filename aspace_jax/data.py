@@ -14,6 +14,25 @@ from typing import Literal
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
+def atomic_write(path, write, binary: bool = True) -> None:
+    """Write a file all at once: ``write(fh)`` fills a temporary file beside ``path``,
+    which then replaces ``path`` (os.replace), so a failed or interrupted run never
+    leaves a partial file.  Missing parent folders are created."""
+    import os
+    import tempfile
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb" if binary else "w") as fh:
+            write(fh)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
 def read_toml(path, what: str = "config") -> dict:
     """Parse a TOML file; FileNotFoundError / ValueError naming the file otherwise."""
     import tomllib

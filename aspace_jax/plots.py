@@ -11,10 +11,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 
 def _save(fig, path) -> None:
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    from aspace_jax.data import atomic_write
+
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        atomic_write(path, lambda fh: fig.savefig(fh, dpi=110, format=Path(path).suffix.lstrip(".") or "png"))
+    finally:
+        plt.close(fig)
 
 
 def reconstruction_boxplot(tab: dict, path) -> None:

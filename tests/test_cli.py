@@ -289,3 +289,43 @@ def test_info_and_track_resolve_the_same_names(data_root, capsys):
     assert main(["info", "S9"]) == 2
     err = capsys.readouterr().err
     assert "S1, S2" in err and "16_15" in err
+
+
+@pytest.mark.parametrize("case", ["existing_folder", "under_a_file", "out_is_a_file"])
+def test_unwritable_outputs_exit_2_before_any_work(case, tmp_path, capsys):
+    """-o / --plot / --out that cannot be written are refused before any work, naming the
+    option and the path; nothing is written."""
+    a_file = tmp_path / "f.txt"
+    a_file.write_text("x")
+    argv = {
+        "existing_folder": ["train", "--synthetic", "-o", str(tmp_path)],
+        "under_a_file": ["train", "--synthetic", "-o", str(tmp_path / "m.npz"), "--plot", str(a_file / "p.png")],
+        "out_is_a_file": ["demo", "--out", str(a_file)],
+    }[case]
+    before = sorted(tmp_path.rglob("*"))
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert ("-o" in err or "--plot" in err or "--out" in err) and str(tmp_path) in err, err
+    assert sorted(tmp_path.rglob("*")) == before
+
+
+def test_outputs_go_to_missing_folders_all_at_once(tmp_path, synthetic_train):
+    """One rule for every output: missing folders are created; a save that fails leaves
+    no partial file behind (the temporary file is removed)."""
+    from aspace_jax import action_model
+    from aspace_jax.data import atomic_write
+
+    model = action_model.load(synthetic_train[0])
+    dest = tmp_path / "new" / "deeper" / "walk.npz"
+    action_model.save(model, dest)
+    assert action_model.load(dest).mean.shape == model.mean.shape
+    assert [p.name for p in dest.parent.iterdir()] == ["walk.npz"]
+
+    def boom(fh):
+        fh.write(b"half")
+        raise RuntimeError("interrupted")
+
+    with pytest.raises(RuntimeError):
+        atomic_write(tmp_path / "x.bin", boom)
+    assert not list(tmp_path.glob("*x.bin*"))

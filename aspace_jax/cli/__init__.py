@@ -45,6 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        from aspace_jax.cli._common import check_outputs
+
+        check_outputs(args)
         return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError) as exc:
         print(f"aspace-jax {args.command}: error: {exc}", file=sys.stderr)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+from pathlib import Path
 
 
 def add_shared_args(p, *, json_out: bool = True, plot: str | None = None, output: tuple[str, str] | None = None,
@@ -56,3 +58,28 @@ def table(rows, headers, floatfmt: str = ".2f") -> str:
     line = lambda r: "| " + " | ".join(c.rjust(w[i]) for i, c in enumerate(r)) + " |"  # noqa: E731
     sep = "|" + "|".join("-" * (x + 2) for x in w) + "|"
     return "\n".join([line(headers), sep] + [line(r) for r in cells])
+
+
+def check_output(path, *, folder: bool = False, option: str = "-o") -> None:
+    """Refuse an output path that cannot be written, before any work: an existing folder
+    where a file goes (or a file where a folder goes), a parent that is a file, a place
+    without write permission.  Missing parent folders are fine (every command creates
+    them).  ValueError naming the option and the path."""
+    p = Path(path)
+    if p.exists() and p.is_dir() != folder:
+        raise ValueError(f"{option} {p}: is {'a file' if folder else 'a folder'}, expected {'a folder' if folder else 'a file'}")
+    anc = p.parent if not p.exists() else p
+    while not anc.exists():
+        anc = anc.parent
+    if not anc.is_dir():
+        raise ValueError(f"{option} {p}: {anc} is a file, not a folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise ValueError(f"{option} {p}: {anc} is not writable")
+
+
+def check_outputs(args) -> None:
+    """`check_output` for every output option a command declared (`add_shared_args`)."""
+    for attr, option, folder in (("output", "-o", False), ("plot", "--plot", False), ("out", "--out", True)):
+        value = getattr(args, attr, None)
+        if value:
+            check_output(value, folder=folder, option=option)

@@ -98,10 +98,9 @@ def run(args) -> int:
                f"N={args.particles}, trials {', '.join(trials)}\n"
                f"objective {hist['objective'][0]:.4f} -> {hist['objective'][-1]:.4f}")
     text = params.to_toml(comment)
-    from pathlib import Path
+    from aspace_jax.data import atomic_write
 
-    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.output).write_text(text)
+    atomic_write(args.output, lambda fh: fh.write(text), binary=False)
     out = {f: float(getattr(params, f)) for f in TrackerParams._fields}
     out.update(objective=args.objective, initial=float(hist["objective"][0]), final=float(hist["objective"][-1]),
                steps=args.steps, output=args.output, seconds=time.perf_counter() - t0)
@@ -117,7 +116,7 @@ def run(args) -> int:
         ax.set_ylabel("reprojection error (mm)" if args.objective == "reprojection" else "−log p̂(I) per frame")
         ax.set_title("fit-params")
         fig.tight_layout()
-        fig.savefig(args.plot, dpi=120)
+        atomic_write(args.plot, lambda fh: fig.savefig(fh, dpi=120, format="png"))
         plt.close(fig)
         out["plot"] = args.plot
     if args.json:

@@ -133,8 +133,10 @@ def clean(obj):
 
 def write_json(obj, path) -> None:
     """Deterministic JSON (sorted keys, repr floats)."""
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Path(path).write_text(json.dumps(clean(obj), sort_keys=True, indent=1) + "\n")
+    from aspace_jax.data import atomic_write
+
+    text = json.dumps(clean(obj), sort_keys=True, indent=1, allow_nan=False) + "\n"
+    atomic_write(path, lambda fh: fh.write(text), binary=False)
 
 
 def fmt(v, spec: str = ".2f") -> str:

@@ -14,6 +14,8 @@ import os
 import re
 from pathlib import Path
 
+from aspace_jax.data import atomic_write
+
 BEGIN = "<!-- BEGIN GENERATED: aspace-jax report -->"
 END = "<!-- END GENERATED -->"
 
@@ -77,7 +79,8 @@ def build(cfg_dir, out_root, quick: bool = False, only=None, reuse: bool = False
 
     local = base / "REPORT.md"
     local.parent.mkdir(parents=True, exist_ok=True)
-    local.write_text("# aspace_jax: thesis experiments\n\n" + assemble(lambda n: n) + "\n")
+    doc = "# aspace_jax: thesis experiments\n\n" + assemble(lambda n: n) + "\n"
+    atomic_write(local, lambda fh: fh.write(doc), binary=False)
     written.append(local)
     if report_md is not None:
         report_md = Path(report_md)
@@ -88,6 +91,6 @@ def build(cfg_dir, out_root, quick: bool = False, only=None, reuse: bool = False
         head, rest = text.split(BEGIN, 1)
         _, tail = rest.split(END, 1)
         gen = assemble(lambda n: (rel / n).as_posix())
-        report_md.write_text(f"{head}{BEGIN}\n{gen}\n{END}{tail}")
+        atomic_write(report_md, lambda fh: fh.write(f"{head}{BEGIN}\n{gen}\n{END}{tail}"), binary=False)
         written.append(report_md)
     return written

@@ -21,6 +21,7 @@ import platform
 import time
 from pathlib import Path
 
+from aspace_jax.data import atomic_write
 from aspace_jax.experiments import common, config as config_mod
 
 
@@ -75,5 +76,6 @@ def run_experiment(cfg: config_mod.ExperimentConfig, out_dir, quick: bool = Fals
     extra = tmd(timing["experiment"]) if tmd else ""
     line = f"Wall time of the whole experiment: {wall:.1f} s on {timing['machine']['backend']} " \
            f"({timing['machine']['processor']})."
-    (out / "table.md").write_text("\n\n".join(p for p in (md, extra, line) if p) + "\n")
+    table = "\n\n".join(p for p in (md, extra, line) if p) + "\n"
+    atomic_write(out / "table.md", lambda fh: fh.write(table), binary=False)
     return results
