@@ -329,3 +329,19 @@ def test_outputs_go_to_missing_folders_all_at_once(tmp_path, synthetic_train):
     with pytest.raises(RuntimeError):
         atomic_write(tmp_path / "x.bin", boom)
     assert not list(tmp_path.glob("*x.bin*"))
+
+
+@pytest.mark.slow
+def test_demo_without_data_says_how_to_get_it(tmp_path, monkeypatch, capsys):
+    """No data folder: the demo runs on the synthetic walker, says how to point at the
+    CMU data, and labels its numbers as synthetic instead of setting them beside the
+    thesis's."""
+    from aspace_jax import datasets
+
+    monkeypatch.delenv("ASPACE_DATA", raising=False)
+    monkeypatch.setattr(datasets, "DEFAULT_DATA", tmp_path / "nowhere")
+    capsys.readouterr()
+    assert main(["demo", "--out", str(tmp_path / "demo"), "--particles", "16", "--runs", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "--data DIR" in out and "ASPACE_DATA" in out
+    assert "synthetic-walker results" in out and "thesis Table 6.3 (frontal" not in out

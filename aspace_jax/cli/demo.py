@@ -30,7 +30,12 @@ def run(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     root = datasets.data_dir(args.data, required=False)
     real = root is not None
-    print(f"data: {root} (CMU motion capture)" if real else "data: none found, using the synthetic walker")
+    if real:
+        print(f"data: {root} (CMU motion capture)")
+    else:
+        print("data: none found, using the synthetic walker. For the real CMU walks, point at a folder holding "
+              "cmu/<subject>/<trial>.amc with --data DIR or the ASPACE_DATA environment variable "
+              "(default: ../shared/data beside the repository).")
 
     print("\n== 1. walking aSpace: explained variance and reconstruction error vs b (thesis fig. 6.4a) ==")
     tab = aspace_report("walk", args.data, 12, synthetic_fallback=True, plot=str(out / "aspace_b.png"))
@@ -56,7 +61,10 @@ def run(args) -> int:
                               title=f"{seq.name}: {variant.upper()}, frontal view, 3 joints, N={args.particles}")
     print(table(rows, ["tracker", "mean mm", "max mm", "min mm", "std mm", "std estimate mm",
                        "predictions/accepted", f"ms/frame ({args.runs} runs)"]))
-    print("thesis Table 6.3 (frontal, 3 joints, S1): PFT 24.42 mm, NPFT 77.08 mm")
+    if real:
+        print("thesis Table 6.3 (frontal, 3 joints, S1): PFT 24.42 mm, NPFT 77.08 mm")
+    else:
+        print("these are synthetic-walker results: not comparable with the thesis's Table 6.3 (CMU/HumanEva data)")
     print(f"\nplots and model written under {out}/")
     if args.json:
         print_json({"data": "cmu" if real else "synthetic", "aspace": {"b": tab["b"], "explained": tab["explained"],
