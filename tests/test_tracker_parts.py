@@ -218,3 +218,16 @@ def test_joints_likelihood_part_equals_fast_path_and_differentiates():
     g = jax.jit(jax.grad(lambda gam: jnp.sum(run(TrackerParams.defaults(gamma=gam), on_joints,
                                                   GradConfig(filter="sigmoid")).log_lik)))(80.0)
     assert np.isfinite(float(g)) and float(g) != 0.0
+
+
+@pytest.mark.realdata
+def test_readme_python_use_runs_from_any_folder(data_root, tmp_path, monkeypatch):
+    """The README's "Python use" block finds the data wherever it is run from."""
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    code = text.split("## Python use", 1)[1].split("```python", 1)[1].split("```", 1)[0]
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("ASPACE_DATA", str(data_root))
+    ns = {}
+    exec(compile(code, "README.md", "exec"), ns)
+    assert ns["x"].shape == (ns["m"].joints.shape[0], 5)
