@@ -70,6 +70,12 @@ JOINT_SETS: dict[str, tuple[int, ...]] = {
 _EPS = 1e-12
 
 
+def twin(name: str) -> str:
+    """The left-right twin of a joint or limb name ('l_knee' <-> 'r_knee'; others: itself)."""
+    side = {"l_": "r_", "r_": "l_"}.get(name[:2])
+    return side + name[2:] if side else name
+
+
 def parse_joint_set(spec: str) -> tuple[int, ...]:
     """Joint indices from 'all', '3' or a comma list of joint names ('head,l_wrist')."""
     if spec in JOINT_SETS:

@@ -28,6 +28,7 @@ function, vmappable over runs.
 
 from __future__ import annotations
 
+import functools
 from functools import partial
 from typing import NamedTuple
 
@@ -57,6 +58,7 @@ class AdaptConfig(NamedTuple):
     symmetric: bool = False
 
 
+@functools.cache
 def _mirror_matrix():
     """(36,36) M: the direction cosines of the left-right mirror image of a posture
     (`mocap.mirror` with z′ negated): left and right limbs swap; a limb between a left
@@ -66,14 +68,10 @@ def _mirror_matrix():
     M = np.zeros((body.N_PARAMS, body.N_PARAMS))
     flip = np.diag([1.0, 1.0, -1.0])
     for i, name in enumerate(body.LIMB_NAMES):
-        twin = name.replace("l_", "#").replace("r_", "l_").replace("#", "r_")
-        j = body.LIMB_INDEX[twin]
+        j = body.LIMB_INDEX[body.twin(name)]
         sign = -1.0 if name in ("hip", "shoulder") else 1.0
         M[3 * j:3 * j + 3, 3 * i:3 * i + 3] = sign * flip
     return M
-
-
-_MIRROR = _mirror_matrix()
 
 
 def symmetric(delta):
@@ -81,7 +79,7 @@ def symmetric(delta):
     person's static carriage is symmetric to first order, while an asymmetric offset of
     one swinging limb is indistinguishable from an error in its gait phase, which the
     filter, not the calibration, must explain.  (…,36) -> (…,36)."""
-    return 0.5 * (delta + delta @ jnp.asarray(_MIRROR, delta.dtype).T)
+    return 0.5 * (delta + delta @ jnp.asarray(_mirror_matrix(), delta.dtype).T)
 
 
 def complement(space: aspace_mod.ASpace, delta):
@@ -163,7 +161,7 @@ def track_adaptive(key, model: ActionModel, initial_postures, observations: Obse
     C = -(-T // K)
     pad = C * K - T
 
-    def padded(x, fill_last=True):
+    def padded(x):
         if pad == 0:
             return x
         tail = jnp.repeat(x[-1:], pad, axis=0)
@@ -178,6 +176,7 @@ def track_adaptive(key, model: ActionModel, initial_postures, observations: Obse
     state = build(with_offset(model, delta0), config, params).init(key, initial_postures)
     chunked = lambda x: x.reshape((C, K) + x.shape[1:])
     xs = (jax.tree_util.tree_map(chunked, obs), jax.tree_util.tree_map(chunked, ctxs), jnp.arange(C))
+    observed = jnp.any(obs.mask, axis=-1)  # (C·K,) padded frames are unobserved
 
     def chunk_fn(carry, x):
         st, delta, est_buf = carry
@@ -185,8 +184,7 @@ def track_adaptive(key, model: ActionModel, initial_postures, observations: Obse
         trk = build(with_offset(model, delta), config, params)
         st, outs = trk.run(st, o, c)
         est_buf = jax.lax.dynamic_update_slice(est_buf, outs.estimate, (ci * K, 0))
-        seen = jnp.arange(C * K) < (ci + 1) * K
-        seen = seen & jnp.any(obs.mask, axis=-1)
+        seen = (jnp.arange(C * K) < (ci + 1) * K) & observed
         new_delta = delta
         if int(adapt.steps) > 0:
             new_delta = fit_offset(delta, model, est_buf, seen, obs, ctxs, params.gamma, adapt)
@@ -207,30 +205,13 @@ def track_sequence_adaptive(key, model: ActionModel, joints_gt, camera="lateral"
     -> (TrackResult, final offsets (R,36))."""
     import numpy as np
 
-    from aspace_jax import camera as camera_mod
-    from aspace_jax.evaluate import joint_error_mm, summarise_runs
-    from aspace_jax.tracker import TrackResult, make_contexts, observe
+    from aspace_jax.tracker import filter as filter_mod
 
     config = config or TrackerConfig.defaults()
     params = params or TrackerParams.defaults()
-    dtype = model.mean.dtype
-    gt = jnp.asarray(joints_gt, dtype)
-    d = int(config.d)
-    roots = gt[:, body.PELVIS]
-    if isinstance(camera, str):
-        camera = camera_mod.viewpoint(camera, np.asarray(roots))
-    camera = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), camera)
-    init_post = aspace_mod.project(model.space, body.directions(gt[:d]))
-    k_obs, k_runs = jax.random.split(key)
-    obs = observe(camera, gt[d:], joint_ids, bool(config.unlabeled), 0.0, k_obs)
-    ctxs = make_contexts(camera, roots[d:], body.limb_lengths(gt))
-    keys = jax.random.split(k_runs, int(runs))
-    out = _adaptive_batch(keys, model, init_post, obs, ctxs, config, params, adapt)
-    outs = jax.tree_util.tree_map(np.asarray, out.outputs)
-    errors = np.asarray(joint_error_mm(out.outputs.joints, gt[d:][None]))
-    res = TrackResult(frames=np.arange(d, gt.shape[0]), estimates=outs.estimate, joints=outs.joints, errors=errors,
-                      outputs=outs, summary=summarise_runs(errors, outs.joints), camera=camera)
-    return res, np.asarray(out.final_offset)
+    p = filter_mod.protocol(key, model, joints_gt, camera, joint_ids, config, params, runs)
+    out = _adaptive_batch(p.keys, model, p.initial_postures, p.observations, p.contexts, config, params, adapt)
+    return filter_mod.track_result(p, out.outputs), np.asarray(out.final_offset)
 
 
 @partial(jax.jit, static_argnames=("config", "adapt"))

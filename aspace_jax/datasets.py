@@ -64,18 +64,15 @@ def motion_path(spec: str | os.PathLike, data: str | os.PathLike | None = None) 
         return p
     cat = catalogue.load()
     for split in cat.splits.values():
-        for name in split.test:
+        for name, seq in split.test.items():
             if name.lower() == str(spec).lower():
-                return trial_path(data_dir(data), cat.test_sequence(name, _action_of(cat, split)).trial)
+                return trial_path(data_dir(data), seq.trial)
     if not catalogue._TRIAL_ID.match(str(spec)):
         names = sorted({n for split in cat.splits.values() for n in split.test})
         raise ValueError(f"{spec!r}: expected a motion file (.amc, .bvh), a CMU trial id such as 16_15, "
                          f"or a test sequence ({', '.join(names)})")
     return trial_path(data_dir(data), str(spec))
 
-
-def _action_of(cat, split) -> str:
-    return next(a for a, s in cat.splits.items() if s is split)
 
 
 def motion_summary(path, skeleton=None) -> dict:
@@ -277,10 +274,6 @@ def test_sequence(spec: str, data: str | Path | None = None, cycles: int | None 
         a, b = test_frames(m, seq)
         return TestSequence(mocap.to_performance_frame(m.joints[a:b]), seq.name, seq.trial, (a, b), seq.n_cycles,
                             m.fps, m.source)
-    if not (Path(spec).suffix or Path(spec).exists() or catalogue._TRIAL_ID.match(spec)):
-        valid = sorted(named.values())
-        raise ValueError(f"test sequence {spec!r}: expected one of {', '.join(valid)} (catalogue names), 'synthetic', "
-                         f"a CMU trial id such as 16_16, or a motion file (.amc, .bvh)")
     path = motion_path(spec, data)
     m = mocap.load(path)
     seg = mocap.cycles(m)

@@ -111,23 +111,18 @@ def run_refined(key, model: ActionModel, joints_gt, camera="lateral", joint_ids=
     refined TrackResult) — the refined one has estimates/joints/errors/summary replaced;
     the filter's diagnostics are the unrefined run's.
     """
-    from aspace_jax.tracker.filter import make_contexts, observe, track_sequence
+    from aspace_jax.tracker.filter import protocol, track_sequence
 
-    config = (config or TrackerConfig.defaults()).validate()
+    config = config or TrackerConfig.defaults()
     params = params or TrackerParams.defaults()
     res = track_sequence(key, model, joints_gt, camera, joint_ids, config, params, runs=runs, noise_px=noise_px)
     if int(refine.steps) <= 0:
         return res, res
-    dtype = model.mean.dtype
-    gt = jnp.asarray(joints_gt).astype(dtype)
+    # the same key: the observations, contexts and first postures the runs tracked
+    p = protocol(key, model, joints_gt, camera, joint_ids, config, params, runs, noise_px)
+    gt, obs, ctxs, init_post = p.gt, p.observations, p.contexts, p.initial_postures
     d = int(config.d)
-    roots = gt[:, body.PELVIS]
-    cam = res.camera
-    k_obs, _ = jax.random.split(key)  # the same split as track_sequence, so the same observations
-    obs = observe(cam, gt[d:], joint_ids, bool(config.unlabeled), noise_px, k_obs)
-    ctxs = make_contexts(cam, roots[d:], body.limb_lengths(gt))
-    init_post = aspace_mod.project(model.space, body.directions(gt[:d]))
-    est = jnp.asarray(res.estimates, dtype)
+    est = jnp.asarray(res.estimates, model.mean.dtype)
     refined = jax.vmap(lambda e: refine_sequence(model, init_post, e, obs, ctxs, params, refine,
                                                  bool(config.unlabeled)))(est)
     joints = jax.vmap(jax.vmap(lambda p, c: body.forward(aspace_mod.reconstruct(model.space, p), c.lengths, c.root),

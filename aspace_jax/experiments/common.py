@@ -68,14 +68,16 @@ def test_sequences(cfg, data=None) -> list:
     first data.frames frames (0 = all).  -> list of `datasets.TestSequence`."""
     from aspace_jax import datasets
 
-    out = []
-    for name in cfg.data.tests:
-        seq = datasets.test_sequence(name, data, cfg.data.test_cycles or None, action=cfg.data.action)
-        n = cfg.data.frames
-        if n and n < len(seq.joints):
-            seq = seq._replace(joints=seq.joints[:n], frames=(seq.frames[0], seq.frames[0] + n))
-        out.append(seq._replace(source=source_label(seq.source)))
-    return out
+    return [first_frames(datasets.test_sequence(name, data, cfg.data.test_cycles or None, action=cfg.data.action),
+                         cfg.data.frames) for name in cfg.data.tests]
+
+
+def first_frames(seq, n: int):
+    """A test sequence cut to its first ``n`` frames (0 = all), its source named as in
+    results (`source_label`)."""
+    if n and n < len(seq.joints):
+        seq = seq._replace(joints=seq.joints[:n], frames=(seq.frames[0], seq.frames[0] + n))
+    return seq._replace(source=source_label(seq.source))
 
 
 def sequence_info(seq) -> dict:

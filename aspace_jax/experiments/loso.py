@@ -54,9 +54,7 @@ def track(cfg: config.LosoConfig, model, seq, variant: str, view: str, joints: s
     when [adapt] steps > 0.  -> the cell's row."""
     from aspace_jax.calibration import AdaptConfig
 
-    a = cfg.adapt
-    adapt = (AdaptConfig(chunk=a.chunk, steps=a.steps, lr=a.lr, prior_std=a.prior_std, symmetric=a.symmetric)
-             if a.steps else None)
+    adapt = AdaptConfig(**dataclasses.asdict(cfg.adapt)) if cfg.adapt.steps else None
     return common.track_cell(cfg, model, seq, variant, view, joints, adapt=adapt)[0]
 
 
@@ -73,13 +71,8 @@ def run(cfg: config.LosoConfig, out_dir, progress, data=None) -> dict:
     for subject, train, trials in fold_list:
         model, info = action_model.learn_from_motions(train, b=m.b, d=m.d, max_disparity=common.sync_disparity(
             m.max_disparity), mu=m.mu)
-        seqs = []
-        for tid in trials:
-            seq = datasets.test_sequence(tid, data, action=cfg.data.action)
-            n = cfg.data.frames
-            if n and n < len(seq.joints):
-                seq = seq._replace(joints=seq.joints[:n], frames=(seq.frames[0], seq.frames[0] + n))
-            seqs.append(seq._replace(source=common.source_label(seq.source)))
+        seqs = [common.first_frames(datasets.test_sequence(tid, data, action=cfg.data.action), cfg.data.frames)
+                for tid in trials]
         floors = [floor_mm(model, np.asarray(s.joints)) for s in seqs]
         subjects.append({"subject": subject, "train_cycles": int(info["n_cycles"]), "F": int(model.mean.shape[0]),
                          "explained": float(model.space.explained), "trials": trials,

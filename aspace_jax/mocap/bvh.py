@@ -21,7 +21,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import body
-from .asf_amc import ABSURD, INCH, _lines, rotation
+from .asf_amc import ABSURD, INCH, _floats, _lines, rotation
 
 CGSPEED_SCALE = INCH / 0.45
 
@@ -96,14 +96,7 @@ def _parse_hierarchy(path, lines, motion_idx) -> Hierarchy:
         out = []
         for _ in range(n):
             t, ln = take(desc=field)
-            try:
-                v = float(t)
-            except ValueError:
-                raise ValueError(f"{path}:{ln}: {field}: non-numeric value {t!r}") from None
-            if not np.isfinite(v) or abs(v) > ABSURD:
-                raise ValueError(f"{path}:{ln}: {field}: {'non-finite' if not np.isfinite(v) else 'absurd'} "
-                                 f"value {t!r}")
-            out.append(v)
+            out.append(_floats(path, ln, field, [t])[0])
         return out
 
     names, parents, offsets, channels, first, end = [], [], [], [], [], []

@@ -167,8 +167,7 @@ def mean_speed(joints_world, fps):
 
 
 #: joint permutation that swaps left and right (the pelvis, neck and head stay)
-MIRROR_JOINTS = np.array([body.JOINT_INDEX[n.replace("l_", "#").replace("r_", "l_").replace("#", "r_")]
-                          for n in body.JOINTS])
+MIRROR_JOINTS = np.array([body.JOINT_INDEX[body.twin(n)] for n in body.JOINTS])
 
 
 def mirror(joints, axis: int = 2):

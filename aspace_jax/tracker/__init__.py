@@ -13,11 +13,14 @@
 
 from aspace_jax.tracker import proposals
 from aspace_jax.tracker.filter import (
+    Protocol,
     TrackResult,
     build,
     make_contexts,
     observe,
+    protocol,
     redraw_budgets,
+    track_result,
     track_sequence,
     weighted_mean,
 )
@@ -33,7 +36,7 @@ from aspace_jax.tracker.state import (
 )
 
 __all__ = [
-    "Proposal", "TrackResult", "build", "make_contexts", "observe", "proposals", "redraw_budgets",
-    "track_sequence", "weighted_mean", "Context", "Observation", "StepOutput", "Tracker", "TrackerConfig",
+    "Proposal", "Protocol", "TrackResult", "build", "make_contexts", "observe", "proposals", "protocol",
+    "redraw_budgets", "track_result", "track_sequence", "weighted_mean", "Context", "Observation", "StepOutput", "Tracker", "TrackerConfig",
     "TrackerParams", "TrackerState",
 ]

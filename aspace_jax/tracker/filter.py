@@ -139,10 +139,6 @@ def _log_q(log_pi, N: int, gradient):
 # ----------------------------------------------------------------------------- build
 
 
-def _default_resampler(config: TrackerConfig):
-    return resampling.RESAMPLERS[config.resampling]
-
-
 def _model_d(model: ActionModel):
     """The model's d as an int, or None inside a trace (checked before tracing)."""
     try:
@@ -202,7 +198,7 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
     prop = (proposals.for_variant(config.variant, model, params, b_filt, gradient) if proposal is None
             else proposals.as_proposal(proposal))
     loglik = likelihood.eq_5_10(model.space, bool(config.unlabeled)) if log_likelihood is None else log_likelihood
-    resample_fn = _default_resampler(config) if resample is None else resample
+    resample_fn = resampling.RESAMPLERS[config.resampling] if resample is None else resample
     N = int(config.n_particles)
     sg = jax.lax.stop_gradient
 
@@ -252,7 +248,7 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
         dtype = state.particles.dtype
         k_res, k_first, k_loop = jax.random.split(key, 3)
         lw = state.log_weights if gradient is None else sg(state.log_weights)
-        log_pi = resampling.log_normalise(state.log_weights)
+        log_pi = None if gradient is None else resampling.log_normalise(state.log_weights)
         soft = gradient is not None and gradient.resampling_grad == "soft"
         parents = resample_fn(k_res, sg(_log_q(log_pi, N, gradient)) if soft else lw, N)
         frame = prop.prepare(state, ctx)
@@ -425,19 +421,29 @@ class TrackResult(NamedTuple):
     camera: camera_mod.Camera
 
 
-def track_sequence(key, model: ActionModel, joints_gt, camera="lateral", joint_ids=None,
-                   config: TrackerConfig | None = None, params: TrackerParams | None = None,
-                   runs: int = 30, noise_px: float = 0.0) -> TrackResult:
-    """The thesis's tracking experiment on one ground-truth sequence (§6.3.4).
+class Protocol(NamedTuple):
+    """The inputs of the thesis's tracking experiment on one ground-truth sequence
+    (§6.3.4), as `protocol` derives them.
 
-    joints_gt: (T,15,3) in the performance frame; camera: a Camera or 'lateral' /
-    'frontal' (centred on the sequence's pelvis trajectory); joint_ids: the observed
-    joints (default all; `body.JOINT_SETS['3']` for head, L wrist, L heel).
-    2D observations are the projected ground truth (+ optional pixel noise); root and
-    limb lengths come from the ground truth; the first d postures (projected into the
-    aSpace) initialise the tracker, frames d..T−1 are tracked.  All `runs` runs go
-    through one vmapped `run_batch` call.
-    """
+    gt: (T,15,3) the ground truth (the model's dtype); camera: the Camera;
+    initial_postures: (d,b) its first d postures in the aSpace; observations /
+    contexts: frames d..T−1 (leading T−d axis); keys: (R,) one key per run."""
+
+    gt: jnp.ndarray
+    camera: camera_mod.Camera
+    initial_postures: jnp.ndarray
+    observations: Observation
+    contexts: Context
+    keys: jnp.ndarray
+
+
+def protocol(key, model: ActionModel, joints_gt, camera="lateral", joint_ids=None,
+             config: TrackerConfig | None = None, params: TrackerParams | None = None,
+             runs: int = 30, noise_px: float = 0.0) -> Protocol:
+    """Check a ground-truth sequence and derive what the thesis's experiment tracks
+    (arguments as `track_sequence`): 2D observations are the projected ground truth (+
+    optional pixel noise), root and limb lengths come from the ground truth, the first d
+    postures (projected into the aSpace) initialise the tracker.  -> Protocol."""
     config = config or TrackerConfig.defaults()
     params = params or TrackerParams.defaults()
     gt = jnp.asarray(joints_gt)
@@ -459,22 +465,46 @@ def track_sequence(key, model: ActionModel, joints_gt, camera="lateral", joint_i
     if isinstance(camera, str):
         camera = camera_mod.viewpoint(camera, np.asarray(roots))
     camera = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), camera)
-    lengths = body.limb_lengths(gt)
-    init_post = aspace_mod.project(model.space, body.directions(gt[:d]))
     k_obs, k_runs = jax.random.split(key)
-    obs = observe(camera, gt[d:], joint_ids, bool(config.unlabeled), noise_px, k_obs)
-    ctxs = make_contexts(camera, roots[d:], lengths)
-    keys = jax.random.split(k_runs, int(runs))
-    outs = _batch_outputs(keys, model, params, init_post, obs, ctxs, config)
-    errors = joint_error_mm(outs.joints, gt[d:][None])
-    outs = jax.tree_util.tree_map(np.asarray, outs)
-    errors = np.asarray(errors)
+    return Protocol(
+        gt=gt,
+        camera=camera,
+        initial_postures=aspace_mod.project(model.space, body.directions(gt[:d])),
+        observations=observe(camera, gt[d:], joint_ids, bool(config.unlabeled), noise_px, k_obs),
+        contexts=make_contexts(camera, roots[d:], body.limb_lengths(gt)),
+        keys=jax.random.split(k_runs, int(runs)),
+    )
+
+
+def track_result(p: Protocol, outputs: StepOutput) -> TrackResult:
+    """The TrackResult of the runs' outputs (R,T−d,…) on a `protocol`'s sequence."""
+    d = p.gt.shape[0] - p.observations.mask.shape[0]
+    errors = np.asarray(joint_error_mm(outputs.joints, p.gt[d:][None]))
+    outs = jax.tree_util.tree_map(np.asarray, outputs)
     return TrackResult(
-        frames=np.arange(d, gt.shape[0]),
+        frames=np.arange(d, p.gt.shape[0]),
         estimates=outs.estimate,
         joints=outs.joints,
         errors=errors,
         outputs=outs,
         summary=summarise_runs(errors, outs.joints),
-        camera=camera,
+        camera=p.camera,
     )
+
+
+def track_sequence(key, model: ActionModel, joints_gt, camera="lateral", joint_ids=None,
+                   config: TrackerConfig | None = None, params: TrackerParams | None = None,
+                   runs: int = 30, noise_px: float = 0.0) -> TrackResult:
+    """The thesis's tracking experiment on one ground-truth sequence (§6.3.4).
+
+    joints_gt: (T,15,3) in the performance frame; camera: a Camera or 'lateral' /
+    'frontal' (centred on the sequence's pelvis trajectory); joint_ids: the observed
+    joints (default all; `body.JOINT_SETS['3']` for head, L wrist, L heel).
+    The inputs are `protocol`'s; frames d..T−1 are tracked.  All `runs` runs go
+    through one vmapped `run_batch` call.
+    """
+    config = config or TrackerConfig.defaults()
+    params = params or TrackerParams.defaults()
+    p = protocol(key, model, joints_gt, camera, joint_ids, config, params, runs, noise_px)
+    outs = _batch_outputs(p.keys, model, params, p.initial_postures, p.observations, p.contexts, config)
+    return track_result(p, outs)
