@@ -1,5 +1,7 @@
 # The two commands of the README.  Each creates .venv when missing and installs the
-# package with its test extra before running.
+# package with its test extra before running.  demo and report pass --force: each
+# replaces its own earlier outputs (results/demo/, results/ and REPORT.md's generated
+# section), so running it again just works; by hand, aspace-jax refuses to overwrite.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -14,13 +16,13 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/aspace-jax demo --out results/demo
+	$(VENV)/bin/aspace-jax demo --out results/demo --force
 
 test: $(STAMP)
 	$(PY) -m pytest -q
 
 report: $(STAMP)
-	$(VENV)/bin/aspace-jax report
+	$(VENV)/bin/aspace-jax report --force --report REPORT.md
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_sync.py

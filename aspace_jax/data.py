@@ -5,7 +5,10 @@ trials and test sequences) is `aspace_jax.datasets`."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import math
+import os
 import typing
 from dataclasses import field
 from pathlib import Path
@@ -18,7 +21,6 @@ def atomic_write(path, write, binary: bool = True) -> None:
     """Write a file all at once: ``write(fh)`` fills a temporary file beside ``path``,
     which then replaces ``path`` (os.replace), so a failed or interrupted run never
     leaves a partial file.  Missing parent folders are created."""
-    import os
     import tempfile
 
     path = Path(path)
@@ -33,6 +35,44 @@ def atomic_write(path, write, binary: bool = True) -> None:
         raise
 
 
+@contextlib.contextmanager
+def atomic_folder(path):
+    """A folder filled all at once: the block writes into a temporary folder beside
+    ``path`` (yielded); when it ends without error every file moves into ``path``
+    (created with its parents, a file of the same name replaced, other files kept).  On
+    an error the temporary folder and any parent folder created for it are removed, so a
+    failed run leaves neither a half-filled nor an empty folder."""
+    import shutil
+    import tempfile
+
+    path = Path(path)
+    created = []  # the missing ancestors, outermost last, removed again on failure
+    anc = path.parent
+    while not anc.exists():
+        created.append(anc)
+        anc = anc.parent
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
+    try:
+        yield tmp
+        path.mkdir(exist_ok=True)
+        for src in sorted(tmp.rglob("*")):
+            dest = path / src.relative_to(tmp)
+            if src.is_dir():
+                dest.mkdir(exist_ok=True)
+            else:
+                os.replace(src, dest)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        for folder in created:
+            try:
+                folder.rmdir()  # only when empty: never another run's files
+            except OSError:
+                break
+        raise
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
 def read_toml(path, what: str = "config") -> dict:
     """Parse a TOML file; FileNotFoundError / ValueError naming the file otherwise."""
     import tomllib
@@ -41,15 +81,18 @@ def read_toml(path, what: str = "config") -> dict:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such {what} file")
     try:
-        return tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:  # TOML is UTF-8
+        raise ValueError(f"{path}: not valid TOML (not UTF-8 text: byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: not valid TOML ({exc})") from None
 
 
-def toml_key(default=dataclasses.MISSING, *, min=None, nonempty: bool = False):
+def toml_key(default=dataclasses.MISSING, *, min=None, max=None, why: str = "", nonempty: bool = False):
     """A config key: its default (none: required) and the range the loader checks.
-    min: lowest allowed value (of every item, for a list); nonempty: a list needs an item."""
-    return field(default=default, metadata={"min": min, "nonempty": nonempty})
+    min / max: lowest / highest allowed value (of every item, for a list), ``why`` the
+    reason for the highest, said in the error; nonempty: a list needs an item."""
+    return field(default=default, metadata={"min": min, "max": max, "why": why, "nonempty": nonempty})
 
 
 def _describe(tp) -> str:
@@ -91,10 +134,18 @@ def _value(tp, value, meta, source: str, key: str):
         items = [_scalar(tp, value)]
         if items[0] is _BAD:
             raise ValueError(f"{where} must be {_describe(tp)}, got {type(value).__name__} {value!r}")
+    # TOML has nan and inf literals: no parameter of the project means them
+    if any(isinstance(v, float) and not math.isfinite(v) for v in items):
+        raise ValueError(f"{where} must be a finite number, got {value!r}")
     low = meta.get("min")
     if low is not None and any(v < low for v in items):
         raise ValueError(f"{where} must be >= {low}" + (" (every item)" if len(items) != 1 else "")
                          + f", got {value!r}")
+    high = meta.get("max")
+    if high is not None and any(v > high for v in items):
+        why = f" ({meta['why']})" if meta.get("why") else ""
+        raise ValueError(f"{where} must be <= {high}" + (" (every item)" if len(items) != 1 else "")
+                         + f"{why}, got {value!r}")
     return tuple(items) if typing.get_origin(tp) is tuple else items[0]
 
 

@@ -10,8 +10,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-#: jax.monitoring events that mark work a repeated call would not redo
-_COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/backend_compile_duration")
+#: jax.monitoring events that mark work a repeated call would not redo: tracing,
+#: lowering to MLIR, XLA compilation (their intervals give the compile time, `_Compiles`)
+_COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
+                   "/jax/core/compile/backend_compile_duration")
 
 
 class TrackingRun(NamedTuple):
@@ -24,10 +26,14 @@ class TrackingRun(NamedTuple):
     refined_{mean,max,min,std,estimate_std}_mm.  No wall times, so equal inputs give an
     equal row.
     result: the TrackResult (the refined one when refined).
-    timing: seconds (first call), compiled (whether it traced or compiled anything),
-    steady_s (a second call when it compiled and ``timing_pass`` is set, else the first),
-    compile_s (seconds - steady_s; None without that second call), ms_per_frame (steady,
-    the batch of runs together), ms_per_frame_per_run.
+    timing: seconds (the call), compiled (whether it traced or compiled anything),
+    compile_s (when it compiled and ``timing_pass`` is set: the tracing, lowering and
+    compiling that JAX reported before the tracker's program could run, `_Compiles`;
+    else None), steady_s (seconds - compile_s: the execution; seconds when compile_s is
+    None), ms_per_frame (steady, the batch of runs together), ms_per_frame_per_run.  The
+    tracking runs once: the split comes from JAX's compile events, never from a second,
+    timing-only call (for a run shorter than the compilation of the small operations
+    that summarise it, a fraction of a second, steady_s includes some of that).
     """
 
     row: dict
@@ -37,20 +43,53 @@ class TrackingRun(NamedTuple):
 
 @contextlib.contextmanager
 def _compile_count():
-    """Counts traces and XLA compilations inside the block: -> a one-element list."""
+    """Counts traces, lowerings and XLA compilations inside the block and measures the
+    time they took: -> a `_Compiles`, filled as the block runs."""
     import jax
 
-    count = [0]
+    rec = _Compiles()
 
     def listen(event, duration, **kwargs):
         if event in _COMPILE_EVENTS:
-            count[0] += 1
+            rec.add(time.perf_counter(), float(duration), event)
 
     jax.monitoring.register_event_duration_secs_listener(listen)
     try:
-        yield count
+        yield rec
     finally:
         jax.monitoring.unregister_event_duration_listener(listen)
+
+
+class _Compiles:
+    """Compile events as time intervals, and the compile time of a call from them.
+
+    Events may nest, so the time is the length of the union of the intervals, not the
+    sum of the durations.  And JAX dispatches asynchronously: once the largest program
+    (the tracker) is compiled it executes while the host goes on to trace and compile
+    the small operations that summarise its outputs, so only the compile time up to the
+    end of that largest compilation held the execution back; the later compiles overlap
+    it and are not subtracted from the call's wall time."""
+
+    def __init__(self):
+        self.events = []  # (start, end, event)
+
+    def add(self, end: float, duration: float, event: str = "") -> None:
+        self.events.append((end - duration, end, event))
+
+    def __len__(self) -> int:
+        return len(self.events)
+
+    @property
+    def seconds(self) -> float:
+        compiles = [(b - a, b) for a, b, e in self.events if e.endswith("backend_compile_duration")]
+        cutoff = max(compiles)[1] if compiles else float("inf")
+        total, reach = 0.0, -float("inf")
+        for a, b, _ in sorted(self.events):
+            b = min(b, cutoff)
+            if b > reach and b > a:
+                total += b - max(a, reach)
+                reach = b
+        return total
 
 
 def track_test_sequence(model, seq, view: str, joints: str, config, params, *, seed: int = 0, runs: int = 30,
@@ -92,13 +131,12 @@ def track_test_sequence(model, seq, view: str, joints: str, config, params, *, s
             else:
                 res = track_sequence(key, model, seq.joints, view, ids, config, params, runs=runs)
             seconds = time.perf_counter() - t0
-        return res, seconds, compiles[0] > 0
+        return res, seconds, len(compiles) > 0, compiles.seconds
 
-    res, seconds, compiled = call()
-    steady = seconds
-    if compiled and timing_pass:
-        # the same key gives the same runs: only the time of the second call is kept
-        _, steady, _ = call()
+    res, seconds, compiled, compile_s = call()
+    # one call: its compile events split it into compiling and executing
+    split = compiled and timing_pass
+    steady = max(seconds - compile_s, 0.0) if split else seconds
     s = res.summary
     n_frames = int(len(res.frames))
     row = {
@@ -113,7 +151,7 @@ def track_test_sequence(model, seq, view: str, joints: str, config, params, *, s
         row.update(adapt_steps=int(adapt.steps), offset_norm=float(np.mean(np.linalg.norm(offsets, axis=-1))))
     n = max(n_frames, 1)
     timing = {"seconds": seconds, "compiled": bool(compiled), "steady_s": steady,
-              "compile_s": max(seconds - steady, 0.0) if compiled and timing_pass else None,
+              "compile_s": min(compile_s, seconds) if split else None,
               "ms_per_frame": 1000.0 * steady / n, "ms_per_frame_per_run": 1000.0 * steady / n / runs}
     if refine is not None and int(refine.steps) > 0:
         from aspace_jax.refine import run_refined
@@ -123,3 +161,14 @@ def track_test_sequence(model, seq, view: str, joints: str, config, params, *, s
         row.update(refine_steps=int(refine.steps), refined_mean_mm=r.mean, refined_max_mm=r.max,
                    refined_min_mm=r.min, refined_std_mm=r.std, refined_estimate_std_mm=r.estimate_std)
     return TrackingRun(row, res, timing)
+
+
+def unobserved_frames(res) -> np.ndarray:
+    """Indices (into the test sequence) of the tracked frames that had no valid
+    observation in some run (`StepOutput.observed` False): their estimates are the
+    motion prior's prediction alone.  res: a TrackResult (`TrackingRun.result`).  -> (K,) int."""
+    observed = getattr(res.outputs, "observed", None)
+    if observed is None:
+        return np.zeros(0, int)
+    observed = np.asarray(observed).reshape(-1, len(res.frames))
+    return np.asarray(res.frames)[~observed.all(axis=0)]

@@ -15,6 +15,7 @@ import pytest
 
 from aspace_jax.cli import build_parser, main
 
+REPO = Path(__file__).resolve().parents[1]
 COMMANDS = {"info", "aspace", "sync", "train", "gait-id", "track", "fit-params", "experiment", "report", "demo"}
 #: the --json keys of `aspace-jax track` (with --refine also refine_steps and refined_*_mm)
 TRACK_KEYS = {"sequence", "trial", "view", "joints", "tracker", "particles", "runs", "seed", "mean_mm", "max_mm",
@@ -60,6 +61,12 @@ def test_shared_options_declared_alike():
                                                                           "track", "fit-params"}
     outs = {n: a.default for n, p in subs.items() for a in p._actions if "--out" in a.option_strings}
     assert outs == {"experiment": None, "report": "results", "demo": "results/demo"}
+    # every command that writes a file can be told to overwrite it, the same way
+    writes = {n for n, p in subs.items() if {"--plot", "--output", "--out"} & {o for a in p._actions
+                                                                             for o in a.option_strings}}
+    forced = {n for n, p in subs.items() for a in p._actions if "--force" in a.option_strings}
+    assert forced == writes and "info" not in forced
+    assert all(a.default is False for p in subs.values() for a in p._actions if "--force" in a.option_strings)
 
 
 def test_experiments_never_import_the_cli():
@@ -345,3 +352,160 @@ def test_demo_without_data_says_how_to_get_it(tmp_path, monkeypatch, capsys):
     out = capsys.readouterr().out
     assert "--data DIR" in out and "ASPACE_DATA" in out
     assert "synthetic-walker results" in out and "thesis Table 6.3 (frontal" not in out
+
+
+# ----------------------------------------------------------------------------- overwrite policy
+
+
+@pytest.mark.parametrize("argv,existing", [
+    (["train", "--synthetic", "-o", "{tmp}/m.npz"], "m.npz"),
+    (["train", "--synthetic", "-o", "{tmp}/new.npz", "--plot", "{tmp}/m.png"], "m.png"),
+    (["track", "--model", "{model}", "--test", "synthetic", "--plot", "{tmp}/m.png"], "m.png"),
+    (["fit-params", "--model", "{model}", "-o", "{tmp}/p.toml"], "p.toml"),
+    (["gait-id", "--synthetic", "--plot", "{tmp}/m.png"], "m.png"),
+    (["demo", "--out", "{tmp}/demo"], "demo/walk_model.npz"),
+    (["experiment", "{cfg}", "--out", "{tmp}/exp"], "exp/results.json"),
+    (["report", "--no-run", "--configs", "{tmp}/configs", "--out", "{tmp}/res"], "res/REPORT.md"),
+])
+def test_existing_outputs_are_refused_without_force(argv, existing, tmp_path, synthetic_train, capsys):
+    """An output that exists (a file, or a folder holding files) is refused before any
+    work, exit 2, naming the path and --force; nothing is touched."""
+    cfgs = tmp_path / "configs"
+    cfgs.mkdir()
+    cfg = cfgs / "table_6_3.toml"
+    cfg.write_text((REPO / "configs" / "table_6_3.toml").read_text())
+    target = tmp_path / existing
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text("earlier result\n")
+    argv = [a.format(tmp=tmp_path, model=synthetic_train[0], cfg=cfg) for a in argv]
+    before = sorted(tmp_path.rglob("*"))
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    named = target if existing.count("/") == 0 or argv[0] == "report" else target.parent
+    assert str(named) in err and "--force" in err and "Traceback" not in err, err
+    assert target.read_text() == "earlier result\n" and sorted(tmp_path.rglob("*")) == before
+
+
+def test_force_overwrites(tmp_path, capsys):
+    out = tmp_path / "m.npz"
+    out.write_text("earlier result\n")
+    assert main(["train", "--synthetic", "-o", str(out), "--json", "--force"]) == 0
+    from aspace_jax import action_model
+
+    assert action_model.load(out).mean.ndim == 2  # replaced by a model
+    assert [p.name for p in tmp_path.iterdir()] == ["m.npz"]
+
+
+def test_report_rewrites_a_markdown_file_only_when_named(tmp_path, capsys):
+    """report writes <out>/REPORT.md; another Markdown file's generated section only with
+    --report FILE (its markers checked before any work); a second run needs --force."""
+    from aspace_jax.experiments import report
+
+    cfgs = tmp_path / "configs"
+    cfgs.mkdir()
+    (cfgs / "table_6_3.toml").write_text((REPO / "configs" / "table_6_3.toml").read_text())
+    md = tmp_path / "REPORT.md"
+    md.write_text(f"# R\n\nintro\n\n{report.BEGIN}\nold\n{report.END}\n")
+    base = ["report", "--no-run", "--configs", str(cfgs), "--out", str(tmp_path / "res")]
+    assert main(base) == 0
+    assert (tmp_path / "res" / "REPORT.md").is_file() and "old" in md.read_text()
+    assert main(base + ["--report", str(md)]) == 2  # res/REPORT.md exists now
+    assert main(base + ["--report", str(md), "--force"]) == 0
+    assert "old" not in md.read_text() and "intro" in md.read_text() and "table_6_3" in md.read_text()
+    plain = tmp_path / "plain.md"
+    plain.write_text("no markers\n")
+    capsys.readouterr()
+    assert main(base + ["--report", str(plain), "--force"]) == 2
+    assert "markers" in capsys.readouterr().err and plain.read_text() == "no markers\n"
+
+
+def test_makefile_targets_run_twice():
+    """make demo and make report replace their own outputs (--force); make report names
+    REPORT.md, the one place it rewrites the repository's report."""
+    text = (REPO / "Makefile").read_text()
+    demo = re.search(r"^demo:.*\n\t(.*)$", text, re.M).group(1)
+    rep = re.search(r"^report:.*\n\t(.*)$", text, re.M).group(1)
+    assert "aspace-jax demo" in demo and "--force" in demo
+    assert "aspace-jax report" in rep and "--force" in rep and "--report REPORT.md" in rep
+
+
+# ----------------------------------------------------------------------------- progress, timing, warnings
+
+
+def test_track_shows_progress_before_the_result_and_tracks_once(synthetic_model, monkeypatch):
+    """In a log (not a terminal) track prints a header and one line per step on stderr,
+    all before the result; the tracking runs once, timing included (no second call)."""
+    import aspace_jax.tracker as tracker_pkg
+
+    calls = []
+    real = tracker_pkg.track_sequence
+    monkeypatch.setattr(tracker_pkg, "track_sequence", lambda *a, **k: calls.append(1) or real(*a, **k))
+    log = io.StringIO()  # stdout and stderr in one stream, as in `cmd > log 2>&1`
+    with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+        # N=24 compiles here (no other test tracks with it): the timing splits a compiling call
+        assert main(["track", "--model", str(synthetic_model), "--test", "synthetic", "--cycles", "1",
+                     "--particles", "24", "--runs", "2", "--json"]) == 0
+    lines = log.getvalue().splitlines()
+    out = json.loads(lines[-1])
+    assert calls == [1]
+    assert out["compile_s"] > 0 and 0 < out["ms_per_frame"] < 1000.0 * out["compile_s"] / out["frames"]
+    head = next(i for i, l in enumerate(lines) if l.startswith("track: synthetic with model"))
+    steps = [i for i, l in enumerate(lines) if re.match(r"track: \d/3 ", l)]
+    assert head < steps[0] and steps[-1] < len(lines) - 1
+    assert [lines[i].split()[1] for i in steps if "/" in lines[i].split()[1]][-1] == "3/3"
+    assert "\r" not in log.getvalue()  # no bar redrawn in place in a log
+
+
+@pytest.mark.parametrize("argv", [
+    ["track", "--test", "synthetic"],
+    ["fit-params", "-o", "{tmp}/p.toml"],
+])
+def test_one_particle_warns_and_goes_on(argv, tmp_path, capsys):
+    """--particles 1 runs (exit status as without it: here the missing model) but says
+    that one particle is no filter."""
+    argv = [a.format(tmp=tmp_path) for a in argv] + ["--model", str(tmp_path / "missing.npz"), "--particles", "1"]
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "warning: --particles 1: a particle filter of one particle is not a filter" in err
+    assert "missing.npz" in err  # it went on to read the model
+
+
+def test_frames_without_observation_are_reported(synthetic_model, monkeypatch, capsys):
+    """Frames whose observation has no valid point are tracked on the prior alone: track
+    says how many and which (indices into the sequence)."""
+    from aspace_jax.tracker import filter as filter_mod
+
+    real = filter_mod.observe
+
+    def occluded(*args, **kwargs):
+        obs = real(*args, **kwargs)
+        return obs._replace(mask=obs.mask.at[3:6].set(False))  # observation index 3 = frame d + 3
+
+    monkeypatch.setattr(filter_mod, "observe", occluded)
+    capsys.readouterr()
+    assert main(["track", "--model", str(synthetic_model), "--test", "synthetic", "--cycles", "1",
+                 "--view", "frontal", "--joints", "3", "--particles", "64", "--runs", "3", "--json"]) == 0
+    err = capsys.readouterr().err
+    assert re.search(r"warning: 3 of \d+ tracked frames had no valid observation \(frames 13, 14, 15\)", err), err
+    monkeypatch.setattr(filter_mod, "observe", real)
+    assert main(["track", "--model", str(synthetic_model), "--test", "synthetic", "--cycles", "1",
+                 "--view", "frontal", "--joints", "3", "--particles", "64", "--runs", "3", "--json"]) == 0
+    assert "no valid observation" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("motion,skeleton,warned", [
+    ("02_01.amc", "16.asf", True),
+    ("16_01.amc", "16.asf", False),
+    ("walk.amc", "16.asf", False),  # a name without a subject says nothing
+])
+def test_skeleton_of_another_subject_warns(motion, skeleton, warned, tmp_path, capsys):
+    from tests.test_fuzz import synthetic_amc, synthetic_asf
+
+    (tmp_path / skeleton).write_text(synthetic_asf())
+    (tmp_path / motion).write_text(synthetic_amc(frames=5))
+    capsys.readouterr()
+    assert main(["info", str(tmp_path / motion), "--skeleton", str(tmp_path / skeleton)]) == 0
+    err = capsys.readouterr().err
+    assert ("warning:" in err and "subject '16'" in err and "subject '02'" in err) == warned, err

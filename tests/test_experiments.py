@@ -60,6 +60,12 @@ def _raw(**sections):
     (_raw(model={"mu": "small"}), "model.mu"),
     ({**MINIMAL, "eval": [1, 2]}, "eval"),
     (_raw(data={"straight": True}), "data.straight"),  # a key of gait identification only
+    (_raw(tracker={"alpha": float("nan")}), "tracker.alpha"),  # TOML has nan and inf
+    (_raw(tracker={"gamma": float("inf")}), "tracker.gamma"),
+    (_raw(model={"b": 100}), "model.b"),  # more dimensions than a posture has
+    (_raw(model={"bs": [3, 37]}), "model.bs"),
+    ({"experiment": {"name": "x", "kind": "sync_4_11"}, "sync": {"b": 40}}, "sync.b"),
+    ({"experiment": {"name": "x", "kind": "table_6_1_2"}, "gait": {"b": 99}}, "gait.b"),
     ({"experiment": {"kind": "table_6_3"}}, "experiment.name"),
     ({"experiment": {"name": "x"}}, "experiment.kind"),
     ({"experiment": {"name": "x", "kind": "table_9_9"}}, "experiment.kind"),
@@ -122,6 +128,138 @@ def test_cli_bad_config_exits_2_naming_the_key(tmp_path, capsys):
     assert main(["experiment", str(bad), "--out", str(tmp_path / "out")]) == 2
     assert "eval.runs" in capsys.readouterr().err
     assert main(["experiment", str(tmp_path / "missing.toml")]) == 2
+
+
+def test_config_not_utf8_names_the_file(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(b'[experiment]\nname = "caf\xe9"\nkind = "table_6_3"\n')
+    with pytest.raises(ValueError, match=rf"^{bad}: not valid TOML \(not UTF-8"):
+        config.load(bad)
+
+
+def test_b_beyond_the_data_names_file_and_key_and_writes_nothing(tmp_path, capsys):
+    """model.b = 100: refused when the config is read, exit 2, the file and key named,
+    no output folder (nor its parents) left behind."""
+    path = _toml(tmp_path, "[model]\nb = 100\n")
+    out = tmp_path / "results" / "x"
+    capsys.readouterr()
+    assert main(["experiment", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}: key 'model.b' must be <= 36" in err and "direction cosines" in err, err
+    assert not (tmp_path / "results").exists()
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize("text, key", [
+    ('[data]\ntests = ["S1", "S9"]\n', "data.tests"),
+    ('[data]\ntests = ["S1"]\ntest_cycles = 9\n', "data.test_cycles"),
+    ('[data]\naction = "swim"\n', "data.action"),
+    ('[tracker]\nparams_file = "no/such/params.toml"\n', "tracker.params_file"),
+])
+def test_config_the_data_cannot_support_fails_before_any_output(tmp_path, capsys, data_root, text, key):
+    """A config the data cannot support (an unknown test sequence, more cycles than it
+    has, an unknown action, a missing parameter file) fails before the model is trained,
+    exit 2, the file and key named; the output folder is never created."""
+    path = _toml(tmp_path, text)
+    out = tmp_path / "results" / "x"
+    capsys.readouterr()
+    assert main(["experiment", str(path), "--out", str(out), "--data", str(data_root)]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}: key '{key}'" in err and "Traceback" not in err, err
+    assert not (tmp_path / "results").exists()
+
+
+def _stub_module(fail: bool = False):
+    """An experiment module that reports 4 steps, writes a figure and (fail) then breaks."""
+    from types import SimpleNamespace
+
+    def run(cfg, out_dir, progress, data=None):
+        bar = progress(4, cfg.experiment.name)
+        for k in range(4):
+            bar.update(what=f"cell {k}")
+        bar.close()
+        (out_dir / "fig.png").write_bytes(b"png")
+        if fail:
+            raise RuntimeError("interrupted")
+        return {"value": 1.5, "figures": ["fig.png"], "timing": {"cells": []}}
+
+    return SimpleNamespace(run=run, markdown=lambda res: f"stub table {res['value']}")
+
+
+def test_a_failed_run_leaves_no_folder(tmp_path, monkeypatch):
+    """The files of an experiment appear together at its end: a run that breaks half-way
+    leaves neither a half-filled nor an empty folder (nor the parents made for it)."""
+    monkeypatch.setattr(runner, "check_data", lambda *a, **k: None)
+    monkeypatch.setattr(runner, "module_for", lambda kind, source="config": _stub_module(fail=True))
+    cfg = config.validate(MINIMAL)
+    with pytest.raises(RuntimeError):
+        runner.run_experiment(cfg, tmp_path / "results" / "x")
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.setattr(runner, "module_for", lambda kind, source="config": _stub_module())
+    runner.run_experiment(cfg, tmp_path / "results" / "x")
+    assert sorted(p.name for p in (tmp_path / "results").iterdir()) == ["x"]  # no temporary folder left
+    assert sorted(p.name for p in (tmp_path / "results" / "x").iterdir()) == [
+        "config.json", "fig.png", "results.json", "table.md", "timing.json"]
+
+
+def test_experiment_cli_header_and_progress_before_the_result(tmp_path, monkeypatch):
+    """In a log, experiment prints what it runs, then its progress, then the table."""
+    import contextlib
+    import io
+
+    monkeypatch.setattr(runner, "check_data", lambda *a, **k: None)
+    monkeypatch.setattr(runner, "module_for", lambda kind, source="config": _stub_module())
+    path = _toml(tmp_path, "")
+    log = io.StringIO()
+    with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+        assert main(["experiment", str(path), "--out", str(tmp_path / "out")]) == 0
+    lines = log.getvalue().splitlines()
+    head = lines.index(next(l for l in lines if l.startswith("experiment x (table_6_3) from")))
+    steps = [i for i, l in enumerate(lines) if l.startswith("x: ")]
+    table = lines.index("stub table 1.5")
+    assert head < steps[0] and steps[-1] < table and "x: 4/4 cell 3" in lines[steps[-1]]
+
+
+def test_progress_on_a_terminal_and_in_a_log(monkeypatch):
+    """A bar redrawn in place on a terminal; in a log one line per step, at most one per
+    `every` seconds (the first and the last always); quiet prints nothing; the
+    heartbeat says a long step is still running."""
+    import io
+    import sys
+    import time
+
+    from aspace_jax.experiments.common import Progress
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    def shown(make, steps=5, **kw):
+        buf = make()
+        monkeypatch.setattr(sys, "stderr", buf)
+        p = Progress(steps, "job", **kw)
+        for k in range(steps):
+            p.update(what=f"step {k}")
+        p.close()
+        monkeypatch.undo()
+        return buf.getvalue()
+
+    tty = shown(Tty)
+    assert tty.count("\r") == 5 and "job: [####################] 5/5 step 4" in tty and tty.endswith("\n")
+    assert "[####" in tty.split("\r")[2]  # 1 of 5 steps: a fifth of the bar
+    every_step = shown(io.StringIO, every=0.0).splitlines()
+    assert [l.split(" (")[0] for l in every_step] == [f"job: {k}/5 step {k - 1}" for k in range(1, 6)]
+    sparse = shown(io.StringIO, every=3600.0).splitlines()
+    assert [l.split(" (")[0] for l in sparse] == ["job: 1/5 step 0", "job: 5/5 step 4"]
+    assert shown(io.StringIO, quiet=True) == ""
+    buf = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", buf)
+    with Progress(2, "slow", heartbeat=0.05, every=0.0) as p:
+        p.note("compiling")
+        time.sleep(0.3)
+        p.update()
+    monkeypatch.undo()
+    assert "slow: 0/2 compiling (still running" in buf.getvalue()
 
 
 def test_override_is_checked():

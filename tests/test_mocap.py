@@ -645,7 +645,7 @@ def test_amc_cut_mid_line_says_truncated(tmp_path, small_amc):
     lines = lines[:i] + [lines[i].rsplit(" ", 1)[0]]  # the file ends inside rfemur's line
     p = _amc_case(tmp_path, small_amc, lines)
     p.write_text(p.read_text().rstrip("\n"))
-    with pytest.raises(ValueError, match=_msg(p, i + 1) + r" bone 'rfemur': expected 3 value\(s\), got 2 \(file truncated mid-line\)"):
+    with pytest.raises(ValueError, match=_msg(p, i + 1) + r" bone 'rfemur': expected 3 value\(s\) \(its dof line in .*16\.asf\), got 2 \(file truncated mid-line\)"):
         mocap.load(p)
 
 
@@ -654,3 +654,70 @@ def test_a_directory_is_not_a_motion_file(tmp_path):
     d.mkdir()
     with pytest.raises(ValueError, match=re.escape(str(d)) + ": is a directory"):
         mocap.load(d)
+
+
+# ---------------------------------------------------------------- holes found by tests/test_fuzz.py
+
+
+@pytest.mark.parametrize("edit,match", [
+    # str.isdigit() accepts Latin-1 superscripts, which int() refuses
+    (lambda t: t.replace("CHANNELS 6", "CHANNELS \xb2", 1), r"Hips CHANNELS: count '\xb2' is not an integer"),
+    (lambda t: t.replace("Frames: 1", "Frames: \xb3"), r"Frames: '\xb3' is not a non-negative integer"),
+    # a frame time so small that the frame rate is infinite, or not finite itself
+    (lambda t: t.replace("Frame Time: 0.0333333", "Frame Time: 1e-320"), r"Frame Time: must be a positive number"),
+    (lambda t: t.replace("Frame Time: 0.0333333", "Frame Time: inf"), r"Frame Time: non-finite value 'inf'"),
+    (lambda t: t.replace("Frame Time: 0.0333333", "Frame Time: 0.03 0.04"), r"Frame Time: expected one number"),
+])
+def test_bvh_header_numbers_python_would_misread(tmp_path, edit, match):
+    """Header numbers that passed the old checks and then crashed (int('²')) or loaded
+    as an infinite frame rate: a ValueError naming file and line."""
+    p = tmp_path / "odd.bvh"
+    p.write_bytes(edit(TINY + _tiny_frames({})).encode("latin-1"))  # one byte per character, as the reader reads
+    with pytest.raises(ValueError, match=re.escape(str(p)) + r":\d+: " + match):
+        mocap.load(p)
+
+
+def _synthetic_pair(tmp_path, asf=None, amc=None):
+    from tests.test_fuzz import synthetic_amc, synthetic_asf
+
+    (tmp_path / "16.asf").write_bytes((asf or synthetic_asf()).encode("latin-1"))
+    p = tmp_path / "16_99.amc"
+    p.write_bytes((amc or synthetic_amc()).encode("latin-1"))
+    return p
+
+
+def test_amc_superscript_frame_number(tmp_path):
+    from tests.test_fuzz import synthetic_amc
+
+    p = _synthetic_pair(tmp_path, amc=synthetic_amc().replace("\n2\n", "\n\xb2\n"))
+    with pytest.raises(ValueError, match=re.escape(str(p)) + r":\d+: bone '\xb2': unknown bone"):
+        mocap.load(p)
+
+
+@pytest.mark.parametrize("value", ["1e-300", "1e-9"])
+def test_asf_tiny_length_unit(tmp_path, value):
+    """A unit so small that every length overflows to inf is refused, like a huge one."""
+    from tests.test_fuzz import synthetic_asf
+
+    p = _synthetic_pair(tmp_path, asf=synthetic_asf().replace("length 0.45", f"length {value}"))
+    with pytest.raises(ValueError, match=re.escape(str(tmp_path / "16.asf")) + r":\d+: units length: must be"):
+        mocap.load(p)
+
+
+def test_amc_value_count_names_the_skeleton(tmp_path):
+    """A dof line dropped from the ASF shows up as a wrong value count in the AMC: the
+    message names both files, the fault may be in either."""
+    from tests.test_fuzz import synthetic_asf
+
+    p = _synthetic_pair(tmp_path, asf=synthetic_asf().replace("    dof rx\n", "", 1))
+    with pytest.raises(ValueError, match=re.escape(str(p)) + r":\d+: bone 'ltibia': expected 0 value\(s\) "
+                                         r"\(its dof line in " + re.escape(str(tmp_path / "16.asf")) + r"\), got 1"):
+        mocap.load(p)
+
+
+def test_pose_without_a_heading_names_the_file(tmp_path):
+    """A first frame whose hip axis is vertical defines no performance frame: the error
+    says which file (it used to name none)."""
+    p = _write(tmp_path, "up.bvh", TINY + _tiny_frames({3: 90.0}))  # Hips Zrotation 90°: hips one above the other
+    with pytest.raises(ValueError, match=re.escape(str(p)) + ": performance frame: the hip axis is vertical"):
+        mocap.load(p)

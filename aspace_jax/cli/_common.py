@@ -1,9 +1,11 @@
-"""Helpers shared by the subcommands: the shared options, JSON or text output, tables."""
+"""Helpers shared by the subcommands: the shared options, the one check of output
+paths, JSON or text output, tables, warnings and the progress display."""
 
 from __future__ import annotations
 
 import json
 import os
+import sys
 from pathlib import Path
 
 
@@ -12,7 +14,7 @@ def add_shared_args(p, *, json_out: bool = True, plot: str | None = None, output
     """Declare on parser ``p`` the options the subcommands share, the same way in each:
     ``--data DIR`` always; ``--json`` unless ``json_out`` is False; ``--plot PNG`` with
     help ``plot``; a required ``-o/--output`` with ``output`` = (metavar, help); ``--out
-    DIR`` with ``out`` = (default, help)."""
+    DIR`` with ``out`` = (default, help); ``--force`` with any of the last three."""
     p.add_argument("--data", metavar="DIR", default=None,
                    help="data folder holding cmu/<subject>/ motion files (default: $ASPACE_DATA, else ../shared/data beside the repository)")
     if json_out:
@@ -25,6 +27,9 @@ def add_shared_args(p, *, json_out: bool = True, plot: str | None = None, output
     if out is not None:
         default, help_text = out
         p.add_argument("--out", metavar="DIR", default=default, help=help_text)
+    if plot is not None or output is not None or out is not None:
+        p.add_argument("--force", action="store_true",
+                       help="overwrite existing output files (without it an existing output is refused, exit 2)")
 
 
 def print_json(obj) -> None:
@@ -60,15 +65,44 @@ def table(rows, headers, floatfmt: str = ".2f") -> str:
     return "\n".join([line(headers), sep] + [line(r) for r in cells])
 
 
-def check_output(path, *, folder: bool = False, option: str = "-o") -> None:
-    """Refuse an output path that cannot be written, before any work: an existing folder
-    where a file goes (or a file where a folder goes), a parent that is a file, a place
-    without write permission.  Missing parent folders are fine (every command creates
-    them).  ValueError naming the option and the path."""
+def warn(args, message: str) -> None:
+    """A warning on stderr; the command goes on."""
+    print(f"aspace-jax {args.command}: warning: {message}", file=sys.stderr, flush=True)
+
+
+def particle_warning(particles: int) -> str | None:
+    """The warning for a particle count that runs but cannot filter (None: fine)."""
+    if particles == 1:
+        return ("--particles 1: a particle filter of one particle is not a filter (no weights to compare, "
+                "resampling keeps the one particle); the error measures the motion prior alone")
+    return None
+
+
+def progress(total, label: str = "", **kw):
+    """The progress display of long work (`experiments.common.Progress`, on stderr)."""
+    from aspace_jax.experiments.common import Progress
+
+    return Progress(total, label, **kw)
+
+
+def check_output(path, *, folder: bool = False, option: str = "-o", force: bool = False, hint: str = "") -> None:
+    """The one rule for every output path, applied before any work.  Refused (ValueError
+    naming the option and the path): a folder where a file goes (or a file where a
+    folder goes), a parent that is a file, a place without write permission, and,
+    unless ``force`` (the ``--force`` option), an existing file or a folder that already
+    holds files: nothing is overwritten without being asked.  Missing parent folders
+    are fine (every command creates them).  hint: appended to the refusal of an
+    existing output (another way out than --force)."""
     p = Path(path)
     if p.exists() and p.is_dir() != folder:
         raise ValueError(f"{option} {p}: is {'a file' if folder else 'a folder'}, expected {'a folder' if folder else 'a file'}")
-    anc = p.parent if not p.exists() else p
+    if not force and p.is_file():
+        raise ValueError(f"{option} {p}: exists; pass --force to overwrite it{hint}")
+    if not force and p.is_dir() and any(p.iterdir()):
+        raise ValueError(f"{option} {p}: folder already holds files; pass --force to overwrite them{hint}")
+    # the folder the output goes in (an existing folder output: itself) must be writable,
+    # since every file is written beside its name first and then renamed
+    anc = p if p.is_dir() else p.parent
     while not anc.exists():
         anc = anc.parent
     if not anc.is_dir():
@@ -78,8 +112,12 @@ def check_output(path, *, folder: bool = False, option: str = "-o") -> None:
 
 
 def check_outputs(args) -> None:
-    """`check_output` for every output option a command declared (`add_shared_args`)."""
+    """`check_output` for every output option a command declared (`add_shared_args`),
+    with its ``--force``.  A command whose ``--out`` is a root of several outputs
+    (``out_root`` set, e.g. report) checks what it writes there itself."""
+    force = bool(getattr(args, "force", False))
     for attr, option, folder in (("output", "-o", False), ("plot", "--plot", False), ("out", "--out", True)):
         value = getattr(args, attr, None)
         if value:
-            check_output(value, folder=folder, option=option)
+            root = folder and getattr(args, "out_root", False)
+            check_output(value, folder=folder, option=option, force=force or root)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from aspace_jax.cli._common import add_shared_args, print_json, table
+from aspace_jax.cli._common import add_shared_args, particle_warning, print_json, table, warn
 
 
 def register(sub) -> None:
@@ -14,7 +14,8 @@ def register(sub) -> None:
     p.add_argument("--particles", type=int, default=500)
     p.add_argument("--runs", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
-    add_shared_args(p, out=("results/demo", "folder for the model and plots (default results/demo)"))
+    add_shared_args(p, out=("results/demo", "folder for the model and plots (default results/demo); one that "
+                                            "holds files is refused unless --force"))
     p.set_defaults(func=run)
 
 
@@ -26,6 +27,8 @@ def run(args) -> int:
 
     if args.particles < 1 or args.runs < 1:  # checked before minutes of training and plotting
         raise ValueError(f"--particles and --runs must be positive, got {args.particles} and {args.runs}")
+    if (msg := particle_warning(args.particles)) is not None:
+        warn(args, msg)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     root = datasets.data_dir(args.data, required=False)

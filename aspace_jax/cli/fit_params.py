@@ -15,9 +15,10 @@ harmful default, not a gain: for tracking, the thesis values remain the better c
 
 from __future__ import annotations
 
+import sys
 import time
 
-from aspace_jax.cli._common import add_shared_args, print_json, table
+from aspace_jax.cli._common import add_shared_args, particle_warning, print_json, progress, table, warn
 
 
 def register(sub) -> None:
@@ -63,35 +64,42 @@ def run(args) -> int:
             raise ValueError(f"--{name} must be positive, got {getattr(args, name)}")
     if not args.lr > 0:
         raise ValueError(f"--lr must be positive, got {args.lr}")
-    model = action_model.load(args.model)
+    if args.use_3d and args.objective != "reprojection":
+        raise ValueError("--use-3d replaces the reprojection objective; leave --objective at its default")
     views = tuple(v.strip() for v in args.views.split(",") if v.strip())
     jsets_arg = args.joint_sets or ("3" if args.objective == "heldout_joints" else "all,3")
     jsets = tuple(v.strip() for v in jsets_arg.split(",") if v.strip())
     learn_names = tuple(v.strip() for v in args.learn.split(",") if v.strip())
     if args.objective == "heldout_joints" and "all" in jsets:
         raise ValueError("--joint-sets: heldout_joints needs joints hidden from the tracker; drop 'all'")
-    if args.use_3d and args.objective != "reprojection":
-        raise ValueError("--use-3d replaces the reprojection objective; leave --objective at its default")
+    if (msg := particle_warning(args.particles)) is not None:
+        warn(args, msg)
+    print(f"fit-params: learning {', '.join(learn_names)} for {args.model} on the '{args.action}' training trials "
+          f"({args.objective}{', 3D' if args.use_3d else ''}, N={args.particles}, {args.steps} steps, Adam lr "
+          f"{args.lr}, views {', '.join(views)}, joint sets {', '.join(jsets)}) -> {args.output}",
+          file=sys.stderr, flush=True)
+    model = action_model.load(args.model)
     seqs, trials = datasets.load_train_sequences(model, args.data, args.action, args.frames, views, jsets, args.windows)
     config = TrackerConfig.defaults("pft", n_particles=args.particles, d=int(model.d))
     grad = GradConfig(filter=args.filter, temperature=args.temperature)
     init = TrackerParams.defaults()
-    if not args.json:
-        print(f"fitting tracker parameters on {seqs.joints.shape[0]} windows x {seqs.joints.shape[1]} frames of "
-              f"{', '.join(trials)} ({args.objective}, N={args.particles}, {args.steps} steps)")
+    print(f"fit-params: {seqs.joints.shape[0]} windows x {seqs.joints.shape[1]} frames of {', '.join(trials)}",
+          file=sys.stderr, flush=True)
     t0 = time.perf_counter()
-    every = max(1, args.steps // 10)
+    bar = progress(args.steps, "fit-params")
+    bar.note("compiling the first step")
 
-    def progress(s, val, p):
-        if not args.json and (s % every == 0 or s == args.steps - 1):
-            print(f"step {s:4d}  objective {val:10.4f}  alpha {float(p.alpha):7.3f}  gamma {float(p.gamma):8.3f}  "
-                  f"k {float(p.k):6.3f}  noise_scale {float(p.noise_scale):6.3f}  ({time.perf_counter() - t0:.0f} s)",
-                  flush=True)
+    def step_done(s, val, p):
+        bar.update(what=f"objective {val:.4f}  alpha {float(p.alpha):.3f}  gamma {float(p.gamma):.3f}  "
+                        f"k {float(p.k):.3f}  noise_scale {float(p.noise_scale):.3f}")
 
-    params, hist = learn.fit_tracker_params(
-        model, seqs, init, optax.adam(args.lr), args.steps, jax.random.PRNGKey(args.seed), config=config,
-        grad=grad, objective=args.objective, use_3d=args.use_3d, n_keys=args.keys, learn=learn_names,
-        callback=progress)
+    try:
+        params, hist = learn.fit_tracker_params(
+            model, seqs, init, optax.adam(args.lr), args.steps, jax.random.PRNGKey(args.seed), config=config,
+            grad=grad, objective=args.objective, use_3d=args.use_3d, n_keys=args.keys, learn=learn_names,
+            callback=step_done)
+    finally:
+        bar.close()
     obj_name = "3d_joint_error" if args.use_3d else args.objective
     comment = (f"learnt by aspace-jax fit-params: objective {obj_name}, learn {','.join(learn_names)}, "
                f"{args.steps} steps, windows {args.windows}x{args.frames} frames, joint sets {','.join(jsets)}, "

@@ -3,9 +3,10 @@ Tables 6.1 and 6.2)."""
 
 from __future__ import annotations
 
+import re
 import sys
 
-from aspace_jax.cli._common import add_shared_args, emit, table
+from aspace_jax.cli._common import add_shared_args, emit, progress, table
 
 
 def register(sub) -> None:
@@ -43,9 +44,25 @@ def report_text(out: dict, res) -> str:
 def run(args) -> int:
     from aspace_jax.gait_id import identification_report
 
-    say = None if args.json else (lambda s: print(s, file=sys.stderr, flush=True))
-    out, res = identification_report(args.data, args.b, args.d, args.repeats, args.seed, args.alpha,
-                                     straight=not args.all_walks, synthetic=args.synthetic, plot=args.plot,
-                                     progress=say)
+    print(f"gait-id: {'synthetic walkers' if args.synthetic else 'CMU walks'}"
+          f"{' (all walks)' if args.all_walks else ''}, b={args.b}, d={args.d}, {args.repeats} repeats, "
+          f"alpha {args.alpha:g}, seed {args.seed}", file=sys.stderr, flush=True)
+    bar = progress(None, "gait-id")
+
+    def say(text):
+        # the library reports its steps as "... k/N ...": the bar follows that count
+        m = re.search(r"(\d+)/(\d+)", text)
+        if m:
+            bar.set(int(m.group(1)), int(m.group(2)), text)
+        else:
+            bar.note(text)
+
+    bar.note("loading the walks and fitting the per-subject models")
+    try:
+        out, res = identification_report(args.data, args.b, args.d, args.repeats, args.seed, args.alpha,
+                                         straight=not args.all_walks, synthetic=args.synthetic, plot=args.plot,
+                                         progress=say)
+    finally:
+        bar.close()
     emit(args, out, report_text(out, res))
     return 0

@@ -3,7 +3,7 @@ motion files (.amc with its ASF, .bvh), or of catalogued trial ids such as 16_15
 
 from __future__ import annotations
 
-from aspace_jax.cli._common import add_shared_args, print_json
+from aspace_jax.cli._common import add_shared_args, print_json, warn
 
 
 def register(subparsers):
@@ -16,8 +16,14 @@ def register(subparsers):
 
 def run(args) -> int:
     from aspace_jax import body, datasets
+    from aspace_jax.mocap import asf_amc
 
-    summaries = [datasets.motion_summary(datasets.motion_path(f, args.data), args.skeleton) for f in args.files]
+    paths = [datasets.motion_path(f, args.data) for f in args.files]
+    if args.skeleton:
+        for path in paths:
+            if (msg := asf_amc.subject_mismatch(path, args.skeleton)) is not None:
+                warn(args, msg)
+    summaries = [datasets.motion_summary(path, args.skeleton) for path in paths]
     for s in summaries:
         print(f"{s['file']}")
         print(f"  frames {s['frames']}  fps {s['fps']:g}  duration {s['duration_s']:.2f} s  cycles {s['cycles']}")

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from aspace_jax.cli._common import add_shared_args, print_json, table
+import sys
+
+from aspace_jax.cli._common import add_shared_args, particle_warning, print_json, progress, table, warn
 
 
 def register(sub) -> None:
@@ -64,21 +66,49 @@ def track_report(model, seq, view: str, joints: str, variant: str, particles: in
 
 def run(args) -> int:
     from aspace_jax import action_model, datasets
+    from aspace_jax.tracking import unobserved_frames
 
-    model = action_model.load(args.model)
-    seq = datasets.test_sequence(args.test, args.data, args.cycles)
-    params = load_params(args.params) if args.params else None
+    if args.particles < 1 or args.runs < 1:  # checked before the model and the data are read
+        raise ValueError(f"--particles and --runs must be positive, got {args.particles} and {args.runs}")
+    if args.adapt and (args.adapt < 0 or args.adapt_chunk < 1 or not args.adapt_prior > 0):
+        raise ValueError(f"--adapt must be >= 0, --adapt-chunk >= 1 and --adapt-prior positive, got "
+                         f"{args.adapt}, {args.adapt_chunk}, {args.adapt_prior}")
+    if (msg := particle_warning(args.particles)) is not None:
+        warn(args, msg)
+    print(f"track: {args.test} with model {args.model}, {args.tracker.upper()}, N={args.particles}, "
+          f"{args.view} view, joints={args.joints}, {args.runs} runs, seed {args.seed}"
+          + (f", refine {args.refine} steps" if args.refine else "")
+          + (f", adapt {args.adapt} steps" if args.adapt else ""),
+          file=sys.stderr, flush=True)
     adapt = None
     if args.adapt:
         from aspace_jax.calibration import AdaptConfig
 
-        if args.adapt < 0 or args.adapt_chunk < 1 or not args.adapt_prior > 0:
-            raise ValueError(f"--adapt must be >= 0, --adapt-chunk >= 1 and --adapt-prior positive, got "
-                             f"{args.adapt}, {args.adapt_chunk}, {args.adapt_prior}")
         adapt = AdaptConfig(chunk=args.adapt_chunk, steps=args.adapt, prior_std=args.adapt_prior,
                             symmetric=args.adapt_symmetric)
-    out, res = track_report(model, seq, args.view, args.joints, args.tracker, args.particles, args.runs,
-                            args.seed, params, refine_steps=args.refine, refine_lr=args.refine_lr, adapt=adapt)
+    # the tracking is one compiled call: a heartbeat keeps the display alive while it runs
+    with progress(4 if args.plot else 3, "track", every=0.0, heartbeat=10.0, eta=False) as bar:
+        bar.note("reading the model")
+        model = action_model.load(args.model)
+        bar.update(what=f"model read (b={int(model.b)}, d={int(model.d)})")
+        seq = datasets.test_sequence(args.test, args.data, args.cycles)
+        params = load_params(args.params) if args.params else None
+        bar.update(what=f"sequence {seq.name} read ({len(seq.joints)} frames)")
+        bar.note(f"compiling and tracking {args.runs} runs")
+        out, res = track_report(model, seq, args.view, args.joints, args.tracker, args.particles, args.runs,
+                                args.seed, params, refine_steps=args.refine, refine_lr=args.refine_lr, adapt=adapt)
+        bar.update(what=f"tracked: {out['ms_per_frame']:.2f} ms/frame, compile {out['compile_s']:.1f} s")
+        if args.plot:
+            from aspace_jax import plots
+
+            plots.tracking_figure(res, seq.joints, args.plot,
+                                  title=f"{seq.name} {args.tracker.upper()} {args.view} {args.joints}")
+            bar.update(what=f"plot saved ({args.plot})")
+    missing = unobserved_frames(res)
+    if len(missing):
+        shown = ", ".join(str(int(f)) for f in missing[:8]) + (", ..." if len(missing) > 8 else "")
+        warn(args, f"{len(missing)} of {len(res.frames)} tracked frames had no valid observation (frames {shown}): "
+                   "their estimates are the motion prior's prediction alone")
     if not args.json:
         print(f"tracking {seq.name} ({seq.trial}, frames {seq.frames[0]}-{seq.frames[1]}, {seq.cycles} cycles) "
               f"with {args.tracker.upper()}, N={args.particles}, {args.view} view, joints={args.joints}, {args.runs} runs")
@@ -96,12 +126,8 @@ def run(args) -> int:
         print(f"predictions per accepted particle {out['acceptance']:.2f}, slots at the rejection bound "
               f"{100 * out['bound_hits']:.2f} %, {out['frames']} frames, {out['ms_per_frame']:.2f} ms/frame "
               f"for {args.runs} runs (compile {out['compile_s']:.1f} s)")
-    if args.plot:
-        from aspace_jax import plots
-
-        plots.tracking_figure(res, seq.joints, args.plot, title=f"{seq.name} {args.tracker.upper()} {args.view} {args.joints}")
-        if not args.json:
+        if args.plot:
             print(f"plot: {args.plot}")
-    if args.json:
+    else:
         print_json(out)
     return 0

@@ -1,5 +1,5 @@
 """Pieces the experiments share: the trained walking model, test sequences, one tracking
-cell (a Table 6.3 entry), JSON and Markdown helpers, a progress counter.
+cell (a Table 6.3 entry), JSON and Markdown helpers, a progress display.
 
 Conventions.  Every tracking cell of every experiment uses the key
 ``jax.random.PRNGKey(experiment.seed)`` exactly as ``aspace-jax track --seed`` does, so a
@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -158,18 +159,132 @@ def md_table(rows, headers) -> str:
 
 
 class Progress:
-    """A one-line progress counter on stderr (quiet when stderr is not a terminal)."""
+    """Progress of long work on stderr: ``total`` steps (None: not known in advance)
+    under a ``label``.
 
-    def __init__(self, total: int, label: str = ""):
-        self.total, self.label, self.n, self.t0 = total, label, 0, time.perf_counter()
+    On a terminal: one line redrawn in place, a bar with the count, the description of
+    the last step, the time spent and an estimate of the time left.  Elsewhere (a log
+    file, a pipe): plain lines, one per step but at most one every ``every`` seconds
+    (the first and the last step always get theirs), so a log follows a slow loop step
+    by step and a fast one every few seconds.  ``heartbeat`` (seconds): also redraw the
+    bar, or print a "still running" line, while one long step runs (a background timer;
+    use the object as a context manager, or call `close`, so that it stops).
+    eta: show the estimate of the time left (off for steps of very unequal length).
+    quiet: print nothing (a library run without a progress display).
+
+    ``update(k=1, what=None)`` counts k finished steps, ``set(n, total, what)`` jumps to
+    step n (a caller that reports "k/N" itself), ``note(what)`` says what runs now
+    without counting, ``close()`` ends the display."""
+
+    def __init__(self, total: int | None, label: str = "", *, every: float = 2.0,
+                 heartbeat: float | None = None, eta: bool = True, quiet: bool = False):
+        import threading
+
+        self.total, self.label, self.n, self.what = total, label, 0, ""
+        self.every, self.eta, self.quiet = float(every), bool(eta), bool(quiet)
+        self.t0 = time.perf_counter()
+        self._phase = (self.t0, 0)  # (time, step) the estimate of the time left counts from
         self.tty = sys.stderr.isatty()
+        self._last = None  # time of the last line printed (log mode)
+        self._dirty = False  # a step not printed yet (log mode), printed by close
+        self._width = 0  # length of the line drawn in place (terminal mode)
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._beat = None
+        if heartbeat and not self.quiet:
+            self._beat = threading.Thread(target=self._heartbeat, args=(float(heartbeat),), daemon=True)
+            self._beat.start()
 
-    def update(self, k: int = 1) -> None:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def update(self, k: int = 1, what: str | None = None) -> None:
         self.n += k
-        if self.tty:
-            el = time.perf_counter() - self.t0
-            print(f"\r{self.label} {self.n}/{self.total} ({el:.1f} s)", end="", file=sys.stderr, flush=True)
+        if what is not None:
+            self.what = what
+        self._show(final=self.total is not None and self.n >= self.total)
+
+    def set(self, n: int, total: int | None = None, what: str | None = None) -> None:
+        if total is not None and int(total) != self.total:
+            # a new phase (another total): its pace is its own
+            self.total, self._phase = int(total), (time.perf_counter(), int(n))
+        self.n = int(n)
+        if what is not None:
+            self.what = what
+        self._show(final=self.total is not None and self.n >= self.total)
+
+    def note(self, what: str) -> None:
+        self.what = what
+        self._show()
 
     def close(self) -> None:
-        if self.tty:
-            print(file=sys.stderr)
+        self._stop.set()
+        if self._beat is not None and self._beat.is_alive():
+            self._beat.join()
+        if self.quiet:
+            return
+        with self._lock:
+            if self.tty and self._width:
+                print(file=sys.stderr, flush=True)
+                self._width = 0
+            elif not self.tty and self._dirty:
+                print(self._line(), file=sys.stderr, flush=True)
+                self._dirty = False
+
+    # ------------------------------------------------------------------ display
+
+    def _heartbeat(self, period: float) -> None:
+        while not self._stop.wait(period):
+            with self._lock:
+                quiet_for = time.perf_counter() - (self._last or self.t0)
+            if self.tty or quiet_for >= period:  # a log gets a line only when nothing else came
+                self._show(beat=True)
+
+    def _line(self, beat: bool = False) -> str:
+        el = time.perf_counter() - self.t0
+        parts = [f"{self.label}:" if self.label else ""]
+        if self.total:
+            if self.tty:
+                fill = int(round(20 * min(max(self.n / self.total, 0.0), 1.0)))
+                parts.append("[" + "#" * fill + "." * (20 - fill) + "]")
+            parts.append(f"{self.n}/{self.total}")
+        if self.what:
+            parts.append(self.what)
+        times = _duration(el)
+        t_ph, n_ph = self._phase
+        if self.eta and self.total and n_ph < self.n < self.total:
+            pace = (time.perf_counter() - t_ph) / (self.n - n_ph)
+            times += f", ~{_duration(pace * (self.total - self.n))} left"
+        if beat and not self.tty:
+            times = "still running, " + times
+        parts.append(f"({times})")
+        return " ".join(p for p in parts if p)
+
+    def _show(self, final: bool = False, beat: bool = False) -> None:
+        if self.quiet:
+            return
+        with self._lock:
+            now = time.perf_counter()
+            if self.tty:
+                text = self._line(beat)[: shutil.get_terminal_size((100, 20)).columns - 1]
+                print("\r" + text.ljust(self._width), end="", file=sys.stderr, flush=True)
+                self._width = len(text)
+            elif final or beat or self._last is None or now - self._last >= self.every:
+                print(self._line(beat), file=sys.stderr, flush=True)
+                self._last, self._dirty = now, False
+            else:
+                self._dirty = True
+
+
+def _duration(seconds: float) -> str:
+    """12.3 s, 4 min 05 s, 1 h 02 min."""
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    m, s = divmod(int(round(seconds)), 60)
+    if m < 60:
+        return f"{m} min {s:02d} s"
+    h, m = divmod(m, 60)
+    return f"{h} h {m:02d} min"

@@ -32,11 +32,16 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Literal
 
+from aspace_jax.body import N_PARAMS
 from aspace_jax.data import parse_table, read_toml, toml_key
 
 Variant = Literal["pft", "npft", "generic"]
 View = Literal["lateral", "frontal"]
 Resampling = Literal["multinomial", "systematic"]
+
+
+#: an aSpace has at most as many dimensions as a posture has coordinates
+_DIMS = {"max": N_PARAMS, "why": f"an aSpace has at most the {N_PARAMS} direction cosines of a posture"}
 
 
 def _section(cls):
@@ -85,11 +90,11 @@ class GaitData:
 @dataclass(frozen=True)
 class Model:
     """[model]: the action model Γ (§4.4), b aSpace dims (``bs`` for a sweep over b), d history."""
-    b: int = toml_key(5, min=1)
+    b: int = toml_key(5, min=1, **_DIMS)
     d: int = toml_key(10, min=3)  # the tracker's history needs two estimates
     max_disparity: int = toml_key(0, min=0)
     mu: float = toml_key(0.01, min=0)
-    bs: tuple[int, ...] = toml_key(tuple(range(3, 13)), min=1, nonempty=True)
+    bs: tuple[int, ...] = toml_key(tuple(range(3, 13)), min=1, nonempty=True, **_DIMS)
     mirror: bool = False  # train on the cycles' left-right mirror images too (`mocap.mirror`)
 
 
@@ -121,7 +126,7 @@ class Eval:
 @dataclass(frozen=True)
 class Gait:
     """[gait]: gait identification (§6.2), b aSpace dims, d-posture subsequences."""
-    b: int = toml_key(10, min=1)
+    b: int = toml_key(10, min=1, **_DIMS)
     d: int = toml_key(10, min=1)
     repeats: int = toml_key(10, min=1)
     alpha: float = 30.0
@@ -131,7 +136,7 @@ class Gait:
 class Sync:
     """[sync]: synchronisation of a training set (§4.3) and its timing repeats."""
     action: str = "walk"
-    b: int = toml_key(16, min=1)
+    b: int = toml_key(16, min=1, **_DIMS)
     max_disparity: int = toml_key(0, min=0)
     mu: float = toml_key(0.01, min=0)
     timing_repeats: int = toml_key(5, min=1)

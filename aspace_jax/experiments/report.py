@@ -3,9 +3,10 @@
 For each config of ``configs/`` (all but the data catalogue ``cmu.toml``) the experiment
 runs into ``<out>/<name>/`` (``<out>/quick/<name>/`` with ``--quick``); then
 ``<out>/REPORT.md`` (or ``<out>/quick/REPORT.md``) collects every ``table.md`` with the
-command that regenerates it.  For full runs the section of the top-level ``REPORT.md``
-between the two markers below is replaced by the same content (figure paths relative to
-that file); the hand-written discussion around it stays as it is.
+command that regenerates it.  Only when asked (``report_md``, the command's ``--report
+FILE``) the section of that Markdown file between the two markers below is replaced by
+the same content (figure paths relative to that file); the hand-written discussion
+around it stays as it is.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 import os
 import re
 from pathlib import Path
+from typing import NamedTuple
 
 from aspace_jax.data import atomic_write
 
@@ -46,30 +48,92 @@ def _section(name: str, cfg_path: Path, table_md: str, img_prefix: str, quick: b
     return f"### {TITLES.get(name, name)}\n\nRegenerate: `{cmd}`\n\n{body}\n"
 
 
-def build(cfg_dir, out_root, quick: bool = False, only=None, reuse: bool = False, report_md=None,
-          data=None, progress=None, run: bool = True) -> list:
-    """Run the configs and write the report(s).  only: names to (re)run (others reused
-    when present); reuse: skip configs whose results.json exists; run=False: only
-    assemble what is there.  -> written paths."""
+class Planned(NamedTuple):
+    """One config of a report: its file, typed config, out folder, whether it runs and
+    whether its folder already holds results (results.json and table.md)."""
+
+    path: Path
+    cfg: object
+    out: Path
+    run: bool
+    have: bool
+
+
+def plan(cfg_dir, out_root, quick: bool = False, only=None, reuse: bool = False, run: bool = True) -> list:
+    """What `build` will do, without doing it: every config of ``cfg_dir`` loaded and
+    checked (ValueError naming the file and key), in report order.  only: names to
+    (re)run (ValueError for a name without a config); reuse: configs whose folder holds
+    results do not run; run=False: none runs.  -> list of `Planned`."""
     from aspace_jax.experiments import config, runner
 
-    out_root = Path(out_root)
-    base = out_root / "quick" if quick else out_root
-    sections, written = [], []
-    for path in config_files(cfg_dir):
+    base = Path(out_root) / "quick" if quick else Path(out_root)
+    paths = config_files(cfg_dir)
+    if not paths:
+        raise ValueError(f"{cfg_dir}: no experiment configs (*.toml) found")
+    items = []
+    for path in paths:
         cfg = config.load(path)
-        name = cfg.experiment.name
-        runner.module_for(cfg.experiment.kind, f"configs/{path.name}")  # fails loudly on a kind without a module
-        out = base / name
+        runner.module_for(cfg.experiment.kind, str(path))  # fails loudly on a kind without a module
+        out = base / cfg.experiment.name
         have = (out / "results.json").is_file() and (out / "table.md").is_file()
-        want = run and (name in only if only is not None else not (reuse and have))
-        if want:
-            runner.run_experiment(cfg, out, quick=quick, progress=progress, data=data)
-            written.append(out)
-        elif not have:
-            sections.append((name, path, f"No results yet in `{out.as_posix()}`: run the command above."))
+        want = run and (cfg.experiment.name in only if only is not None else not (reuse and have))
+        items.append(Planned(path, cfg, out, want, have))
+    if only is not None:
+        names = [it.cfg.experiment.name for it in items]
+        unknown = [n for n in only if n not in names]
+        if unknown:
+            raise ValueError(f"only: no config for experiment(s) {', '.join(unknown)}; expected some of "
+                             f"{', '.join(names)}")
+    return items
+
+
+def local_report(out_root, quick: bool = False) -> Path:
+    """The report file `build` always writes: ``<out>/REPORT.md`` (``<out>/quick/REPORT.md``)."""
+    return (Path(out_root) / "quick" if quick else Path(out_root)) / "REPORT.md"
+
+
+def _check_markers(report_md: Path) -> None:
+    if report_md.is_file():
+        text = report_md.read_text()
+        if BEGIN not in text or END not in text:
+            raise ValueError(f"{report_md}: missing the markers {BEGIN!r} and {END!r} around the generated section")
+
+
+def build(cfg_dir, out_root, quick: bool = False, only=None, reuse: bool = False, report_md=None,
+          data=None, progress=None, run: bool = True, say=None) -> list:
+    """Run the configs and write the report(s).  only: names to (re)run (others reused
+    when present); reuse: skip configs whose results.json exists; run=False: only
+    assemble what is there; report_md: also rewrite the generated section of this
+    Markdown file (None: none).  Every config, its data and ``report_md``'s markers are
+    checked before the first experiment runs.  say: optional callable(str), told which
+    experiment runs or is reused.  -> written paths."""
+    from aspace_jax.experiments import config, runner
+
+    items = plan(cfg_dir, out_root, quick, only, reuse, run)
+    if report_md is not None:
+        report_md = Path(report_md)
+        _check_markers(report_md)
+    for it in items:
+        if it.run:
+            runner.check_data(config.apply_quick(it.cfg) if quick else it.cfg, data, str(it.path))
+    base = Path(out_root) / "quick" if quick else Path(out_root)
+    sections, written = [], []
+    n_run = sum(it.run for it in items)
+    k = 0
+    for it in items:
+        name = it.cfg.experiment.name
+        if it.run:
+            k += 1
+            if say:
+                say(f"experiment {k}/{n_run}: {name} ({it.path.name}) -> {it.out}")
+            runner.run_experiment(it.cfg, it.out, quick=quick, progress=progress, data=data, source=str(it.path))
+            written.append(it.out)
+        elif not it.have:
+            sections.append((name, it.path, f"No results yet in `{it.out.as_posix()}`: run the command above."))
             continue
-        sections.append((name, path, (out / "table.md").read_text()))
+        elif say:
+            say(f"reusing {it.out}")
+        sections.append((name, it.path, (it.out / "table.md").read_text()))
     label = ("Quick runs (reduced N, runs and frames; CI-sized, not the thesis's settings)." if quick
              else "Full runs with the settings of each config.")
 
@@ -77,17 +141,14 @@ def build(cfg_dir, out_root, quick: bool = False, only=None, reuse: bool = False
         parts = [label, ""] + [_section(n, p, t, prefix_of(n), quick) for n, p, t in sections]
         return "\n".join(parts)
 
-    local = base / "REPORT.md"
-    local.parent.mkdir(parents=True, exist_ok=True)
+    local = local_report(out_root, quick)
     doc = "# aspace_jax: thesis experiments\n\n" + assemble(lambda n: n) + "\n"
     atomic_write(local, lambda fh: fh.write(doc), binary=False)
     written.append(local)
     if report_md is not None:
-        report_md = Path(report_md)
         rel = Path(os.path.relpath(base.resolve(), report_md.resolve().parent))
         text = report_md.read_text() if report_md.is_file() else f"# Report\n\n{BEGIN}\n{END}\n"
-        if BEGIN not in text or END not in text:
-            raise ValueError(f"{report_md}: missing the markers {BEGIN!r} and {END!r} around the generated section")
+        _check_markers(report_md)
         head, rest = text.split(BEGIN, 1)
         _, tail = rest.split(END, 1)
         gen = assemble(lambda n: (rel / n).as_posix())

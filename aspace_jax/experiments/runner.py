@@ -10,7 +10,9 @@ times under a ``"timing"`` key; the runner moves them to ``timing.json`` so that
 Files in the out folder: ``results.json`` (deterministic), ``timing.json`` (wall times,
 compile times, machine), ``table.md`` (the Markdown of `markdown` plus a timing line),
 ``config.json`` (the config as run, after ``--quick``: the sections its kind reads) and
-the module's PNG figures.
+the module's PNG figures.  The files appear all at once when the experiment ends
+(`data.atomic_folder`): a run that fails, is interrupted or is refused by `check_data`
+leaves no folder, empty or half-filled.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import platform
 import time
 from pathlib import Path
 
-from aspace_jax.data import atomic_write
+from aspace_jax.data import atomic_folder, atomic_write
 from aspace_jax.experiments import common, config as config_mod
 
 
@@ -37,9 +39,64 @@ def module_for(kind: str, source: str = "config"):
 
 
 def _silent(total: int, label: str = ""):
-    p = common.Progress(total, label)
-    p.tty = False
-    return p
+    return common.Progress(total, label, quiet=True)
+
+
+def check_data(cfg: config_mod.ExperimentConfig, data=None, source: str = "config") -> None:
+    """Check a config against what it will read, before any work or output: the data
+    folder, the catalogue's action and split, every test sequence (each is loaded, so an
+    unknown name or more cycles than it has fail here, not after the training), the
+    left-out subjects and the tracker-parameter file.  ValueError naming ``source`` (the
+    config file) and the key; a missing data folder is the data folder's own error."""
+    from aspace_jax import datasets
+    from aspace_jax.mocap import catalogue
+
+    def bad(key, exc):
+        return ValueError(f"{source}: key '{key}': {exc}")
+
+    datasets.data_dir(data)
+    cat = catalogue.load()
+    d = getattr(cfg, "data", None)
+    sections = [("data", d)] if d is not None and hasattr(d, "action") else []
+    if isinstance(cfg, config_mod.SyncConfig):
+        sections.append(("sync", cfg.sync))
+    for name, sec in sections:
+        split = getattr(sec, "train_split", "train" if name == "sync" else None)
+        try:
+            cat.trials(sec.action)
+        except ValueError as exc:
+            raise bad(f"{name}.action", exc) from None
+        if split is not None:
+            try:
+                cat.trials(sec.action, split)
+            except ValueError as exc:
+                raise bad(f"{name}.train_split", exc) from None
+    if d is not None and hasattr(d, "subjects"):
+        known = sorted({cat.entries[t].subject for t in cat.trials(d.action)})
+        unknown = [s for s in d.subjects if s not in known]
+        if unknown:
+            raise ValueError(f"{source}: key 'data.subjects': no {d.action} trials of subject(s) "
+                             f"{', '.join(unknown)}; expected some of {', '.join(known)}")
+    for name in getattr(d, "tests", ()):
+        try:
+            datasets.test_sequence(name, data, d.test_cycles or None, action=d.action)
+        except (ValueError, FileNotFoundError) as exc:
+            key = "data.tests"
+            if d.test_cycles:
+                try:  # the name is fine, the cycle count is not
+                    datasets.test_sequence(name, data, None, action=d.action)
+                    key = "data.test_cycles"
+                except (ValueError, FileNotFoundError):
+                    pass
+            raise bad(key, str(exc).removeprefix("--cycles: ")) from None  # the key, not the option, here
+    params_file = getattr(getattr(cfg, "tracker", None), "params_file", "")
+    if params_file:
+        from aspace_jax.tracker import TrackerParams
+
+        try:
+            TrackerParams.from_toml(params_file)
+        except (ValueError, FileNotFoundError) as exc:
+            raise bad("tracker.params_file", exc) from None
 
 
 def machine() -> dict:
@@ -52,17 +109,25 @@ def machine() -> dict:
 
 
 def run_experiment(cfg: config_mod.ExperimentConfig, out_dir, quick: bool = False, progress=None,
-                   data=None) -> dict:
+                   data=None, source: str | None = None) -> dict:
     """Run a checked config (`config.load`) and write its files into ``out_dir``.
 
-    quick: apply the config's [quick] table first.  -> results dict (as in results.json;
-    the wall times go to timing.json)."""
-    mod = module_for(cfg.experiment.kind)
-    run_cfg = config_mod.apply_quick(cfg) if quick else cfg.check(cfg.experiment.name)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    quick: apply the config's [quick] table first; source: the config file, named in
+    errors (default the experiment's name).  The config is checked against the data
+    (`check_data`) before anything runs; the files appear in ``out_dir`` only when the
+    run ends (`data.atomic_folder`).  -> results dict (as in results.json; the wall
+    times go to timing.json)."""
+    source = source or cfg.experiment.name
+    mod = module_for(cfg.experiment.kind, source)
+    run_cfg = config_mod.apply_quick(cfg) if quick else cfg.check(source)
+    check_data(run_cfg, data, source)
+    with atomic_folder(out_dir) as out:
+        return _run(mod, run_cfg, out, quick, progress or _silent, data)
+
+
+def _run(mod, run_cfg, out: Path, quick: bool, progress, data) -> dict:
     t0 = time.perf_counter()
-    results = mod.run(run_cfg, out, progress or _silent, data=data)
+    results = mod.run(run_cfg, out, progress, data=data)
     wall = time.perf_counter() - t0
     timing = results.pop("timing", {}) or {}
     timing = {"experiment": timing, "wall_s": wall, "machine": machine()}

@@ -54,4 +54,7 @@ def load_world(path: str | os.PathLike, skeleton: str | os.PathLike | None = Non
 def load(path: str | os.PathLike, skeleton: str | os.PathLike | None = None, **kw) -> Motion:
     """Like `load_world`, with the joints in the performance frame (fig. 4.2)."""
     m = load_world(path, skeleton, **kw)
-    return m._replace(joints=to_performance_frame(m.joints))
+    try:
+        return m._replace(joints=to_performance_frame(m.joints))
+    except ValueError as exc:  # a pose that defines no frame: say whose
+        raise ValueError(f"{path}: {exc}") from None

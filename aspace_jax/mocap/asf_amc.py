@@ -157,8 +157,10 @@ def read_asf(path: str | os.PathLike) -> Skeleton:
         if section == "units":
             if key == "length":
                 (unit_len,) = _floats(path, lineno, "units length", tok[1:2]) or [None]
-                if unit_len is None or unit_len <= 0:
-                    raise ValueError(f"{path}:{lineno}: units length: must be a positive number")
+                # a tiny unit is as corrupt as a huge one: lengths / unit_len would overflow
+                if unit_len is None or not 1.0 / ABSURD <= unit_len:
+                    raise ValueError(f"{path}:{lineno}: units length: must be a positive number of at least "
+                                     f"{1.0 / ABSURD:g}, got {' '.join(tok[1:2]) or 'nothing'}")
             elif key == "angle":
                 if len(tok) < 2 or tok[1].lower() not in ("deg", "rad"):
                     raise ValueError(f"{path}:{lineno}: units angle: expected 'deg' or 'rad'")
@@ -339,7 +341,7 @@ def read_amc(path: str | os.PathLike, skel: Skeleton) -> AMC:
                 degrees = True
             continue
         tok = line.split()
-        if len(tok) == 1 and tok[0].isdigit():
+        if len(tok) == 1 and tok[0].isascii() and tok[0].isdigit():  # str.isdigit alone takes '²'
             close(lineno)
             num = int(tok[0])
             expect = len(frames) + (first_num if first_num is not None else num)
@@ -361,8 +363,11 @@ def read_amc(path: str | os.PathLike, skel: Skeleton) -> AMC:
         if len(tok) - 1 != ndof[name]:
             # the last line of a file without its final newline was cut in the middle
             cut = " (file truncated mid-line)" if lineno == len(lines) and lines[-1].strip() else ""
+            # the count comes from the skeleton: name it, the fault may be in either file
             raise ValueError(
-                f"{path}:{lineno}: bone {name!r}: expected {ndof[name]} value(s), got {len(tok) - 1}{cut}"
+                f"{path}:{lineno}: bone {name!r}: expected {ndof[name]} value(s) (its "
+                f"{'root order' if name == 'root' else 'dof'} line in {skel.source}), "
+                f"got {len(tok) - 1}{cut}"
             )
         current[name] = _floats(path, lineno, f"bone {name!r}", tok[1:])
     if not frames:
@@ -439,6 +444,27 @@ def skeleton_path(amc_path: str | os.PathLike) -> Path:
     """The ASF beside an AMC: ``<dir>/<subject>.asf``, subject = stem before the first '_'."""
     p = Path(amc_path)
     return p.with_name(p.stem.split("_")[0] + ".asf")
+
+
+def subject_of(amc_path: str | os.PathLike) -> str | None:
+    """The subject of a CMU-style motion file name ``<subject>_<trial>.amc`` (None for
+    another name)."""
+    stem = Path(amc_path).stem
+    return stem.split("_")[0] if "_" in stem and stem.split("_")[0] else None
+
+
+def subject_mismatch(amc_path, asf_path) -> str | None:
+    """A sentence when a skeleton file names another subject than the motion file
+    (``02_01.amc`` with ``16.asf``: the bone lengths and axes are someone else's, so
+    the joints come out wrong without any error); None when they agree or either name
+    says nothing.  Only AMC files take a skeleton."""
+    if Path(amc_path).suffix.lower() != ".amc":
+        return None
+    subject, skel = subject_of(amc_path), Path(asf_path).stem
+    if subject is None or not skel or subject == skel:
+        return None
+    return (f"{asf_path}: skeleton of subject {skel!r}, but {Path(amc_path).name} is a motion of subject "
+            f"{subject!r}; its bone lengths and axes are not this performer's")
 
 
 def load_world_joints(path, skeleton=None):

@@ -119,7 +119,7 @@ def _parse_hierarchy(path, lines, motion_idx) -> Hierarchy:
         if t.upper() != "CHANNELS":
             raise ValueError(f"{path}:{ln}: {name_tok}: expected 'CHANNELS', got {t!r}")
         nt, ln = take(desc="channel count")
-        if not nt.isdigit():
+        if not (nt.isascii() and nt.isdigit()):  # str.isdigit alone takes '²', which int() refuses
             raise ValueError(f"{path}:{ln}: {name_tok} CHANNELS: count {nt!r} is not an integer")
         chans = []
         for _ in range(int(nt)):
@@ -188,19 +188,19 @@ def read_bvh(path: str | os.PathLike) -> BVH:
     if not l_f.lower().startswith("frames:"):
         raise ValueError(f"{path}:{ln_f}: Frames: expected 'Frames: N', got {l_f[:40]!r}")
     nf = l_f.split(":", 1)[1].strip()
-    if not nf.isdigit():
+    if not (nf.isascii() and nf.isdigit()):
         raise ValueError(f"{path}:{ln_f}: Frames: {nf!r} is not a non-negative integer")
     n_frames = int(nf)
     if n_frames == 0:
         raise ValueError(f"{path}:{ln_f}: Frames: no frames")
     if not l_t.lower().startswith("frame time:"):
         raise ValueError(f"{path}:{ln_t}: Frame Time: expected 'Frame Time: dt', got {l_t[:40]!r}")
-    try:
-        dt = float(l_t.split(":", 1)[1])
-    except ValueError:
-        raise ValueError(f"{path}:{ln_t}: Frame Time: non-numeric value") from None
-    if not dt > 0:
-        raise ValueError(f"{path}:{ln_t}: Frame Time: must be positive, got {dt}")
+    dt_tok = l_t.split(":", 1)[1].split()
+    if len(dt_tok) != 1:
+        raise ValueError(f"{path}:{ln_t}: Frame Time: expected one number, got {len(dt_tok)} values")
+    (dt,) = _floats(path, ln_t, "Frame Time", dt_tok)
+    if not dt > 0 or not np.isfinite(1.0 / dt):
+        raise ValueError(f"{path}:{ln_t}: Frame Time: must be a positive number of seconds, got {dt_tok[0]!r}")
     data = rest[2:]
     if len(data) != n_frames:
         last = data[-1][0] if data else ln_t
