@@ -12,6 +12,10 @@ near the subject corresponds to δ · z_root / f metres in a plane parallel to t
 at the depth z_root of the pelvis.  `metres_per_pixel` gives that factor; the tracker's
 likelihood multiplies pixel distances by it so that γ is in 1/m whatever f and the
 camera distance are.
+
+Camera files (`load_toml`, `save_toml`: a ``[camera]`` table in these conventions, world
+Y up), the camera assumed without one (`default_camera`) and the conversion of image
+points of a camera with fx ≠ fy (`square_pixels`) come last.
 """
 
 from __future__ import annotations
@@ -141,3 +145,198 @@ def viewpoint(name: str, root=None, **kwargs) -> Camera:
     if name == "frontal":
         return frontal(root, **kwargs)
     raise ValueError(f"viewpoint: expected 'lateral' or 'frontal', got {name!r}")
+
+
+# ---------------------------------------------------------------- camera files
+
+#: Keys a ``[camera]`` table may hold (`load_toml`).
+CAMERA_KEYS: tuple[str, ...] = ("f", "fx", "fy", "c", "R", "t", "width", "height")
+
+#: Tolerance on R Rᵀ = I (largest entry of the difference) for a camera file's R.
+ROTATION_TOL = 1e-6
+
+
+class CameraSpec(NamedTuple):
+    """A camera read from a file: the tracker's single-focal-length `Camera` and what the
+    file says about the image.
+
+    camera: `Camera` with f = fx (the horizontal focal length, pixels);
+    width, height: image size in pixels, or None when the file does not give it;
+    fy_over_fx: fy / fx, 1.0 for square pixels (a single ``f``).  When it is not 1,
+    image points must go through `square_pixels` before they are compared with
+    ``project(camera, ·)``.
+    """
+
+    camera: Camera
+    width: float | None
+    height: float | None
+    fy_over_fx: float
+
+
+def _number(source, key, value, positive=False, where="[camera] key"):
+    """A value as a finite float (bool is no number); ValueError naming file and key."""
+    import math
+
+    label = f"{source}: {where} '{key}'"
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{label} must be a number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{label} must be a finite number, got {value!r}")
+    if positive and not v > 0:
+        raise ValueError(f"{label} must be positive, got {value!r}")
+    return v
+
+
+def _vector(source, key, value, n):
+    if not isinstance(value, list) or len(value) != n:
+        raise ValueError(f"{source}: [camera] key '{key}' must be a list of {n} numbers, got {value!r}")
+    return np.array([_number(source, f"{key}[{i}]", v) for i, v in enumerate(value)])
+
+
+def _spec_from_table(table, source) -> CameraSpec:
+    """Validate a ``[camera]`` table (dict) and build the `CameraSpec` (see `load_toml`)."""
+    if not isinstance(table, dict):
+        raise ValueError(f"{source}: 'camera' must be a table ([camera]), got {type(table).__name__}")
+    unknown = [k for k in table if k not in CAMERA_KEYS]
+    if unknown:
+        raise ValueError(f"{source}: [camera] unknown key(s) {', '.join(map(repr, unknown))}; "
+                         f"allowed keys: {', '.join(CAMERA_KEYS)}")
+    if "f" in table:
+        if "fx" in table or "fy" in table:
+            raise ValueError(f"{source}: [camera] give either 'f' or both 'fx' and 'fy', not both forms")
+        fx = fy = _number(source, "f", table["f"], positive=True)
+    elif "fx" in table and "fy" in table:
+        fx = _number(source, "fx", table["fx"], positive=True)
+        fy = _number(source, "fy", table["fy"], positive=True)
+    else:
+        have = [k for k in ("fx", "fy") if k in table]
+        raise ValueError(f"{source}: [camera] missing key 'f' (or both 'fx' and 'fy'; found only {have})"
+                         if have else f"{source}: [camera] missing key 'f' (or 'fx' and 'fy')")
+    for k in ("c", "R", "t"):
+        if k not in table:
+            raise ValueError(f"{source}: [camera] missing key '{k}'")
+    c = _vector(source, "c", table["c"], 2)
+    t = _vector(source, "t", table["t"], 3)
+    rows = table["R"]
+    if not isinstance(rows, list) or len(rows) != 3:
+        raise ValueError(f"{source}: [camera] key 'R' must be 3 rows of 3 numbers, got {rows!r}")
+    R = np.stack([_vector(source, f"R[{i}]", r, 3) for i, r in enumerate(rows)])
+    err = float(np.abs(R @ R.T - np.eye(3)).max())
+    if err > ROTATION_TOL:
+        raise ValueError(f"{source}: [camera] key 'R' is not a rotation: R Rᵀ differs from the identity by "
+                         f"{err:.3g} (tolerance {ROTATION_TOL:g}); R is world→camera, rows = camera axes")
+    det = float(np.linalg.det(R))
+    if det < 0:
+        raise ValueError(f"{source}: [camera] key 'R' is not a rotation: det R = {det:.6g} (a reflection; "
+                         "expected +1, right-handed x right, y down, z forward)")
+    size = {k: (_number(source, k, table[k], positive=True) if k in table else None) for k in ("width", "height")}
+    cam = Camera(f=jnp.asarray(fx), c=jnp.asarray(c), R=jnp.asarray(R), t=jnp.asarray(t))
+    return CameraSpec(camera=cam, width=size["width"], height=size["height"], fy_over_fx=fy / fx)
+
+
+def load_toml(path) -> CameraSpec:
+    """Read a camera file.  -> `CameraSpec`.
+
+    Layout (world frame Y up, metres; camera axes as in this module)::
+
+        [camera]
+        f = 1000.0                 # or fx = …, fy = … (pixels; non-square pixels)
+        c = [640.0, 360.0]         # principal point (pixels)
+        R = [[1, 0, 0], [0, -1, 0], [0, 0, -1]]   # world→camera; rows = camera axes in world coords
+        t = [0.0, 1.0, 5.0]        # X_c = R X + t (metres)
+        width = 1280               # optional image size (pixels)
+        height = 720
+
+    ValueError naming the file and the key for: no ``[camera]`` table, another top-level
+    key, an unknown key (the allowed ones are listed), a missing or non-numeric value, a
+    non-positive f/fx/fy/width/height, c not 2 numbers, t not 3, R not a rotation
+    (orthonormal within `ROTATION_TOL`, det +1).  FileNotFoundError if absent.
+    """
+    from .data import read_toml
+
+    raw = read_toml(path, what="camera")
+    if "camera" not in raw:
+        raise ValueError(f"{path}: missing [camera] table (expected keys {', '.join(CAMERA_KEYS)})")
+    other = [k for k in raw if k != "camera"]
+    if other:
+        raise ValueError(f"{path}: unknown top-level key(s) {', '.join(map(repr, other))}; "
+                         "a camera file holds only the [camera] table")
+    return _spec_from_table(raw["camera"], str(path))
+
+
+def _toml_float(v: float) -> str:
+    # repr is the shortest text that reads back to the same float, and is valid TOML
+    # for every finite value (1e-05, 1e+16 included)
+    return repr(float(v))
+
+
+def save_toml(path, spec: CameraSpec) -> None:
+    """Write ``spec`` in the `load_toml` layout (``f`` when fy_over_fx is 1, else ``fx``
+    and ``fy``); it reads back to the same numbers.  Validated as `load_toml` validates
+    (ValueError naming the file), then written all at once (`data.atomic_write`)."""
+    from .data import atomic_write
+
+    cam = spec.camera
+    fx = float(np.asarray(cam.f))
+    ratio = float(spec.fy_over_fx)
+    table: dict = {"f": fx} if ratio == 1.0 else {"fx": fx, "fy": fx * ratio}
+    table["c"] = [float(v) for v in np.asarray(cam.c).reshape(-1)]
+    table["R"] = [[float(v) for v in row] for row in np.asarray(cam.R).reshape(-1, 3)]
+    table["t"] = [float(v) for v in np.asarray(cam.t).reshape(-1)]
+    for k in ("width", "height"):
+        if getattr(spec, k) is not None:
+            table[k] = getattr(spec, k)
+    _spec_from_table(table, str(path))  # refuse to write a file that load_toml would refuse
+    table = {k: (v if isinstance(v, list) else float(v)) for k, v in table.items()}
+
+    def fmt(v):
+        if isinstance(v, list):
+            return "[" + ", ".join(fmt(x) for x in v) + "]"
+        return _toml_float(v)
+
+    text = "[camera]\n" + "".join(f"{k} = {fmt(v)}\n" for k, v in table.items())
+    atomic_write(path, lambda fh: fh.write(text.encode("utf-8")))
+
+
+def default_camera(width: float, height: float, camera_height: float = 1.0,
+                   distance: float | None = None) -> CameraSpec:
+    """The camera assumed when no camera file is given.  -> `CameraSpec`.
+
+    A level camera (optical axis horizontal) looking along world +x, its centre
+    ``camera_height`` m above the ground (world y = 0) at (−distance, camera_height, 0)
+    — on the vertical through the world origin when ``distance`` is None, else
+    ``distance`` m behind it, so that the origin is that far in front.  Image right is
+    world +z, image down world −y (Y up).  Focal length max(width, height) pixels, i.e.
+    a field of view of 2·atan(1/2) ≈ 53° across the longer image side, about that of a
+    normal lens; principal point at the image centre (width/2, height/2); square pixels.
+    """
+    w = _number("default_camera", "width", width, positive=True, where="argument")
+    h = _number("default_camera", "height", height, positive=True, where="argument")
+    ch = _number("default_camera", "camera_height", camera_height, where="argument")
+    d = 0.0 if distance is None else _number("default_camera", "distance", distance, where="argument")
+    if d < 0:
+        raise ValueError(f"default_camera: distance must be >= 0 m, got {distance!r}")
+    position = np.array([-d, ch, 0.0])
+    cam = look_at(position, position + np.array([1.0, 0.0, 0.0]), f=max(w, h), c=(w / 2.0, h / 2.0))
+    return CameraSpec(camera=cam, width=w, height=h, fy_over_fx=1.0)
+
+
+def square_pixels(points, spec: CameraSpec):
+    """Image points of a camera with fx ≠ fy as a camera with the single focal length
+    f = fx would see them.  points (…,2) pixels -> (…,2).
+
+    The tracker's `Camera` has one focal length; v = fy·y/z + c_y becomes
+    c_y + (v − c_y)·fx/fy = fx·y/z + c_y, so ``project(spec.camera, X)`` applies to the
+    result.  u is unchanged; NaN (missing) points stay NaN.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if p.shape[-1:] != (2,):
+        raise ValueError(f"square_pixels: points must have shape (…,2), got {p.shape}")
+    ratio = float(spec.fy_over_fx)
+    if not (np.isfinite(ratio) and ratio > 0):
+        raise ValueError(f"square_pixels: fy_over_fx must be a positive number, got {spec.fy_over_fx!r}")
+    cy = float(np.asarray(spec.camera.c)[1])
+    out = p.copy()
+    out[..., 1] = cy + (p[..., 1] - cy) / ratio
+    return out
