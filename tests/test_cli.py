@@ -509,3 +509,100 @@ def test_skeleton_of_another_subject_warns(motion, skeleton, warned, tmp_path, c
     assert main(["info", str(tmp_path / motion), "--skeleton", str(tmp_path / skeleton)]) == 0
     err = capsys.readouterr().err
     assert ("warning:" in err and "subject '16'" in err and "subject '02'" in err) == warned, err
+
+
+# ----------------------------------------------------------------------------- issue #15 reproduction gaps
+
+
+def test_demo_with_a_bad_data_folder_leaves_no_folder(tmp_path, monkeypatch, capsys):
+    """ASPACE_DATA naming a folder without cmu/ is refused (exit 2, naming it) before the
+    demo makes its --out folder; a demo that fails later leaves neither its files nor
+    an empty folder (they are written beside --out and moved there at the end)."""
+    out = tmp_path / "new" / "demo"
+    monkeypatch.setenv("ASPACE_DATA", str(tmp_path / "nonexistent"))
+    capsys.readouterr()
+    assert main(["demo", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "ASPACE_DATA" in err and str(tmp_path / "nonexistent") in err and "Traceback" not in err, err
+    assert list(tmp_path.iterdir()) == []
+
+    from aspace_jax import training
+
+    def fails_after_a_file(action, data, max_b, synthetic_fallback=False, plot=None):
+        Path(plot).write_bytes(b"half a demo")  # the first figure is written, then the data turn out bad
+        raise ValueError("bad.amc:3: bone 'lfemur': non-finite value 'nan'")
+
+    monkeypatch.delenv("ASPACE_DATA")
+    monkeypatch.setattr(training, "aspace_report", fails_after_a_file)
+    assert main(["demo", "--out", str(out), "--data", str(tmp_path / "nonexistent")]) == 2  # --data checked first
+    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "cmu").mkdir()
+    assert main(["demo", "--out", str(out), "--data", str(tmp_path)]) == 2
+    assert "non-finite value" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cmu"]  # no new/, no new/demo, no partial figure
+
+
+def test_info_skeleton_that_is_a_directory_or_missing(tmp_path, capsys):
+    """--skeleton naming a folder or nothing is an error naming --skeleton, not a warning
+    about whose skeleton it is followed by 'not found'."""
+    from tests.test_fuzz import synthetic_amc
+
+    amc = tmp_path / "16_01.amc"
+    amc.write_text(synthetic_amc(frames=5))
+    for skel, said in ((tmp_path, "is a directory"), (tmp_path / "16.asf", "no such ASF skeleton file")):
+        capsys.readouterr()
+        assert main(["info", str(amc), "--skeleton", str(skel)]) == 2
+        err = capsys.readouterr().err
+        assert f"--skeleton {skel}: {said}" in err and "warning" not in err and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize("cut", ["frame_number", "bone_name"])
+def test_amc_cut_mid_line_says_truncated_wherever_the_cut(cut, tmp_path, capsys):
+    """A file cut in the middle of its last frame's number or of a bone name is named
+    truncated (with file and line), not only 'frame number: expected 12, got 1' or
+    'unknown bone'."""
+    from tests.test_fuzz import synthetic_amc, synthetic_asf
+
+    text = synthetic_amc(frames=12)
+    end = text.rindex("\n12\n") + 2 if cut == "frame_number" else text.rindex("lfemur") + 3
+    amc = tmp_path / "16_01.amc"
+    amc.write_text(text[:end])
+    (tmp_path / "16.asf").write_text(synthetic_asf())
+    capsys.readouterr()
+    assert main(["info", str(amc)]) == 2
+    err = capsys.readouterr().err
+    line = text[:end].count("\n") + 1
+    assert f"{amc}:{line}: " in err and "(file truncated mid-line)" in err and "Traceback" not in err, err
+    if cut == "bone_name":  # cut at the line end before it instead: the frame's missing bones say it
+        amc.write_text(text[:end].rsplit("\n", 1)[0] + "\n")
+        assert main(["info", str(amc)]) == 2
+        err = capsys.readouterr().err
+        assert "frame 12: missing bone(s)" in err and "lfemur" in err and "(file truncated?)" in err, err
+
+
+def test_experiment_progress_in_a_log_never_goes_quiet():
+    """In a log, the experiment's progress says what runs before its first step and keeps
+    printing during a long step (a heartbeat), and every bar stops with the command, also
+    when the run fails (no line after it)."""
+    import time
+
+    from aspace_jax.cli._common import step_progress
+
+    log = io.StringIO()
+    with contextlib.redirect_stderr(log):
+        with pytest.raises(RuntimeError):
+            with step_progress("exp", what="training", heartbeat=0.2) as make:
+                time.sleep(0.5)  # work before the first bar: data, training
+                bar = make(2, "exp")
+                time.sleep(0.5)  # a long first step
+                bar.update()
+                raise RuntimeError("the module failed without closing its bar")
+        n = len(log.getvalue())
+        time.sleep(0.5)
+    text = log.getvalue()
+    assert len(text) == n  # nothing printed after the command ended
+    lines = text.splitlines()
+    assert re.match(r"exp: training \(still running, ", lines[0]), lines
+    assert any(l.startswith("exp: 0/2 (0.0 s)") for l in lines), lines
+    assert any(l.startswith("exp: 0/2 (still running") for l in lines), lines
+    assert "exp: 1/2" in text and "\r" not in text

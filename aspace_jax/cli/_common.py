@@ -3,6 +3,7 @@ paths, JSON or text output, tables, warnings and the progress display."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -83,6 +84,40 @@ def progress(total, label: str = "", **kw):
     from aspace_jax.experiments.common import Progress
 
     return Progress(total, label, **kw)
+
+
+#: seconds without a progress line after which a long step prints a "still running" line
+#: in a log (a bar on a terminal is redrawn as often)
+HEARTBEAT_S = 10.0
+
+
+@contextlib.contextmanager
+def step_progress(waiting: str | None = None, what: str = "preparing", heartbeat: float = HEARTBEAT_S):
+    """A `progress` factory for library code that makes its own bars (the experiments):
+    each bar says at once how many steps it counts and gets a heartbeat, so a step longer
+    than ``heartbeat`` seconds still shows in a log.  waiting: a label under which "still
+    running" lines (saying ``what``) come until the first bar is made (the work before the
+    first step: data, training).  On leaving, every bar is closed, also those of a run
+    that failed, so no heartbeat outlives the command."""
+    bars = []
+    first = progress(None, waiting, heartbeat=heartbeat, eta=False) if waiting else None
+    if first is not None:
+        first.what = what  # said by its heartbeat lines; nothing printed now
+
+    def make(total, label: str = "", **kw):
+        if first is not None:
+            first.close()
+        kw.setdefault("heartbeat", heartbeat)
+        bar = progress(total, label, **kw)
+        bar.set(0)  # a first line, "label: 0/N": how many steps follow; the heartbeat counts from it
+        bars.append(bar)
+        return bar
+
+    try:
+        yield make
+    finally:
+        for bar in ([first] if first is not None else []) + bars:
+            bar.close()
 
 
 def check_output(path, *, folder: bool = False, option: str = "-o", force: bool = False, hint: str = "") -> None:

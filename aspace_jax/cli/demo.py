@@ -1,12 +1,17 @@
 """``aspace-jax demo``: the main job on whatever data is found (real CMU data, else the
 synthetic walker, and says which): the walking aSpace, a walking model, and tracking of
-a held-out walk from three joints (head, left wrist, left heel) seen from the front."""
+a held-out walk from three joints (head, left wrist, left heel) seen from the front.
+
+Its files (model, plots) are written into a temporary folder beside ``--out`` and moved
+there when the demo ends (`data.atomic_folder`), like an experiment's: a demo that fails
+(bad data, an interrupt) leaves no folder, empty or half-filled."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 from aspace_jax.cli._common import add_shared_args, particle_warning, print_json, table, warn
+from aspace_jax.data import atomic_folder
 
 
 def register(sub) -> None:
@@ -20,18 +25,30 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from aspace_jax import datasets, plots
-    from aspace_jax.cli import aspace_cmd, train
-    from aspace_jax.cli.track import track_report
-    from aspace_jax.training import aspace_report, train_report
+    from aspace_jax import datasets
 
     if args.particles < 1 or args.runs < 1:  # checked before minutes of training and plotting
         raise ValueError(f"--particles and --runs must be positive, got {args.particles} and {args.runs}")
     if (msg := particle_warning(args.particles)) is not None:
         warn(args, msg)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    root = datasets.data_dir(args.data, required=False)
+    root = datasets.data_dir(args.data, required=False)  # a bad --data / ASPACE_DATA: before any folder
+    with atomic_folder(out) as work:
+        summary = _demo(args, out, work, root)
+    print(f"\nplots and model written under {out}/")
+    if args.json:
+        print_json(summary)
+    return 0
+
+
+def _demo(args, out: Path, work: Path, root) -> dict:
+    """The demo's three steps, its files written into ``work`` (moved to ``out`` when it
+    ends; the paths printed are those in ``out``).  -> the --json summary."""
+    from aspace_jax import datasets, plots
+    from aspace_jax.cli import aspace_cmd, train
+    from aspace_jax.cli.track import track_report
+    from aspace_jax.training import aspace_report, train_report
+
     real = root is not None
     if real:
         print(f"data: {root} (CMU motion capture)")
@@ -41,13 +58,14 @@ def run(args) -> int:
               "(default: ../shared/data beside the repository).")
 
     print("\n== 1. walking aSpace: explained variance and reconstruction error vs b (thesis fig. 6.4a) ==")
-    tab = aspace_report("walk", args.data, 12, synthetic_fallback=True, plot=str(out / "aspace_b.png"))
+    tab = aspace_report("walk", args.data, 12, synthetic_fallback=True, plot=str(work / "aspace_b.png"))
     print(aspace_cmd.report_text(tab))
     print(f"plot: {out / 'aspace_b.png'}")
 
     print("\n== 2. walking action model (thesis §4.4) ==")
-    model, summary = train_report("walk", args.data, b=5, d=10, output=str(out / "walk_model.npz"),
-                                  plot=str(out / "walk_model.png"), synthetic=not real)
+    model, summary = train_report("walk", args.data, b=5, d=10, output=str(work / "walk_model.npz"),
+                                  plot=str(work / "walk_model.png"), synthetic=not real)
+    summary.update(output=str(out / "walk_model.npz"), plot=str(out / "walk_model.png"))  # where they end up
     print(train.report_text(summary))
     print(f"plot: {summary['plot']}")
 
@@ -60,7 +78,7 @@ def run(args) -> int:
         results[variant] = res
         rows.append([variant.upper(), res["mean_mm"], res["max_mm"], res["min_mm"], res["std_mm"],
                      res["estimate_std_mm"], res["acceptance"], res["ms_per_frame"]])
-        plots.tracking_figure(full, seq.joints, out / f"track_{variant}.png",
+        plots.tracking_figure(full, seq.joints, work / f"track_{variant}.png",
                               title=f"{seq.name}: {variant.upper()}, frontal view, 3 joints, N={args.particles}")
     print(table(rows, ["tracker", "mean mm", "max mm", "min mm", "std mm", "std estimate mm",
                        "predictions/accepted", f"ms/frame ({args.runs} runs)"]))
@@ -68,8 +86,5 @@ def run(args) -> int:
         print("thesis Table 6.3 (frontal, 3 joints, S1): PFT 24.42 mm, NPFT 77.08 mm")
     else:
         print("these are synthetic-walker results: not comparable with the thesis's Table 6.3 (CMU/HumanEva data)")
-    print(f"\nplots and model written under {out}/")
-    if args.json:
-        print_json({"data": "cmu" if real else "synthetic", "aspace": {"b": tab["b"], "explained": tab["explained"],
-                    "error_mm": tab["error_mm"]}, "model": summary, "tracking": results})
-    return 0
+    return {"data": "cmu" if real else "synthetic", "aspace": {"b": tab["b"], "explained": tab["explained"],
+            "error_mm": tab["error_mm"]}, "model": summary, "tracking": results}

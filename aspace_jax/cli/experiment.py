@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from aspace_jax.cli._common import add_shared_args, check_output, print_json, progress
+from aspace_jax.cli._common import add_shared_args, check_output, print_json, step_progress
 
 
 def register(sub) -> None:
@@ -46,7 +46,8 @@ def run(args) -> int:
     check_output(out, folder=True, option="--out", force=args.force)
     print(f"experiment {name} ({cfg.experiment.kind}) from {args.config}{' [quick]' if args.quick else ''} -> {out}",
           file=sys.stderr, flush=True)
-    res = runner.run_experiment(cfg, out, quick=args.quick, progress=progress, data=args.data, source=args.config)
+    with step_progress(name) as bars:  # in a log: a line per step, and one every few seconds of a long step
+        res = runner.run_experiment(cfg, out, quick=args.quick, progress=bars, data=args.data, source=args.config)
     if args.json:
         print_json(res)
     else:
@@ -77,8 +78,9 @@ def run_report(args) -> int:
           + (f"; rewriting the generated section of {args.report}" if args.report else ""),
           file=sys.stderr, flush=True)
     say = lambda s: print(f"report: {s}", file=sys.stderr, flush=True)  # noqa: E731
-    written = report.build(cfg_dir, Path(args.out), quick=args.quick, only=only, reuse=args.reuse,
-                           report_md=args.report, data=args.data, progress=progress, run=not args.no_run, say=say)
+    with step_progress() as bars:
+        written = report.build(cfg_dir, Path(args.out), quick=args.quick, only=only, reuse=args.reuse,
+                               report_md=args.report, data=args.data, progress=bars, run=not args.no_run, say=say)
     for p in written:
         print(f"wrote {p}")
     return 0

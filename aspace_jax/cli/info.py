@@ -3,6 +3,8 @@ motion files (.amc with its ASF, .bvh), or of catalogued trial ids such as 16_15
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from aspace_jax.cli._common import add_shared_args, print_json, warn
 
 
@@ -19,7 +21,12 @@ def run(args) -> int:
     from aspace_jax.mocap import asf_amc
 
     paths = [datasets.motion_path(f, args.data) for f in args.files]
-    if args.skeleton:
+    if args.skeleton:  # checked before a warning about whose skeleton it is
+        skel = Path(args.skeleton)
+        if skel.is_dir():
+            raise ValueError(f"--skeleton {skel}: is a directory, not an ASF skeleton file")
+        if not skel.is_file():
+            raise FileNotFoundError(f"--skeleton {skel}: no such ASF skeleton file")
         for path in paths:
             if (msg := asf_amc.subject_mismatch(path, args.skeleton)) is not None:
                 warn(args, msg)

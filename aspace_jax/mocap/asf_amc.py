@@ -101,6 +101,14 @@ def _lines(path):
     return text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
 
 
+def cut_hint(lines, lineno) -> str:
+    """' (file truncated mid-line)' when ``lineno`` (1-based, of `_lines`) is the last line
+    of a file that does not end with a line break: a file cut in the middle of a line
+    looks like that (a frame number cut short, a bone name or a value half written), so
+    an error about that line says so.  '' otherwise."""
+    return " (file truncated mid-line)" if lineno == len(lines) and lines[-1].strip() else ""
+
+
 #: the largest magnitude a motion-file number may have (degrees, inches, lengths): far
 #: above any real one, so a larger value is a corrupted file, not a pose
 ABSURD = 1e6
@@ -328,48 +336,52 @@ def read_amc(path: str | os.PathLike, skel: Skeleton) -> AMC:
 
     first_num = None
     for lineno, raw in enumerate(lines, 1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
-        if line.startswith(":"):
-            if current is not None:
-                raise ValueError(f"{path}:{lineno}: header: keyword {line.split()[0]!r} after the first frame")
-            kw = line.split()[0].upper()
-            if kw == ":RADIANS":
-                degrees = False
-            elif kw == ":DEGREES":
-                degrees = True
-            continue
-        tok = line.split()
-        if len(tok) == 1 and tok[0].isascii() and tok[0].isdigit():  # str.isdigit alone takes '²'
-            close(lineno)
-            num = int(tok[0])
-            expect = len(frames) + (first_num if first_num is not None else num)
-            if first_num is None:
-                first_num = num
-            if num != expect:
-                raise ValueError(f"{path}:{lineno}: frame number: expected {expect}, got {num}")
-            current = {}
-            frames.append(current)
-            frame_line.append(lineno)
-            continue
-        name = tok[0]
-        if current is None:
-            raise ValueError(f"{path}:{lineno}: frame number: expected a frame number before {name!r}")
-        if name not in ndof:
-            raise ValueError(f"{path}:{lineno}: bone {name!r}: unknown bone (not in {skel.source})")
-        if name in current:
-            raise ValueError(f"{path}:{lineno}: bone {name!r}: listed twice in frame {len(frames)}")
-        if len(tok) - 1 != ndof[name]:
-            # the last line of a file without its final newline was cut in the middle
-            cut = " (file truncated mid-line)" if lineno == len(lines) and lines[-1].strip() else ""
-            # the count comes from the skeleton: name it, the fault may be in either file
-            raise ValueError(
-                f"{path}:{lineno}: bone {name!r}: expected {ndof[name]} value(s) (its "
-                f"{'root order' if name == 'root' else 'dof'} line in {skel.source}), "
-                f"got {len(tok) - 1}{cut}"
-            )
-        current[name] = _floats(path, lineno, f"bone {name!r}", tok[1:])
+        try:
+            line = raw.strip()
+            if not line or line.startswith("#"):
+                continue
+            if line.startswith(":"):
+                if current is not None:
+                    raise ValueError(f"{path}:{lineno}: header: keyword {line.split()[0]!r} after the first frame")
+                kw = line.split()[0].upper()
+                if kw == ":RADIANS":
+                    degrees = False
+                elif kw == ":DEGREES":
+                    degrees = True
+                continue
+            tok = line.split()
+            if len(tok) == 1 and tok[0].isascii() and tok[0].isdigit():  # str.isdigit alone takes '²'
+                close(lineno)
+                num = int(tok[0])
+                expect = len(frames) + (first_num if first_num is not None else num)
+                if first_num is None:
+                    first_num = num
+                if num != expect:
+                    raise ValueError(f"{path}:{lineno}: frame number: expected {expect}, got {num}")
+                current = {}
+                frames.append(current)
+                frame_line.append(lineno)
+                continue
+            name = tok[0]
+            if current is None:
+                raise ValueError(f"{path}:{lineno}: frame number: expected a frame number before {name!r}")
+            if name not in ndof:
+                raise ValueError(f"{path}:{lineno}: bone {name!r}: unknown bone (not in {skel.source})")
+            if name in current:
+                raise ValueError(f"{path}:{lineno}: bone {name!r}: listed twice in frame {len(frames)}")
+            if len(tok) - 1 != ndof[name]:
+                # the count comes from the skeleton: name it, the fault may be in either file
+                raise ValueError(
+                    f"{path}:{lineno}: bone {name!r}: expected {ndof[name]} value(s) (its "
+                    f"{'root order' if name == 'root' else 'dof'} line in {skel.source}), "
+                    f"got {len(tok) - 1}"
+                )
+            current[name] = _floats(path, lineno, f"bone {name!r}", tok[1:])
+        except ValueError as exc:  # about the last line of a file without its final line break: say it may be cut
+            hint = cut_hint(lines, lineno)
+            if hint and f":{lineno}:" in str(exc) and "truncated" not in str(exc):
+                raise ValueError(f"{exc}{hint}") from None
+            raise
     if not frames:
         raise ValueError(f"{path}:{len(lines)}: motion: no frames")
     close(None)
@@ -470,6 +482,8 @@ def subject_mismatch(amc_path, asf_path) -> str | None:
 def load_world_joints(path, skeleton=None):
     """World-frame joints (T,15,3) metres of an AMC file and its skeleton path."""
     asf = Path(skeleton) if skeleton is not None else skeleton_path(path)
+    if asf.is_dir():
+        raise ValueError(f"{path}: skeleton {asf} is a directory, not an ASF file")
     if not asf.is_file():
         raise FileNotFoundError(
             f"{path}: skeleton {asf} not found (expected <subject>.asf beside the AMC, "

@@ -21,7 +21,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import body
-from .asf_amc import ABSURD, INCH, _floats, _lines, rotation
+from .asf_amc import ABSURD, INCH, _floats, _lines, cut_hint, rotation
 
 CGSPEED_SCALE = INCH / 0.45
 
@@ -211,7 +211,8 @@ def read_bvh(path: str | os.PathLike) -> BVH:
     split = [l.split() for _, l in data]
     for (ln, _), s in zip(data, split):
         if len(s) != hier.n_channels:
-            raise ValueError(f"{path}:{ln}: frame values: expected {hier.n_channels} values, got {len(s)}")
+            raise ValueError(f"{path}:{ln}: frame values: expected {hier.n_channels} values, got {len(s)}"
+                             + cut_hint(lines, ln))
     try:
         frames = np.array(split, dtype=np.float64)
     except ValueError:
@@ -220,7 +221,8 @@ def read_bvh(path: str | os.PathLike) -> BVH:
                 try:
                     float(t)
                 except ValueError:
-                    raise ValueError(f"{path}:{ln}: frame values: non-numeric value {t!r} in column {k + 1}") from None
+                    raise ValueError(f"{path}:{ln}: frame values: non-numeric value {t!r} in column {k + 1}"
+                                     + cut_hint(lines, ln)) from None
         raise  # pragma: no cover
     bad = ~np.isfinite(frames) | (np.abs(frames) > ABSURD)
     if bad.any():
