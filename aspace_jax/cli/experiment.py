@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from aspace_jax.cli._common import add_shared_args, check_output, print_json, step_progress
+from aspace_jax.cli._devices import add_device_args, apply_device_args
 
 
 def register(sub) -> None:
@@ -15,6 +16,7 @@ def register(sub) -> None:
     p.add_argument("--quick", action="store_true", help="apply the config's [quick] table (reduced N, runs, frames)")
     add_shared_args(p, out=(None, "output folder (default results/<name>, results/quick/<name> with --quick); "
                                   "one that holds files is refused unless --force"))
+    add_device_args(p)
     p.set_defaults(func=run)
 
     r = sub.add_parser("report", help="run every experiment config and write the report with thesis numbers beside ours")
@@ -40,6 +42,7 @@ def default_out(name: str, quick: bool, root="results") -> Path:
 def run(args) -> int:
     from aspace_jax.experiments import config, runner
 
+    writer = apply_device_args(args)  # before any JAX work: devices and processes
     cfg = config.load(args.config)
     name = cfg.experiment.name
     out = Path(args.out) if args.out else default_out(name, args.quick)
@@ -48,6 +51,8 @@ def run(args) -> int:
           file=sys.stderr, flush=True)
     with step_progress(name) as bars:  # in a log: a line per step, and one every few seconds of a long step
         res = runner.run_experiment(cfg, out, quick=args.quick, progress=bars, data=args.data, source=args.config)
+    if not writer:  # several processes: process 0 alone writes and prints
+        return 0
     if args.json:
         print_json(res)
     else:

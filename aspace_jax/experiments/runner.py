@@ -20,9 +20,11 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import platform
+import tempfile
 import time
 from pathlib import Path
 
+from aspace_jax import sharding
 from aspace_jax.data import atomic_folder, atomic_write
 from aspace_jax.experiments import common, config as config_mod
 
@@ -121,6 +123,9 @@ def run_experiment(cfg: config_mod.ExperimentConfig, out_dir, quick: bool = Fals
     mod = module_for(cfg.experiment.kind, source)
     run_cfg = config_mod.apply_quick(cfg) if quick else cfg.check(source)
     check_data(run_cfg, data, source)
+    if not sharding.is_main_process():  # several processes: all compute, process 0 alone writes out_dir
+        with tempfile.TemporaryDirectory() as tmp:
+            return _run(mod, run_cfg, Path(tmp), quick, progress or _silent, data)
     with atomic_folder(out_dir) as out:
         return _run(mod, run_cfg, out, quick, progress or _silent, data)
 

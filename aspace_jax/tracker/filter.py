@@ -1,7 +1,8 @@
 """The particle filter of Algorithm 5.1.  `build(model, config, params, *, proposal,
 log_likelihood, resample, gradient)` returns a `Tracker` of pure functions: `init`, a
 stateless `step`, `run` (`lax.scan` of `step` over frames) and `run_batch` (vmap of
-init + run over keys and, optionally, sequences).
+init + run over keys and, optionally, sequences; split over several devices by
+`sharding` when there are several).
 
 One step, from the particles at t−1 to those at t (the default parts):
 
@@ -42,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from aspace_jax import aspace as aspace_mod
-from aspace_jax import body
+from aspace_jax import body, sharding
 from aspace_jax import camera as camera_mod
 from aspace_jax.action_model import ActionModel
 from aspace_jax.evaluate import RunSummary, joint_error_mm, summarise_runs
@@ -176,6 +177,11 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
       through `run` works in this mode.  The gradient settings reach the default
       proposal only: a proposal of your own must be built for them
       (``proposals.pft(model, params, gradient=...)``).
+
+    ``run_batch(keys, initial_postures, observations, contexts, batch_sequences=False,
+    devices=None)`` splits the runs over ``devices`` (`sharding.devices`: default the
+    process-wide choice, else all devices; resolved when traced) when there are several;
+    each device computes its block of runs as one device alone would (`sharding`).
 
     The functions close over ``params``: to differentiate with respect to them (or to
     change them without recompiling), call `build` inside the function you differentiate
@@ -351,20 +357,53 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
     def run(state: TrackerState, observations: Observation, contexts: Context):
         return jax.lax.scan(lambda s, xs: step(s, *xs), _complete(state), (observations, contexts))
 
-    def run_batch(keys, initial_postures, observations: Observation, contexts: Context, batch_sequences: bool = False):
+    def run_batch(keys, initial_postures, observations: Observation, contexts: Context, batch_sequences: bool = False,
+                  devices=None):
         seq_axis = 0 if batch_sequences else None
         fn = jax.vmap(lambda k, ip, ob, cx: run(init(k, ip), ob, cx), in_axes=(0, seq_axis, seq_axis, seq_axis))
-        return fn(keys, initial_postures, observations, contexts)
+        args = (keys, initial_postures, observations, contexts)
+        # resolved when traced: under jit, a new device choice needs a new trace
+        mesh = sharding.batch_mesh(devices)
+        if mesh is None:
+            return fn(*args)
+        return sharding.shard_batch(fn, mesh, args, (True,) + (bool(batch_sequences),) * 3)
 
     return Tracker(init=init, step=step, run=run, run_batch=run_batch)
 
 
-@partial(jax.jit, static_argnames=("config", "batch_sequences"))
-def _batch_outputs(keys, model, params, initial_postures, observations, contexts, config, batch_sequences=False):
-    """The default tracker's `run_batch` outputs, compiled once per config and shapes
-    (model and params are traced arguments, so new values never recompile)."""
+@partial(jax.jit, static_argnames=("config", "batch_sequences", "mesh"))
+def _batch_jit(keys, model, params, initial_postures, observations, contexts, config, batch_sequences, mesh):
     trk = build(model, config, params)
-    return trk.run_batch(keys, initial_postures, observations, contexts, batch_sequences)[1]
+    # mesh None: one device, the plain vmap (a one-device list, since None would mean the
+    # process-wide choice)
+    outs = trk.run_batch(keys, initial_postures, observations, contexts, batch_sequences,
+                         devices=jax.local_devices()[:1] if mesh is None else mesh)[1]
+    if mesh is not None:
+        # every device (so every process) gets all runs: the outputs are small next to the
+        # work, and one process can then read and write them all
+        outs = sharding.replicate(outs, mesh)
+    return outs
+
+
+def _batch_outputs(keys, model, params, initial_postures, observations, contexts, config, batch_sequences=False,
+                   devices=None):
+    """The default tracker's `run_batch` outputs (StepOutput, leaves (R,T,…)), compiled
+    once per config, shapes and device choice (model and params are traced arguments,
+    so new values never recompile).
+
+    devices: as `sharding.devices` (default: the process-wide choice, else all devices).
+    With more than one, the R runs (and with batch_sequences the sequences) are split
+    over them (`sharding.shard_batch`) and the outputs gathered: single-device arrays
+    on every process, equal to the one-device outputs (in float32 up to XLA's
+    batch-size-dependent rounding, see `sharding`)."""
+    mesh = sharding.batch_mesh(devices)
+    outs = _batch_jit(keys, model, params, initial_postures, observations, contexts, config, bool(batch_sequences),
+                      mesh)
+    return outs if mesh is None else sharding.to_local(outs)
+
+
+#: the compiled batches so far (tests count compilations with it)
+_batch_outputs._cache_size = _batch_jit._cache_size
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -494,17 +533,19 @@ def track_result(p: Protocol, outputs: StepOutput) -> TrackResult:
 
 def track_sequence(key, model: ActionModel, joints_gt, camera="lateral", joint_ids=None,
                    config: TrackerConfig | None = None, params: TrackerParams | None = None,
-                   runs: int = 30, noise_px: float = 0.0) -> TrackResult:
+                   runs: int = 30, noise_px: float = 0.0, devices=None) -> TrackResult:
     """The thesis's tracking experiment on one ground-truth sequence (§6.3.4).
 
     joints_gt: (T,15,3) in the performance frame; camera: a Camera or 'lateral' /
     'frontal' (centred on the sequence's pelvis trajectory); joint_ids: the observed
     joints (default all; `body.JOINT_SETS['3']` for head, L wrist, L heel).
     The inputs are `protocol`'s; frames d..T−1 are tracked.  All `runs` runs go
-    through one vmapped `run_batch` call.
+    through one vmapped `run_batch` call, split over ``devices`` (`sharding.devices`;
+    default the process-wide choice, else all devices) when there are several.
     """
     config = config or TrackerConfig.defaults()
     params = params or TrackerParams.defaults()
     p = protocol(key, model, joints_gt, camera, joint_ids, config, params, runs, noise_px)
-    outs = _batch_outputs(p.keys, model, params, p.initial_postures, p.observations, p.contexts, config)
+    outs = _batch_outputs(p.keys, model, params, p.initial_postures, p.observations, p.contexts, config,
+                          devices=devices)
     return track_result(p, outs)
