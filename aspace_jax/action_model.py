@@ -43,6 +43,10 @@ from aspace_jax import sync
 from aspace_jax.aspace import ASpace
 
 FORMAT_VERSION = 1
+# fields a model file may lack (files written before them load with None)
+OPTIONAL_FIELDS = {"lengths": (12,), "fps": ()}
+# the frame rate of joint arrays given without one (CMU's)
+DEFAULT_FPS = 120.0
 KIND = "action_model"
 
 
@@ -60,6 +64,11 @@ class ActionModel(NamedTuple):
     cyclic: () bool, whether t+1 wraps from F−1 to 0 (walk, run)
     d: () int, the history length used for v_t
     space: the ASpace the coordinates live in
+    lengths: (12,) mean limb lengths of the training bodies (m), or None (a model built
+        from aSpace sequences alone); the body of a tracker that has no ground truth
+        (`world`), scaled to the person's height
+    fps: () frame rate of the frames Ψ̄ is sampled at, or None (unknown); `resample_rate`
+        brings a model to another rate
     """
 
     mean: jnp.ndarray
@@ -71,6 +80,8 @@ class ActionModel(NamedTuple):
     cyclic: jnp.ndarray
     d: jnp.ndarray
     space: ASpace
+    lengths: jnp.ndarray | None = None
+    fps: jnp.ndarray | None = None
 
     @property
     def F(self) -> int:
@@ -344,6 +355,13 @@ def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
     else:  # a single performance is its own pattern
         res = sync.SyncResult(0, X, jnp.zeros(X.shape[:2], jnp.int32), jnp.zeros((1, 1), X.dtype))
     model = learn(res.aligned, space, d=d, cyclic=cyclic, generic_from=proj, **learn_kw)
+    # the training bodies' mean proportions: every performance counts once, whatever its length
+    mean_lengths = np.mean([np.asarray(body.limb_lengths(j)) for j in segments], axis=0)
+    fps = {float(m.fps) for m in motions if hasattr(m, "fps")}
+    rate = fps.pop() if len(fps) == 1 else (DEFAULT_FPS if not fps and not any(hasattr(m, "fps") for m in motions)
+                                            else None)
+    model = model._replace(lengths=jnp.asarray(mean_lengths, model.mean.dtype),
+                           fps=None if rate is None else jnp.asarray(rate))
     info = dict(
         trials=sorted({n for n, _, _ in names}),
         cycles=names,
@@ -359,13 +377,74 @@ def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
     return model, info
 
 
+def resample_rate(model: ActionModel, fps: float, d: int | None = None) -> ActionModel:
+    """The model at another frame rate: Ψ̄ and σ_t re-sampled in time, v_t and Σ_t for
+    the new step.
+
+    fps: the new rate (the model's own is ``model.fps``; a model without one is refused);
+    d: the new history length in frames (default: the same duration, d·fps/model.fps
+    rounded, at least 3).  -> ActionModel with F′ = round(F·fps/model.fps) frames.
+
+    Ψ̄ and σ_t are interpolated linearly (cyclically for a cyclic model) at F′ equally
+    spaced phases of the same performance; v_t is eq. 4.27 on the new mean; one step at
+    the new rate spans r = model.fps/fps old steps, and the one-step errors of eq.
+    4.28 are treated as independent from step to step, so Σ′_t = r Σ_t (and the generic
+    PF's constant-velocity errors, second differences, r³ as for integrated noise).
+    The aSpace is unchanged.  A model at the asked rate is returned as is.
+    """
+    if model.fps is None:
+        raise ValueError("model: its frame rate is unknown (a model trained before frame rates were "
+                         "recorded); retrain it to track at another rate")
+    fps = float(fps)
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps: expected a positive frame rate, got {fps}")
+    old = float(model.fps)
+    d_old = int(model.d)
+    if d is None:
+        d = max(3, int(round(d_old * fps / old)))
+    if abs(fps - old) < 1e-9 and d == d_old:
+        return model
+    F = model.F
+    cyclic = bool(model.cyclic)
+    F_new = max(2, int(round(F * fps / old)))
+    # the new frames' phases in old-frame units: the whole cycle (cyclic) or both ends kept
+    t = np.arange(F_new) * (F / F_new if cyclic else (F - 1) / max(F_new - 1, 1))
+    i0 = np.floor(t).astype(int)
+    w = (t - i0)[:, None]
+    i1 = (i0 + 1) % F if cyclic else np.minimum(i0 + 1, F - 1)
+    i0 = i0 % F if cyclic else np.minimum(i0, F - 1)
+
+    def interp(x):
+        x = np.asarray(x, float)
+        return (1 - w) * x[i0] + w * x[i1]
+
+    mean = interp(model.mean)
+    sigma = interp(model.sigma)
+    r = old / fps
+    cov = np.asarray(model.noise_cov, float)
+    wc = w[:, :, None]
+    noise_cov = r * ((1 - wc) * cov[i0] + wc * cov[i1])
+    noise_cov = 0.5 * (noise_cov + np.swapaxes(noise_cov, -1, -2))
+    dtype = model.mean.dtype
+    return model._replace(
+        mean=jnp.asarray(mean, dtype),
+        sigma=jnp.asarray(sigma, dtype),
+        direction=jnp.asarray(directions(mean, d, cyclic), dtype),
+        noise_cov=jnp.asarray(noise_cov, dtype),
+        noise_chol=jnp.asarray(np.linalg.cholesky(noise_cov), dtype),
+        generic_cov=jnp.asarray(r ** 3 * np.asarray(model.generic_cov, float), dtype),
+        d=jnp.asarray(int(d)),
+        fps=jnp.asarray(fps),
+    )
+
+
 # ----------------------------------------------------------------------------- files
 
 
 def save(model: ActionModel, path) -> None:
     """Write an ActionModel to ``path`` (.npz): kind, format_version, the model's arrays,
     and its aSpace's fields prefixed ``space_``."""
-    arrays = {k: np.asarray(v) for k, v in model._asdict().items() if k != "space"}
+    arrays = {k: np.asarray(v) for k, v in model._asdict().items() if k != "space" and v is not None}
     arrays.update({"space_" + k: np.asarray(v) for k, v in model.space._asdict().items()})
     from aspace_jax.data import atomic_write
 
@@ -378,7 +457,7 @@ def from_arrays(arrays, source="arrays") -> ActionModel:
     space = aspace_mod.from_arrays(arrays, source=source, prefix="space_")
     fields = {}
     for name in ActionModel._fields:
-        if name == "space":
+        if name == "space" or name in OPTIONAL_FIELDS:
             continue
         if name not in arrays:
             raise ValueError(f"{source}: missing field {name!r} (not an action-model file?)")
@@ -393,11 +472,21 @@ def from_arrays(arrays, source="arrays") -> ActionModel:
     for name, shape in expected.items():
         if fields[name].shape != shape:
             raise ValueError(f"{source}: field {name!r} has shape {fields[name].shape}, expected {shape}")
+    optional = {}
+    for name, shape in OPTIONAL_FIELDS.items():
+        if name in arrays:
+            v = np.asarray(arrays[name])
+            if v.shape != shape or not np.issubdtype(v.dtype, np.floating) or not np.all(np.isfinite(v)) \
+                    or not np.all(v > 0):
+                raise ValueError(f"{source}: field {name!r} must be positive finite numbers of shape {shape}, "
+                                 f"got shape {v.shape}")
+            optional[name] = jnp.asarray(v)
     return ActionModel(
         **{k: jnp.asarray(v) for k, v in fields.items() if k not in ("cyclic", "d")},
         cyclic=jnp.asarray(bool(fields["cyclic"])),
         d=jnp.asarray(int(fields["d"])),
         space=space,
+        **optional,
     )
 
 

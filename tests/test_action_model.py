@@ -128,8 +128,12 @@ def test_save_load_round_trip(tmp_path):
     path = tmp_path / "walk.npz"
     am.save(m, path)
     m2 = am.load(path)
-    for a, b_ in zip(m[:-1], m2[:-1]):
-        np.testing.assert_array_equal(a, b_)
+    for name in am.ActionModel._fields:
+        if name != "space":
+            a, b_ = getattr(m, name), getattr(m2, name)
+            assert (a is None) == (b_ is None), name  # learn() knows no body: lengths and fps stay None
+            if a is not None:
+                np.testing.assert_array_equal(a, b_)
     for a, b_ in zip(m.space, m2.space):
         np.testing.assert_array_equal(a, b_)
     assert bool(m2.cyclic) and int(m2.d) == 5
@@ -141,7 +145,7 @@ def test_load_foreign_and_mismatched(tmp_path):
     np.savez(foreign, kind=np.array("aspace"), format_version=np.array(1))
     with pytest.raises(ValueError, match=r"foreign\.npz.*'kind'"):
         am.load(foreign)
-    arrays = {k: np.asarray(v) for k, v in m._asdict().items() if k != "space"}
+    arrays = {k: np.asarray(v) for k, v in m._asdict().items() if k != "space" and v is not None}
     space = {"space_" + k: np.asarray(v) for k, v in m.space._asdict().items()}
     bad = tmp_path / "bad_sigma.npz"
     np.savez(bad, kind=np.array("action_model"), format_version=np.array(1),

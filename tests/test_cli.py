@@ -55,7 +55,8 @@ def test_shared_options_declared_alike():
         if "--plot" in opts:
             assert opts["--plot"].metavar == "PNG" and opts["--plot"].default is None, name
         if "--output" in opts:
-            assert opts["-o"] is opts["--output"] and opts["--output"].required, name
+            # track writes a file only with --keypoints, which then requires -o (track_keypoints.check_args)
+            assert opts["-o"] is opts["--output"] and opts["--output"].required == (name != "track"), name
     subs = _subparsers()
     assert {n for n, p in subs.items() if "--plot" in p.format_help()} == {"aspace", "sync", "train", "gait-id",
                                                                           "track", "fit-params"}

@@ -32,8 +32,10 @@ def test_subset_sync_equals_synchronise(synthetic_set):
     costs = sync.pairwise_costs(gs.X)
     a = gait_id.subject_model(gs, 1, exclude=3)
     b = gait_id.subject_model(gs, 1, exclude=3, costs=costs)
-    for x, y in zip(a[:-1], b[:-1]):
-        np.testing.assert_allclose(x, y, atol=1e-12)
+    for name in a._fields:
+        x, y = getattr(a, name), getattr(b, name)
+        if name != "space" and x is not None:
+            np.testing.assert_allclose(x, y, atol=1e-12)
 
 
 def test_confusion_percent():

@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import sys
 
-from aspace_jax.cli._common import add_shared_args, particle_warning, print_json, progress, table, warn
+from aspace_jax.cli import track_keypoints
+from aspace_jax.cli._common import HEARTBEAT_S, add_shared_args, particle_warning, print_json, progress, table, warn
 
 
 def register(sub) -> None:
-    p = sub.add_parser("track", help="track a test sequence from 2D joints; error table over runs (Table 6.3)")
+    p = sub.add_parser("track", help="track a test sequence from 2D joints (error table over runs, Table 6.3), "
+                                     "or a 2D keypoint file with no ground truth (--keypoints)")
     p.add_argument("--model", required=True, help="action model (.npz) from 'aspace-jax train'")
-    p.add_argument("--test", required=True,
-                   help="test sequence: catalogue name (S1, S2), trial id (16_16), file (.amc/.bvh) or 'synthetic'")
+    p.add_argument("--test", default=None,
+                   help="test sequence: catalogue name (S1, S2), trial id (16_16), file (.amc/.bvh) or 'synthetic' "
+                        "(or --keypoints)")
     p.add_argument("--cycles", type=int, default=None, help="complete cycles to track (default: 4 or the sequence's own)")
     p.add_argument("--view", choices=("lateral", "frontal"), default="lateral")
     p.add_argument("--joints", default="all", help="observed joints: all, 3 (head,l_wrist,l_heel) or a comma list")
@@ -30,7 +33,8 @@ def register(sub) -> None:
     p.add_argument("--adapt-prior", type=float, default=0.1,
                    help="prior std of each offset coordinate (direction cosines; default 0.1)")
     p.add_argument("--adapt-symmetric", action="store_true", help="keep the learnt offset left-right symmetric")
-    add_shared_args(p, plot="error per frame and stick figures")
+    add_shared_args(p, plot="error per frame and stick figures (--keypoints: the 2D fit and the path)")
+    track_keypoints.add_args(p)
     p.set_defaults(func=run)
 
 
@@ -70,6 +74,15 @@ def run(args) -> int:
 
     if args.particles < 1 or args.runs < 1:  # checked before the model and the data are read
         raise ValueError(f"--particles and --runs must be positive, got {args.particles} and {args.runs}")
+    if args.keypoints:
+        if (msg := particle_warning(args.particles)) is not None:
+            warn(args, msg)
+        return track_keypoints.run(args)
+    if not args.test:
+        raise ValueError("--test: give the test sequence to track (or --keypoints FILE)")
+    for value, option in ((args.output, "-o"), (args.csv, "--csv"), (args.bvh, "--bvh"), (args.camera, "--camera")):
+        if value:
+            raise ValueError(f"{option}: goes with --keypoints, not with --test")
     if args.adapt and (args.adapt < 0 or args.adapt_chunk < 1 or not args.adapt_prior > 0):
         raise ValueError(f"--adapt must be >= 0, --adapt-chunk >= 1 and --adapt-prior positive, got "
                          f"{args.adapt}, {args.adapt_chunk}, {args.adapt_prior}")
@@ -87,7 +100,7 @@ def run(args) -> int:
         adapt = AdaptConfig(chunk=args.adapt_chunk, steps=args.adapt, prior_std=args.adapt_prior,
                             symmetric=args.adapt_symmetric)
     # the tracking is one compiled call: a heartbeat keeps the display alive while it runs
-    with progress(4 if args.plot else 3, "track", every=0.0, heartbeat=10.0, eta=False) as bar:
+    with progress(4 if args.plot else 3, "track", every=0.0, heartbeat=HEARTBEAT_S, eta=False) as bar:
         bar.note("reading the model")
         model = action_model.load(args.model)
         bar.update(what=f"model read (b={int(model.b)}, d={int(model.d)})")

@@ -5,7 +5,7 @@ model sizes, tracker settings, runs, seed, views and joint sets.  Each table of 
 is a section structure below (`Experiment`, `Data`, `Model`, `Tracker`, `Eval`, `Gait`,
 `GaitData`, `Sync`, `Learn`) and each ``experiment.kind`` reads one top-level structure
 of the sections it uses (`KINDS`: `TrackingConfig`, `LearnConfig`, `GaitConfig`,
-`SyncConfig`).  `load` / `validate` check a file against the structure's own field annotations
+`SyncConfig`, `KeypointsConfig`).  `load` / `validate` check a file against the structure's own field annotations
 (`data.parse_table`, the project's one typed-TOML check): an unknown section or key, a wrong type, a missing
 required key and a value out of range (a field's ``min``, a ``Literal``'s choices) are
 ``ValueError`` naming the file and the key (``configs/x.toml: key 'eval.runs' ...``).
@@ -221,10 +221,73 @@ class LosoConfig(TrackingConfig):
 
 
 @dataclass(frozen=True)
+class KeypointsData:
+    """[data] of the keypoint harness: the action whose model tracks, its training split,
+    and the sequences scored — a catalogue test sequence ("S1") is its catalogued frames
+    of its trial, a trial id ("16_17") the whole trial."""
+    action: str = "walk"
+    train_split: str = "train"
+    sequences: tuple[str, ...] = toml_key(("S1", "S2", "16_17", "16_27"), nonempty=True)
+
+
+@dataclass(frozen=True)
+class KeypointsCamera:
+    """[camera] of the keypoint harness: where the synthetic camera stands and its image.
+    distance (m) from the path's middle (lateral) or beyond its end (frontal);
+    above_pelvis (m) over the sequence's mean pelvis height; f, width, height pixels
+    (principal point at the image centre)."""
+    distance: float = toml_key(6.0, min=0.5)
+    above_pelvis: float = 0.3
+    f: float = toml_key(1000.0, min=1)
+    width: int = toml_key(1280, min=1)
+    height: int = toml_key(720, min=1)
+
+
+@dataclass(frozen=True)
+class KeypointsEval:
+    """[eval] of the keypoint harness: runs (seeds) per cell, the views, the synthetic
+    detections (fps from the capture's rate, pixel noise, fraction dropped), the turn
+    frames (truth heading, smoothed over ``turn_smooth_s`` s, turning faster than
+    ``turn_deg_s``), the second timed call and the ground-truth-root baseline's camera
+    (``same``: the keypoint camera carried into the performance frame; ``named``:
+    `camera.viewpoint` of that frame at the same distance and height)."""
+    runs: int = toml_key(3, min=1)
+    views: tuple[View, ...] = toml_key(("lateral", "frontal"), nonempty=True)
+    fps: float = toml_key(30.0, min=1)
+    noise_px: float = toml_key(2.5, min=0)
+    drop: float = toml_key(0.1, min=0, max=0.9, why="a frame needs keypoints")
+    turn_deg_s: float = toml_key(20.0, min=0)
+    turn_smooth_s: float = toml_key(1.0, min=0)
+    timing_pass: bool = True
+    baseline_camera: Literal["same", "named"] = "same"
+
+
+@dataclass(frozen=True)
 class GaitConfig(ExperimentConfig):
     """Gait identification (Tables 6.1, 6.2)."""
     data: GaitData = _section(GaitData)
     gait: Gait = _section(Gait)
+
+
+@dataclass(frozen=True)
+class KeypointsConfig(ExperimentConfig):
+    """Tracking from 2D keypoint files with no ground truth (`world.track`), scored
+    against the motion capture they were made from."""
+    data: KeypointsData = _section(KeypointsData)
+    model: Model = _section(Model)
+    tracker: Tracker = _section(Tracker)
+    camera: KeypointsCamera = _section(KeypointsCamera)
+    eval: KeypointsEval = _section(KeypointsEval)
+
+    def check(self, source: str = "config") -> "KeypointsConfig":
+        if self.model.b < self.tracker.b_filt:
+            raise ValueError(f"{source}: key 'tracker.b_filt' must be <= model.b={self.model.b}, "
+                             f"got {self.tracker.b_filt}")
+        bad = [v for v in self.tracker.variants if v not in ("pft", "npft")]
+        if bad:
+            raise ValueError(f"{source}: key 'tracker.variants' must hold only 'pft' and 'npft' (the world "
+                             f"tracker's proposals), got {bad}")
+        return self
 
 
 @dataclass(frozen=True)
@@ -243,6 +306,7 @@ KINDS: dict[str, type[ExperimentConfig]] = {
     "fig_6_6_7": TrackingConfig,
     "learnt_vs_thesis": LearnConfig,
     "loso": LosoConfig,
+    "keypoints": KeypointsConfig,
 }
 
 

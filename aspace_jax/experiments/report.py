@@ -22,7 +22,8 @@ BEGIN = "<!-- BEGIN GENERATED: aspace-jax report -->"
 END = "<!-- END GENERATED -->"
 
 #: the report's order (configs not listed follow, alphabetically)
-ORDER = ("sync_4_11", "table_6_1_2", "fig_6_4", "fig_6_5", "table_6_3", "fig_6_6_7", "learnt_vs_thesis", "loso")
+ORDER = ("sync_4_11", "table_6_1_2", "fig_6_4", "fig_6_5", "table_6_3", "fig_6_6_7", "learnt_vs_thesis", "loso",
+         "keypoints")
 TITLES = {
     "sync_4_11": "Synchronisation of the training set (§4.3, fig. 4.11, §6.1)",
     "table_6_1_2": "Gait identification (§6.2, Tables 6.1 and 6.2)",
@@ -32,6 +33,7 @@ TITLES = {
     "fig_6_6_7": "Error per frame (§6.3.4, figs. 6.6 and 6.7)",
     "learnt_vs_thesis": "Learnt vs thesis-tuned tracker parameters (differentiable tracking)",
     "loso": "Leave-one-subject-out: people the model has never seen",
+    "keypoints": "Tracking from 2D keypoint files in the world, no ground truth given",
 }
 _IMG = re.compile(r"!\[([^\]]*)\]\(([^)/]+)\)")
 

@@ -164,7 +164,10 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
       spent (eq. 5.7).
     - log_likelihood: ``(joints (N,15,3), observation, context, params) -> (N,)``
       unnormalised log weights; default eq. 5.10 (`likelihood.eq_5_10`, which also has
-      a fast path on aSpace coordinates).
+      a fast path on aSpace coordinates).  A `likelihood.StateLikelihood` gets the
+      particles and their per-particle proposal state instead, ``(φ (N,b), aux,
+      observation, context, params)``: for state the proposal carries beyond φ (the
+      root and heading of `world`).
     - resample: ``(key, log_weights (N,), n) -> indices (n,)``; default the config's
       scheme (`resampling.multinomial` / `systematic`).  Parents redrawn after a
       rejection are always multinomial.
@@ -208,9 +211,11 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
     N = int(config.n_particles)
     sg = jax.lax.stop_gradient
 
-    def weigh(phi, obs, ctx):
+    def weigh(phi, aux, obs, ctx):
         fast = getattr(loglik, "on_particles", None)
-        if fast is not None:
+        if isinstance(loglik, likelihood.StateLikelihood):
+            ll = loglik.fn(phi, aux, obs, ctx, params)
+        elif fast is not None:
             ll = fast(phi, obs, ctx, params)
         else:
             ll = loglik(likelihood.particle_joints(model.space, phi, ctx), obs, ctx, params)
@@ -323,7 +328,7 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
         state = _complete(state)
         key, k_pred = jax.random.split(state.key)
         phi, aux, log_f, predictions, hit_bound = predict(k_pred, state, context)
-        ll = weigh(phi, observation, context)
+        ll = weigh(phi, aux, observation, context)
         ll = jnp.where(jnp.isnan(ll), -jnp.inf, ll).astype(phi.dtype)
         logw = ll
         if gradient is not None:

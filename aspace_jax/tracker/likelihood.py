@@ -175,6 +175,16 @@ class Likelihood(NamedTuple):
         return self.on_joints(joints, observation, context, params)
 
 
+class StateLikelihood(NamedTuple):
+    """A log-likelihood that reads the particles' proposal state as well as φ.
+
+    fn(φ (N,b), aux (dict of (N,…) arrays, `TrackerState.aux` of the new particles),
+    observation, context, params) -> (N,) unnormalised log weights.  For trackers whose
+    particles carry more than a posture (root, heading: `world.likelihood`)."""
+
+    fn: Callable
+
+
 def eq_5_10(space: ASpace, unlabeled: bool = False) -> Likelihood:
     """The thesis's likelihood (eq. 5.10 with the mean over observed points) as a
     tracker part; γ = params.gamma."""

@@ -1,0 +1,539 @@
+"""Tracking in the world without ground truth: root, heading and body size estimated
+from 2D keypoints and a calibrated camera.
+
+The thesis's experiment (and `tracker.track_sequence`) takes the root position, the
+heading, the limb lengths and the first d postures from the ground truth.  Here none
+of them is given:
+
+- **The world.**  Metres, Y up, the floor is the plane y = 0; the camera
+  (`camera.Camera`, X_c = R X + t) is calibrated in that frame.
+- **The body.**  Limb lengths are the model's mean proportions (`ActionModel.lengths`)
+  times a scale s: the person's height over the model body's height (`body_height`:
+  heel to head joint of an upright body).  Given (``height``) or chosen by the
+  initial search.
+- **The global pose** of each particle: the ground position (x, z) of the pelvis, the
+  heading θ (yaw about +y: θ = 0 faces world +x; a body's forward axis x′ points along
+  (cos θ, 0, −sin θ)), the turn rate ω and the walking speed v.  A constant-velocity
+  model in a unicycle form moves them (`propagate`): the pelvis advances along the
+  heading at speed v, the heading turns at ω, all three with Gaussian noise whose
+  standard deviations are given per √s (`WorldParams`), so they do not depend on the
+  frame rate.
+- **Floor contact** resolves monocular depth and the height of the pelvis: the lower
+  heel of each posture touches the floor (its heel joint stands ``foot_height``·s above
+  it), which sets the pelvis height; a body placed too near or too far then lands its
+  feet at the wrong image rows.
+- **The likelihood** is eq. 5.10 with the keypoints' confidences as weights: −γ ·
+  (z_root / f) · Σ_j c_j ‖x_j − x̂_j‖ / Σ_j c_j, on each particle's world joints.
+- **Start.**  `initial_search` scores every phase of Ψ̄ × heading × depth (× body scale
+  when the height is not given) on the first d frames (vectorised), assuming the
+  performer advances one model frame per input frame; the best hypothesis gives the
+  first d postures and the particles' global pose (spread by ``init_*`` noise).
+- **Frame rate.**  The model is resampled to the input's rate first
+  (`action_model.resample_rate`).
+
+The posture part of each particle is the tracker's own (PFT / NPFT proposal, posture
+filter, matching): the world proposal (`proposal`) wraps it and adds the global pose to
+the particles' ``aux``.  `track` is the whole pipeline on arrays; it returns world joints
+(T,15,3) for every frame.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from aspace_jax import action_model as am
+from aspace_jax import aspace as aspace_mod
+from aspace_jax import body
+from aspace_jax import camera as camera_mod
+from aspace_jax.action_model import ActionModel
+from aspace_jax.tracker import filter as filter_mod
+from aspace_jax.tracker import likelihood as likelihood_mod
+from aspace_jax.tracker import proposals, resampling
+from aspace_jax.tracker.state import Context, TrackerConfig, TrackerParams
+
+
+class WorldParams(NamedTuple):
+    """Settings of the global pose (metres, radians, seconds).
+
+    pos_std: random walk of the pelvis ground position beyond the motion along the
+    heading (m/√s); speed_std (m/s/√s); heading_std (rad/√s); turn_std (rad/s/√s);
+    foot_height: height of the heel joint above the floor in stance for a body of the
+    model's size (m; 0.08 m on the CMU training walks), scaled with the body;
+    init_pos_std, init_heading_std, init_speed_std: spread of the particles around the
+    initial search's best hypothesis; max_turn: bound of |ω| (rad/s)."""
+
+    pos_std: float = 0.1
+    speed_std: float = 0.5
+    heading_std: float = 0.05
+    turn_std: float = 4.0
+    foot_height: float = 0.08
+    init_pos_std: float = 0.05
+    init_heading_std: float = 0.05
+    init_speed_std: float = 0.5
+    max_turn: float = 5.0
+
+
+class WorldObservation(NamedTuple):
+    """2D keypoints of one frame.  points2d (15,2) pixels; weight (15,) confidence in
+    [0,1], 0 where missing (NaN points must carry weight 0)."""
+
+    points2d: jnp.ndarray
+    weight: jnp.ndarray
+
+
+class Search(NamedTuple):
+    """The initial search's best hypothesis.
+
+    phase: () index into Ψ̄ at frame 0; heading: () θ; scale: () body scale s;
+    ground: (d,2) pelvis ground positions of frames 0..d−1; speed: () m/s along the
+    heading; score: () its summed log-likelihood."""
+
+    phase: jnp.ndarray
+    heading: jnp.ndarray
+    scale: jnp.ndarray
+    ground: jnp.ndarray
+    speed: jnp.ndarray
+    score: jnp.ndarray
+
+
+class WorldResult(NamedTuple):
+    """`track`'s output, every leading axis T the input frames.
+
+    joints: (T,15,3) world metres; root: (T,3) pelvis; heading: (T,) rad; estimate:
+    (T,b) aSpace posture; log_lik: (T,) log mean weight; ess: (T,); scale: () body
+    scale; lengths: (12,) limb lengths (m); fps: () the rate tracked at; search: the
+    `Search`; d: () frames taken by the initial search (their outputs come from it)."""
+
+    joints: np.ndarray
+    root: np.ndarray
+    heading: np.ndarray
+    estimate: np.ndarray
+    log_lik: np.ndarray
+    ess: np.ndarray
+    scale: float
+    lengths: np.ndarray
+    fps: float
+    search: Search
+    d: int
+
+
+# ----------------------------------------------------------------------------- geometry
+
+
+def heading_matrix(theta):
+    """Rotation about +y by θ: a body's (x′, y′, z′) into the world.  (…,) -> (…,3,3)."""
+    c, s = jnp.cos(theta), jnp.sin(theta)
+    z, o = jnp.zeros_like(c), jnp.ones_like(c)
+    return jnp.stack([jnp.stack([c, z, s], -1), jnp.stack([z, o, z], -1), jnp.stack([-s, z, c], -1)], -2)
+
+
+def body_height(lengths):
+    """Height of an upright body, heel joint to head joint: shin + thigh + torso + neck
+    (mean of both legs).  lengths (…,12) -> (…,)."""
+    L = jnp.asarray(lengths)
+    i = body.LIMB_INDEX
+    leg = 0.5 * (L[..., i["l_thigh"]] + L[..., i["r_thigh"]] + L[..., i["l_leg"]] + L[..., i["r_leg"]])
+    return leg + L[..., i["torso"]] + L[..., i["neck"]]
+
+
+def world_joints(rel, ground, theta, foot_height):
+    """Place body-frame joints in the world with the lower heel on the floor.
+
+    rel (…,15,3) joints relative to the pelvis in the body frame (x′ forward, y′ up);
+    ground (…,2) pelvis (x, z); theta (…,); foot_height (…,) or ().  -> (…,15,3)."""
+    H = heading_matrix(theta)
+    shape = jnp.broadcast_shapes(rel.shape[:-2], ground.shape[:-1], H.shape[:-2])
+    w = jnp.einsum("...ij,...kj->...ki", jnp.broadcast_to(H, shape + (3, 3)), jnp.broadcast_to(rel, shape + rel.shape[-2:]))
+    heel = jnp.minimum(w[..., body.L_HEEL, 1], w[..., body.R_HEEL, 1])
+    g = jnp.broadcast_to(ground, shape + (2,))
+    root = jnp.stack([g[..., 0], foot_height - heel, g[..., 1]], -1)
+    return w + root[..., None, :]
+
+
+def _rel_joints(space, phi, lengths):
+    """(…,b) aSpace postures -> (…,15,3) body-frame joints about the pelvis."""
+    return body.forward(aspace_mod.reconstruct(space, phi), lengths, jnp.zeros(3, phi.dtype))
+
+
+def weighted_log_lik(joints, obs: WorldObservation, camera, gamma):
+    """Eq. 5.10 with confidence weights on world joints.  joints (…,15,3) -> (…,)."""
+    proj = camera_mod.project(camera, joints)
+    pts = jnp.where(jnp.isfinite(obs.points2d), obs.points2d, 0.0)
+    w = jnp.where(jnp.all(jnp.isfinite(obs.points2d), -1), jnp.clip(obs.weight, 0.0, 1.0), 0.0)
+    dist = jnp.sqrt(jnp.maximum(jnp.sum((proj - pts) ** 2, -1), 1e-30))
+    n = jnp.sum(w)
+    mean = jnp.sum(w * dist, -1) / jnp.maximum(n, 1e-12)
+    scale = camera_mod.depth(camera, joints[..., body.PELVIS, :]) / camera.f
+    return jnp.where(n > 0, -gamma * scale * mean, 0.0)
+
+
+# ----------------------------------------------------------------------------- tracker parts
+
+
+def propagate(key, aux, dt, wp: WorldParams):
+    """One constant-velocity step of the global pose (unicycle form).  aux: dict of
+    (M,…) 'ground' (M,2), 'heading', 'turn', 'speed' (M,).  -> the same dict."""
+    k = jax.random.split(key, 4)
+    M = aux["heading"].shape[0]
+    dtype = aux["heading"].dtype
+    sq = jnp.sqrt(jnp.asarray(dt, dtype))
+    turn = jnp.clip(aux["turn"] + wp.turn_std * sq * jax.random.normal(k[0], (M,), dtype), -wp.max_turn, wp.max_turn)
+    heading = aux["heading"] + dt * turn + wp.heading_std * sq * jax.random.normal(k[1], (M,), dtype)
+    speed = jnp.maximum(aux["speed"] + wp.speed_std * sq * jax.random.normal(k[2], (M,), dtype), 0.0)
+    fwd = jnp.stack([jnp.cos(heading), -jnp.sin(heading)], -1)
+    ground = aux["ground"] + dt * speed[:, None] * fwd + wp.pos_std * sq * jax.random.normal(k[3], (M, 2), dtype)
+    return {"ground": ground, "heading": heading, "turn": turn, "speed": speed}
+
+
+GLOBAL_KEYS = ("ground", "heading", "turn", "speed")
+
+
+def proposal(base: proposals.Proposal, initial, dt: float, wp: WorldParams) -> proposals.Proposal:
+    """The posture proposal ``base`` plus the global pose: each prediction also moves its
+    parent's ground position, heading, turn rate and speed (`propagate`).
+
+    initial: dict of (N,…) arrays, the particles' global pose before the first frame."""
+
+    def sample(key, state, parents, ctx, frame):
+        k_b, k_g = jax.random.split(key)
+        phi, ok, aux = base.sample(k_b, state, parents, ctx, frame)
+        glob = propagate(k_g, {k: state.aux[k][parents] for k in GLOBAL_KEYS}, dt, wp)
+        return phi, ok, {**aux, **glob}
+
+    def init_aux(state):
+        return {**base.initial_aux(state), **{k: jnp.asarray(initial[k], state.particles.dtype) for k in GLOBAL_KEYS}}
+
+    return proposals.Proposal(cache=base.cache, prepare=base.prepare, sample=sample, can_reject=base.can_reject,
+                              init_aux=init_aux)
+
+
+def likelihood(space, lengths, foot_height) -> likelihood_mod.StateLikelihood:
+    """The tracker part: `weighted_log_lik` of each particle's world joints (its posture
+    placed by its global pose, floor contact); γ = params.gamma."""
+
+    def fn(phi, aux, obs, ctx, params):
+        joints = world_joints(_rel_joints(space, phi, lengths), aux["ground"], aux["heading"], foot_height)
+        return weighted_log_lik(joints, obs, ctx.camera, params.gamma)
+
+    return likelihood_mod.StateLikelihood(fn)
+
+
+# ----------------------------------------------------------------------------- start
+
+
+def _centroid_rays(camera, obs: WorldObservation):
+    """Unit-depth ray (3,) through the weighted mean of a frame's keypoints, the camera
+    centre (3,), and whether the frame has any keypoint.  World coordinates."""
+    w = jnp.where(jnp.all(jnp.isfinite(obs.points2d), -1), obs.weight, 0.0)
+    pts = jnp.where(jnp.isfinite(obs.points2d), obs.points2d, 0.0)
+    n = jnp.sum(w)
+    uv = jnp.sum(w[:, None] * pts, 0) / jnp.maximum(n, 1e-12)
+    dc = jnp.concatenate([(uv - camera.c) / camera.f, jnp.ones((1,), uv.dtype)])
+    return camera.R.T @ dc, -camera.R.T @ camera.t, n > 0
+
+
+def _hypotheses(rel, o: WorldObservation, camera, headings, depths, sc, gamma, foot_height):
+    """Log-likelihoods (Z,F,K) and pelvis ground positions (Z,F,K,2) of postures rel
+    (F,15,3) × headings (K,) × depths (Z,) at body scale sc, for one frame's keypoints:
+    the body's centroid of observed joints is put on the camera ray through the
+    keypoints' centroid at each depth, the lower heel on the floor."""
+    ray, centre, _ = _centroid_rays(camera, o)
+    w = jnp.where(jnp.all(jnp.isfinite(o.points2d), -1), o.weight, 0.0)
+    rs = rel * sc
+    cen = jnp.sum(w[:, None] * rs, 1) / jnp.maximum(jnp.sum(w), 1e-12)  # (F,3)
+    cw = jnp.einsum("kij,fj->fki", heading_matrix(headings), cen)  # (F,K,3)
+    pts = centre + depths[..., None] * ray  # (Z,3)
+    ground = pts[:, None, None, :][..., jnp.array([0, 2])] - cw[None][..., jnp.array([0, 2])]  # (Z,F,K,2)
+    J = world_joints(rs[None, :, None], ground, headings[None, None, :], foot_height * sc)
+    return weighted_log_lik(J, o, camera, gamma), ground
+
+
+@jax.jit
+def _scores(model: ActionModel, obs: WorldObservation, camera, lengths, phases, scales, headings, depths, frames,
+            gamma, foot_height):
+    """Summed best-depth log-likelihoods (S,P,K) of phases (P,) at frame 0 × scales (S,)
+    × headings (K,) over the frames (n,) indices; a frame's posture is the phase plus
+    its index (one model frame per input frame)."""
+    F = model.mean.shape[0]
+    rel = _rel_joints(model.space, model.mean, lengths)  # (F,15,3) at scale 1
+
+    def frame(t):
+        o = jax.tree_util.tree_map(lambda a: a[t], obs)
+        seen = jnp.any(o.weight > 0)
+        r = rel[(phases + t) % F]
+        # a loop over scales bounds the memory (Z·P·K·15 points per scale)
+        ll = jax.lax.map(lambda sc: jnp.max(_hypotheses(r, o, camera, headings, depths, sc, gamma,
+                                                        foot_height)[0], axis=0), scales)
+        return jnp.where(seen, ll, 0.0)
+
+    return jnp.sum(jax.lax.map(frame, frames), axis=0)
+
+
+@partial(jax.jit, static_argnames=("n",))
+def _fine(model: ActionModel, obs: WorldObservation, camera, lengths, phase, heading, scale, depths, gamma,
+          foot_height, n: int):
+    """Per frame 0..n−1 the best pelvis ground position (n,2) of one hypothesis over the
+    depths (Z,), and whether the frame had keypoints (n,)."""
+    F = model.mean.shape[0]
+    rel = _rel_joints(model.space, model.mean, lengths)
+
+    def frame(t):
+        o = jax.tree_util.tree_map(lambda a: a[t], obs)
+        r = rel[(phase + t) % F][None]
+        ll, g = _hypotheses(r, o, camera, heading[None], depths, scale, gamma, foot_height)
+        return g[jnp.argmax(ll[:, 0, 0]), 0, 0], jnp.any(o.weight > 0)
+
+    return jax.lax.map(frame, jnp.arange(n))
+
+
+def initial_search(model: ActionModel, obs: WorldObservation, camera, lengths, gamma, wp: WorldParams, fps: float,
+                   height=None, n_headings: int = 36, n_depths: int = 48, n_scales: int = 13,
+                   depth_range=(1.0, 40.0), scale_range=(0.85, 1.15), seconds: float = 0.5) -> Search:
+    """Best phase × heading × depth (× scale) on the first frames (vectorised).
+
+    Two stages on the first n = max(d, seconds·fps) frames, each frame at its own best
+    depth (the performer moves): (1) every phase of Ψ̄ at frame 0 × ``n_headings``
+    headings × ``n_depths`` geometric depths over ``depth_range`` metres, at the model
+    body's size (or ``height``), on up to 6 of the frames, a frame's posture being the
+    phase plus its index (one model frame per input frame); (2) at the best phase,
+    ``n_scales`` body scales over ``scale_range`` (unless ``height`` is given) × headings
+    within half a step of the best × depths 8× finer, on all n frames: size and depth,
+    alike in the image, are told apart by the floor contact.  The best hypothesis's
+    per-frame pelvis positions give its speed (a line fitted along the heading).
+    obs: WorldObservation with a leading axis of frames; lengths (12,) the model
+    body's; height: the person's `body_height` (m).  -> Search (ground over the n
+    frames).
+    """
+    n = max(int(model.d), min(int(round(seconds * fps)), obs.weight.shape[0] - 1))
+    dtype = model.mean.dtype
+    F = model.F
+    cast = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    obs_n = jax.tree_util.tree_map(lambda a: cast(a[:n]), obs)
+    cam = jax.tree_util.tree_map(cast, camera)
+    lengths, gamma, foot = cast(lengths), cast(gamma), cast(wp.foot_height)
+    s_model = float(height) / float(body_height(lengths)) if height is not None else 1.0
+    depths = cast(np.geomspace(depth_range[0], depth_range[1], n_depths))
+    # 1. phase × heading × depth at the given (or the model's) size, on a few frames
+    frames = jnp.asarray(np.unique(np.linspace(0, n - 1, min(n, 6)).round().astype(int)))
+    headings = cast(np.arange(n_headings) * (2 * np.pi / n_headings))
+    score = _scores(model, obs_n, cam, lengths, jnp.arange(F), cast([s_model]), headings, depths, frames, gamma, foot)
+    _, f, k = np.unravel_index(int(jnp.argmax(score)), score.shape)
+    # 2. scale × heading near the best × fine depth, on every frame; size and depth are
+    # told apart by the floor contact
+    step = 2 * np.pi / n_headings
+    near = headings[k] + cast(np.linspace(-0.5, 0.5, 9) * step)
+    scales = cast([s_model]) if height is not None else cast(np.linspace(scale_range[0], scale_range[1], n_scales))
+    r = float(depths[1] / depths[0])
+    fine = cast(np.geomspace(depth_range[0] / r, depth_range[1] * r, 8 * n_depths))
+    score2 = _scores(model, obs_n, cam, lengths, jnp.asarray([f]), scales, near, fine, jnp.arange(n), gamma, foot)
+    s, _, k2 = np.unravel_index(int(jnp.argmax(score2)), score2.shape)
+    ground, seen = _fine(model, obs_n, cam, lengths, jnp.asarray(f), near[k2], scales[s], fine, gamma, foot, n)
+    theta = near[k2]
+    fwd = jnp.stack([jnp.cos(theta), -jnp.sin(theta)])
+    t = jnp.arange(n, dtype=dtype)
+    wt = seen.astype(dtype)
+    tm = jnp.sum(wt * t) / jnp.maximum(jnp.sum(wt), 1)
+    along = ground @ fwd
+    am_ = jnp.sum(wt * along) / jnp.maximum(jnp.sum(wt), 1)
+    v = jnp.sum(wt * (t - tm) * (along - am_)) / jnp.maximum(jnp.sum(wt * (t - tm) ** 2), 1e-12) * fps
+    return Search(phase=jnp.asarray(f), heading=theta, scale=scales[s], ground=ground,
+                  speed=jnp.maximum(v, 0.0), score=score2[s, 0, k2])
+
+
+# ----------------------------------------------------------------------------- the pipeline
+
+
+def _tracker(model, params, initial, lengths, foot_height, config, wp, fps):
+    base = proposals.for_variant(config.variant, model, params, min(int(config.b_filt), model.b))
+    prop = proposal(base, initial, 1.0 / fps, wp)
+    return filter_mod.build(model, config, params, proposal=prop,
+                            log_likelihood=likelihood(model.space, lengths, foot_height))
+
+
+@partial(jax.jit, static_argnames=("config", "wp", "fps"))
+def _start(key, model, params, initial_postures, initial, lengths, foot_height, config, wp, fps):
+    """The filter's state before the first tracked frame, its particles spread around
+    the search's global pose."""
+    N = int(config.n_particles)
+    trk = _tracker(model, params, initial, lengths, foot_height, config, wp, fps)
+    k_init, k_spread = jax.random.split(key)
+    state = trk.init(k_init, initial_postures)
+    ks = jax.random.split(k_spread, 3)
+    aux = dict(state.aux)
+    dtype = lengths.dtype
+    aux["ground"] = aux["ground"] + wp.init_pos_std * jax.random.normal(ks[0], (N, 2), dtype)
+    aux["heading"] = aux["heading"] + wp.init_heading_std * jax.random.normal(ks[1], (N,), dtype)
+    aux["speed"] = jnp.maximum(aux["speed"] + wp.init_speed_std * jax.random.normal(ks[2], (N,), dtype), 0.0)
+    return state._replace(aux=aux)
+
+
+@partial(jax.jit, static_argnames=("config", "wp", "fps"))
+def _chunk(state, model, params, initial, obs, camera, lengths, foot_height, config, wp, fps):
+    """`lax.scan` of the world tracker's step over a chunk of frames.  -> (state,
+    (estimate, joints, heading, log_lik, ess) per frame)."""
+    trk = _tracker(model, params, initial, lengths, foot_height, config, wp, fps)
+    ctx = Context(camera=camera, root=jnp.zeros(3, lengths.dtype), lengths=lengths)
+
+    def step(st, o):
+        st, out = trk.step(st, o, ctx)
+        w = resampling.normalise(st.log_weights)
+        ground = jnp.sum(w[:, None] * st.aux["ground"], 0)
+        theta = jnp.arctan2(jnp.sum(w * jnp.sin(st.aux["heading"])), jnp.sum(w * jnp.cos(st.aux["heading"])))
+        J = world_joints(_rel_joints(model.space, out.estimate, lengths), ground, theta, foot_height)
+        return st, (out.estimate, J, theta, out.log_lik, out.ess)
+
+    return jax.lax.scan(step, state, obs)
+
+
+def track(key, model: ActionModel, points2d, weight, camera, fps: float, config: TrackerConfig | None = None,
+          params: TrackerParams | None = None, wp: WorldParams = WorldParams(), height=None,
+          chunk_frames: int = 256, progress=None) -> WorldResult:
+    """Track 2D keypoints with nothing but the camera: root, heading, body size, first
+    postures estimated (module docstring).
+
+    points2d (T,15,2) pixels (NaN where missing); weight (T,15) confidences in [0,1];
+    camera: the calibrated `Camera` (world Y up, floor y = 0); fps: the keypoints' rate
+    (the model is resampled to it); config / params: the posture tracker's (its d must
+    be the resampled model's, `action_model.resample_rate`); height: the person's
+    `body_height` in metres, or None to estimate it; chunk_frames: frames per jitted
+    call (progress(done, total) is called after each).  -> WorldResult (frames 0..d−1
+    from the initial search, the rest filtered).
+    """
+    if model.lengths is None:
+        raise ValueError("model: has no body proportions (field 'lengths'); retrain it with this version")
+    pts = np.asarray(points2d, float)
+    w = np.asarray(weight, float)
+    if pts.ndim != 3 or pts.shape[1:] != (body.N_JOINTS, 2):
+        raise ValueError(f"points2d: expected shape (T, {body.N_JOINTS}, 2), got {pts.shape}")
+    if w.shape != pts.shape[:2]:
+        raise ValueError(f"weight: expected shape {pts.shape[:2]}, got {w.shape}")
+    if np.any(~np.isfinite(w)) or np.any((w < 0) | (w > 1)):
+        raise ValueError("weight: confidences must be finite and in [0, 1]")
+    w = np.where(np.all(np.isfinite(pts), -1), w, 0.0)
+    if height is not None and not (np.isfinite(height) and height > 0):
+        raise ValueError(f"height: expected a positive number of metres, got {height}")
+    m = am.resample_rate(model, fps)
+    config = config or TrackerConfig.defaults("pft", d=int(m.d))
+    params = params or TrackerParams.defaults()
+    d = int(m.d)
+    if int(config.d) != d:
+        raise ValueError(f"config.d: the model at {fps:g} fps has d={d}, got d={config.d}")
+    T = pts.shape[0]
+    if T <= d:
+        raise ValueError(f"points2d: need more than d={d} frames, got {T}")
+    dtype = m.mean.dtype
+    cam = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), camera)
+    obs = WorldObservation(jnp.asarray(pts, dtype), jnp.asarray(w, dtype))
+    lengths0 = jnp.asarray(m.lengths, dtype)
+    search = initial_search(m, obs, cam, lengths0, params.gamma, wp, float(fps), height=height)
+    s = search.scale
+    lengths = lengths0 * s
+    foot = jnp.asarray(wp.foot_height, dtype) * s
+    F = m.F
+    idx = (int(search.phase) + jnp.arange(d)) % F
+    initial_postures = m.mean[idx]
+    N = int(config.n_particles)
+    initial = {"ground": jnp.broadcast_to(search.ground[d - 1], (N, 2)),
+               "heading": jnp.full((N,), search.heading), "turn": jnp.zeros((N,), dtype),
+               "speed": jnp.full((N,), search.speed)}
+    state = _start(key, m, params, initial_postures, initial, lengths, foot, config, wp, float(fps))
+    # chunks of a fixed length (one compilation), the last one padded with empty frames;
+    # progress(done, total) after each
+    n_track = T - d
+    chunk = int(min(chunk_frames, n_track))
+    outs = []
+    for a in range(d, T, chunk):
+        o = jax.tree_util.tree_map(lambda x: x[a:a + chunk], obs)
+        k = o.weight.shape[0]
+        if k < chunk:
+            o = WorldObservation(jnp.concatenate([o.points2d, jnp.full((chunk - k, body.N_JOINTS, 2), jnp.nan, dtype)]),
+                                 jnp.concatenate([o.weight, jnp.zeros((chunk - k, body.N_JOINTS), dtype)]))
+        state, out = _chunk(state, m, params, initial, o, cam, lengths, foot, config, wp, float(fps))
+        outs.append(jax.tree_util.tree_map(lambda x: np.asarray(x[:k]), out))
+        if progress is not None:
+            progress(a + k - d, n_track)
+    est, J, theta, ll, ess = (np.concatenate([o[i] for o in outs]) for i in range(5))
+    J0 = world_joints(_rel_joints(m.space, initial_postures, lengths), search.ground[:d],
+                      jnp.full((d,), search.heading), foot)
+    joints = np.concatenate([np.asarray(J0), np.asarray(J)])
+    return WorldResult(
+        joints=joints,
+        root=joints[:, body.PELVIS],
+        heading=np.concatenate([np.full(d, float(search.heading)), np.asarray(theta)]),
+        estimate=np.concatenate([np.asarray(initial_postures), np.asarray(est)]),
+        log_lik=np.concatenate([np.full(d, np.nan), np.asarray(ll)]),
+        ess=np.concatenate([np.full(d, np.nan), np.asarray(ess)]),
+        scale=float(s), lengths=np.asarray(lengths), fps=float(fps), search=search, d=d)
+
+
+# ----------------------------------------------------------------------------- from files, to files
+
+
+def track_keypoints(key, model: ActionModel, kp, spec, fps: float, config: TrackerConfig | None = None,
+                    params: TrackerParams | None = None, wp: WorldParams = WorldParams(), height=None,
+                    min_confidence: float = 0.0, progress=None) -> WorldResult:
+    """`track` on a `keypoints.Keypoints` record seen by a `camera.CameraSpec`: pixels
+    brought to square pixels (`camera.square_pixels`), keypoints under
+    ``min_confidence`` masked, confidences as the likelihood's weights."""
+    from aspace_jax import keypoints as kp_mod
+
+    if min_confidence > 0:
+        kp = kp_mod.mask_low_confidence(kp, min_confidence)
+    pts = np.asarray(camera_mod.square_pixels(np.asarray(kp.points, float), spec))
+    return track(key, model, pts, np.asarray(kp.confidence, float), spec.camera, fps, config, params, wp,
+                 height=height, progress=progress)
+
+
+def result_dict(res: WorldResult, frames=None) -> dict:
+    """The JSON output of a world track: fps, joint_names, frames, joints (T,15,3) world
+    metres, root (T,3), heading (T,) rad, log_likelihood and ess per frame (None for the
+    initial search's frames), the body scale, its height and limb lengths."""
+    T = res.joints.shape[0]
+    frames = np.arange(T) if frames is None else np.asarray(frames)
+    none_nan = lambda a: [None if not np.isfinite(v) else float(v) for v in np.asarray(a, float)]  # noqa: E731
+    return {
+        "fps": float(res.fps),
+        "joint_names": list(body.JOINTS),
+        "frames": [int(f) for f in frames],
+        "joints": np.round(res.joints, 6).tolist(),
+        "root": np.round(res.root, 6).tolist(),
+        "heading": np.round(res.heading, 6).tolist(),
+        "log_likelihood": none_nan(res.log_lik),
+        "ess": none_nan(res.ess),
+        "scale": float(res.scale),
+        "height_m": float(body_height(res.lengths)),
+        "lengths": dict(zip(body.LIMB_NAMES, np.round(res.lengths, 6).tolist())),
+        "initial_frames": int(res.d),
+    }
+
+
+def write_json(path, res: WorldResult, frames=None, extra: dict | None = None) -> None:
+    """`result_dict` (plus ``extra``) as strict JSON, written whole (`data.atomic_write`)."""
+    import json
+
+    from aspace_jax.data import atomic_write
+
+    obj = {**result_dict(res, frames), **(extra or {})}
+    atomic_write(path, lambda fh: json.dump(obj, fh, allow_nan=False), binary=False)
+
+
+def write_csv(path, res: WorldResult, frames=None) -> None:
+    """The world joints as CSV rows ``frame,joint,x,y,z`` (metres)."""
+    from aspace_jax.data import atomic_write
+
+    T = res.joints.shape[0]
+    frames = np.arange(T) if frames is None else np.asarray(frames)
+
+    def write(fh):
+        fh.write("frame,joint,x,y,z\n")
+        for t in range(T):
+            for j, name in enumerate(body.JOINTS):
+                x, y, z = res.joints[t, j]
+                fh.write(f"{int(frames[t])},{name},{x:.6f},{y:.6f},{z:.6f}\n")
+
+    atomic_write(path, write, binary=False)

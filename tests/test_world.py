@@ -1,0 +1,251 @@
+"""Tracking from keypoints without ground truth (aspace_jax.world), the frame-rate
+resampling of a model (action_model.resample_rate) and the body fields of model files.
+
+NumPy references are written here from the definitions, independently of the code."""
+
+import json
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from aspace_jax import action_model, body, camera, keypoints, synthetic, world
+from aspace_jax.tracker import TrackerConfig, TrackerParams
+
+
+def yaw_ref(theta):
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def test_heading_matrix_turns_forward_to_the_heading():
+    for th in (0.0, 0.7, -2.0, np.pi):
+        R = np.asarray(world.heading_matrix(jnp.asarray(th)))
+        np.testing.assert_allclose(R, yaw_ref(th), atol=1e-12)
+        # forward x′ -> (cos θ, 0, −sin θ); a rotation
+        np.testing.assert_allclose(R @ [1, 0, 0], [np.cos(th), 0, -np.sin(th)], atol=1e-12)
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+
+
+def test_world_joints_put_the_lower_heel_on_the_floor():
+    rng = np.random.default_rng(0)
+    rel = rng.normal(size=(4, 15, 3))
+    rel[:, body.PELVIS] = 0.0
+    ground = rng.normal(size=(4, 2))
+    theta = rng.uniform(-3, 3, size=4)
+    foot = 0.08
+    J = np.asarray(world.world_joints(jnp.asarray(rel), jnp.asarray(ground), jnp.asarray(theta), foot))
+    for i in range(4):
+        w = rel[i] @ yaw_ref(theta[i]).T
+        root_y = foot - min(w[body.L_HEEL, 1], w[body.R_HEEL, 1])
+        ref = w + np.array([ground[i, 0], root_y, ground[i, 1]])
+        np.testing.assert_allclose(J[i], ref, atol=1e-12)
+        assert min(J[i, body.L_HEEL, 1], J[i, body.R_HEEL, 1]) == pytest.approx(foot)
+
+
+def test_weighted_log_lik_matches_the_definition():
+    rng = np.random.default_rng(1)
+    cam = camera.look_at([0.0, 1.2, 6.0], [0.0, 0.9, 0.0])
+    J = rng.normal(scale=0.3, size=(3, 15, 3)) + [0, 0.9, 0]
+    pts = np.asarray(camera.project(cam, J[0])) + rng.normal(scale=4, size=(15, 2))
+    w = rng.uniform(0, 1, size=15)
+    w[[2, 5]] = 0.0
+    pts[5] = np.nan
+    obs = world.WorldObservation(jnp.asarray(pts), jnp.asarray(w))
+    gamma = 80.0
+    got = np.asarray(world.weighted_log_lik(jnp.asarray(J), obs, cam, gamma))
+    R, t, f, c = (np.asarray(a) for a in (cam.R, cam.t, cam.f, cam.c))
+    for n in range(3):
+        Xc = J[n] @ R.T + t
+        uv = f * Xc[:, :2] / Xc[:, 2:3] + c
+        ok = w > 0
+        d = np.linalg.norm(uv[ok] - pts[ok], axis=1)
+        ref = -gamma * (Xc[body.PELVIS, 2] / f) * np.sum(w[ok] * d) / np.sum(w[ok])
+        assert got[n] == pytest.approx(ref, rel=1e-10)
+    empty = world.WorldObservation(jnp.asarray(pts), jnp.zeros(15))
+    assert np.all(np.asarray(world.weighted_log_lik(jnp.asarray(J), empty, cam, gamma)) == 0.0)
+
+
+@pytest.fixture(scope="module")
+def walk_model():
+    """A walking model of synthetic subjects 0, 2, 4 at 120 fps, and a held-out trial of
+    subject 1 in a world frame (floor y = 0, its heel joint 0.08 m above it in stance)."""
+    motions = synthetic.walker(seed=3, n_subjects=5, n_cycles=4)
+    model, _ = action_model.learn_from_motions(motions[0::2], b=5, d=10)
+    J = np.asarray(motions[1].joints, float)
+    J = J - [0.0, J[:, [body.L_HEEL, body.R_HEEL], 1].min() - 0.08, 0.0]
+    return model, J
+
+
+def test_model_records_body_and_rate(walk_model, tmp_path):
+    model, _ = walk_model
+    assert float(model.fps) == 120.0
+    motions = synthetic.walker(seed=3, n_subjects=5, n_cycles=4)[0::2]
+    cyc = [np.asarray(action_model_cycles) for m in motions for action_model_cycles in
+           __import__("aspace_jax.mocap", fromlist=["cycle_performances"]).cycle_performances(m)[0]]
+    ref = np.mean([np.linalg.norm(c[:, body.LIMB_END] - c[:, body.LIMB_START], axis=-1).mean(0) for c in cyc], 0)
+    np.testing.assert_allclose(np.asarray(model.lengths), ref, rtol=1e-9)
+    path = tmp_path / "m.npz"
+    action_model.save(model, path)
+    back = action_model.load(path)
+    np.testing.assert_allclose(np.asarray(back.lengths), np.asarray(model.lengths))
+    assert float(back.fps) == 120.0
+    # a file without the body fields (older) loads with None; a bad one is named
+    z = dict(np.load(path))
+    old = tmp_path / "old.npz"
+    np.savez(old, **{k: v for k, v in z.items() if k not in ("lengths", "fps")})
+    assert action_model.load(old).lengths is None
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, **{**z, "lengths": -z["lengths"]})
+    with pytest.raises(ValueError, match=r"bad\.npz.*'lengths'"):
+        action_model.load(bad)
+
+
+def test_resample_rate_against_reference(walk_model):
+    model, _ = walk_model
+    m = action_model.resample_rate(model, 30.0)
+    F = model.F
+    Fn = int(round(F * 30 / 120))
+    assert m.F == Fn and int(m.d) == max(3, round(10 * 30 / 120)) and float(m.fps) == 30.0
+    mean = np.asarray(model.mean)
+    for j in (0, 1, Fn // 2, Fn - 1):
+        t = j * F / Fn
+        i0, w = int(np.floor(t)), t - np.floor(t)
+        ref = (1 - w) * mean[i0 % F] + w * mean[(i0 + 1) % F]
+        np.testing.assert_allclose(np.asarray(m.mean[j]), ref, atol=1e-12)
+        covr = 4.0 * ((1 - w) * np.asarray(model.noise_cov[i0 % F]) + w * np.asarray(model.noise_cov[(i0 + 1) % F]))
+        np.testing.assert_allclose(np.asarray(m.noise_cov[j]), covr, atol=1e-12)
+        L = np.asarray(m.noise_chol[j])
+        np.testing.assert_allclose(L @ L.T, covr, atol=1e-10)
+    # v_t on the new mean: the unit mean of the unit steps over the last d frames
+    steps = np.diff(np.concatenate([np.asarray(m.mean)[-1:], np.asarray(m.mean)]), axis=0)
+    steps /= np.linalg.norm(steps, axis=1, keepdims=True)
+    d = int(m.d)
+    v = np.mean([steps[(5 - k) % Fn] for k in range(d)], axis=0)
+    np.testing.assert_allclose(np.asarray(m.direction[5]), v / np.linalg.norm(v), atol=1e-9)
+    assert action_model.resample_rate(model, 120.0) is model
+    with pytest.raises(ValueError, match="frame rate is unknown"):
+        action_model.resample_rate(model._replace(fps=None), 30.0)
+
+
+def _scene(J):
+    """A lateral camera 6 m from the middle of the path, 1.3 m high; keypoints at 30 fps
+    with 2 px noise and 10 % dropped."""
+    root = J[:, body.PELVIS]
+    centre = root.mean(0)
+    fwd = root[-1] - root[0]
+    fwd[1] = 0
+    fwd /= np.linalg.norm(fwd)
+    side = np.cross(fwd, [0, 1, 0])
+    cam = camera.look_at(centre * [1, 0, 1] + [0, 1.3, 0] + 6.0 * side, centre, c=(640.0, 360.0))
+    kp, truth = keypoints.project_sequence(jax.random.key(0), J, cam, 120.0, 30.0, noise_px=2.0, drop=0.1)
+    return cam, kp, truth
+
+
+def _truth_heading(J):
+    z = J[:, body.R_HIP] - J[:, body.L_HIP]
+    z[:, 1] = 0
+    x = np.cross([0, 1, 0], z / np.linalg.norm(z, axis=1, keepdims=True))
+    return np.arctan2(-x[:, 2], x[:, 0])
+
+
+def test_tracks_a_held_out_walker_with_nothing_but_the_camera(walk_model):
+    model, J = walk_model
+    cam, kp, truth = _scene(J)
+    m30 = action_model.resample_rate(model, 30.0)
+    cfg = TrackerConfig.defaults("pft", n_particles=200, d=int(m30.d))
+    res = world.track(jax.random.key(0), model, kp.points, kp.confidence, cam, 30.0, cfg, TrackerParams.defaults())
+    assert res.joints.shape == truth.shape and np.all(np.isfinite(res.joints))
+    rel = lambda X: X - X[:, body.PELVIS:body.PELVIS + 1]  # noqa: E731
+    mpjpe = 1000 * np.linalg.norm(rel(res.joints) - rel(truth), axis=-1).mean()
+    pelvis = 1000 * np.linalg.norm(res.root - truth[:, body.PELVIS], axis=-1).mean()
+    head_err = np.degrees(np.abs(np.angle(np.exp(1j * (res.heading - _truth_heading(truth))))))
+    scale_true = float(world.body_height(body.limb_lengths(truth)) / world.body_height(model.lengths))
+    assert mpjpe < 45.0, mpjpe
+    # the synthetic walker's lowest heel moves up and down by ~0.1 m (it is not grounded
+    # as a real walker is), which the floor contact cannot follow: real walks do far
+    # better (the keypoints experiment), this bounds a broken depth or scale
+    assert pelvis < 250.0, pelvis
+    assert head_err.mean() < 10.0, head_err.mean()
+    assert abs(res.scale - scale_true) < 0.08
+    # the same walker with the root held at the first frame's search is far worse: the
+    # global pose is tracked, not fixed
+    frozen = 1000 * np.linalg.norm(np.broadcast_to(res.root[:1], res.root.shape) - truth[:, body.PELVIS],
+                                   axis=-1).mean()
+    assert pelvis < 0.3 * frozen
+
+
+def test_initial_search_finds_heading_and_phase(walk_model):
+    model, J = walk_model
+    cam, kp, truth = _scene(J)
+    m30 = action_model.resample_rate(model, 30.0)
+    obs = world.WorldObservation(jnp.asarray(kp.points), jnp.asarray(kp.confidence))
+    s = world.initial_search(m30, obs, cam, m30.lengths, 80.0, world.WorldParams(), 30.0)
+    err = np.degrees(np.abs(np.angle(np.exp(1j * (float(s.heading) - _truth_heading(truth)[0])))))
+    assert err < 15.0
+    pel = np.linalg.norm(np.asarray(s.ground[0]) - truth[0, body.PELVIS, [0, 2]])
+    assert pel < 0.25
+    speed = np.linalg.norm(np.diff(truth[:, body.PELVIS, [0, 2]], axis=0), axis=1).mean() * 30
+    assert abs(float(s.speed) - speed) < 0.5
+
+
+def test_track_refuses_bad_input(walk_model):
+    model, J = walk_model
+    cam, kp, _ = _scene(J)
+    with pytest.raises(ValueError, match="points2d"):
+        world.track(jax.random.key(0), model, kp.points[:, :14], kp.confidence, cam, 30.0)
+    with pytest.raises(ValueError, match="weight"):
+        world.track(jax.random.key(0), model, kp.points, kp.confidence * 2, cam, 30.0)
+    with pytest.raises(ValueError, match="lengths"):
+        world.track(jax.random.key(0), model._replace(lengths=None), kp.points, kp.confidence, cam, 30.0)
+    with pytest.raises(ValueError, match="more than d"):
+        world.track(jax.random.key(0), model, kp.points[:3], kp.confidence[:3], cam, 30.0)
+
+
+def _cli(*args, check=True):
+    r = subprocess.run([sys.executable, "-m", "aspace_jax", *map(str, args)], capture_output=True, text=True)
+    if check and r.returncode != 0:
+        raise AssertionError(r.stderr)
+    return r
+
+
+def test_cli_keypoints_to_json_csv_bvh(walk_model, tmp_path):
+    from aspace_jax import mocap
+
+    model, J = walk_model
+    cam, kp, truth = _scene(J)
+    action_model.save(model, tmp_path / "walk.npz")
+    camera.save_toml(tmp_path / "cam.toml", camera.CameraSpec(cam, 1280.0, 720.0, 1.0))
+    keypoints.write_csv(tmp_path / "kp.csv", kp)
+    keypoints.write_coco(tmp_path / "kp.json", kp)
+    common = ["track", "--model", tmp_path / "walk.npz", "--camera", tmp_path / "cam.toml", "--particles", 100,
+              "--min-confidence", 0.0]
+    r = _cli(*common, "--keypoints", tmp_path / "kp.csv", "-o", tmp_path / "out.json", "--csv",
+             tmp_path / "out.csv", "--bvh", tmp_path / "out.bvh", "--json")
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["frames"] == len(truth)
+    out = json.loads((tmp_path / "out.json").read_text())
+    joints = np.asarray(out["joints"])
+    assert joints.shape == truth.shape and out["joint_names"] == list(body.JOINTS) and out["fps"] == 30.0
+    assert len(out["heading"]) == len(truth) and out["log_likelihood"][0] is None
+    rows = (tmp_path / "out.csv").read_text().splitlines()
+    assert rows[0] == "frame,joint,x,y,z" and len(rows) == 1 + 15 * len(truth)
+    back = mocap.load_world(tmp_path / "out.bvh").joints
+    assert np.abs(back - joints).max() < 1e-3
+    # a COCO file and the CSV of what it holds (pelvis and neck re-derived from the hips
+    # and shoulders) give the same motion
+    keypoints.write_csv(tmp_path / "coco.csv", keypoints.read(tmp_path / "kp.json"))
+    _cli(*common, "--keypoints", tmp_path / "kp.json", "-o", tmp_path / "coco.json")
+    _cli(*common, "--keypoints", tmp_path / "coco.csv", "-o", tmp_path / "coco_csv.json")
+    a, b = (np.asarray(json.loads((tmp_path / f).read_text())["joints"]) for f in ("coco.json", "coco_csv.json"))
+    assert 1000 * np.linalg.norm(a - b, axis=-1).max() < 5.0
+    # an existing output is refused; a bad keypoint file is named, exit 2, nothing written
+    r = _cli(*common, "--keypoints", tmp_path / "kp.csv", "-o", tmp_path / "out.json", check=False)
+    assert r.returncode == 2 and "--force" in r.stderr
+    (tmp_path / "bad.csv").write_text("frame,joint,x,y,confidence\n0,nose,1,2,1\n")
+    r = _cli(*common, "--keypoints", tmp_path / "bad.csv", "-o", tmp_path / "bad.json", check=False)
+    assert r.returncode == 2 and "bad.csv" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "bad.json").exists()
