@@ -222,6 +222,11 @@ def _spec_from_table(table, source) -> CameraSpec:
     if not isinstance(rows, list) or len(rows) != 3:
         raise ValueError(f"{source}: [camera] key 'R' must be 3 rows of 3 numbers, got {rows!r}")
     R = np.stack([_vector(source, f"R[{i}]", r, 3) for i, r in enumerate(rows)])
+    # a rotation's entries lie in [-1, 1]; checking that first also keeps R Rᵀ finite
+    big = float(np.abs(R).max())
+    if big > 1.0 + ROTATION_TOL:
+        raise ValueError(f"{source}: [camera] key 'R' is not a rotation: an entry is {big:.6g}, a rotation's "
+                         "lie in [-1, 1]; R is world→camera, rows = camera axes")
     err = float(np.abs(R @ R.T - np.eye(3)).max())
     if err > ROTATION_TOL:
         raise ValueError(f"{source}: [camera] key 'R' is not a rotation: R Rᵀ differs from the identity by "

@@ -267,3 +267,57 @@ def test_fuzz_catalogue(tmp_path):
     counts = _run_cases(_file_cases(tmp_path, path.read_bytes(), rng, 40, "cmu.toml"), catalogue.load,
                         lambda cat: math.isfinite(cat.fps) and cat.fps > 0, lambda p: p)
     assert counts["refused"]
+
+
+# ----------------------------------------------------------------------------- keypoint and camera files
+
+
+def _keypoint_files(tmp_path):
+    """A small keypoint record (CSV and COCO) and a camera file, written by the project."""
+    from aspace_jax import body, camera, keypoints
+
+    rng = np.random.default_rng(SEED)
+    T = 4
+    pts = rng.uniform(100, 900, size=(T, 15, 2))
+    conf = rng.uniform(0.3, 1.0, size=(T, 15))
+    conf[1, 3] = 0.0
+    pts[1, 3] = np.nan
+    # the COCO mapping keeps only what it can derive: round-trip the record through it first
+    kp = keypoints.Keypoints(pts, conf, np.arange(T), "fuzz")
+    keypoints.write_csv(tmp_path / "kp.csv", kp)
+    keypoints.write_coco(tmp_path / "kp.json", kp)
+    cam = camera.look_at([0.0, 1.2, 6.0], [0.0, 0.9, 0.0])
+    camera.save_toml(tmp_path / "cam.toml", camera.CameraSpec(cam, 1280.0, 720.0, 1.0))
+    assert body.N_JOINTS == 15
+    return {name: (tmp_path / name).read_bytes() for name in ("kp.csv", "kp.json", "cam.toml")}
+
+
+def _finite_keypoints(kp) -> bool:
+    pts, conf = np.asarray(kp.points), np.asarray(kp.confidence)
+    seen = conf > 0
+    return (pts.ndim == 3 and pts.shape[1:] == (15, 2) and conf.shape == pts.shape[:2]
+            and bool(np.all(np.isfinite(pts[seen]))) and bool(np.all((conf >= 0) & (conf <= 1))))
+
+
+def _finite_camera(spec) -> bool:
+    cam = spec.camera
+    R = np.asarray(cam.R, float)
+    return (all(bool(np.all(np.isfinite(np.asarray(a, float)))) for a in cam) and float(cam.f) > 0
+            and np.allclose(R @ R.T, np.eye(3), atol=1e-5))
+
+
+@pytest.mark.parametrize("name", ["kp.csv", "kp.json", "cam.toml"])
+def test_fuzz_keypoint_and_camera_files(tmp_path, name):
+    """Damaged keypoint files (both layouts) and camera files: loaded finite (a rotation
+    for R) or refused naming the file."""
+    from aspace_jax import camera, keypoints
+
+    src = tmp_path / "src"
+    src.mkdir()
+    data = _keypoint_files(src)[name]
+    load, finite = ((camera.load_toml, _finite_camera) if name.endswith(".toml")
+                    else (keypoints.read, _finite_keypoints))
+    assert finite(load(src / name))
+    rng = random.Random(f"{SEED}-{name}")
+    counts = _run_cases(_file_cases(tmp_path, data, rng, 80, name), load, finite, lambda p: p)
+    assert counts["refused"] and counts["loaded"]
