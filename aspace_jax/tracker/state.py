@@ -231,10 +231,11 @@ class Tracker(NamedTuple):
     run(state, observations, contexts) -> (TrackerState, StepOutput)
         `step` scanned over frames (`lax.scan`): leaves with a leading T axis; equal to a
         Python loop of `step`.
-    run_batch(keys, initial_postures, observations, contexts, batch_sequences=False)
+    run_batch(keys, initial_postures, observations, contexts, batch_sequences=False, devices=None)
         -> (TrackerState, StepOutput): vmap of init + run over keys (R,); with
         batch_sequences (a Python bool: under jit, a static argument) the other
         arguments carry a leading R axis, else every run tracks the same sequence.
+        With several devices (`sharding.devices`) the runs are split over them.
     """
 
     init: Callable
