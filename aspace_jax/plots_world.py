@@ -23,7 +23,7 @@ def keypoint_figure(res, kp, spec, path, frames: int = 4) -> None:
 
     T = res.joints.shape[0]
     idx = np.unique(np.linspace(0, T - 1, frames).round().astype(int))
-    proj = np.asarray(camera_mod.project(spec.camera, res.joints))
+    proj = np.array(camera_mod.project(spec.camera, res.joints))  # a writable copy
     # back to the file's pixels when fx != fy (the tracker works in square pixels)
     cy = float(np.asarray(spec.camera.c)[1])
     proj[..., 1] = cy + (proj[..., 1] - cy) * float(spec.fy_over_fx)

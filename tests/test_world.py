@@ -224,9 +224,10 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, tmp_path):
     common = ["track", "--model", tmp_path / "walk.npz", "--camera", tmp_path / "cam.toml", "--particles", 100,
               "--min-confidence", 0.0]
     r = _cli(*common, "--keypoints", tmp_path / "kp.csv", "-o", tmp_path / "out.json", "--csv",
-             tmp_path / "out.csv", "--bvh", tmp_path / "out.bvh", "--json")
+             tmp_path / "out.csv", "--bvh", tmp_path / "out.bvh", "--plot", tmp_path / "fit.png", "--json")
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     assert summary["frames"] == len(truth)
+    assert (tmp_path / "fit.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     out = json.loads((tmp_path / "out.json").read_text())
     joints = np.asarray(out["joints"])
     assert joints.shape == truth.shape and out["joint_names"] == list(body.JOINTS) and out["fps"] == 30.0
