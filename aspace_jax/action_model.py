@@ -357,9 +357,9 @@ def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
     model = learn(res.aligned, space, d=d, cyclic=cyclic, generic_from=proj, **learn_kw)
     # the training bodies' mean proportions: every performance counts once, whatever its length
     mean_lengths = np.mean([np.asarray(body.limb_lengths(j)) for j in segments], axis=0)
-    fps = {float(m.fps) for m in motions if hasattr(m, "fps")}
-    rate = fps.pop() if len(fps) == 1 else (DEFAULT_FPS if not fps and not any(hasattr(m, "fps") for m in motions)
-                                            else None)
+    # joint arrays come at DEFAULT_FPS; motions of several rates leave the rate unknown
+    rates = {float(m.fps) for m in motions if hasattr(m, "fps")}
+    rate = rates.pop() if len(rates) == 1 else (DEFAULT_FPS if not rates else None)
     model = model._replace(lengths=jnp.asarray(mean_lengths, model.mean.dtype),
                            fps=None if rate is None else jnp.asarray(rate))
     info = dict(

@@ -54,7 +54,7 @@ from aspace_jax.action_model import ActionModel
 from aspace_jax.tracker import filter as filter_mod
 from aspace_jax.tracker import likelihood as likelihood_mod
 from aspace_jax.tracker import proposals, resampling
-from aspace_jax.tracker.state import Context, TrackerConfig, TrackerParams
+from aspace_jax.tracker.state import Context, Observation, TrackerConfig, TrackerParams
 
 
 class WorldParams(NamedTuple):
@@ -160,12 +160,17 @@ def _rel_joints(space, phi, lengths):
     return body.forward(aspace_mod.reconstruct(space, phi), lengths, jnp.zeros(3, phi.dtype))
 
 
+def _weights(obs: WorldObservation):
+    """The keypoints' weights (15,): confidences in [0,1], 0 where missing or non-finite."""
+    valid = likelihood_mod.valid_mask(Observation(obs.points2d, obs.weight > 0))
+    return jnp.where(valid, jnp.clip(obs.weight, 0.0, 1.0), 0.0)
+
+
 def weighted_log_lik(joints, obs: WorldObservation, camera, gamma):
     """Eq. 5.10 with confidence weights on world joints.  joints (…,15,3) -> (…,)."""
     proj = camera_mod.project(camera, joints)
-    pts = jnp.where(jnp.isfinite(obs.points2d), obs.points2d, 0.0)
-    w = jnp.where(jnp.all(jnp.isfinite(obs.points2d), -1), jnp.clip(obs.weight, 0.0, 1.0), 0.0)
-    dist = jnp.sqrt(jnp.maximum(jnp.sum((proj - pts) ** 2, -1), 1e-30))
+    dist = likelihood_mod.point_distances(proj, Observation(obs.points2d, obs.weight > 0))
+    w = _weights(obs)
     n = jnp.sum(w)
     mean = jnp.sum(w * dist, -1) / jnp.maximum(n, 1e-12)
     scale = camera_mod.depth(camera, joints[..., body.PELVIS, :]) / camera.f
@@ -229,7 +234,7 @@ def likelihood(space, lengths, foot_height) -> likelihood_mod.StateLikelihood:
 def _centroid_rays(camera, obs: WorldObservation):
     """Unit-depth ray (3,) through the weighted mean of a frame's keypoints, the camera
     centre (3,), and whether the frame has any keypoint.  World coordinates."""
-    w = jnp.where(jnp.all(jnp.isfinite(obs.points2d), -1), obs.weight, 0.0)
+    w = _weights(obs)
     pts = jnp.where(jnp.isfinite(obs.points2d), obs.points2d, 0.0)
     n = jnp.sum(w)
     uv = jnp.sum(w[:, None] * pts, 0) / jnp.maximum(n, 1e-12)
@@ -243,7 +248,7 @@ def _hypotheses(rel, o: WorldObservation, camera, headings, depths, sc, gamma, f
     the body's centroid of observed joints is put on the camera ray through the
     keypoints' centroid at each depth, the lower heel on the floor."""
     ray, centre, _ = _centroid_rays(camera, o)
-    w = jnp.where(jnp.all(jnp.isfinite(o.points2d), -1), o.weight, 0.0)
+    w = _weights(o)
     rs = rel * sc
     cen = jnp.sum(w[:, None] * rs, 1) / jnp.maximum(jnp.sum(w), 1e-12)  # (F,3)
     cw = jnp.einsum("kij,fj->fki", heading_matrix(headings), cen)  # (F,K,3)

@@ -153,15 +153,20 @@ def _coco_cases():
     ]
 
 
-@pytest.mark.parametrize("name, content, parts", _coco_cases(), ids=[c[0] for c in _coco_cases()])
-def test_coco_bad_input(tmp_path, name, content, parts):
-    p = _write(tmp_path, "bad_detections.json", content)
+
+def assert_refused(load, p, parts):
+    """load(p) raises a ValueError whose message names the file p and every one of parts."""
     with pytest.raises(ValueError) as exc:
-        keypoints.read(p)
+        load(p)
     msg = str(exc.value)
     assert str(p) in msg
     for part in parts:
         assert part in msg, (part, msg)
+
+@pytest.mark.parametrize("name, content, parts", _coco_cases(), ids=[c[0] for c in _coco_cases()])
+def test_coco_bad_input(tmp_path, name, content, parts):
+    p = _write(tmp_path, "bad_detections.json", content)
+    assert_refused(keypoints.read, p, parts)
 
 
 HEAD = "frame,joint,x,y,confidence\n"
@@ -188,12 +193,7 @@ CSV_CASES = [
 @pytest.mark.parametrize("name, text, parts", CSV_CASES, ids=[c[0] for c in CSV_CASES])
 def test_csv_bad_input(tmp_path, name, text, parts):
     p = _write(tmp_path, "bad_points.csv", text)
-    with pytest.raises(ValueError) as exc:
-        keypoints.read(p)
-    msg = str(exc.value)
-    assert str(p) in msg
-    for part in parts:
-        assert part in msg, (part, msg)
+    assert_refused(keypoints.read, p, parts)
 
 
 def test_csv_not_utf8(tmp_path):
@@ -332,12 +332,7 @@ CAMERA_CASES = [
 @pytest.mark.parametrize("name, text, parts", CAMERA_CASES, ids=[c[0] for c in CAMERA_CASES])
 def test_camera_toml_bad(tmp_path, name, text, parts):
     p = _toml(tmp_path, "[camera]\n" + text)
-    with pytest.raises(ValueError) as exc:
-        camera.load_toml(p)
-    msg = str(exc.value)
-    assert str(p) in msg
-    for part in parts:
-        assert part in msg, (part, msg)
+    assert_refused(camera.load_toml, p, parts)
 
 
 def test_camera_toml_tables(tmp_path):
