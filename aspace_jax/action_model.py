@@ -26,6 +26,14 @@ Decisions where the thesis leaves room:
 - v_t (eq. 4.27): d unit steps ψ̄_j − ψ̄_{j−1}, j = t−d+1..t, wrapped for cyclic actions;
   for non-cyclic ones only the steps with j ≥ 1 are used (t = 0 uses the first step).
   A zero step counts as a zero vector (not a unit one).
+
+Several actions in one model (`combine`): the actions share one aSpace and their
+fields are laid end to end along the frame axis, Ψ̄ = [Ψ̄_walk; Ψ̄_run; …], with
+`Segments` saying which frames belong to which action.  Every index rule above then
+applies inside a frame's own action: t+1 wraps (cyclic) or stops (not cyclic) at the end
+of that action's frames, never running into the next action's.  The tracker's match
+(eq. 5.4-5.5) over all F frames is then a draw over the union of every action's
+windows, and the dynamics and the posture filter of the drawn window are its action's.
 """
 
 from __future__ import annotations
@@ -50,6 +58,26 @@ DEFAULT_FPS = 120.0
 KIND = "action_model"
 
 
+@jax.tree_util.register_static
+class ActionNames(tuple):
+    """The names of a model's actions: a tuple that is static in a pytree (part of its
+    structure, not a leaf), so a model of several actions still passes through jit."""
+
+
+class Segments(NamedTuple):
+    """Which frames of a model of several actions belong to which action (pytree).
+
+    action: (F,) int32, the action of each frame;  start: (A,) int32, the first frame of
+    each action;  length: (A,) int32, its number of frames (F_a);  cyclic: (A,) bool,
+    whether it wraps from its last frame to its first;  names: `ActionNames` (A,)."""
+
+    action: jnp.ndarray
+    start: jnp.ndarray
+    length: jnp.ndarray
+    cyclic: jnp.ndarray
+    names: ActionNames
+
+
 class ActionModel(NamedTuple):
     """A learnt action model (pytree of arrays).
 
@@ -69,6 +97,8 @@ class ActionModel(NamedTuple):
         (`world`), scaled to the person's height
     fps: () frame rate of the frames Ψ̄ is sampled at, or None (unknown); `resample_rate`
         brings a model to another rate
+    segments: `Segments` of a model of several actions (`combine`), or None (one
+        action: every frame is its, and ``cyclic`` says whether it wraps)
     """
 
     mean: jnp.ndarray
@@ -82,6 +112,7 @@ class ActionModel(NamedTuple):
     space: ASpace
     lengths: jnp.ndarray | None = None
     fps: jnp.ndarray | None = None
+    segments: Segments | None = None
 
     @property
     def F(self) -> int:
@@ -90,6 +121,16 @@ class ActionModel(NamedTuple):
     @property
     def b(self) -> int:
         return int(self.mean.shape[-1])
+
+    @property
+    def action_names(self) -> tuple:
+        """The names of the model's actions (one model of one action: ``("",)``, its
+        name is the file's business)."""
+        return ("",) if self.segments is None else tuple(self.segments.names)
+
+    @property
+    def n_actions(self) -> int:
+        return 1 if self.segments is None else len(self.segments.names)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -114,18 +155,78 @@ def normalise(v):
     return jnp.where(n2 > 0, v / jnp.sqrt(safe), 0.0)
 
 
-def successor(model: ActionModel, i):
-    """Index of the posture after i in Ψ̄: (i+1) mod F if cyclic, else min(i+1, F−1)."""
+def frame_segments(model: ActionModel, i):
+    """(start, length, cyclic) of the action each frame index i belongs to.  i (…,) int
+    -> three arrays shaped like i (one action: 0, F and the model's ``cyclic``)."""
     F = model.mean.shape[-2]
     i = jnp.asarray(i)
-    return jnp.where(model.cyclic, (i + 1) % F, jnp.minimum(i + 1, F - 1))
+    if model.segments is None:
+        return jnp.zeros_like(i), jnp.full_like(i, F), jnp.broadcast_to(model.cyclic, i.shape)
+    a = model.segments.action[i]
+    return model.segments.start[a], model.segments.length[a], model.segments.cyclic[a]
+
+
+def offset_frames(model: ActionModel, i, k):
+    """Frame i moved by k (int) frames inside its own action: wrapped if that action is
+    cyclic, else clamped at its first and last frames.  i, k broadcastable -> int."""
+    i = jnp.asarray(i)
+    s, L, c = frame_segments(model, i)
+    loc = i - s + k
+    return s + jnp.where(c, loc % L, jnp.clip(loc, 0, L - 1))
+
+
+def successor(model: ActionModel, i):
+    """Index of the posture after i in Ψ̄: (i+1) mod F if cyclic, else min(i+1, F−1)
+    (inside i's own action for a model of several)."""
+    F = model.mean.shape[-2]
+    i = jnp.asarray(i)
+    if model.segments is None:
+        return jnp.where(model.cyclic, (i + 1) % F, jnp.minimum(i + 1, F - 1))
+    return offset_frames(model, i, 1)
 
 
 def predecessor(model: ActionModel, i):
-    """Index of the posture before i in Ψ̄: (i−1) mod F if cyclic, else max(i−1, 0)."""
+    """Index of the posture before i in Ψ̄: (i−1) mod F if cyclic, else max(i−1, 0)
+    (inside i's own action for a model of several)."""
     F = model.mean.shape[-2]
     i = jnp.asarray(i)
-    return jnp.where(model.cyclic, (i - 1) % F, jnp.maximum(i - 1, 0))
+    if model.segments is None:
+        return jnp.where(model.cyclic, (i - 1) % F, jnp.maximum(i - 1, 0))
+    return offset_frames(model, i, -1)
+
+
+def fractional_frames(model: ActionModel, i, offset):
+    """Frame i moved by a real ``offset`` (a playback rate's step) inside its action:
+    the two frames around the new position and the weight of the second.
+    i (…,) int, offset broadcastable float -> (i0, i1, w): a field at the position is
+    (1−w)·x[i0] + w·x[i1] (`at_position`).  Cyclic actions wrap, others clamp."""
+    i = jnp.asarray(i)
+    s, L, c = frame_segments(model, i)
+    pos = (i - s).astype(jnp.result_type(offset, float)) + offset
+    Lf = L.astype(pos.dtype)
+    pos = jnp.where(c, jnp.mod(pos, Lf), jnp.clip(pos, 0.0, Lf - 1.0))
+    lo = jnp.floor(pos)
+    w = pos - lo
+    lo = lo.astype(i.dtype)
+    # a position a rounding error below 0 comes back from the mod as exactly L
+    lo = jnp.where(c, lo % L, lo)
+    hi = jnp.where(c, (lo + 1) % L, jnp.minimum(lo + 1, L - 1))
+    return s + jnp.minimum(lo, L - 1), s + hi, w
+
+
+def at_position(x, i0, i1, w):
+    """(1−w)·x[i0] + w·x[i1] over a field's frame axis (the first).  i0, i1, w (…,)
+    -> (…,) + x.shape[1:]."""
+    w = w.reshape(w.shape + (1,) * (x.ndim - 1)).astype(x.dtype)
+    return (1 - w) * x[i0] + w * x[i1]
+
+
+def frame_action(model: ActionModel, i):
+    """The action index of frame(s) i (0 for a model of one action).  -> int32 like i."""
+    i = jnp.asarray(i)
+    if model.segments is None:
+        return jnp.zeros_like(i, dtype=jnp.int32)
+    return model.segments.action[i].astype(jnp.int32)
 
 
 def _np_unit_steps(x):
@@ -377,6 +478,46 @@ def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
     return model, info
 
 
+def learn_actions(performances: dict, b=5, d: int = 10, cyclic=None, nested: bool = True, **learn_kw):
+    """Train one model of several actions: one aSpace fitted to every action's postures,
+    then each action's Γ in it (`learn_from_motions` with ``space=``), laid end to end
+    (`combine`).
+
+    performances: {action name: list of performances, (T_i,15,3) joint arrays (or
+    `Motion`s, cut into cycles when the action is cyclic)}, in the order the actions
+    take in the model; b: aSpace directions per action (an int or one per action) when
+    ``nested`` (`aspace.fit_nested`: the first action's own PCA, then each later action's
+    residual directions), else the b of one PCA of the union; cyclic: {name: bool}
+    (default: every action cyclic); learn_kw:
+    `learn_from_motions`'s other arguments (max_disparity, mu, ...).
+    -> (ActionModel, {name: that action's info dict} plus "space_explained")."""
+    from aspace_jax import body
+
+    names = list(performances)
+    if not names:
+        raise ValueError("performances: no action given")
+    cyclic = {n: True for n in names} if cyclic is None else dict(cyclic)
+    groups = []
+    for n in names:
+        if not performances[n]:
+            raise ValueError(f"performances: action {n!r} has no performance")
+        groups.append(np.concatenate([np.asarray(body.directions(np.asarray(getattr(m, "joints", m), float)))
+                                      for m in performances[n]], axis=0))
+    if nested:
+        per = [int(b)] * len(names) if np.ndim(b) == 0 else [int(v) for v in b]
+        space = aspace_mod.fit_nested(groups, per)
+    else:
+        space = aspace_mod.fit(np.concatenate(groups, axis=0), b=int(b))
+    models, infos = [], {}
+    for n in names:
+        m, info = learn_from_motions(performances[n], d=d, cyclic=bool(cyclic.get(n, True)), space=space,
+                                     **learn_kw)
+        models.append(m)
+        infos[n] = info
+    infos["space_explained"] = float(space.explained)
+    return combine(models, names), infos
+
+
 def resample_rate(model: ActionModel, fps: float, d: int | None = None) -> ActionModel:
     """The model at another frame rate: Ψ̄ and σ_t re-sampled in time, v_t and Σ_t for
     the new step.
@@ -395,6 +536,10 @@ def resample_rate(model: ActionModel, fps: float, d: int | None = None) -> Actio
     if model.fps is None:
         raise ValueError("model: its frame rate is unknown (a model trained before frame rates were "
                          "recorded); retrain it to track at another rate")
+    if model.segments is not None:
+        parts = [resample_rate(m, fps, d) for m in split(model)]
+        return combine(parts, model.action_names)._replace(
+            generic_cov=parts[0].generic_cov, lengths=model.lengths)
     fps = float(fps)
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps: expected a positive frame rate, got {fps}")
@@ -444,8 +589,14 @@ def resample_rate(model: ActionModel, fps: float, d: int | None = None) -> Actio
 def save(model: ActionModel, path) -> None:
     """Write an ActionModel to ``path`` (.npz): kind, format_version, the model's arrays,
     and its aSpace's fields prefixed ``space_``."""
-    arrays = {k: np.asarray(v) for k, v in model._asdict().items() if k != "space" and v is not None}
+    arrays = {k: np.asarray(v) for k, v in model._asdict().items()
+              if k not in ("space", "segments") and v is not None}
     arrays.update({"space_" + k: np.asarray(v) for k, v in model.space._asdict().items()})
+    if model.segments is not None:
+        seg = model.segments
+        arrays.update(seg_action=np.asarray(seg.action), seg_start=np.asarray(seg.start),
+                      seg_length=np.asarray(seg.length), seg_cyclic=np.asarray(seg.cyclic),
+                      action_names=np.asarray(list(seg.names), dtype=str))
     from aspace_jax.data import atomic_write
 
     # an open file: numpy then writes exactly `path` (it appends .npz to a bare name)
@@ -457,7 +608,7 @@ def from_arrays(arrays, source="arrays") -> ActionModel:
     space = aspace_mod.from_arrays(arrays, source=source, prefix="space_")
     fields = {}
     for name in ActionModel._fields:
-        if name == "space" or name in OPTIONAL_FIELDS:
+        if name in ("space", "segments") or name in OPTIONAL_FIELDS:
             continue
         if name not in arrays:
             raise ValueError(f"{source}: missing field {name!r} (not an action-model file?)")
@@ -486,8 +637,121 @@ def from_arrays(arrays, source="arrays") -> ActionModel:
         cyclic=jnp.asarray(bool(fields["cyclic"])),
         d=jnp.asarray(int(fields["d"])),
         space=space,
+        segments=_segments_from_arrays(arrays, F, source),
         **optional,
     )
+
+
+_SEGMENT_FIELDS = ("seg_action", "seg_start", "seg_length", "seg_cyclic", "action_names")
+
+
+def _segments_from_arrays(arrays, F: int, source) -> Segments | None:
+    """The `Segments` of a model file of several actions (None when it has none),
+    each field checked: the actions must tile the F frames in order."""
+    present = [k for k in _SEGMENT_FIELDS if k in arrays]
+    if not present:
+        return None
+    missing = [k for k in _SEGMENT_FIELDS if k not in arrays]
+    if missing:
+        raise ValueError(f"{source}: a model of several actions needs fields {list(_SEGMENT_FIELDS)}, "
+                         f"missing {missing}")
+    names = np.asarray(arrays["action_names"])
+    if names.ndim != 1 or names.dtype.kind != "U" or len(names) < 1 or len(set(names.tolist())) != len(names) \
+            or any(not n for n in names.tolist()):
+        raise ValueError(f"{source}: field 'action_names' must be distinct non-empty names, got {names!r}")
+    A = len(names)
+    out = {}
+    for k, shape in (("seg_action", (F,)), ("seg_start", (A,)), ("seg_length", (A,)), ("seg_cyclic", (A,))):
+        v = np.asarray(arrays[k])
+        want_kind = "b" if k == "seg_cyclic" else "iu"
+        if v.shape != shape or v.dtype.kind not in want_kind:
+            raise ValueError(f"{source}: field {k!r} must be {'booleans' if k == 'seg_cyclic' else 'integers'} "
+                             f"of shape {shape}, got {v.dtype} {v.shape}")
+        out[k] = v
+    start, length = out["seg_start"].astype(np.int64), out["seg_length"].astype(np.int64)
+    ends = np.concatenate([[0], np.cumsum(length)])
+    if np.any(length < 3) or not np.array_equal(start, ends[:-1]) or ends[-1] != F \
+            or not np.array_equal(out["seg_action"], np.repeat(np.arange(A), length)):
+        raise ValueError(f"{source}: fields 'seg_start'/'seg_length'/'seg_action' must lay the actions end to end "
+                         f"over the F={F} frames (each at least 3), got starts {start.tolist()}, "
+                         f"lengths {length.tolist()}")
+    return make_segments(names.tolist(), length.tolist(), out["seg_cyclic"].tolist())
+
+
+def make_segments(names, lengths, cyclic) -> Segments:
+    """`Segments` of actions laid end to end: names (A,), lengths (A,) F_a, cyclic (A,)."""
+    lengths = np.asarray(lengths, np.int32)
+    return Segments(
+        action=jnp.asarray(np.repeat(np.arange(len(lengths), dtype=np.int32), lengths)),
+        start=jnp.asarray(np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int32)),
+        length=jnp.asarray(lengths),
+        cyclic=jnp.asarray(np.asarray(cyclic, bool)),
+        names=ActionNames(str(n) for n in names),
+    )
+
+
+def combine(models, names) -> ActionModel:
+    """One model of several actions from models of one action each that share an aSpace
+    (`learn_from_motions(..., space=)`): their fields laid end to end along the frame axis
+    with `Segments` naming the actions.  models: list of ActionModel (same space, d and
+    fps); names: their action names.  -> ActionModel with F = Σ F_a.
+
+    The generic PF's covariance and the mean limb lengths are averaged over the actions
+    (each action counts once)."""
+    models, names = list(models), [str(n) for n in names]
+    if len(models) != len(names) or not models:
+        raise ValueError(f"combine: expected one name per model, got {len(models)} models and names {names}")
+    if len(set(names)) != len(names) or any(not n for n in names):
+        raise ValueError(f"combine: action names must be distinct and non-empty, got {names}")
+    first = models[0]
+    for n, m in zip(names, models):
+        if m.segments is not None:
+            raise ValueError(f"combine: model {n!r} already holds several actions; combine models of one action")
+        if m.b != first.b or not np.allclose(np.asarray(m.space.basis), np.asarray(first.space.basis)):
+            raise ValueError(f"combine: model {n!r} lives in another aSpace; train every action in one shared "
+                             f"aSpace (learn_from_motions(..., space=...))")
+        if int(m.d) != int(first.d):
+            raise ValueError(f"combine: model {n!r} has d={int(m.d)}, the first has d={int(first.d)}")
+        if (m.fps is None) != (first.fps is None) or (m.fps is not None and float(m.fps) != float(first.fps)):
+            raise ValueError(f"combine: model {n!r} has another frame rate than the first")
+    cat = lambda f: jnp.concatenate([getattr(m, f) for m in models], axis=0)
+    lengths = [m.lengths for m in models if m.lengths is not None]
+    return ActionModel(
+        mean=cat("mean"), sigma=cat("sigma"), direction=cat("direction"), noise_cov=cat("noise_cov"),
+        noise_chol=cat("noise_chol"),
+        generic_cov=jnp.mean(jnp.stack([m.generic_cov for m in models]), axis=0),
+        cyclic=jnp.asarray(any(bool(m.cyclic) for m in models)),
+        d=first.d, space=first.space,
+        lengths=jnp.mean(jnp.stack(lengths), axis=0) if len(lengths) == len(models) else None,
+        fps=first.fps,
+        segments=make_segments(names, [m.F for m in models], [bool(m.cyclic) for m in models]),
+    )
+
+
+def split(model: ActionModel) -> list:
+    """The models of one action each that `combine` laid end to end (a model of one
+    action: [model]).  Their generic covariance and limb lengths are the combined
+    model's.  -> list of ActionModel, in the model's action order."""
+    if model.segments is None:
+        return [model]
+    seg = model.segments
+    out = []
+    for a in range(len(seg.names)):
+        s, L = int(seg.start[a]), int(seg.length[a])
+        out.append(model._replace(
+            mean=model.mean[s:s + L], sigma=model.sigma[s:s + L], direction=model.direction[s:s + L],
+            noise_cov=model.noise_cov[s:s + L], noise_chol=model.noise_chol[s:s + L],
+            cyclic=jnp.asarray(bool(seg.cyclic[a])), segments=None))
+    return out
+
+
+def select(model: ActionModel, action: str) -> ActionModel:
+    """The model of one named action of a model of several.  ValueError naming the
+    actions there are when ``action`` is not one of them."""
+    names = model.action_names
+    if action not in names:
+        raise ValueError(f"action: the model has actions {list(names)}, got {action!r}")
+    return split(model)[names.index(action)]
 
 
 def load(path) -> ActionModel:

@@ -85,6 +85,60 @@ def fit(postures, b: int | None = None, var: float | None = None) -> ASpace:
     )
 
 
+def fit_nested(groups, b: Sequence[int]) -> ASpace:
+    """One aSpace for several groups of postures (actions), nested: the first group's
+    PCA (its mean and b[0] directions, eq. 4.4-4.7), then for each later group the
+    principal directions of what the directions so far leave of its postures (their
+    residuals, uncentred, so their offset from the mean is one of them).
+
+    groups: list of (M_g,36) postures; b: directions per group.  -> ASpace with Σ b
+    orthonormal columns.  eigvals: the first group's eigenvalues for its directions, then
+    each later group's residual second moments for its own: every coordinate is scaled by
+    the spread of the group it was made for.  explained / all_eigvals: over the union.
+
+    Why nested rather than one PCA of the union: a joint PCA spends its leading
+    directions on what tells the actions apart, so the first action (the walk) loses
+    detail it had in its own aSpace; nested, the walk's coordinates are exactly those of
+    its own aSpace and the other actions only add directions."""
+    groups = [np.asarray(g, np.float64) for g in groups]
+    b = [int(v) for v in b]
+    if not groups or len(b) != len(groups):
+        raise ValueError(f"b: expected one count per group of postures, got {b} for {len(groups)} groups")
+    first = fit(groups[0], b=b[0])
+    mean = np.asarray(first.mean)
+    basis = [np.asarray(first.basis)]
+    eig = [np.asarray(first.eigvals)]
+    for g, k in zip(groups[1:], b[1:]):
+        if not 1 <= k:
+            raise ValueError(f"b: expected positive counts, got {b}")
+        U = np.concatenate(basis, axis=1)
+        r = (g - mean) - ((g - mean) @ U) @ U.T
+        M = r.T @ r / r.shape[0]
+        w, V = np.linalg.eigh(M)
+        order = np.argsort(w)[::-1][:k]
+        w, V = np.clip(w[order], 0.0, None), V[:, order]
+        V = V - U @ (U.T @ V)  # exactly orthogonal to the directions so far
+        V, _ = np.linalg.qr(V)
+        signs = np.sign(V[np.argmax(np.abs(V), axis=0), np.arange(V.shape[1])])
+        basis.append(V * np.where(signs == 0, 1.0, signs))
+        eig.append(w)
+    B = np.concatenate(basis, axis=1)
+    if B.shape[1] > body.N_PARAMS:
+        raise ValueError(f"b: {B.shape[1]} directions in all, at most {body.N_PARAMS}")
+    X = np.concatenate(groups, axis=0)
+    C = (X - X.mean(axis=0)).T @ (X - X.mean(axis=0)) / X.shape[0]
+    all_w = np.clip(np.sort(np.linalg.eigvalsh(C))[::-1], 0.0, None)
+    Xc = X - mean
+    kept = np.sum((Xc @ B) ** 2) / max(np.sum(Xc ** 2), 1e-300)
+    return ASpace(
+        mean=jnp.asarray(mean),
+        basis=jnp.asarray(B),
+        eigvals=jnp.asarray(np.maximum(np.concatenate(eig), _MIN_EIGVAL)),
+        explained=jnp.asarray(float(kept)),
+        all_eigvals=jnp.asarray(all_w),
+    )
+
+
 def truncate(space: ASpace, b: int) -> ASpace:
     """The same aSpace keeping only its first b dimensions (b ≤ space.b)."""
     if not 1 <= b <= space.b:

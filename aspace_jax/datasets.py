@@ -263,9 +263,12 @@ def test_sequence(spec: str, data: str | Path | None = None, cycles: int | None 
         return TestSequence(mocap.to_performance_frame(m.joints[a:b]), "synthetic", m.name, (a, b), n, m.fps,
                             "synthetic")
     cat = catalogue.load()
-    named = {k.lower(): k for k in cat.splits.get(action, catalogue.Split((), {})).test}
+    named = {k.lower(): (k, action) for k in cat.splits.get(action, catalogue.Split((), {})).test}
+    for other, split in cat.splits.items():  # another action's test sequence ("R1" of run)
+        for k in split.test:
+            named.setdefault(k.lower(), (k, other))
     if spec.lower() in named:
-        seq = cat.test_sequence(named[spec.lower()], action)
+        seq = cat.test_sequence(*named[spec.lower()])
         if cycles is not None:
             if cycles < 1 or cycles > seq.n_cycles:
                 raise ValueError(f"--cycles: test sequence {seq.name} has {seq.n_cycles} cycles, asked for {cycles}")

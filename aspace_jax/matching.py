@@ -29,30 +29,48 @@ import jax
 import jax.numpy as jnp
 
 from aspace_jax import aspace as aspace_mod
-from aspace_jax.action_model import ActionModel, normalise, unit_steps
+from aspace_jax.action_model import ActionModel, at_position, fractional_frames, normalise, offset_frames, unit_steps
 
 DEFAULT_ALPHA = 30.0
 
 
 def window_indices(model: ActionModel, d: int):
     """Indices of the windows Ψ̄_i: row i is (i−d+1, …, i), wrapped if cyclic else
-    clamped at 0.  -> (F,d) int."""
+    clamped at 0 (inside each action of a model of several).  -> (F,d) int."""
     F = model.mean.shape[-2]
-    raw = jnp.arange(F)[:, None] - (d - 1) + jnp.arange(d)[None, :]
-    return jnp.where(model.cyclic, raw % F, jnp.maximum(raw, 0))
+    if model.segments is None:
+        raw = jnp.arange(F)[:, None] - (d - 1) + jnp.arange(d)[None, :]
+        return jnp.where(model.cyclic, raw % F, jnp.maximum(raw, 0))
+    return offset_frames(model, jnp.arange(F)[:, None], jnp.arange(d)[None, :] - (d - 1))
 
 
-def window_terms(model: ActionModel, past):
-    """Shared part of D_M for one frame: Σ_{k<d−1} D_M(ψ̄_{i−d+1+k}, φ̂_k) for every i.
+def window_postures(model: ActionModel, d: int, rate: float = 1.0):
+    """The windows Ψ̄_i played at ``rate``: row i holds Ψ̄ at positions i − (d−1−k)·rate,
+    k = 0..d−1 (interpolated linearly between frames, wrapped or clamped inside i's
+    action), so the window ends at ψ̄_i whatever the rate.  -> (F,d,b)."""
+    F = model.mean.shape[-2]
+    if float(rate) == 1.0:
+        return model.mean[window_indices(model, d)]
+    off = (jnp.arange(d) - (d - 1)).astype(model.mean.dtype) * float(rate)
+    i0, i1, w = fractional_frames(model, jnp.broadcast_to(jnp.arange(F)[:, None], (F, d)), off[None, :])
+    return at_position(model.mean, i0, i1, w)
+
+
+def window_terms(model: ActionModel, past, rate: float = 1.0):
+    """Shared part of D_M for one frame: Σ_{k<d−1} D_M(ψ̄_{i−d+1+k}, φ̂_k) for every i
+    (the window played at ``rate``: `window_postures`).
 
     past: (d−1,b) the last d−1 estimates, oldest first.  -> (F,).  (eq. 5.4)"""
     past = jnp.asarray(past)
     d = past.shape[-2] + 1
-    idx = window_indices(model, d)[:, : d - 1]  # (F,d−1)
     # the Mahalanobis distances of aspace.mahalanobis, summed over the b axis laid out
     # first: XLA's CPU backend vectorises along the long (F,d−1) axes, not a trailing b
     inv_sd = jax.lax.rsqrt(model.space.eigvals)
-    win = (model.mean * inv_sd).T[:, idx]  # (b,F,d−1)
+    if float(rate) == 1.0:
+        idx = window_indices(model, d)[:, : d - 1]  # (F,d−1)
+        win = (model.mean * inv_sd).T[:, idx]  # (b,F,d−1)
+    else:
+        win = jnp.moveaxis(window_postures(model, d, rate)[:, : d - 1] * inv_sd, -1, 0)
     diff = win - (past * inv_sd).T[:, None, :]
     d2 = jnp.sum(diff * diff, axis=0)
     return jnp.sum(jnp.sqrt(jnp.maximum(d2, 0.0) + 1e-30), axis=-1)

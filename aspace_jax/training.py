@@ -133,3 +133,65 @@ def train_report(action: str = "walk", data=None, b: int = 5, d: int = 10, outpu
         plots_model.model_summary(model, plot, title=f"{action}: {summary['cycles']} cycles, b={b}")
         summary["plot"] = plot
     return model, summary
+
+
+def parse_actions(text: str) -> list:
+    """A comma list of action names ("walk,run") -> the list, each checked against
+    `CYCLIC_ACTIONS` (ValueError naming the unknown one and the known ones)."""
+    names = [a.strip() for a in str(text).split(",") if a.strip()]
+    if not names:
+        raise ValueError(f"--actions: expected a comma list of actions such as walk,run, got {text!r}")
+    for a in names:
+        if a not in CYCLIC_ACTIONS:
+            raise ValueError(f"--actions: unknown action {a!r}; known: {', '.join(CYCLIC_ACTIONS)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"--actions: an action is named twice in {text!r}")
+    return names
+
+
+def train_actions_report(actions, data=None, b: int = 5, d: int = 10, output: str | None = None,
+                         plot: str | None = None, max_disparity: int | None = None, mu: float | None = None,
+                         b_other: int = 3):
+    """Learn one model of several actions (`action_model.learn_actions`: one aSpace over
+    every action's training postures, one Γ per action) from each action's training
+    cycles, save it to ``output`` (.npz).
+
+    actions: list of names (or a comma string) of `CYCLIC_ACTIONS`; b: aSpace directions
+    of the first action's own PCA, b_other: of each later action's residual
+    (`aspace.fit_nested`), b + (A−1)·b_other in all.
+    -> (ActionModel, summary dict: actions, source, per-action trials/cycles/F, b, d,
+    explained, seconds, output)."""
+    from aspace_jax import action_model, datasets
+
+    if isinstance(actions, str):
+        actions = parse_actions(actions)
+    if b < 1 or b_other < 1:
+        raise ValueError(f"--b and --b-other must be positive, got {b} and {b_other}")
+    if b + (len(actions) - 1) * b_other > 36:
+        raise ValueError(f"--b {b} + {len(actions) - 1} × --b-other {b_other}: more than the 36 direction cosines "
+                         f"of a posture")
+    if d < 3:
+        raise ValueError(f"--d must be at least 3 (the tracker's history needs two estimates), got {d}")
+    if output and Path(output).suffix != ".npz":
+        raise ValueError(f"-o {output}: a model file ends in .npz (e.g. {output}.npz)")
+    t0 = time.perf_counter()
+    cycles = {a: datasets.action_cycles(a, data, split="train", min_cycles=2) for a in actions}
+    kw = {k: v for k, v in (("max_disparity", max_disparity), ("mu", mu)) if v is not None}
+    model, infos = action_model.learn_actions({a: list(c.joints) for a, c in cycles.items()},
+                                              b=[b] + [b_other] * (len(actions) - 1), d=d,
+                                              cyclic={a: a in CYCLIC_ACTIONS for a in actions}, **kw)
+    if output:
+        action_model.save(model, output)
+    per = {a: dict(trials=cycles[a].trials(), cycles=infos[a]["n_cycles"], F=infos[a]["F"],
+                   pattern_trial=cycles[a].trial[infos[a]["pattern"]], mean_sigma=infos[a]["mean_sigma"])
+           for a in actions}
+    summary = dict(actions=list(actions), source=next(iter(cycles.values())).source, per_action=per, F=model.F,
+                   b=model.b, d=d, explained=infos["space_explained"], seconds=time.perf_counter() - t0,
+                   output=output)
+    if plot:
+        from aspace_jax import plots_model
+
+        plots_model.model_summary(action_model.select(model, actions[0]), plot,
+                                  title=f"{actions[0]} in the aSpace of {'+'.join(actions)}, b={b}")
+        summary["plot"] = plot
+    return model, summary

@@ -411,6 +411,10 @@ def track(key, model: ActionModel, points2d, weight, camera, fps: float, config:
     """
     if model.lengths is None:
         raise ValueError("model: has no body proportions (field 'lengths'); retrain it with this version")
+    if model.segments is not None:
+        # the start search scans one action's phases
+        raise ValueError(f"model: keypoint tracking takes a model of one action, this one has "
+                         f"{list(model.action_names)}; pick one with action_model.select(model, name)")
     pts = np.asarray(points2d, float)
     w = np.asarray(weight, float)
     if pts.ndim != 3 or pts.shape[1:] != (body.N_JOINTS, 2):

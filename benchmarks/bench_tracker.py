@@ -9,6 +9,11 @@ sequence, model from its training trials), else the synthetic walker.  float32.
 
     python benchmarks/bench_tracker.py [--frames 60] [--n 100,500,...] [--variants pft,npft,generic]
         [--repeats 3] [--batch 30 --batch-n 500 --batch-frames 0]
+        [--actions walk,run] [--rates 0.6,0.8,1,1.25,1.6]
+
+--actions: a model of several actions in one nested aSpace (`action_model.learn_actions`,
+b 5 for the first, 3 for each other) instead of the walking model; --rates: the
+playback rates of the match (`TrackerConfig.rates`).
 
 ms/frame is the minimum over --repeats runs (the machine is shared; say `uptime`).
 --batch R also times the experiment runner's case: R runs vmapped (`run_batch`) at
@@ -55,15 +60,19 @@ def step_one(state, obs, ctx, model, config, params):
     return tracker.build(model, config, params).step(state, obs, ctx)
 
 
-def load_problem():
+def load_problem(actions=("walk",)):
     """(model, gt joints (T,15,3), source name)."""
     try:
         from aspace_jax.datasets import data_dir
         root = data_dir(required=False)
         if root is not None:
             from aspace_jax import datasets
-            train = datasets.action_cycles("walk", root, split="train")
             test = datasets.test_sequence("S1", root)
+            if len(actions) > 1:
+                cyc = {a: list(datasets.action_cycles(a, root, split="train", min_cycles=2).joints) for a in actions}
+                model, _ = action_model.learn_actions(cyc, b=[5] + [3] * (len(actions) - 1), d=10)
+                return model, np.asarray(test.joints), f"cmu S1, model of {'+'.join(actions)}"
+            train = datasets.action_cycles("walk", root, split="train")
             model, _ = action_model.learn_from_motions(train.joints, b=5, d=10)
             return model, np.asarray(test.joints), "cmu S1"
     except Exception as e:  # fall back to synthetic data, saying why
@@ -83,9 +92,12 @@ def main(argv=None):
     ap.add_argument("--batch", type=int, default=0, help="also time R vmapped runs (run_batch)")
     ap.add_argument("--batch-n", type=int, default=500)
     ap.add_argument("--batch-frames", type=int, default=0)
+    ap.add_argument("--actions", default="walk", help="comma list: a model of several actions")
+    ap.add_argument("--rates", default="1", help="comma list of playback rates (TrackerConfig.rates)")
     args = ap.parse_args(argv)
+    rates = tuple(float(r) for r in args.rates.split(","))
 
-    model, gt, source = load_problem()
+    model, gt, source = load_problem(tuple(a.strip() for a in args.actions.split(",")))
     model = _f32(model)
     d = 10
     gt_all = np.asarray(gt)
@@ -97,13 +109,13 @@ def main(argv=None):
     ctxs = tracker.make_contexts(cam, gt[d:, body.PELVIS], body.limb_lengths(gt))
     params = TrackerParams.defaults()
     params = TrackerParams(*(jnp.asarray(p, jnp.float32) for p in params))
-    print(f"# source={source} F={model.mean.shape[0]} b={model.mean.shape[1]} frames={T} "
+    print(f"# source={source} F={model.mean.shape[0]} b={model.mean.shape[1]} frames={T} rates={rates} "
           f"devices={jax.devices()} float32")
     print(f"{'variant':8s} {'N':>7s} {'compile_s':>9s} {'ms/frame':>9s} {'err_mm':>7s} {'pred/acc':>8s} {'hit':>6s}")
     rows = []
     for v in args.variants.split(","):
         for N in [int(n) for n in args.n.split(",")]:
-            cfg = TrackerConfig.defaults(v, n_particles=N)
+            cfg = TrackerConfig.defaults(v, n_particles=N, rates=rates if v != "generic" else (1.0,))
             t0 = time.perf_counter()
             out = run_one(jax.random.key(0), model, init, obs, ctxs, cfg, params)
             jax.block_until_ready(out)

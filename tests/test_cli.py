@@ -16,11 +16,12 @@ import pytest
 from aspace_jax.cli import build_parser, main
 
 REPO = Path(__file__).resolve().parents[1]
-COMMANDS = {"info", "aspace", "sync", "train", "gait-id", "track", "fit-params", "experiment", "report", "demo"}
+COMMANDS = {"info", "aspace", "sync", "train", "gait-id", "track", "recognise", "fit-params", "experiment", "report",
+            "demo"}
 #: the --json keys of `aspace-jax track` (with --refine also refine_steps and refined_*_mm)
 TRACK_KEYS = {"sequence", "trial", "view", "joints", "tracker", "particles", "runs", "seed", "mean_mm", "max_mm",
               "min_mm", "std_mm", "estimate_std_mm", "acceptance", "bound_hits", "frames", "ms_per_frame",
-              "compile_s"}
+              "compile_s", "rates", "misfit_frames", "misfit_reference_mm"}
 REFINE_KEYS = {"refine_steps", "refined_mean_mm", "refined_max_mm", "refined_min_mm", "refined_std_mm",
                "refined_estimate_std_mm"}
 TRAIN_KEYS = {"action", "source", "trials", "cycles", "F", "b", "d", "explained", "pattern", "pattern_trial",
@@ -59,7 +60,7 @@ def test_shared_options_declared_alike():
             assert opts["-o"] is opts["--output"] and opts["--output"].required == (name != "track"), name
     subs = _subparsers()
     assert {n for n, p in subs.items() if "--plot" in p.format_help()} == {"aspace", "sync", "train", "gait-id",
-                                                                          "track", "fit-params"}
+                                                                          "track", "recognise", "fit-params"}
     outs = {n: a.default for n, p in subs.items() for a in p._actions if "--out" in a.option_strings}
     assert outs == {"experiment": None, "report": "results", "demo": "results/demo"}
     # every command that writes a file can be told to overwrite it, the same way
@@ -226,7 +227,8 @@ def test_cli_and_experiments_track_through_one_function(synthetic_model, capsys)
     seq = datasets.test_sequence("synthetic", cycles=1)
     config = TrackerConfig.defaults("npft", n_particles=48, d=int(model.d))
     run = track_test_sequence(model, seq, "frontal", "3", config, TrackerParams.defaults(), seed=3, runs=2)
-    assert set(cli) == set(run.row) | {"trial", "seed", "ms_per_frame", "compile_s"}
+    assert set(cli) == set(run.row) | {"trial", "seed", "ms_per_frame", "compile_s", "rates", "misfit_frames",
+                                       "misfit_reference_mm"}
     for k, v in run.row.items():
         assert cli[k] == v, k  # the same key and program: the same numbers
     assert run.timing["compiled"] is False and run.timing["compile_s"] is None  # compiled by the CLI call
@@ -449,7 +451,7 @@ def test_track_shows_progress_before_the_result_and_tracks_once(synthetic_model,
                      "--particles", "24", "--runs", "2", "--json"]) == 0
     lines = log.getvalue().splitlines()
     out = json.loads(lines[-1])
-    assert calls == [1]
+    assert calls == [1, 1]  # the sequence, then the model's own mean performance (the misfit reference)
     assert out["compile_s"] > 0 and 0 < out["ms_per_frame"] < 1000.0 * out["compile_s"] / out["frames"]
     head = next(i for i, l in enumerate(lines) if l.startswith("track: synthetic with model"))
     steps = [i for i, l in enumerate(lines) if re.match(r"track: \d/3 ", l)]

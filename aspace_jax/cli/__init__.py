@@ -17,6 +17,7 @@ COMMANDS = (
     "train",
     "gait_id",
     "track",
+    "recognise",
     "fit_params",
     "experiment",
     "demo",

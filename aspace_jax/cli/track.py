@@ -15,14 +15,7 @@ def register(sub) -> None:
     p.add_argument("--test", default=None,
                    help="test sequence: catalogue name (S1, S2), trial id (16_16), file (.amc/.bvh) or 'synthetic' "
                         "(or --keypoints)")
-    p.add_argument("--cycles", type=int, default=None, help="complete cycles to track (default: 4 or the sequence's own)")
-    p.add_argument("--view", choices=("lateral", "frontal"), default="lateral")
-    p.add_argument("--joints", default="all", help="observed joints: all, 3 (head,l_wrist,l_heel) or a comma list")
-    p.add_argument("--tracker", choices=("pft", "npft", "generic"), default="pft")
-    p.add_argument("--particles", type=int, default=500)
-    p.add_argument("--runs", type=int, default=30)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--params", default=None, help="tracker parameters (TOML from 'aspace-jax fit-params')")
+    add_tracking_args(p, ("pft", "npft", "generic"))
     p.add_argument("--refine", type=int, default=0, metavar="STEPS",
                    help="gradient steps refining each frame's estimate on its log-posterior (default 0: off)")
     p.add_argument("--refine-lr", type=float, default=0.02, help="Adam step size of the refinement")
@@ -38,6 +31,23 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def add_tracking_args(p, trackers) -> None:
+    """The tracking options `track` and `recognise` share: --cycles, --view, --joints,
+    --tracker (one of ``trackers``), --particles, --runs, --seed, --params, --rates."""
+    p.add_argument("--cycles", type=int, default=None, help="complete cycles to track (default: 4 or the sequence's own)")
+    p.add_argument("--view", choices=("lateral", "frontal"), default="lateral")
+    p.add_argument("--joints", default="all", help="observed joints: all, 3 (head,l_wrist,l_heel) or a comma list")
+    p.add_argument("--tracker", choices=tuple(trackers), default="pft")
+    p.add_argument("--particles", type=int, default=500)
+    p.add_argument("--runs", type=int, default=30)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--params", default=None, help="tracker parameters (TOML from 'aspace-jax fit-params')")
+    p.add_argument("--rates", default="1", metavar="LIST",
+                   help="playback rates the match compares the history at, a comma list such as 0.8,1,1.25 "
+                        "(default 1, the thesis's: the person moves at the model's pace; several follow a "
+                        "faster or slower person)")
+
+
 def load_params(path):
     """TrackerParams from a TOML file with a [tracker] table (`TrackerParams.from_toml`)."""
     from aspace_jax.tracker import TrackerParams
@@ -45,12 +55,37 @@ def load_params(path):
     return TrackerParams.from_toml(path)
 
 
+def parse_rates(text, option: str = "--rates") -> tuple:
+    """A comma list of playback rates ("0.8,1,1.25") -> a tuple of floats, checked as
+    `TrackerConfig` checks them (distinct, in [0.1, 4]); ValueError naming ``option``."""
+    from aspace_jax.tracker import TrackerConfig
+
+    parts = [r.strip() for r in str(text).split(",")]
+    try:
+        rates = tuple(float(r) for r in parts)
+    except ValueError:
+        raise ValueError(f"{option} {text!r}: expected a comma list of playback rates such as 0.8,1,1.25") from None
+    try:
+        return TrackerConfig(rates=rates).rates
+    except ValueError as exc:
+        raise ValueError(f"{option} {text!r}: {exc}") from None
+
+
+def tracker_config(model, variant: str, particles: int, rates=(1.0,)):
+    """The TrackerConfig of the command's options: ``variant``'s defaults with N =
+    ``particles``, the model's d and the playback ``rates``."""
+    from aspace_jax.tracker import TrackerConfig
+
+    return TrackerConfig.defaults(variant, n_particles=particles, d=int(model.d), rates=tuple(rates))
+
+
 def track_report(model, seq, view: str, joints: str, variant: str, particles: int, runs: int, seed: int,
-                 params=None, refine_steps: int = 0, refine_lr: float = 0.02, adapt=None) -> tuple[dict, object]:
+                 params=None, refine_steps: int = 0, refine_lr: float = 0.02, adapt=None,
+                 rates=(1.0,)) -> tuple[dict, object]:
     """The command's options -> `tracking.track_test_sequence` (default config of
-    ``variant``, thesis parameters unless ``params``) -> (the --json dict, TrackResult):
-    the run's row plus trial, seed, ms_per_frame and compile_s."""
-    from aspace_jax.tracker import TrackerConfig, TrackerParams
+    ``variant`` at playback ``rates``, thesis parameters unless ``params``) -> (the
+    --json dict, TrackResult): the run's row plus trial, seed, ms_per_frame and compile_s."""
+    from aspace_jax.tracker import TrackerParams
     from aspace_jax.refine import RefineConfig
     from aspace_jax.tracking import track_test_sequence
 
@@ -58,7 +93,7 @@ def track_report(model, seq, view: str, joints: str, variant: str, particles: in
         raise ValueError(f"--particles and --runs must be positive, got {particles} and {runs}")
     if refine_steps < 0 or not refine_lr > 0:
         raise ValueError(f"--refine must be >= 0 and --refine-lr positive, got {refine_steps} and {refine_lr}")
-    config = TrackerConfig.defaults(variant, n_particles=particles, d=int(model.d))
+    config = tracker_config(model, variant, particles, rates)
     run = track_test_sequence(model, seq, view, joints, config, params if params is not None else TrackerParams.defaults(),
                               seed=seed, runs=runs, refine=RefineConfig(steps=int(refine_steps), lr=float(refine_lr)),
                               adapt=adapt)
@@ -68,13 +103,66 @@ def track_report(model, seq, view: str, joints: str, variant: str, particles: in
     return out, run.result
 
 
+#: share of tracked frames flagged by `misfit.flags` above which track warns
+MISFIT_WARN = 0.1
+
+
+def frame_ranges(frames, limit: int = 6) -> str:
+    """Sorted frame indices as ranges, "3-9, 14, 20-31" (at most ``limit``, then "...")."""
+    import numpy as np
+
+    frames = np.asarray(frames, int)
+    if not len(frames):
+        return ""
+    cuts = np.flatnonzero(np.diff(frames) != 1) + 1
+    runs_ = [(int(r[0]), int(r[-1])) for r in np.split(frames, cuts)]
+    shown = [f"{a}-{b}" if b > a else f"{a}" for a, b in runs_[:limit]]
+    return ", ".join(shown) + (", ..." if len(runs_) > limit else "")
+
+
+def misfit_report(model, res, seq, view: str, joints: str, config, params=None, seed: int = 0,
+                  reference_runs: int = 3) -> dict:
+    """Where the motion prior does not fit the tracked sequence (`misfit`): D_ref from
+    ``reference_runs`` runs on the model's own mean performance(s) with the same camera
+    kind, joints, config and parameters; a frame counts as flagged when at least half
+    the runs flag it.  -> {misfit_frames: share of the tracked frames flagged,
+    misfit_reference_mm: D_ref in mm, flagged: (K,) indices into the sequence}."""
+    import jax
+    import numpy as np
+
+    from aspace_jax import body, misfit
+    from aspace_jax.tracker import TrackerParams
+
+    params = params if params is not None else TrackerParams.defaults()
+    ids = body.parse_joint_set(joints)
+    ref = misfit.reference(jax.random.PRNGKey(int(seed)), model, view, ids, config, params, runs=reference_runs)
+    flagged = misfit.flagged_frames(res.outputs, ref, params.gamma, fps=float(seq.fps))
+    return {"misfit_frames": float(flagged.mean()) if flagged.size else 0.0,
+            "misfit_reference_mm": 1000.0 * float(ref.distance),
+            "flagged": np.asarray(res.frames)[flagged]}
+
+
+def action_shares(model, res) -> dict:
+    """{action name: mean action posterior over runs and frames} of a model of several
+    actions (`StepOutput.action_posterior`)."""
+    import numpy as np
+
+    post = np.asarray(res.outputs.action_posterior, float).reshape(-1, model.n_actions)
+    return {n: float(v) for n, v in zip(model.action_names, post.mean(axis=0))}
+
+
 def run(args) -> int:
+    import numpy as np
+
     from aspace_jax import action_model, datasets
     from aspace_jax.tracking import unobserved_frames
 
     if args.particles < 1 or args.runs < 1:  # checked before the model and the data are read
         raise ValueError(f"--particles and --runs must be positive, got {args.particles} and {args.runs}")
+    rates = parse_rates(args.rates)
     if args.keypoints:
+        if rates != (1.0,):
+            raise ValueError("--rates: goes with --test (the keypoint tracking follows the model's own pace)")
         if (msg := particle_warning(args.particles)) is not None:
             warn(args, msg)
         return track_keypoints.run(args)
@@ -91,7 +179,8 @@ def run(args) -> int:
     print(f"track: {args.test} with model {args.model}, {args.tracker.upper()}, N={args.particles}, "
           f"{args.view} view, joints={args.joints}, {args.runs} runs, seed {args.seed}"
           + (f", refine {args.refine} steps" if args.refine else "")
-          + (f", adapt {args.adapt} steps" if args.adapt else ""),
+          + (f", adapt {args.adapt} steps" if args.adapt else "")
+          + (f", rates {','.join(f'{r:g}' for r in rates)}" if rates != (1.0,) else ""),
           file=sys.stderr, flush=True)
     adapt = None
     if args.adapt:
@@ -109,7 +198,21 @@ def run(args) -> int:
         bar.update(what=f"sequence {seq.name} read ({len(seq.joints)} frames)")
         bar.note(f"compiling and tracking {args.runs} runs")
         out, res = track_report(model, seq, args.view, args.joints, args.tracker, args.particles, args.runs,
-                                args.seed, params, refine_steps=args.refine, refine_lr=args.refine_lr, adapt=adapt)
+                                args.seed, params, refine_steps=args.refine, refine_lr=args.refine_lr, adapt=adapt,
+                                rates=rates)
+        out["rates"] = list(rates)
+        if len(rates) > 1:
+            out["mean_rate"] = float(np.mean(res.outputs.rate))
+        if model.n_actions > 1:
+            out["action_posterior"] = action_shares(model, res)
+        fit = None
+        if model.lengths is None:  # said after the progress display
+            out.update(misfit_frames=None, misfit_reference_mm=None)
+        else:
+            bar.note("checking the motion prior's fit (reference runs on the model's mean performance)")
+            fit = misfit_report(model, res, seq, args.view, args.joints,
+                                tracker_config(model, args.tracker, args.particles, rates), params, args.seed)
+            out.update(misfit_frames=fit["misfit_frames"], misfit_reference_mm=fit["misfit_reference_mm"])
         bar.update(what=f"tracked: {out['ms_per_frame']:.2f} ms/frame, compile {out['compile_s']:.1f} s")
         if args.plot:
             from aspace_jax import plots
@@ -122,6 +225,13 @@ def run(args) -> int:
         shown = ", ".join(str(int(f)) for f in missing[:8]) + (", ..." if len(missing) > 8 else "")
         warn(args, f"{len(missing)} of {len(res.frames)} tracked frames had no valid observation (frames {shown}): "
                    "their estimates are the motion prior's prediction alone")
+    if fit is None:
+        warn(args, f"--model {args.model}: has no limb lengths (trained before they were stored), so the motion "
+                   "prior's fit is not checked; retrain it to check it")
+    elif fit["misfit_frames"] > MISFIT_WARN:
+        warn(args, f"the motion prior does not fit {len(fit['flagged'])} of {len(res.frames)} tracked frames "
+                   f"(frames {frame_ranges(fit['flagged'])}): the person may not be doing the model's action; "
+                   "estimates there are unreliable")
     if not args.json:
         print(f"tracking {seq.name} ({seq.trial}, frames {seq.frames[0]}-{seq.frames[1]}, {seq.cycles} cycles) "
               f"with {args.tracker.upper()}, N={args.particles}, {args.view} view, joints={args.joints}, {args.runs} runs")
@@ -139,6 +249,14 @@ def run(args) -> int:
         print(f"predictions per accepted particle {out['acceptance']:.2f}, slots at the rejection bound "
               f"{100 * out['bound_hits']:.2f} %, {out['frames']} frames, {out['ms_per_frame']:.2f} ms/frame "
               f"for {args.runs} runs (compile {out['compile_s']:.1f} s)")
+        if len(rates) > 1:
+            print(f"playback rates {', '.join(f'{r:g}' for r in rates)}: mean rate followed {out['mean_rate']:.2f}")
+        if "action_posterior" in out:
+            print("mean action posterior: " + ", ".join(f"{n} {100 * v:.1f} %"
+                                                       for n, v in out["action_posterior"].items()))
+        if fit is not None:
+            print(f"motion prior's fit: {100 * fit['misfit_frames']:.1f} % of the frames flagged as not fitting "
+                  f"(reference fit distance {fit['misfit_reference_mm']:.1f} mm)")
         if args.plot:
             print(f"plot: {args.plot}")
     else:

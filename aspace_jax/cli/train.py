@@ -11,7 +11,14 @@ def register(sub) -> None:
 
     p = sub.add_parser("train", help="learn an action model (mean performance, σ_t, v_t, Σ_t) and save it")
     p.add_argument("--action", default="walk", choices=CYCLIC_ACTIONS)
-    p.add_argument("--b", type=int, default=5, help="aSpace dimensions (default 5)")
+    p.add_argument("--actions", default=None, metavar="A,B",
+                   help="train one model of several actions (e.g. walk,run): one aSpace over all their "
+                        "postures (the first action's --b directions, then --b-other for each later one), "
+                        "one action model each")
+    p.add_argument("--b", type=int, default=5, help="aSpace dimensions (default 5; with --actions: the first "
+                                                     "action's)")
+    p.add_argument("--b-other", type=int, default=3,
+                   help="with --actions: aSpace directions added for each later action (default 3)")
     p.add_argument("--d", type=int, default=10, help="history length for v_t (default 10)")
     p.add_argument("--max-disparity", type=int, default=None, help="DSI disparity range D (default: sync's)")
     p.add_argument("--mu", type=float, default=None, help="DSI smoothness weight µ (default: sync's)")
@@ -41,9 +48,30 @@ def report_text(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def run(args) -> int:
-    from aspace_jax.training import train_report
+def actions_text(summary: dict) -> str:
+    """The text form of a `training.train_actions_report` summary."""
+    rows = [[a, f"{len(p['trials'])}", p["cycles"], p["F"], p["pattern_trial"], f"{p['mean_sigma']:.4g}"]
+            for a, p in summary["per_action"].items()]
+    lines = [f"model of actions {', '.join(summary['actions'])} from {summary['source']}: one aSpace, "
+             f"b={summary['b']} ({100 * summary['explained']:.2f}% of the variance), F={summary['F']} frames in all, "
+             f"{summary['seconds']:.2f} s",
+             table(rows, ["action", "trials", "cycles", "F", "pattern", "mean σ"])]
+    if summary["output"]:
+        lines.append(f"saved: {summary['output']}")
+    return "\n".join(lines)
 
+
+def run(args) -> int:
+    from aspace_jax.training import parse_actions, train_actions_report, train_report
+
+    if args.actions is not None:
+        if args.synthetic or args.mirror:
+            raise ValueError("--actions: --synthetic and --mirror train one action; leave them out")
+        actions = parse_actions(args.actions)
+        _, summary = train_actions_report(actions, args.data, args.b, args.d, args.output, args.plot,
+                                          args.max_disparity, args.mu, b_other=args.b_other)
+        emit(args, summary, actions_text(summary))
+        return 0
     _, summary = train_report(args.action, args.data, args.b, args.d, args.output, args.plot,
                               args.max_disparity, args.mu, synthetic=args.synthetic, mirror=args.mirror)
     emit(args, summary, report_text(summary))

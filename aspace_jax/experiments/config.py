@@ -291,6 +291,63 @@ class KeypointsConfig(ExperimentConfig):
 
 
 @dataclass(frozen=True)
+class ActionsData:
+    """[data] of the several-action experiment: the actions of the model (each trained
+    on its catalogue training split), the held-out walks and runs, the paces S1 is
+    replayed at, the slow walks (``trial:start:stop`` frames, before their stop), the
+    walking model's "not my action" sequences and the walk → run transition (a walk
+    and a run test sequence joined at their closest postures)."""
+    actions: tuple[str, ...] = toml_key(("walk", "run"), nonempty=True)
+    walks: tuple[str, ...] = toml_key(("S1", "S2"), nonempty=True)
+    runs: tuple[str, ...] = toml_key(("R1", "R2"), nonempty=True)
+    paces: tuple[float, ...] = toml_key((0.7, 1.3), min=0.2)
+    slow: tuple[str, ...] = ("16_33:0:180", "16_34:0:220")
+    misfit: tuple[str, ...] = ("16_04:80:380", "16_36")
+    transition: tuple[str, ...] = ("S1", "R1")
+
+
+@dataclass(frozen=True)
+class ActionsModel:
+    """[model] of the several-action experiment: b directions of the first action's own
+    PCA, b_other of each later action's residual (`aspace.fit_nested`)."""
+    b: int = toml_key(5, min=1, **_DIMS)
+    b_other: int = toml_key(3, min=1, **_DIMS)
+    d: int = toml_key(10, min=3)
+    max_disparity: int = toml_key(0, min=0)
+    mu: float = toml_key(0.01, min=0)
+
+
+@dataclass(frozen=True)
+class ActionsTracker(Tracker):
+    """[tracker] plus ``rates``, the playback rates of the speed-tolerant match."""
+    rates: tuple[float, ...] = toml_key((0.6, 0.8, 1.0, 1.25, 1.6), min=0.1, nonempty=True)
+
+
+@dataclass(frozen=True)
+class ActionsConfig(ExperimentConfig):
+    """Several actions in one aSpace, recognition, playback rates, "not my action" flags."""
+    data: ActionsData = _section(ActionsData)
+    model: ActionsModel = _section(ActionsModel)
+    tracker: ActionsTracker = _section(ActionsTracker)
+    eval: Eval = _section(Eval)
+
+    def check(self, source: str = "config") -> "ActionsConfig":
+        if len(self.data.transition) != 2:
+            raise ValueError(f"{source}: key 'data.transition' must name two sequences (before, after), "
+                             f"got {list(self.data.transition)}")
+        for key, specs in (("data.slow", self.data.slow), ("data.misfit", self.data.misfit)):
+            for spec in specs:
+                parts = spec.split(":")
+                if len(parts) not in (1, 3) or (len(parts) == 3 and not all(p.isdigit() for p in parts[1:])):
+                    raise ValueError(f"{source}: key '{key}' holds {spec!r}; expected a trial id or "
+                                     f"'trial:start:stop' frames")
+        if self.model.b < self.tracker.b_filt:
+            raise ValueError(f"{source}: key 'tracker.b_filt' must be <= model.b={self.model.b}, "
+                             f"got {self.tracker.b_filt}")
+        return self
+
+
+@dataclass(frozen=True)
 class SyncConfig(ExperimentConfig):
     """Synchronisation of a training set (fig. 4.11)."""
     sync: Sync = _section(Sync)
@@ -307,6 +364,7 @@ KINDS: dict[str, type[ExperimentConfig]] = {
     "learnt_vs_thesis": LearnConfig,
     "loso": LosoConfig,
     "keypoints": KeypointsConfig,
+    "actions": ActionsConfig,
 }
 
 

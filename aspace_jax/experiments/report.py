@@ -23,7 +23,7 @@ END = "<!-- END GENERATED -->"
 
 #: the report's order (configs not listed follow, alphabetically)
 ORDER = ("sync_4_11", "table_6_1_2", "fig_6_4", "fig_6_5", "table_6_3", "fig_6_6_7", "learnt_vs_thesis", "loso",
-         "keypoints")
+         "keypoints", "actions")
 TITLES = {
     "sync_4_11": "Synchronisation of the training set (§4.3, fig. 4.11, §6.1)",
     "table_6_1_2": "Gait identification (§6.2, Tables 6.1 and 6.2)",
@@ -34,6 +34,7 @@ TITLES = {
     "learnt_vs_thesis": "Learnt vs thesis-tuned tracker parameters (differentiable tracking)",
     "loso": "Leave-one-subject-out: people the model has never seen",
     "keypoints": "Tracking from 2D keypoint files in the world, no ground truth given",
+    "actions": "Several actions: walk and run in one aSpace, recognition, pace, \"not my action\"",
 }
 _IMG = re.compile(r"!\[([^\]]*)\]\(([^)/]+)\)")
 

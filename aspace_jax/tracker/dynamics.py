@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 
 from aspace_jax import matching
-from aspace_jax.action_model import ActionModel, successor
+from aspace_jax.action_model import ActionModel, at_position, fractional_frames, successor
 
 
 _BLOCK = 16  # block width of the two-level row cumsum
@@ -165,6 +165,22 @@ def propagate(model: ActionModel, phi, i, z, noise_scale):
     step = model.mean[nxt] - model.mean[i]
     noise = jnp.einsum("mij,mj->mi", model.noise_chol[nxt], z)
     return phi + step + noise_scale * noise, nxt
+
+
+def propagate_rate(model: ActionModel, phi, i, rate, z, noise_scale):
+    """Learnt dynamics played at a rate (eq. 5.6 with the step i → i+r):
+    φ′ = φ + (ψ̄(i+r) − ψ̄_i) + noise_scale · √r · L(i+r) z.
+
+    phi: (M,b); i: (M,) matched windows; rate: (M,) playback rates r; z: (M,b) standard
+    normals.  ψ̄(i+r) and L(i+r) are interpolated linearly between frames inside i's
+    action (`action_model.fractional_frames`); one step at rate r spans r steps of the
+    mean performance, whose errors are treated as independent (Σ·r, as
+    `action_model.resample_rate`).  -> (φ′ (M,b), (i0, i1, w) the position reached)."""
+    i0, i1, w = fractional_frames(model, i, rate)
+    target = at_position(model.mean, i0, i1, w)
+    chol = at_position(model.noise_chol, i0, i1, w)
+    noise = jnp.einsum("mij,mj->mi", chol, z) * jnp.sqrt(rate)[:, None].astype(phi.dtype)
+    return phi + (target - model.mean[i]) + noise_scale * noise, (i0, i1, w)
 
 
 def generic_chol(model: ActionModel):

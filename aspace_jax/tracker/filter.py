@@ -42,6 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from aspace_jax import action_model
 from aspace_jax import aspace as aspace_mod
 from aspace_jax import body, sharding
 from aspace_jax import camera as camera_mod
@@ -204,8 +205,19 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
     if gradient is not None:
         gradient = gradient.validate()
     b_filt = min(int(config.b_filt), b)
-    prop = (proposals.for_variant(config.variant, model, params, b_filt, gradient) if proposal is None
+    rates = tuple(config.rates)
+    if proposal is None and config.variant != "generic" and rates != (1.0,):
+        try:
+            shortest = int(np.min(np.asarray(model.segments.length))) if model.segments is not None else model.F
+        except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+            shortest = None  # inside a trace: `protocol` and the CLI check before tracing
+        if shortest is not None and (d - 1) * max(rates) >= shortest:
+            raise ValueError(f"config.rates: a window of d={d} postures at rate {max(rates)} spans "
+                             f"{(d - 1) * max(rates):g} frames, more than the shortest action's {shortest}")
+    prop = (proposals.for_variant(config.variant, model, params, b_filt, gradient, rates) if proposal is None
             else proposals.as_proposal(proposal))
+    n_actions = model.n_actions
+    rate_values = jnp.asarray(rates)
     loglik = likelihood.eq_5_10(model.space, bool(config.unlabeled)) if log_likelihood is None else log_likelihood
     resample_fn = resampling.RESAMPLERS[config.resampling] if resample is None else resample
     N = int(config.n_particles)
@@ -337,6 +349,16 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
         if "log_weight" in aux:
             logw = logw + aux.pop("log_weight").astype(phi.dtype)
         estimate = weighted_mean(phi, logw)
+        pi = resampling.normalise(logw)
+        if n_actions > 1 and "window" in aux:
+            action_post = jax.ops.segment_sum(pi, action_model.frame_action(model, aux["window"]),
+                                              num_segments=n_actions)
+        else:
+            action_post = jnp.full((n_actions,), 1.0 / n_actions, phi.dtype)
+        if "rate" in aux and len(rates) > 1:
+            rate = jnp.sum(pi * rate_values.astype(phi.dtype)[aux["rate"]])
+        else:
+            rate = jnp.asarray(rates[0] if proposal is None else 1.0, phi.dtype)
         joints = body.forward(aspace_mod.reconstruct(model.space, estimate), context.lengths, context.root)
         new = TrackerState(
             particles=phi,
@@ -356,6 +378,8 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
             log_lik=resampling.log_mean_weight(logw),
             observed=(jnp.any(likelihood.valid_mask(observation)) if isinstance(observation, Observation)
                       else jnp.asarray(True)),
+            action_posterior=action_post,
+            rate=rate,
         )
         return new, out
 

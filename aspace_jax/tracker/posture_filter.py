@@ -6,7 +6,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from aspace_jax.action_model import ActionModel
+from aspace_jax.action_model import ActionModel, at_position
 
 
 def accept(model: ActionModel, phi, nxt, k, b_filt: int):
@@ -38,3 +38,16 @@ def soft_accept_log(model: ActionModel, phi, nxt, k, b_filt: int, temperature: f
     # a smooth |x| keeps the gradient finite where a prediction sits on the mean
     dev = jnp.sqrt((phi[..., :b_filt] - model.mean[nxt, :b_filt]) ** 2 + 1e-12) / sigma
     return jnp.sum(jax.nn.log_sigmoid((k - dev) / temperature), axis=-1)
+
+
+def accept_at(model: ActionModel, phi, position, k, b_filt: int):
+    """eq. 5.7 at a position between frames (a playback rate's step,
+    `dynamics.propagate_rate`): ψ̄ and σ interpolated there.  position: (i0, i1, w)
+    each (M,).  -> (M,) bool; NaN predictions are rejected."""
+    b_filt = int(b_filt)
+    if b_filt == 0:
+        return jnp.ones(phi.shape[:-1], dtype=bool)
+    i0, i1, w = position
+    mean = at_position(model.mean[:, :b_filt], i0, i1, w)
+    sigma = at_position(model.sigma[:, :b_filt], i0, i1, w)
+    return jnp.all(jnp.abs(phi[..., :b_filt] - mean) < k * sigma, axis=-1)

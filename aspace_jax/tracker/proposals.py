@@ -82,7 +82,11 @@ def as_proposal(p) -> Proposal:
     return from_function(p)
 
 
-def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None) -> Proposal:
+#: per-frame probability that a particle's playback rate is redrawn uniformly
+RATE_SWITCH = 0.05
+
+
+def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None, rates=(1.0,)) -> Proposal:
     """Match (eq. 5.4-5.5), learnt dynamics (eq. 5.6) and posture filter (eq. 5.7 on
     the first b_filt aSpace dimensions; 0 accepts everything).
 
@@ -93,62 +97,116 @@ def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None
     and, under filter='sigmoid', the smooth stand-in of eq. 5.7 (then nothing is
     rejected).
 
+    rates: the playback rates r of the match (`TrackerConfig.rates`).  With any other
+    set than (1.0,), the windows of every rate are matched: log s_{r,i} (eq. 5.4) has
+    the history part of the window played at r (`matching.window_terms(..., rate)`) and
+    the particle's own part of rate 1 — the window ends at ψ̄_i with direction v_i at
+    every rate (v_i is the direction of motion at i; the rate changes the pace, not
+    where the motion goes).  So s_{r,i} = s_i^own · exp(−shared_r,i) and the joint draw
+    (r, i) ∝ s over all rates and windows factorises exactly: i from the match table
+    with the shared part −log Σ_r exp(−shared_r,i), then r | i ∝ exp(−shared_r,i), the
+    same for every particle, times a sticky prior that keeps the parent's rate (a
+    switch to a uniformly drawn rate with probability RATE_SWITCH per frame: a
+    performer keeps their pace, and without it the rate is redrawn nearly uniformly
+    every frame, the history alone telling rates apart only weakly; the draw of i keeps
+    the rate-uniform marginal, so with the prior the pair is a proposal, not the exact
+    joint posterior).  The particle then advances by r frames
+    (`dynamics.propagate_rate`) and the posture filter checks it there
+    (`posture_filter.accept_at`).
+
     Per-particle state (aux): "window" (N,) int32, the successor i+1 of the window each
-    particle was matched to (−1 before the first frame)."""
+    particle was matched to (with rates: the frame nearest the position reached; −1
+    before the first frame); with rates also "rate" (N,) int32, the index of its rate."""
     b_filt = int(b_filt)
     F = model.mean.shape[-2]
     soft = gradient is not None and gradient.filter == "sigmoid"
     sg = jax.lax.stop_gradient
+    rates = tuple(float(r) for r in rates)
+    plain = rates == (1.0,)
+    rate_arr = jnp.asarray(rates, model.mean.dtype)
+    R = len(rates)
+    log_switch = jnp.log((1.0 - RATE_SWITCH) * jnp.eye(R) + RATE_SWITCH / R).astype(model.mean.dtype)
+
+    def shared_of(cache_):
+        return cache_ if plain else cache_["shared"]
 
     def cache(state):
-        return matching.window_terms(model, state.history).astype(state.particles.dtype)
+        dtype = state.particles.dtype
+        if plain:
+            return matching.window_terms(model, state.history).astype(dtype)
+        per_rate = jnp.stack([matching.window_terms(model, state.history, r) for r in rates]).astype(dtype)
+        return {"shared": -jax.nn.logsumexp(-per_rate, axis=0), "per_rate": per_rate}
 
     def prepare(state, context):
         if gradient is None:
-            return dynamics.match_weights(model, state.history, state.particles, params.alpha, state.cache)
+            return dynamics.match_weights(model, state.history, state.particles, params.alpha,
+                                          shared_of(state.cache))
         return dynamics.match_weights(model, sg(state.history), sg(state.particles), sg(params.alpha),
-                                      sg(state.cache), fast=False)
+                                      sg(shared_of(state.cache)), fast=False)
 
     def sample(key, state, parents, context, frame):
-        ku, kz = jax.random.split(key)
+        if plain:
+            ku, kz = jax.random.split(key)
+        else:
+            ku, kz, kr = jax.random.split(key, 3)
         dtype = state.particles.dtype
         M = parents.shape[0]
         i = dynamics.sample_weights(*frame, parents, jax.random.uniform(ku, (M,), dtype=dtype), n_valid=F)
         z = dynamics.draw_normals(kz, (M, state.particles.shape[1]), dtype)
         parent_phi = state.particles[parents]
-        phi, nxt = dynamics.propagate(model, parent_phi, i, z, params.noise_scale)
-        if soft:
-            ok = jnp.ones((M,), bool)
+        if plain:
+            phi, nxt = dynamics.propagate(model, parent_phi, i, z, params.noise_scale)
+            accept = lambda: posture_filter.accept(model, phi, nxt, params.k, b_filt)
+            aux = {"window": nxt.astype(jnp.int32)}
         else:
-            ok = posture_filter.accept(model, phi, nxt, params.k, b_filt)
-        aux = {"window": nxt.astype(jnp.int32)}
+            # r | i and the parent's own rate: a performer keeps their pace from frame to
+            # frame, so the rate is sticky (RATE_SWITCH per frame)
+            rate_logits = -state.cache["per_rate"][:, i].T  # (M,R)
+            if state.aux is not None and "rate" in state.aux:
+                rate_logits = rate_logits + log_switch[state.aux["rate"][parents]]
+            ri = jax.random.categorical(kr, sg(rate_logits), axis=-1).astype(jnp.int32)
+            phi, pos = dynamics.propagate_rate(model, parent_phi, i, rate_arr[ri].astype(dtype), z,
+                                               params.noise_scale)
+            nxt = jnp.where(pos[2] < 0.5, pos[0], pos[1])
+            accept = lambda: posture_filter.accept_at(model, phi, pos, params.k, b_filt)
+            aux = {"window": nxt.astype(jnp.int32), "rate": ri}
+        ok = jnp.ones((M,), bool) if soft else accept()
         if gradient is None:
             return phi, ok, aux
         log_f = jnp.zeros((M,), dtype)
         if gradient.match_score:
-            log_s = matching.log_similarity_split(model, state.cache, state.history, parent_phi, params.alpha)
+            log_s = matching.log_similarity_split(model, shared_of(state.cache), state.history, parent_phi,
+                                                  params.alpha)
             logp = jnp.take_along_axis(jax.nn.log_softmax(log_s, axis=-1), i[:, None], axis=-1)[:, 0]
+            if not plain:
+                lr = jnp.take_along_axis(jax.nn.log_softmax(rate_logits, axis=-1), ri[:, None], axis=-1)[:, 0]
+                logp = logp + lr
             log_f = log_f + (logp - sg(logp))
         if soft:
+            if not plain:
+                raise ValueError("gradient: filter='sigmoid' is not available with several playback rates")
             log_f = log_f + posture_filter.soft_accept_log(model, phi, nxt, params.k, b_filt,
                                                            float(gradient.temperature))
         return phi, ok, {**aux, "log_weight": log_f}
 
     def init_aux(state):
-        return {"window": jnp.full(state.particles.shape[:1], -1, jnp.int32)}
+        aux = {"window": jnp.full(state.particles.shape[:1], -1, jnp.int32)}
+        if not plain:
+            aux["rate"] = jnp.full(state.particles.shape[:1], rates.index(1.0) if 1.0 in rates else 0, jnp.int32)
+        return aux
 
     return Proposal(cache=cache, prepare=prepare, sample=sample, can_reject=b_filt > 0 and not soft,
                     init_aux=init_aux)
 
 
-def pft(model: ActionModel, params: TrackerParams, b_filt: int = 3, gradient=None) -> Proposal:
+def pft(model: ActionModel, params: TrackerParams, b_filt: int = 3, gradient=None, rates=(1.0,)) -> Proposal:
     """The thesis's tracker (PFT): `learnt` with the posture filter on b_filt dims."""
-    return learnt(model, params, b_filt, gradient)
+    return learnt(model, params, b_filt, gradient, rates)
 
 
-def npft(model: ActionModel, params: TrackerParams, gradient=None) -> Proposal:
+def npft(model: ActionModel, params: TrackerParams, gradient=None, rates=(1.0,)) -> Proposal:
     """The tracker without the posture filter (NPFT, §6.3.4)."""
-    return learnt(model, params, 0, gradient)
+    return learnt(model, params, 0, gradient, rates)
 
 
 def generic(model: ActionModel, params: TrackerParams) -> Proposal:
@@ -166,11 +224,13 @@ def generic(model: ActionModel, params: TrackerParams) -> Proposal:
     return Proposal(cache=_nothing, prepare=_nothing, sample=sample, can_reject=False)
 
 
-def for_variant(variant: str, model: ActionModel, params: TrackerParams, b_filt: int, gradient=None) -> Proposal:
+def for_variant(variant: str, model: ActionModel, params: TrackerParams, b_filt: int, gradient=None,
+                rates=(1.0,)) -> Proposal:
     """The proposal of a `TrackerConfig.variant` ('pft' | 'npft' | 'generic'); the PFT
-    and NPFT differ only in b_filt (0 for the NPFT)."""
+    and NPFT differ only in b_filt (0 for the NPFT); rates: `TrackerConfig.rates` (the
+    generic PF matches nothing, so it has none)."""
     if variant == "generic":
         return generic(model, params)
     if variant in ("pft", "npft"):
-        return learnt(model, params, b_filt, gradient)
+        return learnt(model, params, b_filt, gradient, rates)
     raise ValueError(f"variant: expected 'pft', 'npft' or 'generic', got {variant!r}")

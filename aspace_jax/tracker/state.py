@@ -39,7 +39,11 @@ class TrackerConfig:
     the first rejection stage draws ceil(round_fraction·N) predictions, each later
     stage half as many (see `filter.redraw_budgets`);  round_stages: the most such
     static stages before the fallback while_loop (both are performance knobs: results
-    are the same in distribution for any values).
+    are the same in distribution for any values);  rates: the playback rates at which
+    the match (eq. 5.4-5.5) compares the history with every window of Ψ̄ (default
+    (1.0,), the thesis's: the performer moves at the mean performance's pace); with
+    several, a particle draws its window and its rate jointly and advances by its rate
+    (`proposals.learnt`), so a faster or slower performer is followed.
     """
 
     n_particles: int = 500
@@ -51,8 +55,20 @@ class TrackerConfig:
     d: int = 10
     round_fraction: float = 0.5
     round_stages: int = 3
+    rates: tuple = (1.0,)
 
     def __post_init__(self):
+        rates = self.rates
+        if isinstance(rates, (int, float, np.number)) and not isinstance(rates, bool):
+            rates = (rates,)
+        try:
+            rates = tuple(float(r) for r in rates)
+        except (TypeError, ValueError):
+            raise ValueError(f"rates: expected a sequence of positive numbers, got {self.rates!r}") from None
+        if not rates or not all(math.isfinite(r) and 0.1 <= r <= 4.0 for r in rates) \
+                or len(set(rates)) != len(rates):
+            raise ValueError(f"rates: expected distinct playback rates in [0.1, 4], got {self.rates!r}")
+        object.__setattr__(self, "rates", rates)
         if self.variant not in VARIANTS:
             raise ValueError(f"variant: expected one of {VARIANTS}, got {self.variant!r}")
         if self.resampling not in RESAMPLING:
@@ -207,7 +223,11 @@ class StepOutput(NamedTuple):
     weight, log (1/N) Σ p(I_t|φ_n) (0 when nothing is observed);  observed: () bool,
     False when the frame had no valid observation (every point masked or non-finite):
     its estimate is the prior's prediction alone, not evidence (always True for an
-    observation that is not an `Observation`).
+    observation that is not an `Observation`);  action_posterior: (A,) the weight share
+    of each of the model's actions (the action of each particle's window; uniform when
+    the proposal keeps no window; (1,) ones for a model of one action);  rate: () the
+    weighted mean playback rate of the particles (`TrackerConfig.rates`; the single
+    rate when there is one).
     """
 
     estimate: jnp.ndarray
@@ -217,6 +237,8 @@ class StepOutput(NamedTuple):
     ess: jnp.ndarray
     log_lik: jnp.ndarray
     observed: jnp.ndarray
+    action_posterior: jnp.ndarray
+    rate: jnp.ndarray
 
 
 class Tracker(NamedTuple):

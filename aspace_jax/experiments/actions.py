@@ -1,0 +1,234 @@
+"""Several actions in one aSpace, action recognition, speed tolerance and the "this is
+not my action" flags.
+
+1. **Models.** The walking model of the other experiments (its own aSpace, model.b) and
+   a model of data.actions in one nested aSpace (`action_model.learn_actions`: the
+   walk's model.b directions, then model.b_other for each later action), every action
+   trained on its catalogue training split.
+2. **Walks and runs.** Each held-out walk with both models, each held-out run with the
+   model of several actions, in every cell (views × joint sets × variants, eval.runs
+   runs): the error (eq. 6.1) and the per-frame action accuracy (`recognition`) against
+   the catalogue's label.
+3. **A transition.** The two sequences of data.transition (a walk, then a run) joined
+   where their postures are closest: the walk's frames up to its frame k and the run's
+   from its frame j, (k, j) minimising the 36-D posture distance over the walk's last
+   cycle and the run's first half, the run translated so the pelvis continues with the
+   walk's last step.  The delay from k until every later frame is labelled with the
+   run, in seconds.
+4. **Pace.** The walking model on S1 replayed at data.paces (linear interpolation in
+   time: 0.7 = slower) and on the slow walks before their stop, with one rate (1,) and
+   with tracker.rates; the ratio to S1's own error at rate 1.
+5. **Not my action.** The walking model on the held-out walks and on data.misfit
+   (a jump, a run), PFT: the share of frames that `misfit.flags` marks in most runs.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import jax
+import numpy as np
+
+from aspace_jax.experiments import common, config
+
+
+def _config(cfg, variant: str, d: int, rates=(1.0,)):
+    from aspace_jax.tracker import TrackerConfig
+
+    c, params = common.tracker_setup(cfg, variant, d)
+    return c.replace(rates=tuple(rates)), params
+
+
+def _sequence(joints, name: str, fps: float = 120.0):
+    from aspace_jax import datasets
+
+    joints = np.asarray(joints)
+    return datasets.TestSequence(joints, name, name, (0, len(joints)), 0, fps, "cmu")
+
+
+def _chunk(spec: str, data=None):
+    """'trial' or 'trial:start:stop' -> that chunk in its performance frame."""
+    from aspace_jax import datasets, mocap
+
+    trial, *rng = spec.split(":")
+    m = mocap.load(datasets.trial_path(datasets.data_dir(data), trial))
+    a, b = (int(rng[0]), int(rng[1])) if rng else (0, len(m.joints))
+    if not 0 <= a < b <= len(m.joints):
+        raise ValueError(f"sequence {spec!r}: frames {a}:{b} outside the trial's {len(m.joints)} frames")
+    return _sequence(mocap.to_performance_frame(m.joints[a:b]), spec, m.fps)
+
+
+def played_at(joints, pace: float):
+    """A joint sequence (T,15,3) played ``pace`` times as fast (linear interpolation)."""
+    joints = np.asarray(joints)
+    T = joints.shape[0]
+    t = np.arange(0.0, T - 1, float(pace))
+    i0 = np.floor(t).astype(int)
+    w = (t - i0)[:, None, None]
+    return (1 - w) * joints[i0] + w * joints[np.minimum(i0 + 1, T - 1)]
+
+
+def join(first, second, cycle: int, fps: float):
+    """`first` then `second` joined at their closest postures (module docstring, 3).
+    -> (joints (T,15,3), k: the index of the first frame taken from ``second``)."""
+    from aspace_jax import body
+
+    a, b = np.asarray(first), np.asarray(second)
+    pa, pb = np.asarray(body.directions(a)), np.asarray(body.directions(b))
+    lo = max(0, len(a) - cycle)
+    half = max(2, len(b) // 2)
+    d2 = ((pa[lo:, None, :] - pb[None, :half, :]) ** 2).sum(-1)
+    k, j = np.unravel_index(np.argmin(d2), d2.shape)
+    k += lo
+    step = a[k, body.PELVIS] - a[k - 1, body.PELVIS] if k > 0 else np.zeros(3)
+    shift = a[k, body.PELVIS] + step - b[j, body.PELVIS]
+    shift[1] = 0.0  # heights stay each one's own
+    out = np.concatenate([a[:k + 1], b[j:] + shift], axis=0)
+    return out, k + 1
+
+
+def _track(cfg, model, seq, variant, view, joints, rates=(1.0,)):
+    from aspace_jax.tracking import track_test_sequence
+
+    c, params = _config(cfg, variant, int(model.d), rates)
+    return track_test_sequence(model, seq, view, joints, c, params, seed=cfg.experiment.seed,
+                               runs=int(cfg.eval.runs), timing_pass=False)
+
+
+def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
+    from aspace_jax import action_model, body, datasets, misfit, recognition
+
+    m = cfg.model
+    kw = dict(max_disparity=common.sync_disparity(m.max_disparity), mu=m.mu)
+    cycles = {a: datasets.action_cycles(a, data, split="train", min_cycles=2) for a in cfg.data.actions}
+    first = cfg.data.actions[0]
+    walk, _ = action_model.learn_from_motions(list(cycles[first].joints), b=m.b, d=m.d, **kw)
+    multi, infos = action_model.learn_actions({a: list(c.joints) for a, c in cycles.items()},
+                                              b=[m.b] + [m.b_other] * (len(cycles) - 1), d=m.d, **kw)
+    names = multi.action_names
+    cells = list(itertools.product(cfg.eval.views, cfg.eval.joint_sets, cfg.tracker.variants))
+    tests = {n: datasets.test_sequence(n, data) for n in (*cfg.data.walks, *cfg.data.runs)}
+    label = {n: first for n in cfg.data.walks} | {n: "run" if "run" in names else names[-1] for n in cfg.data.runs}
+    before, after = (datasets.test_sequence(n, data) for n in cfg.data.transition)
+    slow = [_chunk(s, data) for s in cfg.data.slow]
+    other = [_chunk(s, data) for s in cfg.data.misfit]
+    fps = float(tests[cfg.data.walks[0]].fps)
+    n_total = (len(cfg.data.walks) * 2 + len(cfg.data.runs)) * len(cells) + len(cfg.eval.views) * len(
+        cfg.eval.joint_sets) + (1 + len(cfg.data.paces) + len(slow)) * len(cells) * 2 \
+        + (len(cfg.data.walks) + len(other)) * len(cfg.eval.views) * len(cfg.eval.joint_sets)
+    bar = progress(n_total, cfg.experiment.name)
+
+    actions_rows = []
+    for name, seq in tests.items():
+        for view, js, variant in cells:
+            row = {"sequence": name, "truth": label[name], "view": view, "joints": js, "tracker": variant}
+            if name in cfg.data.walks:
+                row["walk_mm"] = _track(cfg, walk, seq, variant, view, js).row["mean_mm"]
+                bar.update()
+            r = _track(cfg, multi, seq, variant, view, js)
+            rec = recognition.recognise(r.result.outputs.action_posterior, names, label[name])
+            row.update(multi_mm=r.row["mean_mm"], multi_std_mm=r.row["std_mm"], accuracy=rec.accuracy)
+            actions_rows.append(row)
+            bar.update()
+
+    joined, k = join(before.joints, after.joints, int(multi.segments.length[0]), fps)
+    trans_seq = _sequence(joined, f"{before.name}+{after.name}", fps)
+    d = int(multi.d)
+    truth = [label.get(before.name, first)] * (k - d) + [label.get(after.name, names[-1])] * (len(joined) - k)
+    transition = []
+    for view, js in itertools.product(cfg.eval.views, cfg.eval.joint_sets):
+        r = _track(cfg, multi, trans_seq, "pft", view, js)
+        rec = recognition.recognise(r.result.outputs.action_posterior, names, truth)
+        delay = recognition.switch_delay(rec.labels, names, truth[-1], k - d)
+        transition.append({"view": view, "joints": js, "accuracy": rec.accuracy, "mean_mm": r.row["mean_mm"],
+                           "delay_s": None if delay is None else delay / fps})
+        bar.update()
+
+    pace_rows = []
+    paced = [("S1 at 1.0", tests[cfg.data.walks[0]])] + [
+        (f"S1 at {p:g}", _sequence(played_at(tests[cfg.data.walks[0]].joints, p), f"S1 at {p:g}", fps))
+        for p in cfg.data.paces] + [(s.name, s) for s in slow]
+    for name, seq in paced:
+        for view, js, variant in cells:
+            one = _track(cfg, walk, seq, variant, view, js)
+            many = _track(cfg, walk, seq, variant, view, js, cfg.tracker.rates)
+            pace_rows.append({"sequence": name, "view": view, "joints": js, "tracker": variant,
+                              "one_rate_mm": one.row["mean_mm"], "rates_mm": many.row["mean_mm"],
+                              "rates_std_mm": many.row["std_mm"],
+                              "mean_rate": float(np.mean(many.result.outputs.rate))})
+            bar.update(2)
+    base = {(r["view"], r["joints"], r["tracker"]): r["one_rate_mm"] for r in pace_rows if r["sequence"] == "S1 at 1.0"}
+    for r in pace_rows:
+        r["ratio_to_S1"] = r["rates_mm"] / base[(r["view"], r["joints"], r["tracker"])]
+
+    flag_rows = []
+    for seq in [tests[n] for n in cfg.data.walks] + other:
+        for view, js in itertools.product(cfg.eval.views, cfg.eval.joint_sets):
+            r = _track(cfg, walk, seq, "pft", view, js)
+            c, params = _config(cfg, "pft", d)
+            ref = misfit.reference(jax.random.PRNGKey(cfg.experiment.seed), walk, view, body.parse_joint_set(js), c,
+                                   params)
+            fl = misfit.flagged_frames(r.result.outputs, ref, float(params.gamma), float(seq.fps))
+            flag_rows.append({"sequence": seq.name, "view": view, "joints": js, "mean_mm": r.row["mean_mm"],
+                              "flagged": float(np.mean(fl)), "reference_mm": 1000 * ref.distance})
+            bar.update()
+    bar.close()
+    return {"source": common.source_label(cycles[first].source), "runs": cfg.eval.runs,
+            "particles": cfg.tracker.particles, "rates": list(cfg.tracker.rates),
+            "model": {"actions": list(names), "b": multi.b, "b_first": m.b, "b_other": m.b_other,
+                      "explained": infos["space_explained"], "F": {a: infos[a]["F"] for a in names},
+                      "cycles": {a: infos[a]["n_cycles"] for a in names}},
+            "actions": actions_rows, "transition": {"frame": int(k), "frames": int(len(joined)), "cells": transition},
+            "pace": pace_rows, "misfit": flag_rows}
+
+
+def markdown(results: dict) -> str:
+    """The four tables: walks and runs, the transition, pace, the flags."""
+    fmt = common.fmt
+    acts = results["actions"]
+    variants = list(dict.fromkeys(r["tracker"] for r in acts))
+    head = ["sequence", "cell"] + [f"{v.upper()} walk model" for v in variants] + \
+           [f"{v.upper()} {'+'.join(results['model']['actions'])}" for v in variants] + ["accuracy PFT"]
+    by = {(r["sequence"], r["view"], r["joints"], r["tracker"]): r for r in acts}
+    rows = []
+    for (s, v, j) in dict.fromkeys((r["sequence"], r["view"], r["joints"]) for r in acts):
+        line = [s, f"{v}/{j}"]
+        line += [fmt(by[(s, v, j, t)].get("walk_mm")) if "walk_mm" in by[(s, v, j, t)] else "–" for t in variants]
+        line += [f"{fmt(by[(s, v, j, t)]['multi_mm'])} ± {fmt(by[(s, v, j, t)]['multi_std_mm'])}" for t in variants]
+        acc = by.get((s, v, j, "pft"), by[(s, v, j, variants[0])])["accuracy"]
+        line.append(f"{100 * acc:.1f} %")
+        rows.append(line)
+    mdl = results["model"]
+    tr = results["transition"]
+    trows = [[f"{c['view']}/{c['joints']}", fmt(c["mean_mm"]), f"{100 * c['accuracy']:.1f} %",
+              "never" if c["delay_s"] is None else f"{c['delay_s']:.2f} s"] for c in tr["cells"]]
+    prow = [[r["sequence"], f"{r['view']}/{r['joints']}", r["tracker"].upper(), fmt(r["one_rate_mm"]),
+             f"{fmt(r['rates_mm'])} ± {fmt(r['rates_std_mm'])}", fmt(r["mean_rate"]), fmt(r["ratio_to_S1"])]
+            for r in results["pace"]]
+    frow = [[r["sequence"], f"{r['view']}/{r['joints']}", fmt(r["mean_mm"]), fmt(r["reference_mm"]),
+             f"{100 * r['flagged']:.1f} %"] for r in results["misfit"]]
+    return "\n".join([
+        f"Model of {', '.join(mdl['actions'])} in one nested aSpace: b = {mdl['b']} ({mdl['b_first']} of the "
+        f"{mdl['actions'][0]}'s own PCA + {mdl['b_other']} per later action), "
+        f"{100 * mdl['explained']:.1f} % of the union's variance; "
+        + ", ".join(f"{a}: {mdl['cycles'][a]} cycles, F = {mdl['F'][a]}" for a in mdl["actions"])
+        + f".  N = {results['particles']}, {results['runs']} runs per cell; errors in mm (eq. 6.1), mean ± run std; "
+          "accuracy = share of frames whose most probable action (mean over runs) is the catalogue's.",
+        "",
+        common.md_table(rows, head),
+        "",
+        f"Walk → run transition: {tr['frames']} frames, the run from frame {tr['frame']} (PFT; delay = from the "
+        "switch until every later frame is labelled run).",
+        "",
+        common.md_table(trows, ["cell", "mean mm", "accuracy", "delay"]),
+        "",
+        f"Pace: the walking model with one rate (1) and with rates {results['rates']}; ratio = error with rates / "
+        "S1's error at its own pace with one rate.",
+        "",
+        common.md_table(prow, ["sequence", "cell", "tracker", "one rate", "rates", "mean rate", "ratio"]),
+        "",
+        "Not my action: the walking model, PFT; reference = the fit distance on the model's own mean performance "
+        "in that cell (`misfit.reference`); flagged = share of frames flagged in at least half of the runs.",
+        "",
+        common.md_table(frow, ["sequence", "cell", "mean mm", "reference mm", "flagged"]),
+    ])

@@ -1,0 +1,131 @@
+"""Frames where the motion prior does not fit what is observed ("this is not my action").
+
+A tracker always returns an estimate, also when the person does something the model
+was never trained on (a walking model on a jump or a run): the particles follow the
+evidence as far as the prior lets them and the numbers look plausible.  Two signs in
+the tracker's own per-frame output (`tracker.StepOutput`) say when that happens:
+
+- the fit: the likelihood of eq. 5.10 is exp(−γ · mean distance in metres), so
+  D_t = −log_lik_t / γ is the distance in metres that the particles' average fit
+  implies.  It depends on the view and on the observed joints (fewer joints are fitted
+  more closely), so it is compared with D_ref, the same quantity when the tracker
+  follows the model's own mean performance(s) in the same view, joints and settings
+  (`reference`): a frame is flagged when its trailing mean over ``window_s`` exceeds
+  ``ratio`` · D_ref;
+- the posture filter (PFT): the share of slots still rejected at the redraw bound
+  (`StepOutput.hit_bound`), trailing mean above ``hit``: the evidence pulls every
+  particle out of the learnt band.
+
+The defaults (ratio 13, hit 0.05, 0.25 s) were set on CMU walks of people in and out
+of the training set against jumps and runs, in both views and with 3 and 15 joints
+(REPORT.md, "Several actions"): on walks that stay walks the D ratio stays below about
+5, on jumps and runs it passes 13 within a fraction of a second.  A walk that turns
+without a model of the turn, or slows to a stop, is flagged too: there the prior does
+not fit either.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from aspace_jax import aspace as aspace_mod
+from aspace_jax import body
+
+RATIO = 13.0
+HIT = 0.05
+WINDOW_S = 0.25
+
+
+class MisfitConfig(NamedTuple):
+    """Thresholds of `flags`: ratio (× D_ref), hit (share of slots at the bound),
+    window_s (seconds of the trailing mean)."""
+
+    ratio: float = RATIO
+    hit: float = HIT
+    window_s: float = WINDOW_S
+
+
+class Reference(NamedTuple):
+    """distance: () D_ref in metres, the median implied fit distance when the tracker
+    follows the model's own mean performance(s) (`reference`)."""
+
+    distance: float
+
+
+def implied_distance(log_lik, gamma):
+    """D = −log_lik / γ: the fit distance in metres implied by eq. 5.10's mean
+    likelihood.  (…,T) -> (…,T)."""
+    return -jnp.asarray(log_lik) / jnp.asarray(gamma)
+
+
+def trailing_mean(x, n: int):
+    """Mean of the last min(t+1, n) values along the last axis.  (…,T) -> (…,T)."""
+    x = jnp.asarray(x, jnp.result_type(float))
+    n = max(1, int(n))
+    c = jnp.cumsum(x, axis=-1)
+    pad = jnp.concatenate([jnp.zeros(x.shape[:-1] + (1,), x.dtype), c], axis=-1)  # pad[t] = Σ_{<t}
+    T = x.shape[-1]
+    t = jnp.arange(T)
+    lo = jnp.maximum(t + 1 - n, 0)
+    return (c - jnp.take(pad, lo, axis=-1)) / (t + 1 - lo).astype(x.dtype)
+
+
+def flags(outputs, reference: Reference, gamma, fps: float, config: MisfitConfig = MisfitConfig()):
+    """Per-frame "the prior does not fit" flags of a tracker's outputs.
+
+    outputs: StepOutput with leaves (…,T) (log_lik, hit_bound); reference: `Reference`
+    of the same view, joints and settings; gamma: the likelihood's γ (1/m); fps: the
+    frame rate (the trailing window is window_s·fps frames).  -> (…,T) bool.
+    Frames with nothing observed (log_lik 0) count as fitting."""
+    n = int(round(float(config.window_s) * float(fps)))
+    D = trailing_mean(implied_distance(outputs.log_lik, gamma), n)
+    H = trailing_mean(outputs.hit_bound, n)
+    ref = max(float(reference.distance), 1e-6)
+    return (D > float(config.ratio) * ref) | (H > float(config.hit))
+
+
+def flagged_frames(outputs, reference: Reference, gamma, fps: float, config: MisfitConfig = MisfitConfig()):
+    """The frames of several runs that at least half the runs flag (`flags`).
+    outputs: StepOutput with leaves (R,T) (or (T,) for one run).  -> (T,) bool."""
+    fl = np.asarray(flags(outputs, reference, gamma, fps, config))
+    return fl.reshape(-1, fl.shape[-1]).mean(axis=0) >= 0.5
+
+
+def mean_performances(model, cycles: int = 3, speed: float = 1.3) -> list:
+    """The model's mean performance of each action as a joint sequence: Ψ̄ reconstructed
+    (§5.4), ``cycles`` times over for a cyclic action, with the model's limb lengths and
+    the pelvis moving at ``speed`` m/s, in its performance frame.  -> list of (T,15,3)."""
+    from aspace_jax import action_model, mocap
+
+    if model.lengths is None:
+        raise ValueError("model: has no limb lengths (trained before they were stored); retrain it")
+    fps = float(model.fps) if model.fps is not None else action_model.DEFAULT_FPS
+    out = []
+    for m in action_model.split(model):
+        x = np.asarray(m.mean)
+        if bool(m.cyclic):
+            x = np.tile(x, (int(cycles), 1))
+        psi = np.asarray(aspace_mod.reconstruct(model.space, jnp.asarray(x)))
+        t = np.arange(len(psi)) / fps
+        roots = np.stack([speed * t, np.zeros_like(t), np.zeros_like(t)], -1)
+        out.append(mocap.to_performance_frame(np.asarray(body.forward(psi, np.asarray(model.lengths), roots))))
+    return out
+
+
+def reference(key, model, camera="lateral", joint_ids=None, config=None, params=None, runs: int = 3) -> Reference:
+    """D_ref: track the model's mean performance of every action (`mean_performances`)
+    with the same camera kind, joints, config and parameters as the sequence to check,
+    and take the median of D over all frames and runs.  -> Reference."""
+    from aspace_jax.tracker import TrackerConfig, TrackerParams, track_sequence
+
+    config = config or TrackerConfig.defaults()
+    params = params or TrackerParams.defaults()
+    ds = []
+    for k, joints in zip(jax.random.split(key, model.n_actions), mean_performances(model)):
+        res = track_sequence(k, model, joints, camera, joint_ids, config, params, runs=runs)
+        ds.append(np.asarray(implied_distance(res.outputs.log_lik, params.gamma)).ravel())
+    return Reference(distance=float(np.median(np.concatenate(ds))))

@@ -1,0 +1,58 @@
+"""The "not my action" flags and action recognition, against plain NumPy."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from aspace_jax import misfit, recognition
+
+
+def _np_trailing(x, n):
+    out = np.empty_like(x, dtype=float)
+    for t in range(x.shape[-1]):
+        out[..., t] = x[..., max(0, t + 1 - n):t + 1].mean(axis=-1)
+    return out
+
+
+@pytest.mark.parametrize("n", [1, 3, 7, 50])
+def test_trailing_mean_matches_loop(n):
+    x = np.random.default_rng(0).normal(size=(2, 20))
+    np.testing.assert_allclose(np.asarray(misfit.trailing_mean(x, n)), _np_trailing(x, n), rtol=1e-6, atol=1e-12)
+
+
+def test_flags_follow_distance_and_bound_hits():
+    T, gamma, fps = 40, 80.0, 20.0  # window 0.25 s = 5 frames
+    D = np.full((1, T), 0.01)
+    D[0, 20:] = 0.5  # the fit breaks from frame 20
+    hit = np.zeros((1, T))
+    hit[0, 5:8] = 1.0  # a burst of bound hits
+    out = SimpleNamespace(log_lik=-gamma * D, hit_bound=hit)
+    ref = misfit.Reference(distance=0.01)
+    got = np.asarray(misfit.flags(out, ref, gamma, fps))
+    n = 5
+    want = (_np_trailing(D, n) > 13 * 0.01) | (_np_trailing(hit, n) > 0.05)
+    np.testing.assert_array_equal(got, want)
+    assert not got[0, :5].any() and got[0, 5:12].all() and got[0, 22:].all()
+    # a larger reference raises the bar: the broken fit is then within 13×
+    calm = SimpleNamespace(log_lik=out.log_lik, hit_bound=0 * hit)
+    assert not np.asarray(misfit.flags(calm, misfit.Reference(0.05), gamma, fps)).any()
+
+
+def test_recognise_labels_accuracy_and_switch():
+    post = np.zeros((2, 6, 2))
+    post[:, :2, 0] = 0.9
+    post[:, :2, 1] = 0.1
+    post[:, 2:, 0] = 0.2
+    post[:, 2:, 1] = 0.8
+    r = recognition.recognise(post, ("walk", "run"), truth="run")
+    np.testing.assert_array_equal(r.labels, [0, 0, 1, 1, 1, 1])
+    assert r.accuracy == pytest.approx(4 / 6)
+    assert r.switch == 2
+    assert recognition.switch_delay(r.labels, r.names, "run", at=1) == 1
+    r2 = recognition.recognise(post[0], ("walk", "run"), truth=["walk"] * 2 + ["run"] * 4)
+    assert r2.accuracy == 1.0
+    with pytest.raises(ValueError, match="jump"):
+        recognition.recognise(post, ("walk", "run"), truth="jump")
+    with pytest.raises(ValueError, match="expected"):
+        recognition.recognise(post[..., :1], ("walk", "run"))
