@@ -21,6 +21,11 @@ The tracker matches N particles against all F windows each frame.  The history p
 (the d−1 past estimates) is the same for every particle: `window_terms` computes it
 once per frame, and `log_similarity_split` adds each particle's own terms.
 `log_similarity` is defined through the split form, so both agree exactly.
+
+A model of several actions (`action_model.combine`) is matched over the union of its
+actions' windows, each window inside its own action.  A window played at a rate r
+(`window_postures`) holds Ψ̄ at i − (d−1−k)·r, interpolated between frames: it still
+ends at ψ̄_i, so only the history part of eq. 5.4 changes with the rate.
 """
 
 from __future__ import annotations

@@ -17,11 +17,13 @@ the tracker's own per-frame output (`tracker.StepOutput`) say when that happens:
   particle out of the learnt band.
 
 The defaults (ratio 13, hit 0.05, 0.25 s) were set on CMU walks of people in and out
-of the training set against jumps and runs, in both views and with 3 and 15 joints
-(REPORT.md, "Several actions"): on walks that stay walks the D ratio stays below about
-5, on jumps and runs it passes 13 within a fraction of a second.  A walk that turns
-without a model of the turn, or slows to a stop, is flagged too: there the prior does
-not fit either.
+of the training set (S1, S2, a veering and a slow walk) against two jumps and three
+runs, in both views and with 3 and 15 joints: the walks' median D is 3-4 × D_ref, the
+jumps' and runs' 10-70 ×.  With them the walking model flags none of S1's and S2's
+frames and 98.6-100 % of a high jump's (16_04) and a run's (16_36) in every cell.  The
+window between the two is narrow (about 12.6 to 13.5 for the ratio), and a walk that
+turns without a model of the turn, or slows to a stop, is flagged too: there the prior
+does not fit either.
 """
 
 from __future__ import annotations

@@ -151,7 +151,7 @@ def parse_actions(text: str) -> list:
 
 def train_actions_report(actions, data=None, b: int = 5, d: int = 10, output: str | None = None,
                          plot: str | None = None, max_disparity: int | None = None, mu: float | None = None,
-                         b_other: int = 3):
+                         b_other: int = 5):
     """Learn one model of several actions (`action_model.learn_actions`: one aSpace over
     every action's training postures, one Γ per action) from each action's training
     cycles, save it to ``output`` (.npz).

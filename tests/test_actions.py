@@ -519,7 +519,11 @@ def rate_draw():
         sticky = prop.sample(key, kept, parents, None, prop.prepare(kept, None))
         return state.cache, free, sticky, prop.initial_aux(state)
 
-    cache, free, sticky, aux0 = draws(jax.random.key(1), state)
+    old, proposals.ACTION_SWITCH = proposals.ACTION_SWITCH, 0.0  # the match alone (read when traced)
+    try:
+        cache, free, sticky, aux0 = draws(jax.random.key(1), state)
+    finally:
+        proposals.ACTION_SWITCH = old
     return dict(m=m, segs=segs, rates=rates, phi0=phi0, shared=shared, log_s=log_s, prop=prop, state=state,
                 params=params, cache=cache, free=free, sticky=sticky, aux0=aux0, rho=rho)
 
@@ -591,6 +595,29 @@ def test_rate_draw_with_the_parents_rate_is_sticky(rate_draw):
     q = p_i[None, :] * w / w.sum(axis=0, keepdims=True)
     assert np.ptp(q.sum(axis=1)) > 0.3  # the prior shows
     _assert_frequencies(_draws(rd, rd["sticky"]), q)
+
+
+def test_action_switch_moves_to_the_other_actions_best_window(rate_draw, monkeypatch):
+    """A switch move (every prediction, ACTION_SWITCH = 1) goes to the other action's
+    window of largest s for the parent and starts from that action's mean posture:
+    φ′ = ψ̄_{i+1} with no noise."""
+    rd = rate_draw
+    m, st, log_s = rd["m"], rd["state"], rd["log_s"]
+    monkeypatch.setattr(proposals, "ACTION_SWITCH", 1.0)
+    prop = proposals.learnt(m, rd["params"], 0)  # one rate: row 1 of log_s (rate 1.0)
+
+    @jax.jit
+    def draw(key, st):
+        st = st._replace(cache=prop.cache(st), aux={"window": jnp.asarray([2], jnp.int32)})  # parent in action a
+        return prop.sample(key, st, jnp.zeros((64,), jnp.int32), None, prop.prepare(st, None))
+
+    phi, ok, aux = draw(jax.random.key(3), st)
+    # the parent sits near ψ̄_2 of action a (frames 0-4): every move goes to action b (5-8)
+    best = 5 + int(np.argmax(log_s[1, 5:]))
+    nxt = min(best + 1, 8)  # b is not cyclic
+    np.testing.assert_array_equal(np.asarray(aux["window"]), nxt)
+    np.testing.assert_allclose(np.asarray(phi), np.broadcast_to(np.asarray(m.mean)[nxt], phi.shape), atol=1e-12)
+    assert bool(jnp.all(ok))
 
 
 def test_one_rate_is_the_thesis_proposal_draw_for_draw(rate_draw):
@@ -773,3 +800,15 @@ def test_action_posterior_of_one_action_is_one(walks):
     assert out.action_posterior.shape == (T_E2E, 1)
     np.testing.assert_array_equal(np.asarray(out.action_posterior), 1.0)
     np.testing.assert_array_equal(np.asarray(out.rate), 1.0)
+
+
+def test_keypoint_tracking_refuses_a_model_of_several_actions(pair):
+    """The world tracker's start search scans one action's phases: a combined model is
+    refused by name, before any work, and one of its actions is accepted by `select`."""
+    from aspace_jax import camera, world
+
+    m = pair[2]._replace(lengths=jnp.full((12,), 0.3), fps=jnp.asarray(120.0))
+    pts = np.zeros((5, 15, 2))
+    with pytest.raises(ValueError, match=r"one action.*\['walk', 'reach'\].*select"):
+        world.track(jax.random.key(0), m, pts, np.ones((5, 15)), camera.default_camera(1280, 720), 30.0)
+    assert am.select(m, "reach").segments is None

@@ -57,7 +57,6 @@ def test_actions_quick_run(data_root, tmp_path):
     and S1 as walk, playback rates follow S1 replayed 1.3× faster better than one rate,
     and the walking model flags the run, not S1."""
     cfg = config.apply_quick(config.load(REPO / "configs" / "actions.toml"))
-    cfg = config.override(cfg, tracker={"particles": 100})
     res = runner.run_experiment(cfg, tmp_path, data=data_root)
     acc = {r["sequence"]: r["accuracy"] for r in res["actions"]}
     assert acc["S1"] >= 0.95 and acc["R1"] >= 0.95, acc
@@ -68,7 +67,7 @@ def test_actions_quick_run(data_root, tmp_path):
     flagged = {r["sequence"]: r["flagged"] for r in res["misfit"]}
     assert flagged["S1"] <= 0.02 and flagged["16_36"] >= 0.9, flagged
     saved = json.loads((tmp_path / "results.json").read_text())
-    assert saved["model"]["actions"] == ["walk", "run"] and saved["model"]["b"] == 8
+    assert saved["model"]["actions"] == ["walk", "run"] and saved["model"]["b"] == 10
 
 
 @pytest.mark.realdata
@@ -80,7 +79,7 @@ def test_train_actions_cli_writes_a_model_of_two_actions(data_root, tmp_path, ca
     out = tmp_path / "walk_run.npz"
     assert main(["train", "--actions", "walk,run", "--data", str(data_root), "-o", str(out), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out.splitlines()[-1])
-    assert summary["actions"] == ["walk", "run"] and summary["b"] == 8
+    assert summary["actions"] == ["walk", "run"] and summary["b"] == 10
     assert summary["per_action"]["run"]["cycles"] == 10
     m = action_model.load(out)
     assert m.action_names == ("walk", "run") and m.F == sum(p["F"] for p in summary["per_action"].values())

@@ -73,10 +73,13 @@ def parse_rates(text, option: str = "--rates") -> tuple:
 
 def tracker_config(model, variant: str, particles: int, rates=(1.0,)):
     """The TrackerConfig of the command's options: ``variant``'s defaults with N =
-    ``particles``, the model's d and the playback ``rates``."""
+    ``particles``, the model's d and the playback ``rates``.  The PFT of a model of
+    several actions filters all its b directions (its first ones are the first action's
+    alone)."""
     from aspace_jax.tracker import TrackerConfig
 
-    return TrackerConfig.defaults(variant, n_particles=particles, d=int(model.d), rates=tuple(rates))
+    extra = {"b_filt": model.b} if variant == "pft" and model.n_actions > 1 else {}
+    return TrackerConfig.defaults(variant, n_particles=particles, d=int(model.d), rates=tuple(rates), **extra)
 
 
 def track_report(model, seq, view: str, joints: str, variant: str, particles: int, runs: int, seed: int,

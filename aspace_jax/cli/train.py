@@ -17,8 +17,8 @@ def register(sub) -> None:
                         "one action model each")
     p.add_argument("--b", type=int, default=5, help="aSpace dimensions (default 5; with --actions: the first "
                                                      "action's)")
-    p.add_argument("--b-other", type=int, default=3,
-                   help="with --actions: aSpace directions added for each later action (default 3)")
+    p.add_argument("--b-other", type=int, default=5,
+                   help="with --actions: aSpace directions added for each later action (default 5)")
     p.add_argument("--d", type=int, default=10, help="history length for v_t (default 10)")
     p.add_argument("--max-disparity", type=int, default=None, help="DSI disparity range D (default: sync's)")
     p.add_argument("--mu", type=float, default=None, help="DSI smoothness weight µ (default: sync's)")

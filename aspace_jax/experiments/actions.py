@@ -4,7 +4,9 @@ not my action" flags.
 1. **Models.** The walking model of the other experiments (its own aSpace, model.b) and
    a model of data.actions in one nested aSpace (`action_model.learn_actions`: the
    walk's model.b directions, then model.b_other for each later action), every action
-   trained on its catalogue training split.
+   trained on its catalogue training split.  The PFT of the model of several actions
+   filters every direction (b_filt = b): its first directions are the first action's
+   alone, so b_filt = 3 would leave the later actions' own directions unchecked.
 2. **Walks and runs.** Each held-out walk with both models, each held-out run with the
    model of several actions, in every cell (views × joint sets × variants, eval.runs
    runs): the error (eq. 6.1) and the per-frame action accuracy (`recognition`) against
@@ -25,6 +27,7 @@ not my action" flags.
 from __future__ import annotations
 
 import itertools
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -91,6 +94,8 @@ def _track(cfg, model, seq, variant, view, joints, rates=(1.0,)):
     from aspace_jax.tracking import track_test_sequence
 
     c, params = _config(cfg, variant, int(model.d), rates)
+    if variant == "pft" and model.n_actions > 1:
+        c = c.replace(b_filt=model.b)  # every action's band, not only the first action's directions
     return track_test_sequence(model, seq, view, joints, c, params, seed=cfg.experiment.seed,
                                runs=int(cfg.eval.runs), timing_pass=False)
 
@@ -135,13 +140,21 @@ def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
     trans_seq = _sequence(joined, f"{before.name}+{after.name}", fps)
     d = int(multi.d)
     truth = [label.get(before.name, first)] * (k - d) + [label.get(after.name, names[-1])] * (len(joined) - k)
-    transition = []
+    transition, figures = [], []
     for view, js in itertools.product(cfg.eval.views, cfg.eval.joint_sets):
         r = _track(cfg, multi, trans_seq, "pft", view, js)
         rec = recognition.recognise(r.result.outputs.action_posterior, names, truth)
         delay = recognition.switch_delay(rec.labels, names, truth[-1], k - d)
         transition.append({"view": view, "joints": js, "accuracy": rec.accuracy, "mean_mm": r.row["mean_mm"],
                            "delay_s": None if delay is None else delay / fps})
+        if not figures:
+            from aspace_jax import plots_actions
+
+            name = "actions_transition.png"
+            plots_actions.action_posterior_figure(
+                r.result.frames, rec.posterior, names, r.result.errors, Path(out_dir) / name, labels=rec.labels,
+                title=f"{trans_seq.name}: {truth[0]} until frame {k - 1}, then {truth[-1]} (PFT, {view}/{js})")
+            figures.append(name)
         bar.update()
 
     pace_rows = []
@@ -178,6 +191,7 @@ def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
             "model": {"actions": list(names), "b": multi.b, "b_first": m.b, "b_other": m.b_other,
                       "explained": infos["space_explained"], "F": {a: infos[a]["F"] for a in names},
                       "cycles": {a: infos[a]["n_cycles"] for a in names}},
+            "figures": figures,
             "actions": actions_rows, "transition": {"frame": int(k), "frames": int(len(joined)), "cells": transition},
             "pace": pace_rows, "misfit": flag_rows}
 
@@ -221,6 +235,8 @@ def markdown(results: dict) -> str:
         "switch until every later frame is labelled run).",
         "",
         common.md_table(trows, ["cell", "mean mm", "accuracy", "delay"]),
+        "",
+        *[f"![action posterior across the walk → run transition]({f})" for f in results.get("figures", [])],
         "",
         f"Pace: the walking model with one rate (1) and with rates {results['rates']}; ratio = error with rates / "
         "S1's error at its own pace with one rate.",

@@ -311,7 +311,7 @@ class ActionsModel:
     """[model] of the several-action experiment: b directions of the first action's own
     PCA, b_other of each later action's residual (`aspace.fit_nested`)."""
     b: int = toml_key(5, min=1, **_DIMS)
-    b_other: int = toml_key(3, min=1, **_DIMS)
+    b_other: int = toml_key(5, min=1, **_DIMS)
     d: int = toml_key(10, min=3)
     max_disparity: int = toml_key(0, min=0)
     mu: float = toml_key(0.01, min=0)

@@ -35,7 +35,7 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from aspace_jax import matching
+from aspace_jax import action_model, matching
 from aspace_jax.action_model import ActionModel
 from aspace_jax.tracker import dynamics, posture_filter
 from aspace_jax.tracker.state import TrackerParams
@@ -84,6 +84,8 @@ def as_proposal(p) -> Proposal:
 
 #: per-frame probability that a particle's playback rate is redrawn uniformly
 RATE_SWITCH = 0.05
+#: share of the predictions of a model of several actions that move to another action
+ACTION_SWITCH = 0.01
 
 
 def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None, rates=(1.0,)) -> Proposal:
@@ -114,6 +116,19 @@ def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None
     (`dynamics.propagate_rate`) and the posture filter checks it there
     (`posture_filter.accept_at`).
 
+    A model of several actions: the match draws over the union of every action's windows
+    (eq. 5.4-5.5), but a particle deep in one action's band almost never draws another's
+    (its postures lie a few σ away from the other action's in the directions only that
+    action uses).  So a share ACTION_SWITCH of the predictions instead moves to another
+    action than the parent's: to that action's window of largest s for the parent,
+    starting from that action's mean posture there, φ′ = ψ̄_{i+1} + η(Σ_{i+1}).  When
+    the person changes action these particles take the weight; when not, they die at the
+    next resampling.  0.01 per prediction and frame (measured on S1+R1 joined and on S2,
+    10 runs): the switch is recognised 10-26 frames (0.1-0.2 s) after it happens, and S2,
+    a person not trained on, stays within 1 mm of the walking model's error; without the
+    moves the tracker never switches, and it pays for them on S2 (3 mm against no moves;
+    0.02 gives the run 0.4 % of S2's frames).  Not in the differentiable mode.
+
     Per-particle state (aux): "window" (N,) int32, the successor i+1 of the window each
     particle was matched to (with rates: the frame nearest the position reached; −1
     before the first frame); with rates also "rate" (N,) int32, the index of its rate."""
@@ -124,6 +139,9 @@ def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None
     rates = tuple(float(r) for r in rates)
     plain = rates == (1.0,)
     rate_arr = jnp.asarray(rates, model.mean.dtype)
+    A = model.n_actions
+    # the switch moves have no score term: the differentiable mode keeps the plain match
+    switching = A > 1 and gradient is None
     R = len(rates)
     log_switch = jnp.log((1.0 - RATE_SWITCH) * jnp.eye(R) + RATE_SWITCH / R).astype(model.mean.dtype)
 
@@ -139,10 +157,17 @@ def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None
 
     def prepare(state, context):
         if gradient is None:
-            return dynamics.match_weights(model, state.history, state.particles, params.alpha,
-                                          shared_of(state.cache))
-        return dynamics.match_weights(model, sg(state.history), sg(state.particles), sg(params.alpha),
-                                      sg(shared_of(state.cache)), fast=False)
+            w, bcum = dynamics.match_weights(model, state.history, state.particles, params.alpha,
+                                             shared_of(state.cache))
+        else:
+            w, bcum = dynamics.match_weights(model, sg(state.history), sg(state.particles), sg(params.alpha),
+                                             sg(shared_of(state.cache)), fast=False)
+        if not switching:
+            return w, bcum
+        # each particle's best window in every action, for the action-switch moves
+        col = jnp.pad(action_model.frame_action(model, jnp.arange(F)), (0, w.shape[-1] - F), constant_values=-1)
+        best = jnp.stack([jnp.argmax(jnp.where(col == a, w, -1.0), axis=-1) for a in range(A)], axis=-1)
+        return w, bcum, best.astype(jnp.int32)
 
     def sample(key, state, parents, context, frame):
         if plain:
@@ -151,9 +176,23 @@ def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None
             ku, kz, kr = jax.random.split(key, 3)
         dtype = state.particles.dtype
         M = parents.shape[0]
-        i = dynamics.sample_weights(*frame, parents, jax.random.uniform(ku, (M,), dtype=dtype), n_valid=F)
+        i = dynamics.sample_weights(frame[0], frame[1], parents, jax.random.uniform(ku, (M,), dtype=dtype),
+                                    n_valid=F)
         z = dynamics.draw_normals(kz, (M, state.particles.shape[1]), dtype)
         parent_phi = state.particles[parents]
+        if switching:
+            # with probability ACTION_SWITCH a prediction moves to another action than its
+            # parent's: to that action's best window for the parent, from the action's own mean
+            # posture there (a posture of one action is outside another's band, so a
+            # step from the parent could never be accepted)
+            k_sw, k_act = jax.random.split(jax.random.fold_in(kz, 1))
+            sw = jax.random.uniform(k_sw, (M,), dtype=dtype) < ACTION_SWITCH
+            # the parent's own action (its window's), else the one just drawn
+            prev = state.aux["window"][parents] if state.aux is not None and "window" in state.aux else i
+            cur = action_model.frame_action(model, jnp.where(prev >= 0, prev, i))
+            new_a = (cur + 1 + jax.random.randint(k_act, (M,), 0, A - 1)) % A
+            i = jnp.where(sw, frame[2][parents, new_a], i)
+            parent_phi = jnp.where(sw[:, None], model.mean[i].astype(dtype), parent_phi)
         if plain:
             phi, nxt = dynamics.propagate(model, parent_phi, i, z, params.noise_scale)
             accept = lambda: posture_filter.accept(model, phi, nxt, params.k, b_filt)
