@@ -358,7 +358,7 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
         if "rate" in aux and len(rates) > 1:
             rate = jnp.sum(pi * rate_values.astype(phi.dtype)[aux["rate"]])
         else:
-            rate = jnp.asarray(rates[0] if proposal is None else 1.0, phi.dtype)
+            rate = jnp.asarray(rates[0] if proposal is None and config.variant != "generic" else 1.0, phi.dtype)
         joints = body.forward(aspace_mod.reconstruct(model.space, estimate), context.lengths, context.root)
         new = TrackerState(
             particles=phi,
