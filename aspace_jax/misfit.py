@@ -131,3 +131,20 @@ def reference(key, model, camera="lateral", joint_ids=None, config=None, params=
         res = track_sequence(k, model, joints, camera, joint_ids, config, params, runs=runs)
         ds.append(np.asarray(implied_distance(res.outputs.log_lik, params.gamma)).ravel())
     return Reference(distance=float(np.median(np.concatenate(ds))))
+
+
+def check(key, model, result, fps: float, camera="lateral", joint_ids=None, config=None, params=None,
+          runs: int = 3) -> dict:
+    """Where the prior does not fit a tracked sequence: D_ref (`reference`, ``runs``
+    runs with the same camera kind, joints, config and parameters) and the frames that
+    at least half of the result's runs flag (`flagged_frames`).  result: a
+    `tracker.TrackResult`.  -> {misfit_frames: share of the tracked frames flagged,
+    misfit_reference_mm: D_ref in mm, flagged: (K,) indices into the sequence}."""
+    from aspace_jax.tracker import TrackerParams
+
+    params = params if params is not None else TrackerParams.defaults()
+    ref = reference(key, model, camera, joint_ids, config, params, runs=runs)
+    flagged = flagged_frames(result.outputs, ref, params.gamma, fps=float(fps))
+    return {"misfit_frames": float(flagged.mean()) if flagged.size else 0.0,
+            "misfit_reference_mm": 1000.0 * float(ref.distance),
+            "flagged": np.asarray(result.frames)[flagged]}

@@ -92,6 +92,15 @@ class _Compiles:
         return total
 
 
+def for_model(config, model):
+    """``config`` fitted to the model: the PFT of a model of several actions filters all
+    its b directions (eq. 5.7), since its first ones are the first action's alone and
+    the later actions' own directions would go unchecked.  -> TrackerConfig."""
+    if config.variant == "pft" and model.n_actions > 1:
+        return config.replace(b_filt=model.b)
+    return config
+
+
 def track_test_sequence(model, seq, view: str, joints: str, config, params, *, seed: int = 0, runs: int = 30,
                         timing_pass: bool = True, refine=None, adapt=None) -> TrackingRun:
     """``runs`` runs of the tracker on test sequence ``seq`` in ONE vmapped call

@@ -143,9 +143,9 @@ def worker_sweep(args) -> dict:
     import numpy as np
     from jax.sharding import Mesh, PartitionSpec as P
 
-    from aspace_jax import aspace, body, camera, evaluate, sharding, tracker
+    from aspace_jax import evaluate, sharding, tracker
     from aspace_jax.tracker import TrackerConfig, TrackerParams
-    from benchmarks.bench_tracker import _f32, load_problem
+    from benchmarks.bench_tracker import _f32, inputs, load_problem
 
     model, gt, source = load_problem()
     model = _f32(model)
@@ -153,10 +153,7 @@ def worker_sweep(args) -> dict:
     gt = np.asarray(gt)
     frames = args.sweep_frames or gt.shape[0] - d
     gt = jnp.asarray(gt[: d + frames], jnp.float32)
-    cam = _f32(camera.lateral(np.asarray(gt[:, body.PELVIS])))
-    init = aspace.project(model.space, body.directions(gt[:d]))
-    obs = tracker.observe(cam, gt[d:])
-    ctxs = tracker.make_contexts(cam, gt[d:, body.PELVIS], body.limb_lengths(gt))
+    _, init, obs, ctxs = inputs(model, gt, d)
     params = TrackerParams(*(jnp.asarray(p, jnp.float32) for p in TrackerParams.defaults()))
     devs = jax.devices()[: args.devices]
     mesh = Mesh(np.asarray(devs, dtype=object), (sharding.PARTICLES,)) if len(devs) > 1 else None

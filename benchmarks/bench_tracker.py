@@ -60,6 +60,15 @@ def step_one(state, obs, ctx, model, config, params):
     return tracker.build(model, config, params).step(state, obs, ctx)
 
 
+def inputs(model, gt, d: int):
+    """What the tracker needs for a ground-truth sequence gt (T,15,3), float32: a lateral
+    camera, the first d postures, the observations and contexts of frames d..T−1."""
+    cam = _f32(camera.lateral(np.asarray(gt[:, body.PELVIS])))
+    init = aspace.project(model.space, body.directions(gt[:d]))
+    return cam, init, tracker.observe(cam, gt[d:]), tracker.make_contexts(cam, gt[d:, body.PELVIS],
+                                                                          body.limb_lengths(gt))
+
+
 def load_problem(actions=("walk",)):
     """(model, gt joints (T,15,3), source name)."""
     try:
@@ -103,10 +112,7 @@ def main(argv=None):
     gt_all = np.asarray(gt)
     gt = jnp.asarray(gt[: d + args.frames], jnp.float32)
     T = gt.shape[0] - d
-    cam = _f32(camera.lateral(np.asarray(gt[:, body.PELVIS])))
-    init = aspace.project(model.space, body.directions(gt[:d]))
-    obs = tracker.observe(cam, gt[d:])
-    ctxs = tracker.make_contexts(cam, gt[d:, body.PELVIS], body.limb_lengths(gt))
+    cam, init, obs, ctxs = inputs(model, gt, d)
     params = TrackerParams.defaults()
     params = TrackerParams(*(jnp.asarray(p, jnp.float32) for p in params))
     print(f"# source={source} F={model.mean.shape[0]} b={model.mean.shape[1]} frames={T} rates={rates} "
@@ -135,10 +141,7 @@ def main(argv=None):
     if args.batch:
         bf = args.batch_frames or gt_all.shape[0] - d
         g = jnp.asarray(gt_all[: d + bf], jnp.float32)
-        bcam = _f32(camera.lateral(np.asarray(g[:, body.PELVIS])))
-        binit = aspace.project(model.space, body.directions(g[:d]))
-        bobs = tracker.observe(bcam, g[d:])
-        bctx = tracker.make_contexts(bcam, g[d:, body.PELVIS], body.limb_lengths(g))
+        _, binit, bobs, bctx = inputs(model, g, d)
         print(f"# {args.batch} runs vmapped (run_batch), N={args.batch_n}, {bf} frames")
         for v in args.variants.split(","):
             cfg = TrackerConfig.defaults(v, n_particles=args.batch_n)

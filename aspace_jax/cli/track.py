@@ -77,9 +77,10 @@ def tracker_config(model, variant: str, particles: int, rates=(1.0,)):
     several actions filters all its b directions (its first ones are the first action's
     alone)."""
     from aspace_jax.tracker import TrackerConfig
+    from aspace_jax.tracking import for_model
 
-    extra = {"b_filt": model.b} if variant == "pft" and model.n_actions > 1 else {}
-    return TrackerConfig.defaults(variant, n_particles=particles, d=int(model.d), rates=tuple(rates), **extra)
+    return for_model(TrackerConfig.defaults(variant, n_particles=particles, d=int(model.d), rates=tuple(rates)),
+                     model)
 
 
 def track_report(model, seq, view: str, joints: str, variant: str, particles: int, runs: int, seed: int,
@@ -123,28 +124,6 @@ def frame_ranges(frames, limit: int = 6) -> str:
     return ", ".join(shown) + (", ..." if len(runs_) > limit else "")
 
 
-def misfit_report(model, res, seq, view: str, joints: str, config, params=None, seed: int = 0,
-                  reference_runs: int = 3) -> dict:
-    """Where the motion prior does not fit the tracked sequence (`misfit`): D_ref from
-    ``reference_runs`` runs on the model's own mean performance(s) with the same camera
-    kind, joints, config and parameters; a frame counts as flagged when at least half
-    the runs flag it.  -> {misfit_frames: share of the tracked frames flagged,
-    misfit_reference_mm: D_ref in mm, flagged: (K,) indices into the sequence}."""
-    import jax
-    import numpy as np
-
-    from aspace_jax import body, misfit
-    from aspace_jax.tracker import TrackerParams
-
-    params = params if params is not None else TrackerParams.defaults()
-    ids = body.parse_joint_set(joints)
-    ref = misfit.reference(jax.random.PRNGKey(int(seed)), model, view, ids, config, params, runs=reference_runs)
-    flagged = misfit.flagged_frames(res.outputs, ref, params.gamma, fps=float(seq.fps))
-    return {"misfit_frames": float(flagged.mean()) if flagged.size else 0.0,
-            "misfit_reference_mm": 1000.0 * float(ref.distance),
-            "flagged": np.asarray(res.frames)[flagged]}
-
-
 def action_shares(model, res) -> dict:
     """{action name: mean action posterior over runs and frames} of a model of several
     actions (`StepOutput.action_posterior`)."""
@@ -155,9 +134,10 @@ def action_shares(model, res) -> dict:
 
 
 def run(args) -> int:
+    import jax
     import numpy as np
 
-    from aspace_jax import action_model, datasets
+    from aspace_jax import action_model, body, datasets, misfit
     from aspace_jax.tracking import unobserved_frames
 
     if args.particles < 1 or args.runs < 1:  # checked before the model and the data are read
@@ -213,8 +193,9 @@ def run(args) -> int:
             out.update(misfit_frames=None, misfit_reference_mm=None)
         else:
             bar.note("checking the motion prior's fit (reference runs on the model's mean performance)")
-            fit = misfit_report(model, res, seq, args.view, args.joints,
-                                tracker_config(model, args.tracker, args.particles, rates), params, args.seed)
+            fit = misfit.check(jax.random.PRNGKey(int(args.seed)), model, res, seq.fps, args.view,
+                               body.parse_joint_set(args.joints),
+                               tracker_config(model, args.tracker, args.particles, rates), params)
             out.update(misfit_frames=fit["misfit_frames"], misfit_reference_mm=fit["misfit_reference_mm"])
         bar.update(what=f"tracked: {out['ms_per_frame']:.2f} ms/frame, compile {out['compile_s']:.1f} s")
         if args.plot:

@@ -36,8 +36,6 @@ from aspace_jax.experiments import common, config
 
 
 def _config(cfg, variant: str, d: int, rates=(1.0,)):
-    from aspace_jax.tracker import TrackerConfig
-
     c, params = common.tracker_setup(cfg, variant, d)
     return c.replace(rates=tuple(rates)), params
 
@@ -91,12 +89,10 @@ def join(first, second, cycle: int, fps: float):
 
 
 def _track(cfg, model, seq, variant, view, joints, rates=(1.0,)):
-    from aspace_jax.tracking import track_test_sequence
+    from aspace_jax.tracking import for_model, track_test_sequence
 
     c, params = _config(cfg, variant, int(model.d), rates)
-    if variant == "pft" and model.n_actions > 1:
-        c = c.replace(b_filt=model.b)  # every action's band, not only the first action's directions
-    return track_test_sequence(model, seq, view, joints, c, params, seed=cfg.experiment.seed,
+    return track_test_sequence(model, seq, view, joints, for_model(c, model), params, seed=cfg.experiment.seed,
                                runs=int(cfg.eval.runs), timing_pass=False)
 
 
@@ -179,11 +175,10 @@ def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
         for view, js in itertools.product(cfg.eval.views, cfg.eval.joint_sets):
             r = _track(cfg, walk, seq, "pft", view, js)
             c, params = _config(cfg, "pft", d)
-            ref = misfit.reference(jax.random.PRNGKey(cfg.experiment.seed), walk, view, body.parse_joint_set(js), c,
-                                   params)
-            fl = misfit.flagged_frames(r.result.outputs, ref, float(params.gamma), float(seq.fps))
+            fit = misfit.check(jax.random.PRNGKey(cfg.experiment.seed), walk, r.result, seq.fps, view,
+                               body.parse_joint_set(js), c, params)
             flag_rows.append({"sequence": seq.name, "view": view, "joints": js, "mean_mm": r.row["mean_mm"],
-                              "flagged": float(np.mean(fl)), "reference_mm": 1000 * ref.distance})
+                              "flagged": fit["misfit_frames"], "reference_mm": fit["misfit_reference_mm"]})
             bar.update()
     bar.close()
     return {"source": common.source_label(cycles[first].source), "runs": cfg.eval.runs,
