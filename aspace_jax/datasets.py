@@ -136,13 +136,26 @@ class Cycles(NamedTuple):
         return sorted(set(self.trial))
 
 
-def _cut_cycles(motions, subjects, source: str) -> Cycles:
-    """Every motion cut into its complete cycles (`mocap.cycle_performances`)."""
+def in_spans(cycles, spans) -> list:
+    """The [start, stop) cycles that lie inside one of ``spans`` (() keeps them all)."""
+    if not spans:
+        return list(cycles)
+    return [(a, b) for a, b in cycles if any(s <= a and b <= e for s, e in spans)]
+
+
+def _cut_cycles(motions, subjects, source: str, spans=None) -> Cycles:
+    """Every motion cut into its complete cycles (`mocap.cycle_performances`), keeping
+    those inside the motion's catalogued ``spans`` (one tuple per motion; None: all)."""
     from aspace_jax.mocap import cycle_performances
 
     out = Cycles([], [], [], source, [], [m.name for m in motions])
-    for m, s in zip(motions, subjects):
-        for joints, (a, b) in zip(*cycle_performances(m)):
+    spans = spans if spans is not None else [()] * len(motions)
+    for m, s, keep in zip(motions, subjects, spans):
+        perf, cyc = cycle_performances(m)
+        inside = set(in_spans(cyc, keep))
+        for joints, (a, b) in zip(perf, cyc):
+            if (a, b) not in inside:
+                continue
             out.joints.append(np.asarray(joints))
             out.trial.append(m.name)
             out.subject.append(s)
@@ -189,9 +202,11 @@ def action_cycles(action: str = "walk", data: str | Path | None = None, split: s
         cat = catalogue.load()
         motions = load_action(action, root, split, straight, catalogue=cat)
         subjects = [cat.entries[m.name].subject for m in motions]
+        spans = [cat.entries[m.name].spans for m in motions]
         if mirror:
             motions, subjects = _with_mirrors(motions, subjects)
-        out = _cut_cycles(motions, subjects, f"cmu:{root}")
+            spans = spans + spans
+        out = _cut_cycles(motions, subjects, f"cmu:{root}", spans)
     if len(out.joints) < min_cycles:
         raise ValueError(f"action {action!r}: found {len(out.joints)} cycles, need at least {min_cycles}")
     return out
@@ -277,6 +292,8 @@ def test_sequence(spec: str, data: str | Path | None = None, cycles: int | None 
         a, b = test_frames(m, seq)
         return TestSequence(mocap.to_performance_frame(m.joints[a:b]), seq.name, seq.trial, (a, b), seq.n_cycles,
                             m.fps, m.source)
+    if spec in cat.entries and cat.entries[spec].spans:
+        return trial_sequences(spec, data, cycles)[0]  # its first straight part
     path = motion_path(spec, data)
     m = mocap.load(path)
     seg = mocap.cycles(m)
@@ -288,3 +305,37 @@ def test_sequence(spec: str, data: str | Path | None = None, cycles: int | None 
         raise ValueError(f"--cycles: {path} has {len(seg)} complete cycles, asked for {cycles}")
     a, b = seg[0][0], seg[n - 1][1]
     return TestSequence(mocap.to_performance_frame(m.joints[a:b]), m.name, m.name, (a, b), n, m.fps, m.source)
+
+
+def trial_sequences(trial: str, data: str | Path | None = None, cycles: int | None = None) -> list:
+    """A catalogued trial's test sequences: one per span of its catalogued ``spans``,
+    each the first consecutive complete cycles inside the span (at most 4, or exactly
+    ``cycles``); a trial without spans gives `test_sequence` of the trial.
+    -> list of `TestSequence`, a span's named "<trial>:<start>-<stop>"."""
+    from aspace_jax import mocap
+    from aspace_jax.mocap import catalogue
+
+    cat = catalogue.load()
+    if trial not in cat.entries:
+        raise ValueError(f"trial {trial!r}: not in the catalogue {cat.source}")
+    spans = cat.entries[trial].spans
+    if not spans:
+        return [test_sequence(trial, data, cycles)]
+    want = 4 if cycles is None else int(cycles)
+    m = mocap.load(trial_path(data_dir(data), trial), fps=cat.fps)
+    seg = mocap.cycles(m)
+    out = []
+    for span in spans:
+        inside = in_spans(seg, [span])
+        run = inside[:1]
+        for c in inside[1:]:  # consecutive cycles only: a gap is motion of another kind
+            if c[0] != run[-1][1] or len(run) == want:
+                break
+            run.append(c)
+        if not run or (cycles is not None and len(run) < want):
+            raise ValueError(f"{trial} frames {span[0]}-{span[1]}: {len(run)} consecutive complete cycles, "
+                             f"need {want if cycles is not None else 1}")
+        a, b = run[0][0], run[-1][1]
+        out.append(TestSequence(mocap.to_performance_frame(m.joints[a:b]), f"{trial}:{a}-{b}", trial, (a, b),
+                                len(run), m.fps, m.source))
+    return out

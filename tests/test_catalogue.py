@@ -4,6 +4,7 @@ access built on it (`aspace_jax.datasets`: the data folder, names, cycles, test 
 import csv
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from aspace_jax import datasets, mocap
@@ -28,10 +29,12 @@ def test_default_catalogue(cat):
     assert all(cat.entries[t].straight for t in train)
     assert cat.trials("walk", "test") == sorted([s1.trial, s2.trial])
     assert cat.trials("walk", "S1") == [s1.trial]
-    assert set(cat.trials("walk", straight=True)) == TABLE_4_2_PRESENT | {"10_04"}
+    assert set(cat.trials("walk", straight=True)) == TABLE_4_2_PRESENT | {"10_04", "09_12"}
+    assert cat.entries["09_12"].spans == ((0, 160), (620, 830))  # its two straight forward parts
+    assert all(not cat.entries[t].spans for t in TABLE_4_2_PRESENT)
     assert {t for t, e in cat.entries.items() if e.in_table_4_2} == TABLE_4_2_PRESENT
     assert cat.fps == 120.0
-    for t in ("16_11", "16_17", "16_23", "16_30", "09_12", "16_33", "16_34"):
+    for t in ("16_11", "16_17", "16_23", "16_30", "16_33", "16_34"):
         assert not cat.entries[t].straight
 
 
@@ -189,3 +192,44 @@ def test_catalogue_validation(tmp_path, old, new, key):
 def test_catalogue_bad_toml(tmp_path):
     with pytest.raises(ValueError, match="c.toml"):
         _cat(tmp_path, "trials = [")
+
+
+@pytest.mark.parametrize("spans", ["0-160", [[0]], [[5, 5]], [[-1, 4]], [[0, 10], [5, 20]], [[10, 20], [0, 5]],
+                                   [[0, 1.5]]])
+def test_catalogue_rejects_bad_spans(spans):
+    doc = {"trials": {"09_12": {"action": "walk", "straight": True, "spans": spans}}}
+    with pytest.raises(ValueError, match=r"trials\.09_12: key 'spans' must be a list of \[start, stop\)"):
+        catalogue._parse(doc, "cat.toml")
+
+
+def test_in_spans():
+    cyc = [(0, 10), (10, 25), (25, 40), (40, 52)]
+    assert datasets.in_spans(cyc, ()) == cyc
+    assert datasets.in_spans(cyc, ((0, 25), (39, 60))) == [(0, 10), (10, 25), (40, 52)]
+    assert datasets.in_spans(cyc, ((5, 30),)) == [(10, 25)]  # a cycle must lie wholly inside
+
+
+@pytest.mark.realdata
+def test_spans_keep_only_the_straight_parts(cat, data_root):
+    """09_12 walks forward, backward and sideways: its cycles outside the catalogued
+    spans are not training cycles, and its test sequences are one per span."""
+    whole = mocap.cycles(mocap.load(data_root / "cmu" / "09" / "09_12.amc"))
+    assert len(whole) > 6  # backward and sideways strides are cycles too
+    cyc = datasets.action_cycles("walk", data_root, split=None, straight=True)
+    mine = [f for t, f in zip(cyc.trial, cyc.frames) if t == "09_12"]
+    assert mine == [c for c in whole if any(a <= c[0] and c[1] <= b for a, b in cat.entries["09_12"].spans)]
+    assert len(mine) == 2 and "09" in cyc.subject
+    seqs = datasets.trial_sequences("09_12", data_root)
+    assert [(s.name, s.frames, s.cycles) for s in seqs] == [(f"09_12:{a}-{b}", (a, b), 1) for a, b in mine]
+    w = mocap.load_world(data_root / "cmu" / "09" / "09_12.amc").joints
+    for s in seqs:  # forward: the pelvis moves along the facing direction at a walking pace
+        a, b = s.frames
+        assert s.joints.shape == (b - a, 15, 3)
+        assert np.allclose(s.joints, mocap.to_performance_frame(w[a:b]))
+        adv = s.joints[-1, 0, 0] - s.joints[0, 0, 0]
+        assert 0.9 < adv / ((b - a) / 120.0) < 1.4
+    assert datasets.test_sequence("09_12", data_root).frames == seqs[0].frames
+    with pytest.raises(ValueError, match="09_12 frames 0-160: 1 consecutive complete cycles, need 2"):
+        datasets.trial_sequences("09_12", data_root, cycles=2)
+    assert [s.name for s in datasets.trial_sequences("16_15", data_root)] == [
+        datasets.test_sequence("16_15", data_root).name]

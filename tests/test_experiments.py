@@ -467,7 +467,7 @@ def test_loso_leaves_the_subject_out(data_root, tmp_path):
     cfg = config.load(REPO / "configs" / "loso.toml")
     cyc = datasets.action_cycles("walk", data_root, split=None, straight=True)
     folds, _ = loso.folds(cfg, data_root)
-    assert [f[0] for f in folds] == ["02", "10", "16", "35"]
+    assert [f[0] for f in folds] == ["02", "09", "10", "16", "35"]
     for subject, train, trials in folds:
         assert len(train) == sum(s != subject for s in cyc.subject)
         assert trials and all(t.startswith(subject + "_") for t in trials)

@@ -25,9 +25,10 @@ def cat():
 
 @pytest.fixture(scope="session")
 def walks(data_root, cat):
-    """{trial: (world Motion, performance-frame Motion)} of every straight CMU walk."""
+    """{trial: (world Motion, performance-frame Motion)} of every straight CMU walk (whole
+    trials: those straight only in catalogued spans are left to test_catalogue)."""
     out = {}
-    for t in cat.trials("walk", straight=True):
+    for t in (t for t in cat.trials("walk", straight=True) if not cat.entries[t].spans):
         w = mocap.load_world(_trial(data_root, t))
         out[t] = (w, w._replace(joints=mocap.to_performance_frame(w.joints)))
     return out

@@ -2,7 +2,8 @@
 
 For every subject with complete straight cycles of the action, the action model is
 trained on all the *other* subjects' straight cycles, and each straight trial of the
-subject left out (its complete cycles, at most 4) is tracked in the cells of Table 6.3
+subject left out (its complete cycles, at most 4; per straight span for a trial whose
+catalogue entry has spans) is tracked in the cells of Table 6.3
 (variants × views × joint sets, eval.runs runs each).  Per subject: the aSpace
 reconstruction floor at b of its trials (eq. 6.1 after an aSpace round trip with the
 trial's own limb lengths and root: what no tracker on that model can beat), the mean
@@ -71,8 +72,8 @@ def run(cfg: config.LosoConfig, out_dir, progress, data=None) -> dict:
     for subject, train, trials in fold_list:
         model, info = action_model.learn_from_motions(train, b=m.b, d=m.d, max_disparity=common.sync_disparity(
             m.max_disparity), mu=m.mu)
-        seqs = [common.first_frames(datasets.test_sequence(tid, data, action=cfg.data.action), cfg.data.frames)
-                for tid in trials]
+        seqs = [common.first_frames(seq, cfg.data.frames) for tid in trials
+                for seq in datasets.trial_sequences(tid, data)]
         floors = [floor_mm(model, np.asarray(s.joints)) for s in seqs]
         subjects.append({"subject": subject, "train_cycles": int(info["n_cycles"]), "F": int(model.mean.shape[0]),
                          "explained": float(model.space.explained), "trials": trials,

@@ -29,6 +29,7 @@ class Trial(NamedTuple):
     straight: bool
     in_table_4_2: bool
     note: str
+    spans: tuple = ()  # [start, stop) frame spans that are the action (and straight); () = all
 
 
 class SequenceSpec(NamedTuple):
@@ -115,6 +116,18 @@ def _check_keys(where, table, allowed, required=()):
             raise ValueError(f"{where}: missing key {k!r}")
 
 
+def _spans(where, raw) -> tuple:
+    """A trial's ``spans`` key: sorted, disjoint [start, stop) frame pairs."""
+    want = "a list of [start, stop) frame pairs, 0 <= start < stop, sorted and disjoint"
+    if not isinstance(raw, list) or not all(
+            isinstance(p, list) and len(p) == 2 and all(type(v) is int for v in p) and 0 <= p[0] < p[1]
+            for p in raw):
+        raise _type_error(where, "spans", want, raw)
+    if any(b[0] < a[1] for a, b in zip(raw, raw[1:])):
+        raise _type_error(where, "spans", want, raw)
+    return tuple((p[0], p[1]) for p in raw)
+
+
 def _parse(doc: dict, source: str) -> Catalogue:
     _check_keys(source, doc, ("version", "fps", "trials", "splits"), ("trials",))
     if "version" in doc and (type(doc["version"]) is not int or doc["version"] != 1):
@@ -130,7 +143,7 @@ def _parse(doc: dict, source: str) -> Catalogue:
         subject = trial_subject(tid, f"{where}: key")
         if not isinstance(t, dict):
             raise _type_error(f"{source}: trials", tid, "a table", t)
-        _check_keys(where, t, ("action", "straight", "in_table_4_2", "note"), ("action", "straight"))
+        _check_keys(where, t, ("action", "straight", "in_table_4_2", "note", "spans"), ("action", "straight"))
         if t["action"] not in ACTIONS:
             raise ValueError(f"{where}: key 'action' must be one of {', '.join(ACTIONS)}, got {t['action']!r}")
         for k in ("straight", "in_table_4_2"):
@@ -139,7 +152,7 @@ def _parse(doc: dict, source: str) -> Catalogue:
         if "note" in t and not isinstance(t["note"], str):
             raise _type_error(where, "note", "a string", t["note"])
         entries[tid] = Trial(tid, subject, t["action"], t["straight"], t.get("in_table_4_2", False),
-                             t.get("note", ""))
+                             t.get("note", ""), _spans(where, t.get("spans", [])))
     splits: dict[str, Split] = {}
     raw_splits = doc.get("splits", {})
     if not isinstance(raw_splits, dict):
