@@ -401,9 +401,9 @@ def test_amc_missing_skeleton(tmp_path):
 
 
 def test_unknown_extension(tmp_path):
-    p = tmp_path / "x.c3d"
+    p = tmp_path / "x.fbx"
     p.write_text("")
-    with pytest.raises(ValueError, match=r"x\.c3d.*unknown motion file type"):
+    with pytest.raises(ValueError, match=r"x\.fbx.*unknown motion file type"):
         mocap.load(p)
 
 

@@ -1,5 +1,7 @@
 """``aspace-jax info FILE…``: frames, fps, duration, walking cycles and limb lengths of
-motion files (.amc with its ASF, .bvh), or of catalogued trial ids such as 16_15."""
+motion files (.amc with its ASF, .bvh, .trc, .c3d), or of catalogued trial ids such as
+16_15; for BVH the detected naming convention, for marker files the marker set, and
+for every file the units, up axis and the joints found and missing."""
 
 from __future__ import annotations
 
@@ -9,11 +11,56 @@ from aspace_jax.cli._common import add_shared_args, print_json, warn
 
 
 def register(subparsers):
-    p = subparsers.add_parser("info", help="summarise motion-capture files (frames, fps, cycles, limb lengths)")
-    p.add_argument("files", nargs="+", metavar="FILE", help=".amc or .bvh file, or a CMU trial id (16_15)")
+    p = subparsers.add_parser("info", help="summarise motion-capture files (frames, fps, cycles, limb lengths, "
+                                           "convention or marker set, units, joints found)")
+    p.add_argument("files", nargs="+", metavar="FILE",
+                   help=".amc, .bvh, .trc or .c3d file, or a CMU trial id (16_15)")
     p.add_argument("--skeleton", help="ASF skeleton for .amc files (default: <subject>.asf beside the file)")
+    p.add_argument("--joint-map", metavar="TOML", default=None,
+                   help="BVH joint names for a skeleton of no built-in convention ([joints] l_hip = \"…\" …)")
+    p.add_argument("--units", default=None, help="BVH length unit: cm, m, mm, in or cgspeed (default: inferred "
+                                                 "from the leg length)")
+    p.add_argument("--up", choices=("y", "z"), default=None,
+                   help="up axis of a BVH or marker file (default: inferred from the legs and trunk)")
+    p.add_argument("--markerset", metavar="NAME|TOML", default=None,
+                   help="marker set of .trc/.c3d files (a shipped name such as rajagopal2016, or a TOML file; "
+                        "default: detected from the marker names)")
+    p.add_argument("--static", metavar="FILE", default=None,
+                   help="static calibration trial of .trc/.c3d files (default: the one '*static*' file beside it, "
+                        "when the marker set needs one)")
     add_shared_args(p)
     p.set_defaults(func=run)
+
+
+def summary(path, skeleton=None, **options) -> dict:
+    """What one motion file holds: file, name, frames, fps, duration_s, cycles and their
+    cycle_frames, limb_lengths_mm (per limb; None for a limb with a missing joint),
+    format, convention, markerset, units, units_inferred, up, up_inferred,
+    joints_found, joints_missing, methods (marker files), static."""
+    import numpy as np
+
+    from aspace_jax import body, mocap
+
+    pr = mocap.probe(path, skeleton, **options)
+    try:
+        m = pr.motion._replace(joints=mocap.to_performance_frame(pr.motion.joints))
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    cyc = mocap.cycles(m)
+    v = np.asarray(m.joints)[:, body.LIMB_END] - np.asarray(m.joints)[:, body.LIMB_START]
+    n = np.linalg.norm(v, axis=-1)
+    lengths = {}
+    for i, limb in enumerate(body.LIMB_NAMES):
+        ok = np.isfinite(n[:, i])
+        lengths[limb] = round(float(n[ok, i].mean()) * 1000.0, 2) if ok.any() else None
+    return {
+        "file": str(path), "name": m.name, "frames": int(m.joints.shape[0]), "fps": float(m.fps),
+        "duration_s": float(m.joints.shape[0] / m.fps), "cycles": len(cyc), "cycle_frames": [list(c) for c in cyc],
+        "limb_lengths_mm": lengths, "format": pr.format, "convention": pr.convention, "markerset": pr.markerset,
+        "units": pr.units, "units_inferred": pr.units_inferred, "up": pr.up, "up_inferred": pr.up_inferred,
+        "joints_found": list(pr.found), "joints_missing": list(pr.missing), "methods": pr.methods,
+        "static": pr.static,
+    }
 
 
 def run(args) -> int:
@@ -30,16 +77,37 @@ def run(args) -> int:
         for path in paths:
             if (msg := asf_amc.subject_mismatch(path, args.skeleton)) is not None:
                 warn(args, msg)
-    summaries = [datasets.motion_summary(path, args.skeleton) for path in paths]
+    summaries = []
+    for path in paths:
+        ext = Path(path).suffix.lower()
+        opts = {}
+        if ext == ".bvh":
+            opts = {"joint_map": args.joint_map, "units": args.units, "up": args.up}
+        elif ext in (".trc", ".c3d"):
+            opts = {"markerset": args.markerset, "static": args.static, "up": args.up}
+        summaries.append(summary(path, args.skeleton if ext == ".amc" else None,
+                                 **{k: v for k, v in opts.items() if v is not None}))
     for s in summaries:
         print(f"{s['file']}")
         print(f"  frames {s['frames']}  fps {s['fps']:g}  duration {s['duration_s']:.2f} s  cycles {s['cycles']}")
+        inferred = {True: " (inferred)", False: ""}
+        what = (f"convention {s['convention']}  " if s["convention"] else "") + \
+            (f"marker set {s['markerset']}  " if s["markerset"] else "")
+        print(f"  {s['format']}  {what}units {s['units']}{inferred[s['units_inferred']]}  "
+              f"up {s['up']}{inferred[s['up_inferred']]}")
+        print(f"  joints found {len(s['joints_found'])}: {', '.join(s['joints_found'])}")
+        print(f"  joints missing {len(s['joints_missing'])}: {', '.join(s['joints_missing']) or '-'}")
+        if s["static"]:
+            print(f"  static trial {s['static']}")
+        for joint, how in s["methods"].items():
+            print(f"    {joint}: {how}")
     print()
     width = max(len(s["name"]) for s in summaries) + 2
     print("limb lengths (mm)")
     print("limb".ljust(10) + "".join(s["name"].rjust(width) for s in summaries))
     for limb in body.LIMB_NAMES:
-        print(limb.ljust(10) + "".join(f"{s['limb_lengths_mm'][limb]:{width}.1f}" for s in summaries))
+        cells = [s["limb_lengths_mm"][limb] for s in summaries]
+        print(limb.ljust(10) + "".join("-".rjust(width) if c is None else f"{c:{width}.1f}" for c in cells))
     if args.json:
         print_json({"files": summaries})
     return 0

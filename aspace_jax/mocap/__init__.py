@@ -1,54 +1,134 @@
-"""Motion-capture import (§3.4): ASF/AMC and BVH files -> `Motion` (15 joints, metres).
+"""Motion-capture import (§3.4): ASF/AMC, BVH, TRC and C3D files -> `Motion` (15 joints, metres).
 
 `load` returns the performance frame of fig. 4.2; `load_world` the capture's
-own world frame (Y up). Both raise ValueError naming file and line on malformed input and
-never return a partial motion.
+own world frame (Y up); `probe` the world-frame motion with how it was read (BVH naming
+convention, marker set, units, up axis, joints found and missing).  All raise
+ValueError naming file and line on malformed input and never return a partial motion;
+a joint a file cannot give (a marker set without head markers) is NaN and listed by `probe`.
 """
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import NamedTuple
 
-from . import asf_amc, bvh
+import numpy as np
+
+from . import asf_amc, bvh, conventions, markers
 from .frames import (Motion, cycle_peaks, cycle_performances, cycles, heading_thigh_angle, mean_speed, mirror,
                      to_performance_frame)
+from .markers import Markers, joints_from_markers, load_markers
 
 __all__ = [
-    "Motion", "load", "load_world", "to_performance_frame", "cycles", "cycle_performances", "cycle_peaks",
-    "heading_thigh_angle", "mean_speed",
+    "Motion", "Markers", "Probe", "load", "load_world", "probe", "load_markers", "joints_from_markers",
+    "to_performance_frame", "cycles", "cycle_performances", "cycle_peaks", "heading_thigh_angle", "mean_speed",
+    "MOTION_TYPES",
 ]
 
 AMC_FPS = 120.0  # CMU's capture rate; AMC files do not store one
 
+#: the motion file types `load` reads
+MOTION_TYPES = (".amc", ".bvh", ".trc", ".c3d")
 
-def load_world(path: str | os.PathLike, skeleton: str | os.PathLike | None = None, *,
-               fps: float | None = None, scale: float | None = None) -> Motion:
-    """Read a ``.amc`` (with its ASF) or ``.bvh`` file into world-frame joints (T,15,3) m.
+
+class Probe(NamedTuple):
+    """A motion file read with its description: motion (world frame, Y up); format
+    ('amc', 'bvh', 'trc', 'c3d'); convention (BVH naming convention or joint map) or
+    markerset (marker files), None otherwise; units (the file's unit) and whether it was
+    inferred; up ('y'/'z') and whether inferred; found / missing (body joints);
+    methods (joint -> how a marker file gives it); static (the calibration trial used)."""
+
+    motion: Motion
+    format: str
+    convention: str | None
+    markerset: str | None
+    units: str
+    units_inferred: bool
+    up: str
+    up_inferred: bool
+    found: tuple
+    missing: tuple
+    methods: dict
+    static: str | None
+
+
+def _split(joints):
+    from .. import body
+
+    have = np.isfinite(joints).all(axis=-1).any(axis=0)
+    return (tuple(j for j, h in zip(body.JOINTS, have) if h), tuple(j for j, h in zip(body.JOINTS, have) if not h))
+
+
+def find_static(path: str | os.PathLike) -> Path | None:
+    """The one other file of the same type beside ``path`` whose name contains 'static'
+    (the gait-lab habit of keeping the calibration trial with the walks), else None."""
+    p = Path(path)
+    cand = [q for q in sorted(p.parent.glob(f"*{p.suffix}")) if "static" in q.stem.lower() and q != p]
+    return cand[0] if len(cand) == 1 else None
+
+
+def probe(path: str | os.PathLike, skeleton: str | os.PathLike | None = None, *, fps: float | None = None,
+          scale: float | None = None, units: str | None = None, up: str | None = None, joint_map=None,
+          markerset=None, static=None) -> Probe:
+    """Read a motion file into world-frame joints (T,15,3) m with its description (`Probe`).
 
     AMC: the skeleton is ``skeleton`` or ``<subject>.asf`` beside the file (subject = name
-    before the first '_'); fps defaults to 120 (CMU). BVH: fps from ``Frame Time``;
-    ``scale`` metres per unit (default: cgspeed/CMU units, see `bvh`)."""
+    before the first '_'); fps defaults to 120 (CMU).  BVH: fps from ``Frame Time``; the
+    naming convention detected or given by ``joint_map`` (dict or TOML path); ``scale``
+    (metres per unit) or ``units`` ('cm', 'm', 'mm', 'in', 'cgspeed') else inferred from
+    the leg length; ``up`` ('y'/'z') else inferred.  TRC/C3D: the marker set detected or
+    given (``markerset``: shipped name or TOML path), ``static`` the static calibration
+    trial (a path; None: the one file beside it named '*static*', if the set needs one;
+    False: none), ``up`` as for BVH."""
     p = Path(path)
     ext = p.suffix.lower()
     if p.is_dir():
-        raise ValueError(f"{p}: is a directory, not a motion file (.amc, .bvh)")
+        raise ValueError(f"{p}: is a directory, not a motion file ({', '.join(MOTION_TYPES)})")
     if not p.is_file():
         raise FileNotFoundError(f"{p}: no such file")
+    if ext not in MOTION_TYPES:
+        raise ValueError(f"{p}: unknown motion file type {ext!r} (expected {', '.join(MOTION_TYPES)})")
+    given = {"skeleton": skeleton, "scale": scale, "units": units, "up": up, "joint_map": joint_map,
+             "markerset": markerset, "static": static}
+    takes = {".amc": {"skeleton"}, ".bvh": {"scale", "units", "up", "joint_map"},
+             ".trc": {"up", "markerset", "static"}, ".c3d": {"up", "markerset", "static"}}[ext]
+    wrong = [k for k, v in given.items() if v is not None and k not in takes]
+    if wrong:
+        raise ValueError(f"{p}: {', '.join(f'{k}=' for k in wrong)} do(es) not apply to {ext} files "
+                         f"(they take {', '.join(sorted(takes))})")
     if ext == ".amc":
-        if scale is not None:
-            raise ValueError(f"{p}: scale= applies to BVH files; AMC units come from the ASF")
         joints = asf_amc.load_world_joints(p, skeleton)
-        rate = AMC_FPS if fps is None else float(fps)
-    elif ext == ".bvh":
-        if skeleton is not None:
-            raise ValueError(f"{p}: skeleton= applies to AMC files; a BVH holds its own")
+        m = Motion(joints=joints, fps=AMC_FPS if fps is None else float(fps), name=p.stem, source=str(p))
+        found, missing = _split(joints)
+        return Probe(m, "amc", None, None, "asf", False, "y", False, found, missing, {}, None)
+    if ext == ".bvh":
         b = bvh.read_bvh(p)
-        joints = bvh.joints_from_bvh(b, bvh.CGSPEED_SCALE if scale is None else scale)
-        rate = bvh.fps_of(b.frame_time) if fps is None else float(fps)
-    else:
-        raise ValueError(f"{p}: unknown motion file type {ext!r} (expected .amc or .bvh)")
-    return Motion(joints=joints, fps=rate, name=p.stem, source=str(p))
+        r = bvh.read_joints(b, scale=scale, units=units, up=up, joint_map=joint_map)
+        m = Motion(joints=r.joints, fps=bvh.fps_of(b.frame_time) if fps is None else float(fps), name=p.stem,
+                   source=str(p))
+        conv = r.convention + (f" (prefix {r.prefix!r})" if r.prefix and r.convention != "mixamo" else "")
+        found, missing = _split(r.joints)
+        return Probe(m, "bvh", conv, None, r.units, r.units_inferred, r.up, r.up_inferred, found, missing,
+                     {}, None)
+    mk = load_markers(p)
+    static_mk = None
+    if static not in (None, False):
+        static_mk = load_markers(static)
+    elif static is None and markers.needs_static(mk, markerset):
+        beside = find_static(p)
+        static_mk = load_markers(beside) if beside is not None else None
+    r = markers.solve_joints(mk, markerset, static_mk, up=up)
+    m = Motion(joints=r.joints, fps=mk.rate if fps is None else float(fps), name=p.stem, source=str(p))
+    found, missing = _split(r.joints)
+    return Probe(m, ext[1:], None, r.markerset, mk.units, False, r.up, r.up_inferred, found, missing,
+                 dict(r.methods), r.static)
+
+
+def load_world(path: str | os.PathLike, skeleton: str | os.PathLike | None = None, **kw) -> Motion:
+    """Read a ``.amc`` (with its ASF), ``.bvh``, ``.trc`` or ``.c3d`` file into world-frame
+    joints (T,15,3) m (`probe` for the options)."""
+    return probe(path, skeleton, **kw).motion
 
 
 def load(path: str | os.PathLike, skeleton: str | os.PathLike | None = None, **kw) -> Motion:

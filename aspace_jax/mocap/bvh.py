@@ -4,13 +4,18 @@ Conventions (those of the common BVH readers and of the CMU "cgspeed" conversion
 - a joint's local transform is translation(OFFSET + its position channels) followed by
   its rotation channels composed in the order they are listed, as intrinsic rotations
   (``Zrotation Yrotation Xrotation`` -> R = Rz·Ry·Rx); world = parent_world · local;
-- a joint's position is the origin of its world transform; angles are degrees; Y is up;
-- units: by default the cgspeed convention, i.e. the CMU ASF length unit, scaled to
-  metres by 2.54/100/0.45 ≈ 0.056444 (the same factor as the ASF/AMC reader). A BVH in
-  another unit needs ``scale=`` (metres per file unit; 0.01 for centimetres).
-- joints: LeftUpLeg/RightUpLeg hips, LeftLeg/RightLeg knees, LeftFoot/RightFoot
-  ankles, LeftArm/RightArm shoulders, LeftForeArm/RightForeArm elbows, LeftHand/RightHand
-  wrists, Head + half the offset of its End Site (or first child) for the head.
+- a joint's position is the origin of its world transform; angles are degrees;
+- joint names: one of the built-in conventions of `conventions` (CMU LeftUpLeg …, ASF
+  lfemur …, Mixamo, Xsens, the LeftThigh family), detected from the names, or a user
+  joint map; the body joint is the origin of its mapped joint (LeftUpLeg: l_hip,
+  LeftLeg: l_knee, LeftFoot: the ankle l_heel, LeftArm, LeftForeArm, LeftHand: shoulder,
+  elbow, wrist), the head is Head + half the offset of its End Site (or first child);
+- units: a BVH does not declare one; given (``units=``: 'cm', 'm', 'mm', 'in',
+  'cgspeed', or ``scale=`` metres per unit) or inferred from the leg length
+  (`conventions.infer_units`; the CMU conversions are in the cgspeed unit, the CMU ASF
+  length unit, 2.54/100/0.45 ≈ 0.056444 m, the same factor as the ASF/AMC reader);
+- up axis: Y (the BVH norm) or Z, given (``up=``) or inferred from the legs and trunk
+  (`conventions.infer_up`); the joints come out in the Y-up world frame.
 """
 
 from __future__ import annotations
@@ -21,10 +26,11 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import body
-from .asf_amc import ABSURD, INCH, _floats, _lines, cut_hint, rotation
+from . import conventions
+from .asf_amc import ABSURD, _floats, _lines, cut_hint, rotation
+from .conventions import CGSPEED_SCALE
 
-CGSPEED_SCALE = INCH / 0.45
-
+#: the CMU cgspeed names (`conventions.CONVENTIONS` holds every convention)
 JOINT_NAMES: dict[str, str] = {
     "l_hip": "LeftUpLeg",
     "r_hip": "RightUpLeg",
@@ -259,28 +265,78 @@ def joint_transforms(bvh: BVH, scale: float = CGSPEED_SCALE):
     return R, P
 
 
-def joints_from_bvh(bvh: BVH, scale: float = CGSPEED_SCALE):
-    """The 15 joints (T,15,3) metres, world frame, of a parsed BVH."""
+class BVHJoints(NamedTuple):
+    """The 15 joints of a BVH and how they were found: joints (T,15,3) metres, Y-up
+    world frame (NaN for a joint a user joint map leaves out); convention, prefix and
+    names (body joint -> file joint) from `conventions`; units (name) and scale (metres
+    per unit) with units_inferred; up ('y' or 'z') with up_inferred; missing joints."""
+
+    joints: np.ndarray
+    convention: str
+    prefix: str
+    names: dict
+    units: str
+    scale: float
+    units_inferred: bool
+    up: str
+    up_inferred: bool
+    missing: tuple
+
+
+def match_names(bvh: BVH, joint_map=None) -> conventions.Match:
+    """The convention (or ``joint_map``: dict or TOML path) mapping this file's joints."""
     h = bvh.hierarchy
+    where = f"{bvh.source}:{h.root_line}: HIERARCHY: "
+    if joint_map is not None:
+        return conventions.user_match(h.names, joint_map, where)
+    return conventions.detect(h.names, where)
+
+
+def read_joints(bvh: BVH, *, scale: float | None = None, units: str | None = None, up: str | None = None,
+                joint_map=None) -> BVHJoints:
+    """The 15 joints of a parsed BVH (see `BVHJoints`, module docstring for the rules).
+
+    scale (metres per unit) or units (a name of `conventions.UNITS`) fix the unit, else
+    it is inferred from the leg length; up ('y'/'z') fixes the up axis, else inferred."""
+    h = bvh.hierarchy
+    where = f"{bvh.source}:{h.root_line}: "
+    if scale is not None and units is not None:
+        raise ValueError(f"{bvh.source}: give scale= (metres per unit) or units=, not both")
+    m = match_names(bvh, joint_map)
     idx = {n: i for i, n in enumerate(h.names)}
-    missing = [n for n in JOINT_NAMES.values() if n not in idx]
-    if missing:
-        raise ValueError(
-            f"{bvh.source}:{h.root_line}: HIERARCHY: missing joint(s) {', '.join(missing)} "
-            "needed for the 15-joint mapping"
-        )
-    head = idx["Head"]
-    if h.end_offset[head] is None:
-        raise ValueError(f"{bvh.source}:{h.root_line}: HIERARCHY: joint 'Head' has no End Site or child")
-    R, P = joint_transforms(bvh, scale)
-    out = np.empty((P.shape[0], body.N_JOINTS, 3))
-    for joint, name in JOINT_NAMES.items():
+    head_name = m.names.get("head")
+    if head_name is not None and h.end_offset[idx[head_name]] is None:
+        raise ValueError(f"{where}HIERARCHY: joint {head_name!r} has no End Site or child")
+    R, P = joint_transforms(bvh, 1.0)  # file units: positions scale linearly with the unit
+    out = np.full((P.shape[0], body.N_JOINTS, 3), np.nan)
+    for joint, name in m.names.items():
         out[:, body.JOINT_INDEX[joint]] = P[:, idx[name]]
-    half = 0.5 * scale * np.asarray(h.end_offset[head])
-    out[:, body.HEAD] = P[:, head] + R[:, head] @ half
+    if head_name is not None:
+        k = idx[head_name]
+        out[:, body.HEAD] = P[:, k] + R[:, k] @ (m.head_fraction * np.asarray(h.end_offset[k]))
     out[:, body.PELVIS] = 0.5 * (out[:, body.L_HIP] + out[:, body.R_HIP])
     out[:, body.NECK] = 0.5 * (out[:, body.L_SHOULDER] + out[:, body.R_SHOULDER])
-    return out
+    if scale is not None:
+        if isinstance(scale, bool) or not (np.isfinite(scale) and scale > 0):
+            raise ValueError(f"{bvh.source}: scale: expected a positive number of metres per unit, got {scale!r}")
+        unit, s, inferred = f"{float(scale):g} m", float(scale), False
+    elif units is not None:
+        (unit, s), inferred = conventions.unit_scale(units, f"{bvh.source}: "), False
+    else:
+        (unit, s), inferred = conventions.infer_units(conventions.leg_length(out)), True
+    out *= s
+    if up is None:
+        up_axis, up_inferred = conventions.infer_up(out), True
+    else:
+        up_axis, up_inferred = conventions.check_up(up, f"{bvh.source}: "), False
+    out = conventions.to_y_up(out, up_axis)
+    return BVHJoints(out, m.convention, m.prefix, dict(m.names), unit, s, inferred, up_axis, up_inferred,
+                     m.missing)
+
+
+def joints_from_bvh(bvh: BVH, scale: float | None = None, **kw):
+    """The 15 joints (T,15,3) metres, Y-up world frame, of a parsed BVH (`read_joints`)."""
+    return read_joints(bvh, scale=scale, **kw).joints
 
 
 def fps_of(frame_time: float) -> float:

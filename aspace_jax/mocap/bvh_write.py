@@ -1,7 +1,7 @@
 """BVH export of the 15-joint body: `write_bvh`.
 
 The file is one that `mocap.load_world` / `mocap.load` (the `bvh` reader) reads back to
-the same joints.  It uses the CMU "cgspeed" joint names the reader maps (LeftUpLeg,
+the same joints.  By default it uses the CMU "cgspeed" joint names (LeftUpLeg,
 LeftLeg, LeftFoot, LeftArm, LeftForeArm, LeftHand, Head and their right twins) and,
 since a BVH joint has one rotation for all its children, a joint of its own for every
 limb leaving a branching point, with zero offset from it, as the CMU conversions have:
@@ -32,10 +32,17 @@ the pelvis and neck as the midpoints of the hips and of the shoulders — how th
 back with the midpoints.  With ``rigid=True`` each limb keeps the first frame's length
 and its own direction.
 
-Units: positions and offsets are in the reader's default file unit, the CMU/cgspeed
-unit of `bvh.CGSPEED_SCALE` metres (a BVH file has no field to declare its unit), so
-``mocap.load_world(path)`` needs no ``scale=``; ``scale=`` writes another unit (0.01:
-centimetres), which the reader then needs as its ``scale=`` as well.
+Units: positions and offsets are by default in the CMU/cgspeed unit of
+`bvh.CGSPEED_SCALE` metres, which the reader infers from the leg length of an adult
+(a BVH file has no field to declare its unit); ``units=`` ('cm', 'm', 'mm', 'in',
+'cgspeed') or ``scale=`` (metres per unit) writes another.
+
+Conventions: ``convention=`` writes the joint names of another naming convention of
+`conventions` (asf: root, lfemur, ltibia …; xsens: LeftUpperLeg …; thigh: LeftThigh …;
+mixamo: the cmu names behind ``mixamorig:``), ``prefix=`` puts a prefix before every
+name (``Character1_``), and ``up="z"`` writes a Z-up file (the whole hierarchy turned
+by the change of basis (x, y, z) -> (x, −z, y), so the rest pose stands along +Z).
+The reader detects each of them.
 """
 
 from __future__ import annotations
@@ -46,6 +53,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import body
+from . import conventions
 from .asf_amc import ABSURD
 from .bvh import CGSPEED_SCALE
 
@@ -164,7 +172,8 @@ def _fmt(v) -> str:
     return f"{round(float(v), 8) + 0.0:.8f}"
 
 
-def write_bvh(path, joints, fps: float, scale: float = CGSPEED_SCALE, rigid: bool = False) -> None:
+def write_bvh(path, joints, fps: float, scale: float | None = None, rigid: bool = False, *,
+              convention: str = "cmu", prefix: str | None = None, units: str | None = None, up: str = "y") -> None:
     """Write joints (T,15,3) metres (world frame, Y up, order `body.JOINTS`) at ``fps``
     frames per second as a BVH file (module docstring: skeleton, rest pose, units).
 
@@ -176,12 +185,34 @@ def write_bvh(path, joints, fps: float, scale: float = CGSPEED_SCALE, rigid: boo
     rigid=True leaves those channels out: every limb keeps the first frame's length
     and its own direction.
 
-    scale: metres per file unit (default the reader's, `bvh.CGSPEED_SCALE`).  ValueError
-    for a wrong shape, non-finite joints, a non-positive fps or scale, or a limb of
-    zero length (< `MIN_LIMB`, no direction; frame and limb named).  Written all at once
-    (`data.atomic_write`).
+    scale: metres per file unit, or units: a unit name of `conventions.UNITS` (default
+    the cgspeed unit, `bvh.CGSPEED_SCALE`).  convention: joint names of that convention
+    (`conventions.CONVENTIONS`), prefix: before every name (default the convention's,
+    'mixamorig:' for mixamo), up: 'y' or 'z' (module docstring).  ValueError for a wrong
+    shape, non-finite joints, a non-positive fps or scale, an unknown unit, convention
+    or up axis, or a limb of zero length (< `MIN_LIMB`, no direction; frame and limb
+    named).  Written all at once (`data.atomic_write`).
     """
     from ..data import atomic_write
+
+    if scale is not None and units is not None:
+        raise ValueError("write_bvh: give scale= (metres per unit) or units=, not both")
+    if units is not None:
+        scale = conventions.unit_scale(units, "write_bvh: ")[1]
+    elif scale is None:
+        scale = CGSPEED_SCALE
+    if convention not in conventions.CONVENTIONS:
+        raise ValueError(f"write_bvh: convention: unknown {convention!r} (expected "
+                         f"{', '.join(conventions.CONVENTIONS)})")
+    conv = conventions.CONVENTIONS[convention]
+    pre = conv.write_prefix if prefix is None else prefix
+    if not isinstance(pre, str) or any(c.isspace() or c in "{}" for c in pre):
+        raise ValueError(f"write_bvh: prefix: expected a string without spaces or braces, got {pre!r}")
+    up = conventions.check_up(up, "write_bvh: ")
+    C = np.eye(3) if up == "y" else conventions.Z_TO_Y.T  # world Y-up -> file axes
+
+    def name_of(jt):
+        return pre + conv.write_names.get(jt.name, jt.name)
 
     j = _check(joints, fps, scale)
     T = j.shape[0]
@@ -243,24 +274,25 @@ def write_bvh(path, joints, fps: float, scale: float = CGSPEED_SCALE, rigid: boo
 
     def emit(jt, depth):
         ind = "  " * depth
+        # a change of basis C turns every vector (v -> C v) and rotation (R -> C R Cᵀ)
         if jt.parent is None:
-            lines.append(f"{ind}ROOT {jt.name}")
+            lines.append(f"{ind}ROOT {name_of(jt)}")
             chans = "CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation"
-            cols.append(pts[jt.at] / scale)
+            cols.append(pts[jt.at] @ C.T / scale)
         elif jt.name in stretch:
-            lines.append(f"{ind}JOINT {jt.name}")
+            lines.append(f"{ind}JOINT {name_of(jt)}")
             chans = "CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation"
-            cols.append(stretch[jt.name])
+            cols.append(stretch[jt.name] @ C.T)
         else:
-            lines.append(f"{ind}JOINT {jt.name}")
+            lines.append(f"{ind}JOINT {name_of(jt)}")
             chans = "CHANNELS 3 Zrotation Yrotation Xrotation"
-        cols.append(_euler_zyx(local[jt.name]))
-        lines.extend([ind + "{", f"{ind}  OFFSET {' '.join(map(_fmt, offsets[jt.name]))}", f"{ind}  {chans}"])
+        cols.append(_euler_zyx(C @ local[jt.name] @ C.T))
+        lines.extend([ind + "{", f"{ind}  OFFSET {' '.join(map(_fmt, C @ offsets[jt.name]))}", f"{ind}  {chans}"])
         for c in children[jt.name]:
             emit(c, depth + 1)
         if jt.name in end_sites:
             lines.extend([f"{ind}  End Site", f"{ind}  {{",
-                          f"{ind}    OFFSET {' '.join(map(_fmt, end_sites[jt.name]))}", f"{ind}  }}"])
+                          f"{ind}    OFFSET {' '.join(map(_fmt, C @ end_sites[jt.name]))}", f"{ind}  }}"])
         lines.append(ind + "}")
 
     emit(_SKELETON[0], 0)

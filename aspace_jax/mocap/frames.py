@@ -44,21 +44,33 @@ def performance_rotation(joints_world):
 
     joints_world (T,15,3): z′ is the first frame's L-hip→R-hip axis projected on the
     ground, y′ the world vertical, x′ = y′ × z′ (the direction the subject faces)."""
-    j0 = np.asarray(joints_world, float)[0]
+    j0 = np.asarray(joints_world, float)[reference_frame(joints_world)]
     x, z = _heading_axes(j0[body.L_HIP], j0[body.R_HIP])
     return np.stack([x, np.array([0.0, 1.0, 0.0]), z])
+
+
+def reference_frame(joints_world) -> int:
+    """The frame that anchors the performance frame: the first whose hips are both known
+    (0 for a motion without missing joints; marker trials may start with a hip marker
+    hidden).  ValueError when no frame has both hips."""
+    j = np.asarray(joints_world, float)
+    ok = np.isfinite(j[:, [body.L_HIP, body.R_HIP]]).all(axis=(1, 2))
+    if not ok.any():
+        raise ValueError("performance frame: no frame has both hips, no heading can be defined")
+    return int(np.argmax(ok))
 
 
 def to_performance_frame(joints_world):
     """World joints -> performance frame (fig. 4.2).  (T,15,3) -> (T,15,3).
 
-    Origin at the first frame's pelvis; axes from `performance_rotation`. One fixed frame
-    for the whole performance, so the subject's path and turns stay visible in it."""
+    Origin at the first frame's pelvis (the first frame with both hips: `reference_frame`);
+    axes from `performance_rotation`. One fixed frame for the whole performance, so the
+    subject's path and turns stay visible in it.  Missing (NaN) joints stay NaN."""
     j = np.asarray(joints_world, dtype=np.float64)
     if j.ndim != 3 or j.shape[1:] != (body.N_JOINTS, 3) or j.shape[0] == 0:
         raise ValueError(f"performance frame: expected joints of shape (T,15,3) with T>=1, got {j.shape}")
     rot = performance_rotation(j)
-    return (j - j[0, body.PELVIS]) @ rot.T
+    return (j - j[reference_frame(j), body.PELVIS]) @ rot.T
 
 
 def _as_joints_fps(motion_or_joints, fps):
@@ -120,7 +132,10 @@ def cycle_peaks(motion_or_joints, fps=None, *, min_gap_s=0.4, smooth_s=0.05):
     width = max(1, int(round(smooth_s * fps)) | 1)
     s = _smooth(a, width)
     interior = np.arange(1, len(s) - 1)
-    thr = s.mean() + 0.5 * (np.percentile(s, 90) - s.mean())
+    if not np.isfinite(s).any():  # no frame with hips and knees
+        return np.zeros(0, dtype=int)
+    # nan-aware: frames a marker trial lacks (NaN) are never peaks and leave the threshold alone
+    thr = np.nanmean(s) + 0.5 * (np.nanpercentile(s, 90) - np.nanmean(s))
     cand = interior[(s[1:-1] >= s[:-2]) & (s[1:-1] > s[2:]) & (s[1:-1] > thr)]
     min_gap = min_gap_s * fps
     kept: list[int] = []
