@@ -8,9 +8,10 @@ import re
 import numpy as np
 import pytest
 
-from aspace_jax import body, cli, datasets, mocap, synthetic
+from aspace_jax import body, cli, datasets, mocap
 from aspace_jax.mocap import conventions
 from aspace_jax.mocap.bvh_write import write_bvh
+from tests.helpers import walker_joints
 
 CONVENTIONS = ["cmu", "mixamo", "asf", "xsens", "thigh"]
 # metres per unit, written out here rather than taken from the module under test
@@ -20,11 +21,7 @@ METRES = {"cm": 0.01, "m": 1.0, "mm": 0.001, "in": 0.0254, "cgspeed": 0.0254 / 0
 @pytest.fixture(scope="module")
 def walker():
     """A synthetic walker (rigid limbs, Y up), 1 s at 120 Hz: joints (T,15,3) m."""
-    rng = np.random.default_rng(7)
-    g = synthetic.subject_gait(rng)
-    lengths = {k: v * g.scale for k, v in synthetic._BASE.items()}
-    t = np.arange(0, 1.0, 1 / 120)
-    return synthetic.joints_from_phase(t / g.cycle_s, t, g, lengths)
+    return walker_joints(7, 1.0, 120)
 
 
 def _random_postures(seed=0, T=20):

@@ -10,8 +10,9 @@ import warnings
 import numpy as np
 import pytest
 
-from aspace_jax import body, cli, datasets, mocap, synthetic
+from aspace_jax import body, cli, datasets, mocap
 from aspace_jax.mocap import asf_amc, markers
+from tests.helpers import walker_joints
 
 # ---------------------------------------------------------------- helpers
 
@@ -38,11 +39,7 @@ def write_trc(path, names, pos_mm, rate=100.0, units="mm", first_frame=1):
 @pytest.fixture(scope="module")
 def walker():
     """A synthetic walker (Y up), 3 s at 100 Hz: joints (T,15,3) m."""
-    rng = np.random.default_rng(11)
-    g = synthetic.subject_gait(rng)
-    lengths = {k: v * g.scale for k, v in synthetic._BASE.items()}
-    t = np.arange(0, 3.0, 1 / 100)
-    return synthetic.joints_from_phase(t / g.cycle_s, t, g, lengths)
+    return walker_joints(11, 3.0, 100)
 
 
 MEASURED = [j for j in body.JOINTS if j not in ("pelvis", "neck")]
