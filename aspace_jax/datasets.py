@@ -53,10 +53,23 @@ def trial_path(data_root: str | os.PathLike, trial_id: str) -> Path:
     return Path(data_root) / "cmu" / subject / f"{trial_id}.amc"
 
 
+#: the `mocap.load` options each motion file type takes (`load_options`)
+LOAD_OPTIONS = {".amc": (), ".bvh": ("joint_map", "units", "up"), ".trc": ("markerset", "static", "up"),
+                ".c3d": ("markerset", "static", "up")}
+
+
+def load_options(path: str | os.PathLike, options: dict | None) -> dict:
+    """The options of ``options`` (`mocap.load`'s joint_map, units, up, markerset,
+    static; None values dropped) that the type of file ``path`` takes (`LOAD_OPTIONS`):
+    one set of options can be given for files of several types."""
+    takes = LOAD_OPTIONS.get(Path(path).suffix.lower(), ())
+    return {k: v for k, v in (options or {}).items() if v is not None and k in takes}
+
+
 def motion_path(spec: str | os.PathLike, data: str | os.PathLike | None = None) -> Path:
-    """A motion file named by its path (.amc, .bvh), by a CMU trial id such as 16_15 or by
-    a catalogue test-sequence name such as S1 (its trial's file), the last two looked up
-    in the data folder — the names `test_sequence` accepts."""
+    """A motion file named by its path (.amc, .bvh, .trc, .c3d), by a CMU trial id such as
+    16_15 or by a catalogue test-sequence name such as S1 (its trial's file), the last two
+    looked up in the data folder — the names `test_sequence` accepts."""
     from aspace_jax.mocap import catalogue
 
     p = Path(spec)
@@ -69,8 +82,8 @@ def motion_path(spec: str | os.PathLike, data: str | os.PathLike | None = None) 
                 return trial_path(data_dir(data), seq.trial)
     if not catalogue._TRIAL_ID.match(str(spec)):
         names = sorted({n for split in cat.splits.values() for n in split.test})
-        raise ValueError(f"{spec!r}: expected a motion file (.amc, .bvh), a CMU trial id such as 16_15, "
-                         f"or a test sequence ({', '.join(names)})")
+        raise ValueError(f"{spec!r}: expected a motion file (.amc, .bvh, .trc, .c3d), a CMU trial id such as "
+                         f"16_15, or a test sequence ({', '.join(names)})")
     return trial_path(data_dir(data), str(spec))
 
 
@@ -114,18 +127,31 @@ def load_action(action: str = "walk", data: str | os.PathLike | None = None, spl
 # ----------------------------------------------------------------------------- training cycles
 
 
+class Skipped(NamedTuple):
+    """A complete cycle left out of training because joints are missing in it: the
+    trial (file stem or trial id), its [start, stop) frames, the joints missing (names)."""
+
+    trial: str
+    frames: tuple
+    joints: tuple
+
+
 class Cycles(NamedTuple):
     """Performances of one action, one per complete cycle: ``joints[i]`` (T_i,15,3) m in
     the performance frame of that cycle, ``trial[i]`` its trial id, ``subject[i]`` its
     subject id, ``frames[i]`` its [start, stop) frames in the trial; ``read``: every trial
-    read, in order, including any without a complete cycle."""
+    read, in order, including any without a complete cycle; ``skipped``: the cycles left
+    out because a joint is missing in some of their frames (`Skipped`; an aSpace takes
+    no NaN posture); ``fps``: the frame rate of the cycles when known."""
 
     joints: list
     trial: list
     subject: list
-    source: str  # "cmu:<folder>" or "synthetic"
+    source: str  # "cmu:<folder>", "synthetic" or "files"
     frames: list
     read: list
+    skipped: tuple = ()
+    fps: float | None = None
 
     def names(self) -> list:
         """One label per cycle, "<trial>:<start>-<stop>"."""
@@ -143,12 +169,17 @@ def in_spans(cycles, spans) -> list:
     return [(a, b) for a, b in cycles if any(s <= a and b <= e for s, e in spans)]
 
 
-def _cut_cycles(motions, subjects, source: str, spans=None) -> Cycles:
+def _cut_cycles(motions, subjects, source: str, spans=None, fps: float | None = None) -> Cycles:
     """Every motion cut into its complete cycles (`mocap.cycle_performances`), keeping
-    those inside the motion's catalogued ``spans`` (one tuple per motion; None: all)."""
+    those inside the motion's catalogued ``spans`` (one tuple per motion; None: all);
+    a cycle with a joint missing (NaN) in any of its frames goes to ``skipped``.  fps:
+    the rate every cycle is resampled to in time (`keypoints.resample`) after it is cut
+    at its motion's own rate, so ``frames`` are the motion's own frames."""
+    from aspace_jax import body
+    from aspace_jax.keypoints import resample
     from aspace_jax.mocap import cycle_performances
 
-    out = Cycles([], [], [], source, [], [m.name for m in motions])
+    out = Cycles([], [], [], source, [], [m.name for m in motions], [], fps)
     spans = spans if spans is not None else [()] * len(motions)
     for m, s, keep in zip(motions, subjects, spans):
         perf, cyc = cycle_performances(m)
@@ -156,10 +187,77 @@ def _cut_cycles(motions, subjects, source: str, spans=None) -> Cycles:
         for joints, (a, b) in zip(perf, cyc):
             if (a, b) not in inside:
                 continue
-            out.joints.append(np.asarray(joints))
+            joints = np.asarray(joints)
+            lost = ~np.isfinite(joints).all(axis=-1).all(axis=0)
+            if lost.any():
+                names = tuple(body.JOINTS[j] for j in np.flatnonzero(lost))
+                out.skipped.append(Skipped(m.name, (int(a), int(b)), names))
+                continue
+            if fps is not None and abs(float(m.fps) - float(fps)) > 1e-9:
+                joints = resample(joints, float(m.fps), float(fps))
+            out.joints.append(joints)
             out.trial.append(m.name)
             out.subject.append(s)
             out.frames.append((int(a), int(b)))
+    return out._replace(skipped=tuple(out.skipped))
+
+
+def skipped_messages(skipped) -> list:
+    """One line per trial of `Cycles.skipped`: which of its cycles were left out of
+    training and the joints missing in them."""
+    from aspace_jax import body
+
+    by = {}
+    for s in skipped:
+        by.setdefault(s.trial, []).append(s)
+    out = []
+    for trial, items in by.items():
+        joints = sorted({j for s in items for j in s.joints}, key=body.JOINT_INDEX.get)
+        frames = ", ".join(f"{a}-{b}" for a, b in (s.frames for s in items))
+        out.append(f"{trial}: {len(items)} cycle(s) skipped (frames {frames}): joint(s) {', '.join(joints)} missing "
+                   "in them (an aSpace takes no posture with a missing joint)")
+    return out
+
+
+def motion_cycles(specs, data=None, options: dict | None = None, mirror: bool = False,
+                  min_cycles: int = 2) -> Cycles:
+    """The complete cycles of given motions, to train on: ``specs`` are files (.amc,
+    .bvh, .trc, .c3d), CMU trial ids (16_15) or `mocap.Motion`s; options: `mocap.load`'s
+    options, each passed to the files whose type takes it (`load_options`).
+
+    Motions at different frame rates: each cycle is resampled in time to the highest of
+    them (linear interpolation), so every cycle counts frames at one rate (``fps``).  A
+    cycle with a joint missing in some frame is skipped (``skipped``, `skipped_messages`;
+    its frames are its file's own).
+    mirror: add the left-right mirror images (as `action_cycles`).  Subjects: the
+    catalogue's for trial ids, else the file's name.
+    -> Cycles (source "files").  ValueError naming the files when fewer than
+    ``min_cycles`` complete cycles are left."""
+    from aspace_jax import mocap
+    from aspace_jax.mocap import catalogue
+
+    if isinstance(specs, (str, os.PathLike)) or not len(specs):
+        raise ValueError(f"files: expected a list of motion files to train on, got {specs!r}")
+    cat = catalogue.load()
+    motions, subjects = [], []
+    for spec in specs:
+        if hasattr(spec, "joints"):
+            motions.append(spec)
+            subjects.append(spec.name)
+            continue
+        path = motion_path(spec, data)
+        motions.append(mocap.load(path, **load_options(path, options)))
+        entry = cat.entries.get(motions[-1].name)
+        subjects.append(entry.subject if entry is not None and path.suffix.lower() == ".amc" else motions[-1].name)
+    fps = max(float(m.fps) for m in motions)
+    if mirror:
+        motions, subjects = _with_mirrors(motions, subjects)
+    out = _cut_cycles(motions, subjects, "files", fps=fps)
+    if len(out.joints) < min_cycles:
+        names = ", ".join(str(s.name) if hasattr(s, "joints") else str(s) for s in specs)
+        why = "; ".join(skipped_messages(out.skipped))
+        raise ValueError(f"{names}: {len(out.joints)} complete cycle(s) with every joint present, need at least "
+                         f"{min_cycles} to train" + (f" ({why})" if why else ""))
     return out
 
 
@@ -230,15 +328,32 @@ def load_train_sequences(model, data=None, action: str = "walk", frames: int = 1
 
 class TestSequence(NamedTuple):
     """A ground-truth test sequence: joints (T,15,3) m in its own performance frame (the
-    frame of its first posture, as every training cycle is in its own)."""
+    frame of its first posture, as every training cycle is in its own); a joint the
+    file does not give is NaN.  resampled_from_fps: the file's own rate when the joints
+    were resampled in time to ``fps`` (`at_rate`), else None."""
 
     joints: np.ndarray
     name: str
     trial: str
-    frames: tuple  # [start, stop) in the trial
+    frames: tuple  # [start, stop) in the trial, at the trial's own rate
     cycles: int
     fps: float
     source: str
+    resampled_from_fps: float | None = None
+
+
+def at_rate(seq: TestSequence, fps: float) -> TestSequence:
+    """The test sequence at frame rate ``fps``: joints interpolated linearly in time
+    (`keypoints.resample`: frame k at time k/fps within the sequence's span; a missing
+    joint stays missing, and a frame next to one where it is missing has it missing);
+    ``resampled_from_fps`` says the rate it had.  The same sequence when already at ``fps``."""
+    from aspace_jax.keypoints import resample
+
+    if abs(float(seq.fps) - float(fps)) < 1e-9:
+        return seq
+    joints = resample(seq.joints, float(seq.fps), float(fps)).astype(np.asarray(seq.joints).dtype)
+    return seq._replace(joints=joints, fps=float(fps),
+                        resampled_from_fps=float(seq.resampled_from_fps or seq.fps))
 
 
 def test_frames(motion, spec) -> tuple[int, int]:
@@ -257,17 +372,24 @@ def test_frames(motion, spec) -> tuple[int, int]:
 
 
 def test_sequence(spec: str, data: str | Path | None = None, cycles: int | None = None,
-                  action: str = "walk") -> TestSequence:
-    """A test sequence by catalogue name ("S1", "S2"), trial id ("16_16") or file path.
+                  action: str = "walk", options: dict | None = None) -> TestSequence:
+    """A test sequence by catalogue name ("S1", "S2"), trial id ("16_16") or file path
+    (.amc, .bvh, .trc, .c3d).
 
     Named sequences take their cycles from the catalogue (``cycles`` may ask for fewer);
     a trial or file gives its first ``cycles`` complete cycles (default 4, or as many as
-    it has).  "synthetic" gives a held-out synthetic trial of a subject of the synthetic
-    training set (the demo's fallback when no data folder is found).
+    it has: the OpenSim walk has one).  "synthetic" gives a held-out synthetic trial of a
+    subject of the synthetic training set (the demo's fallback when no data folder is
+    found).  options: `mocap.load`'s options for a file (joint_map, units, up, markerset,
+    static; None values are not given); a file's joints no marker or joint gives are NaN.
     """
     from aspace_jax import mocap, synthetic
     from aspace_jax.mocap import catalogue
 
+    given = {k: v for k, v in (options or {}).items() if v is not None}
+    if given and (spec.lower() == "synthetic" or not Path(spec).suffix):
+        raise ValueError(f"{', '.join(k + '=' for k in given)}: apply to a motion file (.bvh, .trc, .c3d), "
+                         f"not to the test sequence {spec!r}")
     if spec.lower() == "synthetic":
         # a third trial of the first synthetic training subject (training uses its first
         # two): held out, its subject in training, as S1 is
@@ -295,7 +417,7 @@ def test_sequence(spec: str, data: str | Path | None = None, cycles: int | None 
     if spec in cat.entries and cat.entries[spec].spans:
         return trial_sequences(spec, data, cycles)[0]  # its first straight part
     path = motion_path(spec, data)
-    m = mocap.load(path)
+    m = mocap.load(path, **given)
     seg = mocap.cycles(m)
     if not seg:
         raise ValueError(f"{path}: no complete walking cycle found")

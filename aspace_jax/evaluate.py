@@ -9,13 +9,32 @@ import numpy as np
 
 
 def joint_error_mm(est, gt):
-    """Mean over the 15 joints of the 3D Euclidean distance, in mm (eq. 6.1).
+    """Mean over the joints of the 3D Euclidean distance, in mm (eq. 6.1).
 
     est, gt: (…,15,3) in metres, broadcastable -> (…,) mm.  (The thesis calls it an
-    'average squared distance' but writes the plain norm; the norm is used.)
+    'average squared distance' but writes the plain norm; the norm is used.)  Only the
+    joints whose ground truth is finite count (a marker set without head markers has no
+    head to score against): the mean is over those; a frame with none is NaN.  An
+    estimate that is NaN where the ground truth is finite still gives NaN, so a tracker
+    that fails is never hidden.  With complete ground truth this is the plain mean over
+    the 15 joints, to the bit.
     """
-    d = jnp.linalg.norm(jnp.asarray(est) - jnp.asarray(gt), axis=-1)
-    return 1000.0 * jnp.mean(d, axis=-1)
+    gt = jnp.asarray(gt)
+    scored = jnp.all(jnp.isfinite(gt), axis=-1)  # (…,15)
+    d = jnp.linalg.norm(jnp.asarray(est) - jnp.where(scored[..., None], gt, 0.0), axis=-1)
+    d, scored = jnp.broadcast_arrays(d, scored)
+    # the mean over all joints with the unscored ones zeroed, rescaled by J / (scored
+    # joints): that factor is exactly 1 for complete data, so the value is jnp.mean's to
+    # the bit (a division by the count itself rounds differently from XLA's division by a
+    # constant)
+    count = jnp.sum(scored, axis=-1).astype(d.dtype)
+    return 1000.0 * (jnp.mean(jnp.where(scored, d, 0.0), axis=-1) * (d.shape[-1] / count))
+
+
+def scored_joints(gt) -> np.ndarray:
+    """Which joints eq. 6.1 can score in a ground truth: gt (T,15,3) -> (15,) bool, True
+    for a joint finite in at least one frame (`joint_error_mm` scores it there)."""
+    return np.isfinite(np.asarray(gt)).all(axis=-1).any(axis=0)
 
 
 class RunSummary(NamedTuple):

@@ -23,8 +23,12 @@ class TrackingRun(NamedTuple):
     max_mm, min_mm, std_mm (of the per-run mean errors, eq. 6.1), estimate_std_mm;
     acceptance (predictions per accepted particle, fig. 6.5b), bound_hits (fraction of
     slots at the rejection bound), frames; with refinement also refine_steps and
-    refined_{mean,max,min,std,estimate_std}_mm.  No wall times, so equal inputs give an
-    equal row.
+    refined_{mean,max,min,std,estimate_std}_mm.  When the ground truth misses joints
+    (NaN: no marker gives them) also joints_scored and joints_missing (names: the
+    errors are over the joints scored, `evaluate.joint_error_mm`); when it was
+    resampled to the model's rate (`at_model_rate`) also resampled_from_fps.  A complete
+    sequence at the model's rate gives the row it always gave.  No wall times, so equal
+    inputs give an equal row.
     result: the TrackResult (the refined one when refined).
     timing: seconds (the call), compiled (whether it traced or compiled anything),
     compile_s (when it compiled and ``timing_pass`` is set: the tracing, lowering and
@@ -101,13 +105,42 @@ def for_model(config, model):
     return config
 
 
+def at_model_rate(model, seq):
+    """The test sequence at the model's frame rate (`datasets.at_rate`: linear
+    interpolation in time, NaN stays NaN) when the two differ: the OpenSim walk is
+    100 Hz, a CMU model 120 Hz, and the motion prior's steps are the model's frames.
+    A model of unknown rate (`ActionModel.fps` None) or a sequence at its rate: as is."""
+    from aspace_jax import datasets
+
+    if getattr(model, "fps", None) is None:
+        return seq
+    return datasets.at_rate(seq, float(model.fps))
+
+
+def scoring(gt, frames) -> dict:
+    """{} for a ground truth complete in the tracked frames, else {joints_scored,
+    joints_missing}: the names of the joints eq. 6.1 scores there (present in some
+    tracked frame, `evaluate.scored_joints`) and of those it cannot.
+    gt (T,15,3); frames: the tracked frame indices."""
+    from aspace_jax import body
+    from aspace_jax.evaluate import scored_joints
+
+    scored = scored_joints(np.asarray(gt)[np.asarray(frames)])
+    if scored.all():
+        return {}
+    return {"joints_scored": [j for j, s in zip(body.JOINTS, scored) if s],
+            "joints_missing": [j for j, s in zip(body.JOINTS, scored) if not s]}
+
+
 def track_test_sequence(model, seq, view: str, joints: str, config, params, *, seed: int = 0, runs: int = 30,
                         timing_pass: bool = True, refine=None, adapt=None) -> TrackingRun:
     """``runs`` runs of the tracker on test sequence ``seq`` in ONE vmapped call
     (`tracker.track_sequence`) from the 2D observations of joint set ``joints`` ("all",
     "3" or a comma list) seen from ``view`` ("lateral", "frontal").
 
-    model: the ActionModel; seq: a `datasets.TestSequence` (joints (T,15,3) m);
+    model: the ActionModel; seq: a `datasets.TestSequence` (joints (T,15,3) m; missing
+    joints NaN, never observed nor scored; at another rate than the model's it is
+    resampled to it first, `at_model_rate`);
     config/params: TrackerConfig and TrackerParams; key ``jax.random.PRNGKey(seed)``, so a
     cell of an experiment and ``aspace-jax track --seed`` give the same runs.  refine: a
     `refine.RefineConfig`; with steps > 0 each frame's estimate is also refined by
@@ -124,6 +157,7 @@ def track_test_sequence(model, seq, view: str, joints: str, config, params, *, s
 
     ids = body.parse_joint_set(joints)
     key = jax.random.PRNGKey(int(seed))
+    seq = at_model_rate(model, seq)
 
     adaptive = adapt is not None and int(adapt.steps) > 0
     offsets = None
@@ -156,6 +190,9 @@ def track_test_sequence(model, seq, view: str, joints: str, config, params, *, s
         "bound_hits": float(np.mean(res.outputs.hit_bound)),
         "frames": n_frames,
     }
+    row.update(scoring(seq.joints, res.frames))
+    if getattr(seq, "resampled_from_fps", None) is not None:
+        row["resampled_from_fps"] = float(seq.resampled_from_fps)
     if adaptive:
         row.update(adapt_steps=int(adapt.steps), offset_norm=float(np.mean(np.linalg.norm(offsets, axis=-1))))
     n = max(n_frames, 1)

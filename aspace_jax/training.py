@@ -95,14 +95,23 @@ def sync_report(action: str, data=None, b: int = 16, max_disparity: int | None =
 
 def train_report(action: str = "walk", data=None, b: int = 5, d: int = 10, output: str | None = None,
                  plot: str | None = None, max_disparity: int | None = None, mu: float | None = None,
-                 synthetic: bool = False, synthetic_fallback: bool = False, mirror: bool = False):
+                 synthetic: bool = False, synthetic_fallback: bool = False, mirror: bool = False,
+                 files=None, options: dict | None = None):
     """Learn the action model Γ of ``action`` (`action_model.learn_from_motions`) from its
-    training cycles (``synthetic``: the synthetic walkers), save it to ``output`` (.npz)
-    and its figures to ``plot`` when given.  mirror: add the cycles' left-right mirror
-    images (`mocap.mirror`) to the training set.
+    training cycles (``synthetic``: the synthetic walkers; ``files``: the cycles of
+    these motion files, trial ids or `Motion`s instead of the catalogue's split,
+    `datasets.motion_cycles`, read with the `mocap.load` ``options``), save it to
+    ``output`` (.npz) and its figures to ``plot`` when given.  mirror: add the cycles'
+    left-right mirror images (`mocap.mirror`) to the training set.  A cycle in which a
+    joint is missing is left out (an aSpace takes no NaN posture); ValueError naming
+    the files when fewer than 2 cycles are left.
 
     -> (ActionModel, summary dict: action, source, trials, cycles, F, b, d, explained,
-    pattern, pattern_trial, mean_sigma, seconds, output[, plot])."""
+    pattern, pattern_trial, mean_sigma, seconds, output[, plot]; with ``files`` or a
+    cycle left out also skipped: one line per trial, `datasets.skipped_messages`;
+    with ``files`` also fps, the rate the model's frames are at)."""
+    import jax.numpy as jnp
+
     from aspace_jax import action_model, datasets
 
     if b < 1:
@@ -112,13 +121,21 @@ def train_report(action: str = "walk", data=None, b: int = 5, d: int = 10, outpu
     if output and Path(output).suffix != ".npz":
         # numpy would append .npz silently: say the name the file gets, everywhere
         raise ValueError(f"-o {output}: a model file ends in .npz (e.g. {output}.npz)")
+    if files is not None and synthetic:
+        raise ValueError("files and --synthetic: train on one of them")
     if synthetic:
         cyc = datasets.synthetic_cycles()
+    elif files is not None:
+        cyc = datasets.motion_cycles(files, data, options, mirror=mirror, min_cycles=2)
     else:
         cyc = datasets.action_cycles(action, data, split="train", synthetic_fallback=synthetic_fallback, min_cycles=2,
                                      mirror=mirror)
     model, info = action_model.learn_from_motions(cyc.joints, b=b, d=d, cyclic=action in CYCLIC_ACTIONS,
                                                   max_disparity=max_disparity, mu=mu)
+    if files is not None:
+        # the cycles come as joint arrays, which learn_from_motions takes to be at the
+        # CMU rate: the files' own rate is the one the model's frames are at
+        model = model._replace(fps=jnp.asarray(float(cyc.fps)))
     if output:
         action_model.save(model, output)
     summary = dict(
@@ -127,6 +144,10 @@ def train_report(action: str = "walk", data=None, b: int = 5, d: int = 10, outpu
         pattern_trial=cyc.trial[info["pattern"]], mean_sigma=info["mean_sigma"],
         seconds=info["seconds"], output=output, mirror=bool(mirror),
     )
+    if files is not None or cyc.skipped:
+        summary["skipped"] = datasets.skipped_messages(cyc.skipped)
+    if files is not None:
+        summary["fps"] = float(cyc.fps)
     if plot:
         from aspace_jax import plots_model
 

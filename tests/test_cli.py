@@ -21,7 +21,8 @@ COMMANDS = {"info", "aspace", "sync", "train", "gait-id", "track", "recognise", 
 #: the --json keys of `aspace-jax track` (with --refine also refine_steps and refined_*_mm)
 TRACK_KEYS = {"sequence", "trial", "view", "joints", "tracker", "particles", "runs", "seed", "mean_mm", "max_mm",
               "min_mm", "std_mm", "estimate_std_mm", "acceptance", "bound_hits", "frames", "ms_per_frame",
-              "compile_s", "rates", "misfit_frames", "misfit_reference_mm"}
+              "compile_s", "rates", "misfit_frames", "misfit_reference_mm", "joints_scored", "joints_missing",
+              "resampled_from_fps"}
 REFINE_KEYS = {"refine_steps", "refined_mean_mm", "refined_max_mm", "refined_min_mm", "refined_std_mm",
                "refined_estimate_std_mm"}
 TRAIN_KEYS = {"action", "source", "trials", "cycles", "F", "b", "d", "explained", "pattern", "pattern_trial",
@@ -175,8 +176,15 @@ def test_track_sequence_rejects_inconsistent_input(synthetic_model):
     gt = datasets.test_sequence("synthetic", cycles=1).joints
     key = jax.random.PRNGKey(0)
     bad = gt.copy()
-    bad[5, 3, 1] = np.nan
-    with pytest.raises(ValueError, match="joints_gt: contains NaN"):
+    bad[5, 3, 1] = np.nan  # a missing joint is NaN in all three coordinates (tests/test_missing_joints.py)
+    with pytest.raises(ValueError, match="joints_gt: joint neck of frame 5 has a NaN coordinate"):
+        track_sequence(key, model, bad, runs=1)
+    bad[5, 3] = np.inf
+    with pytest.raises(ValueError, match="joints_gt: contains inf"):
+        track_sequence(key, model, bad, runs=1)
+    bad = gt.copy()
+    bad[7, 0] = np.nan
+    with pytest.raises(ValueError, match="pelvis is missing in 1 frame"):
         track_sequence(key, model, bad, runs=1)
     with pytest.raises(ValueError, match="config.d"):
         track_sequence(key, model, gt, config=TrackerConfig.defaults("pft", d=8), runs=1)
@@ -227,8 +235,11 @@ def test_cli_and_experiments_track_through_one_function(synthetic_model, capsys)
     seq = datasets.test_sequence("synthetic", cycles=1)
     config = TrackerConfig.defaults("npft", n_particles=48, d=int(model.d))
     run = track_test_sequence(model, seq, "frontal", "3", config, TrackerParams.defaults(), seed=3, runs=2)
+    # the row names the joints scored and a resampling only when there is something to
+    # say (complete data at the model's rate here); the command always does
     assert set(cli) == set(run.row) | {"trial", "seed", "ms_per_frame", "compile_s", "rates", "misfit_frames",
-                                       "misfit_reference_mm"}
+                                       "misfit_reference_mm", "joints_scored", "joints_missing", "resampled_from_fps"}
+    assert (len(cli["joints_scored"]), cli["joints_missing"], cli["resampled_from_fps"]) == (15, [], None)
     for k, v in run.row.items():
         assert cli[k] == v, k  # the same key and program: the same numbers
     assert run.timing["compiled"] is False and run.timing["compile_s"] is None  # compiled by the CLI call

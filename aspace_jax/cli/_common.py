@@ -33,6 +33,49 @@ def add_shared_args(p, *, json_out: bool = True, plot: str | None = None, output
                        help="overwrite existing output files (without it an existing output is refused, exit 2)")
 
 
+def add_motion_args(p) -> None:
+    """Declare on parser ``p`` the options of reading motion files (`mocap.load`), the
+    same way in every command that reads them (info, train, track): --joint-map,
+    --units, --up, --markerset, --static.  `motion_options` collects them."""
+    p.add_argument("--joint-map", metavar="TOML", default=None,
+                   help="BVH joint names for a skeleton of no built-in convention ([joints] l_hip = \"…\" …; "
+                        "joints left out are missing)")
+    p.add_argument("--units", default=None, help="BVH length unit: cm, m, mm, in or cgspeed (default: inferred "
+                                                 "from the leg length)")
+    p.add_argument("--up", choices=("y", "z"), default=None,
+                   help="up axis of a BVH or marker file (default: inferred from the legs and trunk)")
+    p.add_argument("--markerset", metavar="NAME|TOML", default=None,
+                   help="marker set of .trc/.c3d files (a shipped name such as rajagopal2016, or a TOML file; "
+                        "default: detected from the marker names)")
+    p.add_argument("--static", metavar="FILE", default=None,
+                   help="static calibration trial of .trc/.c3d files (default: the one '*static*' file beside it, "
+                        "when the marker set needs one)")
+
+
+#: `add_motion_args`'s options: (attribute, option, `mocap.load` keyword)
+MOTION_OPTIONS = (("joint_map", "--joint-map", "joint_map"), ("units", "--units", "units"), ("up", "--up", "up"),
+                  ("markerset", "--markerset", "markerset"), ("static", "--static", "static"))
+
+
+def motion_options(args, paths=None) -> dict:
+    """The `add_motion_args` options given, as `mocap.load` keywords ({} when none).
+    paths: the motion files they are for; an option that no file's type takes (--units
+    with only .trc files, --markerset with a BVH) is a ValueError naming it, since it
+    would otherwise be dropped without a word (`datasets.load_options` gives each file
+    the ones its type takes)."""
+    from aspace_jax.datasets import LOAD_OPTIONS
+
+    given = {kw: getattr(args, attr) for attr, _, kw in MOTION_OPTIONS if getattr(args, attr, None) is not None}
+    if paths is not None:
+        types = {Path(p).suffix.lower() for p in paths}
+        for attr, option, kw in MOTION_OPTIONS:
+            if kw in given and not any(kw in LOAD_OPTIONS.get(t, ()) for t in types):
+                takers = sorted(t for t, ks in LOAD_OPTIONS.items() if kw in ks)
+                raise ValueError(f"{option}: applies to {', '.join(takers)} files, not to "
+                                 f"{', '.join(str(p) for p in paths)}")
+    return given
+
+
 def print_json(obj) -> None:
     """One JSON object as the last line of stdout, strict JSON: a non-finite number is
     null (never the NaN / Infinity tokens that other JSON readers reject)."""

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from aspace_jax.cli._common import add_shared_args, print_json, warn
+from aspace_jax.cli._common import add_motion_args, add_shared_args, motion_options, print_json, warn
 
 
 def register(subparsers):
@@ -16,18 +16,7 @@ def register(subparsers):
     p.add_argument("files", nargs="+", metavar="FILE",
                    help=".amc, .bvh, .trc or .c3d file, or a CMU trial id (16_15)")
     p.add_argument("--skeleton", help="ASF skeleton for .amc files (default: <subject>.asf beside the file)")
-    p.add_argument("--joint-map", metavar="TOML", default=None,
-                   help="BVH joint names for a skeleton of no built-in convention ([joints] l_hip = \"…\" …)")
-    p.add_argument("--units", default=None, help="BVH length unit: cm, m, mm, in or cgspeed (default: inferred "
-                                                 "from the leg length)")
-    p.add_argument("--up", choices=("y", "z"), default=None,
-                   help="up axis of a BVH or marker file (default: inferred from the legs and trunk)")
-    p.add_argument("--markerset", metavar="NAME|TOML", default=None,
-                   help="marker set of .trc/.c3d files (a shipped name such as rajagopal2016, or a TOML file; "
-                        "default: detected from the marker names)")
-    p.add_argument("--static", metavar="FILE", default=None,
-                   help="static calibration trial of .trc/.c3d files (default: the one '*static*' file beside it, "
-                        "when the marker set needs one)")
+    add_motion_args(p)
     add_shared_args(p)
     p.set_defaults(func=run)
 
@@ -77,16 +66,12 @@ def run(args) -> int:
         for path in paths:
             if (msg := asf_amc.subject_mismatch(path, args.skeleton)) is not None:
                 warn(args, msg)
+    options = motion_options(args, paths)
     summaries = []
     for path in paths:
         ext = Path(path).suffix.lower()
-        opts = {}
-        if ext == ".bvh":
-            opts = {"joint_map": args.joint_map, "units": args.units, "up": args.up}
-        elif ext in (".trc", ".c3d"):
-            opts = {"markerset": args.markerset, "static": args.static, "up": args.up}
         summaries.append(summary(path, args.skeleton if ext == ".amc" else None,
-                                 **{k: v for k, v in opts.items() if v is not None}))
+                                 **datasets.load_options(path, options)))
     for s in summaries:
         print(f"{s['file']}")
         print(f"  frames {s['frames']}  fps {s['fps']:g}  duration {s['duration_s']:.2f} s  cycles {s['cycles']}")

@@ -5,7 +5,8 @@ from __future__ import annotations
 import sys
 
 from aspace_jax.cli import track_keypoints
-from aspace_jax.cli._common import HEARTBEAT_S, add_shared_args, particle_warning, print_json, progress, table, warn
+from aspace_jax.cli._common import (HEARTBEAT_S, add_motion_args, add_shared_args, motion_options,
+                                    particle_warning, print_json, progress, table, warn)
 
 
 def register(sub) -> None:
@@ -13,8 +14,9 @@ def register(sub) -> None:
                                      "or a 2D keypoint file with no ground truth (--keypoints)")
     p.add_argument("--model", required=True, help="action model (.npz) from 'aspace-jax train'")
     p.add_argument("--test", default=None,
-                   help="test sequence: catalogue name (S1, S2), trial id (16_16), file (.amc/.bvh) or 'synthetic' "
-                        "(or --keypoints)")
+                   help="test sequence: catalogue name (S1, S2), trial id (16_16), file (.amc/.bvh/.trc/.c3d) or "
+                        "'synthetic' (or --keypoints); a file's joints no marker gives are not observed nor scored, "
+                        "and a file at another frame rate than the model's is resampled to it")
     add_tracking_args(p, ("pft", "npft", "generic"))
     p.add_argument("--refine", type=int, default=0, metavar="STEPS",
                    help="gradient steps refining each frame's estimate on its log-posterior (default 0: off)")
@@ -26,6 +28,7 @@ def register(sub) -> None:
     p.add_argument("--adapt-prior", type=float, default=0.1,
                    help="prior std of each offset coordinate (direction cosines; default 0.1)")
     p.add_argument("--adapt-symmetric", action="store_true", help="keep the learnt offset left-right symmetric")
+    add_motion_args(p.add_argument_group("motion file of --test (as for 'aspace-jax info')"))
     add_shared_args(p, plot="error per frame and stick figures (--keypoints: the 2D fit and the path)")
     track_keypoints.add_args(p)
     p.set_defaults(func=run)
@@ -88,7 +91,11 @@ def track_report(model, seq, view: str, joints: str, variant: str, particles: in
                  rates=(1.0,)) -> tuple[dict, object]:
     """The command's options -> `tracking.track_test_sequence` (default config of
     ``variant`` at playback ``rates``, thesis parameters unless ``params``) -> (the
-    --json dict, TrackResult): the run's row plus trial, seed, ms_per_frame and compile_s."""
+    --json dict, TrackResult): the run's row plus trial, seed, ms_per_frame and compile_s,
+    and always joints_scored / joints_missing (the joints eq. 6.1 scores, and those the
+    ground truth lacks) and resampled_from_fps (the file's rate when it was resampled to
+    the model's, else None)."""
+    from aspace_jax import body
     from aspace_jax.tracker import TrackerParams
     from aspace_jax.refine import RefineConfig
     from aspace_jax.tracking import track_test_sequence
@@ -104,6 +111,11 @@ def track_report(model, seq, view: str, joints: str, variant: str, particles: in
     t = run.timing
     out = dict(run.row, trial=seq.trial, seed=seed, ms_per_frame=t["ms_per_frame"],
                compile_s=t["compile_s"] if t["compile_s"] is not None else 0.0)
+    # the row has these only when something is missing or resampled (so the experiments'
+    # tables of complete CMU data keep their columns); the command always says them
+    out.setdefault("joints_scored", list(body.JOINTS))
+    out.setdefault("joints_missing", [])
+    out.setdefault("resampled_from_fps", None)
     return out, run.result
 
 
@@ -138,7 +150,7 @@ def run(args) -> int:
     import numpy as np
 
     from aspace_jax import action_model, body, datasets, misfit
-    from aspace_jax.tracking import unobserved_frames
+    from aspace_jax.tracking import at_model_rate, unobserved_frames
 
     if args.particles < 1 or args.runs < 1:  # checked before the model and the data are read
         raise ValueError(f"--particles and --runs must be positive, got {args.particles} and {args.runs}")
@@ -154,6 +166,7 @@ def run(args) -> int:
     for value, option in ((args.output, "-o"), (args.csv, "--csv"), (args.bvh, "--bvh"), (args.camera, "--camera")):
         if value:
             raise ValueError(f"{option}: goes with --keypoints, not with --test")
+    options = motion_options(args)
     if args.adapt and (args.adapt < 0 or args.adapt_chunk < 1 or not args.adapt_prior > 0):
         raise ValueError(f"--adapt must be >= 0, --adapt-chunk >= 1 and --adapt-prior positive, got "
                          f"{args.adapt}, {args.adapt_chunk}, {args.adapt_prior}")
@@ -176,9 +189,14 @@ def run(args) -> int:
         bar.note("reading the model")
         model = action_model.load(args.model)
         bar.update(what=f"model read (b={int(model.b)}, d={int(model.d)})")
-        seq = datasets.test_sequence(args.test, args.data, args.cycles)
+        seq = datasets.test_sequence(args.test, args.data, args.cycles, options=options)
+        # resampled here, not only inside the tracking, so the fit check and the plot
+        # see the frames that were tracked
+        seq = at_model_rate(model, seq)
         params = load_params(args.params) if args.params else None
-        bar.update(what=f"sequence {seq.name} read ({len(seq.joints)} frames)")
+        bar.update(what=f"sequence {seq.name} read ({len(seq.joints)} frames"
+                        + (f", resampled from {seq.resampled_from_fps:g} to {seq.fps:g} fps" if seq.resampled_from_fps
+                           else "") + ")")
         bar.note(f"compiling and tracking {args.runs} runs")
         out, res = track_report(model, seq, args.view, args.joints, args.tracker, args.particles, args.runs,
                                 args.seed, params, refine_steps=args.refine, refine_lr=args.refine_lr, adapt=adapt,
@@ -219,6 +237,11 @@ def run(args) -> int:
     if not args.json:
         print(f"tracking {seq.name} ({seq.trial}, frames {seq.frames[0]}-{seq.frames[1]}, {seq.cycles} cycles) "
               f"with {args.tracker.upper()}, N={args.particles}, {args.view} view, joints={args.joints}, {args.runs} runs")
+        if out["resampled_from_fps"] is not None:
+            print(f"ground truth resampled from {out['resampled_from_fps']:g} to the model's {seq.fps:g} fps")
+        if out["joints_missing"]:
+            print(f"errors over the {len(out['joints_scored'])} joints the ground truth gives "
+                  f"({', '.join(out['joints_missing'])} missing: never observed, not scored)")
         head = ["mean mm", "max mm", "min mm", "std mm", "std estimate mm"]
         rows = [[out["mean_mm"], out["max_mm"], out["min_mm"], out["std_mm"], out["estimate_std_mm"]]]
         if "refined_mean_mm" in out:

@@ -1,15 +1,20 @@
 """``aspace-jax train``: learn an action model Γ (§4.4) from the catalogue's training
-trials and save it as .npz."""
+trials, or from given motion files, and save it as .npz."""
 
 from __future__ import annotations
 
-from aspace_jax.cli._common import add_shared_args, emit, table
+from aspace_jax.cli._common import (MOTION_OPTIONS, add_motion_args, add_shared_args, emit, motion_options,
+                                    table, warn)
 
 
 def register(sub) -> None:
     from aspace_jax.training import CYCLIC_ACTIONS
 
     p = sub.add_parser("train", help="learn an action model (mean performance, σ_t, v_t, Σ_t) and save it")
+    p.add_argument("files", nargs="*", metavar="FILE",
+                   help="train on these motion files (.amc, .bvh, .trc, .c3d) or CMU trial ids instead of the "
+                        "catalogue's training split; a cycle in which a joint is missing is left out (a warning "
+                        "names the file and the joint)")
     p.add_argument("--action", default="walk", choices=CYCLIC_ACTIONS)
     p.add_argument("--actions", default=None, metavar="A,B",
                    help="train one model of several actions (e.g. walk,run): one aSpace over all their "
@@ -25,6 +30,7 @@ def register(sub) -> None:
     p.add_argument("--synthetic", action="store_true", help="train on the synthetic walker instead of CMU data")
     p.add_argument("--mirror", action="store_true",
                    help="also train on the cycles' left-right mirror images (mirror-image bodies)")
+    add_motion_args(p.add_argument_group("motion files (as for 'aspace-jax info')"))
     add_shared_args(p, plot="save mean performance ±3σ (fig. 4.12) and direction vectors (fig. 4.13)",
                     output=("NPZ", "where to save the model (.npz)"))
     p.set_defaults(func=run)
@@ -42,6 +48,10 @@ def report_text(summary: dict) -> str:
         ["mean σ", f"{summary['mean_sigma']:.4g}"],
         ["time s", f"{summary['seconds']:.2f}"],
     ]
+    if "fps" in summary:
+        rows.insert(3, ["frame rate (fps)", f"{summary['fps']:g}"])
+    if summary.get("skipped"):
+        rows.insert(2, ["cycles left out", "; ".join(summary["skipped"])])
     lines = [f"action model '{summary['action']}' from {summary['source']}", table(rows, ["", "value"])]
     if summary["output"]:
         lines.append(f"saved: {summary['output']}")
@@ -62,17 +72,32 @@ def actions_text(summary: dict) -> str:
 
 
 def run(args) -> int:
+    from aspace_jax import datasets
     from aspace_jax.training import parse_actions, train_actions_report, train_report
 
+    files = list(args.files) or None
+    if files is None and (given := motion_options(args)):
+        flags = [o for _, o, kw in MOTION_OPTIONS if kw in given]
+        raise ValueError(f"{', '.join(flags)}: read motion files; give the files to train on")
     if args.actions is not None:
         if args.synthetic or args.mirror:
             raise ValueError("--actions: --synthetic and --mirror train one action; leave them out")
+        if files is not None:
+            raise ValueError("--actions: trains on the catalogue's split of each action; leave out the files")
         actions = parse_actions(args.actions)
         _, summary = train_actions_report(actions, args.data, args.b, args.d, args.output, args.plot,
                                           args.max_disparity, args.mu, b_other=args.b_other)
         emit(args, summary, actions_text(summary))
         return 0
+    options = None
+    if files is not None:
+        if args.synthetic:
+            raise ValueError("--synthetic: trains on the synthetic walker; leave out the files")
+        options = motion_options(args, [datasets.motion_path(f, args.data) for f in files])
     _, summary = train_report(args.action, args.data, args.b, args.d, args.output, args.plot,
-                              args.max_disparity, args.mu, synthetic=args.synthetic, mirror=args.mirror)
+                              args.max_disparity, args.mu, synthetic=args.synthetic, mirror=args.mirror,
+                              files=files, options=options)
+    for line in summary.get("skipped", []):
+        warn(args, f"cycle(s) left out of training: {line}")
     emit(args, summary, report_text(summary))
     return 0

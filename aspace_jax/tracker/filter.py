@@ -493,7 +493,7 @@ class Protocol(NamedTuple):
     """The inputs of the thesis's tracking experiment on one ground-truth sequence
     (§6.3.4), as `protocol` derives them.
 
-    gt: (T,15,3) the ground truth (the model's dtype); camera: the Camera;
+    gt: (T,15,3) the ground truth (the model's dtype; a missing joint NaN); camera: the Camera;
     initial_postures: (d,b) its first d postures in the aSpace; observations /
     contexts: frames d..T−1 (leading T−d axis); keys: (R,) one key per run."""
 
@@ -505,13 +505,65 @@ class Protocol(NamedTuple):
     keys: jnp.ndarray
 
 
+def person_lengths(joints_gt, model_lengths=None) -> np.ndarray:
+    """The tracked person's limb lengths from a ground truth that may miss joints.
+
+    joints_gt (T,15,3) m, a missing joint NaN; model_lengths: (12,) the model's mean
+    training proportions (`ActionModel.lengths`).  Each limb is the mean of its length
+    over the frames where both its joints are present.  A limb missing in every frame
+    (neck→head when no marker gives the head) is the model's length scaled to the
+    person: model_lengths[l] · Σ_known person / Σ_known model, over the limbs the ground
+    truth does give (the person is taken to have the training bodies' proportions, at
+    their own size).  Only what the tracker draws depends on such a limb (its joints
+    are never observed nor scored).  -> (12,) float64.  ValueError when a limb is
+    missing and the model has no lengths, or when no limb is present at all."""
+    g = np.asarray(joints_gt, np.float64)
+    n = np.linalg.norm(g[:, body.LIMB_END] - g[:, body.LIMB_START], axis=-1)  # (T,12)
+    ok = np.isfinite(n)
+    have = ok.any(axis=0)
+    if not have.any():
+        raise ValueError("joints_gt: no limb has both its joints in any frame (no limb length to track with)")
+    lengths = np.where(have, np.where(ok, n, 0.0).sum(axis=0) / np.maximum(ok.sum(axis=0), 1), np.nan)
+    if have.all():
+        return lengths
+    lost = [body.LIMB_NAMES[i] for i in np.flatnonzero(~have)]
+    if model_lengths is None:
+        raise ValueError(f"joints_gt: limb(s) {', '.join(lost)} missing in every frame and the model has no "
+                         "limb lengths to take them from (trained before they were stored); retrain it")
+    ref = np.asarray(model_lengths, np.float64)
+    scale = lengths[have].sum() / ref[have].sum()
+    return np.where(have, lengths, scale * ref)
+
+
+def partial_project(space, psi):
+    """Postures into the aSpace when some direction cosines are missing (NaN): for
+    each posture, the least-squares coordinates x of its present components,
+    argmin ‖U_k x − (ψ_k − ψ̄_k)‖ over the rows k it has (eq. 4.8 restricted to them;
+    with every component present it is eq. 4.8, as U is orthonormal).
+    space: ASpace; psi (M,36) -> (M,b) float64."""
+    psi = np.asarray(psi, np.float64)
+    mean, basis = np.asarray(space.mean, np.float64), np.asarray(space.basis, np.float64)
+    out = np.empty((psi.shape[0], basis.shape[1]))
+    for i, row in enumerate(psi):
+        k = np.isfinite(row)
+        out[i] = np.linalg.lstsq(basis[k], row[k] - mean[k], rcond=None)[0]
+    return out
+
+
 def protocol(key, model: ActionModel, joints_gt, camera="lateral", joint_ids=None,
              config: TrackerConfig | None = None, params: TrackerParams | None = None,
              runs: int = 30, noise_px: float = 0.0) -> Protocol:
     """Check a ground-truth sequence and derive what the thesis's experiment tracks
     (arguments as `track_sequence`): 2D observations are the projected ground truth (+
     optional pixel noise), root and limb lengths come from the ground truth, the first d
-    postures (projected into the aSpace) initialise the tracker.  -> Protocol."""
+    postures (projected into the aSpace) initialise the tracker.  -> Protocol.
+
+    Missing joints (NaN in joints_gt: a marker set without head markers) are never
+    observed (their mask is False), the limb lengths are `person_lengths`, the first
+    postures `partial_project`ions of the limbs present, and the error counts only the
+    joints present (`evaluate.joint_error_mm`).  The pelvis gives the root and the
+    camera, so it must be present in every frame.  Complete ground truth takes exactly
+    the thesis's path."""
     config = config or TrackerConfig.defaults()
     params = params or TrackerParams.defaults()
     gt = jnp.asarray(joints_gt)
@@ -520,8 +572,22 @@ def protocol(key, model: ActionModel, joints_gt, camera="lateral", joint_ids=Non
         raise ValueError(f"joints_gt: expected shape (T, {body.N_JOINTS}, 3), got {tuple(gt.shape)}")
     if gt.shape[0] <= d:
         raise ValueError(f"joints_gt: need more than d={d} frames to track, got {gt.shape[0]}")
-    if not bool(jnp.all(jnp.isfinite(gt))):
-        raise ValueError("joints_gt: contains NaN or inf (the ground truth gives root, limb lengths and the error)")
+    g = np.asarray(gt)
+    complete = bool(np.all(np.isfinite(g)))
+    if not complete:
+        if np.isinf(g).any():
+            raise ValueError("joints_gt: contains inf (a missing joint is NaN; inf is no position)")
+        present = np.isfinite(g).all(axis=-1)  # (T,15)
+        # a joint is missing as a whole: a NaN in one coordinate only is damage, not absence
+        partial = np.isnan(g).any(axis=-1) & ~np.isnan(g).all(axis=-1)
+        if partial.any():
+            t, j = np.argwhere(partial)[0]
+            raise ValueError(f"joints_gt: joint {body.JOINTS[j]} of frame {t} has a NaN coordinate beside finite "
+                             "ones (a missing joint is NaN in all three)")
+        if not present[:, body.PELVIS].all():
+            frames = np.flatnonzero(~present[:, body.PELVIS])
+            raise ValueError(f"joints_gt: the pelvis is missing in {len(frames)} frame(s) (first {frames[0]}); "
+                             "the protocol takes the root and the camera from it")
     build(model, config, params)  # checks the config against the model
     for name in ("alpha", "gamma", "k", "noise_scale"):
         v = np.asarray(getattr(params, name))
@@ -534,12 +600,26 @@ def protocol(key, model: ActionModel, joints_gt, camera="lateral", joint_ids=Non
         camera = camera_mod.viewpoint(camera, np.asarray(roots))
     camera = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), camera)
     k_obs, k_runs = jax.random.split(key)
+    observations = observe(camera, gt[d:], joint_ids, bool(config.unlabeled), noise_px, k_obs)
+    if complete:
+        initial = aspace_mod.project(model.space, body.directions(gt[:d]))
+        lengths = body.limb_lengths(gt)
+    else:
+        # a missing joint is never observed: its mask is False (its projection is NaN
+        # too, which `likelihood.valid_mask` would drop as well; the mask says it)
+        seen = jnp.asarray(present[d:])
+        if bool(config.unlabeled):
+            ids = tuple(range(body.N_JOINTS)) if joint_ids is None else tuple(int(j) for j in joint_ids)
+            seen = seen[:, jnp.asarray(ids)]
+        observations = observations._replace(mask=observations.mask & seen)
+        initial = jnp.asarray(partial_project(model.space, np.asarray(body.directions(gt[:d]))), dtype)
+        lengths = jnp.asarray(person_lengths(g, model.lengths), dtype)
     return Protocol(
         gt=gt,
         camera=camera,
-        initial_postures=aspace_mod.project(model.space, body.directions(gt[:d])),
-        observations=observe(camera, gt[d:], joint_ids, bool(config.unlabeled), noise_px, k_obs),
-        contexts=make_contexts(camera, roots[d:], body.limb_lengths(gt)),
+        initial_postures=initial,
+        observations=observations,
+        contexts=make_contexts(camera, roots[d:], lengths),
         keys=jax.random.split(k_runs, int(runs)),
     )
 
@@ -565,7 +645,8 @@ def track_sequence(key, model: ActionModel, joints_gt, camera="lateral", joint_i
                    runs: int = 30, noise_px: float = 0.0, devices=None) -> TrackResult:
     """The thesis's tracking experiment on one ground-truth sequence (§6.3.4).
 
-    joints_gt: (T,15,3) in the performance frame; camera: a Camera or 'lateral' /
+    joints_gt: (T,15,3) in the performance frame (a joint no marker gives NaN, see
+    `protocol`); camera: a Camera or 'lateral' /
     'frontal' (centred on the sequence's pelvis trajectory); joint_ids: the observed
     joints (default all; `body.JOINT_SETS['3']` for head, L wrist, L heel).
     The inputs are `protocol`'s; frames d..T−1 are tracked.  All `runs` runs go
