@@ -33,8 +33,10 @@ of them is given:
 
 The posture part of each particle is the tracker's own (PFT / NPFT proposal, posture
 filter, matching): the world proposal (`proposal`) wraps it and adds the global pose to
-the particles' ``aux``.  `track` is the whole pipeline on arrays; it returns world joints
-(T,15,3) for every frame.
+the particles' ``aux``.  `track_arrays` is the whole pipeline as one traceable function
+(jit, vmap over keys or sequences); `track` is the same pieces behind input checks, in
+chunks with a progress callback, returning NumPy.  Both give world joints (T,15,3) for
+every frame.
 """
 
 from __future__ import annotations
@@ -296,49 +298,77 @@ def _fine(model: ActionModel, obs: WorldObservation, camera, lengths, phase, hea
     return jax.lax.map(frame, jnp.arange(n))
 
 
+_SEARCH_SECONDS = 0.5
+
+
+def _search_length(T: int, d: int, fps: float, seconds: float = _SEARCH_SECONDS) -> int:
+    """Frames n the initial search scores: max(d, seconds·fps), fewer than the T given."""
+    return max(int(d), min(int(round(seconds * fps)), int(T) - 1))
+
+
 def initial_search(model: ActionModel, obs: WorldObservation, camera, lengths, gamma, wp: WorldParams, fps: float,
                    height=None, n_headings: int = 36, n_depths: int = 48, n_scales: int = 13,
-                   depth_range=(1.0, 40.0), scale_range=(0.85, 1.15), seconds: float = 0.5) -> Search:
-    """Best phase × heading × depth (× scale) on the first frames (vectorised).
+                   depth_range=(1.0, 40.0), scale_range=(0.85, 1.15), seconds: float = _SEARCH_SECONDS,
+                   n_refine: int = 11, d: int | None = None) -> Search:
+    """Best phase × heading × depth (× scale) on the first frames (vectorised, traceable).
 
-    Two stages on the first n = max(d, seconds·fps) frames, each frame at its own best
+    Three stages on the first n = max(d, seconds·fps) frames, each frame at its own best
     depth (the performer moves): (1) every phase of Ψ̄ at frame 0 × ``n_headings``
     headings × ``n_depths`` geometric depths over ``depth_range`` metres, at the model
     body's size (or ``height``), on up to 6 of the frames, a frame's posture being the
     phase plus its index (one model frame per input frame); (2) at the best phase,
     ``n_scales`` body scales over ``scale_range`` (unless ``height`` is given) × headings
     within half a step of the best × depths 8× finer, on all n frames: size and depth,
-    alike in the image, are told apart by the floor contact.  The best hypothesis's
-    per-frame pelvis positions give its speed (a line fitted along the heading).
+    alike in the image, are told apart by the floor contact; (3) unless ``height`` is
+    given or ``n_refine`` < 2, ``n_refine`` scales within one stage-2 step of its best ×
+    5 headings within half a stage-2 heading step of its best, the same frames and
+    depths.  The best hypothesis's per-frame pelvis positions give its speed (a line
+    fitted along the heading).
     obs: WorldObservation with a leading axis of frames; lengths (12,) the model
-    body's; height: the person's `body_height` (m).  -> Search (ground over the n
-    frames).
+    body's; height: None or the person's `body_height` (m, () array or number); d: the
+    model's history length (default int(model.d); give it when the model is traced).
+    Every argument but model, obs, camera, lengths, gamma and height is static.  -> Search
+    (ground over the n frames).
     """
-    n = max(int(model.d), min(int(round(seconds * fps)), obs.weight.shape[0] - 1))
+    d = int(model.d) if d is None else int(d)
+    n = _search_length(obs.weight.shape[0], d, fps, seconds)
     dtype = model.mean.dtype
     F = model.F
     cast = lambda x: jnp.asarray(x, dtype)  # noqa: E731
     obs_n = jax.tree_util.tree_map(lambda a: cast(a[:n]), obs)
     cam = jax.tree_util.tree_map(cast, camera)
     lengths, gamma, foot = cast(lengths), cast(gamma), cast(wp.foot_height)
-    s_model = float(height) / float(body_height(lengths)) if height is not None else 1.0
-    depths = cast(np.geomspace(depth_range[0], depth_range[1], n_depths))
+    s_model = jnp.reshape(cast(height) / body_height(lengths) if height is not None else cast(1.0), (1,))
+    depths_np = np.geomspace(depth_range[0], depth_range[1], n_depths)
+    depths = cast(depths_np)
     # 1. phase × heading × depth at the given (or the model's) size, on a few frames
     frames = jnp.asarray(np.unique(np.linspace(0, n - 1, min(n, 6)).round().astype(int)))
     headings = cast(np.arange(n_headings) * (2 * np.pi / n_headings))
-    score = _scores(model, obs_n, cam, lengths, jnp.arange(F), cast([s_model]), headings, depths, frames, gamma, foot)
-    _, f, k = np.unravel_index(int(jnp.argmax(score)), score.shape)
+    score = _scores(model, obs_n, cam, lengths, jnp.arange(F), s_model, headings, depths, frames, gamma, foot)
+    _, f, k = jnp.unravel_index(jnp.argmax(score), score.shape)
     # 2. scale × heading near the best × fine depth, on every frame; size and depth are
     # told apart by the floor contact
     step = 2 * np.pi / n_headings
     near = headings[k] + cast(np.linspace(-0.5, 0.5, 9) * step)
-    scales = cast([s_model]) if height is not None else cast(np.linspace(scale_range[0], scale_range[1], n_scales))
-    r = float(depths[1] / depths[0])
+    scales = s_model if height is not None else cast(np.linspace(scale_range[0], scale_range[1], n_scales))
+    r = float(depths_np[1] / depths_np[0])
     fine = cast(np.geomspace(depth_range[0] / r, depth_range[1] * r, 8 * n_depths))
-    score2 = _scores(model, obs_n, cam, lengths, jnp.asarray([f]), scales, near, fine, jnp.arange(n), gamma, foot)
-    s, _, k2 = np.unravel_index(int(jnp.argmax(score2)), score2.shape)
-    ground, seen = _fine(model, obs_n, cam, lengths, jnp.asarray(f), near[k2], scales[s], fine, gamma, foot, n)
-    theta = near[k2]
+    score2 = _scores(model, obs_n, cam, lengths, jnp.reshape(f, (1,)), scales, near, fine, jnp.arange(n), gamma,
+                     foot)
+    s, _, k2 = jnp.unravel_index(jnp.argmax(score2), score2.shape)
+    scale, theta, best = scales[s], near[k2], score2[s, 0, k2]
+    if height is None and n_refine > 1:
+        # 3. the scale 2.5 % apart is too coarse: ``n_refine`` scales within one step of
+        # the best × headings within half a stage-2 step of its best (the same frames
+        # and depths); the grid holds stage 2's best, so the score never drops
+        ds = (scale_range[1] - scale_range[0]) / (n_scales - 1)
+        scales3 = scale + cast(np.linspace(-ds, ds, n_refine))
+        near3 = theta + cast(np.linspace(-0.5, 0.5, 5) * step / 8)
+        score3 = _scores(model, obs_n, cam, lengths, jnp.reshape(f, (1,)), scales3, near3, fine, jnp.arange(n),
+                         gamma, foot)
+        s3, _, k3 = jnp.unravel_index(jnp.argmax(score3), score3.shape)
+        scale, theta, best = scales3[s3], near3[k3], score3[s3, 0, k3]
+    ground, seen = _fine(model, obs_n, cam, lengths, f, theta, scale, fine, gamma, foot, n)
     fwd = jnp.stack([jnp.cos(theta), -jnp.sin(theta)])
     t = jnp.arange(n, dtype=dtype)
     wt = seen.astype(dtype)
@@ -346,11 +376,53 @@ def initial_search(model: ActionModel, obs: WorldObservation, camera, lengths, g
     along = ground @ fwd
     am_ = jnp.sum(wt * along) / jnp.maximum(jnp.sum(wt), 1)
     v = jnp.sum(wt * (t - tm) * (along - am_)) / jnp.maximum(jnp.sum(wt * (t - tm) ** 2), 1e-12) * fps
-    return Search(phase=jnp.asarray(f), heading=theta, scale=scales[s], ground=ground,
-                  speed=jnp.maximum(v, 0.0), score=score2[s, 0, k2])
+    return Search(phase=f, heading=theta, scale=scale, ground=ground, speed=jnp.maximum(v, 0.0), score=best)
 
 
 # ----------------------------------------------------------------------------- the pipeline
+
+
+class WorldTrack(NamedTuple):
+    """`track_arrays`'s output (arrays only, so it maps under jit / vmap), every leading
+    axis T the input frames (a vmap adds its own in front).
+
+    joints: (T,15,3) world metres; root: (T,3) pelvis; heading: (T,) rad; estimate:
+    (T,b) aSpace posture; log_lik: (T,) log mean weight (NaN on frames 0..d−1); ess:
+    (T,) (NaN likewise); scale: () body scale; lengths: (12,) limb lengths (m); search:
+    the `Search` (frames 0..d−1 come from it)."""
+
+    joints: jnp.ndarray
+    root: jnp.ndarray
+    heading: jnp.ndarray
+    estimate: jnp.ndarray
+    log_lik: jnp.ndarray
+    ess: jnp.ndarray
+    scale: jnp.ndarray
+    lengths: jnp.ndarray
+    search: Search
+
+
+class _Begin(NamedTuple):
+    """The search and the filter's start: search; lengths (12,) and foot () of the body
+    found; postures (d,b) the first d; initial: the particles' global pose (dict of
+    (N,…)); state: the filter's state before frame d."""
+
+    search: Search
+    lengths: jnp.ndarray
+    foot: jnp.ndarray
+    postures: jnp.ndarray
+    initial: dict
+    state: object
+
+
+def _check_model(model: ActionModel) -> None:
+    """Refuse a model keypoint tracking cannot use (ValueError naming the field)."""
+    if model.lengths is None:
+        raise ValueError("model: has no body proportions (field 'lengths'); retrain it with this version")
+    if model.segments is not None:
+        # the start search scans one action's phases
+        raise ValueError(f"model: keypoint tracking takes a model of one action, this one has "
+                         f"{list(model.action_names)}; pick one with action_model.select(model, name)")
 
 
 def _tracker(model, params, initial, lengths, foot_height, config, wp, fps):
@@ -360,27 +432,44 @@ def _tracker(model, params, initial, lengths, foot_height, config, wp, fps):
                             log_likelihood=likelihood(model.space, lengths, foot_height))
 
 
-@partial(jax.jit, static_argnames=("config", "wp", "fps"))
-def _start(key, model, params, initial_postures, initial, lengths, foot_height, config, wp, fps):
-    """The filter's state before the first tracked frame, its particles spread around
-    the search's global pose."""
-    N = int(config.n_particles)
-    trk = _tracker(model, params, initial, lengths, foot_height, config, wp, fps)
+def _head(obs: WorldObservation, config, fps) -> WorldObservation:
+    """The first frames of obs (T,…) that the initial search sees (`_search_length`
+    plus one, at most T): `_begin` gets no more, so its compilation does not depend on
+    the sequence's length."""
+    T = obs.weight.shape[0]
+    k = min(T, _search_length(T, int(config.d), fps) + 1)
+    return jax.tree_util.tree_map(lambda a: a[:k], obs)
+
+
+def _begin(key, model, obs: WorldObservation, camera, params, height, config, wp, fps) -> _Begin:
+    """The initial search on the first frames (`_head`) and the filter's state before
+    frame d, its particles spread around the search's global pose (``init_*`` of wp).
+    model: at fps; config, wp, fps static; d = config.d."""
+    d, N = int(config.d), int(config.n_particles)
+    dtype = model.mean.dtype
+    lengths0 = jnp.asarray(model.lengths, dtype)
+    search = initial_search(model, obs, camera, lengths0, params.gamma, wp, fps, height=height, d=d)
+    s = search.scale
+    lengths = lengths0 * s
+    foot = jnp.asarray(wp.foot_height, dtype) * s
+    postures = model.mean[(search.phase + jnp.arange(d)) % model.F]
+    initial = {"ground": jnp.broadcast_to(search.ground[d - 1], (N, 2)),
+               "heading": jnp.full((N,), search.heading), "turn": jnp.zeros((N,), dtype),
+               "speed": jnp.full((N,), search.speed)}
+    trk = _tracker(model, params, initial, lengths, foot, config, wp, fps)
     k_init, k_spread = jax.random.split(key)
-    state = trk.init(k_init, initial_postures)
+    state = trk.init(k_init, postures)
     ks = jax.random.split(k_spread, 3)
     aux = dict(state.aux)
-    dtype = lengths.dtype
     aux["ground"] = aux["ground"] + wp.init_pos_std * jax.random.normal(ks[0], (N, 2), dtype)
     aux["heading"] = aux["heading"] + wp.init_heading_std * jax.random.normal(ks[1], (N,), dtype)
     aux["speed"] = jnp.maximum(aux["speed"] + wp.init_speed_std * jax.random.normal(ks[2], (N,), dtype), 0.0)
-    return state._replace(aux=aux)
+    return _Begin(search, lengths, foot, postures, initial, state._replace(aux=aux))
 
 
-@partial(jax.jit, static_argnames=("config", "wp", "fps"))
 def _chunk(state, model, params, initial, obs, camera, lengths, foot_height, config, wp, fps):
-    """`lax.scan` of the world tracker's step over a chunk of frames.  -> (state,
-    (estimate, joints, heading, log_lik, ess) per frame)."""
+    """`lax.scan` of the world tracker's step over frames obs (leading axis K).  ->
+    (state, (estimate (K,b), joints (K,15,3), heading (K,), log_lik (K,), ess (K,)))."""
     trk = _tracker(model, params, initial, lengths, foot_height, config, wp, fps)
     ctx = Context(camera=camera, root=jnp.zeros(3, lengths.dtype), lengths=lengths)
 
@@ -395,6 +484,62 @@ def _chunk(state, model, params, initial, obs, camera, lengths, foot_height, con
     return jax.lax.scan(step, state, obs)
 
 
+def _assemble(model, begin: _Begin, out) -> WorldTrack:
+    """Frames 0..d−1 from the search, the rest from the filter's outputs ``out``
+    (`_chunk`'s, T−d frames).  -> WorldTrack."""
+    est, J, theta, ll, ess = out
+    d = begin.postures.shape[0]
+    dtype = begin.lengths.dtype
+    search = begin.search
+    J0 = world_joints(_rel_joints(model.space, begin.postures, begin.lengths), search.ground[:d],
+                      jnp.full((d,), search.heading), begin.foot)
+    joints = jnp.concatenate([J0, J])
+    nan = jnp.full((d,), jnp.nan, dtype)
+    return WorldTrack(joints=joints, root=joints[:, body.PELVIS],
+                      heading=jnp.concatenate([jnp.full((d,), search.heading), theta]),
+                      estimate=jnp.concatenate([begin.postures, est]),
+                      log_lik=jnp.concatenate([nan, ll]), ess=jnp.concatenate([nan, ess]),
+                      scale=search.scale, lengths=begin.lengths, search=search)
+
+
+_STATIC = ("config", "wp", "fps")
+_begin_jit = jax.jit(_begin, static_argnames=_STATIC)
+_chunk_jit = jax.jit(_chunk, static_argnames=_STATIC)
+
+
+def track_arrays(key, observations: WorldObservation, camera, *, model: ActionModel, fps: float,
+                 config: TrackerConfig, params: TrackerParams | None = None, wp: WorldParams = WorldParams(),
+                 height=None) -> WorldTrack:
+    """The whole world track as one traceable function: initial search, start and a
+    `lax.scan` over every frame (`track` without its checks, chunks and NumPy).
+
+    observations: WorldObservation of (T,15,2) pixels and (T,15) weights (0 where a
+    point is missing or NaN: `track` makes them so); camera: the calibrated `Camera`;
+    model: the action model at ``fps`` (`action_model.resample_rate`), of one action
+    with lengths, concrete (closed over); fps, config (its d the model's), wp: static;
+    params: traced or closed over (default `TrackerParams.defaults`); height: None
+    (static: the scale is searched) or the person's `body_height` (() m).  Bind the
+    keyword arguments with `functools.partial` to jit it, vmap it over keys, over
+    observations (and cameras) of equal T, or both.  -> WorldTrack."""
+    _check_model(model)
+    params = TrackerParams.defaults() if params is None else params
+    d = int(config.d)
+    if not isinstance(model.d, jax.core.Tracer) and int(model.d) != d:
+        raise ValueError(f"config.d: the model has d={int(model.d)}, got d={d}")
+    T = observations.weight.shape[0]
+    if T <= d:
+        raise ValueError(f"observations: need more than d={d} frames, got {T}")
+    dtype = model.mean.dtype
+    cast = lambda tree: jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), tree)  # noqa: E731
+    obs, cam = cast(observations), cast(camera)
+    height = None if height is None else jnp.asarray(height, dtype)
+    begin = _begin(key, model, _head(obs, config, float(fps)), cam, params, height, config, wp, float(fps))
+    tracked = jax.tree_util.tree_map(lambda a: a[d:], obs)
+    _, out = _chunk(begin.state, model, params, begin.initial, tracked, cam, begin.lengths, begin.foot, config, wp,
+                    float(fps))
+    return _assemble(model, begin, out)
+
+
 def track(key, model: ActionModel, points2d, weight, camera, fps: float, config: TrackerConfig | None = None,
           params: TrackerParams | None = None, wp: WorldParams = WorldParams(), height=None,
           chunk_frames: int = 256, progress=None) -> WorldResult:
@@ -406,15 +551,11 @@ def track(key, model: ActionModel, points2d, weight, camera, fps: float, config:
     (the model is resampled to it); config / params: the posture tracker's (its d must
     be the resampled model's, `action_model.resample_rate`); height: the person's
     `body_height` in metres, or None to estimate it; chunk_frames: frames per jitted
-    call (progress(done, total) is called after each).  -> WorldResult (frames 0..d−1
-    from the initial search, the rest filtered).
+    call (progress(done, total) is called after each).  The same pieces as
+    `track_arrays`, whose result it equals for the same key, checked and in chunks.
+    -> WorldResult (frames 0..d−1 from the initial search, the rest filtered).
     """
-    if model.lengths is None:
-        raise ValueError("model: has no body proportions (field 'lengths'); retrain it with this version")
-    if model.segments is not None:
-        # the start search scans one action's phases
-        raise ValueError(f"model: keypoint tracking takes a model of one action, this one has "
-                         f"{list(model.action_names)}; pick one with action_model.select(model, name)")
+    _check_model(model)
     pts = np.asarray(points2d, float)
     w = np.asarray(weight, float)
     if pts.ndim != 3 or pts.shape[1:] != (body.N_JOINTS, 2):
@@ -436,48 +577,33 @@ def track(key, model: ActionModel, points2d, weight, camera, fps: float, config:
     if T <= d:
         raise ValueError(f"points2d: need more than d={d} frames, got {T}")
     dtype = m.mean.dtype
+    fps = float(fps)
     cam = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), camera)
     obs = WorldObservation(jnp.asarray(pts, dtype), jnp.asarray(w, dtype))
-    lengths0 = jnp.asarray(m.lengths, dtype)
-    search = initial_search(m, obs, cam, lengths0, params.gamma, wp, float(fps), height=height)
-    s = search.scale
-    lengths = lengths0 * s
-    foot = jnp.asarray(wp.foot_height, dtype) * s
-    F = m.F
-    idx = (int(search.phase) + jnp.arange(d)) % F
-    initial_postures = m.mean[idx]
-    N = int(config.n_particles)
-    initial = {"ground": jnp.broadcast_to(search.ground[d - 1], (N, 2)),
-               "heading": jnp.full((N,), search.heading), "turn": jnp.zeros((N,), dtype),
-               "speed": jnp.full((N,), search.speed)}
-    state = _start(key, m, params, initial_postures, initial, lengths, foot, config, wp, float(fps))
-    # chunks of a fixed length (one compilation), the last one padded with empty frames;
-    # progress(done, total) after each
+    h = None if height is None else jnp.asarray(height, dtype)
+    begin = _begin_jit(key, m, _head(obs, config, fps), cam, params, h, config=config, wp=wp, fps=fps)
+    # chunks of a fixed length (one compilation), the last one padded with empty frames
+    # (after the last real one, so they change nothing before it); progress(done, total)
+    # after each
     n_track = T - d
     chunk = int(min(chunk_frames, n_track))
-    outs = []
+    state, outs = begin.state, []
     for a in range(d, T, chunk):
         o = jax.tree_util.tree_map(lambda x: x[a:a + chunk], obs)
         k = o.weight.shape[0]
         if k < chunk:
             o = WorldObservation(jnp.concatenate([o.points2d, jnp.full((chunk - k, body.N_JOINTS, 2), jnp.nan, dtype)]),
                                  jnp.concatenate([o.weight, jnp.zeros((chunk - k, body.N_JOINTS), dtype)]))
-        state, out = _chunk(state, m, params, initial, o, cam, lengths, foot, config, wp, float(fps))
-        outs.append(jax.tree_util.tree_map(lambda x: np.asarray(x[:k]), out))
+        state, out = _chunk_jit(state, m, params, begin.initial, o, cam, begin.lengths, begin.foot, config=config,
+                                wp=wp, fps=fps)
+        outs.append(jax.tree_util.tree_map(lambda x: x[:k], out))
         if progress is not None:
             progress(a + k - d, n_track)
-    est, J, theta, ll, ess = (np.concatenate([o[i] for o in outs]) for i in range(5))
-    J0 = world_joints(_rel_joints(m.space, initial_postures, lengths), search.ground[:d],
-                      jnp.full((d,), search.heading), foot)
-    joints = np.concatenate([np.asarray(J0), np.asarray(J)])
-    return WorldResult(
-        joints=joints,
-        root=joints[:, body.PELVIS],
-        heading=np.concatenate([np.full(d, float(search.heading)), np.asarray(theta)]),
-        estimate=np.concatenate([np.asarray(initial_postures), np.asarray(est)]),
-        log_lik=np.concatenate([np.full(d, np.nan), np.asarray(ll)]),
-        ess=np.concatenate([np.full(d, np.nan), np.asarray(ess)]),
-        scale=float(s), lengths=np.asarray(lengths), fps=float(fps), search=search, d=d)
+    out = tuple(jnp.concatenate([o[i] for o in outs]) for i in range(5))
+    res = jax.device_get(_assemble(m, begin, out))
+    return WorldResult(joints=res.joints, root=res.root, heading=res.heading, estimate=res.estimate,
+                       log_lik=res.log_lik, ess=res.ess, scale=float(res.scale), lengths=res.lengths, fps=fps,
+                       search=begin.search, d=d)
 
 
 # ----------------------------------------------------------------------------- from files, to files

@@ -190,6 +190,13 @@ def test_initial_search_finds_heading_and_phase(walk_model):
     assert pel < 0.25
     speed = np.linalg.norm(np.diff(truth[:, body.PELVIS, [0, 2]], axis=0), axis=1).mean() * 30
     assert abs(float(s.speed) - speed) < 0.5
+    # stage 3 refines stage 2's scale (grid 2.5 % apart) on a grid 0.5 % apart within one
+    # step of it, and the score it keeps is no lower
+    s2 = world.initial_search(m30, obs, cam, m30.lengths, 80.0, world.WorldParams(), 30.0, n_refine=0)
+    assert float(s2.scale) == pytest.approx(0.85 + 0.025 * round((float(s2.scale) - 0.85) / 0.025), abs=1e-12)
+    steps = (float(s.scale) - float(s2.scale)) / 0.005
+    assert abs(steps) <= 5 + 1e-9 and steps == pytest.approx(round(steps), abs=1e-9)
+    assert float(s.score) >= float(s2.score) and int(s.phase) == int(s2.phase)
 
 
 def test_track_refuses_bad_input(walk_model):
@@ -250,3 +257,65 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, tmp_path):
     r = _cli(*common, "--keypoints", tmp_path / "bad.csv", "-o", tmp_path / "bad.json", check=False)
     assert r.returncode == 2 and "bad.csv" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "bad.json").exists()
+
+
+@pytest.fixture(scope="module")
+def short_track(walk_model):
+    """The held-out walker's first 24 frames at 30 fps (two noise draws), the model at
+    30 fps and a small NPFT tracker (N = 64: the cheapest to compile; the PFT's redraw
+    loop under vmap is `run_batch`'s, tested with the tracker), for the traceable
+    pipeline's tests."""
+    from functools import partial
+
+    model, J = walk_model
+    cam, kp, _ = _scene(J)
+    kp2, _ = keypoints.project_sequence(jax.random.key(7), J, cam, 120.0, 30.0, noise_px=2.0, drop=0.1)
+    m30 = action_model.resample_rate(model, 30.0)
+    cfg = TrackerConfig.defaults("npft", n_particles=64, d=int(m30.d))
+    params = TrackerParams.defaults()
+
+    def obs(k):
+        pts, w = np.asarray(k.points[:24], float), np.asarray(k.confidence[:24], float)
+        # what `track` feeds the pipeline: a missing point weighs 0
+        return world.WorldObservation(jnp.asarray(pts), jnp.asarray(np.where(np.isfinite(pts).all(-1), w, 0.0)))
+
+    fn = jax.jit(partial(world.track_arrays, model=m30, fps=30.0, config=cfg, params=params))
+    return {"model": model, "cam": cam, "kp": kp, "obs": (obs(kp), obs(kp2)), "cfg": cfg, "params": params,
+            "fn": fn}
+
+
+def test_track_arrays_under_jit_equals_track(short_track):
+    st = short_track
+    key = jax.random.key(3)
+    got = st["fn"](key, st["obs"][0], st["cam"])
+    assert got.joints.shape == (24, 15, 3) and got.estimate.shape == (24, 5) and got.scale.shape == ()
+    assert np.all(np.isfinite(np.asarray(got.joints)))
+    # track: checks, the same pieces in chunks of 8 frames (the last one padded)
+    ref = world.track(key, st["model"], st["kp"].points[:24], st["kp"].confidence[:24], st["cam"], 30.0, st["cfg"],
+                      st["params"], chunk_frames=8)
+    for name in ("joints", "root", "heading", "estimate", "log_lik", "ess", "lengths"):
+        np.testing.assert_allclose(np.asarray(getattr(got, name)), getattr(ref, name), rtol=0, atol=1e-9,
+                                   err_msg=name)
+    assert float(got.scale) == ref.scale
+    assert int(got.search.phase) == int(ref.search.phase) and float(got.search.heading) == float(ref.search.heading)
+    d = ref.d
+    assert np.all(np.isnan(np.asarray(got.log_lik)[:d])) and np.all(np.isfinite(np.asarray(got.log_lik)[d:]))
+
+
+def test_track_arrays_vmaps_over_keys_and_sequences(short_track):
+    st = short_track
+    keys = jax.random.split(jax.random.key(5), 2)
+    batch = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), *st["obs"])
+    # keys outside, sequences inside: (2 keys, 2 sequences, …)
+    over_seqs = jax.vmap(st["fn"], in_axes=(None, 0, None))
+    grid = jax.jit(jax.vmap(over_seqs, in_axes=(0, None, None)))(keys, batch, st["cam"])
+    assert grid.joints.shape == (2, 2, 24, 15, 3) and grid.scale.shape == (2, 2)
+    for i in range(2):
+        for j in range(2):
+            one = st["fn"](keys[i], st["obs"][j], st["cam"])
+            for name in ("joints", "heading", "estimate", "log_lik", "ess", "lengths"):
+                np.testing.assert_allclose(np.asarray(getattr(grid, name))[i, j], np.asarray(getattr(one, name)),
+                                           rtol=0, atol=1e-9, err_msg=f"{name} key {i} sequence {j}")
+            assert float(grid.search.scale[i, j]) == float(one.search.scale)
+    # two keys, two filters after the same search
+    assert np.abs(np.asarray(grid.joints[0, 0]) - np.asarray(grid.joints[1, 0])).max() > 1e-3
