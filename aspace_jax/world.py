@@ -30,6 +30,14 @@ of them is given:
   first d postures and the particles' global pose (spread by ``init_*`` noise).
 - **Frame rate.**  The model is resampled to the input's rate first
   (`action_model.resample_rate`).
+- **Fixed-lag smoothing.**  The output of frame t is read ``lag_s`` seconds later
+  (`WorldParams.lag_s`, 0.25 s): every particle remembers its own ground position,
+  heading and posture over the last L frames, resampling carries that memory along its
+  lineage, and the weighted mean of the oldest entry is the smoothed estimate.  A turn
+  shows from the front only through the path bending a few frames later, so the
+  filter's own heading lags it; 0.25 s of hindsight lowered the worst heading error
+  through 16_17's turn seen from the front from 29° to 19° and S2's frontal pelvis
+  error from 109 to 73 mm (3 runs).  lag_s = 0 gives the filter's estimate at t.
 
 The posture part of each particle is the tracker's own (PFT / NPFT proposal, posture
 filter, matching): the world proposal (`proposal`) wraps it and adds the global pose to
@@ -67,7 +75,9 @@ class WorldParams(NamedTuple):
     foot_height: height of the heel joint above the floor in stance for a body of the
     model's size (m; 0.08 m on the CMU training walks), scaled with the body;
     init_pos_std, init_heading_std, init_speed_std: spread of the particles around the
-    initial search's best hypothesis; max_turn: bound of |ω| (rad/s)."""
+    initial search's best hypothesis; max_turn: bound of |ω| (rad/s); lag_s: the
+    fixed lag of the output (s; `lag_frames`): frame t is estimated from the evidence up
+    to t + lag_s, 0 gives the filter's own estimate at t."""
 
     pos_std: float = 0.1
     speed_std: float = 0.5
@@ -78,6 +88,7 @@ class WorldParams(NamedTuple):
     init_heading_std: float = 0.05
     init_speed_std: float = 0.5
     max_turn: float = 5.0
+    lag_s: float = 0.25
 
 
 class WorldObservation(NamedTuple):
@@ -198,22 +209,54 @@ def propagate(key, aux, dt, wp: WorldParams):
 
 
 GLOBAL_KEYS = ("ground", "heading", "turn", "speed")
+#: what each particle remembers of its own path over the lag window (`proposal`)
+LAG_KEYS = ("lag_ground", "lag_heading", "lag_phi")
 
 
-def proposal(base: proposals.Proposal, initial, dt: float, wp: WorldParams) -> proposals.Proposal:
+def lag_frames(wp: "WorldParams", fps: float) -> int:
+    """Frames L of the lag window: round(lag_s·fps) + 1 (the frame itself); 1 = no lag."""
+    return int(round(float(wp.lag_s) * float(fps))) + 1
+
+
+def _lagged(state, k: int):
+    """Weighted means of the particles' remembered ground position (2,), heading () and
+    posture (b,) ``k`` frames into their lag window (0 = the oldest)."""
+    w = resampling.normalise(state.log_weights)
+    h = state.aux["lag_heading"][:, k]
+    theta = jnp.arctan2(jnp.sum(w * jnp.sin(h)), jnp.sum(w * jnp.cos(h)))
+    return (jnp.sum(w[:, None] * state.aux["lag_phi"][:, k], 0), jnp.sum(w[:, None] * state.aux["lag_ground"][:, k], 0),
+            theta)
+
+
+def proposal(base: proposals.Proposal, initial, dt: float, wp: WorldParams, lag: int = 1) -> proposals.Proposal:
     """The posture proposal ``base`` plus the global pose: each prediction also moves its
     parent's ground position, heading, turn rate and speed (`propagate`).
 
-    initial: dict of (N,…) arrays, the particles' global pose before the first frame."""
+    initial: dict of (N,…) arrays, the particles' global pose before the first frame;
+    lag: L frames each particle remembers of its path (ground, heading, posture: aux
+    ``LAG_KEYS``, (N,L,…), oldest first), its parent's shifted by one with its own
+    values appended.  Resampling carries them with the particle, so the weighted mean
+    of the oldest entry is the fixed-lag smoother's estimate of frame t − L + 1 given
+    the evidence up to t (path-space smoothing)."""
 
     def sample(key, state, parents, ctx, frame):
         k_b, k_g = jax.random.split(key)
         phi, ok, aux = base.sample(k_b, state, parents, ctx, frame)
         glob = propagate(k_g, {k: state.aux[k][parents] for k in GLOBAL_KEYS}, dt, wp)
+        if lag > 1:
+            now = {"lag_ground": glob["ground"], "lag_heading": glob["heading"], "lag_phi": phi}
+            glob = {**glob, **{k: jnp.concatenate([state.aux[k][parents][:, 1:], v[:, None]], axis=1)
+                               for k, v in now.items()}}
         return phi, ok, {**aux, **glob}
 
     def init_aux(state):
-        return {**base.initial_aux(state), **{k: jnp.asarray(initial[k], state.particles.dtype) for k in GLOBAL_KEYS}}
+        dtype = state.particles.dtype
+        out = {**base.initial_aux(state), **{k: jnp.asarray(initial[k], dtype) for k in GLOBAL_KEYS}}
+        if lag > 1:
+            # the window before the first tracked frame is never read out (`_chunk`)
+            now = {"lag_ground": out["ground"], "lag_heading": out["heading"], "lag_phi": state.particles}
+            out.update({k: jnp.repeat(v[:, None], lag, axis=1) for k, v in now.items()})
+        return out
 
     return proposals.Proposal(cache=base.cache, prepare=base.prepare, sample=sample, can_reject=base.can_reject,
                               init_aux=init_aux)
@@ -427,7 +470,7 @@ def _check_model(model: ActionModel) -> None:
 
 def _tracker(model, params, initial, lengths, foot_height, config, wp, fps):
     base = proposals.for_variant(config.variant, model, params, min(int(config.b_filt), model.b))
-    prop = proposal(base, initial, 1.0 / fps, wp)
+    prop = proposal(base, initial, 1.0 / fps, wp, lag_frames(wp, fps))
     return filter_mod.build(model, config, params, proposal=prop,
                             log_likelihood=likelihood(model.space, lengths, foot_height))
 
@@ -473,15 +516,39 @@ def _chunk(state, model, params, initial, obs, camera, lengths, foot_height, con
     trk = _tracker(model, params, initial, lengths, foot_height, config, wp, fps)
     ctx = Context(camera=camera, root=jnp.zeros(3, lengths.dtype), lengths=lengths)
 
+    lag = lag_frames(wp, fps)
+
     def step(st, o):
         st, out = trk.step(st, o, ctx)
-        w = resampling.normalise(st.log_weights)
-        ground = jnp.sum(w[:, None] * st.aux["ground"], 0)
-        theta = jnp.arctan2(jnp.sum(w * jnp.sin(st.aux["heading"])), jnp.sum(w * jnp.cos(st.aux["heading"])))
-        J = world_joints(_rel_joints(model.space, out.estimate, lengths), ground, theta, foot_height)
-        return st, (out.estimate, J, theta, out.log_lik, out.ess)
+        if lag > 1:
+            est, ground, theta = _lagged(st, 0)  # frame t − L + 1
+        else:
+            w = resampling.normalise(st.log_weights)
+            est = out.estimate
+            ground = jnp.sum(w[:, None] * st.aux["ground"], 0)
+            theta = jnp.arctan2(jnp.sum(w * jnp.sin(st.aux["heading"])), jnp.sum(w * jnp.cos(st.aux["heading"])))
+        J = world_joints(_rel_joints(model.space, est, lengths), ground, theta, foot_height)
+        return st, (est, J, theta, out.log_lik, out.ess)
 
     return jax.lax.scan(step, state, obs)
+
+
+def _pad(obs: WorldObservation, k: int) -> WorldObservation:
+    """``k`` frames without keypoints after the last: the steps that read the last
+    frames out of the lag window (`_unlag`)."""
+    if k <= 0:
+        return obs
+    dtype = obs.weight.dtype
+    return WorldObservation(jnp.concatenate([obs.points2d, jnp.full((k, body.N_JOINTS, 2), jnp.nan, dtype)]),
+                            jnp.concatenate([obs.weight, jnp.zeros((k, body.N_JOINTS), dtype)]))
+
+
+def _unlag(out, lag: int, n: int):
+    """`_chunk`'s outputs over n + lag − 1 steps -> n frames: step t's posture, joints
+    and heading are those of frame t − lag + 1, its log-likelihood and ESS its own."""
+    est, J, theta, ll, ess = out
+    k = lag - 1
+    return est[k:k + n], J[k:k + n], theta[k:k + n], ll[:n], ess[:n]
 
 
 def _assemble(model, begin: _Begin, out) -> WorldTrack:
@@ -534,10 +601,11 @@ def track_arrays(key, observations: WorldObservation, camera, *, model: ActionMo
     obs, cam = cast(observations), cast(camera)
     height = None if height is None else jnp.asarray(height, dtype)
     begin = _begin(key, model, _head(obs, config, float(fps)), cam, params, height, config, wp, float(fps))
-    tracked = jax.tree_util.tree_map(lambda a: a[d:], obs)
+    lag = lag_frames(wp, fps)
+    tracked = _pad(jax.tree_util.tree_map(lambda a: a[d:], obs), lag - 1)
     _, out = _chunk(begin.state, model, params, begin.initial, tracked, cam, begin.lengths, begin.foot, config, wp,
                     float(fps))
-    return _assemble(model, begin, out)
+    return _assemble(model, begin, _unlag(out, lag, T - d))
 
 
 def track(key, model: ActionModel, points2d, weight, camera, fps: float, config: TrackerConfig | None = None,
@@ -586,20 +654,21 @@ def track(key, model: ActionModel, points2d, weight, camera, fps: float, config:
     # (after the last real one, so they change nothing before it); progress(done, total)
     # after each
     n_track = T - d
-    chunk = int(min(chunk_frames, n_track))
+    lag = lag_frames(wp, fps)
+    tracked = _pad(jax.tree_util.tree_map(lambda x: x[d:], obs), lag - 1)
+    total = n_track + lag - 1
+    chunk = int(min(chunk_frames, total))
     state, outs = begin.state, []
-    for a in range(d, T, chunk):
-        o = jax.tree_util.tree_map(lambda x: x[a:a + chunk], obs)
+    for a in range(0, total, chunk):
+        o = jax.tree_util.tree_map(lambda x: x[a:a + chunk], tracked)
         k = o.weight.shape[0]
-        if k < chunk:
-            o = WorldObservation(jnp.concatenate([o.points2d, jnp.full((chunk - k, body.N_JOINTS, 2), jnp.nan, dtype)]),
-                                 jnp.concatenate([o.weight, jnp.zeros((chunk - k, body.N_JOINTS), dtype)]))
+        o = _pad(o, chunk - k)
         state, out = _chunk_jit(state, m, params, begin.initial, o, cam, begin.lengths, begin.foot, config=config,
                                 wp=wp, fps=fps)
         outs.append(jax.tree_util.tree_map(lambda x: x[:k], out))
         if progress is not None:
-            progress(a + k - d, n_track)
-    out = tuple(jnp.concatenate([o[i] for o in outs]) for i in range(5))
+            progress(a + k, total)
+    out = _unlag(tuple(jnp.concatenate([o[i] for o in outs]) for i in range(5)), lag, n_track)
     res = jax.device_get(_assemble(m, begin, out))
     return WorldResult(joints=res.joints, root=res.root, heading=res.heading, estimate=res.estimate,
                        log_lik=res.log_lik, ess=res.ess, scale=float(res.scale), lengths=res.lengths, fps=fps,

@@ -319,3 +319,41 @@ def test_track_arrays_vmaps_over_keys_and_sequences(short_track):
             assert float(grid.search.scale[i, j]) == float(one.search.scale)
     # two keys, two filters after the same search
     assert np.abs(np.asarray(grid.joints[0, 0]) - np.asarray(grid.joints[1, 0])).max() > 1e-3
+
+
+def test_lag_window_follows_each_particle_s_parent():
+    """The fixed-lag smoother's memory (`world.proposal` with lag L): each prediction's
+    window is its parent's shifted by one frame, its own new ground position, heading
+    and posture appended; the readout is the weighted mean of the oldest entry."""
+    from types import SimpleNamespace
+
+    from aspace_jax.tracker import proposals
+
+    N, L, b = 5, 4, 3
+    rng = np.random.default_rng(0)
+    base = proposals.from_function(lambda key, st, par, ctx: (st.particles[par] + 1.0, jnp.ones(par.shape, bool), {}))
+    initial = {"ground": rng.normal(size=(N, 2)), "heading": rng.normal(size=N), "turn": np.zeros(N),
+               "speed": np.ones(N)}
+    prop = world.proposal(base, initial, 1 / 30, world.WorldParams(), lag=L)
+    state = SimpleNamespace(particles=jnp.asarray(rng.normal(size=(N, b))), aux=None)
+    aux0 = prop.initial_aux(state)
+    np.testing.assert_array_equal(np.asarray(aux0["lag_heading"]), np.repeat(initial["heading"][:, None], L, 1))
+    hist = {"lag_ground": rng.normal(size=(N, L, 2)), "lag_heading": rng.normal(size=(N, L)),
+            "lag_phi": rng.normal(size=(N, L, b))}
+    state.aux = {**{k: jnp.asarray(v) for k, v in aux0.items()}, **{k: jnp.asarray(v) for k, v in hist.items()}}
+    parents = jnp.asarray([3, 3, 0, 4, 1])
+    phi, _, aux = prop.sample(jax.random.PRNGKey(1), state, parents, None, None)
+    p = np.asarray(parents)
+    now = {"lag_ground": aux["ground"], "lag_heading": aux["heading"], "lag_phi": phi}
+    for k, h in hist.items():
+        want = np.concatenate([h[p][:, 1:], np.asarray(now[k])[:, None]], axis=1)
+        np.testing.assert_allclose(np.asarray(aux[k]), want, rtol=0, atol=0)
+    logw = jnp.log(jnp.asarray([0.1, 0.2, 0.3, 0.15, 0.25]))
+    est, ground, theta = world._lagged(SimpleNamespace(log_weights=logw, aux=aux), 0)
+    w = np.array([0.1, 0.2, 0.3, 0.15, 0.25])
+    np.testing.assert_allclose(np.asarray(est), w @ np.asarray(aux["lag_phi"])[:, 0], atol=1e-12)
+    np.testing.assert_allclose(np.asarray(ground), w @ np.asarray(aux["lag_ground"])[:, 0], atol=1e-12)
+    h0 = np.asarray(aux["lag_heading"])[:, 0]
+    assert float(theta) == pytest.approx(np.arctan2(w @ np.sin(h0), w @ np.cos(h0)), abs=1e-12)
+    assert world.lag_frames(world.WorldParams(lag_s=0.0), 30.0) == 1
+    assert world.lag_frames(world.WorldParams(), 30.0) == 9  # 0.25 s at 30 fps, plus the frame itself
