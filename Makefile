@@ -18,8 +18,12 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/aspace-jax demo --out results/demo --force
 
+# test files are spread over TEST_WORKERS processes (pytest-xdist), each file whole on one
+# so its module fixtures are built once; TEST_WORKERS=0 runs everything in this process
+TEST_WORKERS ?= 2
+
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 report: $(STAMP)
 	$(VENV)/bin/aspace-jax report --force --report REPORT.md

@@ -1,12 +1,31 @@
 """Shared fixtures.  Tests run JAX in float64 so kernels can be compared exactly with
 their NumPy references; the library itself keeps whatever dtype it is given."""
 
+import atexit
 import os
+import shutil
+import tempfile
 
-import jax
+# One XLA compilation cache for the whole session, shared with the CLI subprocesses the
+# tests start (they inherit the environment): most of the suite's time is compiling the
+# same tracker programs again in fresh processes.  Fresh per session, so a local run
+# costs what a clean CI clone costs; JAX_COMPILATION_CACHE_DIR set by hand is kept.
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    _cache = tempfile.mkdtemp(prefix="aspace-jax-tests-xla-")
+    atexit.register(shutil.rmtree, _cache, True)
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")
+
+import jax  # noqa: E402
 import pytest
 
 jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                  float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
+jax.config.update("jax_persistent_cache_min_entry_size_bytes",
+                  int(os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"]))
 
 from aspace_jax.datasets import data_dir  # noqa: E402
 
