@@ -59,6 +59,34 @@ def test_turn_frames_ignore_the_stride_sway_and_find_a_turn():
     assert found[int(2.75 * fps)] and not found[10] and not found[-10]
 
 
+def test_body_and_path_headings_are_each_scored_against_their_like():
+    """A walker whose hip line swings ±8° about a constant direction: an estimate with
+    the true joints and the walking direction as its heading state scores 0° on both
+    headings; the same state against the raw hip line would have missed by the swing."""
+    from types import SimpleNamespace
+
+    fps, T = 30.0, 120
+    t = np.arange(T) / fps
+    walk = 0.4
+    hip = walk + np.radians(8.0) * np.sin(2 * np.pi * t / 1.0)  # one stride = 1 s
+    x = np.stack([np.cos(hip), np.zeros(T), -np.sin(hip)], -1)
+    z = np.cross(x, [0.0, 1.0, 0.0])
+    J = np.zeros((T, body.N_JOINTS, 3)) + [0.0, 0.9, 0.0]
+    J[:, body.L_HIP] -= 0.1 * z
+    J[:, body.R_HIP] += 0.1 * z
+    path = harness.smooth_heading(hip, fps, 1.0)
+    inner = slice(15, T - 15)  # away from the held edges, the average over a stride is the direction
+    np.testing.assert_allclose(path[inner], walk, atol=np.radians(0.3))
+    res = SimpleNamespace(joints=J, root=J[:, body.PELVIS], heading=np.full(T, walk), scale=1.0)
+    turn = np.zeros(T, bool)
+    turn[inner] = True
+    s = harness.scores(res, J, harness.hip_heading(J), turn, path)
+    assert s["heading_deg"] == pytest.approx(0.0, abs=1e-9) and s["heading_turn_max_deg"] == pytest.approx(0.0, abs=1e-9)
+    assert s["path_turn_max_deg"] < 0.3 and s["mpjpe_mm"] == 0.0 and s["pelvis_mm"] == 0.0
+    raw = np.degrees(np.abs(res.heading - harness.hip_heading(J)))
+    assert raw[turn].max() > 7.5  # what the old, mixed comparison reported
+
+
 def test_the_camera_carried_into_the_performance_frame_sees_the_same_image():
     from aspace_jax import mocap
 

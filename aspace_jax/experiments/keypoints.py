@@ -26,13 +26,19 @@ at 120 fps, and each view of [eval]:
 4. **Scores** against the truth resampled to eval.fps (what `project_sequence` returns),
    every frame (the first d from the initial search included): root-relative MPJPE
    (pelvis aligned, mean over all 15 joints, mm); mean pelvis position error (3D, mm);
-   mean heading error (deg) against the truth heading, the yaw of the hip line's
-   perpendicular (forward x′ = y × (r_hip − l_hip) on the ground, x′ = (cos θ, 0,
-   −sin θ), as in `world`); the largest heading error over the *turn frames*, where the
-   truth heading, smoothed over eval.turn_smooth_s s (one stride: the pelvis swings its
-   hip line by several degrees each step), turns faster than eval.turn_deg_s (a
-   sequence without such frames has no turn score); the body scale found vs the
-   truth's, body_height(limb_lengths(truth)) / body_height(model.lengths).
+   two mean heading errors (deg), each against its like: the *body* heading, the yaw of
+   the hip line's perpendicular (forward x′ = y × (r_hip − l_hip) on the ground,
+   x′ = (cos θ, 0, −sin θ), as in `world`) of the estimated joints against the truth's;
+   and the *path* heading, the tracker's heading state (where the model's performance
+   frame faces: it carries no pelvic swing) against the truth's hip-line heading
+   averaged over eval.turn_smooth_s s (one stride: the pelvis swings its hip line by
+   several degrees each step; what is left is the walking direction); for each, the
+   largest error over the *turn frames*, where that smoothed truth heading turns faster
+   than eval.turn_deg_s (a sequence without such frames has no turn score).  The
+   targets apply to the body heading: a 1 s average flattens a pivot's onset and end,
+   so the path heading is kept in the results as information, not scored; the body
+   scale found vs the truth's, body_height(limb_lengths(truth)) /
+   body_height(model.lengths).
 5. **The ground-truth-root baseline**: `tracker.track_sequence` on the same 30 fps
    truth in its performance frame (`mocap.to_performance_frame`) with the model
    resampled to eval.fps, the same noise, all joints, eval.runs runs; its camera is the
@@ -66,8 +72,8 @@ TARGETS = {
     "mpjpe_ratio": 1.5,           # keypoint / GT-root root-relative MPJPE
     "mpjpe_mm": {"S1": 40.0},     # root-relative MPJPE from the CSV, per named sequence
     "pelvis_mm": 100.0,
-    "heading_deg": 10.0,          # mean
-    "heading_turn_max_deg": 15.0,  # largest over the turn frames
+    "heading_deg": 10.0,          # mean (body heading)
+    "heading_turn_max_deg": 15.0,  # largest over the turn frames (body heading)
     "coco_csv_mm": 5.0,
     "realtime": 1.0,              # seconds of video per second of compute (timing.json)
 }
@@ -168,15 +174,22 @@ def hip_heading(joints):
     return np.arctan2(h[..., 0], h[..., 2])
 
 
-def turn_frames(heading, fps: float, threshold_deg_s: float, smooth_s: float):
-    """Frames where the heading (T,) rad, smoothed by a moving average over ``smooth_s``
-    seconds, turns faster than ``threshold_deg_s``.  -> (T,) bool, (T,) rate deg/s."""
+def smooth_heading(heading, fps: float, smooth_s: float):
+    """The heading (T,) rad unwrapped and averaged over a centred window of ``smooth_s``
+    seconds (an odd number of frames, edges held): over one stride the pelvis's own swing
+    averages out and the walking direction is left.  -> (T,) rad."""
     h = np.unwrap(np.asarray(heading, float))
     w = max(1, int(round(smooth_s * fps)))
     w += 1 - w % 2  # odd, so the average is centred
     pad = np.pad(h, w // 2, mode="edge")
-    smooth = np.convolve(pad, np.ones(w) / w, mode="valid")
-    rate = np.degrees(np.gradient(smooth)) * fps if len(h) > 1 else np.zeros_like(h)
+    return np.convolve(pad, np.ones(w) / w, mode="valid")
+
+
+def turn_frames(heading, fps: float, threshold_deg_s: float, smooth_s: float):
+    """Frames where the heading (T,) rad, smoothed by a moving average over ``smooth_s``
+    seconds, turns faster than ``threshold_deg_s``.  -> (T,) bool, (T,) rate deg/s."""
+    smooth = smooth_heading(heading, fps, smooth_s)
+    rate = np.degrees(np.gradient(smooth)) * fps if len(smooth) > 1 else np.zeros_like(smooth)
     return np.abs(rate) > threshold_deg_s, rate
 
 
@@ -197,16 +210,26 @@ def root_relative_mm(est, gt):
     return 1000.0 * np.linalg.norm(e - g, axis=-1).mean(axis=-1)
 
 
-def scores(res, truth, truth_heading, turn) -> dict:
+def scores(res, truth, truth_heading, turn, truth_path_heading) -> dict:
     """One run's numbers.  res: `world.WorldResult`; truth (T,15,3) world m;
-    truth_heading (T,) rad; turn (T,) bool turn frames.  -> dict of floats (mm, deg)."""
+    truth_heading (T,) rad, the truth's hip line; turn (T,) bool turn frames;
+    truth_path_heading (T,) rad, the truth's hip line smoothed over a stride (its walking
+    direction).  -> dict of floats (mm, deg).
+
+    Two headings, each compared with its like: the *body* heading is the hip line of the
+    estimated joints against the truth's hip line (both swing with the pelvis at every
+    step); the *path* heading is the tracker's heading state (the direction the model's
+    performance frame faces) against the truth's walking direction."""
     from aspace_jax import body
 
-    err_h = _wrap_deg(np.asarray(res.heading) - truth_heading)
+    err_h = _wrap_deg(hip_heading(res.joints) - truth_heading)
+    err_p = _wrap_deg(np.asarray(res.heading) - truth_path_heading)
     return {"mpjpe_mm": float(root_relative_mm(res.joints, truth).mean()),
             "pelvis_mm": float(1000.0 * np.linalg.norm(res.root - truth[:, body.PELVIS], axis=-1).mean()),
             "heading_deg": float(err_h.mean()), "heading_max_deg": float(err_h.max()),
             "heading_turn_max_deg": float(err_h[turn].max()) if turn.any() else None,
+            "path_heading_deg": float(err_p.mean()),
+            "path_turn_max_deg": float(err_p[turn].max()) if turn.any() else None,
             "scale": float(res.scale)}
 
 
@@ -262,6 +285,7 @@ def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant
     tconf, params = common.tracker_setup(cfg, variant, int(m30.d))
     th = hip_heading(truth)
     turn, rate = turn_frames(th, fps, ev.turn_deg_s, ev.turn_smooth_s)
+    th_path = smooth_heading(th, fps, ev.turn_smooth_s)
 
     def run(key, kp_):
         return world.track(key, model, kp_.points, kp_.confidence, camera, fps, tconf, params)
@@ -278,7 +302,7 @@ def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant
         second_s = time.perf_counter() - t0
         if not np.array_equal(again.joints, results[0].joints):
             raise RuntimeError(f"{stem}: a second call with the same key gave other joints")
-    per_run = [scores(r, truth, th, turn) for r in results]
+    per_run = [scores(r, truth, th, turn, th_path) for r in results]
     from_coco = run(keys[0], coco)
     # the CSV holding exactly what the COCO file holds (pelvis and neck re-derived): the
     # two readers and the COCO mapping must give the same motion
@@ -321,13 +345,15 @@ def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant
         "turn_frames": int(turn.sum()), "truth_turn_deg": float(np.degrees(np.unwrap(th)[-1] - np.unwrap(th)[0])),
         "max_turn_rate_deg_s": float(np.abs(rate).max()),
         "heading_turn_max_deg": (max(r["heading_turn_max_deg"] for r in per_run) if turn.any() else None),
+        "path_heading_deg": mean("path_heading_deg"),
+        "path_turn_max_deg": (max(r["path_turn_max_deg"] for r in per_run) if turn.any() else None),
         "scale": mean("scale"), "scale_true": scale_true,
         "scale_error_pct": 100.0 * (mean("scale") / scale_true - 1.0),
         "gt_root_mpjpe_mm": float(base_mm.mean()), "gt_root_mpjpe_std_mm": float(base_mm.std()),
         "gt_root_frames": [int(base.frames[0]), int(base.frames[-1]) + 1],
         "ratio": float(mpjpe.mean() / base_mm.mean()),
         "coco_csv_max_mm": float(coco_mm.max()), "coco_csv_mean_mm": float(coco_mm.mean()),
-        "coco_mpjpe_mm": scores(from_coco, truth, th, turn)["mpjpe_mm"],
+        "coco_mpjpe_mm": scores(from_coco, truth, th, turn, th_path)["mpjpe_mm"],
         "seeds_max_mm": None if seeds_mm is None else float(seeds_mm.max()),
         "coco_csv_tracked_max_mm": float(coco_mm[int(m30.d):].max()),
         "runs": per_run,
@@ -337,7 +363,8 @@ def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant
               "first_call_s": first_s, "second_call_s": second_s,
               "realtime": (T / fps) / second_s if second_s else None, "gt_root_s": base_s}
     curves = {"truth_root": truth[:, body.PELVIS], "root": results[0].root, "truth_heading": np.unwrap(th),
-              "heading": np.asarray(results[0].heading), "turn": turn, "camera": position}
+              "truth_path_heading": th_path, "heading": hip_heading(results[0].joints),
+              "path_heading": np.asarray(results[0].heading), "turn": turn, "camera": position}
     return row, timing, curves
 
 
@@ -413,7 +440,8 @@ def figure(curves: dict, rows: list, fps: float, path) -> str:
         truth = cells[0][1]
         ax_p.plot(truth["truth_root"][:, 0], truth["truth_root"][:, 2], "k-", lw=2, label="truth")
         t = np.arange(len(truth["truth_heading"])) / fps
-        ax_h.plot(t, np.degrees(truth["truth_heading"]), "k-", lw=2, label="truth (hip line)")
+        ax_h.plot(t, np.degrees(truth["truth_heading"]), "k-", lw=2, label="truth, body (hip line)")
+        ax_h.plot(t, np.degrees(truth["truth_path_heading"]), "k:", lw=1.5, label="truth, path (over a stride)")
         if truth["turn"].any():
             ax_h.fill_between(t, 0, 1, where=truth["turn"], transform=ax_h.get_xaxis_transform(), color="0.85",
                               label="turn frames")
@@ -422,10 +450,11 @@ def figure(curves: dict, rows: list, fps: float, path) -> str:
             col = colours.get(view)
             ax_p.plot(c["root"][:, 0], c["root"][:, 2], "--", color=col, label=f"estimate, {lab} camera")
             ax_p.plot(c["camera"][0], c["camera"][2], "^", color=col, ms=9)
-            # the estimate's heading unwrapped next to the truth's
-            h = np.unwrap(c["heading"])
-            h += 2 * np.pi * np.round((truth["truth_heading"][0] - h[0]) / (2 * np.pi))
-            ax_h.plot(t, np.degrees(h), "--", color=col, label=f"estimate, {lab}")
+            # the estimate's headings unwrapped next to the truth's
+            for key, style, what in (("heading", "--", "body"), ("path_heading", ":", "path")):
+                h = np.unwrap(c[key])
+                h += 2 * np.pi * np.round((truth["truth_heading"][0] - h[0]) / (2 * np.pi))
+                ax_h.plot(t, np.degrees(h), style, color=col, label=f"estimate, {lab}, {what}")
         ax_p.set_aspect("equal", adjustable="datalim")
         ax_p.set_xlabel("world x (m)")
         ax_p.set_ylabel("world z (m)")
@@ -492,7 +521,8 @@ def markdown(results: dict) -> str:
         f"MPJPE: root-relative (pelvis aligned), all 15 joints, every frame, from the CSV.  GT-root: "
         f"`tracker.track_sequence` (root, limb lengths and first d postures from the truth) on the same "
         f"{ev['fps']:g} fps sequence, noise and joints, camera '{ev['baseline_camera']}', frames d..T−1.  Pelvis: "
-        f"mean 3D error.  Heading: mean |θ − θ_true| against the hip line's perpendicular; turn max: the largest "
+        f"mean 3D error.  Heading: mean |θ − θ_true| between the hip lines' perpendiculars of the "
+        f"estimated and the true joints (both swing with the pelvis at each step).  Turn max: the largest "
         f"over the frames whose truth heading, smoothed over {ev['turn_smooth_s']:g} s, turns faster than "
         f"{ev['turn_deg_s']:g}°/s ({turns}).  Scale: the body scale found (mean of runs) / the truth's body height "
         f"over the model body's.  COCO−CSV: the COCO file and the CSV of its content, both tracked with run 0's "
