@@ -27,7 +27,9 @@ of them is given:
 - **Start.**  `initial_search` scores every phase of Ψ̄ × heading × depth (× body scale
   when the height is not given) on the first d frames (vectorised), assuming the
   performer advances one model frame per input frame; the best hypothesis gives the
-  first d postures and the particles' global pose (spread by ``init_*`` noise).
+  first d postures and the particles' global pose (spread by ``init_*`` noise).  The
+  finer stages score each frame's depths only near that frame's best depth of the
+  coarse stage, which keeps the whole search near 0.5 s on a 2-core CPU.
 - **Frame rate.**  The model is resampled to the input's rate first
   (`action_model.resample_rate`).
 - **Fixed-lag smoothing.**  The output of frame t is read ``lag_s`` seconds later
@@ -36,8 +38,8 @@ of them is given:
   lineage, and the weighted mean of the oldest entry is the smoothed estimate.  A turn
   shows from the front only through the path bending a few frames later, so the
   filter's own heading lags it; 0.25 s of hindsight lowered the worst heading error
-  through 16_17's turn seen from the front from 29° to 19° and S2's frontal pelvis
-  error from 109 to 73 mm (3 runs).  lag_s = 0 gives the filter's estimate at t.
+  through 16_17's turn seen from the front from 29° to 19° (the heading state against
+  the truth's hip line) and S2's frontal pelvis error from 109 to 73 mm (3 runs).  lag_s = 0 gives the filter's estimate at t.
 
 The posture part of each particle is the tracker's own (PFT / NPFT proposal, posture
 filter, matching): the world proposal (`proposal`) wraps it and adds the global pose to
@@ -103,8 +105,9 @@ class Search(NamedTuple):
     """The initial search's best hypothesis.
 
     phase: () index into Ψ̄ at frame 0; heading: () θ; scale: () body scale s;
-    ground: (d,2) pelvis ground positions of frames 0..d−1; speed: () m/s along the
-    heading; score: () its summed log-likelihood."""
+    ground: (n,2) pelvis ground positions of the n frames searched, on the
+    constant-velocity line fitted to each frame's best position; speed: () m/s along
+    the heading (that line's slope); score: () its summed log-likelihood."""
 
     phase: jnp.ndarray
     heading: jnp.ndarray
@@ -299,7 +302,14 @@ def _hypotheses(rel, o: WorldObservation, camera, headings, depths, sc, gamma, f
     cw = jnp.einsum("kij,fj->fki", heading_matrix(headings), cen)  # (F,K,3)
     pts = centre + depths[..., None] * ray  # (Z,3)
     ground = pts[:, None, None, :][..., jnp.array([0, 2])] - cw[None][..., jnp.array([0, 2])]  # (Z,F,K,2)
-    J = world_joints(rs[None, :, None], ground, headings[None, None, :], foot_height * sc)
+    # `world_joints` of every hypothesis, with the rotation done once per posture ×
+    # heading: only the translation depends on the depth (a batched 3×3 product per
+    # hypothesis is what made the search slow on CPU)
+    wr = jnp.einsum("kij,fnj->fkni", heading_matrix(headings), rs)  # (F,K,15,3)
+    heel = jnp.minimum(wr[..., body.L_HEEL, 1], wr[..., body.R_HEEL, 1])  # (F,K)
+    height = jnp.broadcast_to(foot_height * sc - heel, ground.shape[:-1])
+    root = jnp.stack([ground[..., 0], height, ground[..., 1]], -1)  # (Z,F,K,3)
+    J = wr[None] + root[..., None, :]
     return weighted_log_lik(J, o, camera, gamma), ground
 
 
@@ -308,7 +318,8 @@ def _scores(model: ActionModel, obs: WorldObservation, camera, lengths, phases, 
             gamma, foot_height):
     """Summed best-depth log-likelihoods (S,P,K) of phases (P,) at frame 0 × scales (S,)
     × headings (K,) over the frames (n,) indices; a frame's posture is the phase plus
-    its index (one model frame per input frame)."""
+    its index (one model frame per input frame).  depths: (Z,) for every frame, or
+    (T,Z) a row per frame of obs."""
     F = model.mean.shape[0]
     rel = _rel_joints(model.space, model.mean, lengths)  # (F,15,3) at scale 1
 
@@ -316,8 +327,9 @@ def _scores(model: ActionModel, obs: WorldObservation, camera, lengths, phases, 
         o = jax.tree_util.tree_map(lambda a: a[t], obs)
         seen = jnp.any(o.weight > 0)
         r = rel[(phases + t) % F]
+        z = depths[t] if depths.ndim == 2 else depths
         # a loop over scales bounds the memory (Z·P·K·15 points per scale)
-        ll = jax.lax.map(lambda sc: jnp.max(_hypotheses(r, o, camera, headings, depths, sc, gamma,
+        ll = jax.lax.map(lambda sc: jnp.max(_hypotheses(r, o, camera, headings, z, sc, gamma,
                                                         foot_height)[0], axis=0), scales)
         return jnp.where(seen, ll, 0.0)
 
@@ -328,15 +340,18 @@ def _scores(model: ActionModel, obs: WorldObservation, camera, lengths, phases, 
 def _fine(model: ActionModel, obs: WorldObservation, camera, lengths, phase, heading, scale, depths, gamma,
           foot_height, n: int):
     """Per frame 0..n−1 the best pelvis ground position (n,2) of one hypothesis over the
-    depths (Z,), and whether the frame had keypoints (n,)."""
+    depths ((Z,), or (T,Z) a row per frame), its depth (n,), and whether the frame had
+    keypoints (n,)."""
     F = model.mean.shape[0]
     rel = _rel_joints(model.space, model.mean, lengths)
 
     def frame(t):
         o = jax.tree_util.tree_map(lambda a: a[t], obs)
         r = rel[(phase + t) % F][None]
-        ll, g = _hypotheses(r, o, camera, heading[None], depths, scale, gamma, foot_height)
-        return g[jnp.argmax(ll[:, 0, 0]), 0, 0], jnp.any(o.weight > 0)
+        z = depths[t] if depths.ndim == 2 else depths
+        ll, g = _hypotheses(r, o, camera, heading[None], z, scale, gamma, foot_height)
+        i = jnp.argmax(ll[:, 0, 0])
+        return g[i, 0, 0], z[i], jnp.any(o.weight > 0)
 
     return jax.lax.map(frame, jnp.arange(n))
 
@@ -352,7 +367,8 @@ def _search_length(T: int, d: int, fps: float, seconds: float = _SEARCH_SECONDS)
 def initial_search(model: ActionModel, obs: WorldObservation, camera, lengths, gamma, wp: WorldParams, fps: float,
                    height=None, n_headings: int = 36, n_depths: int = 48, n_scales: int = 13,
                    depth_range=(1.0, 40.0), scale_range=(0.85, 1.15), seconds: float = _SEARCH_SECONDS,
-                   n_refine: int = 11, d: int | None = None) -> Search:
+                   n_refine: int = 11, d: int | None = None, depth_window: float = 1.3,
+                   n_window: int = 49) -> Search:
     """Best phase × heading × depth (× scale) on the first frames (vectorised, traceable).
 
     Three stages on the first n = max(d, seconds·fps) frames, each frame at its own best
@@ -361,8 +377,11 @@ def initial_search(model: ActionModel, obs: WorldObservation, camera, lengths, g
     body's size (or ``height``), on up to 6 of the frames, a frame's posture being the
     phase plus its index (one model frame per input frame); (2) at the best phase,
     ``n_scales`` body scales over ``scale_range`` (unless ``height`` is given) × headings
-    within half a step of the best × depths 8× finer, on all n frames: size and depth,
-    alike in the image, are told apart by the floor contact; (3) unless ``height`` is
+    within half a step of the best × ``n_window`` depths within ×/÷ ``depth_window`` of
+    each frame's best depth of stage 1's hypothesis (about 8× finer than stage 1's
+    steps; the scales move the best depth by their own ratio, well inside), on all n
+    frames: size and depth, alike in the image, are told apart by the floor contact;
+    (3) unless ``height`` is
     given or ``n_refine`` < 2, ``n_refine`` scales within one stage-2 step of its best ×
     5 headings within half a stage-2 heading step of its best, the same frames and
     depths.  The best hypothesis's per-frame pelvis positions give its speed (a line
@@ -394,8 +413,9 @@ def initial_search(model: ActionModel, obs: WorldObservation, camera, lengths, g
     step = 2 * np.pi / n_headings
     near = headings[k] + cast(np.linspace(-0.5, 0.5, 9) * step)
     scales = s_model if height is not None else cast(np.linspace(scale_range[0], scale_range[1], n_scales))
-    r = float(depths_np[1] / depths_np[0])
-    fine = cast(np.geomspace(depth_range[0] / r, depth_range[1] * r, 8 * n_depths))
+    # each frame's depth window, centred on its best depth for stage 1's hypothesis
+    _, z1, _ = _fine(model, obs_n, cam, lengths, f, headings[k], s_model[0], depths, gamma, foot, n)
+    fine = z1[:, None] * cast(np.geomspace(1.0 / depth_window, depth_window, n_window))  # (n,Zw)
     score2 = _scores(model, obs_n, cam, lengths, jnp.reshape(f, (1,)), scales, near, fine, jnp.arange(n), gamma,
                      foot)
     s, _, k2 = jnp.unravel_index(jnp.argmax(score2), score2.shape)
@@ -411,15 +431,21 @@ def initial_search(model: ActionModel, obs: WorldObservation, camera, lengths, g
                          gamma, foot)
         s3, _, k3 = jnp.unravel_index(jnp.argmax(score3), score3.shape)
         scale, theta, best = scales3[s3], near3[k3], score3[s3, 0, k3]
-    ground, seen = _fine(model, obs_n, cam, lengths, f, theta, scale, fine, gamma, foot, n)
+    ground, _, seen = _fine(model, obs_n, cam, lengths, f, theta, scale, fine, gamma, foot, n)
     fwd = jnp.stack([jnp.cos(theta), -jnp.sin(theta)])
     t = jnp.arange(n, dtype=dtype)
     wt = seen.astype(dtype)
     tm = jnp.sum(wt * t) / jnp.maximum(jnp.sum(wt), 1)
     along = ground @ fwd
     am_ = jnp.sum(wt * along) / jnp.maximum(jnp.sum(wt), 1)
-    v = jnp.sum(wt * (t - tm) * (along - am_)) / jnp.maximum(jnp.sum(wt * (t - tm) ** 2), 1e-12) * fps
-    return Search(phase=f, heading=theta, scale=scale, ground=ground, speed=jnp.maximum(v, 0.0), score=best)
+    v = jnp.maximum(jnp.sum(wt * (t - tm) * (along - am_)) / jnp.maximum(jnp.sum(wt * (t - tm) ** 2), 1e-12) * fps,
+                    0.0)
+    # each frame's own best position is a depth-grid step and the image noise off (5-20
+    # cm); the constant-velocity line through all n of them is the start the filter
+    # gets: a start off by 10 cm stays in the pelvis error for seconds
+    mean = jnp.sum(wt[:, None] * ground, 0) / jnp.maximum(jnp.sum(wt), 1)
+    line = mean + ((t - tm) * v / fps)[:, None] * fwd
+    return Search(phase=f, heading=theta, scale=scale, ground=line, speed=v, score=best)
 
 
 # ----------------------------------------------------------------------------- the pipeline

@@ -199,6 +199,61 @@ def test_initial_search_finds_heading_and_phase(walk_model):
     assert float(s.score) >= float(s2.score) and int(s.phase) == int(s2.phase)
 
 
+def test_search_hypotheses_equal_placing_each_body_and_scoring_it():
+    """The search's shortcut (rotate each posture once per heading, translate per depth)
+    gives what placing every hypothesis by the definition gives: the centroid of the
+    observed joints on the ray through the keypoints' centroid, the lower heel on the
+    floor, eq. 5.10 with confidence weights."""
+    rng = np.random.default_rng(4)
+    cam = camera.look_at([0.5, 1.3, 7.0], [0.0, 0.9, 0.0], f=900.0, c=(640.0, 360.0))
+    rel = rng.normal(scale=0.3, size=(3, 15, 3))
+    rel[:, body.PELVIS] = 0.0
+    pts = rng.uniform(500, 800, size=(15, 2))
+    w = rng.uniform(0.2, 1.0, size=15)
+    w[[4, 9]] = 0.0
+    pts[9] = np.nan
+    headings, depths, sc, gamma, foot = np.array([0.3, -1.2]), np.array([5.0, 7.5, 9.0, 12.0]), 1.04, 80.0, 0.08
+    ll, ground = world._hypotheses(jnp.asarray(rel), world.WorldObservation(jnp.asarray(pts), jnp.asarray(w)), cam,
+                                   jnp.asarray(headings), jnp.asarray(depths), sc, gamma, foot)
+    R, t, f, c = (np.asarray(a, float) for a in (cam.R, cam.t, cam.f, cam.c))
+    ok = w > 0
+    uv = (w[ok, None] * pts[ok]).sum(0) / w[ok].sum()
+    ray = R.T @ np.append((uv - c) / f, 1.0)
+    centre = -R.T @ t
+    for z, Z in enumerate(depths):
+        for p in range(3):
+            for k, th in enumerate(headings):
+                body_w = (sc * rel[p]) @ yaw_ref(th).T
+                cen = (w[:, None] * body_w).sum(0) / w.sum()
+                g = (centre + Z * ray - cen)[[0, 2]]
+                y = foot * sc - min(body_w[body.L_HEEL, 1], body_w[body.R_HEEL, 1])
+                Jw = body_w + [g[0], y, g[1]]
+                xc = Jw @ R.T + t
+                proj = f * xc[:, :2] / xc[:, 2:] + c
+                dist = np.linalg.norm(proj[ok] - pts[ok], axis=-1)
+                ref = -gamma * (xc[body.PELVIS, 2] / f) * (w[ok] * dist).sum() / w[ok].sum()
+                np.testing.assert_allclose(np.asarray(ground)[z, p, k], g, atol=1e-9)
+                np.testing.assert_allclose(float(ll[z, p, k]), ref, rtol=1e-9)
+
+
+def test_search_depth_windows_find_what_a_full_grid_finds(walk_model):
+    """Stages 2-3 score each frame's depths only within ×/÷ 1.3 of its stage-1 best:
+    the same phase, heading and scale, ground positions within a step of the depth grids
+    (about 1.1 % of the 6-7 m: 7 cm) and as high a score as a window wide enough to hold
+    almost the whole stage-1 range at the same resolution."""
+    model, J = walk_model
+    cam, kp, _ = _scene(J)
+    m30 = action_model.resample_rate(model, 30.0)
+    obs = world.WorldObservation(jnp.asarray(kp.points), jnp.asarray(kp.confidence))
+    a = world.initial_search(m30, obs, cam, m30.lengths, 80.0, world.WorldParams(), 30.0)
+    b = world.initial_search(m30, obs, cam, m30.lengths, 80.0, world.WorldParams(), 30.0, depth_window=4.0,
+                             n_window=265)
+    assert int(a.phase) == int(b.phase) and float(a.heading) == pytest.approx(float(b.heading), abs=1e-9)
+    assert float(a.scale) == pytest.approx(float(b.scale), abs=1e-9)
+    assert np.linalg.norm(np.asarray(a.ground) - np.asarray(b.ground), axis=-1).max() < 0.07
+    assert float(a.score) >= float(b.score) - 0.05
+
+
 def test_track_refuses_bad_input(walk_model):
     model, J = walk_model
     cam, kp, _ = _scene(J)
