@@ -85,7 +85,9 @@ def as_proposal(p) -> Proposal:
 #: per-frame probability that a particle's playback rate is redrawn uniformly
 RATE_SWITCH = 0.05
 #: share of the predictions of a model of several actions that move to another action
-ACTION_SWITCH = 0.01
+#: (with 1 %, a walker turning runner seen from the front with all joints was never
+#: relabelled: too few run particles to take the weight; 3 % relabels it in 0.18 s)
+ACTION_SWITCH = 0.03
 
 
 def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None, rates=(1.0,)) -> Proposal:
