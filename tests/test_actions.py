@@ -620,6 +620,42 @@ def test_action_switch_moves_to_the_other_actions_best_window(rate_draw, monkeyp
     assert bool(jnp.all(ok))
 
 
+def test_switch_windows_search_only_the_switching_rows(pair, monkeypatch):
+    """`_switch_windows` against a NumPy argmax over the parent's row restricted to the
+    new action's frames; predictions that do not switch keep their window; beyond the
+    static cap K the extra switches are dropped (never a wrong window)."""
+    _, _, m, _ = pair  # frames 0-6: walk, 7-11: reach
+    rng = np.random.default_rng(5)
+    N, FP, M = 6, 16, 40
+    w = rng.uniform(size=(N, FP))
+    w[:, m.F:] = 0.0  # the table's padding
+    parents = rng.integers(0, N, size=M)
+    sw = rng.uniform(size=M) < 0.7
+    new_a = rng.integers(0, 2, size=M)
+    i0 = rng.integers(0, m.F, size=M)
+    action = np.r_[np.zeros(7, int), np.ones(5, int)]
+
+    def ref(sw_):
+        out = i0.copy()
+        for j in np.where(sw_)[0]:
+            cols = np.where(action == new_a[j])[0]
+            out[j] = cols[np.argmax(w[parents[j], cols])]
+        return out
+
+    fn = jax.jit(lambda *a: proposals._switch_windows(m, *a))
+    args = [jnp.asarray(a) for a in (w, parents, sw, new_a, i0.astype(np.int32))]
+    monkeypatch.setattr(proposals, "ACTION_SWITCH", 1.0)  # K = M: every switch kept
+    i, kept = fn(*args)
+    np.testing.assert_array_equal(np.asarray(kept), sw)
+    np.testing.assert_array_equal(np.asarray(i), ref(sw))
+    monkeypatch.setattr(proposals, "ACTION_SWITCH", 0.0)  # K = 16: the first 16 switch
+    i, kept = jax.jit(lambda *a: proposals._switch_windows(m, *a))(*args)
+    first = sw & (np.cumsum(sw) <= 16)
+    assert sw.sum() > 16
+    np.testing.assert_array_equal(np.asarray(kept), first)
+    np.testing.assert_array_equal(np.asarray(i), ref(first))
+
+
 def test_one_rate_is_the_thesis_proposal_draw_for_draw(rate_draw):
     rd = rate_draw
     m, st = rd["m"], rd["state"]

@@ -34,6 +34,7 @@ from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from aspace_jax import action_model, matching
 from aspace_jax.action_model import ActionModel
@@ -88,6 +89,31 @@ RATE_SWITCH = 0.05
 #: (with 1 %, a walker turning runner seen from the front with all joints was never
 #: relabelled: too few run particles to take the weight; 3 % relabels it in 0.18 s)
 ACTION_SWITCH = 0.03
+
+
+def _switch_windows(model: ActionModel, w, parents, sw, new_a, i):
+    """The windows of the action-switch moves: for each prediction with ``sw``, its
+    parent's window of largest s (row ``parents`` of the match table w (N,FP)) among
+    action ``new_a``'s frames; the others keep ``i``.  -> (i (M,) int32, sw (M,) bool).
+
+    Only the switching predictions' rows are searched: an argmax over every row of the
+    table, per action, cost more than the rest of the step (12 of 24 ms at N = 10,000,
+    two actions, on CPU).  At most K = 3·ACTION_SWITCH·M + 16 of them (a static size; a
+    larger share is a binomial tail beyond 10 standard deviations for M ≥ 100, whose
+    extra switches are dropped)."""
+    M = parents.shape[0]
+    F = model.F
+    K = int(min(M, np.ceil(3.0 * ACTION_SWITCH * M) + 16))
+    idx = jnp.nonzero(sw, size=K, fill_value=M)[0]  # the first K switching predictions
+    got = idx < M
+    safe = jnp.minimum(idx, M - 1)
+    rows = w[parents[safe]]  # (K,FP)
+    col = jnp.pad(action_model.frame_action(model, jnp.arange(F)), (0, w.shape[-1] - F), constant_values=-1)
+    best = jnp.argmax(jnp.where(col[None, :] == new_a[safe][:, None], rows, -1.0), axis=-1).astype(jnp.int32)
+    at = jnp.where(got, idx, M)  # out of range: dropped
+    kept = jnp.zeros((M,), bool).at[at].set(True, mode="drop")
+    win = jnp.zeros((M,), jnp.int32).at[at].set(best, mode="drop")
+    return jnp.where(kept, win, i).astype(i.dtype), kept
 
 
 def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None, rates=(1.0,)) -> Proposal:
@@ -164,12 +190,7 @@ def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None
         else:
             w, bcum = dynamics.match_weights(model, sg(state.history), sg(state.particles), sg(params.alpha),
                                              sg(shared_of(state.cache)), fast=False)
-        if not switching:
-            return w, bcum
-        # each particle's best window in every action, for the action-switch moves
-        col = jnp.pad(action_model.frame_action(model, jnp.arange(F)), (0, w.shape[-1] - F), constant_values=-1)
-        best = jnp.stack([jnp.argmax(jnp.where(col == a, w, -1.0), axis=-1) for a in range(A)], axis=-1)
-        return w, bcum, best.astype(jnp.int32)
+        return w, bcum
 
     def sample(key, state, parents, context, frame):
         if plain:
@@ -193,7 +214,7 @@ def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None
             prev = state.aux["window"][parents] if state.aux is not None and "window" in state.aux else i
             cur = action_model.frame_action(model, jnp.where(prev >= 0, prev, i))
             new_a = (cur + 1 + jax.random.randint(k_act, (M,), 0, A - 1)) % A
-            i = jnp.where(sw, frame[2][parents, new_a], i)
+            i, sw = _switch_windows(model, frame[0], parents, sw, new_a, i)
             parent_phi = jnp.where(sw[:, None], model.mean[i].astype(dtype), parent_phi)
         if plain:
             phi, nxt = dynamics.propagate(model, parent_phi, i, z, params.noise_scale)
