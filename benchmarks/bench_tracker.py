@@ -9,10 +9,10 @@ sequence, model from its training trials), else the synthetic walker.  float32.
 
     python benchmarks/bench_tracker.py [--frames 60] [--n 100,500,...] [--variants pft,npft,generic]
         [--repeats 3] [--batch 30 --batch-n 500 --batch-frames 0]
-        [--actions walk,run] [--rates 0.6,0.8,1,1.25,1.6]
+        [--actions walk,run] [--rates 0.6,0.8,1,1.25,1.6] [--b-other 3]
 
 --actions: a model of several actions in one nested aSpace (`action_model.learn_actions`,
-b 5 for the first, 3 for each other) instead of the walking model; --rates: the
+b 5 for the first, --b-other (3) for each other) instead of the walking model; --rates: the
 playback rates of the match (`TrackerConfig.rates`).
 
 ms/frame is the minimum over --repeats runs (the machine is shared; say `uptime`).
@@ -69,8 +69,9 @@ def inputs(model, gt, d: int):
                                                                           body.limb_lengths(gt))
 
 
-def load_problem(actions=("walk",)):
-    """(model, gt joints (T,15,3), source name)."""
+def load_problem(actions=("walk",), b_other: int = 3):
+    """(model, gt joints (T,15,3), source name); b_other: directions of each later
+    action in the nested aSpace (`train --actions` uses 5)."""
     try:
         from aspace_jax.datasets import data_dir
         root = data_dir(required=False)
@@ -79,7 +80,7 @@ def load_problem(actions=("walk",)):
             test = datasets.test_sequence("S1", root)
             if len(actions) > 1:
                 cyc = {a: list(datasets.action_cycles(a, root, split="train", min_cycles=2).joints) for a in actions}
-                model, _ = action_model.learn_actions(cyc, b=[5] + [3] * (len(actions) - 1), d=10)
+                model, _ = action_model.learn_actions(cyc, b=[5] + [b_other] * (len(actions) - 1), d=10)
                 return model, np.asarray(test.joints), f"cmu S1, model of {'+'.join(actions)}"
             train = datasets.action_cycles("walk", root, split="train")
             model, _ = action_model.learn_from_motions(train.joints, b=5, d=10)
@@ -103,10 +104,12 @@ def main(argv=None):
     ap.add_argument("--batch-frames", type=int, default=0)
     ap.add_argument("--actions", default="walk", help="comma list: a model of several actions")
     ap.add_argument("--rates", default="1", help="comma list of playback rates (TrackerConfig.rates)")
+    ap.add_argument("--b-other", type=int, default=3,
+                    help="with --actions: aSpace directions of each later action (train --actions: 5)")
     args = ap.parse_args(argv)
     rates = tuple(float(r) for r in args.rates.split(","))
 
-    model, gt, source = load_problem(tuple(a.strip() for a in args.actions.split(",")))
+    model, gt, source = load_problem(tuple(a.strip() for a in args.actions.split(",")), args.b_other)
     model = _f32(model)
     d = 10
     gt_all = np.asarray(gt)
