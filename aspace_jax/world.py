@@ -29,7 +29,7 @@ of them is given:
   performer advances one model frame per input frame; the best hypothesis gives the
   first d postures and the particles' global pose (spread by ``init_*`` noise).  The
   finer stages score each frame's depths only near that frame's best depth of the
-  coarse stage, which keeps the whole search near 0.5 s on a 2-core CPU.
+  coarse stage, which keeps the whole search near 0.3 s on a 2-core CPU.
 - **Frame rate.**  The model is resampled to the input's rate first
   (`action_model.resample_rate`).
 - **Fixed-lag smoothing.**  The output of frame t is read ``lag_s`` seconds later
@@ -39,7 +39,8 @@ of them is given:
   shows from the front only through the path bending a few frames later, so the
   filter's own heading lags it; 0.25 s of hindsight lowered the worst heading error
   through 16_17's turn seen from the front from 29° to 19° (the heading state against
-  the truth's hip line) and S2's frontal pelvis error from 109 to 73 mm (3 runs).  lag_s = 0 gives the filter's estimate at t.
+  the truth's hip line) and S2's frontal pelvis error from 109 to 73 mm (3 runs).
+  lag_s = 0 gives the filter's estimate at t.
 
 The posture part of each particle is the tracker's own (PFT / NPFT proposal, posture
 filter, matching): the world proposal (`proposal`) wraps it and adds the global pose to
@@ -161,13 +162,20 @@ def world_joints(rel, ground, theta, foot_height):
     """Place body-frame joints in the world with the lower heel on the floor.
 
     rel (…,15,3) joints relative to the pelvis in the body frame (x′ forward, y′ up);
-    ground (…,2) pelvis (x, z); theta (…,); foot_height (…,) or ().  -> (…,15,3)."""
-    H = heading_matrix(theta)
-    shape = jnp.broadcast_shapes(rel.shape[:-2], ground.shape[:-1], H.shape[:-2])
-    w = jnp.einsum("...ij,...kj->...ki", jnp.broadcast_to(H, shape + (3, 3)), jnp.broadcast_to(rel, shape + rel.shape[-2:]))
+    ground (…,2) pelvis (x, z); theta (…,); foot_height (…,) or ().  -> (…,15,3).
+
+    The yaw (`heading_matrix`) is written out elementwise: it broadcasts over the
+    batch shapes of rel and theta alone, so a posture × heading is rotated once however
+    many ground positions it is placed at (the start search's depths), and no batched
+    3×3 product runs per placement (slow on CPU)."""
+    th = jnp.asarray(theta)[..., None]
+    c, s = jnp.cos(th), jnp.sin(th)
+    x, y, z = rel[..., 0], rel[..., 1], rel[..., 2]
+    w = jnp.stack([c * x + s * z, jnp.broadcast_to(y, jnp.broadcast_shapes(x.shape, c.shape)), c * z - s * x], -1)
     heel = jnp.minimum(w[..., body.L_HEEL, 1], w[..., body.R_HEEL, 1])
+    shape = jnp.broadcast_shapes(w.shape[:-2], ground.shape[:-1])
     g = jnp.broadcast_to(ground, shape + (2,))
-    root = jnp.stack([g[..., 0], foot_height - heel, g[..., 1]], -1)
+    root = jnp.stack([g[..., 0], jnp.broadcast_to(foot_height - heel, shape), g[..., 1]], -1)
     return w + root[..., None, :]
 
 
@@ -302,14 +310,7 @@ def _hypotheses(rel, o: WorldObservation, camera, headings, depths, sc, gamma, f
     cw = jnp.einsum("kij,fj->fki", heading_matrix(headings), cen)  # (F,K,3)
     pts = centre + depths[..., None] * ray  # (Z,3)
     ground = pts[:, None, None, :][..., jnp.array([0, 2])] - cw[None][..., jnp.array([0, 2])]  # (Z,F,K,2)
-    # `world_joints` of every hypothesis, with the rotation done once per posture ×
-    # heading: only the translation depends on the depth (a batched 3×3 product per
-    # hypothesis is what made the search slow on CPU)
-    wr = jnp.einsum("kij,fnj->fkni", heading_matrix(headings), rs)  # (F,K,15,3)
-    heel = jnp.minimum(wr[..., body.L_HEEL, 1], wr[..., body.R_HEEL, 1])  # (F,K)
-    height = jnp.broadcast_to(foot_height * sc - heel, ground.shape[:-1])
-    root = jnp.stack([ground[..., 0], height, ground[..., 1]], -1)  # (Z,F,K,3)
-    J = wr[None] + root[..., None, :]
+    J = world_joints(rs[None, :, None], ground, headings[None, None, :], foot_height * sc)
     return weighted_log_lik(J, o, camera, gamma), ground
 
 

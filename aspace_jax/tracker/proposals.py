@@ -86,7 +86,7 @@ def as_proposal(p) -> Proposal:
 #: per-frame probability that a particle's playback rate is redrawn uniformly
 RATE_SWITCH = 0.05
 #: share of the predictions of a model of several actions that move to another action
-#: (with 1 %, a walker turning runner seen from the front with all joints was never
+#: (with 1 %, a walk turning into a run, seen from the front with all joints, was never
 #: relabelled: too few run particles to take the weight; 3 % relabels it in 0.18 s)
 ACTION_SWITCH = 0.03
 
