@@ -107,13 +107,12 @@ def offset_objective(delta, model: ActionModel, estimates, seen, observations: O
     m = with_offset(model, delta)
 
     def frame(est, obs, ctx):
-        return likelihood.log_likelihood(m.space, est[None], obs, ctx, gamma)[0]
+        return likelihood.log_likelihood(m.space, est[None], obs, ctx, gamma, reduction="sum")[0]
 
-    ll = jax.vmap(frame)(estimates, observations, contexts)
-    # eq. 5.10 averages over the observed points; each frame's evidence about δ grows
-    # with their number, so it is weighted by it (relative to the full 15-joint set)
-    n_obs = jnp.sum(jax.vmap(likelihood.valid_mask)(observations), axis=-1) / body.N_JOINTS
-    data = jnp.sum(jnp.where(seen, n_obs * ll, 0.0))
+    # each frame's evidence about δ grows with the number of points it observes: the
+    # sum over them, relative to the full 15-joint set (so prior_std keeps its meaning)
+    ll = jax.vmap(frame)(estimates, observations, contexts) / body.N_JOINTS
+    data = jnp.sum(jnp.where(seen, ll, 0.0))
     return -data + 0.5 * jnp.sum(delta * delta) / prior_std ** 2
 
 

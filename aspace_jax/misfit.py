@@ -5,9 +5,9 @@ was never trained on (a walking model on a jump or a run): the particles follow 
 evidence as far as the prior lets them and the numbers look plausible.  Two signs in
 the tracker's own per-frame output (`tracker.StepOutput`) say when that happens:
 
-- the fit: the likelihood of eq. 5.10 is exp(−γ · mean distance in metres), so
-  D_t = −log_lik_t / γ is the distance in metres that the particles' average fit
-  implies.  It depends on the view and on the observed joints (fewer joints are fitted
+- the fit: the likelihood of eq. 5.10 is exp(−γ · the distances in metres summed over
+  the P observed points), so D_t = −log_lik_t / (γ P) is the distance per point in
+  metres that the particles' average fit implies.  It depends on the view and on the observed joints (fewer joints are fitted
   more closely), so it is compared with D_ref, the same quantity when the tracker
   follows the model's own mean performance(s) in the same view, joints and settings
   (`reference`): a frame is flagged when its trailing mean over ``window_s`` exceeds
@@ -58,10 +58,18 @@ class Reference(NamedTuple):
     distance: float
 
 
-def implied_distance(log_lik, gamma):
-    """D = −log_lik / γ: the fit distance in metres implied by eq. 5.10's mean
-    likelihood.  (…,T) -> (…,T)."""
-    return -jnp.asarray(log_lik) / jnp.asarray(gamma)
+def implied_distance(log_lik, gamma, points=1):
+    """D = −log_lik / (γ · points): the fit distance per point in metres implied by
+    eq. 5.10 summed over ``points`` observed points (1 for the mean).  (…,T) -> (…,T)."""
+    return -jnp.asarray(log_lik) / (jnp.asarray(gamma) * points)
+
+
+def points_of(config, joint_ids=None) -> int:
+    """The P of `implied_distance` for a tracker config and observed joint set: the
+    number of joints when the likelihood sums over them, else 1."""
+    if config is not None and getattr(config, "reduction", "sum") == "mean":
+        return 1
+    return body.N_JOINTS if joint_ids is None else len(joint_ids)
 
 
 def trailing_mean(x, n: int):
@@ -76,24 +84,26 @@ def trailing_mean(x, n: int):
     return (c - jnp.take(pad, lo, axis=-1)) / (t + 1 - lo).astype(x.dtype)
 
 
-def flags(outputs, reference: Reference, gamma, fps: float, config: MisfitConfig = MisfitConfig()):
+def flags(outputs, reference: Reference, gamma, fps: float, config: MisfitConfig = MisfitConfig(), points=1):
     """Per-frame "the prior does not fit" flags of a tracker's outputs.
 
     outputs: StepOutput with leaves (…,T) (log_lik, hit_bound); reference: `Reference`
     of the same view, joints and settings; gamma: the likelihood's γ (1/m); fps: the
-    frame rate (the trailing window is window_s·fps frames).  -> (…,T) bool.
+    frame rate (the trailing window is window_s·fps frames); points: the observed points
+    the likelihood sums over (`points_of`).  -> (…,T) bool.
     Frames with nothing observed (log_lik 0) count as fitting."""
     n = int(round(float(config.window_s) * float(fps)))
-    D = trailing_mean(implied_distance(outputs.log_lik, gamma), n)
+    D = trailing_mean(implied_distance(outputs.log_lik, gamma, points), n)
     H = trailing_mean(outputs.hit_bound, n)
     ref = max(float(reference.distance), 1e-6)
     return (D > float(config.ratio) * ref) | (H > float(config.hit))
 
 
-def flagged_frames(outputs, reference: Reference, gamma, fps: float, config: MisfitConfig = MisfitConfig()):
+def flagged_frames(outputs, reference: Reference, gamma, fps: float, config: MisfitConfig = MisfitConfig(),
+                   points=1):
     """The frames of several runs that at least half the runs flag (`flags`).
     outputs: StepOutput with leaves (R,T) (or (T,) for one run).  -> (T,) bool."""
-    fl = np.asarray(flags(outputs, reference, gamma, fps, config))
+    fl = np.asarray(flags(outputs, reference, gamma, fps, config, points))
     return fl.reshape(-1, fl.shape[-1]).mean(axis=0) >= 0.5
 
 
@@ -129,7 +139,7 @@ def reference(key, model, camera="lateral", joint_ids=None, config=None, params=
     ds = []
     for k, joints in zip(jax.random.split(key, model.n_actions), mean_performances(model)):
         res = track_sequence(k, model, joints, camera, joint_ids, config, params, runs=runs)
-        ds.append(np.asarray(implied_distance(res.outputs.log_lik, params.gamma)).ravel())
+        ds.append(np.asarray(implied_distance(res.outputs.log_lik, params.gamma, points_of(config, joint_ids))).ravel())
     return Reference(distance=float(np.median(np.concatenate(ds))))
 
 
@@ -144,7 +154,7 @@ def check(key, model, result, fps: float, camera="lateral", joint_ids=None, conf
 
     params = params if params is not None else TrackerParams.defaults()
     ref = reference(key, model, camera, joint_ids, config, params, runs=runs)
-    flagged = flagged_frames(result.outputs, ref, params.gamma, fps=float(fps))
+    flagged = flagged_frames(result.outputs, ref, params.gamma, fps=float(fps), points=points_of(config, joint_ids))
     return {"misfit_frames": float(flagged.mean()) if flagged.size else 0.0,
             "misfit_reference_mm": 1000.0 * float(ref.distance),
             "flagged": np.asarray(result.frames)[flagged]}

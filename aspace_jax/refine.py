@@ -35,16 +35,17 @@ class RefineConfig(NamedTuple):
 
 
 def log_posterior(phi, obs: Observation, ctx: Context, model: ActionModel, prior_mean, prior_prec, gamma,
-                  unlabeled: bool = False):
+                  unlabeled: bool = False, reduction: str = "sum"):
     """log p(I|φ) + log N(φ; μ, Σ) up to constants (eq. 5.10 + eq. 5.6's Gaussian).
     phi (b,), prior_mean (b,), prior_prec (b,b) = Σ⁻¹ -> ()."""
-    ll = likelihood.log_likelihood(model.space, phi[None], obs, ctx, gamma, unlabeled)[0]
+    ll = likelihood.log_likelihood(model.space, phi[None], obs, ctx, gamma, unlabeled, reduction)[0]
     r = phi - prior_mean
     return ll - 0.5 * r @ prior_prec @ r
 
 
 def refine_estimate(estimate, obs: Observation, ctx: Context, model: ActionModel, prior_mean, prior_cov,
-                    params: TrackerParams, steps: int, lr: float, unlabeled: bool = False):
+                    params: TrackerParams, steps: int, lr: float, unlabeled: bool = False,
+                    reduction: str = "sum"):
     """A few Adam steps up the log-posterior from the filter's estimate.
 
     estimate, prior_mean: (b,); prior_cov: (b,b).  -> (b,) refined estimate.  Pure;
@@ -52,7 +53,7 @@ def refine_estimate(estimate, obs: Observation, ctx: Context, model: ActionModel
     """
     prec = jnp.linalg.inv(prior_cov)
     prec = 0.5 * (prec + prec.T)
-    f = lambda p: -log_posterior(p, obs, ctx, model, prior_mean, prec, params.gamma, unlabeled)
+    f = lambda p: -log_posterior(p, obs, ctx, model, prior_mean, prec, params.gamma, unlabeled, reduction)
     opt = optax.adam(lr)
 
     def body_fn(carry, _):
@@ -79,9 +80,10 @@ def prior_from_history(model: ActionModel, window, params: TrackerParams, prior_
     return mean, cov
 
 
-@partial(jax.jit, static_argnames=("refine", "unlabeled"))
+@partial(jax.jit, static_argnames=("refine", "unlabeled", "reduction"))
 def refine_sequence(model: ActionModel, initial_postures, estimates, observations: Observation, contexts: Context,
-                    params: TrackerParams, refine: RefineConfig, unlabeled: bool = False):
+                    params: TrackerParams, refine: RefineConfig, unlabeled: bool = False,
+                    reduction: str = "sum"):
     """Refine every frame's estimate post hoc (vmapped over frames).
 
     initial_postures: (d,b); estimates: (T,b) the tracker's φ̂; observations /
@@ -97,7 +99,8 @@ def refine_sequence(model: ActionModel, initial_postures, estimates, observation
 
     def one(window, est, obs, ctx):
         mean, cov = prior_from_history(model, window, params, float(refine.prior_scale))
-        return refine_estimate(est, obs, ctx, model, mean, cov, params, int(refine.steps), float(refine.lr), unlabeled)
+        return refine_estimate(est, obs, ctx, model, mean, cov, params, int(refine.steps), float(refine.lr), unlabeled,
+                               reduction)
 
     return jax.vmap(one)(windows, estimates, observations, contexts)
 
@@ -124,7 +127,7 @@ def run_refined(key, model: ActionModel, joints_gt, camera="lateral", joint_ids=
     d = int(config.d)
     est = jnp.asarray(res.estimates, model.mean.dtype)
     refined = jax.vmap(lambda e: refine_sequence(model, init_post, e, obs, ctxs, params, refine,
-                                                 bool(config.unlabeled)))(est)
+                                                 bool(config.unlabeled), config.reduction))(est)
     joints = jax.vmap(jax.vmap(lambda p, c: body.forward(aspace_mod.reconstruct(model.space, p), c.lengths, c.root),
                                in_axes=(0, 0)), in_axes=(0, None))(refined, ctxs)
     errors = np.asarray(joint_error_mm(joints, gt[d:][None]))

@@ -190,15 +190,18 @@ def _weights(obs: WorldObservation):
     return jnp.where(valid, jnp.clip(obs.weight, 0.0, 1.0), 0.0)
 
 
-def weighted_log_lik(joints, obs: WorldObservation, camera, gamma):
-    """Eq. 5.10 with confidence weights on world joints.  joints (…,15,3) -> (…,)."""
+def weighted_log_lik(joints, obs: WorldObservation, camera, gamma, reduction: str = "sum"):
+    """Eq. 5.10 with confidence weights on world joints: −γ · (metres per pixel at the
+    pelvis depth) · Σ_j c_j ‖x_j − x^DS_j‖, or that over Σ_j c_j (``reduction="mean"``).
+    joints (…,15,3) -> (…,)."""
     proj = camera_mod.project(camera, joints)
     dist = likelihood_mod.point_distances(proj, Observation(obs.points2d, obs.weight > 0))
     w = _weights(obs)
     n = jnp.sum(w)
-    mean = jnp.sum(w * dist, -1) / jnp.maximum(n, 1e-12)
+    total = jnp.sum(w * dist, -1)
+    d = total if reduction == "sum" else total / jnp.maximum(n, 1e-12)
     scale = camera_mod.depth(camera, joints[..., body.PELVIS, :]) / camera.f
-    return jnp.where(n > 0, -gamma * scale * mean, 0.0)
+    return jnp.where(n > 0, -gamma * scale * d, 0.0)
 
 
 # ----------------------------------------------------------------------------- tracker parts
@@ -273,13 +276,13 @@ def proposal(base: proposals.Proposal, initial, dt: float, wp: WorldParams, lag:
                               init_aux=init_aux)
 
 
-def likelihood(space, lengths, foot_height) -> likelihood_mod.StateLikelihood:
+def likelihood(space, lengths, foot_height, reduction: str = "sum") -> likelihood_mod.StateLikelihood:
     """The tracker part: `weighted_log_lik` of each particle's world joints (its posture
     placed by its global pose, floor contact); γ = params.gamma."""
 
     def fn(phi, aux, obs, ctx, params):
         joints = world_joints(_rel_joints(space, phi, lengths), aux["ground"], aux["heading"], foot_height)
-        return weighted_log_lik(joints, obs, ctx.camera, params.gamma)
+        return weighted_log_lik(joints, obs, ctx.camera, params.gamma, reduction)
 
     return likelihood_mod.StateLikelihood(fn)
 
@@ -311,7 +314,8 @@ def _hypotheses(rel, o: WorldObservation, camera, headings, depths, sc, gamma, f
     pts = centre + depths[..., None] * ray  # (Z,3)
     ground = pts[:, None, None, :][..., jnp.array([0, 2])] - cw[None][..., jnp.array([0, 2])]  # (Z,F,K,2)
     J = world_joints(rs[None, :, None], ground, headings[None, None, :], foot_height * sc)
-    return weighted_log_lik(J, o, camera, gamma), ground
+    # the mean: every searched frame weighs the same, however many keypoints it has
+    return weighted_log_lik(J, o, camera, gamma, "mean"), ground
 
 
 @jax.jit
@@ -499,7 +503,7 @@ def _tracker(model, params, initial, lengths, foot_height, config, wp, fps):
     base = proposals.for_variant(config.variant, model, params, min(int(config.b_filt), model.b))
     prop = proposal(base, initial, 1.0 / fps, wp, lag_frames(wp, fps))
     return filter_mod.build(model, config, params, proposal=prop,
-                            log_likelihood=likelihood(model.space, lengths, foot_height))
+                            log_likelihood=likelihood(model.space, lengths, foot_height, config.reduction))
 
 
 def _head(obs: WorldObservation, config, fps) -> WorldObservation:

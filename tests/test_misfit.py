@@ -5,7 +5,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from aspace_jax import misfit, recognition
+from aspace_jax import body, misfit, recognition
+from aspace_jax.tracker import TrackerConfig
 
 
 def _np_trailing(x, n):
@@ -37,6 +38,12 @@ def test_flags_follow_distance_and_bound_hits():
     # a larger reference raises the bar: the broken fit is then within 13×
     calm = SimpleNamespace(log_lik=out.log_lik, hit_bound=0 * hit)
     assert not np.asarray(misfit.flags(calm, misfit.Reference(0.05), gamma, fps)).any()
+    # a likelihood summed over P = 3 points: the same per-point distances, the same flags
+    summed = SimpleNamespace(log_lik=3 * out.log_lik, hit_bound=hit)
+    np.testing.assert_array_equal(np.asarray(misfit.flags(summed, ref, gamma, fps, points=3)), want)
+    assert misfit.points_of(TrackerConfig(), body.JOINT_SETS["3"]) == 3
+    assert misfit.points_of(TrackerConfig(), None) == 15
+    assert misfit.points_of(TrackerConfig(reduction="mean"), body.JOINT_SETS["3"]) == 1
 
 
 def test_recognise_labels_accuracy_and_switch():

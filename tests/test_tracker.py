@@ -112,8 +112,8 @@ def test_propagate_and_filter_match_reference(setup):
     assert bool(jnp.all(posture_filter.accept(model, new, nxt, 3.0, 0)))
 
 
-@pytest.mark.parametrize("unlabeled", [False, True])
-def test_likelihood_matches_reference(setup, unlabeled):
+@pytest.mark.parametrize("unlabeled,reduction", [(False, "sum"), (True, "sum"), (False, "mean")])
+def test_likelihood_matches_reference(setup, unlabeled, reduction):
     model, gt, cam, x = setup
     ids = body.JOINT_SETS["3"] if unlabeled else None
     obs, ctx = _frame(setup, 30, ids, unlabeled)
@@ -124,13 +124,16 @@ def test_likelihood_matches_reference(setup, unlabeled):
         pts[7] = np.nan
         obs = Observation(points2d=jnp.asarray(pts), mask=jnp.asarray(mask))
     parts = _state(setup, 30, 6, spread=0.1).particles
-    got = likelihood.log_likelihood(model.space, parts, obs, ctx, 80.0, unlabeled)
-    want = ref.log_likelihood(model.space, np.asarray(parts), obs, ctx, 80.0, unlabeled)
+    got = likelihood.log_likelihood(model.space, parts, obs, ctx, 80.0, unlabeled, reduction)
+    want = ref.log_likelihood(model.space, np.asarray(parts), obs, ctx, 80.0, unlabeled, reduction)
     np.testing.assert_allclose(got, want, rtol=1e-10)
     # the joints form of the same likelihood (what a user part receives) agrees
     on_joints = likelihood.log_likelihood_joints(likelihood.particle_joints(model.space, parts, ctx), obs, ctx, 80.0,
-                                                 unlabeled)
+                                                 unlabeled, reduction)
     np.testing.assert_allclose(on_joints, want, rtol=1e-9)
+    if reduction == "mean":  # the mean is the sum over the 13 points seen
+        total = likelihood.log_likelihood(model.space, parts, obs, ctx, 80.0, unlabeled, "sum")
+        np.testing.assert_allclose(np.asarray(got) * 13, total, rtol=1e-10)
 
 
 def test_weighted_mean_matches_reference():
@@ -316,13 +319,15 @@ def test_tracking_synthetic_walk_is_accurate_and_pft_beats_generic(setup):
     model, gt, cam, x = setup
     seq = gt[:70]
     errs = {}
-    for variant in ("pft", "generic"):
-        res = tracker.track_sequence(jax.random.key(0), model, seq, "lateral", None,
+    for variant, joints in (("pft", None), ("pft", "3"), ("generic", "3")):
+        ids = None if joints is None else body.JOINT_SETS[joints]
+        res = tracker.track_sequence(jax.random.key(0), model, seq, "lateral", ids,
                                      TrackerConfig.defaults(variant, n_particles=200), TrackerParams.defaults(), runs=3)
         assert res.errors.shape == (3, 60) and np.all(np.isfinite(res.errors))
-        errs[variant] = res.summary.mean
-    assert errs["pft"] < 20.0, errs  # measured 14.9 mm (generic 28.5 mm)
-    assert errs["pft"] <= errs["generic"], errs
+        errs[variant, joints] = res.summary.mean
+    assert errs["pft", None] < 10.0, errs  # measured 6.4 mm; from 3 joints PFT 9.0, generic 30.8 mm
+    # from 3 joints the learnt prior is what fills in the rest of the body
+    assert errs["pft", "3"] <= errs["generic", "3"], errs
 
 
 def test_config_errors_name_the_field(setup):
@@ -336,6 +341,8 @@ def test_config_errors_name_the_field(setup):
         TrackerConfig.defaults(round_fraction=0.0)
     with pytest.raises(ValueError, match="round_stages"):
         TrackerConfig(round_stages=0)
+    with pytest.raises(ValueError, match="reduction"):
+        TrackerConfig(reduction="median")
     with pytest.raises(ValueError, match="n_particles"):
         TrackerConfig(n_particles=2.5)
     with pytest.raises(ValueError, match="n_particles"):

@@ -57,14 +57,16 @@ def test_weighted_log_lik_matches_the_definition():
     obs = world.WorldObservation(jnp.asarray(pts), jnp.asarray(w))
     gamma = 80.0
     got = np.asarray(world.weighted_log_lik(jnp.asarray(J), obs, cam, gamma))
+    mean = np.asarray(world.weighted_log_lik(jnp.asarray(J), obs, cam, gamma, "mean"))
     R, t, f, c = (np.asarray(a) for a in (cam.R, cam.t, cam.f, cam.c))
     for n in range(3):
         Xc = J[n] @ R.T + t
         uv = f * Xc[:, :2] / Xc[:, 2:3] + c
         ok = w > 0
         d = np.linalg.norm(uv[ok] - pts[ok], axis=1)
-        ref = -gamma * (Xc[body.PELVIS, 2] / f) * np.sum(w[ok] * d) / np.sum(w[ok])
+        ref = -gamma * (Xc[body.PELVIS, 2] / f) * np.sum(w[ok] * d)  # summed over the points
         assert got[n] == pytest.approx(ref, rel=1e-10)
+        assert mean[n] == pytest.approx(ref / np.sum(w[ok]), rel=1e-10)
     empty = world.WorldObservation(jnp.asarray(pts), jnp.zeros(15))
     assert np.all(np.asarray(world.weighted_log_lik(jnp.asarray(J), empty, cam, gamma)) == 0.0)
 

@@ -95,7 +95,7 @@ def tracker_setup(cfg, variant: str, d: int, particles: int | None = None):
     t = cfg.tracker
     config = TrackerConfig.defaults(
         variant, n_particles=int(particles or t.particles), d=int(d), max_rounds=t.max_rounds,
-        resampling=t.resampling, b_filt=t.b_filt if variant == "pft" else 0)
+        resampling=t.resampling, reduction=t.reduction, b_filt=t.b_filt if variant == "pft" else 0)
     if t.params_file:
         params = TrackerParams.from_toml(t.params_file)
     else:

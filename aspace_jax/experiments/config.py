@@ -38,6 +38,7 @@ from aspace_jax.data import parse_table, read_toml, toml_key
 Variant = Literal["pft", "npft", "generic"]
 View = Literal["lateral", "frontal"]
 Resampling = Literal["multinomial", "systematic"]
+Reduction = Literal["sum", "mean"]
 
 
 #: an aSpace has at most as many dimensions as a posture has coordinates
@@ -100,7 +101,7 @@ class Model:
 
 @dataclass(frozen=True)
 class Tracker:
-    """[tracker]: `TrackerConfig` (N, b_filt, rounds, resampling) and `TrackerParams` values."""
+    """[tracker]: `TrackerConfig` (N, b_filt, rounds, resampling, reduction) and `TrackerParams` values."""
     particles: int = toml_key(500, min=1)
     particle_counts: tuple[int, ...] = toml_key((100, 500, 1000, 5000, 10000), min=1, nonempty=True)
     alpha: float = 30.0
@@ -110,6 +111,7 @@ class Tracker:
     b_filt: int = toml_key(3, min=0)
     max_rounds: int = toml_key(100, min=1)
     resampling: Resampling = "multinomial"
+    reduction: Reduction = "sum"     # eq. 5.10 over the observed points: summed or averaged
     variants: tuple[Variant, ...] = toml_key(("pft", "npft"), nonempty=True)
     params_file: str = ""
 

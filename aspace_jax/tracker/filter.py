@@ -218,7 +218,7 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
             else proposals.as_proposal(proposal))
     n_actions = model.n_actions
     rate_values = jnp.asarray(rates)
-    loglik = likelihood.eq_5_10(model.space, bool(config.unlabeled)) if log_likelihood is None else log_likelihood
+    loglik = likelihood.eq_5_10(model.space, bool(config.unlabeled), config.reduction) if log_likelihood is None else log_likelihood
     resample_fn = resampling.RESAMPLERS[config.resampling] if resample is None else resample
     N = int(config.n_particles)
     sg = jax.lax.stop_gradient

@@ -43,7 +43,9 @@ class TrackerConfig:
     the match (eq. 5.4-5.5) compares the history with every window of Ψ̄ (default
     (1.0,), the thesis's: the performer moves at the mean performance's pace); with
     several, a particle draws its window and its rate jointly and advances by its rate
-    (`proposals.learnt`), so a faster or slower performer is followed.
+    (`proposals.learnt`), so a faster or slower performer is followed;  reduction: how
+    the default likelihood (eq. 5.10) combines the observed points' distances, 'sum'
+    (the thesis's equation) or 'mean' (`likelihood` says why the sum).
     """
 
     n_particles: int = 500
@@ -56,6 +58,7 @@ class TrackerConfig:
     round_fraction: float = 0.5
     round_stages: int = 3
     rates: tuple = (1.0,)
+    reduction: str = "sum"
 
     def __post_init__(self):
         rates = self.rates
@@ -71,6 +74,8 @@ class TrackerConfig:
         object.__setattr__(self, "rates", rates)
         if self.variant not in VARIANTS:
             raise ValueError(f"variant: expected one of {VARIANTS}, got {self.variant!r}")
+        if self.reduction not in ("sum", "mean"):
+            raise ValueError(f"reduction: expected 'sum' or 'mean', got {self.reduction!r}")
         if self.resampling not in RESAMPLING:
             raise ValueError(f"resampling: expected one of {RESAMPLING}, got {self.resampling!r}")
         if self.b_filt is None:  # the variant's own: the PFT filters 3 dimensions, the others none

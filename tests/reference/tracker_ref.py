@@ -124,8 +124,9 @@ def project(cam, X):
     return out
 
 
-def log_likelihood(space, particles, obs, ctx, gamma, unlabeled=False):
-    """eq. 5.10 with the mean over observed points, metres at the pelvis depth."""
+def log_likelihood(space, particles, obs, ctx, gamma, unlabeled=False, reduction="sum"):
+    """eq. 5.10: the observed points' distances summed (or averaged), metres at the
+    pelvis depth."""
     pts, mask = np.asarray(obs.points2d), np.asarray(obs.mask)
     valid = [j for j in range(len(mask)) if mask[j] and np.all(np.isfinite(pts[j]))]
     cam = ctx.camera
@@ -144,7 +145,7 @@ def log_likelihood(space, particles, obs, ctx, gamma, unlabeled=False):
                 tot += min(math.dist(P[q], pts[j]) for q in range(P.shape[0]))
             else:
                 tot += math.dist(P[j], pts[j])
-        out[n] = -gamma * scale * tot / len(valid)
+        out[n] = -gamma * scale * (tot if reduction == "sum" else tot / len(valid))
     return out
 
 
@@ -222,7 +223,7 @@ def step(state, obs, ctx, model, config, params, return_windows=False):
         predictions = total / max(ok.sum(), 1)
         hit = float(np.mean(~ok))
 
-    logw = log_likelihood(model.space, phi, obs, ctx, gamma, bool(config.unlabeled))
+    logw = log_likelihood(model.space, phi, obs, ctx, gamma, bool(config.unlabeled), config.reduction)
     est = weighted_mean(phi, logw)
     new_hist = np.concatenate([history[1:], est0[None]], axis=0)
     if return_windows:
