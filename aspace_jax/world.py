@@ -23,7 +23,13 @@ of them is given:
   it), which sets the pelvis height; a body placed too near or too far then lands its
   feet at the wrong image rows.
 - **The likelihood** is eq. 5.10 with the keypoints' confidences as weights: −γ ·
-  (z_root / f) · Σ_j c_j ‖x_j − x̂_j‖ / Σ_j c_j, on each particle's world joints.
+  (z_root / f) · Σ_j c_j ‖x_j − x̂_j‖ / Σ_j c_j, on each particle's world joints: the
+  mean (`REDUCTION`), where the tracker on ground-truth roots sums over the joints.
+  Here the particles also carry the root and heading, which a turn moves away from
+  anything the straight-walk prior predicts; with the sum, sharper by the number of
+  keypoints, one of three runs on a turning walk seen from the front (16_27) lost the
+  heading for good (pelvis 56 → 130 mm), while lateral turns gained (16_27: 25 → 15°).
+  ``config.reduction = "sum"`` gives that form.
 - **Start.**  `initial_search` scores every phase of Ψ̄ × heading × depth (× body scale
   when the height is not given) on the first d frames (vectorised), assuming the
   performer advances one model frame per input frame; the best hypothesis gives the
@@ -202,6 +208,10 @@ def weighted_log_lik(joints, obs: WorldObservation, camera, gamma, reduction: st
     d = total if reduction == "sum" else total / jnp.maximum(n, 1e-12)
     scale = camera_mod.depth(camera, joints[..., body.PELVIS, :]) / camera.f
     return jnp.where(n > 0, -gamma * scale * d, 0.0)
+
+
+#: eq. 5.10 over the keypoints in `track`'s default config: their weighted mean (module docstring)
+REDUCTION = "mean"
 
 
 # ----------------------------------------------------------------------------- tracker parts
@@ -648,7 +658,8 @@ def track(key, model: ActionModel, points2d, weight, camera, fps: float, config:
     points2d (T,15,2) pixels (NaN where missing); weight (T,15) confidences in [0,1];
     camera: the calibrated `Camera` (world Y up, floor y = 0); fps: the keypoints' rate
     (the model is resampled to it); config / params: the posture tracker's (its d must
-    be the resampled model's, `action_model.resample_rate`); height: the person's
+    be the resampled model's, `action_model.resample_rate`; default PFT with the mean
+    over the keypoints, `REDUCTION`); height: the person's
     `body_height` in metres, or None to estimate it; chunk_frames: frames per jitted
     call (progress(done, total) is called after each).  The same pieces as
     `track_arrays`, whose result it equals for the same key, checked and in chunks.
@@ -667,7 +678,7 @@ def track(key, model: ActionModel, points2d, weight, camera, fps: float, config:
     if height is not None and not (np.isfinite(height) and height > 0):
         raise ValueError(f"height: expected a positive number of metres, got {height}")
     m = am.resample_rate(model, fps)
-    config = config or TrackerConfig.defaults("pft", d=int(m.d))
+    config = config or TrackerConfig.defaults("pft", d=int(m.d), reduction=REDUCTION)
     params = params or TrackerParams.defaults()
     d = int(m.d)
     if int(config.d) != d:

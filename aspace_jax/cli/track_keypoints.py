@@ -70,7 +70,7 @@ def run(args) -> int:
         raise ValueError(f"{args.model}: the model has no body proportions or frame rate (fields 'lengths', "
                          "'fps'); retrain it with 'aspace-jax train'")
     m = action_model.resample_rate(model, args.fps)
-    config = TrackerConfig.defaults(args.tracker, n_particles=args.particles, d=int(m.d))
+    config = TrackerConfig.defaults(args.tracker, n_particles=args.particles, d=int(m.d), reduction=world.REDUCTION)
     params = TrackerParams.from_toml(args.params) if args.params else TrackerParams.defaults()
     T = kp.points.shape[0]
     empty = int(np.sum(~np.any(kp.confidence >= max(args.min_confidence, 1e-12), axis=1)))
