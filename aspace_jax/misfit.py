@@ -7,8 +7,8 @@ the tracker's own per-frame output (`tracker.StepOutput`) say when that happens:
 
 - the fit: the likelihood of eq. 5.10 is exp(−γ · the distances in metres summed over
   the P observed points), so D_t = −log_lik_t / (γ P) is the distance per point in
-  metres that the particles' average fit implies.  It depends on the view and on the observed joints (fewer joints are fitted
-  more closely), so it is compared with D_ref, the same quantity when the tracker
+  metres that the particles' average fit implies.  It depends on the view and on the
+  observed joints, so it is compared with D_ref, the same quantity when the tracker
   follows the model's own mean performance(s) in the same view, joints and settings
   (`reference`): a frame is flagged when its trailing mean over ``window_s`` exceeds
   ``ratio`` · D_ref;
@@ -16,14 +16,26 @@ the tracker's own per-frame output (`tracker.StepOutput`) say when that happens:
   (`StepOutput.hit_bound`), trailing mean above ``hit``: the evidence pulls every
   particle out of the learnt band.
 
+D_ref is measured with the mean of the distances in place of their sum, whatever the
+tracker uses.  The sum, P times sharper, fits the noise-free mean performance to within
+the particles' spread, the more so the more points are seen (D_ref 0.8-1.4 mm with 15
+joints, 1.7-2.9 mm with 3), while a real person's fit is held up by its own distance
+from the aSpace: a ratio to that D_ref grew with the number of points (S2's median D
+was 7 × D_ref with 3 joints from the side, 16 × with 15 from the front) and no single
+ratio separated walks from jumps.  With the mean the reference moves with the view and
+the joints as the walks do.
+
 The defaults (ratio 13, hit 0.05, 0.25 s) were set on CMU walks of people in and out
-of the training set (S1, S2, a veering and a slow walk) against two jumps and three
-runs, in both views and with 3 and 15 joints: the walks' median D is 3-4 × D_ref, the
-jumps' and runs' 10-70 ×.  With them the walking model flags none of S1's and S2's
-frames and 98.6-100 % of a high jump's (16_04) and a run's (16_36) in every cell.  The
-window between the two is narrow (about 12.6 to 13.5 for the ratio), and a walk that
-turns without a model of the turn, or slows to a stop, is flagged too: there the prior
-does not fit either.
+of the training set (S1, S2, two veering and two slow walks) against three jumps and
+three runs, in both views and with 3 and 15 joints (PFT, N = 500, 10 runs): the
+straight and slow walks' median D is 2.5-7 × D_ref, the jumps' and runs' 16-33 ×.
+With them the walking model flags none of S1's and S2's frames nor of the slow walks
+16_33 and 16_34 before their stop, 94-100 % of a high jump's (16_04, frames 80-380)
+and 100 % of a run's (16_36), in every cell; of the other jumps (16_03, 13_11)
+81-100 %, of the other runs (09_11, 35_18) 100 %.  The ratio may lie between about 12.5
+(S2 with 3 joints, 0.4-3.8 % flagged at 12) and 15 (16_04 from the front with 3 joints,
+91 % flagged).  A walk that veers without a model of the veer is flagged too (16_11,
+16_25: 16-80 % of the frames): there the prior does not fit either.
 """
 
 from __future__ import annotations
@@ -130,11 +142,13 @@ def mean_performances(model, cycles: int = 3, speed: float = 1.3) -> list:
 
 def reference(key, model, camera="lateral", joint_ids=None, config=None, params=None, runs: int = 3) -> Reference:
     """D_ref: track the model's mean performance of every action (`mean_performances`)
-    with the same camera kind, joints, config and parameters as the sequence to check,
-    and take the median of D over all frames and runs.  -> Reference."""
+    with the same camera kind, joints and parameters as the sequence to check, and the
+    same config but for the likelihood's ``reduction``, which is the mean of the
+    distances (module docstring), and take the median of D over all frames and runs.
+    -> Reference."""
     from aspace_jax.tracker import TrackerConfig, TrackerParams, track_sequence
 
-    config = config or TrackerConfig.defaults()
+    config = (config or TrackerConfig.defaults()).replace(reduction="mean")
     params = params or TrackerParams.defaults()
     ds = []
     for k, joints in zip(jax.random.split(key, model.n_actions), mean_performances(model)):

@@ -63,3 +63,27 @@ def test_recognise_labels_accuracy_and_switch():
         recognition.recognise(post, ("walk", "run"), truth="jump")
     with pytest.raises(ValueError, match="expected"):
         recognition.recognise(post[..., :1], ("walk", "run"))
+
+
+def test_reference_fits_the_mean_performance_with_the_mean_of_the_distances():
+    """D_ref is the same whatever the tracker's reduction: it is measured with the mean,
+    under which the noise-free mean performance is fit less tightly than with the sum."""
+    import jax
+
+    from aspace_jax import action_model, datasets
+    from aspace_jax.tracker import TrackerParams, track_sequence
+
+    walk = [np.asarray(j) for j in datasets.synthetic_cycles(n_subjects=2, n_cycles=2, trials_per_subject=1).joints]
+    model, _ = action_model.learn_from_motions(walk, b=3, d=10)
+    key = jax.random.PRNGKey(3)
+    cfg = TrackerConfig.defaults("pft", n_particles=64)
+    summed = misfit.reference(key, model, "lateral", None, cfg.replace(reduction="sum"), runs=2)
+    meaned = misfit.reference(key, model, "lateral", None, cfg.replace(reduction="mean"), runs=2)
+    assert summed.distance == meaned.distance > 0
+    # what the sum itself gives on the same performance: a tighter fit, D well below D_ref
+    joints = misfit.mean_performances(model)[0]
+    params = TrackerParams.defaults()
+    res = track_sequence(jax.random.split(key)[0], model, joints, "lateral", None, cfg.replace(reduction="sum"),
+                         params, runs=2)
+    d_sum = np.median(np.asarray(misfit.implied_distance(res.outputs.log_lik, params.gamma, 15)))
+    assert d_sum < 0.8 * meaned.distance
