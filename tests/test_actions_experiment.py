@@ -42,6 +42,17 @@ def test_join_continues_the_path_at_the_closest_postures():
     assert shift[0, 0, 1] == 0.0
 
 
+def test_synthetic_pace_replays_the_fast_walker_at_the_models_cycle():
+    (base, slow, model, b1), (fast, seq, model2, b2) = actions.synthetic_pace(5, 10, {"max_disparity": None, "mu": 0.01})
+    F = int(model.mean.shape[0])
+    assert model is model2 and base == b1 == b2 == "synthetic at 1.0"
+    # the held-out synthetic walk: 4 cycles of about 124 frames against the model's 150
+    per_cycle = len(seq.joints) / 4
+    assert fast == f"synthetic at {F / per_cycle:.2f}" == "synthetic at 1.21"
+    assert abs(len(slow.joints) / 4 - F) < 1.0
+    np.testing.assert_allclose(slow.joints[0], seq.joints[0])
+
+
 def test_config_refuses_bad_sequence_specs():
     cfg = config.load(REPO / "configs" / "actions.toml")
     with pytest.raises(ValueError, match="data.slow"):

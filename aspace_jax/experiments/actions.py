@@ -19,7 +19,10 @@ not my action" flags.
    run, in seconds.
 4. **Pace.** The walking model on S1 replayed at data.paces (linear interpolation in
    time: 0.7 = slower) and on the slow walks before their stop, with one rate (1,) and
-   with tracker.rates; the ratio to S1's own error at rate 1.
+   with tracker.rates; the ratio to S1's own error at rate 1.  With data.synthetic,
+   also a model of the synthetic walkers (`datasets.synthetic_cycles`) on the held-out
+   synthetic walk, whose cycle is 21 % shorter than the mean performance's, and on the
+   same walk replayed at the mean performance's pace, the ratio's base.
 5. **Not my action.** The walking model on the held-out walks and on data.misfit
    (a jump, a run), PFT: the share of frames that `misfit.flags` marks in most runs.
 """
@@ -88,6 +91,20 @@ def join(first, second, cycle: int, fps: float):
     return out, k + 1
 
 
+def synthetic_pace(b: int, d: int, kw: dict) -> list:
+    """The synthetic fast walker and its base (module docstring, 4): [(name, sequence,
+    model, base name)] for the walk replayed at the model's pace and at its own."""
+    from aspace_jax import action_model, datasets
+
+    cyc = datasets.synthetic_cycles()
+    model, _ = action_model.learn_from_motions(list(cyc.joints), b=b, d=d, **kw)
+    seq = datasets.test_sequence("synthetic", None)
+    pace = len(seq.joints) / seq.cycles / int(model.mean.shape[0])  # < 1: slowed to the mean cycle
+    normal = _sequence(played_at(seq.joints, pace), "synthetic at 1.0", seq.fps)
+    return [("synthetic at 1.0", normal, model, "synthetic at 1.0"),
+            (f"synthetic at {1 / pace:.2f}", seq, model, "synthetic at 1.0")]
+
+
 def _track(cfg, model, seq, variant, view, joints, rates=(1.0,)):
     from aspace_jax.tracking import for_model, track_test_sequence
 
@@ -115,7 +132,7 @@ def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
     other = [_chunk(s, data) for s in cfg.data.misfit]
     fps = float(tests[cfg.data.walks[0]].fps)
     n_total = (len(cfg.data.walks) * 2 + len(cfg.data.runs)) * len(cells) + len(cfg.eval.views) * len(
-        cfg.eval.joint_sets) + (1 + len(cfg.data.paces) + len(slow)) * len(cells) * 2 \
+        cfg.eval.joint_sets) + (1 + len(cfg.data.paces) + len(slow) + 2 * bool(cfg.data.synthetic)) * len(cells) * 2 \
         + (len(cfg.data.walks) + len(other)) * len(cfg.eval.views) * len(cfg.eval.joint_sets)
     bar = progress(n_total, cfg.experiment.name)
 
@@ -154,21 +171,23 @@ def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
         bar.update()
 
     pace_rows = []
-    paced = [("S1 at 1.0", tests[cfg.data.walks[0]])] + [
-        (f"S1 at {p:g}", _sequence(played_at(tests[cfg.data.walks[0]].joints, p), f"S1 at {p:g}", fps))
-        for p in cfg.data.paces] + [(s.name, s) for s in slow]
-    for name, seq in paced:
+    paced = [("S1 at 1.0", tests[cfg.data.walks[0]], walk, "S1 at 1.0")] + [
+        (f"S1 at {p:g}", _sequence(played_at(tests[cfg.data.walks[0]].joints, p), f"S1 at {p:g}", fps), walk,
+         "S1 at 1.0") for p in cfg.data.paces] + [(s.name, s, walk, "S1 at 1.0") for s in slow]
+    if cfg.data.synthetic:
+        paced += synthetic_pace(m.b, m.d, kw)
+    for name, seq, mdl, base_name in paced:
         for view, js, variant in cells:
-            one = _track(cfg, walk, seq, variant, view, js)
-            many = _track(cfg, walk, seq, variant, view, js, cfg.tracker.rates)
-            pace_rows.append({"sequence": name, "view": view, "joints": js, "tracker": variant,
+            one = _track(cfg, mdl, seq, variant, view, js)
+            many = _track(cfg, mdl, seq, variant, view, js, cfg.tracker.rates)
+            pace_rows.append({"sequence": name, "base": base_name, "view": view, "joints": js, "tracker": variant,
                               "one_rate_mm": one.row["mean_mm"], "rates_mm": many.row["mean_mm"],
                               "rates_std_mm": many.row["std_mm"],
                               "mean_rate": float(np.mean(many.result.outputs.rate))})
             bar.update(2)
-    base = {(r["view"], r["joints"], r["tracker"]): r["one_rate_mm"] for r in pace_rows if r["sequence"] == "S1 at 1.0"}
+    base = {(r["sequence"], r["view"], r["joints"], r["tracker"]): r["one_rate_mm"] for r in pace_rows}
     for r in pace_rows:
-        r["ratio_to_S1"] = r["rates_mm"] / base[(r["view"], r["joints"], r["tracker"])]
+        r["ratio"] = r["rates_mm"] / base[(r["base"], r["view"], r["joints"], r["tracker"])]
 
     flag_rows = []
     for seq in [tests[n] for n in cfg.data.walks] + other:
@@ -212,7 +231,7 @@ def markdown(results: dict) -> str:
     trows = [[f"{c['view']}/{c['joints']}", fmt(c["mean_mm"]), f"{100 * c['accuracy']:.1f} %",
               "never" if c["delay_s"] is None else f"{c['delay_s']:.2f} s"] for c in tr["cells"]]
     prow = [[r["sequence"], f"{r['view']}/{r['joints']}", r["tracker"].upper(), fmt(r["one_rate_mm"]),
-             f"{fmt(r['rates_mm'])} ± {fmt(r['rates_std_mm'])}", fmt(r["mean_rate"]), fmt(r["ratio_to_S1"])]
+             f"{fmt(r['rates_mm'])} ± {fmt(r['rates_std_mm'])}", fmt(r["mean_rate"]), fmt(r["ratio"])]
             for r in results["pace"]]
     frow = [[r["sequence"], f"{r['view']}/{r['joints']}", fmt(r["mean_mm"]), fmt(r["reference_mm"]),
              f"{100 * r['flagged']:.1f} %"] for r in results["misfit"]]
@@ -234,12 +253,13 @@ def markdown(results: dict) -> str:
         *[f"![action posterior across the walk → run transition]({f})" for f in results.get("figures", [])],
         "",
         f"Pace: the walking model with one rate (1) and with rates {results['rates']}; ratio = error with rates / "
-        "S1's error at its own pace with one rate.",
+        "the error of the same person at the mean pace with one rate (S1 at its own pace; for the synthetic "
+        "walker, a model of the synthetic walkers and the same walk replayed at the mean performance's pace).",
         "",
         common.md_table(prow, ["sequence", "cell", "tracker", "one rate", "rates", "mean rate", "ratio"]),
         "",
         "Not my action: the walking model, PFT; reference = the fit distance on the model's own mean performance "
-        "in that cell (`misfit.reference`); flagged = share of frames flagged in at least half of the runs.",
+        "in that cell, with the mean of the distances (`misfit.reference`); flagged = share of frames flagged in at least half of the runs.",
         "",
         common.md_table(frow, ["sequence", "cell", "mean mm", "reference mm", "flagged"]),
     ])

@@ -297,8 +297,10 @@ class ActionsData:
     """[data] of the several-action experiment: the actions of the model (each trained
     on its catalogue training split), the held-out walks and runs, the paces S1 is
     replayed at, the slow walks (``trial:start:stop`` frames, before their stop), the
-    walking model's "not my action" sequences and the walk → run transition (a walk
-    and a run test sequence joined at their closest postures)."""
+    walking model's "not my action" sequences, the walk → run transition (a walk
+    and a run test sequence joined at their closest postures) and ``synthetic``: also
+    the synthetic fast walker (the demo's fallback test walk) with a model of the
+    synthetic walkers, against the same walk at the mean performance's pace."""
     actions: tuple[str, ...] = toml_key(("walk", "run"), nonempty=True)
     walks: tuple[str, ...] = toml_key(("S1", "S2"), nonempty=True)
     runs: tuple[str, ...] = toml_key(("R1", "R2"), nonempty=True)
@@ -306,6 +308,7 @@ class ActionsData:
     slow: tuple[str, ...] = ("16_33:0:180", "16_34:0:220")
     misfit: tuple[str, ...] = ("16_04:80:380", "16_36")
     transition: tuple[str, ...] = ("S1", "R1")
+    synthetic: bool = True
 
 
 @dataclass(frozen=True)
