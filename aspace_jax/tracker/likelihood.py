@@ -12,8 +12,9 @@ The distances are summed over the observed points, as eq. 5.10 writes it: each p
 evidence of its own, so fifteen observed joints weigh more than three.  ``reduction=
 "mean"`` averages them instead (γ then weighs a frame the same whatever the number of
 points).  On people the model was not trained on (leave-one-subject-out, 5 subjects,
-γ = 80) the sum lowers the error with all 15 joints observed by 2-4 mm (30.6 → 26.4 mm
-lateral, 35.7 → 31.7 mm frontal, PFT) and leaves it within 1.2 mm with 3 joints: the
+γ = 80, PFT) the sum lowers the error with all 15 joints observed by 4 mm (30.6 → 26.5
+mm lateral, 35.7 → 31.9 mm frontal) and by 0.2 mm with 3 joints (the NPFT loses 1.6 mm
+from the front with 3 joints): the
 mean spreads one frame's evidence so thin over 15 joints that the weights hardly differ
 (an effective sample size of 0.98 N), and a walker at another pace than the mean
 performance's slips half a cycle in the frontal view, where a step forward and its
