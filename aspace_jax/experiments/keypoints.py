@@ -41,7 +41,9 @@ at 120 fps, and each view of [eval]:
    body_height(model.lengths).
 5. **The ground-truth-root baseline**: `tracker.track_sequence` on the same 30 fps
    truth in its performance frame (`mocap.to_performance_frame`) with the model
-   resampled to eval.fps, the same noise, all joints, eval.runs runs; its camera is the
+   resampled to eval.fps, the same noise, all joints, eval.runs runs, and the
+   likelihood's own default ``reduction`` (the sum of Table 6.3, whatever [tracker]
+   sets for the keypoint tracker: the baseline is the shipped tracker); its camera is the
    keypoint camera carried into that frame (eval.baseline_camera = "same": the same
    view exactly) or `camera.viewpoint` of the frame at the same distance and height
    ("named").  Its root-relative MPJPE (frames d..T−1, against its own ground truth)
@@ -263,6 +265,7 @@ def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant
     import jax
 
     from aspace_jax import action_model, body, camera as camera_mod, keypoints, mocap, world
+    from aspace_jax.tracker import TrackerConfig
     from aspace_jax.tracker import filter as filter_mod
 
     ev, cam = cfg.eval, cfg.camera
@@ -321,7 +324,8 @@ def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant
         base_cam = camera_mod.viewpoint(view, perf[:, body.PELVIS], distance=cam.distance, height=cam.above_pelvis,
                                         f=cam.f, c=(cam.width / 2.0, cam.height / 2.0))
     t0 = time.perf_counter()
-    base = filter_mod.track_sequence(k_base, m30, perf, base_cam, None, tconf, params, int(ev.runs),
+    base_conf = tconf.replace(reduction=TrackerConfig.defaults(variant).reduction)
+    base = filter_mod.track_sequence(k_base, m30, perf, base_cam, None, base_conf, params, int(ev.runs),
                                      float(ev.noise_px))
     base_s = time.perf_counter() - t0
     base_mm = root_relative_mm(base.joints, perf[base.frames][None]).mean(axis=-1)  # (R,)
