@@ -111,11 +111,21 @@ def test_the_kind_is_registered_and_in_the_report():
 
 @pytest.mark.realdata
 @pytest.mark.slow
-def test_quick_run_tracks_s1_from_its_files(data_root, tmp_path):
+def test_quick_run_tracks_s1_from_its_files(data_root, tmp_path, monkeypatch):
     """The CI-sized run: the input files exist and read back, and the numbers are finite
-    and within loose bounds."""
+    and within loose bounds.  The keypoint tracker averages eq. 5.10 over the keypoints
+    (the config's reduction), the ground-truth-root baseline sums them (the default)."""
+    from aspace_jax import world
+    from aspace_jax.tracker import filter as filter_mod
+
+    seen = {}
+    real_track, real_seq = world.track, filter_mod.track_sequence
+    monkeypatch.setattr(world, "track", lambda *a, **k: seen.setdefault("world", a[6].reduction) and real_track(*a, **k))
+    monkeypatch.setattr(filter_mod, "track_sequence",
+                        lambda *a, **k: seen.setdefault("base", a[5].reduction) and real_seq(*a, **k))
     cfg = config.load(REPO / "configs" / "keypoints.toml")
     res = runner.run_experiment(cfg, tmp_path, quick=True, data=data_root)
+    assert seen == {"world": "mean", "base": "sum"}
     (row,) = res["cells"]
     assert (row["sequence"], row["view"], row["tracker"]) == ("S1", "lateral", "pft")
     for k in ("mpjpe_mm", "pelvis_mm", "heading_deg", "gt_root_mpjpe_mm", "ratio", "coco_csv_max_mm", "scale",
