@@ -119,10 +119,15 @@ def test_quick_run_tracks_s1_from_its_files(data_root, tmp_path, monkeypatch):
     from aspace_jax.tracker import filter as filter_mod
 
     seen = {}
-    real_track, real_seq = world.track, filter_mod.track_sequence
-    monkeypatch.setattr(world, "track", lambda *a, **k: seen.setdefault("world", a[6].reduction) and real_track(*a, **k))
-    monkeypatch.setattr(filter_mod, "track_sequence",
-                        lambda *a, **k: seen.setdefault("base", a[5].reduction) and real_seq(*a, **k))
+
+    def spy(name, real, config_arg):
+        def call(*a, **k):
+            seen.setdefault(name, a[config_arg].reduction)
+            return real(*a, **k)
+        return call
+
+    monkeypatch.setattr(world, "track", spy("world", world.track, 6))  # config: 7th argument
+    monkeypatch.setattr(filter_mod, "track_sequence", spy("base", filter_mod.track_sequence, 5))
     cfg = config.load(REPO / "configs" / "keypoints.toml")
     res = runner.run_experiment(cfg, tmp_path, quick=True, data=data_root)
     assert seen == {"world": "mean", "base": "sum"}

@@ -259,7 +259,8 @@ def markdown(results: dict) -> str:
         common.md_table(prow, ["sequence", "cell", "tracker", "one rate", "rates", "mean rate", "ratio"]),
         "",
         "Not my action: the walking model, PFT; reference = the fit distance on the model's own mean performance "
-        "in that cell, with the mean of the distances (`misfit.reference`); flagged = share of frames flagged in at least half of the runs.",
+        "in that cell, with the mean of the distances (`misfit.reference`); flagged = share of frames flagged in "
+        "at least half of the runs.",
         "",
         common.md_table(frow, ["sequence", "cell", "mean mm", "reference mm", "flagged"]),
     ])
