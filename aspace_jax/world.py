@@ -38,6 +38,15 @@ of them is given:
   coarse stage, which keeps the whole search near 0.3 s on a 2-core CPU.
 - **Frame rate.**  The model is resampled to the input's rate first
   (`action_model.resample_rate`).
+- **Playback rates.**  ``config.rates`` (`TrackerConfig.rates`) matches the history
+  against Ψ̄ played at several paces, as on ground-truth roots, so a walker faster or
+  slower than the mean cycle is followed; `WorldResult.rate` is the particles' mean
+  rate per frame.  The default is the one rate 1.  On held-out walks, 3 runs, rates
+  0.8, 1, 1.25 lowered the root-relative MPJPE of the fast turning walks (1.45-1.6 m/s)
+  by 10-25 mm (16_27 seen from the front 79 → 65 mm, 16_30 81 → 55 mm) and left S1,
+  S2, 16_17 and 16_20 within 1.5 mm, but the pelvis seen from the front drifted in
+  depth: 16_27 62 → 117 mm (5 runs), S2 63 → 86 mm.  The root's speed is a state of
+  its own, so a posture at another pace does not carry the body's depth with it.
 - **Fixed-lag smoothing.**  The output of frame t is read ``lag_s`` seconds later
   (`WorldParams.lag_s`, 0.25 s): every particle remembers its own ground position,
   heading and posture over the last L frames, resampling carries that memory along its
@@ -128,9 +137,11 @@ class WorldResult(NamedTuple):
     """`track`'s output, every leading axis T the input frames.
 
     joints: (T,15,3) world metres; root: (T,3) pelvis; heading: (T,) rad; estimate:
-    (T,b) aSpace posture; log_lik: (T,) log mean weight; ess: (T,); scale: () body
-    scale; lengths: (12,) limb lengths (m); fps: () the rate tracked at; search: the
-    `Search`; d: () frames taken by the initial search (their outputs come from it)."""
+    (T,b) aSpace posture; log_lik: (T,) log mean weight; ess: (T,); rate: (T,) the
+    particles' weighted mean playback rate (`TrackerConfig.rates`; 1 with the one
+    rate); scale: () body scale; lengths: (12,) limb lengths (m); fps: () the rate
+    tracked at; search: the `Search`; d: () frames taken by the initial search (their
+    outputs come from it; log_lik, ess and rate NaN there)."""
 
     joints: np.ndarray
     root: np.ndarray
@@ -138,6 +149,7 @@ class WorldResult(NamedTuple):
     estimate: np.ndarray
     log_lik: np.ndarray
     ess: np.ndarray
+    rate: np.ndarray
     scale: float
     lengths: np.ndarray
     fps: float
@@ -472,8 +484,9 @@ class WorldTrack(NamedTuple):
 
     joints: (T,15,3) world metres; root: (T,3) pelvis; heading: (T,) rad; estimate:
     (T,b) aSpace posture; log_lik: (T,) log mean weight (NaN on frames 0..d−1); ess:
-    (T,) (NaN likewise); scale: () body scale; lengths: (12,) limb lengths (m); search:
-    the `Search` (frames 0..d−1 come from it)."""
+    (T,) (NaN likewise); rate: (T,) the particles' weighted mean playback rate (NaN
+    likewise); scale: () body scale; lengths: (12,) limb lengths (m); search: the
+    `Search` (frames 0..d−1 come from it)."""
 
     joints: jnp.ndarray
     root: jnp.ndarray
@@ -481,6 +494,7 @@ class WorldTrack(NamedTuple):
     estimate: jnp.ndarray
     log_lik: jnp.ndarray
     ess: jnp.ndarray
+    rate: jnp.ndarray
     scale: jnp.ndarray
     lengths: jnp.ndarray
     search: Search
@@ -510,7 +524,8 @@ def _check_model(model: ActionModel) -> None:
 
 
 def _tracker(model, params, initial, lengths, foot_height, config, wp, fps):
-    base = proposals.for_variant(config.variant, model, params, min(int(config.b_filt), model.b))
+    base = proposals.for_variant(config.variant, model, params, min(int(config.b_filt), model.b),
+                                 rates=config.rates)
     prop = proposal(base, initial, 1.0 / fps, wp, lag_frames(wp, fps))
     return filter_mod.build(model, config, params, proposal=prop,
                             log_likelihood=likelihood(model.space, lengths, foot_height, config.reduction))
@@ -553,7 +568,8 @@ def _begin(key, model, obs: WorldObservation, camera, params, height, config, wp
 
 def _chunk(state, model, params, initial, obs, camera, lengths, foot_height, config, wp, fps):
     """`lax.scan` of the world tracker's step over frames obs (leading axis K).  ->
-    (state, (estimate (K,b), joints (K,15,3), heading (K,), log_lik (K,), ess (K,)))."""
+    (state, (estimate (K,b), joints (K,15,3), heading (K,), log_lik (K,), ess (K,),
+    rate (K,)))."""
     trk = _tracker(model, params, initial, lengths, foot_height, config, wp, fps)
     ctx = Context(camera=camera, root=jnp.zeros(3, lengths.dtype), lengths=lengths)
 
@@ -569,7 +585,7 @@ def _chunk(state, model, params, initial, obs, camera, lengths, foot_height, con
             ground = jnp.sum(w[:, None] * st.aux["ground"], 0)
             theta = jnp.arctan2(jnp.sum(w * jnp.sin(st.aux["heading"])), jnp.sum(w * jnp.cos(st.aux["heading"])))
         J = world_joints(_rel_joints(model.space, est, lengths), ground, theta, foot_height)
-        return st, (est, J, theta, out.log_lik, out.ess)
+        return st, (est, J, theta, out.log_lik, out.ess, out.rate)
 
     return jax.lax.scan(step, state, obs)
 
@@ -586,16 +602,17 @@ def _pad(obs: WorldObservation, k: int) -> WorldObservation:
 
 def _unlag(out, lag: int, n: int):
     """`_chunk`'s outputs over n + lag − 1 steps -> n frames: step t's posture, joints
-    and heading are those of frame t − lag + 1, its log-likelihood and ESS its own."""
-    est, J, theta, ll, ess = out
+    and heading are those of frame t − lag + 1, its log-likelihood, ESS and rate its
+    own."""
+    est, J, theta, ll, ess, rate = out
     k = lag - 1
-    return est[k:k + n], J[k:k + n], theta[k:k + n], ll[:n], ess[:n]
+    return est[k:k + n], J[k:k + n], theta[k:k + n], ll[:n], ess[:n], rate[:n]
 
 
 def _assemble(model, begin: _Begin, out) -> WorldTrack:
     """Frames 0..d−1 from the search, the rest from the filter's outputs ``out``
     (`_chunk`'s, T−d frames).  -> WorldTrack."""
-    est, J, theta, ll, ess = out
+    est, J, theta, ll, ess, rate = out
     d = begin.postures.shape[0]
     dtype = begin.lengths.dtype
     search = begin.search
@@ -607,7 +624,7 @@ def _assemble(model, begin: _Begin, out) -> WorldTrack:
                       heading=jnp.concatenate([jnp.full((d,), search.heading), theta]),
                       estimate=jnp.concatenate([begin.postures, est]),
                       log_lik=jnp.concatenate([nan, ll]), ess=jnp.concatenate([nan, ess]),
-                      scale=search.scale, lengths=begin.lengths, search=search)
+                      rate=jnp.concatenate([nan, jnp.asarray(rate, dtype)]), scale=search.scale, lengths=begin.lengths, search=search)
 
 
 _STATIC = ("config", "wp", "fps")
@@ -658,8 +675,9 @@ def track(key, model: ActionModel, points2d, weight, camera, fps: float, config:
     points2d (T,15,2) pixels (NaN where missing); weight (T,15) confidences in [0,1];
     camera: the calibrated `Camera` (world Y up, floor y = 0); fps: the keypoints' rate
     (the model is resampled to it); config / params: the posture tracker's (its d must
-    be the resampled model's, `action_model.resample_rate`; default PFT with the mean
-    over the keypoints, `REDUCTION`); height: the person's
+    be the resampled model's, `action_model.resample_rate`; its rates are the match's
+    playback rates; default PFT with the mean over the keypoints, `REDUCTION`, at the
+    one rate); height: the person's
     `body_height` in metres, or None to estimate it; chunk_frames: frames per jitted
     call (progress(done, total) is called after each).  The same pieces as
     `track_arrays`, whose result it equals for the same key, checked and in chunks.
@@ -710,10 +728,10 @@ def track(key, model: ActionModel, points2d, weight, camera, fps: float, config:
         outs.append(jax.tree_util.tree_map(lambda x: x[:k], out))
         if progress is not None:
             progress(a + k, total)
-    out = _unlag(tuple(jnp.concatenate([o[i] for o in outs]) for i in range(5)), lag, n_track)
+    out = _unlag(tuple(jnp.concatenate([o[i] for o in outs]) for i in range(6)), lag, n_track)
     res = jax.device_get(_assemble(m, begin, out))
     return WorldResult(joints=res.joints, root=res.root, heading=res.heading, estimate=res.estimate,
-                       log_lik=res.log_lik, ess=res.ess, scale=float(res.scale), lengths=res.lengths, fps=fps,
+                       log_lik=res.log_lik, ess=res.ess, rate=res.rate, scale=float(res.scale), lengths=res.lengths, fps=fps,
                        search=begin.search, d=d)
 
 
@@ -751,6 +769,7 @@ def result_dict(res: WorldResult, frames=None) -> dict:
         "heading": np.round(res.heading, 6).tolist(),
         "log_likelihood": none_nan(res.log_lik),
         "ess": none_nan(res.ess),
+        "rate": none_nan(res.rate),
         "scale": float(res.scale),
         "height_m": float(body_height(res.lengths)),
         "lengths": dict(zip(body.LIMB_NAMES, np.round(res.lengths, 6).tolist())),

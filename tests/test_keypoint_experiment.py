@@ -114,7 +114,8 @@ def test_the_kind_is_registered_and_in_the_report():
 def test_quick_run_tracks_s1_from_its_files(data_root, tmp_path, monkeypatch):
     """The CI-sized run: the input files exist and read back, and the numbers are finite
     and within loose bounds.  The keypoint tracker averages eq. 5.10 over the keypoints
-    (the config's reduction), the ground-truth-root baseline sums them (the default)."""
+    (the config's reduction) at the config's playback rates, the ground-truth-root
+    baseline sums them (the default) at the one rate."""
     from aspace_jax import world
     from aspace_jax.tracker import filter as filter_mod
 
@@ -122,15 +123,15 @@ def test_quick_run_tracks_s1_from_its_files(data_root, tmp_path, monkeypatch):
 
     def spy(name, real, config_arg):
         def call(*a, **k):
-            seen.setdefault(name, a[config_arg].reduction)
+            seen.setdefault(name, (a[config_arg].reduction, a[config_arg].rates))
             return real(*a, **k)
         return call
 
     monkeypatch.setattr(world, "track", spy("world", world.track, 6))  # config: 7th argument
     monkeypatch.setattr(filter_mod, "track_sequence", spy("base", filter_mod.track_sequence, 5))
-    cfg = config.load(REPO / "configs" / "keypoints.toml")
+    cfg = config.override(config.load(REPO / "configs" / "keypoints.toml"), tracker={"rates": [0.8, 1.0, 1.25]})
     res = runner.run_experiment(cfg, tmp_path, quick=True, data=data_root)
-    assert seen == {"world": "mean", "base": "sum"}
+    assert seen == {"world": ("mean", (0.8, 1.0, 1.25)), "base": ("sum", (1.0,))}
     (row,) = res["cells"]
     assert (row["sequence"], row["view"], row["tracker"]) == ("S1", "lateral", "pft")
     for k in ("mpjpe_mm", "pelvis_mm", "heading_deg", "gt_root_mpjpe_mm", "ratio", "coco_csv_max_mm", "scale",

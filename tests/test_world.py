@@ -288,7 +288,8 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, tmp_path):
     common = ["track", "--model", tmp_path / "walk.npz", "--camera", tmp_path / "cam.toml", "--particles", 100,
               "--min-confidence", 0.0]
     r = _cli(*common, "--keypoints", tmp_path / "kp.csv", "-o", tmp_path / "out.json", "--csv",
-             tmp_path / "out.csv", "--bvh", tmp_path / "out.bvh", "--plot", tmp_path / "fit.png", "--json")
+             tmp_path / "out.csv", "--bvh", tmp_path / "out.bvh", "--plot", tmp_path / "fit.png", "--json",
+             "--rates", "0.8,1,1.25")
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     assert summary["frames"] == len(truth)
     assert (tmp_path / "fit.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -296,6 +297,10 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, tmp_path):
     joints = np.asarray(out["joints"])
     assert joints.shape == truth.shape and out["joint_names"] == list(body.JOINTS) and out["fps"] == 30.0
     assert len(out["heading"]) == len(truth) and out["log_likelihood"][0] is None
+    # the playback rates reach the tracker: the mean rate of each tracked frame is theirs
+    rate = [r for r in out["rate"] if r is not None]
+    assert out["rates"] == [0.8, 1.0, 1.25] and out["rate"][0] is None and len(rate) == len(truth) - out["initial_frames"]
+    assert 0.8 <= min(rate) and max(rate) <= 1.25 and np.ptp(rate) > 0.01
     rows = (tmp_path / "out.csv").read_text().splitlines()
     assert rows[0] == "frame,joint,x,y,z" and len(rows) == 1 + 15 * len(truth)
     back = mocap.load_world(tmp_path / "out.bvh").joints
@@ -306,6 +311,7 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, tmp_path):
     _cli(*common, "--keypoints", tmp_path / "kp.json", "-o", tmp_path / "coco.json")
     _cli(*common, "--keypoints", tmp_path / "coco.csv", "-o", tmp_path / "coco_csv.json")
     a, b = (np.asarray(json.loads((tmp_path / f).read_text())["joints"]) for f in ("coco.json", "coco_csv.json"))
+    assert {r for r in json.loads((tmp_path / "coco.json").read_text())["rate"] if r is not None} == {1.0}
     assert 1000 * np.linalg.norm(a - b, axis=-1).max() < 5.0
     # an existing output is refused; a bad keypoint file is named, exit 2, nothing written
     r = _cli(*common, "--keypoints", tmp_path / "kp.csv", "-o", tmp_path / "out.json", check=False)
@@ -350,7 +356,7 @@ def test_track_arrays_under_jit_equals_track(short_track):
     # track: checks, the same pieces in chunks of 8 frames (the last one padded)
     ref = world.track(key, st["model"], st["kp"].points[:24], st["kp"].confidence[:24], st["cam"], 30.0, st["cfg"],
                       st["params"], chunk_frames=8)
-    for name in ("joints", "root", "heading", "estimate", "log_lik", "ess", "lengths"):
+    for name in ("joints", "root", "heading", "estimate", "log_lik", "ess", "rate", "lengths"):
         np.testing.assert_allclose(np.asarray(getattr(got, name)), getattr(ref, name), rtol=0, atol=1e-9,
                                    err_msg=name)
     assert float(got.scale) == ref.scale
@@ -370,7 +376,7 @@ def test_track_arrays_vmaps_over_keys_and_sequences(short_track):
     for i in range(2):
         for j in range(2):
             one = st["fn"](keys[i], st["obs"][j], st["cam"])
-            for name in ("joints", "heading", "estimate", "log_lik", "ess", "lengths"):
+            for name in ("joints", "heading", "estimate", "log_lik", "ess", "rate", "lengths"):
                 np.testing.assert_allclose(np.asarray(getattr(grid, name))[i, j], np.asarray(getattr(one, name)),
                                            rtol=0, atol=1e-9, err_msg=f"{name} key {i} sequence {j}")
             assert float(grid.search.scale[i, j]) == float(one.search.scale)
@@ -414,3 +420,30 @@ def test_lag_window_follows_each_particle_s_parent():
     assert float(theta) == pytest.approx(np.arctan2(w @ np.sin(h0), w @ np.cos(h0)), abs=1e-12)
     assert world.lag_frames(world.WorldParams(lag_s=0.0), 30.0) == 1
     assert world.lag_frames(world.WorldParams(), 30.0) == 9  # 0.25 s at 30 fps, plus the frame itself
+
+
+def test_playback_rates_follow_a_faster_walker(walk_model):
+    """The held-out walker replayed 1.25x faster: with rates 0.8, 1, 1.25 the particles'
+    mean rate moves to the fast one and the posture error falls; with the one rate the
+    output rate is 1 on every tracked frame (and NaN on the search's)."""
+    model, J = walk_model
+    t = np.arange(0.0, len(J) - 1, 1.25)
+    i0 = np.floor(t).astype(int)
+    w = (t - i0)[:, None, None]
+    fast = (1 - w) * J[i0] + w * J[i0 + 1]
+    cam, kp, truth = _scene(fast)
+    m30 = action_model.resample_rate(model, 30.0)
+    d = int(m30.d)
+    rel = lambda X: X - X[:, body.PELVIS:body.PELVIS + 1]  # noqa: E731
+    out = {}
+    for rates in ((1.0,), (0.8, 1.0, 1.25)):
+        cfg = TrackerConfig.defaults("pft", n_particles=200, d=d, rates=rates)
+        res = world.track(jax.random.key(1), model, kp.points, kp.confidence, cam, 30.0, cfg,
+                          TrackerParams.defaults())
+        assert np.all(np.isnan(res.rate[:d])) and np.all(np.isfinite(res.rate[d:]))
+        out[rates] = (res.rate[d:], 1000 * np.linalg.norm(rel(res.joints) - rel(truth), axis=-1).mean())
+    one, several = out[(1.0,)], out[(0.8, 1.0, 1.25)]
+    np.testing.assert_array_equal(one[0], 1.0)
+    assert several[0].mean() > 1.1, several[0].mean()
+    # measured 71 mm at the one rate, 27 mm with the three
+    assert several[1] < 0.6 * one[1], (several[1], one[1])

@@ -48,7 +48,7 @@ def add_tracking_args(p, trackers) -> None:
     p.add_argument("--rates", default="1", metavar="LIST",
                    help="playback rates the match compares the history at, a comma list such as 0.8,1,1.25 "
                         "(default 1, the thesis's: the person moves at the model's pace; several follow a "
-                        "faster or slower person)")
+                        "faster or slower person; with --keypoints the JSON holds the mean rate per frame)")
 
 
 def load_params(path):
@@ -156,11 +156,9 @@ def run(args) -> int:
         raise ValueError(f"--particles and --runs must be positive, got {args.particles} and {args.runs}")
     rates = parse_rates(args.rates)
     if args.keypoints:
-        if rates != (1.0,):
-            raise ValueError("--rates: goes with --test (the keypoint tracking follows the model's own pace)")
         if (msg := particle_warning(args.particles)) is not None:
             warn(args, msg)
-        return track_keypoints.run(args)
+        return track_keypoints.run(args, rates)
     if not args.test:
         raise ValueError("--test: give the test sequence to track (or --keypoints FILE)")
     for value, option in ((args.output, "-o"), (args.csv, "--csv"), (args.bvh, "--bvh"), (args.camera, "--camera")):

@@ -47,8 +47,9 @@ def check_args(args) -> None:
             check_output(value, option=option, force=args.force)
 
 
-def run(args) -> int:
-    """Read the keypoints and the camera, track, write the outputs, print a summary."""
+def run(args, rates=(1.0,)) -> int:
+    """Read the keypoints and the camera, track (at the playback ``rates``, parsed
+    --rates), write the outputs, print a summary."""
     import jax
     import numpy as np
 
@@ -56,8 +57,10 @@ def run(args) -> int:
     from aspace_jax.tracker import TrackerConfig, TrackerParams
 
     check_args(args)
+    rates = tuple(rates)
     print(f"track: keypoints {args.keypoints} at {args.fps:g} fps with model {args.model}, "
-          f"{args.tracker.upper()}, N={args.particles}, camera {args.camera or 'default'}, seed {args.seed}",
+          f"{args.tracker.upper()}, N={args.particles}, camera {args.camera or 'default'}, seed {args.seed}"
+          + (f", rates {','.join(f'{r:g}' for r in rates)}" if rates != (1.0,) else ""),
           file=sys.stderr, flush=True)
     kp = keypoints.read(args.keypoints)
     spec = (camera_mod.load_toml(args.camera) if args.camera
@@ -70,7 +73,8 @@ def run(args) -> int:
         raise ValueError(f"{args.model}: the model has no body proportions or frame rate (fields 'lengths', "
                          "'fps'); retrain it with 'aspace-jax train'")
     m = action_model.resample_rate(model, args.fps)
-    config = TrackerConfig.defaults(args.tracker, n_particles=args.particles, d=int(m.d), reduction=world.REDUCTION)
+    config = TrackerConfig.defaults(args.tracker, n_particles=args.particles, d=int(m.d), reduction=world.REDUCTION,
+                                    rates=rates)
     params = TrackerParams.from_toml(args.params) if args.params else TrackerParams.defaults()
     T = kp.points.shape[0]
     empty = int(np.sum(~np.any(kp.confidence >= max(args.min_confidence, 1e-12), axis=1)))
@@ -83,7 +87,7 @@ def run(args) -> int:
                                 progress=lambda done, total: bar.set(done + (T - total)))
     bar.close()
     extra = {"keypoints": str(args.keypoints), "model": str(args.model), "camera": args.camera,
-             "tracker": args.tracker, "particles": args.particles, "seed": args.seed}
+             "tracker": args.tracker, "particles": args.particles, "seed": args.seed, "rates": list(rates)}
     world.write_json(args.output, res, kp.frames, extra)
     if args.csv:
         world.write_csv(args.csv, res, kp.frames)
@@ -99,6 +103,7 @@ def run(args) -> int:
     summary = {"frames": T, "fps": args.fps, "height_m": float(world.body_height(res.lengths)),
                "scale": res.scale, "path_m": float(path),
                "mean_log_likelihood": float(np.nanmean(res.log_lik)), "mean_ess": float(np.nanmean(res.ess)),
+               "mean_rate": float(np.nanmean(res.rate)),
                "output": str(args.output), "csv": args.csv, "bvh": args.bvh, "plot": args.plot}
     if args.json:
         print_json(summary)

@@ -272,12 +272,19 @@ class GaitConfig(ExperimentConfig):
 
 
 @dataclass(frozen=True)
+class KeypointsTracker(Tracker):
+    """[tracker] of the keypoint harness plus ``rates``, the keypoint tracker's playback
+    rates (`TrackerConfig.rates`; the ground-truth-root baseline keeps the one rate)."""
+    rates: tuple[float, ...] = toml_key((1.0,), min=0.1, nonempty=True)
+
+
+@dataclass(frozen=True)
 class KeypointsConfig(ExperimentConfig):
     """Tracking from 2D keypoint files with no ground truth (`world.track`), scored
     against the motion capture they were made from."""
     data: KeypointsData = _section(KeypointsData)
     model: Model = _section(Model)
-    tracker: Tracker = _section(Tracker)
+    tracker: KeypointsTracker = _section(KeypointsTracker)
     camera: KeypointsCamera = _section(KeypointsCamera)
     eval: KeypointsEval = _section(KeypointsEval)
 

@@ -22,7 +22,8 @@ at 120 fps, and each view of [eval]:
    "<sequence>/<view>", so a cell's inputs do not depend on which other cells run.
 3. **Tracking**: the files are read back (`keypoints.read`, `camera.load_toml`) and the
    CSV tracked with `world.track` (model resampled to eval.fps, N = tracker.particles,
-   no height given), eval.runs runs with keys split from the cell's key.
+   no height given, playback rates tracker.rates), eval.runs runs with keys split
+   from the cell's key.
 4. **Scores** against the truth resampled to eval.fps (what `project_sequence` returns),
    every frame (the first d from the initial search included): root-relative MPJPE
    (pelvis aligned, mean over all 15 joints, mm); mean pelvis position error (3D, mm);
@@ -41,7 +42,8 @@ at 120 fps, and each view of [eval]:
    body_height(model.lengths).
 5. **The ground-truth-root baseline**: `tracker.track_sequence` on the same 30 fps
    truth in its performance frame (`mocap.to_performance_frame`) with the model
-   resampled to eval.fps, the same noise, all joints, eval.runs runs, and the
+   resampled to eval.fps, the same noise, all joints, eval.runs runs, the one rate
+   1, and the
    likelihood's own default ``reduction`` (the sum of Table 6.3, whatever [tracker]
    sets for the keypoint tracker: the baseline is the shipped tracker); its camera is the
    keypoint camera carried into that frame (eval.baseline_camera = "same": the same
@@ -286,6 +288,7 @@ def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant
     camera = spec_r.camera
     m30 = action_model.resample_rate(model, fps)
     tconf, params = common.tracker_setup(cfg, variant, int(m30.d))
+    tconf = tconf.replace(rates=tuple(cfg.tracker.rates))
     th = hip_heading(truth)
     turn, rate = turn_frames(th, fps, ev.turn_deg_s, ev.turn_smooth_s)
     th_path = smooth_heading(th, fps, ev.turn_smooth_s)
@@ -324,7 +327,7 @@ def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant
         base_cam = camera_mod.viewpoint(view, perf[:, body.PELVIS], distance=cam.distance, height=cam.above_pelvis,
                                         f=cam.f, c=(cam.width / 2.0, cam.height / 2.0))
     t0 = time.perf_counter()
-    base_conf = tconf.replace(reduction=TrackerConfig.defaults(variant).reduction)
+    base_conf = tconf.replace(reduction=TrackerConfig.defaults(variant).reduction, rates=(1.0,))
     base = filter_mod.track_sequence(k_base, m30, perf, base_cam, None, base_conf, params, int(ev.runs),
                                      float(ev.noise_px))
     base_s = time.perf_counter() - t0
@@ -424,7 +427,7 @@ def run(cfg: config.KeypointsConfig, out_dir, progress, data=None) -> dict:
                      "drop": cfg.eval.drop, "turn_deg_s": cfg.eval.turn_deg_s,
                      "turn_smooth_s": cfg.eval.turn_smooth_s, "baseline_camera": cfg.eval.baseline_camera},
             "tracker": {"particles": cfg.tracker.particles, "variants": list(cfg.tracker.variants),
-                        "b_filt": cfg.tracker.b_filt},
+                        "b_filt": cfg.tracker.b_filt, "rates": list(cfg.tracker.rates)},
             "timing": {"cells": timing, "timing_pass": cfg.eval.timing_pass}}
 
 
