@@ -41,12 +41,13 @@ of them is given:
 - **Playback rates.**  ``config.rates`` (`TrackerConfig.rates`) matches the history
   against Ψ̄ played at several paces, as on ground-truth roots, so a walker faster or
   slower than the mean cycle is followed; `WorldResult.rate` is the particles' mean
-  rate per frame.  The default is the one rate 1.  On held-out walks, 3 runs, rates
-  0.8, 1, 1.25 lowered the root-relative MPJPE of the fast turning walks (1.45-1.6 m/s)
-  by 10-25 mm (16_27 seen from the front 79 → 65 mm, 16_30 81 → 55 mm) and left S1,
-  S2, 16_17 and 16_20 within 1.5 mm, but the pelvis seen from the front drifted in
-  depth: 16_27 62 → 117 mm (5 runs), S2 63 → 86 mm.  The root's speed is a state of
-  its own, so a posture at another pace does not carry the body's depth with it.
+  rate per frame.  The default is the one rate 1.  On held-out walks (the keypoints
+  experiment's sequences and keys, 3 runs), rates 0.8, 1, 1.25 lowered the
+  root-relative MPJPE of the fast turning walks (1.45-1.6 m/s) by 12-25 mm (16_27 seen
+  from the front 79 → 65 mm, 16_30 81 → 55 mm) and left S1, S2, 16_17 and 16_20 within
+  1.5 mm, but the pelvis seen from the front drifted in depth: 16_27 56 → 133 mm, S2
+  71 → 93 mm.  The root's speed is a state of its own, so a posture at another pace
+  does not carry the body's depth with it.
 - **Fixed-lag smoothing.**  The output of frame t is read ``lag_s`` seconds later
   (`WorldParams.lag_s`, 0.25 s): every particle remembers its own ground position,
   heading and posture over the last L frames, resampling carries that memory along its
