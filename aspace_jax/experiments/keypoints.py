@@ -42,9 +42,8 @@ at 120 fps, and each view of [eval]:
    body_height(model.lengths).
 5. **The ground-truth-root baseline**: `tracker.track_sequence` on the same 30 fps
    truth in its performance frame (`mocap.to_performance_frame`) with the model
-   resampled to eval.fps, the same noise, all joints, eval.runs runs, the one rate
-   1, and the
-   likelihood's own default ``reduction`` (the sum of Table 6.3, whatever [tracker]
+   resampled to eval.fps, the same noise, all joints, eval.runs runs, the one rate 1
+   and the likelihood's own default ``reduction`` (the sum of Table 6.3, whatever [tracker]
    sets for the keypoint tracker: the baseline is the shipped tracker); its camera is the
    keypoint camera carried into that frame (eval.baseline_camera = "same": the same
    view exactly) or `camera.viewpoint` of the frame at the same distance and height
