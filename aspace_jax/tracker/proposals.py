@@ -87,7 +87,7 @@ def as_proposal(p) -> Proposal:
 RATE_SWITCH = 0.05
 #: share of the predictions of a model of several actions that move to another action
 #: (with 1 %, a walk turning into a run, seen from the front with all joints, was never
-#: relabelled: too few run particles to take the weight; 3 % relabels it in 0.18 s)
+#: relabelled: too few run particles to take the weight; 3 % relabels it in 0-0.07 s)
 ACTION_SWITCH = 0.03
 
 
@@ -151,11 +151,14 @@ def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None
     action than the parent's: to that action's window of largest s for the parent,
     starting from that action's mean posture there, φ′ = ψ̄_{i+1} + η(Σ_{i+1}).  When
     the person changes action these particles take the weight; when not, they die at the
-    next resampling.  0.01 per prediction and frame (measured on S1+R1 joined and on S2,
-    10 runs): the switch is recognised 10-26 frames (0.1-0.2 s) after it happens, and S2,
-    a person not trained on, stays within 1 mm of the walking model's error; without the
-    moves the tracker never switches, and it pays for them on S2 (3 mm against no moves;
-    0.02 gives the run 0.4 % of S2's frames).  Not in the differentiable mode.
+    next resampling.  0.03 per prediction and frame (ACTION_SWITCH; measured on S1+R1
+    joined and on S2, 10 runs, eq. 5.10 summed over the joints): the switch is recognised
+    0-0.07 s after it happens in every cell; with 0.01 the walk joined to a run, seen
+    from the front with all joints, was never relabelled (too few run particles to take
+    the weight).  The moves cost the walks that never switch: S2, a person not trained
+    on, loses 1.8 mm against the walking model from the front with 3 joints and gains in
+    the other cells.  Without the moves the tracker never switches.  Not in the
+    differentiable mode.
 
     Per-particle state (aux): "window" (N,) int32, the successor i+1 of the window each
     particle was matched to (with rates: the frame nearest the position reached; −1
