@@ -625,7 +625,8 @@ def _assemble(model, begin: _Begin, out) -> WorldTrack:
                       heading=jnp.concatenate([jnp.full((d,), search.heading), theta]),
                       estimate=jnp.concatenate([begin.postures, est]),
                       log_lik=jnp.concatenate([nan, ll]), ess=jnp.concatenate([nan, ess]),
-                      rate=jnp.concatenate([nan, jnp.asarray(rate, dtype)]), scale=search.scale, lengths=begin.lengths, search=search)
+                      rate=jnp.concatenate([nan, jnp.asarray(rate, dtype)]), scale=search.scale,
+                      lengths=begin.lengths, search=search)
 
 
 _STATIC = ("config", "wp", "fps")
@@ -729,11 +730,11 @@ def track(key, model: ActionModel, points2d, weight, camera, fps: float, config:
         outs.append(jax.tree_util.tree_map(lambda x: x[:k], out))
         if progress is not None:
             progress(a + k, total)
-    out = _unlag(tuple(jnp.concatenate([o[i] for o in outs]) for i in range(6)), lag, n_track)
+    out = _unlag(tuple(jnp.concatenate(parts) for parts in zip(*outs)), lag, n_track)
     res = jax.device_get(_assemble(m, begin, out))
     return WorldResult(joints=res.joints, root=res.root, heading=res.heading, estimate=res.estimate,
-                       log_lik=res.log_lik, ess=res.ess, rate=res.rate, scale=float(res.scale), lengths=res.lengths, fps=fps,
-                       search=begin.search, d=d)
+                       log_lik=res.log_lik, ess=res.ess, rate=res.rate, scale=float(res.scale), lengths=res.lengths,
+                       fps=fps, search=begin.search, d=d)
 
 
 # ----------------------------------------------------------------------------- from files, to files

@@ -299,7 +299,8 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, tmp_path):
     assert len(out["heading"]) == len(truth) and out["log_likelihood"][0] is None
     # the playback rates reach the tracker: the mean rate of each tracked frame is theirs
     rate = [r for r in out["rate"] if r is not None]
-    assert out["rates"] == [0.8, 1.0, 1.25] and out["rate"][0] is None and len(rate) == len(truth) - out["initial_frames"]
+    assert out["rates"] == [0.8, 1.0, 1.25] and out["rate"][0] is None
+    assert len(rate) == len(truth) - out["initial_frames"]
     assert 0.8 <= min(rate) and max(rate) <= 1.25 and np.ptp(rate) > 0.01
     rows = (tmp_path / "out.csv").read_text().splitlines()
     assert rows[0] == "frame,joint,x,y,z" and len(rows) == 1 + 15 * len(truth)
