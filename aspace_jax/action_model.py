@@ -69,13 +69,25 @@ class Segments(NamedTuple):
 
     action: (F,) int32, the action of each frame;  start: (A,) int32, the first frame of
     each action;  length: (A,) int32, its number of frames (F_a);  cyclic: (A,) bool,
-    whether it wraps from its last frame to its first;  names: `ActionNames` (A,)."""
+    whether it wraps from its last frame to its first;  names: `ActionNames` (A,);
+    dims: (A,) int32, the leading aSpace directions each action moves in (`free_dims`),
+    or None (every action moves in all b).
+
+    Why dims: in a nested aSpace (`aspace.fit_nested`) the first action's coordinates are
+    those of its own aSpace and each later action only adds directions.  A particle of
+    the walk that also diffused in the run's directions would carry the walk's small
+    one-step errors there as unobserved noise: from the front with 3 joints that cost a
+    person not trained on (S2) 1.8-2.3 mm against the walking model alone.  So an action
+    moves in its own directions and those before it, and follows its mean performance in
+    the later ones (`dynamics.propagate`): the walk of a walk+run model tracks like the
+    walking model."""
 
     action: jnp.ndarray
     start: jnp.ndarray
     length: jnp.ndarray
     cyclic: jnp.ndarray
     names: ActionNames
+    dims: jnp.ndarray | None = None
 
 
 class ActionModel(NamedTuple):
@@ -227,6 +239,17 @@ def frame_action(model: ActionModel, i):
     if model.segments is None:
         return jnp.zeros_like(i, dtype=jnp.int32)
     return model.segments.action[i].astype(jnp.int32)
+
+
+def free_dims(model: ActionModel, i):
+    """Which aSpace directions the action of frame(s) i moves in: the first
+    ``segments.dims[a]`` (`Segments`); the others follow Ψ̄.  i (…,) int -> (…,b) bool,
+    or None when every direction is free (one action, or no dims recorded)."""
+    if model.segments is None or model.segments.dims is None:
+        return None
+    i = jnp.asarray(i)
+    n = model.segments.dims[model.segments.action[i]]
+    return jnp.arange(model.mean.shape[-1]) < n[..., None]
 
 
 def _np_unit_steps(x):
@@ -503,9 +526,12 @@ def learn_actions(performances: dict, b=5, d: int = 10, cyclic=None, nested: boo
             raise ValueError(f"performances: action {n!r} has no performance")
         groups.append(np.concatenate([np.asarray(body.directions(np.asarray(getattr(m, "joints", m), float)))
                                       for m in performances[n]], axis=0))
+    dims = None
     if nested:
         per = [int(b)] * len(names) if np.ndim(b) == 0 else [int(v) for v in b]
         space = aspace_mod.fit_nested(groups, per)
+        # each action moves in its own directions and the earlier actions' (Segments.dims)
+        dims = np.cumsum(per).tolist()
     else:
         space = aspace_mod.fit(np.concatenate(groups, axis=0), b=int(b))
     models, infos = [], {}
@@ -515,7 +541,7 @@ def learn_actions(performances: dict, b=5, d: int = 10, cyclic=None, nested: boo
         models.append(m)
         infos[n] = info
     infos["space_explained"] = float(space.explained)
-    return combine(models, names), infos
+    return combine(models, names, dims), infos
 
 
 def resample_rate(model: ActionModel, fps: float, d: int | None = None) -> ActionModel:
@@ -538,7 +564,7 @@ def resample_rate(model: ActionModel, fps: float, d: int | None = None) -> Actio
                          "recorded); retrain it to track at another rate")
     if model.segments is not None:
         parts = [resample_rate(m, fps, d) for m in split(model)]
-        return combine(parts, model.action_names)._replace(
+        return combine(parts, model.action_names, model.segments.dims)._replace(
             generic_cov=parts[0].generic_cov, lengths=model.lengths)
     fps = float(fps)
     if not (np.isfinite(fps) and fps > 0):
@@ -597,6 +623,8 @@ def save(model: ActionModel, path) -> None:
         arrays.update(seg_action=np.asarray(seg.action), seg_start=np.asarray(seg.start),
                       seg_length=np.asarray(seg.length), seg_cyclic=np.asarray(seg.cyclic),
                       action_names=np.asarray(list(seg.names), dtype=str))
+        if seg.dims is not None:
+            arrays["seg_dims"] = np.asarray(seg.dims)
     from aspace_jax.data import atomic_write
 
     # an open file: numpy then writes exactly `path` (it appends .npz to a bare name)
@@ -637,7 +665,7 @@ def from_arrays(arrays, source="arrays") -> ActionModel:
         cyclic=jnp.asarray(bool(fields["cyclic"])),
         d=jnp.asarray(int(fields["d"])),
         space=space,
-        segments=_segments_from_arrays(arrays, F, source),
+        segments=_segments_from_arrays(arrays, F, b, source),
         **optional,
     )
 
@@ -645,9 +673,10 @@ def from_arrays(arrays, source="arrays") -> ActionModel:
 _SEGMENT_FIELDS = ("seg_action", "seg_start", "seg_length", "seg_cyclic", "action_names")
 
 
-def _segments_from_arrays(arrays, F: int, source) -> Segments | None:
+def _segments_from_arrays(arrays, F: int, b: int, source) -> Segments | None:
     """The `Segments` of a model file of several actions (None when it has none),
-    each field checked: the actions must tile the F frames in order."""
+    each field checked: the actions must tile the F frames in order; ``seg_dims``
+    (optional: files written before it load with every direction free) counts 1..b."""
     present = [k for k in _SEGMENT_FIELDS if k in arrays]
     if not present:
         return None
@@ -675,11 +704,18 @@ def _segments_from_arrays(arrays, F: int, source) -> Segments | None:
         raise ValueError(f"{source}: fields 'seg_start'/'seg_length'/'seg_action' must lay the actions end to end "
                          f"over the F={F} frames (each at least 3), got starts {start.tolist()}, "
                          f"lengths {length.tolist()}")
-    return make_segments(names.tolist(), length.tolist(), out["seg_cyclic"].tolist())
+    dims = None
+    if "seg_dims" in arrays:
+        dims = np.asarray(arrays["seg_dims"])
+        if dims.shape != (A,) or dims.dtype.kind not in "iu" or np.any(dims < 1) or np.any(dims > b):
+            raise ValueError(f"{source}: field 'seg_dims' must be integers of shape ({A},) between 1 and b={b}, "
+                             f"got {dims.dtype} {dims.shape} {dims.tolist()}")
+    return make_segments(names.tolist(), length.tolist(), out["seg_cyclic"].tolist(), dims)
 
 
-def make_segments(names, lengths, cyclic) -> Segments:
-    """`Segments` of actions laid end to end: names (A,), lengths (A,) F_a, cyclic (A,)."""
+def make_segments(names, lengths, cyclic, dims=None) -> Segments:
+    """`Segments` of actions laid end to end: names (A,), lengths (A,) F_a, cyclic (A,),
+    dims (A,) the directions each action moves in, or None (all)."""
     lengths = np.asarray(lengths, np.int32)
     return Segments(
         action=jnp.asarray(np.repeat(np.arange(len(lengths), dtype=np.int32), lengths)),
@@ -687,14 +723,16 @@ def make_segments(names, lengths, cyclic) -> Segments:
         length=jnp.asarray(lengths),
         cyclic=jnp.asarray(np.asarray(cyclic, bool)),
         names=ActionNames(str(n) for n in names),
+        dims=None if dims is None else jnp.asarray(np.asarray(dims, np.int32)),
     )
 
 
-def combine(models, names) -> ActionModel:
+def combine(models, names, dims=None) -> ActionModel:
     """One model of several actions from models of one action each that share an aSpace
     (`learn_from_motions(..., space=)`): their fields laid end to end along the frame axis
     with `Segments` naming the actions.  models: list of ActionModel (same space, d and
-    fps); names: their action names.  -> ActionModel with F = Σ F_a.
+    fps); names: their action names; dims: (A,) the leading directions each action moves
+    in (`Segments.dims`), or None (all).  -> ActionModel with F = Σ F_a.
 
     The generic PF's covariance and the mean limb lengths are averaged over the actions
     (each action counts once)."""
@@ -714,6 +752,11 @@ def combine(models, names) -> ActionModel:
             raise ValueError(f"combine: model {n!r} has d={int(m.d)}, the first has d={int(first.d)}")
         if (m.fps is None) != (first.fps is None) or (m.fps is not None and float(m.fps) != float(first.fps)):
             raise ValueError(f"combine: model {n!r} has another frame rate than the first")
+    if dims is not None:
+        dims = [int(v) for v in np.asarray(dims).ravel()]
+        if len(dims) != len(models) or any(not 1 <= v <= first.b for v in dims):
+            raise ValueError(f"combine: dims must give each of the {len(models)} actions 1 to b={first.b} "
+                             f"directions, got {dims}")
     cat = lambda f: jnp.concatenate([getattr(m, f) for m in models], axis=0)
     lengths = [m.lengths for m in models if m.lengths is not None]
     return ActionModel(
@@ -724,7 +767,7 @@ def combine(models, names) -> ActionModel:
         d=first.d, space=first.space,
         lengths=jnp.mean(jnp.stack(lengths), axis=0) if len(lengths) == len(models) else None,
         fps=first.fps,
-        segments=make_segments(names, [m.F for m in models], [bool(m.cyclic) for m in models]),
+        segments=make_segments(names, [m.F for m in models], [bool(m.cyclic) for m in models], dims),
     )
 
 

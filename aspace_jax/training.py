@@ -180,8 +180,8 @@ def train_actions_report(actions, data=None, b: int = 5, d: int = 10, output: st
     actions: list of names (or a comma string) of `CYCLIC_ACTIONS`; b: aSpace directions
     of the first action's own PCA, b_other: of each later action's residual
     (`aspace.fit_nested`), b + (A−1)·b_other in all.
-    -> (ActionModel, summary dict: actions, source, per-action trials/cycles/F, b, d,
-    explained, seconds, output)."""
+    -> (ActionModel, summary dict: actions, source, per-action trials/cycles/F/dims (the
+    leading directions the action moves in), b, d, explained, seconds, output)."""
     from aspace_jax import action_model, datasets
 
     if isinstance(actions, str):
@@ -204,8 +204,9 @@ def train_actions_report(actions, data=None, b: int = 5, d: int = 10, output: st
     if output:
         action_model.save(model, output)
     per = {a: dict(trials=cycles[a].trials(), cycles=infos[a]["n_cycles"], F=infos[a]["F"],
-                   pattern_trial=cycles[a].trial[infos[a]["pattern"]], mean_sigma=infos[a]["mean_sigma"])
-           for a in actions}
+                   dims=int(model.segments.dims[k]), pattern_trial=cycles[a].trial[infos[a]["pattern"]],
+                   mean_sigma=infos[a]["mean_sigma"])
+           for k, a in enumerate(actions)}
     summary = dict(actions=list(actions), source=next(iter(cycles.values())).source, per_action=per, F=model.F,
                    b=model.b, d=d, explained=infos["space_explained"], seconds=time.perf_counter() - t0,
                    output=output)

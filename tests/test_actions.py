@@ -291,6 +291,73 @@ def test_propagate_rate_matches_reference(pair):
     np.testing.assert_array_equal(jw, 0.0)
 
 
+def test_an_action_moves_only_in_its_own_directions(pair):
+    """Segments.dims: the walk (dims 1) moves in the first direction only and follows
+    ψ̄ in the others; the reach (dims 3) moves in all.  By hand: eq. 5.6 (and its
+    playback-rate form) in the free directions, ψ̄ at the position reached elsewhere."""
+    walk, reach, _, segs = pair
+    m = am.combine([walk, reach], ["walk", "reach"], dims=[1, 3])
+    rng = np.random.default_rng(12)
+    M = 40
+    mean, chol = np.asarray(m.mean), np.asarray(m.noise_chol)
+    i = rng.integers(0, 12, size=M)
+    i[:4] = [6, 11, 10, 0]
+    rate = rng.uniform(0.4, 2.5, size=M)
+    phi = mean[i] + 0.3 * rng.normal(size=(M, B))
+    z = rng.normal(size=(M, B))
+    new, _ = jax.jit(dynamics.propagate_rate)(m, *map(jnp.asarray, (phi, i, rate, z)), 0.7)
+    one, nxt = jax.jit(dynamics.propagate)(m, *map(jnp.asarray, (phi, i, z)), 0.7)
+    new, one, nxt = np.asarray(new), np.asarray(one), np.asarray(nxt)
+    for n in range(M):
+        free = 1 if i[n] < 7 else 3
+        target = ref_interp(mean, i[n], rate[n], segs)
+        L = ref_interp(chol, i[n], rate[n], segs)
+        want = phi[n] + (target - mean[i[n]]) + 0.7 * math.sqrt(rate[n]) * (L @ z[n])
+        want[free:] = target[free:]
+        np.testing.assert_allclose(new[n], want, rtol=0, atol=1e-12, err_msg=f"n={n}")
+        j = ref_offset(i[n], 1, segs)
+        want = phi[n] + mean[j] - mean[i[n]] + 0.7 * (chol[j] @ z[n])
+        want[free:] = mean[j, free:]
+        np.testing.assert_allclose(one[n], want, rtol=0, atol=1e-12, err_msg=f"n={n}")
+        assert nxt[n] == j
+    # the walk's fixed directions really are fixed: without dims they move
+    plain, _ = dynamics.propagate(pair[2], jnp.asarray(phi), jnp.asarray(i), jnp.asarray(z), 0.7)
+    walkers = i < 7
+    assert np.abs(np.asarray(plain)[walkers, 1:] - one[walkers, 1:]).min() > 1e-6
+
+
+def test_the_posture_filter_skips_the_directions_an_action_does_not_move_in(pair):
+    walk, reach, _, segs = pair
+    # σ = 0 in the walk's fixed directions: checked, every walk prediction would be rejected
+    sig = np.asarray(walk.sigma).copy()
+    sig[:, 1:] = 0.0
+    m = am.combine([walk._replace(sigma=jnp.asarray(sig)), reach], ["walk", "reach"], dims=[1, 3])
+    rng = np.random.default_rng(14)
+    M = 300
+    mean, sigma = np.asarray(m.mean), np.asarray(m.sigma)
+    i = rng.integers(0, 12, size=M)
+    rate = rng.uniform(0.5, 2.0, size=M)
+    k = 1.5
+
+    @jax.jit
+    def both(m, phi_rate, phi_one, i, rate):
+        pos = am.fractional_frames(m, i, rate)
+        nxt = am.successor(m, i)
+        return posture_filter.accept_at(m, phi_rate, pos, k, 3), posture_filter.accept(m, phi_one, nxt, k, 3)
+
+    mu = np.stack([ref_interp(mean, a, r, segs) for a, r in zip(i, rate)])
+    sd = np.stack([ref_interp(sigma, a, r, segs) for a, r in zip(i, rate)])
+    nx = np.array([ref_offset(a, 1, segs) for a in i])
+    phi_rate = mu + 1.2 * np.maximum(sd, 0.3) * rng.normal(size=(M, B))
+    phi_one = mean[nx] + 1.2 * np.maximum(sigma[nx], 0.3) * rng.normal(size=(M, B))
+    got_rate, got_one = map(np.asarray, both(m, *map(jnp.asarray, (phi_rate, phi_one, i, rate))))
+    for got, phi, mu_, sd_ in ((got_rate, phi_rate, mu, sd), (got_one, phi_one, mean[nx], sigma[nx])):
+        inside = np.abs(phi - mu_) < k * sd_
+        want = np.where(i < 7, inside[:, 0], inside.all(axis=-1))
+        np.testing.assert_array_equal(got, want)
+        assert 0 < want[i < 7].sum() < (i < 7).sum() and 0 < want[i >= 7].sum()
+
+
 # ----------------------------------------------------------------------------- 5. posture filter
 
 
@@ -373,6 +440,13 @@ def test_combine_split_select(pair):
         am.combine([walk, reach._replace(d=jnp.asarray(DWIN + 1))], ["a", "b"])
     with pytest.raises(ValueError, match="walk"):
         am.select(m, "run")
+    assert m.segments.dims is None and am.free_dims(m, jnp.arange(12)) is None
+    dm = am.combine([walk, reach], ["walk", "reach"], dims=[2, 3])
+    np.testing.assert_array_equal(am.free_dims(dm, jnp.array([0, 6, 7, 11])),
+                                  [[1, 1, 0], [1, 1, 0], [1, 1, 1], [1, 1, 1]])
+    for bad in ([2], [0, 3], [2, 4]):
+        with pytest.raises(ValueError, match="dims"):
+            am.combine([walk, reach], ["walk", "reach"], dims=bad)
 
 
 def test_resample_rate_of_a_combined_model_is_per_action(pair):
@@ -434,6 +508,16 @@ def test_save_load_round_trip_and_bad_segments(pair, tmp_path):
         am.load(write("names.npz", action_names=np.array(["a", "a"])))
     with pytest.raises(ValueError, match="seg_cyclic"):
         am.load(write("missing.npz", seg_cyclic=None))
+    assert back.segments.dims is None and "seg_dims" not in arrays
+
+    # the directions each action moves in are kept; a file without them moves in all
+    am.save(am.combine([walk, reach], ["walk", "reach"], dims=[2, 3]), tmp_path / "dims.npz")
+    np.testing.assert_array_equal(am.load(tmp_path / "dims.npz").segments.dims, [2, 3])
+    np.testing.assert_array_equal(am.resample_rate(am.load(tmp_path / "dims.npz"), 60.0).segments.dims, [2, 3])
+    for name, v in (("dims0.npz", np.array([0, 3], np.int32)), ("dims4.npz", np.array([2, 4], np.int32)),
+                    ("dims_shape.npz", np.array([2], np.int32)), ("dims_float.npz", np.array([2.0, 3.0]))):
+        with pytest.raises(ValueError, match="seg_dims"):
+            am.load(write(name, seg_dims=v))
 
 
 # ----------------------------------------------------------------------------- 7. nested aSpace
@@ -821,6 +905,22 @@ def test_playback_rates_in_the_filter(walks):
     assert float(out.predictions.max()) >= 1.0
     err = np.abs(np.asarray(out.estimate) - xs[D_E2E:]) / np.sqrt(np.asarray(bm.space.eigvals))
     assert err.mean() < 0.5, err.mean()
+
+
+def test_a_walk_particle_follows_the_mean_in_the_other_actions_directions(walks):
+    """A PFT on two actions with dims (2, 4): every particle matched into the walk holds
+    ψ̄ of its window in directions 2-3, whatever its history; the shifted action's
+    particles move in all four."""
+    cfg = TrackerConfig.defaults("pft", n_particles=64, d=D_E2E, max_rounds=8)
+    bm, m, xs, data = walks["near"]
+    m = am.combine(am.split(m), m.action_names, dims=[2, 4])
+    final, _ = _track(jax.random.key(3), m, *data, cfg)
+    win = np.asarray(final.aux["window"])
+    phi, mean = np.asarray(final.particles), np.asarray(m.mean)
+    walkers = win < 40
+    assert 0 < walkers.sum() < len(win)
+    np.testing.assert_array_equal(phi[walkers, 2:], mean[win[walkers], 2:])
+    assert np.abs(phi[~walkers, 2:] - mean[win[~walkers], 2:]).min() > 0
 
 
 def test_build_with_rates_under_jit(pair):

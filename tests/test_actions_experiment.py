@@ -92,7 +92,9 @@ def test_train_actions_cli_writes_a_model_of_two_actions(data_root, tmp_path, ca
     summary = json.loads(capsys.readouterr().out.splitlines()[-1])
     assert summary["actions"] == ["walk", "run"] and summary["b"] == 10
     assert summary["per_action"]["run"]["cycles"] == 10
+    assert [summary["per_action"][a]["dims"] for a in ("walk", "run")] == [5, 10]
     m = action_model.load(out)
+    np.testing.assert_array_equal(m.segments.dims, [5, 10])
     assert m.action_names == ("walk", "run") and m.F == sum(p["F"] for p in summary["per_action"].values())
     walk = action_model.select(m, "walk")
     assert walk.F == summary["per_action"]["walk"]["F"] and walk.segments is None

@@ -60,12 +60,12 @@ def report_text(summary: dict) -> str:
 
 def actions_text(summary: dict) -> str:
     """The text form of a `training.train_actions_report` summary."""
-    rows = [[a, f"{len(p['trials'])}", p["cycles"], p["F"], p["pattern_trial"], f"{p['mean_sigma']:.4g}"]
+    rows = [[a, f"{len(p['trials'])}", p["cycles"], p["F"], p["dims"], p["pattern_trial"], f"{p['mean_sigma']:.4g}"]
             for a, p in summary["per_action"].items()]
     lines = [f"model of actions {', '.join(summary['actions'])} from {summary['source']}: one aSpace, "
              f"b={summary['b']} ({100 * summary['explained']:.2f}% of the variance), F={summary['F']} frames in all, "
              f"{summary['seconds']:.2f} s",
-             table(rows, ["action", "trials", "cycles", "F", "pattern", "mean σ"])]
+             table(rows, ["action", "trials", "cycles", "F", "moves in", "pattern", "mean σ"])]
     if summary["output"]:
         lines.append(f"saved: {summary['output']}")
     return "\n".join(lines)

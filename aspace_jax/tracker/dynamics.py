@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 
 from aspace_jax import matching
-from aspace_jax.action_model import ActionModel, at_position, fractional_frames, successor
+from aspace_jax.action_model import ActionModel, at_position, fractional_frames, free_dims, successor
 
 
 _BLOCK = 16  # block width of the two-level row cumsum
@@ -158,13 +158,23 @@ def propagate(model: ActionModel, phi, i, z, noise_scale):
     """Learnt dynamics (eq. 5.6): φ′ = φ + (ψ̄_{i+1} − ψ̄_i) + noise_scale · L_{i+1} z.
 
     phi: (M,b) selected particles; i: (M,) matched windows; z: (M,b) standard normals
-    (L_{i+1} the Cholesky factor of Σ_{i+1}, so L z ~ η(Σ_{i+1})).
+    (L_{i+1} the Cholesky factor of Σ_{i+1}, so L z ~ η(Σ_{i+1})).  In a model of
+    several actions the directions that i+1's action does not move in are ψ̄_{i+1}'s
+    (`action_model.Segments`, dims).
     -> (φ′ (M,b), i+1 (M,) the successor index used by the posture filter).
     """
     nxt = successor(model, i)
     step = model.mean[nxt] - model.mean[i]
     noise = jnp.einsum("mij,mj->mi", model.noise_chol[nxt], z)
-    return phi + step + noise_scale * noise, nxt
+    return _follow_mean(model, phi + step + noise_scale * noise, nxt, model.mean[nxt]), nxt
+
+
+def _follow_mean(model: ActionModel, phi, i, target):
+    """φ with the directions that frame i's action does not move in (`free_dims`) set
+    to ``target`` (Ψ̄ there).  The Cholesky factor is lower triangular, so the free
+    leading directions keep exactly the noise of their own marginal Σ.  (M,b) -> (M,b)."""
+    free = free_dims(model, i)
+    return phi if free is None else jnp.where(free, phi, target.astype(phi.dtype))
 
 
 def propagate_rate(model: ActionModel, phi, i, rate, z, noise_scale):
@@ -175,12 +185,13 @@ def propagate_rate(model: ActionModel, phi, i, rate, z, noise_scale):
     normals.  ψ̄(i+r) and L(i+r) are interpolated linearly between frames inside i's
     action (`action_model.fractional_frames`); one step at rate r spans r steps of the
     mean performance, whose errors are treated as independent (Σ·r, as
-    `action_model.resample_rate`).  -> (φ′ (M,b), (i0, i1, w) the position reached)."""
+    `action_model.resample_rate`); an action's fixed directions are ψ̄(i+r)'s, as in
+    `propagate`.  -> (φ′ (M,b), (i0, i1, w) the position reached)."""
     i0, i1, w = fractional_frames(model, i, rate)
     target = at_position(model.mean, i0, i1, w)
     chol = at_position(model.noise_chol, i0, i1, w)
     noise = jnp.einsum("mij,mj->mi", chol, z) * jnp.sqrt(rate)[:, None].astype(phi.dtype)
-    return phi + (target - model.mean[i]) + noise_scale * noise, (i0, i1, w)
+    return _follow_mean(model, phi + (target - model.mean[i]) + noise_scale * noise, i0, target), (i0, i1, w)
 
 
 def generic_chol(model: ActionModel):

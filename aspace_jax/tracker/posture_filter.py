@@ -6,7 +6,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from aspace_jax.action_model import ActionModel, at_position
+from aspace_jax.action_model import ActionModel, at_position, free_dims
 
 
 def accept(model: ActionModel, phi, nxt, k, b_filt: int):
@@ -17,13 +17,24 @@ def accept(model: ActionModel, phi, nxt, k, b_filt: int):
     dimensions checked (0 accepts everything, the NPFT).  -> (M,) bool.
 
     The inequality is strict as in the thesis, so a dimension with σ = 0 rejects every
-    prediction (k tiny behaves the same); NaN predictions are rejected.
+    prediction (k tiny behaves the same); NaN predictions are rejected.  The directions
+    an action does not move in (`action_model.free_dims`: they follow ψ̄) are not
+    checked.
     """
     b_filt = int(b_filt)
     if b_filt == 0:
         return jnp.ones(phi.shape[:-1], dtype=bool)
     dev = jnp.abs(phi[..., :b_filt] - model.mean[nxt, :b_filt])
-    return jnp.all(dev < k * model.sigma[nxt, :b_filt], axis=-1)
+    return _all_inside(model, dev < k * model.sigma[nxt, :b_filt], nxt, b_filt)
+
+
+def _all_inside(model: ActionModel, inside, i, b_filt: int):
+    """Every checked direction inside its bound, those that frame i's action does not
+    move in excepted.  inside (M,b_filt) bool -> (M,) bool."""
+    free = free_dims(model, i)
+    if free is not None:
+        inside = inside | ~free[..., :b_filt]
+    return jnp.all(inside, axis=-1)
 
 
 def soft_accept_log(model: ActionModel, phi, nxt, k, b_filt: int, temperature: float):
@@ -50,4 +61,4 @@ def accept_at(model: ActionModel, phi, position, k, b_filt: int):
     i0, i1, w = position
     mean = at_position(model.mean[:, :b_filt], i0, i1, w)
     sigma = at_position(model.sigma[:, :b_filt], i0, i1, w)
-    return jnp.all(jnp.abs(phi[..., :b_filt] - mean) < k * sigma, axis=-1)
+    return _all_inside(model, jnp.abs(phi[..., :b_filt] - mean) < k * sigma, i0, b_filt)

@@ -155,10 +155,10 @@ def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None
     joined and on S2, 10 runs, eq. 5.10 summed over the joints): the switch is recognised
     0-0.07 s after it happens in every cell; with 0.01 the walk joined to a run, seen
     from the front with all joints, was never relabelled (too few run particles to take
-    the weight).  The moves cost the walks that never switch: S2, a person not trained
-    on, loses 1.8 mm against the walking model from the front with 3 joints and gains in
-    the other cells.  Without the moves the tracker never switches.  Not in the
-    differentiable mode.
+    the weight).  The moves cost the walks that never switch almost nothing: with each
+    action in its own directions (`action_model.Segments`, dims) S1 and S2 are within
+    0.2 mm of the walking model or better in every cell.  Without the moves the tracker
+    never switches.  Not in the differentiable mode.
 
     Per-particle state (aux): "window" (N,) int32, the successor i+1 of the window each
     particle was matched to (with rates: the frame nearest the position reached; −1
