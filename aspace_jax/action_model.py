@@ -111,6 +111,10 @@ class ActionModel(NamedTuple):
         brings a model to another rate
     segments: `Segments` of a model of several actions (`combine`), or None (one
         action: every frame is its, and ``cyclic`` says whether it wraps)
+    person_cov: (36,36) prior covariance of a new person's static posture offset δ
+        (`person`), or None: a model learnt with the training subjects named
+        (`learn_from_motions(..., subjects=)`) has its aSpace fitted on offset-free
+        postures and knows how much people differ
     """
 
     mean: jnp.ndarray
@@ -125,6 +129,7 @@ class ActionModel(NamedTuple):
     lengths: jnp.ndarray | None = None
     fps: jnp.ndarray | None = None
     segments: Segments | None = None
+    person_cov: jnp.ndarray | None = None
 
     @property
     def F(self) -> int:
@@ -432,7 +437,8 @@ def learn(performances, space: ASpace, d: int = 10, cyclic: bool = True, *,
 
 def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
                        max_disparity: int | None = None, mu: float | None = None,
-                       space: ASpace | None = None, F: int | None = None, **learn_kw):
+                       space: ASpace | None = None, F: int | None = None, subjects=None,
+                       person_shrinkage: float = 0.5, **learn_kw):
     """Train an action model from motions: directions → cycles → aSpace → project →
     resample to F → synchronise (§4.3) → learn (§4.4).
 
@@ -441,13 +447,21 @@ def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
     (`mocap.cycles`), otherwise each motion is one performance.  b: aSpace dimensions
     (ignored when ``space`` is given); max_disparity, mu: DSI parameters (defaults of
     `sync.synchronise` when None); F: common length (default the longest).
+    subjects: one subject id per motion, or None.  Given, every performance is first
+    freed of its subject's static posture offset (`person.subject_offsets`: the
+    subject's mean posture minus the mean over subjects), so the aSpace, Ψ̄, σ and Σ
+    describe the motion and not who moves; the model keeps the offsets' spread as the
+    prior of a new person's offset (``person_cov``, `person.prior_cov` with
+    ``person_shrinkage``), which the tracker then estimates (`person.track`).
     -> (ActionModel, info dict with trials, cycles, F, b, explained, pattern, mean_sigma,
-    sync (SyncResult), seconds).
+    sync (SyncResult), seconds; with subjects also person_offsets {subject: (36,)}).
     """
     from aspace_jax import body
 
     t0 = time.perf_counter()
-    segments, names = [], []
+    if subjects is not None and len(subjects) != len(motions):
+        raise ValueError(f"subjects: expected one subject id per motion ({len(motions)}), got {len(subjects)}")
+    segments, names, owners = [], [], []
     for k, m in enumerate(motions):
         joints = np.asarray(getattr(m, "joints", m), float)
         name = getattr(m, "name", f"motion_{k}")
@@ -457,14 +471,25 @@ def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
             for seg, (a, s) in zip(*cycle_performances(m)):
                 segments.append(np.asarray(seg))
                 names.append((name, a, s))
+                owners.append(None if subjects is None else str(subjects[k]))
         else:
             segments.append(joints)
             names.append((name, 0, joints.shape[0]))
+            owners.append(None if subjects is None else str(subjects[k]))
     if not segments:
         raise ValueError("motions: no cycles found (need at least one complete cycle)")
     # one call on all postures (one compile), then split back into performances
     lengths = [len(j) for j in segments]
     postures = np.asarray(body.directions(np.concatenate(segments, axis=0)))
+    person_offsets, person_cov = None, None
+    if subjects is not None:
+        from aspace_jax import person
+
+        per_perf = np.split(postures, np.cumsum(lengths)[:-1])
+        person_offsets = person.subject_offsets(per_perf, owners)
+        postures = postures - np.concatenate([np.broadcast_to(person_offsets[o], p.shape)
+                                              for o, p in zip(owners, per_perf)])
+        person_cov = person.prior_cov(np.stack(list(person_offsets.values())), person_shrinkage)
     if space is None:
         space = aspace_mod.fit(postures, b=b)
     proj = np.split(np.asarray(aspace_mod.project(space, postures)), np.cumsum(lengths)[:-1])
@@ -485,7 +510,8 @@ def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
     rates = {float(m.fps) for m in motions if hasattr(m, "fps")}
     rate = rates.pop() if len(rates) == 1 else (DEFAULT_FPS if not rates else None)
     model = model._replace(lengths=jnp.asarray(mean_lengths, model.mean.dtype),
-                           fps=None if rate is None else jnp.asarray(rate))
+                           fps=None if rate is None else jnp.asarray(rate),
+                           person_cov=None if person_cov is None else jnp.asarray(person_cov, model.mean.dtype))
     info = dict(
         trials=sorted({n for n, _, _ in names}),
         cycles=names,
@@ -498,6 +524,8 @@ def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
         sync=res,
         seconds=time.perf_counter() - t0,
     )
+    if person_offsets is not None:
+        info["person_offsets"] = person_offsets
     return model, info
 
 
@@ -636,7 +664,7 @@ def from_arrays(arrays, source="arrays") -> ActionModel:
     space = aspace_mod.from_arrays(arrays, source=source, prefix="space_")
     fields = {}
     for name in ActionModel._fields:
-        if name in ("space", "segments") or name in OPTIONAL_FIELDS:
+        if name in ("space", "segments", "person_cov") or name in OPTIONAL_FIELDS:
             continue
         if name not in arrays:
             raise ValueError(f"{source}: missing field {name!r} (not an action-model file?)")
@@ -660,6 +688,13 @@ def from_arrays(arrays, source="arrays") -> ActionModel:
                 raise ValueError(f"{source}: field {name!r} must be positive finite numbers of shape {shape}, "
                                  f"got shape {v.shape}")
             optional[name] = jnp.asarray(v)
+    if "person_cov" in arrays:
+        v = np.asarray(arrays["person_cov"])
+        if v.shape != (36, 36) or not np.issubdtype(v.dtype, np.floating) or not np.all(np.isfinite(v)) \
+                or not np.allclose(v, v.T) or np.min(np.linalg.eigvalsh(v)) < 0:
+            raise ValueError(f"{source}: field 'person_cov' must be a symmetric positive semi-definite (36, 36) "
+                             f"matrix of finite numbers, got shape {v.shape}")
+        optional["person_cov"] = jnp.asarray(v)
     return ActionModel(
         **{k: jnp.asarray(v) for k, v in fields.items() if k not in ("cyclic", "d")},
         cyclic=jnp.asarray(bool(fields["cyclic"])),

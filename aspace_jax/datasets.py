@@ -46,11 +46,16 @@ def data_dir(explicit: str | os.PathLike | None = None, *, required: bool = True
 
 
 def trial_path(data_root: str | os.PathLike, trial_id: str) -> Path:
-    """``<data_root>/cmu/SS/SS_TT.amc`` for trial ``SS_TT`` (data_root: see `data_dir`)."""
+    """The motion file of trial ``SS_TT``: ``<data_root>/cmu/SS/SS_TT.amc``, or the
+    ``.bvh`` of that name where only a BVH conversion of the trial is present (data_root:
+    see `data_dir`).  A trial with neither gives the ``.amc`` path, which the reader
+    then refuses by name."""
     from aspace_jax.mocap import catalogue
 
     subject = catalogue.trial_subject(trial_id)
-    return Path(data_root) / "cmu" / subject / f"{trial_id}.amc"
+    amc = Path(data_root) / "cmu" / subject / f"{trial_id}.amc"
+    bvh = amc.with_suffix(".bvh")
+    return bvh if not amc.is_file() and bvh.is_file() else amc
 
 
 #: the `mocap.load` options each motion file type takes (`load_options`)

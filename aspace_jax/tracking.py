@@ -133,7 +133,7 @@ def scoring(gt, frames) -> dict:
 
 
 def track_test_sequence(model, seq, view: str, joints: str, config, params, *, seed: int = 0, runs: int = 30,
-                        timing_pass: bool = True, refine=None, adapt=None) -> TrackingRun:
+                        timing_pass: bool = True, refine=None, adapt=None, person=None) -> TrackingRun:
     """``runs`` runs of the tracker on test sequence ``seq`` in ONE vmapped call
     (`tracker.track_sequence`) from the 2D observations of joint set ``joints`` ("all",
     "3" or a comma list) seen from ``view`` ("lateral", "frontal").
@@ -148,7 +148,10 @@ def track_test_sequence(model, seq, view: str, joints: str, config, params, *, s
     smoothing of the output, not a change to the filter).  adapt: a
     `calibration.AdaptConfig`; with steps > 0 the runs learn the subject's posture offset
     online (`calibration.track_sequence_adaptive`; the row gains ``adapt_steps`` and
-    ``offset_norm``, the mean norm of the final offsets).  -> `TrackingRun`.
+    ``offset_norm``, the mean norm of the final offsets).  person: a
+    `person.PersonConfig`: the person's static posture offset is estimated online
+    (`person.track_sequence`; the model must carry a person prior); the row gains
+    ``person_obs_std`` and ``offset_norm``.  -> `TrackingRun`.
     """
     import jax
 
@@ -166,7 +169,13 @@ def track_test_sequence(model, seq, view: str, joints: str, config, params, *, s
         nonlocal offsets
         with _compile_count() as compiles:
             t0 = time.perf_counter()
-            if adaptive:
+            if person is not None:
+                from aspace_jax import person as person_mod
+
+                res, pout = person_mod.track_sequence(key, model, seq.joints, view, ids, config, params, runs=runs,
+                                                      cfg=person)
+                offsets = np.asarray(pout.final.mean)
+            elif adaptive:
                 from aspace_jax.calibration import track_sequence_adaptive
 
                 res, offsets = track_sequence_adaptive(key, model, seq.joints, view, ids, config, params, runs=runs,
@@ -193,7 +202,10 @@ def track_test_sequence(model, seq, view: str, joints: str, config, params, *, s
     row.update(scoring(seq.joints, res.frames))
     if getattr(seq, "resampled_from_fps", None) is not None:
         row["resampled_from_fps"] = float(seq.resampled_from_fps)
-    if adaptive:
+    if person is not None:
+        row.update(person_obs_std=float(person.obs_std),
+                   offset_norm=float(np.mean(np.linalg.norm(offsets, axis=-1))))
+    elif adaptive:
         row.update(adapt_steps=int(adapt.steps), offset_norm=float(np.mean(np.linalg.norm(offsets, axis=-1))))
     n = max(n_frames, 1)
     timing = {"seconds": seconds, "compiled": bool(compiled), "steady_s": steady,

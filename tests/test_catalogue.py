@@ -10,7 +10,11 @@ import pytest
 from aspace_jax import datasets, mocap
 from aspace_jax.mocap import catalogue
 
-TABLE_4_2_PRESENT = {"02_01", "02_02", "16_15", "16_16", "16_21", "16_22", "16_31", "16_32", "35_01"}
+TABLE_4_2_PRESENT = {"02_01", "02_02", "16_15", "16_16", "16_21", "16_22", "16_31", "16_32", "35_01",
+                     "05_01", "07_01", "07_02", "07_03", "07_06", "07_07", "07_08", "07_09", "07_10", "07_11",
+                     "08_01", "08_02", "08_03", "08_06", "08_09", "08_10"}
+#: the straight walks outside Table 4.2 (S2, the straight parts of 09_12 and 26_01, 06_01, 08_08)
+OTHER_STRAIGHT = {"10_04", "09_12", "26_01", "06_01", "08_08"}
 
 
 @pytest.fixture(scope="module")
@@ -29,20 +33,27 @@ def test_default_catalogue(cat):
     assert all(cat.entries[t].straight for t in train)
     assert cat.trials("walk", "test") == sorted([s1.trial, s2.trial])
     assert cat.trials("walk", "S1") == [s1.trial]
-    assert set(cat.trials("walk", straight=True)) == TABLE_4_2_PRESENT | {"10_04", "09_12"}
+    assert set(cat.trials("walk", straight=True)) == TABLE_4_2_PRESENT | OTHER_STRAIGHT
     assert cat.entries["09_12"].spans == ((0, 160), (620, 830))  # its two straight forward parts
+    assert cat.entries["26_01"].spans == ((650, 810),)  # the last cycle of its loop
     assert all(not cat.entries[t].spans for t in TABLE_4_2_PRESENT)
     assert {t for t, e in cat.entries.items() if e.in_table_4_2} == TABLE_4_2_PRESENT
     assert cat.fps == 120.0
-    for t in ("16_11", "16_17", "16_23", "16_30", "16_33", "16_34"):
-        assert not cat.entries[t].straight
+    # veers, turns, slow, brisk and exaggerated walks, uneven terrain, loops
+    for t in ("16_11", "16_17", "16_23", "16_30", "16_33", "16_34", "07_04", "07_05", "07_12", "08_04", "08_05",
+              "08_07", "08_11", "03_01", "29_01"):
+        assert not cat.entries[t].straight, t
 
 
 @pytest.mark.realdata
 def test_catalogue_matches_index(cat, data_root):
     rows = [r for r in csv.DictReader(open(data_root / "cmu" / "INDEX.csv")) if r["category"] != "skeleton"]
+    # the later rows give the trial number alone ("01" of subject 03)
+    for r in rows:
+        r["trial"] = r["trial"] if "_" in r["trial"] else f"{r['subject']}_{r['trial']}"
     assert {r["trial"] for r in rows} == set(cat.entries)
-    to_action = {"walk": "walk", "run/jog": "run", "jump": "jump", "kick": "kick"}
+    # uneven-terrain walks ("other") and walks that loop back ("turn") are walking
+    to_action = {"walk": "walk", "run/jog": "run", "jump": "jump", "kick": "kick", "other": "walk", "turn": "walk"}
     for r in rows:
         e = cat.entries[r["trial"]]
         assert e.action == to_action.get(r["category"], "exercise"), r["trial"]

@@ -467,14 +467,18 @@ def test_loso_leaves_the_subject_out(data_root, tmp_path):
     cfg = config.load(REPO / "configs" / "loso.toml")
     cyc = datasets.action_cycles("walk", data_root, split=None, straight=True)
     folds, _ = loso.folds(cfg, data_root)
-    assert [f[0] for f in folds] == ["02", "09", "10", "16", "35"]
-    for subject, train, trials in folds:
-        assert len(train) == sum(s != subject for s in cyc.subject)
+    # every subject with two straight cycles or more; 26 (one cycle) only trains
+    assert [f[0] for f in folds] == ["02", "05", "06", "07", "08", "09", "10", "16", "35"]
+    for subject, train, trials, owners in folds:
+        assert len(train) == len(owners) == sum(s != subject for s in cyc.subject)
+        assert "26" in owners and subject not in owners
         assert trials and all(t.startswith(subject + "_") for t in trials)
     mirrored, _ = loso.folds(config.override(cfg, model={"mirror": True}), data_root)
     cyc_m = datasets.action_cycles("walk", data_root, split=None, straight=True, mirror=True)
-    assert {s for s in cyc_m.subject if s.endswith("~m")} == {s + "~m" for s in set(cyc.subject)}
-    for (s, train, _), (_, train_m, _) in zip(folds, mirrored):
+    # every subject left out has its mirror image (26's one straight cycle mirrored starts
+    # half a cycle away, outside its catalogued span)
+    assert {f[0] + "~m" for f in folds} <= {s for s in cyc_m.subject if s.endswith("~m")}
+    for (s, train, _, _), (_, train_m, _, _) in zip(folds, mirrored):
         # the others and their mirror images; neither the subject nor its mirror image
         assert len(train_m) == sum(sub.split("~")[0] != s for sub in cyc_m.subject) > len(train)
     quick = config.override(cfg, data={"subjects": ["35"], "frames": 40},
@@ -484,4 +488,8 @@ def test_loso_leaves_the_subject_out(data_root, tmp_path):
     (row,) = res["cells"]
     assert row["subject"] == "35" and 5.0 < row["mean_mm"] < 80.0
     assert res["subjects"][0]["floor_mm"] > 0 and res["summary"][0]["mean_mm"] == pytest.approx(row["mean_mm"])
-    assert (tmp_path / "table.md").read_text().count("| 35 |") == 1
+    assert (tmp_path / "table.md").read_text().count("| 35 |") == 2  # the errors and the floors
+    floors = res["subjects"][0]["floors_mm"]
+    # more directions lower the floor, and so does freeing the postures of the people's offsets
+    assert floors["plain"]["5"] > floors["plain"]["10"] > floors["plain"]["15"]
+    assert floors["offset_free"]["5"] < floors["plain"]["5"]

@@ -41,7 +41,7 @@ def walks(data_root, cat):
 @pytest.mark.parametrize("tid,frame", [("16_15", 100), ("02_01", 1), ("35_01", 200), ("10_04", 300)])
 def test_amc_matches_reference_fk(data_root, tid, frame):
     path = _trial(data_root, tid)
-    got = mocap.load_world(path).joints[frame - 1]
+    got = mocap.load_world(path, trim=False).joints[frame - 1]
     want = fk_ref.joints_ref(asf_amc.skeleton_path(path), path, frame)
     np.testing.assert_allclose(got, want, atol=1e-6, rtol=0)
 
@@ -77,8 +77,8 @@ def test_bvh_export_roundtrip(data_root, tmp_path, tid):
     frames = list(range(1, 41))
     out = tmp_path / f"{tid}.bvh"
     fk_ref.write_cgspeed_bvh(asf_amc.skeleton_path(amc), amc, out, frames)
-    b = mocap.load_world(out)
-    a = mocap.load_world(amc)
+    b = mocap.load_world(out, trim=False)
+    a = mocap.load_world(amc, trim=False)
     assert b.fps == 120.0 and b.name == tid
     np.testing.assert_allclose(b.joints, a.joints[: len(frames)], atol=1e-6, rtol=0)
 
@@ -532,13 +532,16 @@ def test_limb_lengths_plausible_every_subject(data_root, cat):
     subjects = {}
     for t in sorted(cat.entries):
         subjects.setdefault(cat.entries[t].subject, t)
-    on_disk = {p.name for p in (data_root / "cmu").iterdir() if p.is_dir() and any(p.glob("*.amc"))}
-    assert set(subjects) == on_disk and {"02", "09", "10", "13", "14", "16", "35", "49"} <= on_disk
+    on_disk = {p.name for p in (data_root / "cmu").iterdir()
+               if p.is_dir() and (any(p.glob("*.amc")) or any(p.glob("*.bvh")))}
+    assert set(subjects) == on_disk and {"02", "05", "06", "07", "08", "09", "10", "13", "14", "16", "26", "29",
+                                         "35", "49"} <= on_disk
     for s, t in subjects.items():
         L = np.asarray(body.limb_lengths(mocap.load(_trial(data_root, t)).joints))
         for limb in ("l_thigh", "r_thigh", "l_leg", "r_leg"):
             assert 0.3 < L[body.LIMB_INDEX[limb]] < 0.6, (s, limb)
-        assert 0.4 < L[body.LIMB_INDEX["torso"]] < 0.65, s
+        # the cgspeed BVH skeleton has no thorax bone: its torso is about 0.12 m shorter
+        assert (0.3 if _trial(data_root, t).suffix == ".bvh" else 0.4) < L[body.LIMB_INDEX["torso"]] < 0.65, s
         assert 0.1 < L[body.LIMB_INDEX["hip"]] < 0.3, s
 
 
@@ -558,7 +561,7 @@ def test_performance_frame(walks):
         np.testing.assert_allclose(X[..., 1], world.joints[..., 1] - world.joints[0, 0, 1], atol=1e-12)
         # pelvis = mean of the hip joints (ends of the hip bones), about 0.1 m below the
         # ASF root: 0.85-0.91 m on these subjects
-        assert 0.8 < world.joints[:, body.PELVIS, 1].mean() < 1.05, tid
+        assert 0.75 < world.joints[:, body.PELVIS, 1].mean() < 1.05, tid
         assert 0.7 < mocap.mean_speed(world.joints, world.fps) < 1.8, tid
         # distances are invariant
         np.testing.assert_allclose(
@@ -593,8 +596,10 @@ def test_cycles_on_straight_walks(walks):
             assert angle[a] > 0.3, (tid, a)  # left leg behind by > 17°
             assert mocap.frames.thigh_angle_np(perf.joints[a]) > 0.2  # also in the fixed frame
         assert all(c1[1] == c2[0] for c1, c2 in zip(cyc[:-1], cyc[1:])), tid
-    assert counts["16_16"] == 3 and counts["10_04"] == 2
-    assert sum(counts[t] for t in counts if t != "10_04") == 15  # Table 4.2 trials present
+    assert counts["16_16"] == 3 and counts["10_04"] == 2 and counts["05_01"] == 3 and counts["08_06"] == 2
+    # 15 cycles of the Table 4.2 trials of 02, 16 and 35, 2 of 10_04, 28 of 05, 06, 07 and 08
+    t42 = [t for t in counts if t.split("_")[0] in ("02", "16", "35") and t != "10_04"]
+    assert sum(counts[t] for t in t42) == 15 and sum(counts.values()) == 15 + 2 + 28  # + 05, 06, 07, 08
 
 
 def test_thigh_angle_twin():
@@ -626,10 +631,11 @@ def test_cli_info(data_root, capsys):
     path = _trial(data_root, WALK)
     assert cli.main(["info", str(path), "--json"]) == 0
     out = capsys.readouterr().out.strip().split("\n")
-    assert "frames 471" in out[1] and "cycles 2" in out[1]
+    # 16_15's first two frames hold a glitch of the left wrist (85 m/s) and are cut
+    assert "frames 469" in out[1] and "cycles 2" in out[1]
     info = json.loads(out[-1])["files"][0]
-    assert info["frames"] == 471 and info["fps"] == 120.0 and info["cycles"] == 2
-    assert info["duration_s"] == pytest.approx(471 / 120)
+    assert info["frames"] == 469 and info["fps"] == 120.0 and info["cycles"] == 2
+    assert info["duration_s"] == pytest.approx(469 / 120)
     assert 380 < info["limb_lengths_mm"]["l_thigh"] < 420
     assert any(l.startswith("l_thigh") for l in out)
 

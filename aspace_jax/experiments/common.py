@@ -104,16 +104,18 @@ def tracker_setup(cfg, variant: str, d: int, particles: int | None = None):
 
 
 def track_cell(cfg, model, seq, variant: str, view: str, joints: str, particles: int | None = None,
-               runs: int | None = None, adapt=None):
+               runs: int | None = None, adapt=None, person=None):
     """One tracking cell: `tracking.track_test_sequence` of ``variant`` on ``seq`` with the
     config's tracker settings (`tracker_setup`), key experiment.seed, eval.runs runs (or
-    ``runs``) and eval.timing_pass; adapt: a `calibration.AdaptConfig` or None.
+    ``runs``) and eval.timing_pass; adapt: a `calibration.AdaptConfig` or None; person:
+    a `person.PersonConfig` (the person's offset estimated online) or None.
     -> `tracking.TrackingRun` (row, TrackResult, timing)."""
     from aspace_jax.tracking import track_test_sequence
 
     config, params = tracker_setup(cfg, variant, int(model.d), particles)
     return track_test_sequence(model, seq, view, joints, config, params, seed=cfg.experiment.seed,
-                               runs=int(runs or cfg.eval.runs), timing_pass=cfg.eval.timing_pass, adapt=adapt)
+                               runs=int(runs or cfg.eval.runs), timing_pass=cfg.eval.timing_pass, adapt=adapt,
+                               person=person)
 
 
 def clean(obj):

@@ -97,6 +97,9 @@ class Model:
     mu: float = toml_key(0.01, min=0)
     bs: tuple[int, ...] = toml_key(tuple(range(3, 13)), min=1, nonempty=True, **_DIMS)
     mirror: bool = False  # train on the cycles' left-right mirror images too (`mocap.mirror`)
+    # F, the frames of Ψ̄ (its pace): the longest training cycle, or the median one (the
+    # population's typical pace, when the training walks differ in pace)
+    pace: Literal["longest", "median"] = "longest"
 
 
 @dataclass(frozen=True)
@@ -216,10 +219,30 @@ class Adapt:
 
 
 @dataclass(frozen=True)
+class Person:
+    """[person]: the person's static posture offset as an unknown of the tracker
+    (`person`; estimate = false: off).  Cells whose joint set observes at least
+    min_points joints track with the offset-free model at b_observed dimensions and
+    estimate the offset (`person.PersonConfig`: obs_std, prior_scale, in_span, the
+    prior's shrinkage); cells with fewer points keep the plain model at model.b.
+    ceiling: also track the PFT with the person's true mean offset given (the ceiling
+    of any offset estimate; it needs the 3D truth)."""
+    estimate: bool = False
+    obs_std: float = toml_key(0.1, min=0)
+    prior_scale: float = toml_key(1.0, min=0)
+    shrinkage: float = toml_key(0.5, min=0, max=1)
+    in_span: bool = True
+    min_points: int = toml_key(8, min=1, max=15)
+    b_observed: int = toml_key(5, min=1, **_DIMS)
+    ceiling: bool = False
+
+
+@dataclass(frozen=True)
 class LosoConfig(TrackingConfig):
     """Leave-one-subject-out tracking: train on every other subject, track the one left out."""
     data: LosoData = _section(LosoData)
     adapt: Adapt = _section(Adapt)
+    person: Person = _section(Person)
 
 
 @dataclass(frozen=True)

@@ -21,14 +21,24 @@ import numpy as np
 from aspace_jax.experiments import common, config
 
 
+#: a subject is left out in turn when it has at least this many complete straight cycles
+#: (one cycle is too little of a person to score: subject 26's one straight cycle trains)
+MIN_TEST_CYCLES = 2
+
+#: the aSpace sizes whose reconstruction floor is reported per subject
+FLOOR_BS = (5, 10, 15)
+
+
 def folds(cfg: config.LosoConfig, data=None):
-    """(subject, training cycles, the subject's trial ids) for each subject left out."""
+    """(subject, training cycles, the subject's trial ids, the training cycles'
+    subjects) for each subject left out."""
     from aspace_jax import datasets
 
     cyc = datasets.action_cycles(cfg.data.action, data, split=None, straight=True, mirror=cfg.model.mirror)
     person = [sub.split("~")[0] for sub in cyc.subject]  # a mirror image is its subject's
     real = sorted({sub for sub in cyc.subject if "~" not in sub})
-    subjects = list(cfg.data.subjects) or real
+    count = {s: list(cyc.subject).count(s) for s in real}  # the subject's own cycles, not their mirror images
+    subjects = list(cfg.data.subjects) or [s for s in real if count[s] >= MIN_TEST_CYCLES]
     out = []
     for s in subjects:
         if s not in real:
@@ -37,8 +47,44 @@ def folds(cfg: config.LosoConfig, data=None):
         train = [j for j, p in zip(cyc.joints, person) if p != s]
         if len(train) < 2:
             raise ValueError(f"leaving subject {s!r} out leaves {len(train)} training cycle(s); need 2")
-        out.append((s, train, sorted({t for t, sub in zip(cyc.trial, cyc.subject) if sub == s})))
+        out.append((s, train, sorted({t for t, sub in zip(cyc.trial, cyc.subject) if sub == s}),
+                    [p for p in person if p != s]))
     return out, cyc.source
+
+
+def floors_mm(train, owners, joints, bs=FLOOR_BS) -> dict:
+    """The reconstruction floors of one sequence (T,15,3) at each b of ``bs`` (mm): plain
+    (an aSpace of the training postures) and offset-free (an aSpace of the training
+    postures freed of their subjects' offsets, the sequence freed of its own mean
+    offset: what a tracker that knew the person's offset could reach).
+    -> {"plain": {b: mm}, "offset_free": {b: mm}}."""
+    from aspace_jax import aspace, body, person
+
+    psi_train = [np.asarray(body.directions(j)) for j in train]
+    offs = person.subject_offsets(psi_train, owners)
+    flat = np.concatenate(psi_train)
+    free = np.concatenate([p - offs[o] for p, o in zip(psi_train, owners)])
+    psi = np.asarray(body.directions(joints))
+    lengths, root = body.limb_lengths(joints), joints[:, body.PELVIS]
+    out = {"plain": {}, "offset_free": {}}
+    for name, post, seq in (("plain", flat, psi), ("offset_free", free, psi - psi.mean(axis=0) + free.mean(axis=0))):
+        space = aspace.fit(post, b=max(bs))
+        for b in bs:
+            out[name][int(b)] = float(np.mean(aspace.reconstruction_error_mm(space, seq, lengths, root, b=int(b))))
+    return out
+
+
+def n_points(joint_set: str) -> int:
+    """How many joints a joint set ("all", "3", a comma list) observes."""
+    from aspace_jax import body
+
+    ids = body.parse_joint_set(joint_set)
+    return body.N_JOINTS if ids is None else len(ids)
+
+
+def cycle_frames(cfg: config.LosoConfig, train) -> int | None:
+    """F of the fold's models: None (the longest training cycle) or the median length."""
+    return None if cfg.model.pace == "longest" else int(np.median([len(j) for j in train]))
 
 
 def floor_mm(model, joints) -> float:
@@ -50,38 +96,90 @@ def floor_mm(model, joints) -> float:
                                                         joints[:, body.PELVIS])))
 
 
-def track(cfg: config.LosoConfig, model, seq, variant: str, view: str, joints: str) -> dict:
-    """One cell on one trial (`common.track_cell`), with online subject calibration
-    when [adapt] steps > 0.  -> the cell's row."""
+def person_config(cfg: config.LosoConfig):
+    """The `person.PersonConfig` of [person]."""
+    from aspace_jax.person import PersonConfig
+
+    p = cfg.person
+    return PersonConfig(obs_std=float(p.obs_std), prior_scale=float(p.prior_scale), in_span=bool(p.in_span))
+
+
+def adapts(cfg: config.LosoConfig, joints: str) -> bool:
+    """Whether a cell of joint set ``joints`` estimates the person's offset: [person]
+    estimate is on and the set observes at least min_points joints (fewer do not
+    constrain a 36-D offset against the posture's own motion)."""
+    return bool(cfg.person.estimate) and n_points(joints) >= int(cfg.person.min_points)
+
+
+def track(cfg: config.LosoConfig, models: dict, seq, variant: str, view: str, joints: str) -> dict:
+    """One cell on one trial (`common.track_cell`): with the offset-free model and the
+    person's offset estimated online where `adapts`, else the plain model, with online
+    subject calibration when [adapt] steps > 0; variant "pft-ceiling": the PFT with the
+    person's true mean offset given (`person.oracle_offset`).  -> the cell's row."""
+    from aspace_jax import person
     from aspace_jax.calibration import AdaptConfig
 
+    if variant == "pft-ceiling":
+        # at the b the cell tracks with: b_observed where the offset is estimated, else model.b
+        free = models["free"] if adapts(cfg, joints) else models.get("free_plain_b", models["free"])
+        model = person.with_offset(free, person.oracle_offset(free, np.asarray(seq.joints)))
+        row = common.track_cell(cfg, model, seq, "pft", view, joints)[0]
+        return dict(row, tracker=variant)
+    if adapts(cfg, joints):
+        return common.track_cell(cfg, models["free"], seq, variant, view, joints, person=person_config(cfg))[0]
     adapt = AdaptConfig(**dataclasses.asdict(cfg.adapt)) if cfg.adapt.steps else None
-    return common.track_cell(cfg, model, seq, variant, view, joints, adapt=adapt)[0]
+    return common.track_cell(cfg, models["plain"], seq, variant, view, joints, adapt=adapt)[0]
+
+
+def fold_models(cfg: config.LosoConfig, train, owners) -> tuple[dict, dict]:
+    """The fold's models: "plain" (model.b, the training cycles as they are) and, with
+    [person] estimate or ceiling, "free" (person.b_observed, offset-free postures and
+    the person prior), with the ceiling also "free_plain_b" (the same at model.b).
+    -> (models, info of the plain model)."""
+    from aspace_jax import action_model
+
+    m = cfg.model
+    kw = dict(d=m.d, max_disparity=common.sync_disparity(m.max_disparity), mu=m.mu, F=cycle_frames(cfg, train))
+    plain, info = action_model.learn_from_motions(train, b=m.b, **kw)
+    models = {"plain": plain}
+    if cfg.person.estimate or cfg.person.ceiling:
+        free = lambda b: action_model.learn_from_motions(train, b=b, subjects=owners,
+                                                         person_shrinkage=float(cfg.person.shrinkage), **kw)[0]
+        models["free"] = free(cfg.person.b_observed)
+        if cfg.person.ceiling and cfg.person.b_observed != m.b:
+            models["free_plain_b"] = free(m.b)
+    return models, info
 
 
 def run(cfg: config.LosoConfig, out_dir, progress, data=None) -> dict:
     """Every fold, every cell.  -> results with per-subject rows and the mean over subjects."""
-    from aspace_jax import action_model, datasets
+    from aspace_jax import datasets
 
     fold_list, source = folds(cfg, data)
-    grid = list(itertools.product(cfg.eval.joint_sets, cfg.eval.views, cfg.tracker.variants))
+    variants = list(cfg.tracker.variants) + (["pft-ceiling"] if cfg.person.ceiling else [])
+    grid = list(itertools.product(cfg.eval.joint_sets, cfg.eval.views, variants))
     n_trials = sum(len(f[2]) for f in fold_list)
     bar = progress(n_trials * len(grid), cfg.experiment.name)
     m = cfg.model
     subjects, rows = [], []
-    for subject, train, trials in fold_list:
-        model, info = action_model.learn_from_motions(train, b=m.b, d=m.d, max_disparity=common.sync_disparity(
-            m.max_disparity), mu=m.mu)
+    for subject, train, trials, owners in fold_list:
+        models, info = fold_models(cfg, train, owners)
+        model = models["plain"]
         seqs = [common.first_frames(seq, cfg.data.frames) for tid in trials
                 for seq in datasets.trial_sequences(tid, data)]
         floors = [floor_mm(model, np.asarray(s.joints)) for s in seqs]
+        w = np.asarray([len(s.joints) for s in seqs], float)
+        per_b = [floors_mm(train, owners, np.asarray(s.joints)) for s in seqs]
+        floor_b = {k: {str(b): float(np.average([f[k][b] for f in per_b], weights=w)) for b in FLOOR_BS}
+                   for k in ("plain", "offset_free")}
         subjects.append({"subject": subject, "train_cycles": int(info["n_cycles"]), "F": int(model.mean.shape[0]),
                          "explained": float(model.space.explained), "trials": trials,
-                         "frames": [int(len(s.joints)) for s in seqs], "floor_mm": float(np.mean(floors))})
+                         "frames": [int(len(s.joints)) for s in seqs], "floor_mm": float(np.average(floors, weights=w)),
+                         "floors_mm": floor_b})
         for joints, view, variant in grid:
             per = []
             for seq in seqs:
-                per.append(track(cfg, model, seq, variant, view, joints))
+                per.append(track(cfg, models, seq, variant, view, joints))
                 bar.update()
             w = np.asarray([r["frames"] for r in per], float)
             avg = lambda k: float(np.average([r[k] for r in per], weights=w))
@@ -92,7 +190,8 @@ def run(cfg: config.LosoConfig, out_dir, progress, data=None) -> dict:
     bar.close()
     return {"source": common.source_label(source), "subjects": subjects, "cells": rows,
             "summary": summarise(rows), "tracker": {"particles": cfg.tracker.particles, "b_filt": cfg.tracker.b_filt},
-            "model": {"b": m.b, "mirror": m.mirror}, "adapt": dataclasses.asdict(cfg.adapt), "runs": cfg.eval.runs}
+            "model": {"b": m.b, "mirror": m.mirror, "pace": m.pace}, "adapt": dataclasses.asdict(cfg.adapt),
+            "person": dataclasses.asdict(cfg.person), "runs": cfg.eval.runs}
 
 
 def summarise(rows) -> list:
@@ -131,6 +230,16 @@ def markdown(results: dict) -> str:
             r = summ.get((j, v, t))
             mean_line.append("–" if r is None else common.fmt(r["mean_mm"]))
     body.append(mean_line)
+    floor_rows = [[s["subject"]] + [common.fmt(s["floors_mm"][k][str(b)]) for k in ("plain", "offset_free") for b in FLOOR_BS]
+                  for s in results["subjects"] if "floors_mm" in s]
+    if floor_rows:
+        floor_rows.append(["mean"] + [common.fmt(float(np.mean([s["floors_mm"][k][str(b)] for s in results["subjects"]])))
+                                      for k in ("plain", "offset_free") for b in FLOOR_BS])
+    pers = results.get("person") or {}
+    person_line = ("the person's offset estimated online (obs_std " f"{pers.get('obs_std')} m, prior scale "
+                   f"{pers.get('prior_scale')}, shrinkage {pers.get('shrinkage')}) in cells observing at least "
+                   f"{pers.get('min_points')} joints, with the offset-free model at b = {pers.get('b_observed')}"
+                   if pers.get("estimate") else "the person's offset not estimated")
     acc = "; ".join(f"{r['subject']} {r['joints']}/{r['view']} {r['acceptance']:.2f} ({100 * r['bound_hits']:.1f} %)"
                     for r in rows if r["tracker"] == "pft")
     folds_ = "; ".join(f"{s['subject']}: trained on {s['train_cycles']} cycles, tracked {', '.join(s['trials'])}"
@@ -143,9 +252,17 @@ def markdown(results: dict) -> str:
         f"online subject calibration: " + (f"{results['adapt']['steps']} Adam steps every {results['adapt']['chunk']} "
                                            f"frames, prior std {results['adapt']['prior_std']}"
                                            + (", symmetric" if results['adapt'].get('symmetric') else "")
-                                           if results['adapt']['steps'] else "off") + ".",
+                                           if results['adapt']['steps'] else "off") + f"; {person_line}"
+        + ("; PFT-CEILING: the PFT given the person's true mean offset" if pers.get("ceiling") else "") + ".",
         "",
         common.md_table(body, head),
         "",
+    ] + ([
+        "Reconstruction floors (mm) at b = " + ", ".join(str(b) for b in FLOOR_BS) + ": plain aSpace, and offset-free "
+        "(training postures and the sequence freed of their people's mean offsets).",
+        "",
+        common.md_table(floor_rows, ["subject"] + [f"{k} b={b}" for k in ("plain", "offset-free") for b in FLOOR_BS]),
+        "",
+    ] if floor_rows else []) + [
         f"PFT predictions per accepted particle (bound hits): {acc}.",
     ])

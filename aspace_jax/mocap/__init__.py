@@ -10,20 +10,21 @@ a joint a file cannot give (a marker set without head markers) is NaN and listed
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
 from . import asf_amc, bvh, conventions, markers
-from .frames import (Motion, cycle_peaks, cycle_performances, cycles, heading_thigh_angle, mean_speed, mirror,
-                     to_performance_frame)
+from .frames import (Motion, Span, cycle_peaks, cycle_performances, cycles, heading_thigh_angle, mean_speed, mirror,
+                     motion_span, to_performance_frame)
 from .markers import Markers, joints_from_markers, load_markers
 
 __all__ = [
     "Motion", "Markers", "Probe", "load", "load_world", "probe", "load_markers", "joints_from_markers",
     "to_performance_frame", "cycles", "cycle_performances", "cycle_peaks", "heading_thigh_angle", "mean_speed",
-    "MOTION_TYPES",
+    "motion_span", "Span", "MOTION_TYPES",
 ]
 
 AMC_FPS = 120.0  # CMU's capture rate; AMC files do not store one
@@ -68,9 +69,20 @@ def find_static(path: str | os.PathLike) -> Path | None:
     return cand[0] if len(cand) == 1 else None
 
 
+def _motion_only(joints, fps: float, path, trim: bool = True) -> np.ndarray:
+    """The frames of a skeleton take that are motion (`frames.motion_span`), with a
+    warning naming the file when end frames are cut (all of them when not ``trim``)."""
+    if not trim:
+        return joints
+    span = motion_span(joints, fps)
+    if span.reasons:
+        warnings.warn(f"{path}: {'; '.join(span.reasons)}; reading frames {span.start}-{span.stop}", stacklevel=3)
+    return joints[span.start:span.stop]
+
+
 def probe(path: str | os.PathLike, skeleton: str | os.PathLike | None = None, *, fps: float | None = None,
           scale: float | None = None, units: str | None = None, up: str | None = None, joint_map=None,
-          markerset=None, static=None) -> Probe:
+          markerset=None, static=None, trim: bool = True) -> Probe:
     """Read a motion file into world-frame joints (T,15,3) m with its description (`Probe`).
 
     AMC: the skeleton is ``skeleton`` or ``<subject>.asf`` beside the file (subject = name
@@ -80,7 +92,9 @@ def probe(path: str | os.PathLike, skeleton: str | os.PathLike | None = None, *,
     the leg length; ``up`` ('y'/'z') else inferred.  TRC/C3D: the marker set detected or
     given (``markerset``: shipped name or TOML path), ``static`` the static calibration
     trial (a path; None: the one file beside it named '*static*', if the set needs one;
-    False: none), ``up`` as for BVH."""
+    False: none), ``up`` as for BVH.  trim: cut the frames at either end of an AMC or BVH
+    take that are not motion (a converter's T-pose, all-zero frames, a glitch of the
+    pose; `frames.motion_span`), with a warning naming the file; False reads every frame."""
     p = Path(path)
     ext = p.suffix.lower()
     if p.is_dir():
@@ -98,15 +112,17 @@ def probe(path: str | os.PathLike, skeleton: str | os.PathLike | None = None, *,
         raise ValueError(f"{p}: {', '.join(f'{k}=' for k in wrong)} do(es) not apply to {ext} files "
                          f"(they take {', '.join(sorted(takes))})")
     if ext == ".amc":
-        joints = asf_amc.load_world_joints(p, skeleton)
-        m = Motion(joints=joints, fps=AMC_FPS if fps is None else float(fps), name=p.stem, source=str(p))
+        rate = AMC_FPS if fps is None else float(fps)
+        joints = _motion_only(asf_amc.load_world_joints(p, skeleton), rate, p, trim)
+        m = Motion(joints=joints, fps=rate, name=p.stem, source=str(p))
         found, missing = _split(joints)
         return Probe(m, "amc", None, None, "asf", False, "y", False, found, missing, {}, None)
     if ext == ".bvh":
         b = bvh.read_bvh(p)
         r = bvh.read_joints(b, scale=scale, units=units, up=up, joint_map=joint_map)
-        m = Motion(joints=r.joints, fps=bvh.fps_of(b.frame_time) if fps is None else float(fps), name=p.stem,
-                   source=str(p))
+        rate = bvh.fps_of(b.frame_time) if fps is None else float(fps)
+        r = r._replace(joints=_motion_only(r.joints, rate, p, trim))
+        m = Motion(joints=r.joints, fps=rate, name=p.stem, source=str(p))
         conv = r.convention + (f" (prefix {r.prefix!r})" if r.prefix and r.convention != "mixamo" else "")
         found, missing = _split(r.joints)
         return Probe(m, "bvh", conv, None, r.units, r.units_inferred, r.up, r.up_inferred, found, missing,

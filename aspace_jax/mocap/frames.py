@@ -196,3 +196,73 @@ def mirror(joints, axis: int = 2):
     out = np.array(joints, dtype=float)[..., MIRROR_JOINTS, :]
     out[..., axis] = -out[..., axis]
     return out
+
+
+#: a frame-to-frame joint displacement above this many metres per second of capture is no
+#: human motion (the fastest hand or foot moves at about 10-15 m/s; a converter's T-pose
+#: or an all-zero frame beside real motion moves joints at hundreds of m/s)
+MAX_JOINT_SPEED = 40.0
+#: the most frames at either end of a take that `motion_span` may cut
+MAX_TRIM = 10
+
+
+class Span(NamedTuple):
+    """The frames [start, stop) of a take that are motion (`motion_span`), and why the
+    others are not (one line per cut end, empty when nothing is cut)."""
+
+    start: int
+    stop: int
+    reasons: tuple
+
+
+def _frame_kind(frame) -> str:
+    """What a non-motion frame looks like, for the warning."""
+    f = np.asarray(frame, float)
+    rel = f - f[body.PELVIS]
+    if np.allclose(f, f[body.PELVIS], atol=1e-6) or np.allclose(f, 0.0, atol=1e-9):
+        return "all joints at one point (an all-zero frame)"
+    arms = rel[[body.L_WRIST, body.R_WRIST]] - rel[[body.L_SHOULDER, body.R_SHOULDER]]
+    if np.all(np.abs(arms[:, 1]) < 0.35 * np.linalg.norm(arms, axis=-1)):
+        return "arms held out sideways (a T-pose)"
+    return "a jump in the pose or the root"
+
+
+def motion_span(joints_world, fps: float, *, max_speed: float = MAX_JOINT_SPEED,
+                max_trim: int = MAX_TRIM) -> Span:
+    """The frames of a take that are part of its motion.
+
+    Converters and capture software put frames at the ends of a take that are not motion:
+    a T-pose as the first frame (the cgspeed BVH release of CMU), all-zero frames, a root
+    that jumps.  Such a frame is told by its distance to the frame next to it: some joint
+    moves faster than ``max_speed`` m/s between the two.  Among the first and the last
+    ``max_trim`` frames, everything up to the last such jump (from the start) or from the
+    first (at the end) is cut.  A jump further inside the take is left alone: it is not
+    an end-of-take artefact, and cutting there would hide it.  A take whose typical
+    frame-to-frame speed is itself above a quarter of ``max_speed`` is not smooth motion
+    (random test postures, a very low frame rate) and is left whole.
+
+    joints_world (T,15,3) m (NaN for a missing joint: such frames never count as a jump);
+    -> `Span`.  Pure NumPy; no frame is changed, only chosen."""
+    j = np.asarray(joints_world, float)
+    T = j.shape[0]
+    if T < 3:
+        return Span(0, T, ())
+    step = np.linalg.norm(np.diff(j, axis=0), axis=-1)  # (T-1,15) metres per frame
+    speed = np.max(np.where(np.isfinite(step), step, 0.0), axis=-1) * float(fps)  # (T-1,) fastest joint
+    if np.median(speed) > 0.25 * max_speed:
+        # not a smooth take (a few random postures, a file at a tiny frame rate): there is
+        # no motion to tell an artefact from, so nothing is cut
+        return Span(0, T, ())
+    jump = speed > max_speed  # jump[t]: frame t -> t+1
+    start, stop, reasons = 0, T, []
+    head = np.flatnonzero(jump[:max_trim])
+    if head.size:
+        start = int(head[-1]) + 1
+        kinds = sorted({_frame_kind(j[t]) for t in range(start)})
+        reasons.append(f"first {start} frame(s) cut: not motion ({'; '.join(kinds)})")
+    tail = np.flatnonzero(jump[max(start, T - 1 - max_trim):]) + max(start, T - 1 - max_trim)
+    if tail.size:
+        stop = int(tail[0]) + 1
+        kinds = sorted({_frame_kind(j[t]) for t in range(stop, T)})
+        reasons.append(f"last {T - stop} frame(s) cut: not motion ({'; '.join(kinds)})")
+    return Span(start, stop, tuple(reasons))
