@@ -316,13 +316,20 @@ def action_cycles(action: str = "walk", data: str | Path | None = None, split: s
 
 
 def load_train_sequences(model, data=None, action: str = "walk", frames: int = 120,
-                         views=("lateral", "frontal"), joint_sets=("all", "3"), max_windows: int | None = None):
+                         views=("lateral", "frontal"), joint_sets=("all", "3"), max_windows: int | None = None,
+                         exclude_subjects=()):
     """Observed training windows (`learn.make_train_sequences`) from the catalogue's
-    training split of ``action``: whole trials, not cycles, so windows can span several
-    cycles.  -> (TrainSequences, trial ids)."""
+    training split of ``action``, less the trials of ``exclude_subjects``: whole trials,
+    not cycles, so windows can span several cycles.  -> (TrainSequences, trial ids)."""
     from aspace_jax.learn import make_train_sequences
+    from aspace_jax.mocap import catalogue
 
-    motions = load_action(action, data, split="train")
+    cat = catalogue.load()
+    motions = [m for m in load_action(action, data, split="train", catalogue=cat)
+               if cat.entries[m.name].subject not in set(exclude_subjects)]
+    if not motions:
+        raise ValueError(f"no training trial of {action!r} is left once subject(s) {', '.join(exclude_subjects)} "
+                         "are held out")
     seqs = make_train_sequences(model, [np.asarray(m.joints) for m in motions], frames, views, joint_sets,
                                 max_windows)
     return seqs, [m.name for m in motions]

@@ -163,6 +163,9 @@ def track_test_sequence(model, seq, view: str, joints: str, config, params, *, s
     seq = at_model_rate(model, seq)
 
     adaptive = adapt is not None and int(adapt.steps) > 0
+    if person is not None and (adaptive or (refine is not None and int(refine.steps) > 0)):
+        raise ValueError("person: the online offset estimate does not combine with adapt or refine steps; "
+                         "use one of them")
     offsets = None
 
     def call():

@@ -96,13 +96,17 @@ def sync_report(action: str, data=None, b: int = 16, max_disparity: int | None =
 def train_report(action: str = "walk", data=None, b: int = 5, d: int = 10, output: str | None = None,
                  plot: str | None = None, max_disparity: int | None = None, mu: float | None = None,
                  synthetic: bool = False, synthetic_fallback: bool = False, mirror: bool = False,
-                 files=None, options: dict | None = None):
+                 files=None, options: dict | None = None, split: str = "train", person: bool = False):
     """Learn the action model Γ of ``action`` (`action_model.learn_from_motions`) from its
-    training cycles (``synthetic``: the synthetic walkers; ``files``: the cycles of
+    training cycles (the catalogue's ``split``: "train", or "table_4_2" for the thesis's
+    own training set as far as the data holds it; ``synthetic``: the synthetic walkers; ``files``: the cycles of
     these motion files, trial ids or `Motion`s instead of the catalogue's split,
     `datasets.motion_cycles`, read with the `mocap.load` ``options``), save it to
     ``output`` (.npz) and its figures to ``plot`` when given.  mirror: add the cycles'
-    left-right mirror images (`mocap.mirror`) to the training set.  A cycle in which a
+    left-right mirror images (`mocap.mirror`) to the training set.  person: name the
+    training subjects, so the aSpace is fitted on postures freed of each subject's
+    static offset and the model carries the prior of a new person's offset (`person`;
+    a mirror image counts as a subject of its own).  A cycle in which a
     joint is missing is left out (an aSpace takes no NaN posture); ValueError naming
     the files when fewer than 2 cycles are left.
 
@@ -128,10 +132,14 @@ def train_report(action: str = "walk", data=None, b: int = 5, d: int = 10, outpu
     elif files is not None:
         cyc = datasets.motion_cycles(files, data, options, mirror=mirror, min_cycles=2)
     else:
-        cyc = datasets.action_cycles(action, data, split="train", synthetic_fallback=synthetic_fallback, min_cycles=2,
+        cyc = datasets.action_cycles(action, data, split=split, synthetic_fallback=synthetic_fallback, min_cycles=2,
                                      mirror=mirror)
+    if person and len(set(cyc.subject)) < 2:
+        raise ValueError(f"--person: the training cycles come from {len(set(cyc.subject))} subject(s); the spread "
+                         "of people needs at least 2")
     model, info = action_model.learn_from_motions(cyc.joints, b=b, d=d, cyclic=action in CYCLIC_ACTIONS,
-                                                  max_disparity=max_disparity, mu=mu)
+                                                  max_disparity=max_disparity, mu=mu,
+                                                  subjects=list(cyc.subject) if person else None)
     if files is not None:
         # the cycles come as joint arrays, which learn_from_motions takes to be at the
         # CMU rate: the files' own rate is the one the model's frames are at
@@ -142,7 +150,7 @@ def train_report(action: str = "walk", data=None, b: int = 5, d: int = 10, outpu
         action=action, source=cyc.source, trials=cyc.trials(), cycles=info["n_cycles"],
         F=info["F"], b=info["b"], d=d, explained=info["explained"], pattern=info["pattern"],
         pattern_trial=cyc.trial[info["pattern"]], mean_sigma=info["mean_sigma"],
-        seconds=info["seconds"], output=output, mirror=bool(mirror),
+        seconds=info["seconds"], output=output, mirror=bool(mirror), person=bool(person),
     )
     if files is not None or cyc.skipped:
         summary["skipped"] = datasets.skipped_messages(cyc.skipped)

@@ -110,3 +110,56 @@ def test_compare_params_structure(small):
     assert set(row) >= {"thesis_mm", "learnt_mm", "thesis_refined_mm", "learnt_refined_mm"}
     assert all(np.isfinite(v) for v in row.values())
     assert row["thesis_mm"] != row["learnt_mm"]
+
+
+# ----------------------------------------------------------------------------- held-out selection
+
+
+def test_fit_params_holdout_subject():
+    from aspace_jax.cli import fit_params
+
+    # the default split trains on 02 (2 trials), 16 (5) and 35 (1): auto holds out 35
+    assert fit_params.holdout_subject("auto", "walk") == "35"
+    assert fit_params.holdout_subject("02", "walk") == "02"
+    assert fit_params.holdout_subject("none", "walk") is None
+    with pytest.raises(ValueError, match="not a training subject"):
+        fit_params.holdout_subject("10", "walk")
+
+
+@pytest.mark.parametrize("learnt_mm,written", [(30.0, "defaults"), (20.0, "learnt")])
+def test_fit_params_writes_what_tracks_the_held_out_subject_better(learnt_mm, written, tmp_path, monkeypatch,
+                                                                   data_root, capsys):
+    """fit-params never fits on the held-out subject's trials, and writes the learnt
+    parameters only when they track that subject better than the defaults."""
+    import json
+
+    from aspace_jax import action_model, cli, datasets, learn, synthetic
+    from aspace_jax.cli import fit_params
+    from aspace_jax.tracker import TrackerParams
+
+    walks = synthetic.walker(seed=0, n_subjects=2, n_cycles=2, trials_per_subject=1)
+    model_path = tmp_path / "m.npz"
+    action_model.save(action_model.learn_from_motions(walks, b=5, d=10)[0], model_path)
+    seen = {}
+    real_load = datasets.load_train_sequences
+
+    def spy_load(*a, **kw):
+        seen["exclude"] = kw.get("exclude_subjects")
+        return real_load(*a, **kw)
+
+    learnt = TrackerParams.defaults(alpha=12.0, noise_scale=2.0)
+    monkeypatch.setattr(datasets, "load_train_sequences", spy_load)
+    monkeypatch.setattr(learn, "fit_tracker_params",
+                        lambda *a, **kw: (learnt, {"objective": np.array([2.0, 1.0]), "params": np.zeros((2, 4))}))
+    monkeypatch.setattr(fit_params, "judge_on_holdout", lambda model, subject, l, d, v, j, args: {
+        "learnt_mm": learnt_mm, "defaults_mm": 25.0, "selected": "learnt" if learnt_mm < 25.0 else "defaults",
+        "cells": {}})
+    out = tmp_path / "p.toml"
+    assert cli.main(["fit-params", "--model", str(model_path), "-o", str(out), "--steps", "1", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().split("\n")[-1])
+    assert seen["exclude"] == ("35",) and res["holdout"] == "35" and res["judged"]["selected"] == written
+    got = TrackerParams.from_toml(out)
+    want = learnt if written == "learnt" else TrackerParams.defaults()
+    assert float(got.alpha) == pytest.approx(float(want.alpha)) and float(got.noise_scale) == pytest.approx(
+        float(want.noise_scale))
+    assert "held-out subject 35" in out.read_text()

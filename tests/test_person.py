@@ -250,3 +250,33 @@ def test_tracking_recovers_an_offset_put_into_a_walker(free_model, walkers):
     assert cos > 0.8
     # the offset in force at the first frame is the prior's mean (0): causal
     np.testing.assert_array_equal(np.asarray(out.offset)[:, 0], 0.0)
+
+
+# ----------------------------------------------------------------------------- command line
+
+
+def test_cli_train_person_and_track_auto(tmp_path, capsys):
+    """train --person stores the prior; track --person auto estimates the offset with all
+    joints seen and not with three; --person on needs a model with the prior."""
+    import json
+
+    from aspace_jax import cli
+
+    model = tmp_path / "walk.npz"
+    plain = tmp_path / "plain.npz"
+    assert cli.main(["train", "--synthetic", "--person", "-o", str(model)]) == 0
+    assert "person prior" in capsys.readouterr().out
+    assert action_model.load(model).person_cov is not None
+    assert cli.main(["train", "--synthetic", "-o", str(plain)]) == 0
+    capsys.readouterr()
+    base = ["track", "--model", str(model), "--test", "synthetic", "--runs", "1", "--particles", "40", "--json",
+            "--cycles", "1"]
+    outs = {}
+    for extra in ([], ["--joints", "3"], ["--person", "off"]):
+        assert cli.main(base + extra) == 0
+        outs[" ".join(extra)] = json.loads(capsys.readouterr().out.strip().split("\n")[-1])
+    assert outs[""]["person"] is True and outs[""]["offset_norm"] > 0
+    assert outs["--joints 3"]["person"] is False and outs["--person off"]["person"] is False
+    assert outs[""]["mean_mm"] != outs["--person off"]["mean_mm"]
+    assert cli.main(["track", "--model", str(plain), "--test", "synthetic", "--person", "on", "--runs", "1"]) == 2
+    assert "train --person" in capsys.readouterr().err

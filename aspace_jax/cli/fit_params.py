@@ -46,6 +46,12 @@ def register(sub) -> None:
                    help="posture filter in training (k learns only with sigmoid)")
     p.add_argument("--temperature", type=float, default=0.25, help="sigmoid filter temperature (std units)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--holdout", default="auto", metavar="SUBJECT",
+                   help="a training subject whose trials the fit never sees and which then judges it: the learnt "
+                        "parameters are written only if they track that person better than the thesis defaults "
+                        "(3D error, the training views and joint sets), else the defaults are (default auto: the "
+                        "subject with the fewest training trials; none: no selection)")
+    p.add_argument("--holdout-runs", type=int, default=4, help="runs per cell of the held-out comparison")
     add_shared_args(p, plot="objective over steps",
                     output=("TOML", "TOML with a [tracker] table (for 'track --params')"))
     p.set_defaults(func=run)
@@ -79,7 +85,9 @@ def run(args) -> int:
           f"{args.lr}, views {', '.join(views)}, joint sets {', '.join(jsets)}) -> {args.output}",
           file=sys.stderr, flush=True)
     model = action_model.load(args.model)
-    seqs, trials = datasets.load_train_sequences(model, args.data, args.action, args.frames, views, jsets, args.windows)
+    holdout = holdout_subject(args.holdout, args.action)
+    seqs, trials = datasets.load_train_sequences(model, args.data, args.action, args.frames, views, jsets, args.windows,
+                                                 exclude_subjects=() if holdout is None else (holdout,))
     config = TrackerConfig.defaults("pft", n_particles=args.particles, d=int(model.d))
     grad = GradConfig(filter=args.filter, temperature=args.temperature)
     init = TrackerParams.defaults()
@@ -105,13 +113,28 @@ def run(args) -> int:
                f"{args.steps} steps, windows {args.windows}x{args.frames} frames, joint sets {','.join(jsets)}, "
                f"N={args.particles}, trials {', '.join(trials)}\n"
                f"objective {hist['objective'][0]:.4f} -> {hist['objective'][-1]:.4f}")
+    judged = None
+    if holdout is not None:
+        bar2 = progress(None, "fit-params")
+        bar2.note(f"judging learnt against default parameters on held-out subject {holdout}")
+        try:
+            judged = judge_on_holdout(model, holdout, params, init, views, jsets, args)
+        finally:
+            bar2.close()
+        comment += (f"\nheld-out subject {holdout}: learnt {judged['learnt_mm']:.2f} mm, defaults "
+                    f"{judged['defaults_mm']:.2f} mm -> {judged['selected']}")
+        if judged["selected"] == "defaults":
+            params = init
+            warn(args, f"the learnt parameters track held-out subject {holdout} worse than the defaults "
+                       f"({judged['learnt_mm']:.2f} vs {judged['defaults_mm']:.2f} mm): writing the defaults")
     text = params.to_toml(comment)
     from aspace_jax.data import atomic_write
 
     atomic_write(args.output, lambda fh: fh.write(text), binary=False)
     out = {f: float(getattr(params, f)) for f in TrackerParams._fields}
     out.update(objective=args.objective, initial=float(hist["objective"][0]), final=float(hist["objective"][-1]),
-               steps=args.steps, output=args.output, seconds=time.perf_counter() - t0)
+               steps=args.steps, output=args.output, seconds=time.perf_counter() - t0, holdout=holdout,
+               judged=judged)
     if args.plot:
         import matplotlib
 
@@ -132,6 +155,58 @@ def run(args) -> int:
     else:
         print(table([[out[f] for f in TrackerParams._fields]], list(TrackerParams._fields), floatfmt=".4f"))
         print(f"objective {out['initial']:.4f} -> {out['final']:.4f}; saved: {args.output}")
+        if judged is not None:
+            print(f"held-out subject {holdout}: learnt {judged['learnt_mm']:.2f} mm, defaults "
+                  f"{judged['defaults_mm']:.2f} mm; written: the {judged['selected']}")
         if args.plot:
             print(f"plot: {args.plot}")
     return 0
+
+
+def holdout_subject(choice: str, action: str):
+    """The training subject --holdout names (auto: the one with the fewest training
+    trials, ties to the last id; none: None).  ValueError naming the subjects there are."""
+    from aspace_jax.mocap import catalogue
+
+    cat = catalogue.load()
+    trials = cat.trials(action, "train")
+    subjects = sorted({cat.entries[t].subject for t in trials})
+    if str(choice).lower() == "none":
+        return None
+    if len(subjects) < 2:
+        raise ValueError(f"--holdout: the training split of {action!r} has {len(subjects)} subject(s); holding "
+                         "one out needs two (or --holdout none)")
+    if str(choice).lower() == "auto":
+        count = {s: sum(cat.entries[t].subject == s for t in trials) for s in subjects}
+        return min(reversed(subjects), key=lambda s: count[s])
+    if choice not in subjects:
+        raise ValueError(f"--holdout: {choice!r} is not a training subject of {action!r}; expected one of "
+                         f"{', '.join(subjects)}, auto or none")
+    return choice
+
+
+def judge_on_holdout(model, subject: str, learnt, defaults, views, joint_sets, args) -> dict:
+    """The 3D error (eq. 6.1, mm) of the learnt and the default parameters on the held-out
+    subject's training trials, PFT, the fit's views × joint sets, the same keys for both
+    (`learn.compare_params`), frame-weighted over the trials.  -> {learnt_mm,
+    defaults_mm, selected: "learnt" | "defaults", cells}."""
+    import numpy as np
+
+    from aspace_jax import datasets, learn
+    from aspace_jax.mocap import catalogue
+
+    cat = catalogue.load()
+    seqs = [q for t in cat.trials(args.action, "train") if cat.entries[t].subject == subject
+            for q in datasets.trial_sequences(t, args.data)]
+    cells = [("pft", v, j) for v in views for j in joint_sets]
+    rows, w = [], []
+    for q in seqs:
+        rows.append(learn.compare_params(model, q, defaults, learnt, cells, runs=args.holdout_runs,
+                                         particles=max(args.particles, 200), seed=args.seed))
+        w.append(len(q.joints))
+    mean = lambda k: float(np.average([np.mean([r[c][k] for c in r]) for r in rows], weights=w))
+    out = {"learnt_mm": mean("learnt_mm"), "defaults_mm": mean("thesis_mm"),
+           "cells": {c: {k: float(np.average([r[c][k] for r in rows], weights=w)) for k in ("learnt_mm", "thesis_mm")}
+                     for c in rows[0]}}
+    out["selected"] = "learnt" if out["learnt_mm"] < out["defaults_mm"] else "defaults"
+    return out

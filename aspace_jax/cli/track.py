@@ -9,6 +9,30 @@ from aspace_jax.cli._common import (HEARTBEAT_S, add_motion_args, add_shared_arg
                                     particle_warning, print_json, progress, table, warn)
 
 
+#: the fewest observed joints with which --person auto estimates the offset
+MIN_POINTS = 8
+
+
+def person_choice(model, joints: str, choice: str, obs_std=None):
+    """The `person.PersonConfig` of --person and --person-obs-std for this model and
+    joint set, or None (not estimated).  ValueError for --person on with a model that
+    has no person prior."""
+    from aspace_jax import body
+    from aspace_jax.person import PersonConfig
+
+    if choice == "off":
+        return None
+    if model.person_cov is None:
+        if choice == "on":
+            raise ValueError("--person on: the model has no person prior; train it with 'aspace-jax train --person'")
+        return None
+    ids = body.parse_joint_set(joints)
+    if choice == "auto" and (body.N_JOINTS if ids is None else len(ids)) < MIN_POINTS:
+        return None
+    cfg = PersonConfig() if obs_std is None else PersonConfig(obs_std=float(obs_std))
+    return cfg.validate()
+
+
 def register(sub) -> None:
     p = sub.add_parser("track", help="track a test sequence from 2D joints (error table over runs, Table 6.3), "
                                      "or a 2D keypoint file with no ground truth (--keypoints)")
@@ -28,6 +52,12 @@ def register(sub) -> None:
     p.add_argument("--adapt-prior", type=float, default=0.1,
                    help="prior std of each offset coordinate (direction cosines; default 0.1)")
     p.add_argument("--adapt-symmetric", action="store_true", help="keep the learnt offset left-right symmetric")
+    p.add_argument("--person", choices=("auto", "on", "off"), default="auto",
+                   help="estimate the person's static posture offset online (aspace_jax.person; the model needs "
+                        "a person prior, 'train --person'): auto (default) does so when the model has one and "
+                        f"--joints observes at least {MIN_POINTS} joints, which fewer do not constrain")
+    p.add_argument("--person-obs-std", type=float, default=None, metavar="M",
+                   help="misfit (m at the subject's depth) of one point that is not the offset (default 0.05)")
     add_motion_args(p.add_argument_group("motion file of --test (as for 'aspace-jax info')"))
     add_shared_args(p, plot="error per frame and stick figures (--keypoints: the 2D fit and the path)")
     track_keypoints.add_args(p)
@@ -88,7 +118,7 @@ def tracker_config(model, variant: str, particles: int, rates=(1.0,)):
 
 def track_report(model, seq, view: str, joints: str, variant: str, particles: int, runs: int, seed: int,
                  params=None, refine_steps: int = 0, refine_lr: float = 0.02, adapt=None,
-                 rates=(1.0,)) -> tuple[dict, object]:
+                 rates=(1.0,), person=None) -> tuple[dict, object]:
     """The command's options -> `tracking.track_test_sequence` (default config of
     ``variant`` at playback ``rates``, thesis parameters unless ``params``) -> (the
     --json dict, TrackResult): the run's row plus trial, seed, ms_per_frame and compile_s,
@@ -107,7 +137,7 @@ def track_report(model, seq, view: str, joints: str, variant: str, particles: in
     config = tracker_config(model, variant, particles, rates)
     run = track_test_sequence(model, seq, view, joints, config, params if params is not None else TrackerParams.defaults(),
                               seed=seed, runs=runs, refine=RefineConfig(steps=int(refine_steps), lr=float(refine_lr)),
-                              adapt=adapt)
+                              adapt=adapt, person=person)
     t = run.timing
     out = dict(run.row, trial=seq.trial, seed=seed, ms_per_frame=t["ms_per_frame"],
                compile_s=t["compile_s"] if t["compile_s"] is not None else 0.0)
@@ -192,13 +222,17 @@ def run(args) -> int:
         # see the frames that were tracked
         seq = at_model_rate(model, seq)
         params = load_params(args.params) if args.params else None
+        person = person_choice(model, args.joints, args.person, args.person_obs_std)
+        if person is not None and adapt is not None:
+            raise ValueError("--adapt and --person: two estimates of the same offset; use one (--person off)")
         bar.update(what=f"sequence {seq.name} read ({len(seq.joints)} frames"
                         + (f", resampled from {seq.resampled_from_fps:g} to {seq.fps:g} fps" if seq.resampled_from_fps
                            else "") + ")")
         bar.note(f"compiling and tracking {args.runs} runs")
         out, res = track_report(model, seq, args.view, args.joints, args.tracker, args.particles, args.runs,
                                 args.seed, params, refine_steps=args.refine, refine_lr=args.refine_lr, adapt=adapt,
-                                rates=rates)
+                                rates=rates, person=person)
+        out["person"] = person is not None
         out["rates"] = list(rates)
         if len(rates) > 1:
             out["mean_rate"] = float(np.mean(res.outputs.rate))

@@ -30,6 +30,10 @@ def register(sub) -> None:
     p.add_argument("--synthetic", action="store_true", help="train on the synthetic walker instead of CMU data")
     p.add_argument("--mirror", action="store_true",
                    help="also train on the cycles' left-right mirror images (mirror-image bodies)")
+    p.add_argument("--person", action="store_true",
+                   help="learn how people differ: the aSpace is fitted on postures freed of each training "
+                        "subject's static offset, and the model carries the prior that 'track' uses to estimate "
+                        "a new person's offset (aspace_jax.person)")
     add_motion_args(p.add_argument_group("motion files (as for 'aspace-jax info')"))
     add_shared_args(p, plot="save mean performance ±3σ (fig. 4.12) and direction vectors (fig. 4.13)",
                     output=("NPZ", "where to save the model (.npz)"))
@@ -50,6 +54,8 @@ def report_text(summary: dict) -> str:
     ]
     if "fps" in summary:
         rows.insert(3, ["frame rate (fps)", f"{summary['fps']:g}"])
+    if summary.get("person"):
+        rows.append(["person prior", "yes: offset-free aSpace, 'track' estimates a new person's offset"])
     if summary.get("skipped"):
         rows.insert(2, ["cycles left out", "; ".join(summary["skipped"])])
     lines = [f"action model '{summary['action']}' from {summary['source']}", table(rows, ["", "value"])]
@@ -80,8 +86,8 @@ def run(args) -> int:
         flags = [o for _, o, kw in MOTION_OPTIONS if kw in given]
         raise ValueError(f"{', '.join(flags)}: read motion files; give the files to train on")
     if args.actions is not None:
-        if args.synthetic or args.mirror:
-            raise ValueError("--actions: --synthetic and --mirror train one action; leave them out")
+        if args.synthetic or args.mirror or args.person:
+            raise ValueError("--actions: --synthetic, --mirror and --person train one action; leave them out")
         if files is not None:
             raise ValueError("--actions: trains on the catalogue's split of each action; leave out the files")
         actions = parse_actions(args.actions)
@@ -96,7 +102,7 @@ def run(args) -> int:
         options = motion_options(args, [datasets.motion_path(f, args.data) for f in files])
     _, summary = train_report(args.action, args.data, args.b, args.d, args.output, args.plot,
                               args.max_disparity, args.mu, synthetic=args.synthetic, mirror=args.mirror,
-                              files=files, options=options)
+                              files=files, options=options, person=args.person)
     for line in summary.get("skipped", []):
         warn(args, f"cycle(s) left out of training: {line}")
     emit(args, summary, report_text(summary))

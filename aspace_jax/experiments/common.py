@@ -37,11 +37,16 @@ def source_label(source) -> str:
     return Path(source).name
 
 
+#: the catalogue splits a model of an experiment trains on: the default split, and the
+#: thesis's Table 4.2 training set as far as the data folder holds it
+TRAIN_SPLITS = ("train", "table_4_2")
+
+
 @functools.lru_cache(maxsize=32)
 def _train_cached(action, split, b, d, max_disparity, mu, data, x64):
     from aspace_jax.training import train_report
 
-    return train_report(action, data, b=b, d=d, output=None, max_disparity=max_disparity, mu=mu)
+    return train_report(action, data, b=b, d=d, output=None, max_disparity=max_disparity, mu=mu, split=split)
 
 
 def train_model(cfg, data=None, b: int | None = None):
@@ -52,9 +57,9 @@ def train_model(cfg, data=None, b: int | None = None):
     -> (ActionModel, summary dict without wall times or paths)."""
     import jax
 
-    if cfg.data.train_split != "train":
-        raise ValueError(f"key 'data.train_split': only the catalogue's 'train' split trains a model, "
-                         f"got {cfg.data.train_split!r}")
+    if cfg.data.train_split not in TRAIN_SPLITS:
+        raise ValueError(f"key 'data.train_split': a model trains on one of the catalogue's splits "
+                         f"{', '.join(TRAIN_SPLITS)}, got {cfg.data.train_split!r}")
     m = cfg.model
     model, summary = _train_cached(cfg.data.action, cfg.data.train_split, int(b if b is not None else m.b), int(m.d),
                                    sync_disparity(m.max_disparity), float(m.mu),

@@ -22,7 +22,7 @@ BEGIN = "<!-- BEGIN GENERATED: aspace-jax report -->"
 END = "<!-- END GENERATED -->"
 
 #: the report's order (configs not listed follow, alphabetically)
-ORDER = ("sync_4_11", "table_6_1_2", "fig_6_4", "fig_6_5", "table_6_3", "fig_6_6_7", "learnt_vs_thesis", "loso",
+ORDER = ("sync_4_11", "table_6_1_2", "fig_6_4", "fig_6_5", "table_6_3", "table_6_3_t42", "fig_6_6_7", "learnt_vs_thesis", "loso",
          "keypoints", "actions")
 TITLES = {
     "sync_4_11": "Synchronisation of the training set (§4.3, fig. 4.11, §6.1)",
@@ -30,6 +30,7 @@ TITLES = {
     "fig_6_4": "Choosing b (§6.3.3, fig. 6.4)",
     "fig_6_5": "Error, time and acceptance vs N (§6.3.4, fig. 6.5)",
     "table_6_3": "Tracking error, PFT vs NPFT vs generic PF (§6.3.4, Table 6.3)",
+    "table_6_3_t42": "Table 6.3 with the thesis's own training set (the Table 4.2 trials present)",
     "fig_6_6_7": "Error per frame (§6.3.4, figs. 6.6 and 6.7)",
     "learnt_vs_thesis": "Learnt vs thesis-tuned tracker parameters (differentiable tracking)",
     "loso": "Leave-one-subject-out: people the model has never seen",

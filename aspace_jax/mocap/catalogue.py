@@ -62,7 +62,9 @@ class Catalogue(NamedTuple):
         """Sorted trial ids of ``action`` (None: all), filtered by ``straight``.
 
         split: None (all trials of the action), "train", "test" (the trials of every test
-        sequence) or a test-sequence name such as "S1"."""
+        sequence), "table_4_2" (the trials of the thesis's Table 4.2 training set that the
+        catalogue holds, less the test sequences' trials) or a test-sequence name such as
+        "S1"."""
         if action is not None and action not in ACTIONS:
             raise ValueError(f"action: unknown action {action!r}; expected one of {', '.join(ACTIONS)}")
         ids = [t.id for t in self.entries.values() if action is None or t.action == action]
@@ -74,11 +76,13 @@ class Catalogue(NamedTuple):
                 keep = set(sp.train)
             elif split == "test":
                 keep = {s.trial for s in sp.test.values()}
+            elif split == "table_4_2":
+                keep = {t.id for t in self.entries.values() if t.in_table_4_2} - {s.trial for s in sp.test.values()}
             elif split in sp.test:
                 keep = {sp.test[split].trial}
             else:
                 raise ValueError(
-                    f"split: unknown split {split!r} for {action}; expected train, test or "
+                    f"split: unknown split {split!r} for {action}; expected train, test, table_4_2 or "
                     f"{', '.join(sp.test) or '(no test sequences)'}"
                 )
             ids = [i for i in ids if i in keep]
