@@ -7,7 +7,7 @@ import re
 import numpy as np
 import pytest
 
-from aspace_jax import body, cli, datasets, mocap
+from aspace_jax import body, cli, datasets, mocap, synthetic
 from aspace_jax.mocap import asf_amc, catalogue
 from tests.reference import fk_ref
 
@@ -728,3 +728,60 @@ def test_pose_without_a_heading_names_the_file(tmp_path):
     p = _write(tmp_path, "up.bvh", TINY + _tiny_frames({3: 90.0}))  # Hips Zrotation 90°: hips one above the other
     with pytest.raises(ValueError, match=re.escape(str(p)) + ": performance frame: the hip axis is vertical"):
         mocap.load(p)
+
+
+# ---------------------------------------------------------------- frames that are not motion
+
+
+def _smooth_walk(T=60, fps=120.0):
+    m = synthetic.walker(seed=1, n_subjects=1, n_cycles=1, trials_per_subject=1)[0]
+    return np.asarray(m.joints[:T], float), fps
+
+
+def test_motion_span_cuts_a_t_pose_and_zero_frames_at_the_ends():
+    X, fps = _smooth_walk()
+    tpose = X[0].copy()
+    for side, wrist, elbow, shoulder in ((-1, body.L_WRIST, body.L_ELBOW, body.L_SHOULDER),
+                                         (1, body.R_WRIST, body.R_ELBOW, body.R_SHOULDER)):
+        tpose[elbow] = tpose[shoulder] + [0, 0, side * 0.3]
+        tpose[wrist] = tpose[shoulder] + [0, 0, side * 0.55]
+    Y = np.concatenate([tpose[None], np.zeros((1, 15, 3)), X, np.zeros((2, 15, 3))])
+    span = mocap.motion_span(Y, fps)
+    assert (span.start, span.stop) == (2, 2 + len(X))
+    assert "first 2 frame(s)" in span.reasons[0] and "T-pose" in span.reasons[0]
+    assert "last 2 frame(s)" in span.reasons[1] and "all-zero" in span.reasons[1]
+    assert mocap.motion_span(X, fps) == (0, len(X), ())  # a clean take is whole
+
+
+def test_motion_span_leaves_inner_jumps_and_rough_takes_alone():
+    X, fps = _smooth_walk()
+    Y = X.copy()
+    Y[30:] += [1.0, 0.0, 0.0]  # a root jump in the middle: not an end artefact
+    assert mocap.motion_span(Y, fps) == (0, len(Y), ())
+    rough = np.random.default_rng(0).normal(size=(8, 15, 3))  # no smooth motion to tell from
+    assert mocap.motion_span(rough, fps) == (0, 8, ())
+
+
+def test_load_warns_and_cuts_a_converter_t_pose(tmp_path):
+    """A BVH whose first frame is far from the rest (the cgspeed converter's T-pose) is
+    read without it, with a warning naming the file; trim=False reads every frame."""
+    X, fps = _smooth_walk(40)
+    path = tmp_path / "walk.bvh"
+    from aspace_jax.mocap import bvh_write
+
+    Y = np.concatenate([X[:1] + [0.0, 0.5, 0.0], X])  # the whole body half a metre up for one frame
+    bvh_write.write_bvh(path, Y, fps)
+    with pytest.warns(UserWarning, match=r"walk\.bvh: first 1 frame\(s\) cut"):
+        m = mocap.load_world(path)
+    assert len(m.joints) == len(X)
+    assert len(mocap.load_world(path, trim=False).joints) == len(Y)
+
+
+@pytest.mark.realdata
+def test_trial_path_finds_the_bvh_of_a_trial(data_root):
+    assert datasets.trial_path(data_root, "05_01").name == "05_01.bvh"
+    assert datasets.trial_path(data_root, "07_01").name == "07_01.amc"  # the AMC where both kinds exist
+    assert datasets.trial_path(data_root, "07_02").name == "07_02.bvh"
+    with pytest.warns(UserWarning, match="T-pose"):
+        m = mocap.load(datasets.trial_path(data_root, "07_12"))
+    assert len(m.joints) == 262  # 07_12.bvh: a T-pose and an all-zero frame before the motion
