@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 
+import jax
 import numpy as np
 
 from aspace_jax.experiments import common, config
@@ -163,6 +164,10 @@ def run(cfg: config.LosoConfig, out_dir, progress, data=None) -> dict:
     m = cfg.model
     subjects, rows = [], []
     for subject, train, trials, owners in fold_list:
+        # every fold tracks other sequences, so nothing compiled for the last one is of use
+        # again; freed, the compiled programs of many folds cannot exhaust the process's
+        # memory mappings (each holds its own)
+        jax.clear_caches()
         models, info = fold_models(cfg, train, owners)
         model = models["plain"]
         seqs = [common.first_frames(seq, cfg.data.frames) for tid in trials
