@@ -252,7 +252,10 @@ def track_sequence(key, model: ActionModel, joints_gt, camera="lateral", joint_i
     params = params or TrackerParams.defaults()
     cfg = cfg.validate()
     p = filter_mod.protocol(key, model, joints_gt, camera, joint_ids, config, params, runs)
-    out = _batch(p.keys, model, p.initial_postures, p.observations, p.contexts, config, params, cfg)
+    T = p.observations.mask.shape[0]
+    obs, ctxs = filter_mod.pad_frames(p.observations, p.contexts)  # causal: the real frames are unchanged
+    out = _batch(p.keys, model, p.initial_postures, obs, ctxs, config, params, cfg)
+    out = out._replace(outputs=jax.tree_util.tree_map(lambda a: a[:, :T], out.outputs), offset=out.offset[:, :T])
     return filter_mod.track_result(p, out.outputs), out
 
 

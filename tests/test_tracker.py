@@ -398,3 +398,23 @@ def test_batched_match_weights_equal_unbatched(setup):
         w1, c1 = dynamics.match_weights(model, hist[r], parts[r], 30.0)
         np.testing.assert_allclose(wb[r], w1, rtol=1e-10, atol=1e-14)
         np.testing.assert_allclose(cb[r], c1, rtol=1e-10, atol=1e-14)
+
+
+def test_padded_frames_leave_the_real_frames_unchanged(setup):
+    """track_sequence pads a sequence to a multiple of PAD_FRAMES unobserved frames (one
+    compiled program for nearby lengths): the filter is causal, so the real frames'
+    outputs equal those of the unpadded run exactly."""
+    from aspace_jax.tracker import filter as filter_mod
+
+    model, gt, cam, x = setup
+    g = gt[:10 + 45]  # 45 tracked frames: padded to 64
+    config, params = TrackerConfig.defaults("pft", n_particles=64), TrackerParams.defaults()
+    p = filter_mod.protocol(jax.random.PRNGKey(3), model, g, "lateral", body.JOINT_SETS["3"], config, params, runs=2)
+    obs, ctxs = filter_mod.pad_frames(p.observations, p.contexts)
+    assert obs.mask.shape[0] == 64 and not np.asarray(obs.mask[45:]).any()
+    plain = filter_mod._batch_outputs(p.keys, model, params, p.initial_postures, p.observations, p.contexts, config)
+    res = tracker.track_sequence(jax.random.PRNGKey(3), model, g, "lateral", body.JOINT_SETS["3"], config, params,
+                                 runs=2)
+    assert res.joints.shape[1] == 45
+    np.testing.assert_array_equal(res.joints, np.asarray(plain.joints))
+    np.testing.assert_array_equal(res.outputs.log_lik, np.asarray(plain.log_lik))

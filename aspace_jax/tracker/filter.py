@@ -656,6 +656,29 @@ def track_sequence(key, model: ActionModel, joints_gt, camera="lateral", joint_i
     config = config or TrackerConfig.defaults()
     params = params or TrackerParams.defaults()
     p = protocol(key, model, joints_gt, camera, joint_ids, config, params, runs, noise_px)
-    outs = _batch_outputs(p.keys, model, params, p.initial_postures, p.observations, p.contexts, config,
-                          devices=devices)
-    return track_result(p, outs)
+    T = p.observations.mask.shape[0]
+    obs, ctxs = pad_frames(p.observations, p.contexts)
+    outs = _batch_outputs(p.keys, model, params, p.initial_postures, obs, ctxs, config, devices=devices)
+    return track_result(p, jax.tree_util.tree_map(lambda a: a[:, :T], outs))
+
+
+#: sequences are tracked padded to a multiple of this many frames (`pad_frames`)
+PAD_FRAMES = 32
+
+
+def pad_frames(observations: Observation, contexts: Context, multiple: int = PAD_FRAMES):
+    """Observations and contexts (leading T axis) padded at the end to a multiple of
+    ``multiple`` frames: unobserved frames (mask False) with the last frame's context.
+    The filter is causal and draws its randomness frame by frame, so the outputs of the
+    real frames are those of the unpadded sequence, while sequences of nearby lengths
+    share one compiled program (an experiment tracks dozens of lengths).
+    -> (observations, contexts) of T' ≥ T frames."""
+    T = observations.mask.shape[0]
+    extra = -T % int(multiple)
+    if extra == 0:
+        return observations, contexts
+    tail = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], extra, axis=0)], axis=0)
+    obs = Observation(points2d=tail(observations.points2d),
+                      mask=jnp.concatenate([jnp.asarray(observations.mask, bool),
+                                            jnp.zeros((extra,) + observations.mask.shape[1:], bool)], axis=0))
+    return obs, jax.tree_util.tree_map(tail, contexts)
