@@ -150,8 +150,10 @@ def train_report(action: str = "walk", data=None, b: int = 5, d: int = 10, outpu
         action=action, source=cyc.source, trials=cyc.trials(), cycles=info["n_cycles"],
         F=info["F"], b=info["b"], d=d, explained=info["explained"], pattern=info["pattern"],
         pattern_trial=cyc.trial[info["pattern"]], mean_sigma=info["mean_sigma"],
-        seconds=info["seconds"], output=output, mirror=bool(mirror), person=bool(person),
+        seconds=info["seconds"], output=output, mirror=bool(mirror),
     )
+    if person:  # only then, so the summaries of plain models keep their keys
+        summary["person"] = True
     if files is not None or cyc.skipped:
         summary["skipped"] = datasets.skipped_messages(cyc.skipped)
     if files is not None:

@@ -22,7 +22,7 @@ COMMANDS = {"info", "aspace", "sync", "train", "gait-id", "track", "recognise", 
 TRACK_KEYS = {"sequence", "trial", "view", "joints", "tracker", "particles", "runs", "seed", "mean_mm", "max_mm",
               "min_mm", "std_mm", "estimate_std_mm", "acceptance", "bound_hits", "frames", "ms_per_frame",
               "compile_s", "rates", "misfit_frames", "misfit_reference_mm", "joints_scored", "joints_missing",
-              "resampled_from_fps"}
+              "resampled_from_fps", "person"}
 REFINE_KEYS = {"refine_steps", "refined_mean_mm", "refined_max_mm", "refined_min_mm", "refined_std_mm",
                "refined_estimate_std_mm"}
 TRAIN_KEYS = {"action", "source", "trials", "cycles", "F", "b", "d", "explained", "pattern", "pattern_trial",
@@ -238,7 +238,8 @@ def test_cli_and_experiments_track_through_one_function(synthetic_model, capsys)
     # the row names the joints scored and a resampling only when there is something to
     # say (complete data at the model's rate here); the command always does
     assert set(cli) == set(run.row) | {"trial", "seed", "ms_per_frame", "compile_s", "rates", "misfit_frames",
-                                       "misfit_reference_mm", "joints_scored", "joints_missing", "resampled_from_fps"}
+                                       "misfit_reference_mm", "joints_scored", "joints_missing", "resampled_from_fps",
+                                       "person"}
     assert (len(cli["joints_scored"]), cli["joints_missing"], cli["resampled_from_fps"]) == (15, [], None)
     for k, v in run.row.items():
         assert cli[k] == v, k  # the same key and program: the same numbers

@@ -483,10 +483,13 @@ def test_loso_leaves_the_subject_out(data_root, tmp_path):
         assert len(train_m) == sum(sub.split("~")[0] != s for sub in cyc_m.subject) > len(train)
     quick = config.override(cfg, data={"subjects": ["35"], "frames": 40},
                             tracker={"particles": 30, "variants": ["pft"]},
-                            eval={"runs": 2, "views": ["lateral"], "joint_sets": ["3"], "timing_pass": False})
+                            eval={"runs": 2, "views": ["lateral"], "joint_sets": ["all"], "timing_pass": False})
     res = runner.run_experiment(quick, tmp_path, data=data_root)
-    (row,) = res["cells"]
-    assert row["subject"] == "35" and 5.0 < row["mean_mm"] < 80.0
+    # all joints seen: the person's offset estimated (the row says with what), and the ceiling
+    row, ceiling = res["cells"]
+    assert (row["tracker"], ceiling["tracker"]) == ("pft", "pft-ceiling")
+    assert row["subject"] == "35" and 5.0 < row["mean_mm"] < 80.0 and 5.0 < ceiling["mean_mm"] < 80.0
+    assert row["person"] and not ceiling["person"] and res["person"]["b_observed"] == 10
     assert res["subjects"][0]["floor_mm"] > 0 and res["summary"][0]["mean_mm"] == pytest.approx(row["mean_mm"])
     assert (tmp_path / "table.md").read_text().count("| 35 |") == 2  # the errors and the floors
     floors = res["subjects"][0]["floors_mm"]

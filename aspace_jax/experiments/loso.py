@@ -159,8 +159,12 @@ def run(cfg: config.LosoConfig, out_dir, progress, data=None) -> dict:
     fold_list, source = folds(cfg, data)
     variants = list(cfg.tracker.variants) + (["pft-ceiling"] if cfg.person.ceiling else [])
     grid = list(itertools.product(cfg.eval.joint_sets, cfg.eval.views, variants))
-    n_trials = sum(len(f[2]) for f in fold_list)
-    bar = progress(n_trials * len(grid), cfg.experiment.name)
+    from aspace_jax.mocap import catalogue
+
+    cat = catalogue.load()
+    # a trial straight only in parts is one sequence per catalogued span
+    n_seqs = sum(len(cat.entries[t].spans) or 1 if t in cat.entries else 1 for f in fold_list for t in f[2])
+    bar = progress(n_seqs * len(grid), cfg.experiment.name)
     m = cfg.model
     subjects, rows = [], []
     for subject, train, trials, owners in fold_list:
@@ -191,7 +195,8 @@ def run(cfg: config.LosoConfig, out_dir, progress, data=None) -> dict:
             rows.append({"subject": subject, "joints": joints, "view": view, "tracker": variant,
                          "mean_mm": avg("mean_mm"), "std_mm": avg("std_mm"), "max_mm": max(r["max_mm"] for r in per),
                          "acceptance": avg("acceptance"), "bound_hits": avg("bound_hits"),
-                         "per_trial_mm": {r["sequence"]: r["mean_mm"] for r in per}})
+                         "per_trial_mm": {r["sequence"]: r["mean_mm"] for r in per},
+                         "person": variant != "pft-ceiling" and adapts(cfg, joints)})
     bar.close()
     return {"source": common.source_label(source), "subjects": subjects, "cells": rows,
             "summary": summarise(rows), "tracker": {"particles": cfg.tracker.particles, "b_filt": cfg.tracker.b_filt},
