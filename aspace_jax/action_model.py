@@ -435,6 +435,18 @@ def learn(performances, space: ASpace, d: int = 10, cyclic: bool = True, *,
     )
 
 
+def _offset_free(postures, lengths, owners, shrinkage: float):
+    """Postures (M,36) of performances of ``lengths`` frames, freed of their subject's
+    static offset (`person.subject_offsets`; owners: one subject per performance).
+    -> (postures, {subject: offset (36,)}, prior covariance (36,36))."""
+    from aspace_jax import person
+
+    per_perf = np.split(postures, np.cumsum(lengths)[:-1])
+    offsets = person.subject_offsets(per_perf, owners)
+    freed = postures - np.concatenate([np.broadcast_to(offsets[o], p.shape) for o, p in zip(owners, per_perf)])
+    return freed, offsets, person.prior_cov(np.stack(list(offsets.values())), shrinkage)
+
+
 def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
                        max_disparity: int | None = None, mu: float | None = None,
                        space: ASpace | None = None, F: int | None = None, subjects=None,
@@ -465,17 +477,18 @@ def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
     for k, m in enumerate(motions):
         joints = np.asarray(getattr(m, "joints", m), float)
         name = getattr(m, "name", f"motion_{k}")
+        owner = None if subjects is None else str(subjects[k])
         if cyclic and hasattr(m, "fps"):
             from aspace_jax.mocap import cycle_performances
 
             for seg, (a, s) in zip(*cycle_performances(m)):
                 segments.append(np.asarray(seg))
                 names.append((name, a, s))
-                owners.append(None if subjects is None else str(subjects[k]))
+                owners.append(owner)
         else:
             segments.append(joints)
             names.append((name, 0, joints.shape[0]))
-            owners.append(None if subjects is None else str(subjects[k]))
+            owners.append(owner)
     if not segments:
         raise ValueError("motions: no cycles found (need at least one complete cycle)")
     # one call on all postures (one compile), then split back into performances
@@ -483,13 +496,7 @@ def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
     postures = np.asarray(body.directions(np.concatenate(segments, axis=0)))
     person_offsets, person_cov = None, None
     if subjects is not None:
-        from aspace_jax import person
-
-        per_perf = np.split(postures, np.cumsum(lengths)[:-1])
-        person_offsets = person.subject_offsets(per_perf, owners)
-        postures = postures - np.concatenate([np.broadcast_to(person_offsets[o], p.shape)
-                                              for o, p in zip(owners, per_perf)])
-        person_cov = person.prior_cov(np.stack(list(person_offsets.values())), person_shrinkage)
+        postures, person_offsets, person_cov = _offset_free(postures, lengths, owners, person_shrinkage)
     if space is None:
         space = aspace_mod.fit(postures, b=b)
     proj = np.split(np.asarray(aspace_mod.project(space, postures)), np.cumsum(lengths)[:-1])

@@ -132,6 +132,14 @@ def scoring(gt, frames) -> dict:
             "joints_missing": [j for j, s in zip(body.JOINTS, scored) if not s]}
 
 
+def _track_person(key, model, seq, view, ids, config, params, runs, cfg):
+    """`person.track_sequence` -> (TrackResult, the runs' final offsets (R,36))."""
+    from aspace_jax import person as person_mod
+
+    res, out = person_mod.track_sequence(key, model, seq.joints, view, ids, config, params, runs=runs, cfg=cfg)
+    return res, np.asarray(out.final.mean)
+
+
 def track_test_sequence(model, seq, view: str, joints: str, config, params, *, seed: int = 0, runs: int = 30,
                         timing_pass: bool = True, refine=None, adapt=None, person=None) -> TrackingRun:
     """``runs`` runs of the tracker on test sequence ``seq`` in ONE vmapped call
@@ -173,11 +181,7 @@ def track_test_sequence(model, seq, view: str, joints: str, config, params, *, s
         with _compile_count() as compiles:
             t0 = time.perf_counter()
             if person is not None:
-                from aspace_jax import person as person_mod
-
-                res, pout = person_mod.track_sequence(key, model, seq.joints, view, ids, config, params, runs=runs,
-                                                      cfg=person)
-                offsets = np.asarray(pout.final.mean)
+                res, offsets = _track_person(key, model, seq, view, ids, config, params, runs, person)
             elif adaptive:
                 from aspace_jax.calibration import track_sequence_adaptive
 

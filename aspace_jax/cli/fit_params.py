@@ -113,20 +113,7 @@ def run(args) -> int:
                f"{args.steps} steps, windows {args.windows}x{args.frames} frames, joint sets {','.join(jsets)}, "
                f"N={args.particles}, trials {', '.join(trials)}\n"
                f"objective {hist['objective'][0]:.4f} -> {hist['objective'][-1]:.4f}")
-    judged = None
-    if holdout is not None:
-        bar2 = progress(None, "fit-params")
-        bar2.note(f"judging learnt against default parameters on held-out subject {holdout}")
-        try:
-            judged = judge_on_holdout(model, holdout, params, init, views, jsets, args)
-        finally:
-            bar2.close()
-        comment += (f"\nheld-out subject {holdout}: learnt {judged['learnt_mm']:.2f} mm, defaults "
-                    f"{judged['defaults_mm']:.2f} mm -> {judged['selected']}")
-        if judged["selected"] == "defaults":
-            params = init
-            warn(args, f"the learnt parameters track held-out subject {holdout} worse than the defaults "
-                       f"({judged['learnt_mm']:.2f} vs {judged['defaults_mm']:.2f} mm): writing the defaults")
+    params, judged, comment = select_on_holdout(model, holdout, params, init, views, jsets, args, comment)
     text = params.to_toml(comment)
     from aspace_jax.data import atomic_write
 
@@ -183,6 +170,27 @@ def holdout_subject(choice: str, action: str):
         raise ValueError(f"--holdout: {choice!r} is not a training subject of {action!r}; expected one of "
                          f"{', '.join(subjects)}, auto or none")
     return choice
+
+
+def select_on_holdout(model, holdout, learnt, defaults, views, joint_sets, args, comment: str):
+    """The parameters to write: the learnt ones, or the defaults when they track the
+    held-out subject at least as well (`judge_on_holdout`, said on stderr and in the
+    file's comment).  -> (params, judgement or None, comment)."""
+    if holdout is None:
+        return learnt, None, comment
+    bar = progress(None, "fit-params")
+    bar.note(f"judging learnt against default parameters on held-out subject {holdout}")
+    try:
+        judged = judge_on_holdout(model, holdout, learnt, defaults, views, joint_sets, args)
+    finally:
+        bar.close()
+    comment += (f"\nheld-out subject {holdout}: learnt {judged['learnt_mm']:.2f} mm, defaults "
+                f"{judged['defaults_mm']:.2f} mm -> {judged['selected']}")
+    if judged["selected"] == "learnt":
+        return learnt, judged, comment
+    warn(args, f"the learnt parameters track held-out subject {holdout} worse than the defaults "
+               f"({judged['learnt_mm']:.2f} vs {judged['defaults_mm']:.2f} mm): writing the defaults")
+    return defaults, judged, comment
 
 
 def judge_on_holdout(model, subject: str, learnt, defaults, views, joint_sets, args) -> dict:
