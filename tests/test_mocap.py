@@ -630,7 +630,11 @@ def test_cycles_synthetic():
 def test_cli_info(data_root, capsys):
     path = _trial(data_root, WALK)
     assert cli.main(["info", str(path), "--json"]) == 0
-    out = capsys.readouterr().out.strip().split("\n")
+    captured = capsys.readouterr()
+    out = captured.out.strip().split("\n")
+    # the cut frames are said as one line of the command's own
+    assert "aspace-jax info: warning: " in captured.err and "first 2 frame(s) cut" in captured.err
+    assert "UserWarning" not in captured.err
     # 16_15's first two frames hold a glitch of the left wrist (85 m/s) and are cut
     assert "frames 469" in out[1] and "cycles 2" in out[1]
     info = json.loads(out[-1])["files"][0]

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 
 #: subcommand modules, in the order ``--help`` lists them
 COMMANDS = (
@@ -45,11 +46,18 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    def show(message, category, filename, lineno, file=None, line=None):
+        # the library's warnings (a file's frames cut, …) as one line of the command's own,
+        # without Python's source line
+        print(f"aspace-jax {args.command}: warning: {message}", file=sys.stderr)
+
     try:
         from aspace_jax.cli._common import check_outputs
 
-        check_outputs(args)
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = show
+            check_outputs(args)
+            return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError) as exc:
         print(f"aspace-jax {args.command}: error: {exc}", file=sys.stderr)
         return 2
