@@ -99,6 +99,18 @@ def prior_cov(offsets, shrinkage: float = 0.5) -> np.ndarray:
     return (1.0 - lam) * C + lam * np.trace(C) / body.N_PARAMS * np.eye(body.N_PARAMS)
 
 
+#: the fewest observed joints with which the offset is estimated by default: three joints
+#: (six numbers a frame) do not tell a 36-D static offset apart from the posture's own
+#: swing, and on people left out of training the estimate did not help there
+MIN_POINTS = 8
+
+
+def observes_enough(joint_ids, min_points: int = MIN_POINTS) -> bool:
+    """Whether a joint set (None: all 15; else the observed joint indices) observes at
+    least ``min_points`` joints, the default rule for estimating the offset."""
+    return (body.N_JOINTS if joint_ids is None else len(joint_ids)) >= int(min_points)
+
+
 # ----------------------------------------------------------------------------- the filter
 
 

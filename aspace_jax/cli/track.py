@@ -9,16 +9,12 @@ from aspace_jax.cli._common import (HEARTBEAT_S, add_motion_args, add_shared_arg
                                     particle_warning, print_json, progress, table, warn)
 
 
-#: the fewest observed joints with which --person auto estimates the offset
-MIN_POINTS = 8
-
-
 def person_choice(model, joints: str, choice: str, obs_std=None):
     """The `person.PersonConfig` of --person and --person-obs-std for this model and
     joint set, or None (not estimated).  ValueError for --person on with a model that
     has no person prior."""
     from aspace_jax import body
-    from aspace_jax.person import PersonConfig
+    from aspace_jax.person import PersonConfig, observes_enough
 
     if choice == "off":
         return None
@@ -26,8 +22,7 @@ def person_choice(model, joints: str, choice: str, obs_std=None):
         if choice == "on":
             raise ValueError("--person on: the model has no person prior; train it with 'aspace-jax train --person'")
         return None
-    ids = body.parse_joint_set(joints)
-    if choice == "auto" and (body.N_JOINTS if ids is None else len(ids)) < MIN_POINTS:
+    if choice == "auto" and not observes_enough(body.parse_joint_set(joints)):
         return None
     cfg = PersonConfig() if obs_std is None else PersonConfig(obs_std=float(obs_std))
     return cfg.validate()
@@ -55,7 +50,7 @@ def register(sub) -> None:
     p.add_argument("--person", choices=("auto", "on", "off"), default="auto",
                    help="estimate the person's static posture offset online (aspace_jax.person; the model needs "
                         "a person prior, 'train --person'): auto (default) does so when the model has one and "
-                        f"--joints observes at least {MIN_POINTS} joints, which fewer do not constrain")
+                        "--joints observes at least 8 joints, which fewer do not constrain")
     p.add_argument("--person-obs-std", type=float, default=None, metavar="M",
                    help="misfit (m at the subject's depth) of one point that is not the offset (default 0.05)")
     add_motion_args(p.add_argument_group("motion file of --test (as for 'aspace-jax info')"))

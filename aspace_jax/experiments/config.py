@@ -232,7 +232,7 @@ class Person:
     prior_scale: float = toml_key(1.0, min=0)
     shrinkage: float = toml_key(0.5, min=0, max=1)
     in_span: bool = True
-    min_points: int = toml_key(8, min=1, max=15)
+    min_points: int = toml_key(8, min=1, max=15)  # person.MIN_POINTS
     b_observed: int = toml_key(5, min=1, **_DIMS)
     ceiling: bool = False
 

@@ -75,14 +75,6 @@ def floors_mm(train, owners, joints, bs=FLOOR_BS) -> dict:
     return out
 
 
-def n_points(joint_set: str) -> int:
-    """How many joints a joint set ("all", "3", a comma list) observes."""
-    from aspace_jax import body
-
-    ids = body.parse_joint_set(joint_set)
-    return body.N_JOINTS if ids is None else len(ids)
-
-
 def cycle_frames(cfg: config.LosoConfig, train) -> int | None:
     """F of the fold's models: None (the longest training cycle) or the median length."""
     return None if cfg.model.pace == "longest" else int(np.median([len(j) for j in train]))
@@ -109,7 +101,9 @@ def adapts(cfg: config.LosoConfig, joints: str) -> bool:
     """Whether a cell of joint set ``joints`` estimates the person's offset: [person]
     estimate is on and the set observes at least min_points joints (fewer do not
     constrain a 36-D offset against the posture's own motion)."""
-    return bool(cfg.person.estimate) and n_points(joints) >= int(cfg.person.min_points)
+    from aspace_jax import body, person
+
+    return bool(cfg.person.estimate) and person.observes_enough(body.parse_joint_set(joints), cfg.person.min_points)
 
 
 def track(cfg: config.LosoConfig, models: dict, seq, variant: str, view: str, joints: str) -> dict:
