@@ -217,9 +217,12 @@ def run(args) -> int:
         # see the frames that were tracked
         seq = at_model_rate(model, seq)
         params = load_params(args.params) if args.params else None
-        person = person_choice(model, args.joints, args.person, args.person_obs_std)
-        if person is not None and adapt is not None:
-            raise ValueError("--adapt and --person: two estimates of the same offset; use one (--person off)")
+        # auto steps aside for --adapt (another estimate of the same offset) and --refine
+        # (which refines the plain model's estimates); asked for explicitly, it is refused
+        auto_off = args.person == "auto" and (args.adapt or args.refine)
+        person = None if auto_off else person_choice(model, args.joints, args.person, args.person_obs_std)
+        if person is not None and (adapt is not None or args.refine):
+            raise ValueError("--person on: does not combine with --adapt or --refine; use one of them")
         bar.update(what=f"sequence {seq.name} read ({len(seq.joints)} frames"
                         + (f", resampled from {seq.resampled_from_fps:g} to {seq.fps:g} fps" if seq.resampled_from_fps
                            else "") + ")")
