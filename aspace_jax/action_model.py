@@ -447,6 +447,29 @@ def _offset_free(postures, lengths, owners, shrinkage: float):
     return freed, offsets, person.prior_cov(np.stack(list(offsets.values())), shrinkage)
 
 
+def _performances(motions, cyclic: bool, subjects=None):
+    """The performances of `learn_from_motions`: each motion's complete cycles
+    (``cyclic`` and a `Motion`) or the motion whole.  -> (joints list, (name, start,
+    stop) list, subject of each, None without ``subjects``)."""
+    segments, names, owners = [], [], []
+    for k, m in enumerate(motions):
+        joints = np.asarray(getattr(m, "joints", m), float)
+        name = getattr(m, "name", f"motion_{k}")
+        owner = None if subjects is None else str(subjects[k])
+        if cyclic and hasattr(m, "fps"):
+            from aspace_jax.mocap import cycle_performances
+
+            for seg, (a, s) in zip(*cycle_performances(m)):
+                segments.append(np.asarray(seg))
+                names.append((name, a, s))
+                owners.append(owner)
+        else:
+            segments.append(joints)
+            names.append((name, 0, joints.shape[0]))
+            owners.append(owner)
+    return segments, names, owners
+
+
 def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
                        max_disparity: int | None = None, mu: float | None = None,
                        space: ASpace | None = None, F: int | None = None, subjects=None,
@@ -473,22 +496,7 @@ def learn_from_motions(motions, b: int = 5, d: int = 10, cyclic: bool = True,
     t0 = time.perf_counter()
     if subjects is not None and len(subjects) != len(motions):
         raise ValueError(f"subjects: expected one subject id per motion ({len(motions)}), got {len(subjects)}")
-    segments, names, owners = [], [], []
-    for k, m in enumerate(motions):
-        joints = np.asarray(getattr(m, "joints", m), float)
-        name = getattr(m, "name", f"motion_{k}")
-        owner = None if subjects is None else str(subjects[k])
-        if cyclic and hasattr(m, "fps"):
-            from aspace_jax.mocap import cycle_performances
-
-            for seg, (a, s) in zip(*cycle_performances(m)):
-                segments.append(np.asarray(seg))
-                names.append((name, a, s))
-                owners.append(owner)
-        else:
-            segments.append(joints)
-            names.append((name, 0, joints.shape[0]))
-            owners.append(owner)
+    segments, names, owners = _performances(motions, cyclic, subjects)
     if not segments:
         raise ValueError("motions: no cycles found (need at least one complete cycle)")
     # one call on all postures (one compile), then split back into performances

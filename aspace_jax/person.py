@@ -54,6 +54,7 @@ from aspace_jax import aspace as aspace_mod
 from aspace_jax import body
 from aspace_jax import camera as camera_mod
 from aspace_jax.action_model import ActionModel
+from aspace_jax.calibration import complement
 from aspace_jax.tracker import likelihood
 from aspace_jax.tracker.state import Observation, StepOutput, TrackerConfig, TrackerParams
 
@@ -145,11 +146,6 @@ class PersonState(NamedTuple):
     cov: jnp.ndarray
 
 
-def _complement(space: aspace_mod.ASpace):
-    U = space.basis
-    return jnp.eye(U.shape[0], dtype=U.dtype) - U @ U.T
-
-
 def init(model: ActionModel, cfg: PersonConfig = PersonConfig()) -> PersonState:
     """The prior belief N(0, prior_scale² · person_cov) (projected off the aSpace with
     ``in_span=False``).  ValueError when the model carries no person prior."""
@@ -158,8 +154,7 @@ def init(model: ActionModel, cfg: PersonConfig = PersonConfig()) -> PersonState:
                          "(action_model.learn_from_motions(..., subjects=...))")
     C = jnp.asarray(model.person_cov, model.mean.dtype) * float(cfg.prior_scale) ** 2
     if not cfg.in_span:
-        Q = _complement(model.space)
-        C = Q @ C @ Q
+        C = complement(model.space, complement(model.space, C).T)  # (I − UUᵀ) C (I − UUᵀ)
     return PersonState(mean=jnp.zeros((body.N_PARAMS,), model.mean.dtype), cov=C)
 
 
@@ -192,7 +187,7 @@ def update(ps: PersonState, space: aspace_mod.ASpace, estimate, observation: Obs
     h = lambda d: projected_joints(space, estimate, d, ctx).reshape(-1)  # (30,)
     y0, H = h(ps.mean), jax.jacfwd(h)(ps.mean)  # (30,), (30,36)
     if not cfg.in_span:
-        H = H @ _complement(space)
+        H = complement(space, H)  # H (I − UUᵀ)
     valid = jnp.repeat(likelihood.valid_mask(observation), 2)
     s = camera_mod.metres_per_pixel(ctx.camera, ctx.root).astype(dtype)
     y = jnp.where(valid, observation.points2d.reshape(-1).astype(dtype), 0.0)

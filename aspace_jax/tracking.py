@@ -132,6 +132,13 @@ def scoring(gt, frames) -> dict:
             "joints_missing": [j for j, s in zip(body.JOINTS, scored) if not s]}
 
 
+def _check_person(person, adaptive: bool, refine) -> None:
+    """ValueError when the person estimate is asked for with adapt or refine steps."""
+    if person is not None and (adaptive or (refine is not None and int(refine.steps) > 0)):
+        raise ValueError("person: the online offset estimate does not combine with adapt or refine steps; "
+                         "use one of them")
+
+
 def _track_person(key, model, seq, view, ids, config, params, runs, cfg):
     """`person.track_sequence` -> (TrackResult, the runs' final offsets (R,36))."""
     from aspace_jax import person as person_mod
@@ -156,10 +163,9 @@ def track_test_sequence(model, seq, view: str, joints: str, config, params, *, s
     smoothing of the output, not a change to the filter).  adapt: a
     `calibration.AdaptConfig`; with steps > 0 the runs learn the subject's posture offset
     online (`calibration.track_sequence_adaptive`; the row gains ``adapt_steps`` and
-    ``offset_norm``, the mean norm of the final offsets).  person: a
-    `person.PersonConfig`: the person's static posture offset is estimated online
-    (`person.track_sequence`; the model must carry a person prior); the row gains
-    ``person_obs_std`` and ``offset_norm``.  -> `TrackingRun`.
+    ``offset_norm``, the mean norm of the final offsets).  person: a `person.PersonConfig`
+    (`person.track_sequence`, a model with a person prior; the row gains
+    ``person_obs_std`` and ``offset_norm``).  -> `TrackingRun`.
     """
     import jax
 
@@ -169,11 +175,8 @@ def track_test_sequence(model, seq, view: str, joints: str, config, params, *, s
     ids = body.parse_joint_set(joints)
     key = jax.random.PRNGKey(int(seed))
     seq = at_model_rate(model, seq)
-
     adaptive = adapt is not None and int(adapt.steps) > 0
-    if person is not None and (adaptive or (refine is not None and int(refine.steps) > 0)):
-        raise ValueError("person: the online offset estimate does not combine with adapt or refine steps; "
-                         "use one of them")
+    _check_person(person, adaptive, refine)
     offsets = None
 
     def call():
@@ -209,11 +212,9 @@ def track_test_sequence(model, seq, view: str, joints: str, config, params, *, s
     row.update(scoring(seq.joints, res.frames))
     if getattr(seq, "resampled_from_fps", None) is not None:
         row["resampled_from_fps"] = float(seq.resampled_from_fps)
-    if person is not None:
-        row.update(person_obs_std=float(person.obs_std),
-                   offset_norm=float(np.mean(np.linalg.norm(offsets, axis=-1))))
-    elif adaptive:
-        row.update(adapt_steps=int(adapt.steps), offset_norm=float(np.mean(np.linalg.norm(offsets, axis=-1))))
+    if person is not None or adaptive:
+        row.update({"person_obs_std": float(person.obs_std)} if person is not None else
+                   {"adapt_steps": int(adapt.steps)}, offset_norm=float(np.mean(np.linalg.norm(offsets, axis=-1))))
     n = max(n_frames, 1)
     timing = {"seconds": seconds, "compiled": bool(compiled), "steady_s": steady,
               "compile_s": min(compile_s, seconds) if split else None,
