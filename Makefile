@@ -7,7 +7,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test report bench clean
+.PHONY: demo test lint report bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -22,7 +22,12 @@ demo: $(STAMP)
 # so its module fixtures are built once; TEST_WORKERS=0 runs everything in this process
 TEST_WORKERS ?= 2
 
+# lint and format check first (ruff, configured in pyproject.toml), then the suite
+LINTED := aspace_jax tests benchmarks
+
 test: $(STAMP)
+	$(PY) -m ruff check $(LINTED)
+	$(PY) -m ruff format --check $(LINTED)
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 report: $(STAMP)

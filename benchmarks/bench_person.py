@@ -1,4 +1,4 @@
-"""What estimating the person's posture offset online costs (`aspace_jax.person`).
+"""What estimating the person's posture offset online costs (`aspace_jax.tracker.person`).
 
 For each N: ms per frame of one PFT run without the estimate (`tracker.build(...).run`)
 and with it (`person.track`: the same filter step plus one extended Kalman step of the
@@ -23,8 +23,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from aspace_jax import action_model, aspace, body, datasets, person, tracker  # noqa: E402
-from aspace_jax.tracker import TrackerConfig, TrackerParams  # noqa: E402
+from aspace_jax import tracker  # noqa: E402
+from aspace_jax.datasets import catalogued as datasets
+from aspace_jax.prior import action_model
+from aspace_jax.tracker import TrackerConfig, TrackerParams, person  # noqa: E402
 
 
 @partial(jax.jit, static_argnames=("config",))
@@ -46,10 +48,19 @@ def problem(frames: int):
     else:
         gt, name = datasets.test_sequence("synthetic").joints, "synthetic"
     gt = np.asarray(gt)[: 10 + frames]
-    p = tracker.protocol(jax.random.PRNGKey(0), model, gt, "lateral", None, TrackerConfig.defaults("pft"),
-                         TrackerParams.defaults(), runs=1)
-    f32 = lambda t: jax.tree_util.tree_map(lambda a: a.astype(np.float32) if np.issubdtype(a.dtype, np.floating)
-                                           else a, t)
+    p = tracker.protocol(
+        jax.random.PRNGKey(0),
+        model,
+        gt,
+        "lateral",
+        None,
+        TrackerConfig.defaults("pft"),
+        TrackerParams.defaults(),
+        runs=1,
+    )
+    f32 = lambda t: jax.tree_util.tree_map(
+        lambda a: a.astype(np.float32) if np.issubdtype(a.dtype, np.floating) else a, t
+    )
     return f32(model), f32(p.initial_postures), f32(p.observations), f32(p.contexts), name, cyc.source
 
 

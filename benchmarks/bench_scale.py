@@ -1,7 +1,7 @@
 """Scaling over CPU devices: Table 6.3's batch of runs, and one run's particles.
 
 The runs (part "table") or the particles of one run (part "sweep") are split over the
-devices by `aspace_jax.sharding`.
+devices by `aspace_jax.tracker.sharding`.
 
 Part "table": Table 6.3's 16 cells (PFT and NPFT × lateral/frontal × all/3 joints ×
 S1/S2) × 30 runs at N = 500, each cell one batched call as in the experiment; a first
@@ -82,13 +82,17 @@ def worker_table(args) -> dict:
     cell's mean error."""
     import jax
 
-    from aspace_jax import sharding
     from aspace_jax.experiments import common, config, table_6_3
+    from aspace_jax.tracker import sharding
 
     sharding.set_devices(args.devices)
     cfg = config.load(REPO / "configs" / "table_6_3.toml")
-    cfg = config.override(cfg, tracker={"variants": ["npft", "pft"], "particles": args.n},
-                          eval={"runs": args.runs, "timing_pass": False}, data={"frames": args.frames})
+    cfg = config.override(
+        cfg,
+        tracker={"variants": ["npft", "pft"], "particles": args.n},
+        eval={"runs": args.runs, "timing_pass": False},
+        data={"frames": args.frames},
+    )
     model, _ = common.train_model(cfg)
     seqs = common.test_sequences(cfg)
     grid = table_6_3.cells(cfg, seqs)
@@ -106,22 +110,32 @@ def worker_table(args) -> dict:
             wall[i] = min(wall[i], tim["seconds"])
             assert not tim["compiled"] and row["mean_mm"] == rows[i]["mean_mm"]  # cached and deterministic
         print(f"  [{args.config}] pass {rep + 1}: {sum(wall):.1f} s", file=sys.stderr, flush=True)
-    return {"config": args.config, "devices": len(sharding.devices()), "cells": len(grid), "runs": args.runs,
-            "particles": args.n, "steady_s": sum(wall), "cpu_s": sum(cpu), "cell_s": wall,
-            "compile_s": sum(max(f - w, 0.0) for f, w in zip(first, wall)), "rows": rows,
-            "peak_rss_mb": _peak_rss_mb(), "backend_devices": [str(d) for d in jax.devices()]}
+    return {
+        "config": args.config,
+        "devices": len(sharding.devices()),
+        "cells": len(grid),
+        "runs": args.runs,
+        "particles": args.n,
+        "steady_s": sum(wall),
+        "cpu_s": sum(cpu),
+        "cell_s": wall,
+        "compile_s": sum(max(f - w, 0.0) for f, w in zip(first, wall)),
+        "rows": rows,
+        "peak_rss_mb": _peak_rss_mb(),
+        "backend_devices": [str(d) for d in jax.devices()],
+    }
 
 
 def _split_parts(model, config, params):
     """The default proposal and likelihood with their per-particle kernels (match table,
     eq. 5.10) computed block-wise over the mesh axis `sharding.PARTICLES`."""
-    from aspace_jax import sharding
-    from aspace_jax.tracker import likelihood, proposals
+    from aspace_jax.tracker import likelihood, proposals, sharding
 
     base = likelihood.eq_5_10(model.space, bool(config.unlabeled))
     loglik = likelihood.Likelihood(
         on_joints=base.on_joints,
-        on_particles=lambda x, o, c, p: sharding.split_rows(lambda xl: base.on_particles(xl, o, c, p), x))
+        on_particles=lambda x, o, c, p: sharding.split_rows(lambda xl: base.on_particles(xl, o, c, p), x),
+    )
     base_prop = proposals.for_variant(config.variant, model, params, int(config.b_filt))
 
     def prepare(state, ctx):
@@ -141,10 +155,12 @@ def worker_sweep(args) -> dict:
     import jax
     import jax.numpy as jnp
     import numpy as np
-    from jax.sharding import Mesh, PartitionSpec as P
+    from jax.sharding import Mesh
+    from jax.sharding import PartitionSpec as P
 
-    from aspace_jax import evaluate, sharding, tracker
-    from aspace_jax.tracker import TrackerConfig, TrackerParams
+    from aspace_jax import tracker
+    from aspace_jax.core import metrics as evaluate
+    from aspace_jax.tracker import TrackerConfig, TrackerParams, sharding
     from benchmarks.bench_tracker import _f32, inputs, load_problem
 
     model, gt, source = load_problem()
@@ -172,7 +188,8 @@ def worker_sweep(args) -> dict:
             return one(key, model, init, obs, ctxs, params)
         # every input and output whole on every device; split_rows shares the work
         return jax.shard_map(one, mesh=mesh, in_specs=P(), out_specs=P(), check_vma=False)(
-            key, model, init, obs, ctxs, params)
+            key, model, init, obs, ctxs, params
+        )
 
     rows = []
     for N in args.sweep_n:
@@ -189,16 +206,36 @@ def worker_sweep(args) -> dict:
         est = np.asarray(out.estimate)
         err = float(jnp.mean(evaluate.joint_error_mm(out.joints, gt[d:])))
         # the spread of the error over seeds (untimed), to judge a larger N's error by
-        errs = [err] + [float(jnp.mean(evaluate.joint_error_mm(compiled(jax.random.key(s), *a[1:]).joints, gt[d:])))
-                        for s in range(1, args.seeds if N <= args.seeds_up_to else 1)]
+        errs = [err] + [
+            float(jnp.mean(evaluate.joint_error_mm(compiled(jax.random.key(s), *a[1:]).joints, gt[d:])))
+            for s in range(1, args.seeds if N <= args.seeds_up_to else 1)
+        ]
         sd = float(np.std(errs, ddof=1)) if len(errs) > 1 else None
-        rows.append({"n": N, "compile_s": comp, "run_s": best, "cpu_s": cpu, "ms_per_frame": 1000 * best / frames,
-                     "err_mm": err, "err_seeds_mean": float(np.mean(errs)), "err_seeds_sd": sd, "seeds": len(errs),
-                     "digest": hashlib.sha1(est.tobytes()).hexdigest()[:12],
-                     "pred_per_acc": float(np.mean(np.asarray(out.predictions))), "peak_rss_mb": _peak_rss_mb()})
+        rows.append(
+            {
+                "n": N,
+                "compile_s": comp,
+                "run_s": best,
+                "cpu_s": cpu,
+                "ms_per_frame": 1000 * best / frames,
+                "err_mm": err,
+                "err_seeds_mean": float(np.mean(errs)),
+                "err_seeds_sd": sd,
+                "seeds": len(errs),
+                "digest": hashlib.sha1(est.tobytes()).hexdigest()[:12],
+                "pred_per_acc": float(np.mean(np.asarray(out.predictions))),
+                "peak_rss_mb": _peak_rss_mb(),
+            }
+        )
         print(f"  [{args.config}] N={N}: {best:.2f} s, {err:.2f} mm", file=sys.stderr, flush=True)
-    return {"config": args.config, "devices": len(devs), "source": source, "frames": frames, "variant": args.variant,
-            "rows": rows}
+    return {
+        "config": args.config,
+        "devices": len(devs),
+        "source": source,
+        "frames": frames,
+        "variant": args.variant,
+        "rows": rows,
+    }
 
 
 # ----------------------------------------------------------------------------- driver
@@ -213,11 +250,34 @@ def _spawn(part: str, name: str, args) -> dict:
     env["XLA_FLAGS"] = " ".join(flags)
     env["JAX_PLATFORMS"] = "cpu"
     env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", part, "--config", name,
-           "--devices", str(devices), "--n", str(args.n), "--runs", str(args.runs), "--frames", str(args.frames),
-           "--repeats", str(args.repeats), "--sweep-n", ",".join(map(str, args.sweep_n)),
-           "--sweep-frames", str(args.sweep_frames), "--variant", args.variant, "--seeds", str(args.seeds),
-           "--seeds-up-to", str(args.seeds_up_to)]
+    cmd = [
+        sys.executable,
+        str(Path(__file__).resolve()),
+        "--worker",
+        part,
+        "--config",
+        name,
+        "--devices",
+        str(devices),
+        "--n",
+        str(args.n),
+        "--runs",
+        str(args.runs),
+        "--frames",
+        str(args.frames),
+        "--repeats",
+        str(args.repeats),
+        "--sweep-n",
+        ",".join(map(str, args.sweep_n)),
+        "--sweep-frames",
+        str(args.sweep_frames),
+        "--variant",
+        args.variant,
+        "--seeds",
+        str(args.seeds),
+        "--seeds-up-to",
+        str(args.seeds_up_to),
+    ]
     if pinned:
         core = min(os.sched_getaffinity(0))
         cmd = ["taskset", "-c", str(core)] + cmd
@@ -236,23 +296,29 @@ def _ratio(a, b):
 
 def report_table(res: dict) -> list[str]:
     """Lines: per set-up seconds, speed-ups against 2dev, the checks, equal errors."""
-    lines = [f"# Table 6.3 batch: {next(iter(res.values()))['cells']} cells x {next(iter(res.values()))['runs']} runs, "
-             f"N={next(iter(res.values()))['particles']}, seconds after compilation (min over passes); cores = cpu_s / "
-             f"steady_s, the cores kept busy (< the set-up's cores when the machine is shared)",
-             f"{'set-up':11s} {'devices':>7s} {'steady_s':>9s} {'cpu_s':>8s} {'cores':>5s} {'compile_s':>9s} "
-             f"{'peak_MB':>8s} {'x vs 2dev':>9s}"]
+    lines = [
+        f"# Table 6.3 batch: {next(iter(res.values()))['cells']} cells x {next(iter(res.values()))['runs']} runs, "
+        f"N={next(iter(res.values()))['particles']}, seconds after compilation (min over passes); cores = cpu_s / "
+        f"steady_s, the cores kept busy (< the set-up's cores when the machine is shared)",
+        f"{'set-up':11s} {'devices':>7s} {'steady_s':>9s} {'cpu_s':>8s} {'cores':>5s} {'compile_s':>9s} "
+        f"{'peak_MB':>8s} {'x vs 2dev':>9s}",
+    ]
     two = res.get("2dev")
     for name, r in res.items():
         x = _ratio(r["steady_s"], two["steady_s"]) if two else float("nan")
-        lines.append(f"{name:11s} {r['devices']:7d} {r['steady_s']:9.2f} {r['cpu_s']:8.2f} "
-                     f"{_ratio(r['cpu_s'], r['steady_s']):5.2f} {r['compile_s']:9.2f} {r['peak_rss_mb']:8.0f} {x:9.2f}")
+        lines.append(
+            f"{name:11s} {r['devices']:7d} {r['steady_s']:9.2f} {r['cpu_s']:8.2f} "
+            f"{_ratio(r['cpu_s'], r['steady_s']):5.2f} {r['compile_s']:9.2f} {r['peak_rss_mb']:8.0f} {x:9.2f}"
+        )
     if two:
         for name, want in (("1dev-1core", 1.6), ("1dev", 1.0)):
             if name in res:
                 x = _ratio(res[name]["steady_s"], two["steady_s"])
                 verdict = "ok" if x >= want else "NOT MET"
-                lines.append(f"# speed-up 2dev over {name}: {x:.2f}x (want >= {want}): {verdict}"
-                             + (f"; efficiency {x / 2:.2f}" if name == "1dev-1core" else ""))
+                lines.append(
+                    f"# speed-up 2dev over {name}: {x:.2f}x (want >= {want}): {verdict}"
+                    + (f"; efficiency {x / 2:.2f}" if name == "1dev-1core" else "")
+                )
     names = list(res)
     base = res[names[0]]["rows"]
     for name in names[1:]:
@@ -263,17 +329,21 @@ def report_table(res: dict) -> list[str]:
         # the largest difference, beside the standard error of that cell's mean over its runs
         d, a = max(((abs(a["mean_mm"] - b["mean_mm"]), a) for a, b in zip(base, other)), key=lambda t: t[0])
         se = a["std_mm"] / max(res[name]["runs"], 1) ** 0.5
-        lines.append(f"# mean errors {name} vs {names[0]}: max |diff| {d:.3f} mm in {a['tracker']} {a['joints']} "
-                     f"{a['view']} {a['sequence']} (standard error of its mean over the runs {se:.3f} mm)")
+        lines.append(
+            f"# mean errors {name} vs {names[0]}: max |diff| {d:.3f} mm in {a['tracker']} {a['joints']} "
+            f"{a['view']} {a['sequence']} (standard error of its mean over the runs {se:.3f} mm)"
+        )
     return lines
 
 
 def report_sweep(res: dict) -> list[str]:
     first = next(iter(res.values()))
-    lines = [f"# sweep: one {first['variant'].upper()} run on {first['source']}, {first['frames']} frames, float32; "
-             f"2dev splits the match table and likelihood over the particles",
-             f"{'set-up':11s} {'N':>8s} {'compile_s':>9s} {'ms/frame':>9s} {'cores':>5s} {'err_mm':>7s} "
-             f"{'pred/acc':>8s} {'peak_MB':>8s} {'x vs 2dev':>9s} {'same':>5s}"]
+    lines = [
+        f"# sweep: one {first['variant'].upper()} run on {first['source']}, {first['frames']} frames, float32; "
+        f"2dev splits the match table and likelihood over the particles",
+        f"{'set-up':11s} {'N':>8s} {'compile_s':>9s} {'ms/frame':>9s} {'cores':>5s} {'err_mm':>7s} "
+        f"{'pred/acc':>8s} {'peak_MB':>8s} {'x vs 2dev':>9s} {'same':>5s}",
+    ]
     ref = {r["n"]: r for r in res["2dev"]["rows"]} if "2dev" in res else {}
     # "same": estimates equal bit for bit to the unpinned one-device run (XLA's CPU
     # kernels may round differently with another number of threads, so not the pinned one)
@@ -283,9 +353,11 @@ def report_sweep(res: dict) -> list[str]:
             t = ref.get(r["n"])
             x = _ratio(r["run_s"], t["run_s"]) if t else float("nan")
             same = "yes" if r["digest"] == base[r["n"]]["digest"] else "no"
-            lines.append(f"{name:11s} {r['n']:8d} {r['compile_s']:9.2f} {r['ms_per_frame']:9.1f} "
-                         f"{_ratio(r['cpu_s'], r['run_s']):5.2f} {r['err_mm']:7.2f} {r['pred_per_acc']:8.2f} "
-                         f"{r['peak_rss_mb']:8.0f} {x:9.2f} {same:>5s}")
+            lines.append(
+                f"{name:11s} {r['n']:8d} {r['compile_s']:9.2f} {r['ms_per_frame']:9.1f} "
+                f"{_ratio(r['cpu_s'], r['run_s']):5.2f} {r['err_mm']:7.2f} {r['pred_per_acc']:8.2f} "
+                f"{r['peak_rss_mb']:8.0f} {x:9.2f} {same:>5s}"
+            )
     if ref and "1dev-1core" in res:
         for r in res["1dev-1core"]["rows"]:
             x = _ratio(r["run_s"], ref[r["n"]]["run_s"])
@@ -302,8 +374,10 @@ def report_sweep(res: dict) -> list[str]:
             else:
                 verdict = "no worse" if a["err_mm"] <= b["err_seeds_mean"] + 2 * sd else "WORSE"
                 spread = f" ± {sd:.3f}"
-            lines.append(f"# {name}: N=1e6 error {a['err_mm']:.3f} mm vs N=1e5 {b['err_seeds_mean']:.3f}{spread} mm "
-                         f"over {b['seeds']} seed(s) ({verdict}), peak RSS {a['peak_rss_mb']:.0f} MB")
+            lines.append(
+                f"# {name}: N=1e6 error {a['err_mm']:.3f} mm vs N=1e5 {b['err_seeds_mean']:.3f}{spread} mm "
+                f"over {b['seeds']} seed(s) ({verdict}), peak RSS {a['peak_rss_mb']:.0f} MB"
+            )
     return lines
 
 
@@ -320,11 +394,15 @@ def main(argv=None):
     ap.add_argument("--variant", default="pft", help="the sweep's tracker")
     ap.add_argument("--seeds", type=int, default=3, help="seeds of the sweep's error spread (untimed runs)")
     ap.add_argument("--seeds-up-to", type=int, default=100_000, help="largest N run with every seed")
-    ap.add_argument("--xla-flags", default="",
-                    help="more XLA_FLAGS for every set-up, e.g. --xla-flags=--xla_cpu_experimental_ynn_fusion_type= "
-                         "(float32 results then do not depend on the device count)")
-    ap.add_argument("--quick", action="store_true",
-                    help="a short check: 60 frames per cell, sweep N = 1e3…1e5 over 30 frames")
+    ap.add_argument(
+        "--xla-flags",
+        default="",
+        help="more XLA_FLAGS for every set-up, e.g. --xla-flags=--xla_cpu_experimental_ynn_fusion_type= "
+        "(float32 results then do not depend on the device count)",
+    )
+    ap.add_argument(
+        "--quick", action="store_true", help="a short check: 60 frames per cell, sweep N = 1e3…1e5 over 30 frames"
+    )
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--config", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--devices", type=int, default=1, help=argparse.SUPPRESS)
@@ -347,8 +425,10 @@ def main(argv=None):
     if "1dev-1core" in configs and shutil.which("taskset") is None:
         print("# taskset not found: the pinned set-up is left out")
         configs.remove("1dev-1core")
-    print(f"# cores available {len(os.sched_getaffinity(0))}, load average {os.getloadavg()[0]:.2f}, "
-          f"python {sys.version.split()[0]}")
+    print(
+        f"# cores available {len(os.sched_getaffinity(0))}, load average {os.getloadavg()[0]:.2f}, "
+        f"python {sys.version.split()[0]}"
+    )
     results = {}
     for part in [p for p in args.part.split(",") if p]:
         res = {}

@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from aspace_jax import sync  # noqa: E402
+from aspace_jax.prior import sync  # noqa: E402
 from tests.reference import sync_ref  # noqa: E402
 
 
@@ -114,8 +114,11 @@ def main(argv=None) -> int:
     ref_err = max(abs(C[i, i + 1] - c) / max(1.0, abs(c)) for i, c in enumerate(ref_costs))
     np_err = float(np.max(np.abs(C - C_np) / np.maximum(1.0, np.abs(C_np))))
 
-    print(f"all-pairs DSI: P={P} F={F} b={b} D={D} (2D+1={W}) mu={args.mu}  float32  "
-          f"{n_pairs} ordered pairs, {cells / 1e6:.1f}M nominal cells, {jax.device_count()} {jax.devices()[0].platform} device")
+    print(
+        f"all-pairs DSI: P={P} F={F} b={b} D={D} (2D+1={W}) mu={args.mu}  float32  "
+        f"{n_pairs} ordered pairs, {cells / 1e6:.1f}M nominal cells, {jax.device_count()} "
+        f"{jax.devices()[0].platform} device"
+    )
     print(f"{'implementation':<44}{'total s':>10}{'ms/pair':>10}{'ns/cell':>10}{'speed-up':>10}")
     rows = [
         ("jax pairwise_costs (jit, after compile)", jax_s),
@@ -126,11 +129,15 @@ def main(argv=None) -> int:
         print(f"{name:<44}{s:>10.4f}{1e3 * s / n_pairs:>10.4f}{1e9 * s / cells:>10.3f}{s / jax_s:>10.1f}")
     print(f"compile pairwise_costs: {compile_s:.2f} s (first call, incl. run)")
     print(f"synchronise (all pairs + {P} aligned paths): {sync_s:.4f} s after compile; first call {first_sync:.2f} s")
-    print(f"resample_all ({P} performances, T_i in [{F // 2}, {F}] -> F={F}): {1e3 * res_s:.3f} ms after compile; "
-          f"first call {first_res:.2f} s; scipy CubicSpline per performance {1e3 * res_ref_s:.3f} ms; "
-          f"max abs. difference {res_err:.2e}")
-    print(f"max rel. cost difference: vs vectorised numpy (float32) {np_err:.2e}; "
-          f"vs plain-loop reference (float64) {ref_err:.2e}")
+    print(
+        f"resample_all ({P} performances, T_i in [{F // 2}, {F}] -> F={F}): {1e3 * res_s:.3f} ms after compile; "
+        f"first call {first_res:.2f} s; scipy CubicSpline per performance {1e3 * res_ref_s:.3f} ms; "
+        f"max abs. difference {res_err:.2e}"
+    )
+    print(
+        f"max rel. cost difference: vs vectorised numpy (float32) {np_err:.2e}; "
+        f"vs plain-loop reference (float64) {ref_err:.2e}"
+    )
     print(f"target all-pairs <= 0.11 s: {'met' if jax_s <= 0.11 else 'NOT met'} ({jax_s:.4f} s)")
     return 0
 

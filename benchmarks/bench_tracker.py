@@ -34,13 +34,19 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from aspace_jax import action_model, aspace, body, camera, evaluate, synthetic, tracker  # noqa: E402
+from aspace_jax import tracker  # noqa: E402
+from aspace_jax.core import aspace, body, camera
+from aspace_jax.core import metrics as evaluate
+from aspace_jax.datasets import synthetic
+from aspace_jax.prior import action_model
 from aspace_jax.tracker import TrackerConfig, TrackerParams  # noqa: E402
 
 
 def _f32(tree):
     return jax.tree_util.tree_map(
-        lambda a: jnp.asarray(a, jnp.float32) if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else jnp.asarray(a), tree)
+        lambda a: jnp.asarray(a, jnp.float32) if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else jnp.asarray(a),
+        tree,
+    )
 
 
 @partial(jax.jit, static_argnames=("config",))
@@ -65,18 +71,24 @@ def inputs(model, gt, d: int):
     camera, the first d postures, the observations and contexts of frames d..T−1."""
     cam = _f32(camera.lateral(np.asarray(gt[:, body.PELVIS])))
     init = aspace.project(model.space, body.directions(gt[:d]))
-    return cam, init, tracker.observe(cam, gt[d:]), tracker.make_contexts(cam, gt[d:, body.PELVIS],
-                                                                          body.limb_lengths(gt))
+    return (
+        cam,
+        init,
+        tracker.observe(cam, gt[d:]),
+        tracker.make_contexts(cam, gt[d:, body.PELVIS], body.limb_lengths(gt)),
+    )
 
 
 def load_problem(actions=("walk",), b_other: int = 3):
     """(model, gt joints (T,15,3), source name); b_other: directions of each later
     action in the nested aSpace (`train --actions` uses 5)."""
     try:
-        from aspace_jax.datasets import data_dir
+        from aspace_jax.datasets.catalogued import data_dir
+
         root = data_dir(required=False)
         if root is not None:
-            from aspace_jax import datasets
+            from aspace_jax.datasets import catalogued as datasets
+
             test = datasets.test_sequence("S1", root)
             if len(actions) > 1:
                 cyc = {a: list(datasets.action_cycles(a, root, split="train", min_cycles=2).joints) for a in actions}
@@ -104,8 +116,12 @@ def main(argv=None):
     ap.add_argument("--batch-frames", type=int, default=0)
     ap.add_argument("--actions", default="walk", help="comma list: a model of several actions")
     ap.add_argument("--rates", default="1", help="comma list of playback rates (TrackerConfig.rates)")
-    ap.add_argument("--b-other", type=int, default=3,
-                    help="with --actions: aSpace directions of each later action (train --actions: 5)")
+    ap.add_argument(
+        "--b-other",
+        type=int,
+        default=3,
+        help="with --actions: aSpace directions of each later action (train --actions: 5)",
+    )
     args = ap.parse_args(argv)
     rates = tuple(float(r) for r in args.rates.split(","))
 
@@ -118,8 +134,10 @@ def main(argv=None):
     cam, init, obs, ctxs = inputs(model, gt, d)
     params = TrackerParams.defaults()
     params = TrackerParams(*(jnp.asarray(p, jnp.float32) for p in params))
-    print(f"# source={source} F={model.mean.shape[0]} b={model.mean.shape[1]} frames={T} rates={rates} "
-          f"devices={jax.devices()} float32")
+    print(
+        f"# source={source} F={model.mean.shape[0]} b={model.mean.shape[1]} frames={T} rates={rates} "
+        f"devices={jax.devices()} float32"
+    )
     print(f"{'variant':8s} {'N':>7s} {'compile_s':>9s} {'ms/frame':>9s} {'err_mm':>7s} {'pred/acc':>8s} {'hit':>6s}")
     rows = []
     for v in args.variants.split(","):
@@ -138,8 +156,11 @@ def main(argv=None):
             err = float(jnp.mean(evaluate.joint_error_mm(out.joints, gt[d:])))
             ms = 1000 * run_s / T
             rows.append((v, N, first - run_s, ms, err))
-            print(f"{v:8s} {N:7d} {first - run_s:9.2f} {ms:9.2f} {err:7.2f} "
-                  f"{float(out.predictions.mean()):8.2f} {float(out.hit_bound.mean()):6.3f}", flush=True)
+            print(
+                f"{v:8s} {N:7d} {first - run_s:9.2f} {ms:9.2f} {err:7.2f} "
+                f"{float(out.predictions.mean()):8.2f} {float(out.hit_bound.mean()):6.3f}",
+                flush=True,
+            )
 
     if args.batch:
         bf = args.batch_frames or gt_all.shape[0] - d
@@ -157,11 +178,15 @@ def main(argv=None):
                 t0 = time.perf_counter()
                 out = jax.block_until_ready(run_many(keys(1 + r), model, binit, bobs, bctx, cfg, params))
                 best = min(best, time.perf_counter() - t0)
-            print(f"{v:8s} batch {args.batch}x{args.batch_n}: compile {first - best:.2f} s, {best:.2f} s/cell, "
-                  f"{1000 * best / bf:.2f} ms/frame, pred/acc {float(out.predictions.mean()):.2f}", flush=True)
+            print(
+                f"{v:8s} batch {args.batch}x{args.batch_n}: compile {first - best:.2f} s, {best:.2f} s/cell, "
+                f"{1000 * best / bf:.2f} ms/frame, pred/acc {float(out.predictions.mean()):.2f}",
+                flush=True,
+            )
 
     # ratio to the NumPy reference step at small N (same inputs, a few frames)
     from tests.reference import tracker_ref
+
     jax.config.update("jax_enable_x64", False)
     N = args.ref_n
     for v in args.variants.split(","):
@@ -178,8 +203,10 @@ def main(argv=None):
         t0 = time.perf_counter()
         tracker_ref.step(st, o0, c0, model, cfg, params)
         t_ref = time.perf_counter() - t0
-        print(f"# {v}: N={N} NumPy reference {1000 * t_ref:.1f} ms/frame, jax step {1000 * t_jax:.2f} ms/frame, "
-              f"speed-up x{t_ref / t_jax:.0f}")
+        print(
+            f"# {v}: N={N} NumPy reference {1000 * t_ref:.1f} ms/frame, jax step {1000 * t_jax:.2f} ms/frame, "
+            f"speed-up x{t_ref / t_jax:.0f}"
+        )
     return rows
 
 

@@ -23,7 +23,7 @@ import pytest
 
 jax.config.update("jax_enable_x64", True)
 
-from aspace_jax.datasets import data_dir  # noqa: E402
+from aspace_jax.datasets.catalogued import data_dir  # noqa: E402
 
 
 @pytest.fixture(scope="session")

@@ -13,10 +13,20 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from aspace_jax import action_model as am
-from aspace_jax import aspace, body, camera, matching, synthetic, tracker
-from aspace_jax.aspace import ASpace
-from aspace_jax.tracker import TrackerConfig, TrackerParams, TrackerState, dynamics, posture_filter, proposals
+from aspace_jax import tracker
+from aspace_jax.core import aspace, body, camera
+from aspace_jax.core.aspace import ASpace
+from aspace_jax.datasets import synthetic
+from aspace_jax.prior import action_model as am
+from aspace_jax.prior import matching
+from aspace_jax.tracker import (
+    TrackerConfig,
+    TrackerParams,
+    TrackerState,
+    dynamics,
+    posture_filter,
+    proposals,
+)
 
 # ----------------------------------------------------------------------------- small models
 
@@ -25,9 +35,13 @@ def make_space(b, seed=0):
     rng = np.random.default_rng(seed)
     Q, _ = np.linalg.qr(rng.normal(size=(36, 36)))
     w = np.sort(rng.uniform(0.3, 2.0, size=36))[::-1]
-    return ASpace(mean=jnp.asarray(rng.normal(size=36)), basis=jnp.asarray(Q[:, :b]),
-                  eigvals=jnp.asarray(w[:b]), explained=jnp.asarray(w[:b].sum() / w.sum()),
-                  all_eigvals=jnp.asarray(w))
+    return ASpace(
+        mean=jnp.asarray(rng.normal(size=36)),
+        basis=jnp.asarray(Q[:, :b]),
+        eigvals=jnp.asarray(w[:b]),
+        explained=jnp.asarray(w[:b].sum() / w.sum()),
+        all_eigvals=jnp.asarray(w),
+    )
 
 
 def make_model(F, b, d, cyclic, space, seed, fps=120.0, scale=1.0):
@@ -41,11 +55,18 @@ def make_model(F, b, d, cyclic, space, seed, fps=120.0, scale=1.0):
     noise_cov = A @ np.swapaxes(A, -1, -2) + 0.05 * np.eye(b)
     G = 0.2 * rng.normal(size=(b, b))
     return am.ActionModel(
-        mean=jnp.asarray(mean), sigma=jnp.asarray(sigma), direction=jnp.asarray(direction),
-        noise_cov=jnp.asarray(noise_cov), noise_chol=jnp.asarray(np.linalg.cholesky(noise_cov)),
-        generic_cov=jnp.asarray(G @ G.T + 0.1 * np.eye(b)), cyclic=jnp.asarray(bool(cyclic)),
-        d=jnp.asarray(int(d)), space=space, lengths=jnp.asarray(rng.uniform(0.2, 0.5, size=12)),
-        fps=jnp.asarray(float(fps)))
+        mean=jnp.asarray(mean),
+        sigma=jnp.asarray(sigma),
+        direction=jnp.asarray(direction),
+        noise_cov=jnp.asarray(noise_cov),
+        noise_chol=jnp.asarray(np.linalg.cholesky(noise_cov)),
+        generic_cov=jnp.asarray(G @ G.T + 0.1 * np.eye(b)),
+        cyclic=jnp.asarray(bool(cyclic)),
+        d=jnp.asarray(int(d)),
+        space=space,
+        lengths=jnp.asarray(rng.uniform(0.2, 0.5, size=12)),
+        fps=jnp.asarray(float(fps)),
+    )
 
 
 # the actions laid end to end in the references: (start, length, cyclic) per action
@@ -132,13 +153,17 @@ def test_successor_predecessor_offset_stay_inside_each_action(pair):
     def rules(m, walk, reach):
         ii = jnp.arange(12)
         return dict(
-            nxt=am.successor(m, ii), prev=am.predecessor(m, ii),
+            nxt=am.successor(m, ii),
+            prev=am.predecessor(m, ii),
             off={k: am.offset_frames(m, ii, k) for k in KS},
             grid=am.offset_frames(m, ii[:, None], jnp.asarray(ks)[None, :]),
-            action=am.frame_action(m, ii), walk_action=am.frame_action(walk, ii[:7]),
+            action=am.frame_action(m, ii),
+            walk_action=am.frame_action(walk, ii[:7]),
             seg=am.frame_segments(m, ii),
-            walk_next=am.successor(walk, ii[:7]), reach_prev=am.predecessor(reach, ii[:5]),
-            reach_off=am.offset_frames(reach, ii[:5], 2))
+            walk_next=am.successor(walk, ii[:7]),
+            reach_prev=am.predecessor(reach, ii[:5]),
+            reach_off=am.offset_frames(reach, ii[:5], 2),
+        )
 
     got = jax.tree_util.tree_map(np.asarray, rules(m, walk, reach))
     np.testing.assert_array_equal(got["nxt"], [1, 2, 3, 4, 5, 6, 0, 8, 9, 10, 11, 11])
@@ -175,10 +200,13 @@ def test_window_indices_and_terms_match_reference(pair):
 
     @jax.jit
     def windows(m, walk, reach, past):
-        return dict(idx={d: matching.window_indices(m, d) for d in DS},
-                    walk=matching.window_indices(walk, 3), reach=matching.window_indices(reach, 3),
-                    terms=matching.window_terms(m, past),
-                    rated={r: matching.window_terms(m, past, r) for r in RATES})
+        return dict(
+            idx={d: matching.window_indices(m, d) for d in DS},
+            walk=matching.window_indices(walk, 3),
+            reach=matching.window_indices(reach, 3),
+            terms=matching.window_terms(m, past),
+            rated={r: matching.window_terms(m, past, r) for r in RATES},
+        )
 
     got = jax.tree_util.tree_map(np.asarray, windows(m, walk, reach, jnp.asarray(past)))
     for d in DS:
@@ -187,12 +215,15 @@ def test_window_indices_and_terms_match_reference(pair):
     # a model of one action: wrapped / clamped over its own F
     np.testing.assert_array_equal(got["walk"][:2], [[5, 6, 0], [6, 0, 1]])
     np.testing.assert_array_equal(got["reach"][:2], [[0, 0, 0], [0, 0, 1]])
-    want = [sum(maha(mean[ref_offset(i, k - (DWIN - 1), segs)], past[k], eig) for k in range(DWIN - 1))
-            for i in range(12)]
+    want = [
+        sum(maha(mean[ref_offset(i, k - (DWIN - 1), segs)], past[k], eig) for k in range(DWIN - 1)) for i in range(12)
+    ]
     np.testing.assert_allclose(got["terms"], want, rtol=1e-12, atol=1e-12)
     for rate in RATES:
-        want = [sum(maha(ref_interp(mean, i, -(DWIN - 1 - k) * rate, segs), past[k], eig) for k in range(DWIN - 1))
-                for i in range(12)]
+        want = [
+            sum(maha(ref_interp(mean, i, -(DWIN - 1 - k) * rate, segs), past[k], eig) for k in range(DWIN - 1))
+            for i in range(12)
+        ]
         np.testing.assert_allclose(got["rated"][rate], want, rtol=1e-12, atol=1e-12, err_msg=f"rate={rate}")
 
 
@@ -218,17 +249,23 @@ def test_fractional_positions_and_window_postures_match_interpolation(pair):
         for k in WHOLE:
             f0, f1, fw = am.fractional_frames(m, ii, float(k))
             whole[k] = (f0, fw, am.at_position(m.mean, f0, f1, fw), am.offset_frames(m, ii, k))
-        return dict(pos=(i0, i1, w), mean=am.at_position(m.mean, i0, i1, w),
-                    chol=am.at_position(m.noise_chol, i0, i1, w), whole=whole,
-                    win={(d, r): matching.window_postures(m, d, r) for d in (4,) for r in WRATES + (1.0,)},
-                    idx={d: matching.window_indices(m, d) for d in (4,)})
+        return dict(
+            pos=(i0, i1, w),
+            mean=am.at_position(m.mean, i0, i1, w),
+            chol=am.at_position(m.noise_chol, i0, i1, w),
+            whole=whole,
+            win={(d, r): matching.window_postures(m, d, r) for d in (4,) for r in WRATES + (1.0,)},
+            idx={d: matching.window_indices(m, d) for d in (4,)},
+        )
 
     got = jax.tree_util.tree_map(np.asarray, positions(m, jnp.asarray(i), jnp.asarray(off)))
     i0, i1, w = got["pos"]
-    np.testing.assert_allclose(got["mean"], np.stack([ref_interp(mean, a, o, segs) for a, o in zip(i, off)]),
-                               rtol=0, atol=1e-12)
-    np.testing.assert_allclose(got["chol"], np.stack([ref_interp(chol, a, o, segs) for a, o in zip(i, off)]),
-                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        got["mean"], np.stack([ref_interp(mean, a, o, segs) for a, o in zip(i, off)]), rtol=0, atol=1e-12
+    )
+    np.testing.assert_allclose(
+        got["chol"], np.stack([ref_interp(chol, a, o, segs) for a, o in zip(i, off)]), rtol=0, atol=1e-12
+    )
     assert np.all((w >= 0) & (w < 1))
     # both frames around the position lie inside the frame's own action
     np.testing.assert_array_equal(i0 >= 7, i >= 7)
@@ -249,7 +286,7 @@ def test_fractional_positions_and_window_postures_match_interpolation(pair):
 
 def test_fractional_position_just_below_zero_wraps_to_the_first_frame(pair):
     walk, reach, m, segs = pair
-    off = -(1.0 + 2.0 ** -52)  # from frame 1: position −2.2e−16, i.e. frame 0 for all purposes
+    off = -(1.0 + 2.0**-52)  # from frame 1: position −2.2e−16, i.e. frame 0 for all purposes
     got = jax.jit(lambda m: am.at_position(m.mean, *am.fractional_frames(m, jnp.asarray([1]), jnp.asarray([off]))))(m)
     np.testing.assert_allclose(np.asarray(got)[0], np.asarray(m.mean)[0], atol=1e-12)
 
@@ -402,8 +439,9 @@ def test_combine_split_select(pair):
     walk, reach, m, segs = pair
     np.testing.assert_array_equal(m.mean, np.concatenate([walk.mean, reach.mean]))
     np.testing.assert_array_equal(m.noise_chol, np.concatenate([walk.noise_chol, reach.noise_chol]))
-    np.testing.assert_allclose(m.generic_cov, (np.asarray(walk.generic_cov) + np.asarray(reach.generic_cov)) / 2,
-                               atol=1e-15)
+    np.testing.assert_allclose(
+        m.generic_cov, (np.asarray(walk.generic_cov) + np.asarray(reach.generic_cov)) / 2, atol=1e-15
+    )
     np.testing.assert_allclose(m.lengths, (np.asarray(walk.lengths) + np.asarray(reach.lengths)) / 2, atol=1e-15)
     seg = m.segments
     np.testing.assert_array_equal(seg.action, [0] * 7 + [1] * 5)
@@ -420,13 +458,18 @@ def test_combine_split_select(pair):
     _fields_equal(am.select(m, "reach"), reach)
     _fields_equal(am.select(m, "walk"), walk)
     again = am.combine(parts, m.action_names)
-    _fields_equal(again, m, names=("mean", "sigma", "direction", "noise_cov", "noise_chol", "generic_cov", "cyclic",
-                                   "d", "fps", "lengths"))
+    _fields_equal(
+        again,
+        m,
+        names=("mean", "sigma", "direction", "noise_cov", "noise_chol", "generic_cov", "cyclic", "d", "fps", "lengths"),
+    )
     for a, b_ in zip(again.segments[:4], m.segments[:4]):
         np.testing.assert_array_equal(a, b_)
     assert am.split(walk) == [walk]
     # a model of several actions passes through jit (the names are static)
-    np.testing.assert_array_equal(jax.jit(lambda mm: am.successor(mm, jnp.arange(12)))(m), am.successor(m, np.arange(12)))
+    np.testing.assert_array_equal(
+        jax.jit(lambda mm: am.successor(mm, jnp.arange(12)))(m), am.successor(m, np.arange(12))
+    )
 
     with pytest.raises(ValueError, match="aSpace"):
         am.combine([walk, make_model(5, B, DWIN, False, make_space(B, seed=9), seed=3)], ["a", "b"])
@@ -442,8 +485,9 @@ def test_combine_split_select(pair):
         am.select(m, "run")
     assert m.segments.dims is None and am.free_dims(m, jnp.arange(12)) is None
     dm = am.combine([walk, reach], ["walk", "reach"], dims=[2, 3])
-    np.testing.assert_array_equal(am.free_dims(dm, jnp.array([0, 6, 7, 11])),
-                                  [[1, 1, 0], [1, 1, 0], [1, 1, 1], [1, 1, 1]])
+    np.testing.assert_array_equal(
+        am.free_dims(dm, jnp.array([0, 6, 7, 11])), [[1, 1, 0], [1, 1, 0], [1, 1, 1], [1, 1, 1]]
+    )
     for bad in ([2], [0, 3], [2, 4]):
         with pytest.raises(ValueError, match="dims"):
             am.combine([walk, reach], ["walk", "reach"], dims=bad)
@@ -472,8 +516,11 @@ def test_save_load_round_trip_and_bad_segments(pair, tmp_path):
     path = tmp_path / "two.npz"
     am.save(m, path)
     back = am.load(path)
-    _fields_equal(back, m, names=("mean", "sigma", "direction", "noise_cov", "noise_chol", "generic_cov", "cyclic",
-                                  "d", "fps", "lengths"))
+    _fields_equal(
+        back,
+        m,
+        names=("mean", "sigma", "direction", "noise_cov", "noise_chol", "generic_cov", "cyclic", "d", "fps", "lengths"),
+    )
     assert back.action_names == ("walk", "reach") and back.n_actions == 2
     for a, b_ in zip(back.segments[:4], m.segments[:4]):
         np.testing.assert_array_equal(a, b_)
@@ -514,8 +561,12 @@ def test_save_load_round_trip_and_bad_segments(pair, tmp_path):
     am.save(am.combine([walk, reach], ["walk", "reach"], dims=[2, 3]), tmp_path / "dims.npz")
     np.testing.assert_array_equal(am.load(tmp_path / "dims.npz").segments.dims, [2, 3])
     np.testing.assert_array_equal(am.resample_rate(am.load(tmp_path / "dims.npz"), 60.0).segments.dims, [2, 3])
-    for name, v in (("dims0.npz", np.array([0, 3], np.int32)), ("dims4.npz", np.array([2, 4], np.int32)),
-                    ("dims_shape.npz", np.array([2], np.int32)), ("dims_float.npz", np.array([2.0, 3.0]))):
+    for name, v in (
+        ("dims0.npz", np.array([0, 3], np.int32)),
+        ("dims4.npz", np.array([2, 4], np.int32)),
+        ("dims_shape.npz", np.array([2], np.int32)),
+        ("dims_float.npz", np.array([2.0, 3.0])),
+    ):
         with pytest.raises(ValueError, match="seg_dims"):
             am.load(write(name, seg_dims=v))
 
@@ -545,7 +596,7 @@ def test_fit_nested_keeps_the_first_groups_own_coordinates():
         U = Bm[:, :lo]
         r = (g - mu) - (g - mu) @ U @ U.T
         Mm = r.T @ r / len(g)
-        w = np.sort(np.linalg.eigvalsh(Mm))[::-1][:hi - lo]
+        w = np.sort(np.linalg.eigvalsh(Mm))[::-1][: hi - lo]
         np.testing.assert_allclose(sp.eigvals[lo:hi], w, rtol=1e-8)
         V = Bm[:, lo:hi]
         np.testing.assert_allclose(V.T @ Mm @ V, np.diag(w), atol=1e-8)
@@ -572,8 +623,10 @@ def rate_draw():
     (eq. 5.4 with the window played at r) and of the shared parts shared_r(i)."""
     d, b = 3, 2
     space = make_space(b, seed=4)
-    m = am.combine([make_model(5, b, d, True, space, seed=21, scale=1.5),
-                    make_model(4, b, d, False, space, seed=22, scale=1.5)], ["a", "b"])
+    m = am.combine(
+        [make_model(5, b, d, True, space, seed=21, scale=1.5), make_model(4, b, d, False, space, seed=22, scale=1.5)],
+        ["a", "b"],
+    )
     segs = segs_of([5, 4], [True, False])
     rates, alpha = (0.8, 1.0, 1.25), 1.5
     mean, eig, dirs = np.asarray(m.mean), np.asarray(space.eigvals), np.asarray(m.direction)
@@ -582,14 +635,26 @@ def rate_draw():
     past = past + 0.1 * rng.normal(size=(d - 1, b))
     phi0 = mean[2] + 0.1 * rng.normal(size=b)
     v = _np_v_phi(past, phi0)
-    shared = np.array([[sum(maha(ref_interp(mean, i, -(d - 1 - k) * r, segs), past[k], eig) for k in range(d - 1))
-                        for i in range(m.F)] for r in rates])
+    shared = np.array(
+        [
+            [
+                sum(maha(ref_interp(mean, i, -(d - 1 - k) * r, segs), past[k], eig) for k in range(d - 1))
+                for i in range(m.F)
+            ]
+            for r in rates
+        ]
+    )
     own = np.array([-maha(mean[i], phi0, eig) + alpha * np.log((float(v @ dirs[i]) + 1) / 2) for i in range(m.F)])
     log_s = own[None, :] - shared  # (R,F)
     params = TrackerParams.defaults(alpha=alpha, noise_scale=0.0)
     prop = proposals.learnt(m, params, 0, rates=rates)
-    state = TrackerState(particles=jnp.asarray(phi0[None]), log_weights=jnp.zeros(1), history=jnp.asarray(past),
-                         estimate=jnp.asarray(phi0), key=jax.random.key(0))
+    state = TrackerState(
+        particles=jnp.asarray(phi0[None]),
+        log_weights=jnp.zeros(1),
+        history=jnp.asarray(past),
+        estimate=jnp.asarray(phi0),
+        key=jax.random.key(0),
+    )
     rho = 0  # the parent's rate (index) in the sticky draw
 
     @jax.jit
@@ -608,8 +673,22 @@ def rate_draw():
         cache, free, sticky, aux0 = draws(jax.random.key(1), state)
     finally:
         proposals.ACTION_SWITCH = old
-    return dict(m=m, segs=segs, rates=rates, phi0=phi0, shared=shared, log_s=log_s, prop=prop, state=state,
-                params=params, cache=cache, free=free, sticky=sticky, aux0=aux0, rho=rho)
+    return dict(
+        m=m,
+        segs=segs,
+        rates=rates,
+        phi0=phi0,
+        shared=shared,
+        log_s=log_s,
+        prop=prop,
+        state=state,
+        params=params,
+        cache=cache,
+        free=free,
+        sticky=sticky,
+        aux0=aux0,
+        rho=rho,
+    )
 
 
 M_DRAW = 20000
@@ -712,7 +791,7 @@ def test_switch_windows_search_only_the_switching_rows(pair, monkeypatch):
     rng = np.random.default_rng(5)
     N, FP, M = 6, 16, 40
     w = rng.uniform(size=(N, FP))
-    w[:, m.F:] = 0.0  # the table's padding
+    w[:, m.F :] = 0.0  # the table's padding
     parents = rng.integers(0, N, size=M)
     sw = rng.uniform(size=M) < 0.7
     new_a = rng.integers(0, 2, size=M)
@@ -745,8 +824,9 @@ def test_one_rate_is_the_thesis_proposal_draw_for_draw(rate_draw):
     m, st = rd["m"], rd["state"]
     params = rd["params"]._replace(noise_scale=jnp.asarray(0.4))
     rng = np.random.default_rng(29)
-    st = st._replace(particles=jnp.asarray(rd["phi0"][None] + 0.05 * rng.normal(size=(6, 2))),
-                     log_weights=jnp.zeros(6), cache=None)
+    st = st._replace(
+        particles=jnp.asarray(rd["phi0"][None] + 0.05 * rng.normal(size=(6, 2))), log_weights=jnp.zeros(6), cache=None
+    )
     parents = jnp.asarray([0, 1, 2, 3, 4, 5, 0, 1])
     props = (proposals.learnt(m, params, 2), proposals.learnt(m, params, 2, rates=(1.0,)))
 
@@ -815,10 +895,17 @@ def walks():
     def one(mean):
         cov = np.broadcast_to(np.diag(0.02 * eig), (F, b, b)).copy()
         return am.ActionModel(
-            mean=jnp.asarray(mean), sigma=jnp.asarray(np.broadcast_to(0.3 * np.sqrt(eig), (F, b)).copy()),
-            direction=jnp.asarray(am.directions(mean, D_E2E, True)), noise_cov=jnp.asarray(cov),
-            noise_chol=jnp.asarray(np.linalg.cholesky(cov)), generic_cov=jnp.asarray(np.diag(0.05 * eig)),
-            cyclic=jnp.asarray(True), d=jnp.asarray(D_E2E), space=space, fps=jnp.asarray(40.0))
+            mean=jnp.asarray(mean),
+            sigma=jnp.asarray(np.broadcast_to(0.3 * np.sqrt(eig), (F, b)).copy()),
+            direction=jnp.asarray(am.directions(mean, D_E2E, True)),
+            noise_cov=jnp.asarray(cov),
+            noise_chol=jnp.asarray(np.linalg.cholesky(cov)),
+            generic_cov=jnp.asarray(np.diag(0.05 * eig)),
+            cyclic=jnp.asarray(True),
+            d=jnp.asarray(D_E2E),
+            space=space,
+            fps=jnp.asarray(40.0),
+        )
 
     a = one(cycle)
     lengths = np.asarray(body.limb_lengths(jnp.asarray(J)))
@@ -830,8 +917,10 @@ def walks():
     def observed(xs):
         """Observations and contexts of the frames after the first d, from aSpace postures."""
         gt = body.forward(aspace.reconstruct(space, xs), jnp.asarray(lengths), jnp.asarray(roots))
-        return (tracker.observe(cam, gt[D_E2E:]),
-                tracker.make_contexts(cam, jnp.asarray(roots[D_E2E:]), jnp.asarray(lengths)))
+        return (
+            tracker.observe(cam, gt[D_E2E:]),
+            tracker.make_contexts(cam, jnp.asarray(roots[D_E2E:]), jnp.asarray(lengths)),
+        )
 
     out = {}
     for name, sd in (("far", 3.0), ("near", 0.5)):
@@ -941,7 +1030,8 @@ def test_action_posterior_of_one_action_is_one(walks):
 def test_keypoint_tracking_refuses_a_model_of_several_actions(pair):
     """The world tracker's start search scans one action's phases: a combined model is
     refused by name, before any work, and one of its actions is accepted by `select`."""
-    from aspace_jax import camera, world
+    from aspace_jax.core import camera
+    from aspace_jax.world import driver as world
 
     m = pair[2]._replace(lengths=jnp.full((12,), 0.3), fps=jnp.asarray(120.0))
     pts = np.zeros((5, 15, 2))

@@ -18,10 +18,12 @@ import warnings
 import numpy as np
 import pytest
 
-from aspace_jax import datasets, mocap
-from aspace_jax.data import REPO_ROOT
+from aspace_jax.core.files import REPO_ROOT
+from aspace_jax.datasets import catalogue
+from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.experiments import config
-from aspace_jax.mocap import asf_amc, catalogue
+from aspace_jax.io import mocap
+from aspace_jax.io.mocap import asf_amc
 from tests.reference import fk_ref
 from tests.test_mocap import TINY, _tiny_frames
 
@@ -29,8 +31,27 @@ SEED = 15
 #: what replaces a number: non-finite, absurd, tiny, not a number, nothing at all
 INJECT = ["nan", "inf", "-inf", "1e300", "-1e300", "1e-300", "abc", "1.2.3", "", "\xb2", "0x1f", "1_0", "--1", "1e"]
 #: what gets inserted: structure tokens of the three formats and control bytes
-INSERT = ["{", "}", "JOINT", "End Site", "begin", "end", ":DEGREES", ":RADIANS", ":bonedata", "root", "7",
-          "\x00", "\r", "\n", "[", "]", "=", '"', "\xff"]
+INSERT = [
+    "{",
+    "}",
+    "JOINT",
+    "End Site",
+    "begin",
+    "end",
+    ":DEGREES",
+    ":RADIANS",
+    ":bonedata",
+    "root",
+    "7",
+    "\x00",
+    "\r",
+    "\n",
+    "[",
+    "]",
+    "=",
+    '"',
+    "\xff",
+]
 _NUMBER = re.compile(rb"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
 
 
@@ -38,8 +59,9 @@ def _mutants(data: bytes, rng: random.Random, n: int):
     """n damaged copies of ``data``: -> [(description, bytes)], the kinds in turn."""
     out = []
     for i in range(n):
-        kind = ("truncate", "flip", "inject", "replace_token", "drop_token", "drop_line", "repeat_line",
-                "insert")[i % 8]
+        kind = ("truncate", "flip", "inject", "replace_token", "drop_token", "drop_line", "repeat_line", "insert")[
+            i % 8
+        ]
         b = bytearray(data)
         if kind == "truncate":
             k = rng.randrange(len(b))
@@ -54,23 +76,23 @@ def _mutants(data: bytes, rng: random.Random, n: int):
             nums = list(_NUMBER.finditer(data))
             m = rng.choice(nums)
             new = rng.choice(INJECT)
-            b = data[:m.start()] + new.encode("latin-1") + data[m.end():]
+            b = data[: m.start()] + new.encode("latin-1") + data[m.end() :]
             desc = f"number {m.group().decode()!r} at byte {m.start()} -> {new!r}"
         elif kind == "replace_token":
             toks = list(re.finditer(rb"\S+", data))
             m = rng.choice(toks)
             new = rng.choice(INJECT + INSERT)
-            b = data[:m.start()] + new.encode("latin-1") + data[m.end():]
+            b = data[: m.start()] + new.encode("latin-1") + data[m.end() :]
             desc = f"token {m.group()[:20]!r} at byte {m.start()} -> {new!r}"
         elif kind == "drop_token":
             toks = list(re.finditer(rb"\S+", data))
             m = rng.choice(toks)
-            b = data[:m.start()] + data[m.end():]
+            b = data[: m.start()] + data[m.end() :]
             desc = f"token {m.group()[:20]!r} at byte {m.start()} removed"
         elif kind in ("drop_line", "repeat_line"):
             lines = data.split(b"\n")
             k = rng.randrange(len(lines))
-            lines[k:k + 1] = [] if kind == "drop_line" else [lines[k], lines[k]]
+            lines[k : k + 1] = [] if kind == "drop_line" else [lines[k], lines[k]]
             b = b"\n".join(lines)
             desc = f"line {k + 1} {'removed' if kind == 'drop_line' else 'repeated'}"
         else:
@@ -84,8 +106,14 @@ def _mutants(data: bytes, rng: random.Random, n: int):
 
 def _finite_motion(m) -> bool:
     j = np.asarray(m.joints)
-    return (j.ndim == 3 and j.shape[0] >= 1 and j.shape[1:] == (15, 3) and bool(np.all(np.isfinite(j)))
-            and math.isfinite(m.fps) and m.fps > 0)
+    return (
+        j.ndim == 3
+        and j.shape[0] >= 1
+        and j.shape[1:] == (15, 3)
+        and bool(np.all(np.isfinite(j)))
+        and math.isfinite(m.fps)
+        and m.fps > 0
+    )
 
 
 def _finite_config(obj) -> bool:
@@ -127,24 +155,53 @@ def _run_cases(cases, load, finite, name) -> dict:
 
 #: a small skeleton with the bones of the 15-joint mapping: name, parent, direction, length, dof
 _BONES = [
-    ("lhipjoint", "root", (0.6, -0.7, 0.3), 2.5, ""), ("lfemur", "lhipjoint", (0.3, -0.9, 0), 7.0, "rx ry rz"),
-    ("ltibia", "lfemur", (0.3, -0.9, 0), 7.8, "rx"), ("rhipjoint", "root", (-0.6, -0.7, 0.3), 2.5, ""),
-    ("rfemur", "rhipjoint", (-0.3, -0.9, 0), 7.0, "rx ry rz"), ("rtibia", "rfemur", (-0.3, -0.9, 0), 7.8, "rx"),
-    ("lowerback", "root", (0, 1, 0), 4.0, "rx ry rz"), ("head", "lowerback", (0, 1, 0), 3.0, "rx ry rz"),
-    ("lclavicle", "lowerback", (0.9, 0.4, 0), 3.5, "ry rz"), ("lhumerus", "lclavicle", (1, 0, 0), 5.0, "rx ry rz"),
-    ("lradius", "lhumerus", (1, 0, 0), 3.5, "rx"), ("rclavicle", "lowerback", (-0.9, 0.4, 0), 3.5, "ry rz"),
-    ("rhumerus", "rclavicle", (-1, 0, 0), 5.0, "rx ry rz"), ("rradius", "rhumerus", (-1, 0, 0), 3.5, "rx"),
+    ("lhipjoint", "root", (0.6, -0.7, 0.3), 2.5, ""),
+    ("lfemur", "lhipjoint", (0.3, -0.9, 0), 7.0, "rx ry rz"),
+    ("ltibia", "lfemur", (0.3, -0.9, 0), 7.8, "rx"),
+    ("rhipjoint", "root", (-0.6, -0.7, 0.3), 2.5, ""),
+    ("rfemur", "rhipjoint", (-0.3, -0.9, 0), 7.0, "rx ry rz"),
+    ("rtibia", "rfemur", (-0.3, -0.9, 0), 7.8, "rx"),
+    ("lowerback", "root", (0, 1, 0), 4.0, "rx ry rz"),
+    ("head", "lowerback", (0, 1, 0), 3.0, "rx ry rz"),
+    ("lclavicle", "lowerback", (0.9, 0.4, 0), 3.5, "ry rz"),
+    ("lhumerus", "lclavicle", (1, 0, 0), 5.0, "rx ry rz"),
+    ("lradius", "lhumerus", (1, 0, 0), 3.5, "rx"),
+    ("rclavicle", "lowerback", (-0.9, 0.4, 0), 3.5, "ry rz"),
+    ("rhumerus", "rclavicle", (-1, 0, 0), 5.0, "rx ry rz"),
+    ("rradius", "rhumerus", (-1, 0, 0), 3.5, "rx"),
 ]
 
 
 def synthetic_asf() -> str:
     """An ASF in CMU's layout with the bones of `_BONES`."""
-    out = ["# synthetic skeleton", ":version 1.10", ":name synthetic", ":units", "  mass 1.0", "  length 0.45",
-           "  angle deg", ":root", "   order TX TY TZ RX RY RZ", "   axis XYZ", "   position 0 0 0",
-           "   orientation 0 0 0", ":bonedata"]
+    out = [
+        "# synthetic skeleton",
+        ":version 1.10",
+        ":name synthetic",
+        ":units",
+        "  mass 1.0",
+        "  length 0.45",
+        "  angle deg",
+        ":root",
+        "   order TX TY TZ RX RY RZ",
+        "   axis XYZ",
+        "   position 0 0 0",
+        "   orientation 0 0 0",
+        ":bonedata",
+    ]
     for i, (name, _, direction, length, dof) in enumerate(_BONES, 1):
-        out += ["  begin", f"     id {i}", f"     name {name}", "     direction " + " ".join(map(str, direction)),
-                f"     length {length}", "     axis 0 0 10 XYZ"] + ([f"    dof {dof}"] if dof else []) + ["  end"]
+        out += (
+            [
+                "  begin",
+                f"     id {i}",
+                f"     name {name}",
+                "     direction " + " ".join(map(str, direction)),
+                f"     length {length}",
+                "     axis 0 0 10 XYZ",
+            ]
+            + ([f"    dof {dof}"] if dof else [])
+            + ["  end"]
+        )
     children = {}
     for name, parent, *_ in _BONES:
         children.setdefault(parent, []).append(name)
@@ -157,8 +214,11 @@ def synthetic_amc(frames: int = 3) -> str:
     out = [":FULLY-SPECIFIED", ":DEGREES"]
     for f in range(1, frames + 1):
         out += [str(f), f"root {0.5 * f} 17.0 -26.5 {2.0 * f} -4.5 3.25"]
-        out += [f"{name} " + " ".join(f"{5.0 * f - 3.0 * k:.2f}" for k in range(len(dof.split())))
-                for name, _, _, _, dof in _BONES if dof]
+        out += [
+            f"{name} " + " ".join(f"{5.0 * f - 3.0 * k:.2f}" for k in range(len(dof.split())))
+            for name, _, _, _, dof in _BONES
+            if dof
+        ]
     return "\n".join(out) + "\n"
 
 
@@ -167,12 +227,14 @@ def _amc_pair_cases(tmp_path, asf: bytes, amc: bytes, rng, n: int, which: str):
     in its own folder.  -> [(description, write)], write() -> the AMC path."""
     cases = []
     for i, (desc, data) in enumerate(_mutants(amc if which == "amc" else asf, rng, n)):
+
         def write(i=i, data=data):
             d = tmp_path / f"{which}{i}"
             d.mkdir()
             (d / "16.asf").write_bytes(data if which == "asf" else asf)
             (d / "16_99.amc").write_bytes(data if which == "amc" else amc)
             return d / "16_99.amc"
+
         cases.append((f"{which} {desc}", write))
     return cases
 
@@ -180,10 +242,12 @@ def _amc_pair_cases(tmp_path, asf: bytes, amc: bytes, rng, n: int, which: str):
 def _file_cases(tmp_path, data: bytes, rng, n: int, name: str):
     cases = []
     for i, (desc, mutant) in enumerate(_mutants(data, rng, n)):
+
         def write(i=i, mutant=mutant):
             p = tmp_path / f"{i}_{name}"
             p.write_bytes(mutant)
             return p
+
         cases.append((f"{name} {desc}", write))
     return cases
 
@@ -213,8 +277,9 @@ def test_fuzz_synthetic_asf_amc(tmp_path, which):
 def test_fuzz_synthetic_bvh(tmp_path):
     rng = random.Random(f"{SEED}-syn-bvh")
     text = TINY + _tiny_frames({}, {4: 30.0, 7: 20.0}, {30: 45.0, 31: -10.0})
-    counts = _run_cases(_file_cases(tmp_path, text.encode(), rng, 100, "tiny.bvh"), mocap.load, _finite_motion,
-                        lambda p: p)
+    counts = _run_cases(
+        _file_cases(tmp_path, text.encode(), rng, 100, "tiny.bvh"), mocap.load, _finite_motion, lambda p: p
+    )
     assert counts["refused"] and counts["loaded"]
 
 
@@ -235,16 +300,16 @@ def real_excerpt(data_root, tmp_path_factory):
 def test_fuzz_real_asf_amc(tmp_path, real_excerpt, which):
     asf, amc, _ = real_excerpt
     rng = random.Random(f"{SEED}-real-{which}")
-    counts = _run_cases(_amc_pair_cases(tmp_path, asf, amc, rng, 100, which), mocap.load, _finite_motion,
-                        _named(which))
+    counts = _run_cases(_amc_pair_cases(tmp_path, asf, amc, rng, 100, which), mocap.load, _finite_motion, _named(which))
     assert counts["refused"] and counts["loaded"]
 
 
 @pytest.mark.realdata
 def test_fuzz_real_bvh(tmp_path, real_excerpt):
     rng = random.Random(f"{SEED}-real-bvh")
-    counts = _run_cases(_file_cases(tmp_path, real_excerpt[2], rng, 100, "16_15.bvh"), mocap.load,
-                        _finite_motion, lambda p: p)
+    counts = _run_cases(
+        _file_cases(tmp_path, real_excerpt[2], rng, 100, "16_15.bvh"), mocap.load, _finite_motion, lambda p: p
+    )
     assert counts["refused"] and counts["loaded"]
 
 
@@ -256,16 +321,21 @@ CONFIGS = sorted(p for p in (REPO_ROOT / "configs").glob("*.toml") if p.name != 
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.stem)
 def test_fuzz_experiment_configs(tmp_path, path):
     rng = random.Random(f"{SEED}-{path.name}")
-    counts = _run_cases(_file_cases(tmp_path, path.read_bytes(), rng, 30, path.name), config.load,
-                        _finite_config, lambda p: p)
+    counts = _run_cases(
+        _file_cases(tmp_path, path.read_bytes(), rng, 30, path.name), config.load, _finite_config, lambda p: p
+    )
     assert counts["refused"]
 
 
 def test_fuzz_catalogue(tmp_path):
     rng = random.Random(f"{SEED}-cmu.toml")
     path = REPO_ROOT / "configs" / "cmu.toml"
-    counts = _run_cases(_file_cases(tmp_path, path.read_bytes(), rng, 40, "cmu.toml"), catalogue.load,
-                        lambda cat: math.isfinite(cat.fps) and cat.fps > 0, lambda p: p)
+    counts = _run_cases(
+        _file_cases(tmp_path, path.read_bytes(), rng, 40, "cmu.toml"),
+        catalogue.load,
+        lambda cat: math.isfinite(cat.fps) and cat.fps > 0,
+        lambda p: p,
+    )
     assert counts["refused"]
 
 
@@ -274,7 +344,8 @@ def test_fuzz_catalogue(tmp_path):
 
 def _keypoint_files(tmp_path):
     """A small keypoint record (CSV and COCO) and a camera file, written by the project."""
-    from aspace_jax import body, camera, keypoints
+    from aspace_jax.core import body, camera
+    from aspace_jax.io import keypoints
 
     rng = np.random.default_rng(SEED)
     T = 4
@@ -295,28 +366,36 @@ def _keypoint_files(tmp_path):
 def _finite_keypoints(kp) -> bool:
     pts, conf = np.asarray(kp.points), np.asarray(kp.confidence)
     seen = conf > 0
-    return (pts.ndim == 3 and pts.shape[1:] == (15, 2) and conf.shape == pts.shape[:2]
-            and bool(np.all(np.isfinite(pts[seen]))) and bool(np.all((conf >= 0) & (conf <= 1))))
+    return (
+        pts.ndim == 3
+        and pts.shape[1:] == (15, 2)
+        and conf.shape == pts.shape[:2]
+        and bool(np.all(np.isfinite(pts[seen])))
+        and bool(np.all((conf >= 0) & (conf <= 1)))
+    )
 
 
 def _finite_camera(spec) -> bool:
     cam = spec.camera
     R = np.asarray(cam.R, float)
-    return (all(bool(np.all(np.isfinite(np.asarray(a, float)))) for a in cam) and float(cam.f) > 0
-            and np.allclose(R @ R.T, np.eye(3), atol=1e-5))
+    return (
+        all(bool(np.all(np.isfinite(np.asarray(a, float)))) for a in cam)
+        and float(cam.f) > 0
+        and np.allclose(R @ R.T, np.eye(3), atol=1e-5)
+    )
 
 
 @pytest.mark.parametrize("name", ["kp.csv", "kp.json", "cam.toml"])
 def test_fuzz_keypoint_and_camera_files(tmp_path, name):
     """Damaged keypoint files (both layouts) and camera files: loaded finite (a rotation
     for R) or refused naming the file."""
-    from aspace_jax import camera, keypoints
+    from aspace_jax.core import camera
+    from aspace_jax.io import keypoints
 
     src = tmp_path / "src"
     src.mkdir()
     data = _keypoint_files(src)[name]
-    load, finite = ((camera.load_toml, _finite_camera) if name.endswith(".toml")
-                    else (keypoints.read, _finite_keypoints))
+    load, finite = (camera.load_toml, _finite_camera) if name.endswith(".toml") else (keypoints.read, _finite_keypoints)
     assert finite(load(src / name))
     rng = random.Random(f"{SEED}-{name}")
     counts = _run_cases(_file_cases(tmp_path, data, rng, 80, name), load, finite, lambda p: p)

@@ -12,10 +12,16 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from aspace_jax import action_model, aspace, body, datasets, evaluate, mocap, synthetic, training
 from aspace_jax.cli import main
-from aspace_jax.tracker import TrackerConfig, TrackerParams, filter as filter_mod
-from aspace_jax.tracking import at_model_rate, track_test_sequence
+from aspace_jax.core import aspace, body
+from aspace_jax.core import metrics as evaluate
+from aspace_jax.datasets import catalogued as datasets
+from aspace_jax.datasets import synthetic
+from aspace_jax.evaluation.protocol import at_model_rate, track_test_sequence
+from aspace_jax.io import mocap
+from aspace_jax.prior import action_model, training
+from aspace_jax.tracker import TrackerConfig, TrackerParams
+from aspace_jax.tracker import filter as filter_mod
 
 D = 10
 OPENSIM = ("other", "opensim", "rajagopal_motion_capture_walk.trc")
@@ -41,8 +47,11 @@ def _lengths_ref(gt, model_lengths):
     present: the model's, times Σ person / Σ model over the limbs present."""
     have, L = {}, np.full(12, np.nan)
     for l, (_, a, b) in enumerate(body.LIMBS):
-        n = [np.linalg.norm(gt[t, b] - gt[t, a]) for t in range(len(gt))
-             if np.isfinite(gt[t, a]).all() and np.isfinite(gt[t, b]).all()]
+        n = [
+            np.linalg.norm(gt[t, b] - gt[t, a])
+            for t in range(len(gt))
+            if np.isfinite(gt[t, a]).all() and np.isfinite(gt[t, b]).all()
+        ]
         if n:
             L[l], have[l] = sum(n) / len(n), True
     scale = sum(L[l] for l in have) / sum(model_lengths[l] for l in have)
@@ -167,13 +176,15 @@ def test_missing_joint_is_an_unobserved_one(cmu):
     for joints, unobserved in (("3", "3"), ("all", ",".join(body.JOINTS[j] for j in others))):
         full = track_test_sequence(model, seq, "lateral", unobserved, cfg, params, seed=2, runs=2)
         miss = track_test_sequence(model, seq._replace(joints=hidden), "lateral", joints, cfg, params, seed=2, runs=2)
-        np.testing.assert_allclose(miss.result.joints[..., others, :], full.result.joints[..., others, :],
-                                   rtol=0, atol=1e-9)
+        np.testing.assert_allclose(
+            miss.result.joints[..., others, :], full.result.joints[..., others, :], rtol=0, atol=1e-9
+        )
         want = _per_joint_mm(full.result, seq.joints)[..., others].mean(axis=-1)
         np.testing.assert_allclose(miss.result.errors, want, rtol=1e-9)
         assert miss.row["mean_mm"] == pytest.approx(want.mean(axis=1).mean(), rel=1e-9)
-        assert miss.row["joints_missing"] == ["r_wrist"] and miss.row["joints_scored"] == [body.JOINTS[j]
-                                                                                           for j in others]
+        assert miss.row["joints_missing"] == ["r_wrist"] and miss.row["joints_scored"] == [
+            body.JOINTS[j] for j in others
+        ]
         assert "joints_missing" not in full.row  # complete data: the row it always had
 
 
@@ -190,8 +201,9 @@ def test_joint_missing_everywhere(cmu):
     p = filter_mod.protocol(jax.random.key(0), model, hidden, "lateral", None, cfg, params, 2)
     L, Lm = np.asarray(body.limb_lengths(seq.joints)), np.asarray(model.lengths)
     have = np.arange(12) != body.LIMB_INDEX["r_forearm"]
-    np.testing.assert_allclose(np.asarray(p.contexts.lengths[0]),
-                               np.where(have, L, Lm * L[have].sum() / Lm[have].sum()), rtol=1e-9)
+    np.testing.assert_allclose(
+        np.asarray(p.contexts.lengths[0]), np.where(have, L, Lm * L[have].sum() / Lm[have].sum()), rtol=1e-9
+    )
     assert not np.asarray(p.observations.mask)[:, body.R_WRIST].any()
     full = track_test_sequence(model, seq, "lateral", "3", cfg, params, seed=2, runs=2)
     miss = track_test_sequence(model, seq._replace(joints=hidden), "lateral", "3", cfg, params, seed=2, runs=2)
@@ -218,8 +230,10 @@ def test_cli_tracks_the_opensim_walk(cmu, opensim_walk, tmp_path, capsys):
     path = tmp_path / "walk.npz"
     action_model.save(model, path)
     capsys.readouterr()
-    assert main(["track", "--model", str(path), "--test", str(opensim_walk), "--particles", "32", "--runs", "2",
-                 "--json"]) == 0
+    assert (
+        main(["track", "--model", str(path), "--test", str(opensim_walk), "--particles", "32", "--runs", "2", "--json"])
+        == 0
+    )
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["joints_missing"] == ["head"] and len(out["joints_scored"]) == 14
     assert out["resampled_from_fps"] == 100.0 and out["frames"] == 136 - D  # 114 frames at 100 Hz, ⌊113·1.2⌋ + 1 at 120
@@ -241,14 +255,18 @@ def test_training_skips_cycles_with_a_missing_joint():
     motions = [walkers[0], lost._replace(joints=j)]
     model, summary = training.train_report(files=motions)
     assert summary["cycles"] == len(cut.joints) - 1 and summary["fps"] == 120.0
-    assert summary["skipped"] == [f"{lost.name}: 1 cycle(s) skipped (frames {a}-{b}): joint(s) l_wrist missing in "
-                                  "them (an aSpace takes no posture with a missing joint)"]
+    assert summary["skipped"] == [
+        f"{lost.name}: 1 cycle(s) skipped (frames {a}-{b}): joint(s) l_wrist missing in "
+        "them (an aSpace takes no posture with a missing joint)"
+    ]
     assert float(model.fps) == 120.0 and np.isfinite(np.asarray(model.mean)).all()
     j[:, body.HEAD] = np.nan
     w0 = walkers[0].joints.copy()
     w0[:, body.HEAD] = np.nan
-    with pytest.raises(ValueError, match=re.escape(f"{walkers[0].name}, {lost.name}: 0 complete cycle(s)")
-                       + ".*joint\\(s\\) head missing"):
+    with pytest.raises(
+        ValueError,
+        match=re.escape(f"{walkers[0].name}, {lost.name}: 0 complete cycle(s)") + ".*joint\\(s\\) head missing",
+    ):
         training.train_report(files=[walkers[0]._replace(joints=w0), lost._replace(joints=j)])
 
 
@@ -266,11 +284,14 @@ def _pair_trc(path, joints, rate, skip=(), hide=None):
     pos = np.stack(pos, axis=1)
     if hide is not None:
         pos[hide[1], names.index(hide[0])] = np.nan
-    lines = ["PathFileType\t4\t(X/Y/Z)\t" + path.name,
-             "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
-             f"{rate:g}\t{rate:g}\t{len(pos)}\t{len(names)}\tmm\t{rate:g}\t1\t{len(pos)}",
-             "Frame#\tTime\t" + "\t".join(f"{n}\t\t" for n in names),
-             "\t\t" + "\t".join(f"X{k + 1}\tY{k + 1}\tZ{k + 1}" for k in range(len(names))), ""]
+    lines = [
+        "PathFileType\t4\t(X/Y/Z)\t" + path.name,
+        "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
+        f"{rate:g}\t{rate:g}\t{len(pos)}\t{len(names)}\tmm\t{rate:g}\t1\t{len(pos)}",
+        "Frame#\tTime\t" + "\t".join(f"{n}\t\t" for n in names),
+        "\t\t" + "\t".join(f"X{k + 1}\tY{k + 1}\tZ{k + 1}" for k in range(len(names))),
+        "",
+    ]
     for t, row in enumerate(pos):
         cells = [str(t + 1), f"{t / rate:.5f}"]
         for m in row:
@@ -288,16 +309,19 @@ def test_train_cli_on_marker_files_names_what_it_leaves_out(tmp_path, capsys):
     so alone it is refused, naming it."""
     pairs = tmp_path / "pairs.toml"
     joints = [j for j in body.JOINTS if j not in ("pelvis", "neck")]
-    pairs.write_text('name = "pairs"\ndetect = ["l_hip.a"]\n'
-                     + "".join(f'[[joints.{j}]]\nmidpoint = ["{j}.a", "{j}.b"]\n' for j in joints))
+    pairs.write_text(
+        'name = "pairs"\ndetect = ["l_hip.a"]\n'
+        + "".join(f'[[joints.{j}]]\nmidpoint = ["{j}.a", "{j}.b"]\n' for j in joints)
+    )
     slow = synthetic.walker(seed=0, n_subjects=1, n_cycles=3, fps=100.0)[0]
     fast = synthetic.walker(seed=1, n_subjects=1, n_cycles=3, fps=120.0)[0]
     a, b = mocap.cycles(slow)[1]
     holed = _pair_trc(tmp_path / "holed.trc", slow.joints, 100.0, hide=("l_wrist.a", slice(a + 3, a + 13)))
     whole = _pair_trc(tmp_path / "whole.trc", fast.joints, 120.0)
     capsys.readouterr()
-    assert main(["train", str(holed), str(whole), "--markerset", str(pairs), "-o", str(tmp_path / "m.npz"),
-                 "--json"]) == 0
+    assert (
+        main(["train", str(holed), str(whole), "--markerset", str(pairs), "-o", str(tmp_path / "m.npz"), "--json"]) == 0
+    )
     cap = capsys.readouterr()
     out = json.loads(cap.out.strip().splitlines()[-1])
     assert out["source"] == "files" and out["fps"] == 120.0 and out["trials"] == ["holed", "whole"]

@@ -10,6 +10,8 @@ import importlib
 import sys
 import warnings
 
+from aspace_jax.cli._common import check_outputs
+
 #: subcommand modules, in the order ``--help`` lists them
 COMMANDS = (
     "info",
@@ -46,14 +48,13 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+
     def show(message, category, filename, lineno, file=None, line=None):
         # the library's warnings (a file's frames cut, …) as one line of the command's own,
         # without Python's source line
         print(f"aspace-jax {args.command}: warning: {message}", file=sys.stderr)
 
     try:
-        from aspace_jax.cli._common import check_outputs
-
         with warnings.catch_warnings():
             warnings.showwarning = show
             check_outputs(args)

@@ -9,15 +9,29 @@ import os
 import sys
 from pathlib import Path
 
+from aspace_jax.datasets.catalogued import LOAD_OPTIONS
+from aspace_jax.experiments.common import Progress, clean
 
-def add_shared_args(p, *, json_out: bool = True, plot: str | None = None, output: tuple[str, str] | None = None,
-                    out: tuple[str | None, str] | None = None) -> None:
+
+def add_shared_args(
+    p,
+    *,
+    json_out: bool = True,
+    plot: str | None = None,
+    output: tuple[str, str] | None = None,
+    out: tuple[str | None, str] | None = None,
+) -> None:
     """Declare on parser ``p`` the options the subcommands share, the same way in each:
     ``--data DIR`` always; ``--json`` unless ``json_out`` is False; ``--plot PNG`` with
     help ``plot``; a required ``-o/--output`` with ``output`` = (metavar, help); ``--out
     DIR`` with ``out`` = (default, help); ``--force`` with any of the last three."""
-    p.add_argument("--data", metavar="DIR", default=None,
-                   help="data folder holding cmu/<subject>/ motion files (default: $ASPACE_DATA, else ../shared/data beside the repository)")
+    p.add_argument(
+        "--data",
+        metavar="DIR",
+        default=None,
+        help="data folder holding cmu/<subject>/ motion files "
+        "(default: $ASPACE_DATA, else ../shared/data beside the repository)",
+    )
     if json_out:
         p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     if plot is not None:
@@ -29,32 +43,59 @@ def add_shared_args(p, *, json_out: bool = True, plot: str | None = None, output
         default, help_text = out
         p.add_argument("--out", metavar="DIR", default=default, help=help_text)
     if plot is not None or output is not None or out is not None:
-        p.add_argument("--force", action="store_true",
-                       help="overwrite existing output files (without it an existing output is refused, exit 2)")
+        p.add_argument(
+            "--force",
+            action="store_true",
+            help="overwrite existing output files (without it an existing output is refused, exit 2)",
+        )
 
 
 def add_motion_args(p) -> None:
     """Declare on parser ``p`` the options of reading motion files (`mocap.load`), the
     same way in every command that reads them (info, train, track): --joint-map,
     --units, --up, --markerset, --static.  `motion_options` collects them."""
-    p.add_argument("--joint-map", metavar="TOML", default=None,
-                   help="BVH joint names for a skeleton of no built-in convention ([joints] l_hip = \"…\" …; "
-                        "joints left out are missing)")
-    p.add_argument("--units", default=None, help="BVH length unit: cm, m, mm, in or cgspeed (default: inferred "
-                                                 "from the leg length)")
-    p.add_argument("--up", choices=("y", "z"), default=None,
-                   help="up axis of a BVH or marker file (default: inferred from the legs and trunk)")
-    p.add_argument("--markerset", metavar="NAME|TOML", default=None,
-                   help="marker set of .trc/.c3d files (a shipped name such as rajagopal2016, or a TOML file; "
-                        "default: detected from the marker names)")
-    p.add_argument("--static", metavar="FILE", default=None,
-                   help="static calibration trial of .trc/.c3d files (default: the one '*static*' file beside it, "
-                        "when the marker set needs one)")
+    p.add_argument(
+        "--joint-map",
+        metavar="TOML",
+        default=None,
+        help='BVH joint names for a skeleton of no built-in convention ([joints] l_hip = "…" …; '
+        "joints left out are missing)",
+    )
+    p.add_argument(
+        "--units",
+        default=None,
+        help="BVH length unit: cm, m, mm, in or cgspeed (default: inferred from the leg length)",
+    )
+    p.add_argument(
+        "--up",
+        choices=("y", "z"),
+        default=None,
+        help="up axis of a BVH or marker file (default: inferred from the legs and trunk)",
+    )
+    p.add_argument(
+        "--markerset",
+        metavar="NAME|TOML",
+        default=None,
+        help="marker set of .trc/.c3d files (a shipped name such as rajagopal2016, or a TOML file; "
+        "default: detected from the marker names)",
+    )
+    p.add_argument(
+        "--static",
+        metavar="FILE",
+        default=None,
+        help="static calibration trial of .trc/.c3d files (default: the one '*static*' file beside it, "
+        "when the marker set needs one)",
+    )
 
 
 #: `add_motion_args`'s options: (attribute, option, `mocap.load` keyword)
-MOTION_OPTIONS = (("joint_map", "--joint-map", "joint_map"), ("units", "--units", "units"), ("up", "--up", "up"),
-                  ("markerset", "--markerset", "markerset"), ("static", "--static", "static"))
+MOTION_OPTIONS = (
+    ("joint_map", "--joint-map", "joint_map"),
+    ("units", "--units", "units"),
+    ("up", "--up", "up"),
+    ("markerset", "--markerset", "markerset"),
+    ("static", "--static", "static"),
+)
 
 
 def motion_options(args, paths=None) -> dict:
@@ -63,23 +104,22 @@ def motion_options(args, paths=None) -> dict:
     with only .trc files, --markerset with a BVH) is a ValueError naming it, since it
     would otherwise be dropped without a word (`datasets.load_options` gives each file
     the ones its type takes)."""
-    from aspace_jax.datasets import LOAD_OPTIONS
 
     given = {kw: getattr(args, attr) for attr, _, kw in MOTION_OPTIONS if getattr(args, attr, None) is not None}
     if paths is not None:
         types = {Path(p).suffix.lower() for p in paths}
-        for attr, option, kw in MOTION_OPTIONS:
+        for _attr, option, kw in MOTION_OPTIONS:
             if kw in given and not any(kw in LOAD_OPTIONS.get(t, ()) for t in types):
                 takers = sorted(t for t, ks in LOAD_OPTIONS.items() if kw in ks)
-                raise ValueError(f"{option}: applies to {', '.join(takers)} files, not to "
-                                 f"{', '.join(str(p) for p in paths)}")
+                raise ValueError(
+                    f"{option}: applies to {', '.join(takers)} files, not to {', '.join(str(p) for p in paths)}"
+                )
     return given
 
 
 def print_json(obj) -> None:
     """One JSON object as the last line of stdout, strict JSON: a non-finite number is
     null (never the NaN / Infinity tokens that other JSON readers reject)."""
-    from aspace_jax.experiments.common import clean
 
     print(json.dumps(clean(obj), sort_keys=True, allow_nan=False))
 
@@ -97,6 +137,7 @@ def emit(args, summary: dict, text: str) -> None:
 
 def table(rows, headers, floatfmt: str = ".2f") -> str:
     """A plain-text table (Markdown pipe style) of ``rows`` (lists) under ``headers``."""
+
     def fmt(v):
         if isinstance(v, float):
             return format(v, floatfmt)
@@ -117,14 +158,15 @@ def warn(args, message: str) -> None:
 def particle_warning(particles: int) -> str | None:
     """The warning for a particle count that runs but cannot filter (None: fine)."""
     if particles == 1:
-        return ("--particles 1: a particle filter of one particle is not a filter (no weights to compare, "
-                "resampling keeps the one particle); the error measures the motion prior alone")
+        return (
+            "--particles 1: a particle filter of one particle is not a filter (no weights to compare, "
+            "resampling keeps the one particle); the error measures the motion prior alone"
+        )
     return None
 
 
 def progress(total, label: str = "", **kw):
     """The progress display of long work (`experiments.common.Progress`, on stderr)."""
-    from aspace_jax.experiments.common import Progress
 
     return Progress(total, label, **kw)
 
@@ -173,7 +215,9 @@ def check_output(path, *, folder: bool = False, option: str = "-o", force: bool 
     existing output (another way out than --force)."""
     p = Path(path)
     if p.exists() and p.is_dir() != folder:
-        raise ValueError(f"{option} {p}: is {'a file' if folder else 'a folder'}, expected {'a folder' if folder else 'a file'}")
+        raise ValueError(
+            f"{option} {p}: is {'a file' if folder else 'a folder'}, expected {'a folder' if folder else 'a file'}"
+        )
     if not force and p.is_file():
         raise ValueError(f"{option} {p}: exists; pass --force to overwrite it{hint}")
     if not force and p.is_dir() and any(p.iterdir()):

@@ -10,8 +10,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from aspace_jax.cli import aspace_cmd, train
 from aspace_jax.cli._common import add_shared_args, particle_warning, print_json, table, warn
-from aspace_jax.data import atomic_folder
+from aspace_jax.cli.track import track_report
+from aspace_jax.core.files import atomic_folder
+from aspace_jax.datasets import catalogued as datasets
+from aspace_jax.plots import figures as plots
+from aspace_jax.prior.training import aspace_report, train_report
 
 
 def register(sub) -> None:
@@ -19,13 +24,17 @@ def register(sub) -> None:
     p.add_argument("--particles", type=int, default=500)
     p.add_argument("--runs", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
-    add_shared_args(p, out=("results/demo", "folder for the model and plots (default results/demo); one that "
-                                            "holds files is refused unless --force"))
+    add_shared_args(
+        p,
+        out=(
+            "results/demo",
+            "folder for the model and plots (default results/demo); one that holds files is refused unless --force",
+        ),
+    )
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from aspace_jax import datasets
 
     if args.particles < 1 or args.runs < 1:  # checked before minutes of training and plotting
         raise ValueError(f"--particles and --runs must be positive, got {args.particles} and {args.runs}")
@@ -44,18 +53,16 @@ def run(args) -> int:
 def _demo(args, out: Path, work: Path, root) -> dict:
     """The demo's three steps, its files written into ``work`` (moved to ``out`` when it
     ends; the paths printed are those in ``out``).  -> the --json summary."""
-    from aspace_jax import datasets, plots
-    from aspace_jax.cli import aspace_cmd, train
-    from aspace_jax.cli.track import track_report
-    from aspace_jax.training import aspace_report, train_report
 
     real = root is not None
     if real:
         print(f"data: {root} (CMU motion capture)")
     else:
-        print("data: none found, using the synthetic walker. For the real CMU walks, point at a folder holding "
-              "cmu/<subject>/<trial>.amc with --data DIR or the ASPACE_DATA environment variable "
-              "(default: ../shared/data beside the repository).")
+        print(
+            "data: none found, using the synthetic walker. For the real CMU walks, point at a folder holding "
+            "cmu/<subject>/<trial>.amc with --data DIR or the ASPACE_DATA environment variable "
+            "(default: ../shared/data beside the repository)."
+        )
 
     print("\n== 1. walking aSpace: explained variance and reconstruction error vs b (thesis fig. 6.4a) ==")
     tab = aspace_report("walk", args.data, 12, synthetic_fallback=True, plot=str(work / "aspace_b.png"))
@@ -63,28 +70,68 @@ def _demo(args, out: Path, work: Path, root) -> dict:
     print(f"plot: {out / 'aspace_b.png'}")
 
     print("\n== 2. walking action model (thesis §4.4) ==")
-    model, summary = train_report("walk", args.data, b=5, d=10, output=str(work / "walk_model.npz"),
-                                  plot=str(work / "walk_model.png"), synthetic=not real)
+    model, summary = train_report(
+        "walk",
+        args.data,
+        b=5,
+        d=10,
+        output=str(work / "walk_model.npz"),
+        plot=str(work / "walk_model.png"),
+        synthetic=not real,
+    )
     summary.update(output=str(out / "walk_model.npz"), plot=str(out / "walk_model.png"))  # where they end up
     print(train.report_text(summary))
     print(f"plot: {summary['plot']}")
 
     seq = datasets.test_sequence("S1" if real else "synthetic", args.data)
-    print(f"\n== 3. tracking the held-out sequence {seq.name} ({seq.trial}, {seq.cycles} cycles, "
-          f"{len(seq.joints)} frames) from head, left wrist and left heel, frontal view ==")
+    print(
+        f"\n== 3. tracking the held-out sequence {seq.name} ({seq.trial}, {seq.cycles} cycles, "
+        f"{len(seq.joints)} frames) from head, left wrist and left heel, frontal view =="
+    )
     rows, results = [], {}
     for variant in ("pft", "npft"):
         res, full = track_report(model, seq, "frontal", "3", variant, args.particles, args.runs, args.seed)
         results[variant] = res
-        rows.append([variant.upper(), res["mean_mm"], res["max_mm"], res["min_mm"], res["std_mm"],
-                     res["estimate_std_mm"], res["acceptance"], res["ms_per_frame"]])
-        plots.tracking_figure(full, seq.joints, work / f"track_{variant}.png",
-                              title=f"{seq.name}: {variant.upper()}, frontal view, 3 joints, N={args.particles}")
-    print(table(rows, ["tracker", "mean mm", "max mm", "min mm", "std mm", "std estimate mm",
-                       "predictions/accepted", f"ms/frame ({args.runs} runs)"]))
+        rows.append(
+            [
+                variant.upper(),
+                res["mean_mm"],
+                res["max_mm"],
+                res["min_mm"],
+                res["std_mm"],
+                res["estimate_std_mm"],
+                res["acceptance"],
+                res["ms_per_frame"],
+            ]
+        )
+        plots.tracking_figure(
+            full,
+            seq.joints,
+            work / f"track_{variant}.png",
+            title=f"{seq.name}: {variant.upper()}, frontal view, 3 joints, N={args.particles}",
+        )
+    print(
+        table(
+            rows,
+            [
+                "tracker",
+                "mean mm",
+                "max mm",
+                "min mm",
+                "std mm",
+                "std estimate mm",
+                "predictions/accepted",
+                f"ms/frame ({args.runs} runs)",
+            ],
+        )
+    )
     if real:
         print("thesis Table 6.3 (frontal, 3 joints, S1): PFT 24.42 mm, NPFT 77.08 mm")
     else:
         print("these are synthetic-walker results: not comparable with the thesis's Table 6.3 (CMU/HumanEva data)")
-    return {"data": "cmu" if real else "synthetic", "aspace": {"b": tab["b"], "explained": tab["explained"],
-            "error_mm": tab["error_mm"]}, "model": summary, "tracking": results}
+    return {
+        "data": "cmu" if real else "synthetic",
+        "aspace": {"b": tab["b"], "explained": tab["explained"], "error_mm": tab["error_mm"]},
+        "model": summary,
+        "tracking": results,
+    }

@@ -18,7 +18,27 @@ from __future__ import annotations
 import sys
 import time
 
-from aspace_jax.cli._common import add_shared_args, particle_warning, print_json, progress, table, warn
+import jax
+import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+import optax
+
+from aspace_jax.cli._common import (
+    add_shared_args,
+    particle_warning,
+    print_json,
+    progress,
+    table,
+    warn,
+)
+from aspace_jax.core.files import atomic_write
+from aspace_jax.datasets import catalogue
+from aspace_jax.datasets import catalogued as datasets
+from aspace_jax.prior import action_model
+from aspace_jax.tracker import TrackerConfig, TrackerParams
+from aspace_jax.tracker.differentiable import GradConfig
+from aspace_jax.tuning import fit as learn
 
 
 def register(sub) -> None:
@@ -31,39 +51,49 @@ def register(sub) -> None:
     p.add_argument("--windows", type=int, default=12, help="training windows (round-robin over trials)")
     p.add_argument("--keys", type=int, default=1, help="fixed filter keys per step (common random numbers)")
     p.add_argument("--lr", type=float, default=0.05, help="Adam learning rate on the log-parameters")
-    p.add_argument("--objective", choices=("reprojection", "heldout_joints", "marginal_likelihood"),
-                   default="reprojection",
-                   help="reprojection: 2D error on the observed joints; heldout_joints: 2D error on the joints "
-                        "NOT given to the tracker (needs a partial joint set); marginal_likelihood: -log p(I)")
-    p.add_argument("--learn", default="alpha,noise_scale",
-                   help="comma list of the parameters that move (the others keep the thesis defaults); "
-                        "default alpha,noise_scale: with a 2D objective gamma and k overfit (see module doc)")
+    p.add_argument(
+        "--objective",
+        choices=("reprojection", "heldout_joints", "marginal_likelihood"),
+        default="reprojection",
+        help="reprojection: 2D error on the observed joints; heldout_joints: 2D error on the joints "
+        "NOT given to the tracker (needs a partial joint set); marginal_likelihood: -log p(I)",
+    )
+    p.add_argument(
+        "--learn",
+        default="alpha,noise_scale",
+        help="comma list of the parameters that move (the others keep the thesis defaults); "
+        "default alpha,noise_scale: with a 2D objective gamma and k overfit (see module doc)",
+    )
     p.add_argument("--use-3d", action="store_true", help="objective on 3D ground-truth joints instead of 2D")
     p.add_argument("--views", default="lateral,frontal", help="comma list of training views")
-    p.add_argument("--joint-sets", default=None,
-                   help="comma list of training joint sets (default all,3; 3 for heldout_joints)")
-    p.add_argument("--filter", choices=("sigmoid", "hard"), default="sigmoid",
-                   help="posture filter in training (k learns only with sigmoid)")
+    p.add_argument(
+        "--joint-sets", default=None, help="comma list of training joint sets (default all,3; 3 for heldout_joints)"
+    )
+    p.add_argument(
+        "--filter",
+        choices=("sigmoid", "hard"),
+        default="sigmoid",
+        help="posture filter in training (k learns only with sigmoid)",
+    )
     p.add_argument("--temperature", type=float, default=0.25, help="sigmoid filter temperature (std units)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--holdout", default="auto", metavar="SUBJECT",
-                   help="a training subject whose trials the fit never sees and which then judges it: the learnt "
-                        "parameters are written only if they track that person better than the thesis defaults "
-                        "(3D error, the training views and joint sets), else the defaults are (default auto: the "
-                        "subject with the fewest training trials; none: no selection)")
+    p.add_argument(
+        "--holdout",
+        default="auto",
+        metavar="SUBJECT",
+        help="a training subject whose trials the fit never sees and which then judges it: the learnt "
+        "parameters are written only if they track that person better than the thesis defaults "
+        "(3D error, the training views and joint sets), else the defaults are (default auto: the "
+        "subject with the fewest training trials; none: no selection)",
+    )
     p.add_argument("--holdout-runs", type=int, default=4, help="runs per cell of the held-out comparison")
-    add_shared_args(p, plot="objective over steps",
-                    output=("TOML", "TOML with a [tracker] table (for 'track --params')"))
+    add_shared_args(
+        p, plot="objective over steps", output=("TOML", "TOML with a [tracker] table (for 'track --params')")
+    )
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    import jax
-    import optax
-
-    from aspace_jax import action_model, datasets, learn
-    from aspace_jax.tracker import TrackerConfig, TrackerParams
-    from aspace_jax.tracker.differentiable import GradConfig
 
     for name in ("steps", "particles", "frames", "windows", "keys"):
         if getattr(args, name) < 1:
@@ -80,53 +110,85 @@ def run(args) -> int:
         raise ValueError("--joint-sets: heldout_joints needs joints hidden from the tracker; drop 'all'")
     if (msg := particle_warning(args.particles)) is not None:
         warn(args, msg)
-    print(f"fit-params: learning {', '.join(learn_names)} for {args.model} on the '{args.action}' training trials "
-          f"({args.objective}{', 3D' if args.use_3d else ''}, N={args.particles}, {args.steps} steps, Adam lr "
-          f"{args.lr}, views {', '.join(views)}, joint sets {', '.join(jsets)}) -> {args.output}",
-          file=sys.stderr, flush=True)
+    print(
+        f"fit-params: learning {', '.join(learn_names)} for {args.model} on the '{args.action}' training trials "
+        f"({args.objective}{', 3D' if args.use_3d else ''}, N={args.particles}, {args.steps} steps, Adam lr "
+        f"{args.lr}, views {', '.join(views)}, joint sets {', '.join(jsets)}) -> {args.output}",
+        file=sys.stderr,
+        flush=True,
+    )
     model = action_model.load(args.model)
     holdout = holdout_subject(args.holdout, args.action)
-    seqs, trials = datasets.load_train_sequences(model, args.data, args.action, args.frames, views, jsets, args.windows,
-                                                 exclude_subjects=() if holdout is None else (holdout,))
+    seqs, trials = learn.load_train_sequences(
+        model,
+        args.data,
+        args.action,
+        args.frames,
+        views,
+        jsets,
+        args.windows,
+        exclude_subjects=() if holdout is None else (holdout,),
+    )
     config = TrackerConfig.defaults("pft", n_particles=args.particles, d=int(model.d))
     grad = GradConfig(filter=args.filter, temperature=args.temperature)
     init = TrackerParams.defaults()
-    print(f"fit-params: {seqs.joints.shape[0]} windows x {seqs.joints.shape[1]} frames of {', '.join(trials)}",
-          file=sys.stderr, flush=True)
+    print(
+        f"fit-params: {seqs.joints.shape[0]} windows x {seqs.joints.shape[1]} frames of {', '.join(trials)}",
+        file=sys.stderr,
+        flush=True,
+    )
     t0 = time.perf_counter()
     bar = progress(args.steps, "fit-params")
     bar.note("compiling the first step")
 
     def step_done(s, val, p):
-        bar.update(what=f"objective {val:.4f}  alpha {float(p.alpha):.3f}  gamma {float(p.gamma):.3f}  "
-                        f"k {float(p.k):.3f}  noise_scale {float(p.noise_scale):.3f}")
+        bar.update(
+            what=f"objective {val:.4f}  alpha {float(p.alpha):.3f}  gamma {float(p.gamma):.3f}  "
+            f"k {float(p.k):.3f}  noise_scale {float(p.noise_scale):.3f}"
+        )
 
     try:
         params, hist = learn.fit_tracker_params(
-            model, seqs, init, optax.adam(args.lr), args.steps, jax.random.PRNGKey(args.seed), config=config,
-            grad=grad, objective=args.objective, use_3d=args.use_3d, n_keys=args.keys, learn=learn_names,
-            callback=step_done)
+            model,
+            seqs,
+            init,
+            optax.adam(args.lr),
+            args.steps,
+            jax.random.PRNGKey(args.seed),
+            config=config,
+            grad=grad,
+            objective=args.objective,
+            use_3d=args.use_3d,
+            n_keys=args.keys,
+            learn=learn_names,
+            callback=step_done,
+        )
     finally:
         bar.close()
     obj_name = "3d_joint_error" if args.use_3d else args.objective
-    comment = (f"learnt by aspace-jax fit-params: objective {obj_name}, learn {','.join(learn_names)}, "
-               f"{args.steps} steps, windows {args.windows}x{args.frames} frames, joint sets {','.join(jsets)}, "
-               f"N={args.particles}, trials {', '.join(trials)}\n"
-               f"objective {hist['objective'][0]:.4f} -> {hist['objective'][-1]:.4f}")
+    comment = (
+        f"learnt by aspace-jax fit-params: objective {obj_name}, learn {','.join(learn_names)}, "
+        f"{args.steps} steps, windows {args.windows}x{args.frames} frames, joint sets {','.join(jsets)}, "
+        f"N={args.particles}, trials {', '.join(trials)}\n"
+        f"objective {hist['objective'][0]:.4f} -> {hist['objective'][-1]:.4f}"
+    )
     params, judged, comment = select_on_holdout(model, holdout, params, init, views, jsets, args, comment)
     text = params.to_toml(comment)
-    from aspace_jax.data import atomic_write
 
     atomic_write(args.output, lambda fh: fh.write(text), binary=False)
     out = {f: float(getattr(params, f)) for f in TrackerParams._fields}
-    out.update(objective=args.objective, initial=float(hist["objective"][0]), final=float(hist["objective"][-1]),
-               steps=args.steps, output=args.output, seconds=time.perf_counter() - t0, holdout=holdout,
-               judged=judged)
+    out.update(
+        objective=args.objective,
+        initial=float(hist["objective"][0]),
+        final=float(hist["objective"][-1]),
+        steps=args.steps,
+        output=args.output,
+        seconds=time.perf_counter() - t0,
+        holdout=holdout,
+        judged=judged,
+    )
     if args.plot:
-        import matplotlib
-
         matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
 
         fig, ax = plt.subplots(figsize=(6, 3.5))
         ax.plot(hist["objective"], marker=".")
@@ -143,8 +205,10 @@ def run(args) -> int:
         print(table([[out[f] for f in TrackerParams._fields]], list(TrackerParams._fields), floatfmt=".4f"))
         print(f"objective {out['initial']:.4f} -> {out['final']:.4f}; saved: {args.output}")
         if judged is not None:
-            print(f"held-out subject {holdout}: learnt {judged['learnt_mm']:.2f} mm, defaults "
-                  f"{judged['defaults_mm']:.2f} mm; written: the {judged['selected']}")
+            print(
+                f"held-out subject {holdout}: learnt {judged['learnt_mm']:.2f} mm, defaults "
+                f"{judged['defaults_mm']:.2f} mm; written: the {judged['selected']}"
+            )
         if args.plot:
             print(f"plot: {args.plot}")
     return 0
@@ -153,7 +217,6 @@ def run(args) -> int:
 def holdout_subject(choice: str, action: str):
     """The training subject --holdout names (auto: the one with the fewest training
     trials, ties to the last id; none: None).  ValueError naming the subjects there are."""
-    from aspace_jax.mocap import catalogue
 
     cat = catalogue.load()
     trials = cat.trials(action, "train")
@@ -161,14 +224,18 @@ def holdout_subject(choice: str, action: str):
     if str(choice).lower() == "none":
         return None
     if len(subjects) < 2:
-        raise ValueError(f"--holdout: the training split of {action!r} has {len(subjects)} subject(s); holding "
-                         "one out needs two (or --holdout none)")
+        raise ValueError(
+            f"--holdout: the training split of {action!r} has {len(subjects)} subject(s); holding "
+            "one out needs two (or --holdout none)"
+        )
     if str(choice).lower() == "auto":
         count = {s: sum(cat.entries[t].subject == s for t in trials) for s in subjects}
         return min(reversed(subjects), key=lambda s: count[s])
     if choice not in subjects:
-        raise ValueError(f"--holdout: {choice!r} is not a training subject of {action!r}; expected one of "
-                         f"{', '.join(subjects)}, auto or none")
+        raise ValueError(
+            f"--holdout: {choice!r} is not a training subject of {action!r}; expected one of "
+            f"{', '.join(subjects)}, auto or none"
+        )
     return choice
 
 
@@ -184,12 +251,17 @@ def select_on_holdout(model, holdout, learnt, defaults, views, joint_sets, args,
         judged = judge_on_holdout(model, holdout, learnt, defaults, views, joint_sets, args)
     finally:
         bar.close()
-    comment += (f"\nheld-out subject {holdout}: learnt {judged['learnt_mm']:.2f} mm, defaults "
-                f"{judged['defaults_mm']:.2f} mm -> {judged['selected']}")
+    comment += (
+        f"\nheld-out subject {holdout}: learnt {judged['learnt_mm']:.2f} mm, defaults "
+        f"{judged['defaults_mm']:.2f} mm -> {judged['selected']}"
+    )
     if judged["selected"] == "learnt":
         return learnt, judged, comment
-    warn(args, f"the learnt parameters track held-out subject {holdout} worse than the defaults "
-               f"({judged['learnt_mm']:.2f} vs {judged['defaults_mm']:.2f} mm): writing the defaults")
+    warn(
+        args,
+        f"the learnt parameters track held-out subject {holdout} worse than the defaults "
+        f"({judged['learnt_mm']:.2f} vs {judged['defaults_mm']:.2f} mm): writing the defaults",
+    )
     return defaults, judged, comment
 
 
@@ -198,23 +270,38 @@ def judge_on_holdout(model, subject: str, learnt, defaults, views, joint_sets, a
     subject's training trials, PFT, the fit's views × joint sets, the same keys for both
     (`learn.compare_params`), frame-weighted over the trials.  -> {learnt_mm,
     defaults_mm, selected: "learnt" | "defaults", cells}."""
-    import numpy as np
-
-    from aspace_jax import datasets, learn
-    from aspace_jax.mocap import catalogue
 
     cat = catalogue.load()
-    seqs = [q for t in cat.trials(args.action, "train") if cat.entries[t].subject == subject
-            for q in datasets.trial_sequences(t, args.data)]
+    seqs = [
+        q
+        for t in cat.trials(args.action, "train")
+        if cat.entries[t].subject == subject
+        for q in datasets.trial_sequences(t, args.data)
+    ]
     cells = [("pft", v, j) for v in views for j in joint_sets]
     rows, w = [], []
     for q in seqs:
-        rows.append(learn.compare_params(model, q, defaults, learnt, cells, runs=args.holdout_runs,
-                                         particles=max(args.particles, 200), seed=args.seed))
+        rows.append(
+            learn.compare_params(
+                model,
+                q,
+                defaults,
+                learnt,
+                cells,
+                runs=args.holdout_runs,
+                particles=max(args.particles, 200),
+                seed=args.seed,
+            )
+        )
         w.append(len(q.joints))
     mean = lambda k: float(np.average([np.mean([r[c][k] for c in r]) for r in rows], weights=w))
-    out = {"learnt_mm": mean("learnt_mm"), "defaults_mm": mean("thesis_mm"),
-           "cells": {c: {k: float(np.average([r[c][k] for r in rows], weights=w)) for k in ("learnt_mm", "thesis_mm")}
-                     for c in rows[0]}}
+    out = {
+        "learnt_mm": mean("learnt_mm"),
+        "defaults_mm": mean("thesis_mm"),
+        "cells": {
+            c: {k: float(np.average([r[c][k] for r in rows], weights=w)) for k in ("learnt_mm", "thesis_mm")}
+            for c in rows[0]
+        },
+    }
     out["selected"] = "learnt" if out["learnt_mm"] < out["defaults_mm"] else "defaults"
     return out

@@ -7,14 +7,28 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from aspace_jax.cli._common import add_motion_args, add_shared_args, motion_options, print_json, warn
+import numpy as np
+
+from aspace_jax.cli._common import (
+    add_motion_args,
+    add_shared_args,
+    motion_options,
+    print_json,
+    warn,
+)
+from aspace_jax.core import body
+from aspace_jax.datasets import catalogued as datasets
+from aspace_jax.io import mocap
+from aspace_jax.io.mocap import asf_amc
 
 
 def register(subparsers):
-    p = subparsers.add_parser("info", help="summarise motion-capture files (frames, fps, cycles, limb lengths, "
-                                           "convention or marker set, units, joints found)")
-    p.add_argument("files", nargs="+", metavar="FILE",
-                   help=".amc, .bvh, .trc or .c3d file, or a CMU trial id (16_15)")
+    p = subparsers.add_parser(
+        "info",
+        help="summarise motion-capture files (frames, fps, cycles, limb lengths, "
+        "convention or marker set, units, joints found)",
+    )
+    p.add_argument("files", nargs="+", metavar="FILE", help=".amc, .bvh, .trc or .c3d file, or a CMU trial id (16_15)")
     p.add_argument("--skeleton", help="ASF skeleton for .amc files (default: <subject>.asf beside the file)")
     add_motion_args(p)
     add_shared_args(p)
@@ -26,9 +40,6 @@ def summary(path, skeleton=None, **options) -> dict:
     cycle_frames, limb_lengths_mm (per limb; None for a limb with a missing joint),
     format, convention, markerset, units, units_inferred, up, up_inferred,
     joints_found, joints_missing, methods (marker files), static."""
-    import numpy as np
-
-    from aspace_jax import body, mocap
 
     pr = mocap.probe(path, skeleton, **options)
     try:
@@ -43,18 +54,29 @@ def summary(path, skeleton=None, **options) -> dict:
         ok = np.isfinite(n[:, i])
         lengths[limb] = round(float(n[ok, i].mean()) * 1000.0, 2) if ok.any() else None
     return {
-        "file": str(path), "name": m.name, "frames": int(m.joints.shape[0]), "fps": float(m.fps),
-        "duration_s": float(m.joints.shape[0] / m.fps), "cycles": len(cyc), "cycle_frames": [list(c) for c in cyc],
-        "limb_lengths_mm": lengths, "format": pr.format, "convention": pr.convention, "markerset": pr.markerset,
-        "units": pr.units, "units_inferred": pr.units_inferred, "up": pr.up, "up_inferred": pr.up_inferred,
-        "joints_found": list(pr.found), "joints_missing": list(pr.missing), "methods": pr.methods,
+        "file": str(path),
+        "name": m.name,
+        "frames": int(m.joints.shape[0]),
+        "fps": float(m.fps),
+        "duration_s": float(m.joints.shape[0] / m.fps),
+        "cycles": len(cyc),
+        "cycle_frames": [list(c) for c in cyc],
+        "limb_lengths_mm": lengths,
+        "format": pr.format,
+        "convention": pr.convention,
+        "markerset": pr.markerset,
+        "units": pr.units,
+        "units_inferred": pr.units_inferred,
+        "up": pr.up,
+        "up_inferred": pr.up_inferred,
+        "joints_found": list(pr.found),
+        "joints_missing": list(pr.missing),
+        "methods": pr.methods,
         "static": pr.static,
     }
 
 
 def run(args) -> int:
-    from aspace_jax import body, datasets
-    from aspace_jax.mocap import asf_amc
 
     paths = [datasets.motion_path(f, args.data) for f in args.files]
     if args.skeleton:  # checked before a warning about whose skeleton it is
@@ -70,16 +92,20 @@ def run(args) -> int:
     summaries = []
     for path in paths:
         ext = Path(path).suffix.lower()
-        summaries.append(summary(path, args.skeleton if ext == ".amc" else None,
-                                 **datasets.load_options(path, options)))
+        summaries.append(
+            summary(path, args.skeleton if ext == ".amc" else None, **datasets.load_options(path, options))
+        )
     for s in summaries:
         print(f"{s['file']}")
         print(f"  frames {s['frames']}  fps {s['fps']:g}  duration {s['duration_s']:.2f} s  cycles {s['cycles']}")
         inferred = {True: " (inferred)", False: ""}
-        what = (f"convention {s['convention']}  " if s["convention"] else "") + \
-            (f"marker set {s['markerset']}  " if s["markerset"] else "")
-        print(f"  {s['format']}  {what}units {s['units']}{inferred[s['units_inferred']]}  "
-              f"up {s['up']}{inferred[s['up_inferred']]}")
+        what = (f"convention {s['convention']}  " if s["convention"] else "") + (
+            f"marker set {s['markerset']}  " if s["markerset"] else ""
+        )
+        print(
+            f"  {s['format']}  {what}units {s['units']}{inferred[s['units_inferred']]}  "
+            f"up {s['up']}{inferred[s['up_inferred']]}"
+        )
         print(f"  joints found {len(s['joints_found'])}: {', '.join(s['joints_found'])}")
         print(f"  joints missing {len(s['joints_missing'])}: {', '.join(s['joints_missing']) or '-'}")
         if s["static"]:

@@ -1,29 +1,59 @@
 """``aspace-jax recognise``: which action a test sequence shows, frame by frame, from the
-action posterior of a tracker with a model of several actions (`aspace_jax.recognition`)."""
+action posterior of a tracker with a model of several actions (`aspace_jax.evaluation.recognition`)."""
 
 from __future__ import annotations
 
+import json
 import sys
 
-from aspace_jax.cli._common import HEARTBEAT_S, add_shared_args, check_output, emit, particle_warning, progress, \
-    table, warn
-from aspace_jax.cli.track import add_tracking_args
+import numpy as np
+
+from aspace_jax.cli._common import (
+    HEARTBEAT_S,
+    add_shared_args,
+    check_output,
+    emit,
+    particle_warning,
+    progress,
+    table,
+    warn,
+)
+from aspace_jax.cli.track import add_tracking_args, load_params, parse_rates, track_report
+from aspace_jax.core.files import atomic_write
+from aspace_jax.datasets import catalogue
+from aspace_jax.datasets import catalogued as datasets
+from aspace_jax.evaluation import recognition
+from aspace_jax.evaluation.protocol import unobserved_frames
+from aspace_jax.experiments.common import clean
+from aspace_jax.plots import actions as plots_actions
+from aspace_jax.prior import action_model
 
 #: the refusal of a model of one action
 ONE_ACTION = "recognise needs a model of several actions: train one with --actions walk,run"
 
 
 def register(sub) -> None:
-    p = sub.add_parser("recognise", help="recognise the action of a test sequence frame by frame from the tracker's "
-                                         "action posterior (a model of several actions)")
-    p.add_argument("--model", required=True,
-                   help="model of several actions (.npz) from 'aspace-jax train --actions walk,run'")
-    p.add_argument("--test", required=True,
-                   help="test sequence: catalogue name (S1, S2, R1, R2), trial id (16_16), file (.amc/.bvh) or "
-                        "'synthetic' (a walk)")
+    p = sub.add_parser(
+        "recognise",
+        help="recognise the action of a test sequence frame by frame from the tracker's "
+        "action posterior (a model of several actions)",
+    )
+    p.add_argument(
+        "--model", required=True, help="model of several actions (.npz) from 'aspace-jax train --actions walk,run'"
+    )
+    p.add_argument(
+        "--test",
+        required=True,
+        help="test sequence: catalogue name (S1, S2, R1, R2), trial id (16_16), file (.amc/.bvh) or "
+        "'synthetic' (a walk)",
+    )
     add_tracking_args(p, ("pft", "npft"))  # the generic PF keeps no window of the model, so no action
-    p.add_argument("--labels-json", metavar="FILE", default=None,
-                   help="write the per-frame labels (and the posterior) as JSON to FILE")
+    p.add_argument(
+        "--labels-json",
+        metavar="FILE",
+        default=None,
+        help="write the per-frame labels (and the posterior) as JSON to FILE",
+    )
     add_shared_args(p, plot="action posterior over time above the error per frame")
     p.set_defaults(func=run)
 
@@ -32,7 +62,6 @@ def true_action(seq) -> tuple[str | None, str]:
     """The action a test sequence shows and where that is known from: (name or None,
     a phrase).  The synthetic walker walks; any other sequence takes the catalogue's
     label of its trial (None when the trial is not catalogued)."""
-    from aspace_jax.mocap import catalogue
 
     if seq.source == "synthetic":
         return "walk", "the synthetic walker"
@@ -46,7 +75,6 @@ def true_action(seq) -> tuple[str | None, str]:
 def segments(frames, labels, posterior, names) -> list[dict]:
     """Runs of equal labels: [{from, to (frames, inclusive), label (name), frames (count),
     mean_posterior (that label's mean posterior over the run)}]."""
-    import numpy as np
 
     labels = np.asarray(labels)
     out = []
@@ -54,29 +82,27 @@ def segments(frames, labels, posterior, names) -> list[dict]:
     for t in range(1, len(labels) + 1):
         if t == len(labels) or labels[t] != labels[start]:
             k = int(labels[start])
-            out.append({"from": int(frames[start]), "to": int(frames[t - 1]), "label": names[k],
-                        "frames": t - start, "mean_posterior": float(np.mean(posterior[start:t, k]))})
+            out.append(
+                {
+                    "from": int(frames[start]),
+                    "to": int(frames[t - 1]),
+                    "label": names[k],
+                    "frames": t - start,
+                    "mean_posterior": float(np.mean(posterior[start:t, k])),
+                }
+            )
             start = t
     return out
 
 
 def write_labels(path, obj) -> None:
     """The per-frame labels JSON, written all at once (strict JSON: no NaN tokens)."""
-    import json
-
-    from aspace_jax.data import atomic_write
-    from aspace_jax.experiments.common import clean
 
     text = json.dumps(clean(obj), sort_keys=True, allow_nan=False, indent=1) + "\n"
     atomic_write(path, lambda fh: fh.write(text), binary=False)
 
 
 def run(args) -> int:
-    import numpy as np
-
-    from aspace_jax import action_model, datasets, recognition
-    from aspace_jax.cli.track import load_params, parse_rates, track_report
-    from aspace_jax.tracking import unobserved_frames
 
     if args.particles < 1 or args.runs < 1:  # checked before the model and the data are read
         raise ValueError(f"--particles and --runs must be positive, got {args.particles} and {args.runs}")
@@ -86,9 +112,12 @@ def run(args) -> int:
     if (msg := particle_warning(args.particles)) is not None:
         warn(args, msg)
     rate_text = ",".join(f"{r:g}" for r in rates)
-    print(f"recognise: {args.test} with model {args.model}, {args.tracker.upper()}, N={args.particles}, "
-          f"{args.view} view, joints={args.joints}, {args.runs} runs, seed {args.seed}, rates {rate_text}",
-          file=sys.stderr, flush=True)
+    print(
+        f"recognise: {args.test} with model {args.model}, {args.tracker.upper()}, N={args.particles}, "
+        f"{args.view} view, joints={args.joints}, {args.runs} runs, seed {args.seed}, rates {rate_text}",
+        file=sys.stderr,
+        flush=True,
+    )
     with progress(4 if args.plot else 3, "recognise", every=0.0, heartbeat=HEARTBEAT_S, eta=False) as bar:
         bar.note("reading the model")
         model = action_model.load(args.model)
@@ -100,20 +129,26 @@ def run(args) -> int:
         params = load_params(args.params) if args.params else None
         bar.update(what=f"sequence {seq.name} read ({len(seq.joints)} frames)")
         bar.note(f"compiling and tracking {args.runs} runs")
-        out, res = track_report(model, seq, args.view, args.joints, args.tracker, args.particles, args.runs,
-                                args.seed, params, rates=rates)
+        out, res = track_report(
+            model, seq, args.view, args.joints, args.tracker, args.particles, args.runs, args.seed, params, rates=rates
+        )
         bar.update(what=f"tracked: {out['ms_per_frame']:.2f} ms/frame, compile {out['compile_s']:.1f} s")
         action, known = true_action(seq)
         truth = action if action in names else None
         rec = recognition.recognise(res.outputs.action_posterior, names, truth)
         errors = np.asarray(res.errors, float)  # (R,T) mm
         if args.plot:
-            from aspace_jax import plots_actions
-
             plots_actions.action_posterior_figure(
-                res.frames, rec.posterior, names, errors, args.plot, truth=truth, labels=rec.labels,
+                res.frames,
+                rec.posterior,
+                names,
+                errors,
+                args.plot,
+                truth=truth,
+                labels=rec.labels,
                 title=f"{seq.name}: action posterior, {args.tracker.upper()} {args.view} {args.joints}, "
-                      f"N={args.particles}, {args.runs} runs")
+                f"N={args.particles}, {args.runs} runs",
+            )
             bar.update(what=f"plot saved ({args.plot})")
     frames = np.asarray(res.frames, int)
     segs = segments(frames, rec.labels, rec.posterior, names)
@@ -130,31 +165,66 @@ def run(args) -> int:
     missing = unobserved_frames(res)
     if len(missing):
         shown = ", ".join(str(int(f)) for f in missing[:8]) + (", ..." if len(missing) > 8 else "")
-        warn(args, f"{len(missing)} of {len(frames)} tracked frames had no valid observation (frames {shown}): "
-                   "their labels are the motion prior's alone")
-    record = {"sequence": seq.name, "trial": seq.trial, "model": str(args.model), "actions": list(names),
-              "frames": frames.tolist(), "labels": labels, "posterior": rec.posterior.tolist(),
-              "truth": truth, "accuracy": rec.accuracy, "switch": switch}
+        warn(
+            args,
+            f"{len(missing)} of {len(frames)} tracked frames had no valid observation (frames {shown}): "
+            "their labels are the motion prior's alone",
+        )
+    record = {
+        "sequence": seq.name,
+        "trial": seq.trial,
+        "model": str(args.model),
+        "actions": list(names),
+        "frames": frames.tolist(),
+        "labels": labels,
+        "posterior": rec.posterior.tolist(),
+        "truth": truth,
+        "accuracy": rec.accuracy,
+        "switch": switch,
+    }
     if args.labels_json:
         write_labels(args.labels_json, record)
-    summary = dict(record, truth_source=known, truth_note=why, sequence_action=action, segments=segs,
-                   errors=errors.mean(axis=0).tolist(), mean_mm=out["mean_mm"], max_mm=out["max_mm"],
-                   min_mm=out["min_mm"], std_mm=out["std_mm"], view=args.view, joints=args.joints,
-                   tracker=args.tracker, particles=args.particles, runs=args.runs, seed=args.seed,
-                   rates=list(rates), mean_rate=float(np.mean(res.outputs.rate)),
-                   ms_per_frame=out["ms_per_frame"], compile_s=out["compile_s"], labels_json=args.labels_json)
+    summary = dict(
+        record,
+        truth_source=known,
+        truth_note=why,
+        sequence_action=action,
+        segments=segs,
+        errors=errors.mean(axis=0).tolist(),
+        mean_mm=out["mean_mm"],
+        max_mm=out["max_mm"],
+        min_mm=out["min_mm"],
+        std_mm=out["std_mm"],
+        view=args.view,
+        joints=args.joints,
+        tracker=args.tracker,
+        particles=args.particles,
+        runs=args.runs,
+        seed=args.seed,
+        rates=list(rates),
+        mean_rate=float(np.mean(res.outputs.rate)),
+        ms_per_frame=out["ms_per_frame"],
+        compile_s=out["compile_s"],
+        labels_json=args.labels_json,
+    )
     rows = [[s["from"], s["to"], s["label"], s["mean_posterior"]] for s in segs]
-    lines = [f"recognising {seq.name} ({seq.trial}, frames {seq.frames[0]}-{seq.frames[1]}, {seq.cycles} cycles) "
-             f"with a model of {', '.join(names)}, {args.tracker.upper()}, N={args.particles}, {args.view} view, "
-             f"joints={args.joints}, {args.runs} runs, rates {rate_text}",
-             table(rows, ["from frame", "to frame", "label", "mean posterior"])]
+    lines = [
+        f"recognising {seq.name} ({seq.trial}, frames {seq.frames[0]}-{seq.frames[1]}, {seq.cycles} cycles) "
+        f"with a model of {', '.join(names)}, {args.tracker.upper()}, N={args.particles}, {args.view} view, "
+        f"joints={args.joints}, {args.runs} runs, rates {rate_text}",
+        table(rows, ["from frame", "to frame", "label", "mean posterior"]),
+    ]
     if truth is not None:
-        lines.append(f"accuracy against {known} ({truth}): {100 * rec.accuracy:.1f} % of {len(frames)} tracked "
-                     f"frames; the label stays {labels[-1]} from frame {switch}")
+        lines.append(
+            f"accuracy against {known} ({truth}): {100 * rec.accuracy:.1f} % of {len(frames)} tracked "
+            f"frames; the label stays {labels[-1]} from frame {switch}"
+        )
     else:
         lines.append(f"accuracy: none ({why}); the label stays {labels[-1]} from frame {switch}")
-    lines.append(f"mean error {out['mean_mm']:.2f} mm (runs {out['min_mm']:.2f}-{out['max_mm']:.2f} mm), "
-                 f"{out['ms_per_frame']:.2f} ms/frame for {args.runs} runs (compile {out['compile_s']:.1f} s)")
+    lines.append(
+        f"mean error {out['mean_mm']:.2f} mm (runs {out['min_mm']:.2f}-{out['max_mm']:.2f} mm), "
+        f"{out['ms_per_frame']:.2f} ms/frame for {args.runs} runs (compile {out['compile_s']:.1f} s)"
+    )
     if args.labels_json:
         lines.append(f"labels: {args.labels_json}")
     emit(args, summary, "\n".join(lines))

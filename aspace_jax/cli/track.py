@@ -4,17 +4,37 @@ from __future__ import annotations
 
 import sys
 
+import jax
+import numpy as np
+
 from aspace_jax.cli import track_keypoints
-from aspace_jax.cli._common import (HEARTBEAT_S, add_motion_args, add_shared_args, motion_options,
-                                    particle_warning, print_json, progress, table, warn)
+from aspace_jax.cli._common import (
+    HEARTBEAT_S,
+    add_motion_args,
+    add_shared_args,
+    motion_options,
+    particle_warning,
+    print_json,
+    progress,
+    table,
+    warn,
+)
+from aspace_jax.core import body
+from aspace_jax.datasets import catalogued as datasets
+from aspace_jax.evaluation import misfit
+from aspace_jax.evaluation.protocol import at_model_rate, for_model, track_test_sequence, unobserved_frames
+from aspace_jax.plots import figures as plots
+from aspace_jax.prior import action_model
+from aspace_jax.tracker import TrackerConfig, TrackerParams
+from aspace_jax.tracker.person import PersonConfig, observes_enough
+from aspace_jax.tuning.calibration import AdaptConfig
+from aspace_jax.tuning.refine import RefineConfig
 
 
 def person_choice(model, joints: str, choice: str, obs_std=None):
     """The `person.PersonConfig` of --person and --person-obs-std for this model and
     joint set, or None (not estimated).  ValueError for --person on with a model that
     has no person prior."""
-    from aspace_jax import body
-    from aspace_jax.person import PersonConfig, observes_enough
 
     if choice == "off":
         return None
@@ -29,30 +49,59 @@ def person_choice(model, joints: str, choice: str, obs_std=None):
 
 
 def register(sub) -> None:
-    p = sub.add_parser("track", help="track a test sequence from 2D joints (error table over runs, Table 6.3), "
-                                     "or a 2D keypoint file with no ground truth (--keypoints)")
+    p = sub.add_parser(
+        "track",
+        help="track a test sequence from 2D joints (error table over runs, Table 6.3), "
+        "or a 2D keypoint file with no ground truth (--keypoints)",
+    )
     p.add_argument("--model", required=True, help="action model (.npz) from 'aspace-jax train'")
-    p.add_argument("--test", default=None,
-                   help="test sequence: catalogue name (S1, S2), trial id (16_16), file (.amc/.bvh/.trc/.c3d) or "
-                        "'synthetic' (or --keypoints); a file's joints no marker gives are not observed nor scored, "
-                        "and a file at another frame rate than the model's is resampled to it")
+    p.add_argument(
+        "--test",
+        default=None,
+        help="test sequence: catalogue name (S1, S2), trial id (16_16), file (.amc/.bvh/.trc/.c3d) or "
+        "'synthetic' (or --keypoints); a file's joints no marker gives are not observed nor scored, "
+        "and a file at another frame rate than the model's is resampled to it",
+    )
     add_tracking_args(p, ("pft", "npft", "generic"))
-    p.add_argument("--refine", type=int, default=0, metavar="STEPS",
-                   help="gradient steps refining each frame's estimate on its log-posterior (default 0: off)")
+    p.add_argument(
+        "--refine",
+        type=int,
+        default=0,
+        metavar="STEPS",
+        help="gradient steps refining each frame's estimate on its log-posterior (default 0: off)",
+    )
     p.add_argument("--refine-lr", type=float, default=0.02, help="Adam step size of the refinement")
-    p.add_argument("--adapt", type=int, default=0, metavar="STEPS",
-                   help="learn the subject's posture offset online: Adam steps after every --adapt-chunk "
-                        "frames (default 0: off; see aspace_jax.calibration)")
+    p.add_argument(
+        "--adapt",
+        type=int,
+        default=0,
+        metavar="STEPS",
+        help="learn the subject's posture offset online: Adam steps after every --adapt-chunk "
+        "frames (default 0: off; see aspace_jax.tuning.calibration)",
+    )
     p.add_argument("--adapt-chunk", type=int, default=20, help="frames between two calibration updates")
-    p.add_argument("--adapt-prior", type=float, default=0.1,
-                   help="prior std of each offset coordinate (direction cosines; default 0.1)")
+    p.add_argument(
+        "--adapt-prior",
+        type=float,
+        default=0.1,
+        help="prior std of each offset coordinate (direction cosines; default 0.1)",
+    )
     p.add_argument("--adapt-symmetric", action="store_true", help="keep the learnt offset left-right symmetric")
-    p.add_argument("--person", choices=("auto", "on", "off"), default="auto",
-                   help="estimate the person's static posture offset online (aspace_jax.person; the model needs "
-                        "a person prior, 'train --person'): auto (default) does so when the model has one and "
-                        "--joints observes at least 8 joints, which fewer do not constrain")
-    p.add_argument("--person-obs-std", type=float, default=None, metavar="M",
-                   help="misfit (m at the subject's depth) of one point that is not the offset (default 0.05)")
+    p.add_argument(
+        "--person",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="estimate the person's static posture offset online (aspace_jax.tracker.person; the model needs "
+        "a person prior, 'train --person'): auto (default) does so when the model has one and "
+        "--joints observes at least 8 joints, which fewer do not constrain",
+    )
+    p.add_argument(
+        "--person-obs-std",
+        type=float,
+        default=None,
+        metavar="M",
+        help="misfit (m at the subject's depth) of one point that is not the offset (default 0.05)",
+    )
     add_motion_args(p.add_argument_group("motion file of --test (as for 'aspace-jax info')"))
     add_shared_args(p, plot="error per frame and stick figures (--keypoints: the 2D fit and the path)")
     track_keypoints.add_args(p)
@@ -62,7 +111,9 @@ def register(sub) -> None:
 def add_tracking_args(p, trackers) -> None:
     """The tracking options `track` and `recognise` share: --cycles, --view, --joints,
     --tracker (one of ``trackers``), --particles, --runs, --seed, --params, --rates."""
-    p.add_argument("--cycles", type=int, default=None, help="complete cycles to track (default: 4 or the sequence's own)")
+    p.add_argument(
+        "--cycles", type=int, default=None, help="complete cycles to track (default: 4 or the sequence's own)"
+    )
     p.add_argument("--view", choices=("lateral", "frontal"), default="lateral")
     p.add_argument("--joints", default="all", help="observed joints: all, 3 (head,l_wrist,l_heel) or a comma list")
     p.add_argument("--tracker", choices=tuple(trackers), default="pft")
@@ -70,15 +121,18 @@ def add_tracking_args(p, trackers) -> None:
     p.add_argument("--runs", type=int, default=30)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--params", default=None, help="tracker parameters (TOML from 'aspace-jax fit-params')")
-    p.add_argument("--rates", default="1", metavar="LIST",
-                   help="playback rates the match compares the history at, a comma list such as 0.8,1,1.25 "
-                        "(default 1, the thesis's: the person moves at the model's pace; several follow a "
-                        "faster or slower person; with --keypoints the JSON holds the mean rate per frame)")
+    p.add_argument(
+        "--rates",
+        default="1",
+        metavar="LIST",
+        help="playback rates the match compares the history at, a comma list such as 0.8,1,1.25 "
+        "(default 1, the thesis's: the person moves at the model's pace; several follow a "
+        "faster or slower person; with --keypoints the JSON holds the mean rate per frame)",
+    )
 
 
 def load_params(path):
     """TrackerParams from a TOML file with a [tracker] table (`TrackerParams.from_toml`)."""
-    from aspace_jax.tracker import TrackerParams
 
     return TrackerParams.from_toml(path)
 
@@ -86,7 +140,6 @@ def load_params(path):
 def parse_rates(text, option: str = "--rates") -> tuple:
     """A comma list of playback rates ("0.8,1,1.25") -> a tuple of floats, checked as
     `TrackerConfig` checks them (distinct, in [0.1, 4]); ValueError naming ``option``."""
-    from aspace_jax.tracker import TrackerConfig
 
     parts = [r.strip() for r in str(text).split(",")]
     try:
@@ -104,38 +157,59 @@ def tracker_config(model, variant: str, particles: int, rates=(1.0,)):
     ``particles``, the model's d and the playback ``rates``.  The PFT of a model of
     several actions filters all its b directions (its first ones are the first action's
     alone)."""
-    from aspace_jax.tracker import TrackerConfig
-    from aspace_jax.tracking import for_model
 
-    return for_model(TrackerConfig.defaults(variant, n_particles=particles, d=int(model.d), rates=tuple(rates)),
-                     model)
+    return for_model(TrackerConfig.defaults(variant, n_particles=particles, d=int(model.d), rates=tuple(rates)), model)
 
 
-def track_report(model, seq, view: str, joints: str, variant: str, particles: int, runs: int, seed: int,
-                 params=None, refine_steps: int = 0, refine_lr: float = 0.02, adapt=None,
-                 rates=(1.0,), person=None) -> tuple[dict, object]:
+def track_report(
+    model,
+    seq,
+    view: str,
+    joints: str,
+    variant: str,
+    particles: int,
+    runs: int,
+    seed: int,
+    params=None,
+    refine_steps: int = 0,
+    refine_lr: float = 0.02,
+    adapt=None,
+    rates=(1.0,),
+    person=None,
+) -> tuple[dict, object]:
     """The command's options -> `tracking.track_test_sequence` (default config of
     ``variant`` at playback ``rates``, thesis parameters unless ``params``) -> (the
     --json dict, TrackResult): the run's row plus trial, seed, ms_per_frame and compile_s,
     and always joints_scored / joints_missing (the joints eq. 6.1 scores, and those the
     ground truth lacks) and resampled_from_fps (the file's rate when it was resampled to
     the model's, else None)."""
-    from aspace_jax import body
-    from aspace_jax.tracker import TrackerParams
-    from aspace_jax.refine import RefineConfig
-    from aspace_jax.tracking import track_test_sequence
 
     if particles < 1 or runs < 1:
         raise ValueError(f"--particles and --runs must be positive, got {particles} and {runs}")
     if refine_steps < 0 or not refine_lr > 0:
         raise ValueError(f"--refine must be >= 0 and --refine-lr positive, got {refine_steps} and {refine_lr}")
     config = tracker_config(model, variant, particles, rates)
-    run = track_test_sequence(model, seq, view, joints, config, params if params is not None else TrackerParams.defaults(),
-                              seed=seed, runs=runs, refine=RefineConfig(steps=int(refine_steps), lr=float(refine_lr)),
-                              adapt=adapt, person=person)
+    run = track_test_sequence(
+        model,
+        seq,
+        view,
+        joints,
+        config,
+        params if params is not None else TrackerParams.defaults(),
+        seed=seed,
+        runs=runs,
+        refine=RefineConfig(steps=int(refine_steps), lr=float(refine_lr)),
+        adapt=adapt,
+        person=person,
+    )
     t = run.timing
-    out = dict(run.row, trial=seq.trial, seed=seed, ms_per_frame=t["ms_per_frame"],
-               compile_s=t["compile_s"] if t["compile_s"] is not None else 0.0)
+    out = dict(
+        run.row,
+        trial=seq.trial,
+        seed=seed,
+        ms_per_frame=t["ms_per_frame"],
+        compile_s=t["compile_s"] if t["compile_s"] is not None else 0.0,
+    )
     # the row has these only when something is missing or resampled (so the experiments'
     # tables of complete CMU data keep their columns); the command always says them
     out.setdefault("joints_scored", list(body.JOINTS))
@@ -150,7 +224,6 @@ MISFIT_WARN = 0.1
 
 def frame_ranges(frames, limit: int = 6) -> str:
     """Sorted frame indices as ranges, "3-9, 14, 20-31" (at most ``limit``, then "...")."""
-    import numpy as np
 
     frames = np.asarray(frames, int)
     if not len(frames):
@@ -164,18 +237,12 @@ def frame_ranges(frames, limit: int = 6) -> str:
 def action_shares(model, res) -> dict:
     """{action name: mean action posterior over runs and frames} of a model of several
     actions (`StepOutput.action_posterior`)."""
-    import numpy as np
 
     post = np.asarray(res.outputs.action_posterior, float).reshape(-1, model.n_actions)
     return {n: float(v) for n, v in zip(model.action_names, post.mean(axis=0))}
 
 
 def run(args) -> int:
-    import jax
-    import numpy as np
-
-    from aspace_jax import action_model, body, datasets, misfit
-    from aspace_jax.tracking import at_model_rate, unobserved_frames
 
     if args.particles < 1 or args.runs < 1:  # checked before the model and the data are read
         raise ValueError(f"--particles and --runs must be positive, got {args.particles} and {args.runs}")
@@ -191,22 +258,26 @@ def run(args) -> int:
             raise ValueError(f"{option}: goes with --keypoints, not with --test")
     options = motion_options(args)
     if args.adapt and (args.adapt < 0 or args.adapt_chunk < 1 or not args.adapt_prior > 0):
-        raise ValueError(f"--adapt must be >= 0, --adapt-chunk >= 1 and --adapt-prior positive, got "
-                         f"{args.adapt}, {args.adapt_chunk}, {args.adapt_prior}")
+        raise ValueError(
+            f"--adapt must be >= 0, --adapt-chunk >= 1 and --adapt-prior positive, got "
+            f"{args.adapt}, {args.adapt_chunk}, {args.adapt_prior}"
+        )
     if (msg := particle_warning(args.particles)) is not None:
         warn(args, msg)
-    print(f"track: {args.test} with model {args.model}, {args.tracker.upper()}, N={args.particles}, "
-          f"{args.view} view, joints={args.joints}, {args.runs} runs, seed {args.seed}"
-          + (f", refine {args.refine} steps" if args.refine else "")
-          + (f", adapt {args.adapt} steps" if args.adapt else "")
-          + (f", rates {','.join(f'{r:g}' for r in rates)}" if rates != (1.0,) else ""),
-          file=sys.stderr, flush=True)
+    print(
+        f"track: {args.test} with model {args.model}, {args.tracker.upper()}, N={args.particles}, "
+        f"{args.view} view, joints={args.joints}, {args.runs} runs, seed {args.seed}"
+        + (f", refine {args.refine} steps" if args.refine else "")
+        + (f", adapt {args.adapt} steps" if args.adapt else "")
+        + (f", rates {','.join(f'{r:g}' for r in rates)}" if rates != (1.0,) else ""),
+        file=sys.stderr,
+        flush=True,
+    )
     adapt = None
     if args.adapt:
-        from aspace_jax.calibration import AdaptConfig
-
-        adapt = AdaptConfig(chunk=args.adapt_chunk, steps=args.adapt, prior_std=args.adapt_prior,
-                            symmetric=args.adapt_symmetric)
+        adapt = AdaptConfig(
+            chunk=args.adapt_chunk, steps=args.adapt, prior_std=args.adapt_prior, symmetric=args.adapt_symmetric
+        )
     # the tracking is one compiled call: a heartbeat keeps the display alive while it runs
     with progress(4 if args.plot else 3, "track", every=0.0, heartbeat=HEARTBEAT_S, eta=False) as bar:
         bar.note("reading the model")
@@ -223,13 +294,28 @@ def run(args) -> int:
         person = None if auto_off else person_choice(model, args.joints, args.person, args.person_obs_std)
         if person is not None and (adapt is not None or args.refine):
             raise ValueError("--person on: does not combine with --adapt or --refine; use one of them")
-        bar.update(what=f"sequence {seq.name} read ({len(seq.joints)} frames"
-                        + (f", resampled from {seq.resampled_from_fps:g} to {seq.fps:g} fps" if seq.resampled_from_fps
-                           else "") + ")")
+        bar.update(
+            what=f"sequence {seq.name} read ({len(seq.joints)} frames"
+            + (f", resampled from {seq.resampled_from_fps:g} to {seq.fps:g} fps" if seq.resampled_from_fps else "")
+            + ")"
+        )
         bar.note(f"compiling and tracking {args.runs} runs")
-        out, res = track_report(model, seq, args.view, args.joints, args.tracker, args.particles, args.runs,
-                                args.seed, params, refine_steps=args.refine, refine_lr=args.refine_lr, adapt=adapt,
-                                rates=rates, person=person)
+        out, res = track_report(
+            model,
+            seq,
+            args.view,
+            args.joints,
+            args.tracker,
+            args.particles,
+            args.runs,
+            args.seed,
+            params,
+            refine_steps=args.refine,
+            refine_lr=args.refine_lr,
+            adapt=adapt,
+            rates=rates,
+            person=person,
+        )
         out["person"] = person is not None
         out["rates"] = list(rates)
         if len(rates) > 1:
@@ -241,59 +327,94 @@ def run(args) -> int:
             out.update(misfit_frames=None, misfit_reference_mm=None)
         else:
             bar.note("checking the motion prior's fit (reference runs on the model's mean performance)")
-            fit = misfit.check(jax.random.PRNGKey(int(args.seed)), model, res, seq.fps, args.view,
-                               body.parse_joint_set(args.joints),
-                               tracker_config(model, args.tracker, args.particles, rates), params)
+            fit = misfit.check(
+                jax.random.PRNGKey(int(args.seed)),
+                model,
+                res,
+                seq.fps,
+                args.view,
+                body.parse_joint_set(args.joints),
+                tracker_config(model, args.tracker, args.particles, rates),
+                params,
+            )
             out.update(misfit_frames=fit["misfit_frames"], misfit_reference_mm=fit["misfit_reference_mm"])
         bar.update(what=f"tracked: {out['ms_per_frame']:.2f} ms/frame, compile {out['compile_s']:.1f} s")
         if args.plot:
-            from aspace_jax import plots
-
-            plots.tracking_figure(res, seq.joints, args.plot,
-                                  title=f"{seq.name} {args.tracker.upper()} {args.view} {args.joints}")
+            plots.tracking_figure(
+                res, seq.joints, args.plot, title=f"{seq.name} {args.tracker.upper()} {args.view} {args.joints}"
+            )
             bar.update(what=f"plot saved ({args.plot})")
     missing = unobserved_frames(res)
     if len(missing):
         shown = ", ".join(str(int(f)) for f in missing[:8]) + (", ..." if len(missing) > 8 else "")
-        warn(args, f"{len(missing)} of {len(res.frames)} tracked frames had no valid observation (frames {shown}): "
-                   "their estimates are the motion prior's prediction alone")
+        warn(
+            args,
+            f"{len(missing)} of {len(res.frames)} tracked frames had no valid observation (frames {shown}): "
+            "their estimates are the motion prior's prediction alone",
+        )
     if fit is None:
-        warn(args, f"--model {args.model}: has no limb lengths (trained before they were stored), so the motion "
-                   "prior's fit is not checked; retrain it to check it")
+        warn(
+            args,
+            f"--model {args.model}: has no limb lengths (trained before they were stored), so the motion "
+            "prior's fit is not checked; retrain it to check it",
+        )
     elif fit["misfit_frames"] > MISFIT_WARN:
-        warn(args, f"the motion prior does not fit {len(fit['flagged'])} of {len(res.frames)} tracked frames "
-                   f"(frames {frame_ranges(fit['flagged'])}): the person may not be doing the model's action; "
-                   "estimates there are unreliable")
+        warn(
+            args,
+            f"the motion prior does not fit {len(fit['flagged'])} of {len(res.frames)} tracked frames "
+            f"(frames {frame_ranges(fit['flagged'])}): the person may not be doing the model's action; "
+            "estimates there are unreliable",
+        )
     if not args.json:
-        print(f"tracking {seq.name} ({seq.trial}, frames {seq.frames[0]}-{seq.frames[1]}, {seq.cycles} cycles) "
-              f"with {args.tracker.upper()}, N={args.particles}, {args.view} view, joints={args.joints}, {args.runs} runs")
+        print(
+            f"tracking {seq.name} ({seq.trial}, frames {seq.frames[0]}-{seq.frames[1]}, {seq.cycles} cycles) "
+            f"with {args.tracker.upper()}, N={args.particles}, {args.view} view, joints={args.joints}, {args.runs} runs"
+        )
         if out["resampled_from_fps"] is not None:
             print(f"ground truth resampled from {out['resampled_from_fps']:g} to the model's {seq.fps:g} fps")
         if out["joints_missing"]:
-            print(f"errors over the {len(out['joints_scored'])} joints the ground truth gives "
-                  f"({', '.join(out['joints_missing'])} missing: never observed, not scored)")
+            print(
+                f"errors over the {len(out['joints_scored'])} joints the ground truth gives "
+                f"({', '.join(out['joints_missing'])} missing: never observed, not scored)"
+            )
         head = ["mean mm", "max mm", "min mm", "std mm", "std estimate mm"]
         rows = [[out["mean_mm"], out["max_mm"], out["min_mm"], out["std_mm"], out["estimate_std_mm"]]]
         if "refined_mean_mm" in out:
-            rows = [["filter"] + rows[0],
-                    [f"refined ({args.refine} steps)", out["refined_mean_mm"], out["refined_max_mm"],
-                     out["refined_min_mm"], out["refined_std_mm"], out["refined_estimate_std_mm"]]]
+            rows = [
+                ["filter"] + rows[0],
+                [
+                    f"refined ({args.refine} steps)",
+                    out["refined_mean_mm"],
+                    out["refined_max_mm"],
+                    out["refined_min_mm"],
+                    out["refined_std_mm"],
+                    out["refined_estimate_std_mm"],
+                ],
+            ]
             head = ["estimate"] + head
         print(table(rows, head))
         if "offset_norm" in out:
-            print(f"subject calibration: {out['adapt_steps']} steps every {args.adapt_chunk} frames, "
-                  f"final offset norm {out['offset_norm']:.3f}")
-        print(f"predictions per accepted particle {out['acceptance']:.2f}, slots at the rejection bound "
-              f"{100 * out['bound_hits']:.2f} %, {out['frames']} frames, {out['ms_per_frame']:.2f} ms/frame "
-              f"for {args.runs} runs (compile {out['compile_s']:.1f} s)")
+            print(
+                f"subject calibration: {out['adapt_steps']} steps every {args.adapt_chunk} frames, "
+                f"final offset norm {out['offset_norm']:.3f}"
+            )
+        print(
+            f"predictions per accepted particle {out['acceptance']:.2f}, slots at the rejection bound "
+            f"{100 * out['bound_hits']:.2f} %, {out['frames']} frames, {out['ms_per_frame']:.2f} ms/frame "
+            f"for {args.runs} runs (compile {out['compile_s']:.1f} s)"
+        )
         if len(rates) > 1:
             print(f"playback rates {', '.join(f'{r:g}' for r in rates)}: mean rate followed {out['mean_rate']:.2f}")
         if "action_posterior" in out:
-            print("mean action posterior: " + ", ".join(f"{n} {100 * v:.1f} %"
-                                                       for n, v in out["action_posterior"].items()))
+            print(
+                "mean action posterior: "
+                + ", ".join(f"{n} {100 * v:.1f} %" for n, v in out["action_posterior"].items())
+            )
         if fit is not None:
-            print(f"motion prior's fit: {100 * fit['misfit_frames']:.1f} % of the frames flagged as not fitting "
-                  f"(reference fit distance {fit['misfit_reference_mm']:.1f} mm)")
+            print(
+                f"motion prior's fit: {100 * fit['misfit_frames']:.1f} % of the frames flagged as not fitting "
+                f"(reference fit distance {fit['misfit_reference_mm']:.1f} mm)"
+            )
         if args.plot:
             print(f"plot: {args.plot}")
     else:

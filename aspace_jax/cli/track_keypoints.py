@@ -5,24 +5,57 @@ from __future__ import annotations
 
 import sys
 
+import jax
+import numpy as np
+
 from aspace_jax.cli._common import check_output, print_json, progress, table, warn
+from aspace_jax.core import camera as camera_mod
+from aspace_jax.io import keypoints
+from aspace_jax.io.mocap.bvh_write import write_bvh
+from aspace_jax.plots import world as plots_world
+from aspace_jax.prior import action_model
+from aspace_jax.tracker import TrackerConfig, TrackerParams
+from aspace_jax.world import driver as world
 
 
 def add_args(p) -> None:
     """The keypoint options of ``track``."""
     g = p.add_argument_group("keypoint input (no ground truth; replaces --test)")
-    g.add_argument("--keypoints", metavar="FILE", default=None,
-                   help="2D keypoints: COCO-17 results JSON (.json) or frame,joint,x,y,confidence CSV (.csv)")
-    g.add_argument("--camera", metavar="TOML", default=None,
-                   help="calibrated camera ([camera] f or fx/fy, c, R, t; world Y up, floor y = 0); default: a "
-                        "level camera 1 m above the floor, f = the image's longer side")
-    g.add_argument("--image-size", nargs=2, type=float, metavar=("W", "H"), default=(1920.0, 1080.0),
-                   help="image size in pixels for the default camera (default 1920 1080)")
+    g.add_argument(
+        "--keypoints",
+        metavar="FILE",
+        default=None,
+        help="2D keypoints: COCO-17 results JSON (.json) or frame,joint,x,y,confidence CSV (.csv)",
+    )
+    g.add_argument(
+        "--camera",
+        metavar="TOML",
+        default=None,
+        help="calibrated camera ([camera] f or fx/fy, c, R, t; world Y up, floor y = 0); default: a "
+        "level camera 1 m above the floor, f = the image's longer side",
+    )
+    g.add_argument(
+        "--image-size",
+        nargs=2,
+        type=float,
+        metavar=("W", "H"),
+        default=(1920.0, 1080.0),
+        help="image size in pixels for the default camera (default 1920 1080)",
+    )
     g.add_argument("--fps", type=float, default=30.0, help="frame rate of the keypoints (default 30)")
-    g.add_argument("--height", type=float, default=None, metavar="METRES",
-                   help="the person's height, heel to head joint (about stature − 0.1 m); default: estimated")
-    g.add_argument("--min-confidence", type=float, default=0.1,
-                   help="keypoints below this confidence count as missing (default 0.1)")
+    g.add_argument(
+        "--height",
+        type=float,
+        default=None,
+        metavar="METRES",
+        help="the person's height, heel to head joint (about stature − 0.1 m); default: estimated",
+    )
+    g.add_argument(
+        "--min-confidence",
+        type=float,
+        default=0.1,
+        help="keypoints below this confidence count as missing (default 0.1)",
+    )
     g.add_argument("-o", "--output", metavar="JSON", default=None, help="the 3D motion as JSON (required)")
     g.add_argument("--csv", metavar="CSV", default=None, help="also the joints as frame,joint,x,y,z CSV")
     g.add_argument("--bvh", metavar="BVH", default=None, help="also the 15-joint skeleton as BVH")
@@ -50,67 +83,104 @@ def check_args(args) -> None:
 def run(args, rates=(1.0,)) -> int:
     """Read the keypoints and the camera, track (at the playback ``rates``, parsed
     --rates), write the outputs, print a summary."""
-    import jax
-    import numpy as np
-
-    from aspace_jax import action_model, camera as camera_mod, keypoints, world
-    from aspace_jax.tracker import TrackerConfig, TrackerParams
 
     check_args(args)
     rates = tuple(rates)
-    print(f"track: keypoints {args.keypoints} at {args.fps:g} fps with model {args.model}, "
-          f"{args.tracker.upper()}, N={args.particles}, camera {args.camera or 'default'}, seed {args.seed}"
-          + (f", rates {','.join(f'{r:g}' for r in rates)}" if rates != (1.0,) else ""),
-          file=sys.stderr, flush=True)
+    print(
+        f"track: keypoints {args.keypoints} at {args.fps:g} fps with model {args.model}, "
+        f"{args.tracker.upper()}, N={args.particles}, camera {args.camera or 'default'}, seed {args.seed}"
+        + (f", rates {','.join(f'{r:g}' for r in rates)}" if rates != (1.0,) else ""),
+        file=sys.stderr,
+        flush=True,
+    )
     kp = keypoints.read(args.keypoints)
-    spec = (camera_mod.load_toml(args.camera) if args.camera
-            else camera_mod.default_camera(*args.image_size))
+    spec = camera_mod.load_toml(args.camera) if args.camera else camera_mod.default_camera(*args.image_size)
     if not args.camera:
-        warn(args, "no --camera: assuming a level camera 1 m above the floor with f = "
-                   f"{max(args.image_size):g} px; the root, depth and height are only as good as that guess")
+        warn(
+            args,
+            "no --camera: assuming a level camera 1 m above the floor with f = "
+            f"{max(args.image_size):g} px; the root, depth and height are only as good as that guess",
+        )
     model = action_model.load(args.model)
     if model.lengths is None or model.fps is None:
-        raise ValueError(f"{args.model}: the model has no body proportions or frame rate (fields 'lengths', "
-                         "'fps'); retrain it with 'aspace-jax train'")
+        raise ValueError(
+            f"{args.model}: the model has no body proportions or frame rate (fields 'lengths', "
+            "'fps'); retrain it with 'aspace-jax train'"
+        )
     m = action_model.resample_rate(model, args.fps)
-    config = TrackerConfig.defaults(args.tracker, n_particles=args.particles, d=int(m.d), reduction=world.REDUCTION,
-                                    rates=rates)
+    config = TrackerConfig.defaults(
+        args.tracker, n_particles=args.particles, d=int(m.d), reduction=world.REDUCTION, rates=rates
+    )
     params = TrackerParams.from_toml(args.params) if args.params else TrackerParams.defaults()
     T = kp.points.shape[0]
     empty = int(np.sum(~np.any(kp.confidence >= max(args.min_confidence, 1e-12), axis=1)))
     if empty:
-        warn(args, f"{empty} of {T} frames have no keypoint above --min-confidence: the motion prior "
-                   "alone carries them")
+        warn(
+            args, f"{empty} of {T} frames have no keypoint above --min-confidence: the motion prior alone carries them"
+        )
     bar = progress(T, "track", eta=True)
-    res = world.track_keypoints(jax.random.key(args.seed), model, kp, spec, args.fps, config, params,
-                                height=args.height, min_confidence=args.min_confidence,
-                                progress=lambda done, total: bar.set(done + (T - total)))
+    res = world.track_keypoints(
+        jax.random.key(args.seed),
+        model,
+        kp,
+        spec,
+        args.fps,
+        config,
+        params,
+        height=args.height,
+        min_confidence=args.min_confidence,
+        progress=lambda done, total: bar.set(done + (T - total)),
+    )
     bar.close()
-    extra = {"keypoints": str(args.keypoints), "model": str(args.model), "camera": args.camera,
-             "tracker": args.tracker, "particles": args.particles, "seed": args.seed, "rates": list(rates)}
+    extra = {
+        "keypoints": str(args.keypoints),
+        "model": str(args.model),
+        "camera": args.camera,
+        "tracker": args.tracker,
+        "particles": args.particles,
+        "seed": args.seed,
+        "rates": list(rates),
+    }
     world.write_json(args.output, res, kp.frames, extra)
     if args.csv:
         world.write_csv(args.csv, res, kp.frames)
     if args.bvh:
-        from aspace_jax.mocap.bvh_write import write_bvh
-
         write_bvh(args.bvh, res.joints, args.fps)
     if args.plot:
-        from aspace_jax import plots_world
-
         plots_world.keypoint_figure(res, kp, spec, args.plot)
     path = np.linalg.norm(np.diff(res.root[:, [0, 2]], axis=0), axis=-1).sum()
-    summary = {"frames": T, "fps": args.fps, "height_m": float(world.body_height(res.lengths)),
-               "scale": res.scale, "path_m": float(path),
-               "mean_log_likelihood": float(np.nanmean(res.log_lik)), "mean_ess": float(np.nanmean(res.ess)),
-               "mean_rate": float(np.nanmean(res.rate)),
-               "output": str(args.output), "csv": args.csv, "bvh": args.bvh, "plot": args.plot}
+    summary = {
+        "frames": T,
+        "fps": args.fps,
+        "height_m": float(world.body_height(res.lengths)),
+        "scale": res.scale,
+        "path_m": float(path),
+        "mean_log_likelihood": float(np.nanmean(res.log_lik)),
+        "mean_ess": float(np.nanmean(res.ess)),
+        "mean_rate": float(np.nanmean(res.rate)),
+        "output": str(args.output),
+        "csv": args.csv,
+        "bvh": args.bvh,
+        "plot": args.plot,
+    }
     if args.json:
         print_json(summary)
         return 0
-    print(table([[T, f"{T / args.fps:.1f}", summary["height_m"], summary["path_m"], summary["mean_log_likelihood"],
-                  summary["mean_ess"]]],
-                ["frames", "seconds", "height m", "path m", "mean log-lik", "mean ESS"]))
+    print(
+        table(
+            [
+                [
+                    T,
+                    f"{T / args.fps:.1f}",
+                    summary["height_m"],
+                    summary["path_m"],
+                    summary["mean_log_likelihood"],
+                    summary["mean_ess"],
+                ]
+            ],
+            ["frames", "seconds", "height m", "path m", "mean log-lik", "mean ESS"],
+        )
+    )
     for what, value in (("motion", args.output), ("csv", args.csv), ("bvh", args.bvh), ("plot", args.plot)):
         if value:
             print(f"{what}: {value}")

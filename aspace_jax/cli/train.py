@@ -3,40 +3,66 @@ trials, or from given motion files, and save it as .npz."""
 
 from __future__ import annotations
 
-from aspace_jax.cli._common import (MOTION_OPTIONS, add_motion_args, add_shared_args, emit, motion_options,
-                                    table, warn)
+from aspace_jax.cli._common import (
+    MOTION_OPTIONS,
+    add_motion_args,
+    add_shared_args,
+    emit,
+    motion_options,
+    table,
+    warn,
+)
+from aspace_jax.datasets import catalogued as datasets
+from aspace_jax.prior.training import CYCLIC_ACTIONS, parse_actions, train_actions_report, train_report
 
 
 def register(sub) -> None:
-    from aspace_jax.training import CYCLIC_ACTIONS
 
     p = sub.add_parser("train", help="learn an action model (mean performance, σ_t, v_t, Σ_t) and save it")
-    p.add_argument("files", nargs="*", metavar="FILE",
-                   help="train on these motion files (.amc, .bvh, .trc, .c3d) or CMU trial ids instead of the "
-                        "catalogue's training split; a cycle in which a joint is missing is left out (a warning "
-                        "names the file and the joint)")
+    p.add_argument(
+        "files",
+        nargs="*",
+        metavar="FILE",
+        help="train on these motion files (.amc, .bvh, .trc, .c3d) or CMU trial ids instead of the "
+        "catalogue's training split; a cycle in which a joint is missing is left out (a warning "
+        "names the file and the joint)",
+    )
     p.add_argument("--action", default="walk", choices=CYCLIC_ACTIONS)
-    p.add_argument("--actions", default=None, metavar="A,B",
-                   help="train one model of several actions (e.g. walk,run): one aSpace over all their "
-                        "postures (the first action's --b directions, then --b-other for each later one), "
-                        "one action model each")
-    p.add_argument("--b", type=int, default=5, help="aSpace dimensions (default 5; with --actions: the first "
-                                                     "action's)")
-    p.add_argument("--b-other", type=int, default=5,
-                   help="with --actions: aSpace directions added for each later action (default 5)")
+    p.add_argument(
+        "--actions",
+        default=None,
+        metavar="A,B",
+        help="train one model of several actions (e.g. walk,run): one aSpace over all their "
+        "postures (the first action's --b directions, then --b-other for each later one), "
+        "one action model each",
+    )
+    p.add_argument("--b", type=int, default=5, help="aSpace dimensions (default 5; with --actions: the first action's)")
+    p.add_argument(
+        "--b-other",
+        type=int,
+        default=5,
+        help="with --actions: aSpace directions added for each later action (default 5)",
+    )
     p.add_argument("--d", type=int, default=10, help="history length for v_t (default 10)")
     p.add_argument("--max-disparity", type=int, default=None, help="DSI disparity range D (default: sync's)")
     p.add_argument("--mu", type=float, default=None, help="DSI smoothness weight µ (default: sync's)")
     p.add_argument("--synthetic", action="store_true", help="train on the synthetic walker instead of CMU data")
-    p.add_argument("--mirror", action="store_true",
-                   help="also train on the cycles' left-right mirror images (mirror-image bodies)")
-    p.add_argument("--person", action="store_true",
-                   help="learn how people differ: the aSpace is fitted on postures freed of each training "
-                        "subject's static offset, and the model carries the prior that 'track' uses to estimate "
-                        "a new person's offset (aspace_jax.person)")
+    p.add_argument(
+        "--mirror", action="store_true", help="also train on the cycles' left-right mirror images (mirror-image bodies)"
+    )
+    p.add_argument(
+        "--person",
+        action="store_true",
+        help="learn how people differ: the aSpace is fitted on postures freed of each training "
+        "subject's static offset, and the model carries the prior that 'track' uses to estimate "
+        "a new person's offset (aspace_jax.tracker.person)",
+    )
     add_motion_args(p.add_argument_group("motion files (as for 'aspace-jax info')"))
-    add_shared_args(p, plot="save mean performance ±3σ (fig. 4.12) and direction vectors (fig. 4.13)",
-                    output=("NPZ", "where to save the model (.npz)"))
+    add_shared_args(
+        p,
+        plot="save mean performance ±3σ (fig. 4.12) and direction vectors (fig. 4.13)",
+        output=("NPZ", "where to save the model (.npz)"),
+    )
     p.set_defaults(func=run)
 
 
@@ -66,20 +92,22 @@ def report_text(summary: dict) -> str:
 
 def actions_text(summary: dict) -> str:
     """The text form of a `training.train_actions_report` summary."""
-    rows = [[a, f"{len(p['trials'])}", p["cycles"], p["F"], p["dims"], p["pattern_trial"], f"{p['mean_sigma']:.4g}"]
-            for a, p in summary["per_action"].items()]
-    lines = [f"model of actions {', '.join(summary['actions'])} from {summary['source']}: one aSpace, "
-             f"b={summary['b']} ({100 * summary['explained']:.2f}% of the variance), F={summary['F']} frames in all, "
-             f"{summary['seconds']:.2f} s",
-             table(rows, ["action", "trials", "cycles", "F", "moves in", "pattern", "mean σ"])]
+    rows = [
+        [a, f"{len(p['trials'])}", p["cycles"], p["F"], p["dims"], p["pattern_trial"], f"{p['mean_sigma']:.4g}"]
+        for a, p in summary["per_action"].items()
+    ]
+    lines = [
+        f"model of actions {', '.join(summary['actions'])} from {summary['source']}: one aSpace, "
+        f"b={summary['b']} ({100 * summary['explained']:.2f}% of the variance), F={summary['F']} frames in all, "
+        f"{summary['seconds']:.2f} s",
+        table(rows, ["action", "trials", "cycles", "F", "moves in", "pattern", "mean σ"]),
+    ]
     if summary["output"]:
         lines.append(f"saved: {summary['output']}")
     return "\n".join(lines)
 
 
 def run(args) -> int:
-    from aspace_jax import datasets
-    from aspace_jax.training import parse_actions, train_actions_report, train_report
 
     files = list(args.files) or None
     if files is None and (given := motion_options(args)):
@@ -91,8 +119,17 @@ def run(args) -> int:
         if files is not None:
             raise ValueError("--actions: trains on the catalogue's split of each action; leave out the files")
         actions = parse_actions(args.actions)
-        _, summary = train_actions_report(actions, args.data, args.b, args.d, args.output, args.plot,
-                                          args.max_disparity, args.mu, b_other=args.b_other)
+        _, summary = train_actions_report(
+            actions,
+            args.data,
+            args.b,
+            args.d,
+            args.output,
+            args.plot,
+            args.max_disparity,
+            args.mu,
+            b_other=args.b_other,
+        )
         emit(args, summary, actions_text(summary))
         return 0
     options = None
@@ -100,9 +137,21 @@ def run(args) -> int:
         if args.synthetic:
             raise ValueError("--synthetic: trains on the synthetic walker; leave out the files")
         options = motion_options(args, [datasets.motion_path(f, args.data) for f in files])
-    _, summary = train_report(args.action, args.data, args.b, args.d, args.output, args.plot,
-                              args.max_disparity, args.mu, synthetic=args.synthetic, mirror=args.mirror,
-                              files=files, options=options, person=args.person)
+    _, summary = train_report(
+        args.action,
+        args.data,
+        args.b,
+        args.d,
+        args.output,
+        args.plot,
+        args.max_disparity,
+        args.mu,
+        synthetic=args.synthetic,
+        mirror=args.mirror,
+        files=files,
+        options=options,
+        person=args.person,
+    )
     for line in summary.get("skipped", []):
         warn(args, f"cycle(s) left out of training: {line}")
     emit(args, summary, report_text(summary))

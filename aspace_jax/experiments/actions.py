@@ -35,7 +35,14 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from aspace_jax.core import body
+from aspace_jax.datasets import catalogued as datasets
+from aspace_jax.evaluation import misfit, recognition
+from aspace_jax.evaluation.protocol import for_model, track_test_sequence
 from aspace_jax.experiments import common, config
+from aspace_jax.io import mocap
+from aspace_jax.plots import actions as plots_actions
+from aspace_jax.prior import action_model
 
 
 def _config(cfg, variant: str, d: int, rates=(1.0,)):
@@ -44,7 +51,6 @@ def _config(cfg, variant: str, d: int, rates=(1.0,)):
 
 
 def _sequence(joints, name: str, fps: float = 120.0):
-    from aspace_jax import datasets
 
     joints = np.asarray(joints)
     return datasets.TestSequence(joints, name, name, (0, len(joints)), 0, fps, "cmu")
@@ -52,7 +58,6 @@ def _sequence(joints, name: str, fps: float = 120.0):
 
 def _chunk(spec: str, data=None):
     """'trial' or 'trial:start:stop' -> that chunk in its performance frame."""
-    from aspace_jax import datasets, mocap
 
     trial, *rng = spec.split(":")
     m = mocap.load(datasets.trial_path(datasets.data_dir(data), trial))
@@ -75,7 +80,6 @@ def played_at(joints, pace: float):
 def join(first, second, cycle: int, fps: float):
     """`first` then `second` joined at their closest postures (module docstring, 3).
     -> (joints (T,15,3), k: the index of the first frame taken from ``second``)."""
-    from aspace_jax import body
 
     a, b = np.asarray(first), np.asarray(second)
     pa, pb = np.asarray(body.directions(a)), np.asarray(body.directions(b))
@@ -87,42 +91,51 @@ def join(first, second, cycle: int, fps: float):
     step = a[k, body.PELVIS] - a[k - 1, body.PELVIS] if k > 0 else np.zeros(3)
     shift = a[k, body.PELVIS] + step - b[j, body.PELVIS]
     shift[1] = 0.0  # heights stay each one's own
-    out = np.concatenate([a[:k + 1], b[j:] + shift], axis=0)
+    out = np.concatenate([a[: k + 1], b[j:] + shift], axis=0)
     return out, k + 1
 
 
 def synthetic_pace(b: int, d: int, kw: dict) -> list:
     """The synthetic fast walker and its base (module docstring, 4): [(name, sequence,
     model, base name)] for the walk replayed at the model's pace and at its own."""
-    from aspace_jax import action_model, datasets
 
     cyc = datasets.synthetic_cycles()
     model, _ = action_model.learn_from_motions(list(cyc.joints), b=b, d=d, **kw)
     seq = datasets.test_sequence("synthetic", None)
     pace = len(seq.joints) / seq.cycles / int(model.mean.shape[0])  # < 1: slowed to the mean cycle
     normal = _sequence(played_at(seq.joints, pace), "synthetic at 1.0", seq.fps)
-    return [("synthetic at 1.0", normal, model, "synthetic at 1.0"),
-            (f"synthetic at {1 / pace:.2f}", seq, model, "synthetic at 1.0")]
+    return [
+        ("synthetic at 1.0", normal, model, "synthetic at 1.0"),
+        (f"synthetic at {1 / pace:.2f}", seq, model, "synthetic at 1.0"),
+    ]
 
 
 def _track(cfg, model, seq, variant, view, joints, rates=(1.0,)):
-    from aspace_jax.tracking import for_model, track_test_sequence
 
     c, params = _config(cfg, variant, int(model.d), rates)
-    return track_test_sequence(model, seq, view, joints, for_model(c, model), params, seed=cfg.experiment.seed,
-                               runs=int(cfg.eval.runs), timing_pass=False)
+    return track_test_sequence(
+        model,
+        seq,
+        view,
+        joints,
+        for_model(c, model),
+        params,
+        seed=cfg.experiment.seed,
+        runs=int(cfg.eval.runs),
+        timing_pass=False,
+    )
 
 
 def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
-    from aspace_jax import action_model, body, datasets, misfit, recognition
 
     m = cfg.model
     kw = dict(max_disparity=common.sync_disparity(m.max_disparity), mu=m.mu)
     cycles = {a: datasets.action_cycles(a, data, split="train", min_cycles=2) for a in cfg.data.actions}
     first = cfg.data.actions[0]
     walk, _ = action_model.learn_from_motions(list(cycles[first].joints), b=m.b, d=m.d, **kw)
-    multi, infos = action_model.learn_actions({a: list(c.joints) for a, c in cycles.items()},
-                                              b=[m.b] + [m.b_other] * (len(cycles) - 1), d=m.d, **kw)
+    multi, infos = action_model.learn_actions(
+        {a: list(c.joints) for a, c in cycles.items()}, b=[m.b] + [m.b_other] * (len(cycles) - 1), d=m.d, **kw
+    )
     names = multi.action_names
     cells = list(itertools.product(cfg.eval.views, cfg.eval.joint_sets, cfg.tracker.variants))
     tests = {n: datasets.test_sequence(n, data) for n in (*cfg.data.walks, *cfg.data.runs)}
@@ -131,9 +144,12 @@ def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
     slow = [_chunk(s, data) for s in cfg.data.slow]
     other = [_chunk(s, data) for s in cfg.data.misfit]
     fps = float(tests[cfg.data.walks[0]].fps)
-    n_total = (len(cfg.data.walks) * 2 + len(cfg.data.runs)) * len(cells) + len(cfg.eval.views) * len(
-        cfg.eval.joint_sets) + (1 + len(cfg.data.paces) + len(slow) + 2 * bool(cfg.data.synthetic)) * len(cells) * 2 \
+    n_total = (
+        (len(cfg.data.walks) * 2 + len(cfg.data.runs)) * len(cells)
+        + len(cfg.eval.views) * len(cfg.eval.joint_sets)
+        + (1 + len(cfg.data.paces) + len(slow) + 2 * bool(cfg.data.synthetic)) * len(cells) * 2
         + (len(cfg.data.walks) + len(other)) * len(cfg.eval.views) * len(cfg.eval.joint_sets)
+    )
     bar = progress(n_total, cfg.experiment.name)
 
     actions_rows = []
@@ -158,32 +174,62 @@ def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
         r = _track(cfg, multi, trans_seq, "pft", view, js)
         rec = recognition.recognise(r.result.outputs.action_posterior, names, truth)
         delay = recognition.switch_delay(rec.labels, names, truth[-1], k - d)
-        transition.append({"view": view, "joints": js, "accuracy": rec.accuracy, "mean_mm": r.row["mean_mm"],
-                           "delay_s": None if delay is None else delay / fps})
+        transition.append(
+            {
+                "view": view,
+                "joints": js,
+                "accuracy": rec.accuracy,
+                "mean_mm": r.row["mean_mm"],
+                "delay_s": None if delay is None else delay / fps,
+            }
+        )
         if not figures:
-            from aspace_jax import plots_actions
-
             name = "actions_transition.png"
             plots_actions.action_posterior_figure(
-                r.result.frames, rec.posterior, names, r.result.errors, Path(out_dir) / name, labels=rec.labels,
-                title=f"{trans_seq.name}: {truth[0]} until frame {k - 1}, then {truth[-1]} (PFT, {view}/{js})")
+                r.result.frames,
+                rec.posterior,
+                names,
+                r.result.errors,
+                Path(out_dir) / name,
+                labels=rec.labels,
+                title=f"{trans_seq.name}: {truth[0]} until frame {k - 1}, then {truth[-1]} (PFT, {view}/{js})",
+            )
             figures.append(name)
         bar.update()
 
     pace_rows = []
-    paced = [("S1 at 1.0", tests[cfg.data.walks[0]], walk, "S1 at 1.0")] + [
-        (f"S1 at {p:g}", _sequence(played_at(tests[cfg.data.walks[0]].joints, p), f"S1 at {p:g}", fps), walk,
-         "S1 at 1.0") for p in cfg.data.paces] + [(s.name, s, walk, "S1 at 1.0") for s in slow]
+    paced = (
+        [("S1 at 1.0", tests[cfg.data.walks[0]], walk, "S1 at 1.0")]
+        + [
+            (
+                f"S1 at {p:g}",
+                _sequence(played_at(tests[cfg.data.walks[0]].joints, p), f"S1 at {p:g}", fps),
+                walk,
+                "S1 at 1.0",
+            )
+            for p in cfg.data.paces
+        ]
+        + [(s.name, s, walk, "S1 at 1.0") for s in slow]
+    )
     if cfg.data.synthetic:
         paced += synthetic_pace(m.b, m.d, kw)
     for name, seq, mdl, base_name in paced:
         for view, js, variant in cells:
             one = _track(cfg, mdl, seq, variant, view, js)
             many = _track(cfg, mdl, seq, variant, view, js, cfg.tracker.rates)
-            pace_rows.append({"sequence": name, "base": base_name, "view": view, "joints": js, "tracker": variant,
-                              "one_rate_mm": one.row["mean_mm"], "rates_mm": many.row["mean_mm"],
-                              "rates_std_mm": many.row["std_mm"],
-                              "mean_rate": float(np.mean(many.result.outputs.rate))})
+            pace_rows.append(
+                {
+                    "sequence": name,
+                    "base": base_name,
+                    "view": view,
+                    "joints": js,
+                    "tracker": variant,
+                    "one_rate_mm": one.row["mean_mm"],
+                    "rates_mm": many.row["mean_mm"],
+                    "rates_std_mm": many.row["std_mm"],
+                    "mean_rate": float(np.mean(many.result.outputs.rate)),
+                }
+            )
             bar.update(2)
     base = {(r["sequence"], r["view"], r["joints"], r["tracker"]): r["one_rate_mm"] for r in pace_rows}
     for r in pace_rows:
@@ -194,20 +240,48 @@ def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
         for view, js in itertools.product(cfg.eval.views, cfg.eval.joint_sets):
             r = _track(cfg, walk, seq, "pft", view, js)
             c, params = _config(cfg, "pft", d)
-            fit = misfit.check(jax.random.PRNGKey(cfg.experiment.seed), walk, r.result, seq.fps, view,
-                               body.parse_joint_set(js), c, params)
-            flag_rows.append({"sequence": seq.name, "view": view, "joints": js, "mean_mm": r.row["mean_mm"],
-                              "flagged": fit["misfit_frames"], "reference_mm": fit["misfit_reference_mm"]})
+            fit = misfit.check(
+                jax.random.PRNGKey(cfg.experiment.seed),
+                walk,
+                r.result,
+                seq.fps,
+                view,
+                body.parse_joint_set(js),
+                c,
+                params,
+            )
+            flag_rows.append(
+                {
+                    "sequence": seq.name,
+                    "view": view,
+                    "joints": js,
+                    "mean_mm": r.row["mean_mm"],
+                    "flagged": fit["misfit_frames"],
+                    "reference_mm": fit["misfit_reference_mm"],
+                }
+            )
             bar.update()
     bar.close()
-    return {"source": common.source_label(cycles[first].source), "runs": cfg.eval.runs,
-            "particles": cfg.tracker.particles, "rates": list(cfg.tracker.rates),
-            "model": {"actions": list(names), "b": multi.b, "b_first": m.b, "b_other": m.b_other,
-                      "explained": infos["space_explained"], "F": {a: infos[a]["F"] for a in names},
-                      "cycles": {a: infos[a]["n_cycles"] for a in names}},
-            "figures": figures,
-            "actions": actions_rows, "transition": {"frame": int(k), "frames": int(len(joined)), "cells": transition},
-            "pace": pace_rows, "misfit": flag_rows}
+    return {
+        "source": common.source_label(cycles[first].source),
+        "runs": cfg.eval.runs,
+        "particles": cfg.tracker.particles,
+        "rates": list(cfg.tracker.rates),
+        "model": {
+            "actions": list(names),
+            "b": multi.b,
+            "b_first": m.b,
+            "b_other": m.b_other,
+            "explained": infos["space_explained"],
+            "F": {a: infos[a]["F"] for a in names},
+            "cycles": {a: infos[a]["n_cycles"] for a in names},
+        },
+        "figures": figures,
+        "actions": actions_rows,
+        "transition": {"frame": int(k), "frames": int(len(joined)), "cells": transition},
+        "pace": pace_rows,
+        "misfit": flag_rows,
+    }
 
 
 def markdown(results: dict) -> str:
@@ -215,11 +289,15 @@ def markdown(results: dict) -> str:
     fmt = common.fmt
     acts = results["actions"]
     variants = list(dict.fromkeys(r["tracker"] for r in acts))
-    head = ["sequence", "cell"] + [f"{v.upper()} walk model" for v in variants] + \
-           [f"{v.upper()} {'+'.join(results['model']['actions'])}" for v in variants] + ["accuracy PFT"]
+    head = (
+        ["sequence", "cell"]
+        + [f"{v.upper()} walk model" for v in variants]
+        + [f"{v.upper()} {'+'.join(results['model']['actions'])}" for v in variants]
+        + ["accuracy PFT"]
+    )
     by = {(r["sequence"], r["view"], r["joints"], r["tracker"]): r for r in acts}
     rows = []
-    for (s, v, j) in dict.fromkeys((r["sequence"], r["view"], r["joints"]) for r in acts):
+    for s, v, j in dict.fromkeys((r["sequence"], r["view"], r["joints"]) for r in acts):
         line = [s, f"{v}/{j}"]
         line += [fmt(by[(s, v, j, t)].get("walk_mm")) if "walk_mm" in by[(s, v, j, t)] else "–" for t in variants]
         line += [f"{fmt(by[(s, v, j, t)]['multi_mm'])} ± {fmt(by[(s, v, j, t)]['multi_std_mm'])}" for t in variants]
@@ -228,39 +306,66 @@ def markdown(results: dict) -> str:
         rows.append(line)
     mdl = results["model"]
     tr = results["transition"]
-    trows = [[f"{c['view']}/{c['joints']}", fmt(c["mean_mm"]), f"{100 * c['accuracy']:.1f} %",
-              "never" if c["delay_s"] is None else f"{c['delay_s']:.2f} s"] for c in tr["cells"]]
-    prow = [[r["sequence"], f"{r['view']}/{r['joints']}", r["tracker"].upper(), fmt(r["one_rate_mm"]),
-             f"{fmt(r['rates_mm'])} ± {fmt(r['rates_std_mm'])}", fmt(r["mean_rate"]), fmt(r["ratio"])]
-            for r in results["pace"]]
-    frow = [[r["sequence"], f"{r['view']}/{r['joints']}", fmt(r["mean_mm"]), fmt(r["reference_mm"]),
-             f"{100 * r['flagged']:.1f} %"] for r in results["misfit"]]
-    return "\n".join([
-        f"Model of {', '.join(mdl['actions'])} in one nested aSpace: b = {mdl['b']} ({mdl['b_first']} of the "
-        f"{mdl['actions'][0]}'s own PCA + {mdl['b_other']} per later action), "
-        f"{100 * mdl['explained']:.1f} % of the union's variance; "
-        + ", ".join(f"{a}: {mdl['cycles'][a]} cycles, F = {mdl['F'][a]}" for a in mdl["actions"])
-        + f".  N = {results['particles']}, {results['runs']} runs per cell; errors in mm (eq. 6.1), mean ± run std; "
-          "accuracy = share of frames whose most probable action (mean over runs) is the catalogue's.",
-        "",
-        common.md_table(rows, head),
-        "",
-        f"Walk → run transition: {tr['frames']} frames, the run from frame {tr['frame']} (PFT; delay = from the "
-        "switch until every later frame is labelled run).",
-        "",
-        common.md_table(trows, ["cell", "mean mm", "accuracy", "delay"]),
-        "",
-        *[f"![action posterior across the walk → run transition]({f})" for f in results.get("figures", [])],
-        "",
-        f"Pace: the walking model with one rate (1) and with rates {results['rates']}; ratio = error with rates / "
-        "the error of the same person at the mean pace with one rate (S1 at its own pace; for the synthetic "
-        "walker, a model of the synthetic walkers and the same walk replayed at the mean performance's pace).",
-        "",
-        common.md_table(prow, ["sequence", "cell", "tracker", "one rate", "rates", "mean rate", "ratio"]),
-        "",
-        "Not my action: the walking model, PFT; reference = the fit distance on the model's own mean performance "
-        "in that cell, with the mean of the distances (`misfit.reference`); flagged = share of frames flagged in "
-        "at least half of the runs.",
-        "",
-        common.md_table(frow, ["sequence", "cell", "mean mm", "reference mm", "flagged"]),
-    ])
+    trows = [
+        [
+            f"{c['view']}/{c['joints']}",
+            fmt(c["mean_mm"]),
+            f"{100 * c['accuracy']:.1f} %",
+            "never" if c["delay_s"] is None else f"{c['delay_s']:.2f} s",
+        ]
+        for c in tr["cells"]
+    ]
+    prow = [
+        [
+            r["sequence"],
+            f"{r['view']}/{r['joints']}",
+            r["tracker"].upper(),
+            fmt(r["one_rate_mm"]),
+            f"{fmt(r['rates_mm'])} ± {fmt(r['rates_std_mm'])}",
+            fmt(r["mean_rate"]),
+            fmt(r["ratio"]),
+        ]
+        for r in results["pace"]
+    ]
+    frow = [
+        [
+            r["sequence"],
+            f"{r['view']}/{r['joints']}",
+            fmt(r["mean_mm"]),
+            fmt(r["reference_mm"]),
+            f"{100 * r['flagged']:.1f} %",
+        ]
+        for r in results["misfit"]
+    ]
+    return "\n".join(
+        [
+            f"Model of {', '.join(mdl['actions'])} in one nested aSpace: b = {mdl['b']} ({mdl['b_first']} of the "
+            f"{mdl['actions'][0]}'s own PCA + {mdl['b_other']} per later action), "
+            f"{100 * mdl['explained']:.1f} % of the union's variance; "
+            + ", ".join(f"{a}: {mdl['cycles'][a]} cycles, F = {mdl['F'][a]}" for a in mdl["actions"])
+            + f".  N = {results['particles']}, {results['runs']} runs per cell; errors in mm "
+            f"(eq. 6.1), mean ± run std; "
+            "accuracy = share of frames whose most probable action (mean over runs) is the catalogue's.",
+            "",
+            common.md_table(rows, head),
+            "",
+            f"Walk → run transition: {tr['frames']} frames, the run from frame {tr['frame']} (PFT; delay = from the "
+            "switch until every later frame is labelled run).",
+            "",
+            common.md_table(trows, ["cell", "mean mm", "accuracy", "delay"]),
+            "",
+            *[f"![action posterior across the walk → run transition]({f})" for f in results.get("figures", [])],
+            "",
+            f"Pace: the walking model with one rate (1) and with rates {results['rates']}; ratio = error with rates / "
+            "the error of the same person at the mean pace with one rate (S1 at its own pace; for the synthetic "
+            "walker, a model of the synthetic walkers and the same walk replayed at the mean performance's pace).",
+            "",
+            common.md_table(prow, ["sequence", "cell", "tracker", "one rate", "rates", "mean rate", "ratio"]),
+            "",
+            "Not my action: the walking model, PFT; reference = the fit distance on the model's own mean performance "
+            "in that cell, with the mean of the distances (`misfit.reference`); flagged = share of frames flagged in "
+            "at least half of the runs.",
+            "",
+            common.md_table(frow, ["sequence", "cell", "mean mm", "reference mm", "flagged"]),
+        ]
+    )

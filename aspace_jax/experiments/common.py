@@ -14,10 +14,18 @@ import json
 import math
 import shutil
 import sys
+import threading
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
+
+from aspace_jax.core.files import atomic_write
+from aspace_jax.datasets import catalogued as datasets
+from aspace_jax.evaluation.protocol import track_test_sequence
+from aspace_jax.prior.training import train_report
+from aspace_jax.tracker import TrackerConfig, TrackerParams
 
 
 def sync_disparity(value: int):
@@ -33,7 +41,7 @@ def source_label(source) -> str:
         return source.split(":", 1)[0]
     parts = Path(source).parts
     if "cmu" in parts:
-        return "/".join(parts[len(parts) - 1 - parts[::-1].index("cmu"):])
+        return "/".join(parts[len(parts) - 1 - parts[::-1].index("cmu") :])
     return Path(source).name
 
 
@@ -44,7 +52,6 @@ TRAIN_SPLITS = ("train", "table_4_2")
 
 @functools.lru_cache(maxsize=32)
 def _train_cached(action, split, b, d, max_disparity, mu, data, x64):
-    from aspace_jax.training import train_report
 
     return train_report(action, data, b=b, d=d, output=None, max_disparity=max_disparity, mu=mu, split=split)
 
@@ -55,15 +62,23 @@ def train_model(cfg, data=None, b: int | None = None):
 
     Memoised within the process (training is a pure function of these arguments).
     -> (ActionModel, summary dict without wall times or paths)."""
-    import jax
 
     if cfg.data.train_split not in TRAIN_SPLITS:
-        raise ValueError(f"key 'data.train_split': a model trains on one of the catalogue's splits "
-                         f"{', '.join(TRAIN_SPLITS)}, got {cfg.data.train_split!r}")
+        raise ValueError(
+            f"key 'data.train_split': a model trains on one of the catalogue's splits "
+            f"{', '.join(TRAIN_SPLITS)}, got {cfg.data.train_split!r}"
+        )
     m = cfg.model
-    model, summary = _train_cached(cfg.data.action, cfg.data.train_split, int(b if b is not None else m.b), int(m.d),
-                                   sync_disparity(m.max_disparity), float(m.mu),
-                                   None if data is None else str(data), bool(jax.config.jax_enable_x64))
+    model, summary = _train_cached(
+        cfg.data.action,
+        cfg.data.train_split,
+        int(b if b is not None else m.b),
+        int(m.d),
+        sync_disparity(m.max_disparity),
+        float(m.mu),
+        None if data is None else str(data),
+        bool(jax.config.jax_enable_x64),
+    )
     s = {k: v for k, v in summary.items() if k not in ("seconds", "output", "plot")}
     s["source"] = source_label(s["source"])
     return model, s
@@ -72,10 +87,13 @@ def train_model(cfg, data=None, b: int | None = None):
 def test_sequences(cfg, data=None) -> list:
     """The config's test sequences (data.tests), cut to data.test_cycles cycles and the
     first data.frames frames (0 = all).  -> list of `datasets.TestSequence`."""
-    from aspace_jax import datasets
 
-    return [first_frames(datasets.test_sequence(name, data, cfg.data.test_cycles or None, action=cfg.data.action),
-                         cfg.data.frames) for name in cfg.data.tests]
+    return [
+        first_frames(
+            datasets.test_sequence(name, data, cfg.data.test_cycles or None, action=cfg.data.action), cfg.data.frames
+        )
+        for name in cfg.data.tests
+    ]
 
 
 def first_frames(seq, n: int):
@@ -88,19 +106,30 @@ def first_frames(seq, n: int):
 
 def sequence_info(seq) -> dict:
     """What results.json records about a test sequence."""
-    return {"name": seq.name, "trial": seq.trial, "frames": [int(seq.frames[0]), int(seq.frames[1])],
-            "n_frames": int(len(seq.joints)), "cycles": int(seq.cycles), "source": seq.source}
+    return {
+        "name": seq.name,
+        "trial": seq.trial,
+        "frames": [int(seq.frames[0]), int(seq.frames[1])],
+        "n_frames": int(len(seq.joints)),
+        "cycles": int(seq.cycles),
+        "source": seq.source,
+    }
 
 
 def tracker_setup(cfg, variant: str, d: int, particles: int | None = None):
     """(TrackerConfig, TrackerParams) of a variant from the config's [tracker] section.
     PFT filters tracker.b_filt dimensions; NPFT and the generic PF filter none (§6.3.4)."""
-    from aspace_jax.tracker import TrackerConfig, TrackerParams
 
     t = cfg.tracker
     config = TrackerConfig.defaults(
-        variant, n_particles=int(particles or t.particles), d=int(d), max_rounds=t.max_rounds,
-        resampling=t.resampling, reduction=t.reduction, b_filt=t.b_filt if variant == "pft" else 0)
+        variant,
+        n_particles=int(particles or t.particles),
+        d=int(d),
+        max_rounds=t.max_rounds,
+        resampling=t.resampling,
+        reduction=t.reduction,
+        b_filt=t.b_filt if variant == "pft" else 0,
+    )
     if t.params_file:
         params = TrackerParams.from_toml(t.params_file)
     else:
@@ -108,19 +137,38 @@ def tracker_setup(cfg, variant: str, d: int, particles: int | None = None):
     return config, params
 
 
-def track_cell(cfg, model, seq, variant: str, view: str, joints: str, particles: int | None = None,
-               runs: int | None = None, adapt=None, person=None):
+def track_cell(
+    cfg,
+    model,
+    seq,
+    variant: str,
+    view: str,
+    joints: str,
+    particles: int | None = None,
+    runs: int | None = None,
+    adapt=None,
+    person=None,
+):
     """One tracking cell: `tracking.track_test_sequence` of ``variant`` on ``seq`` with the
     config's tracker settings (`tracker_setup`), key experiment.seed, eval.runs runs (or
     ``runs``) and eval.timing_pass; adapt: a `calibration.AdaptConfig` or None; person:
     a `person.PersonConfig` (the person's offset estimated online) or None.
     -> `tracking.TrackingRun` (row, TrackResult, timing)."""
-    from aspace_jax.tracking import track_test_sequence
 
     config, params = tracker_setup(cfg, variant, int(model.d), particles)
-    return track_test_sequence(model, seq, view, joints, config, params, seed=cfg.experiment.seed,
-                               runs=int(runs or cfg.eval.runs), timing_pass=cfg.eval.timing_pass, adapt=adapt,
-                               person=person)
+    return track_test_sequence(
+        model,
+        seq,
+        view,
+        joints,
+        config,
+        params,
+        seed=cfg.experiment.seed,
+        runs=int(runs or cfg.eval.runs),
+        timing_pass=cfg.eval.timing_pass,
+        adapt=adapt,
+        person=person,
+    )
 
 
 def clean(obj):
@@ -143,7 +191,6 @@ def clean(obj):
 
 def write_json(obj, path) -> None:
     """Deterministic JSON (sorted keys, repr floats)."""
-    from aspace_jax.data import atomic_write
 
     text = json.dumps(clean(obj), sort_keys=True, indent=1, allow_nan=False) + "\n"
     atomic_write(path, lambda fh: fh.write(text), binary=False)
@@ -183,9 +230,16 @@ class Progress:
     step n (a caller that reports "k/N" itself), ``note(what)`` says what runs now
     without counting, ``close()`` ends the display."""
 
-    def __init__(self, total: int | None, label: str = "", *, every: float = 2.0,
-                 heartbeat: float | None = None, eta: bool = True, quiet: bool = False):
-        import threading
+    def __init__(
+        self,
+        total: int | None,
+        label: str = "",
+        *,
+        every: float = 2.0,
+        heartbeat: float | None = None,
+        eta: bool = True,
+        quiet: bool = False,
+    ):
 
         self.total, self.label, self.n, self.what = total, label, 0, ""
         self.every, self.eta, self.quiet = float(every), bool(eta), bool(quiet)

@@ -32,8 +32,9 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Literal
 
-from aspace_jax.body import N_PARAMS
-from aspace_jax.data import parse_table, read_toml, toml_key
+from aspace_jax.core import body
+from aspace_jax.core.body import N_PARAMS
+from aspace_jax.core.files import parse_table, read_toml, toml_key
 
 Variant = Literal["pft", "npft", "generic"]
 View = Literal["lateral", "frontal"]
@@ -56,6 +57,7 @@ def _section(cls):
 @dataclass(frozen=True)
 class Experiment:
     """[experiment]: which module runs (``kind``, a key of `KINDS`), its output name and seed."""
+
     name: str = toml_key()
     kind: str = toml_key()
     seed: int = 0
@@ -65,6 +67,7 @@ class Experiment:
 @dataclass(frozen=True)
 class Data:
     """[data] of the tracking experiments: the training split and the test sequences."""
+
     action: str = "walk"
     train_split: str = "train"
     tests: tuple[str, ...] = toml_key(("S1", "S2"), nonempty=True)
@@ -76,6 +79,7 @@ class Data:
 class LosoData:
     """[data] of leave-one-subject-out: the subjects left out in turn (empty: every
     subject with complete straight cycles of ``action``), frames tracked per trial."""
+
     action: str = "walk"
     subjects: tuple[str, ...] = ()
     frames: int = toml_key(0, min=0)
@@ -84,6 +88,7 @@ class LosoData:
 @dataclass(frozen=True)
 class GaitData:
     """[data] of gait identification: the catalogue's walks (all, or only straight ones)."""
+
     action: Literal["walk"] = "walk"
     straight: bool = True
 
@@ -91,6 +96,7 @@ class GaitData:
 @dataclass(frozen=True)
 class Model:
     """[model]: the action model Γ (§4.4), b aSpace dims (``bs`` for a sweep over b), d history."""
+
     b: int = toml_key(5, min=1, **_DIMS)
     d: int = toml_key(10, min=3)  # the tracker's history needs two estimates
     max_disparity: int = toml_key(0, min=0)
@@ -105,6 +111,7 @@ class Model:
 @dataclass(frozen=True)
 class Tracker:
     """[tracker]: `TrackerConfig` (N, b_filt, rounds, resampling, reduction) and `TrackerParams` values."""
+
     particles: int = toml_key(500, min=1)
     particle_counts: tuple[int, ...] = toml_key((100, 500, 1000, 5000, 10000), min=1, nonempty=True)
     alpha: float = 30.0
@@ -114,7 +121,7 @@ class Tracker:
     b_filt: int = toml_key(3, min=0)
     max_rounds: int = toml_key(100, min=1)
     resampling: Resampling = "multinomial"
-    reduction: Reduction = "sum"     # eq. 5.10 over the observed points: summed or averaged
+    reduction: Reduction = "sum"  # eq. 5.10 over the observed points: summed or averaged
     variants: tuple[Variant, ...] = toml_key(("pft", "npft"), nonempty=True)
     params_file: str = ""
 
@@ -122,6 +129,7 @@ class Tracker:
 @dataclass(frozen=True)
 class Eval:
     """[eval]: runs per cell, the views and joint sets of the 2D evidence, the timing pass."""
+
     runs: int = toml_key(30, min=1)
     views: tuple[View, ...] = toml_key(("lateral", "frontal"), nonempty=True)
     joint_sets: tuple[str, ...] = toml_key(("all", "3"), nonempty=True)
@@ -131,6 +139,7 @@ class Eval:
 @dataclass(frozen=True)
 class Gait:
     """[gait]: gait identification (§6.2), b aSpace dims, d-posture subsequences."""
+
     b: int = toml_key(10, min=1, **_DIMS)
     d: int = toml_key(10, min=1)
     repeats: int = toml_key(10, min=1)
@@ -140,6 +149,7 @@ class Gait:
 @dataclass(frozen=True)
 class Sync:
     """[sync]: synchronisation of a training set (§4.3) and its timing repeats."""
+
     action: str = "walk"
     b: int = toml_key(16, min=1, **_DIMS)
     max_disparity: int = toml_key(0, min=0)
@@ -150,6 +160,7 @@ class Sync:
 @dataclass(frozen=True)
 class Learn:
     """[learn]: the optax fit of the tracker parameters and the post-hoc refinement."""
+
     steps: int = toml_key(60, min=0)
     learning_rate: float = 0.05
     particles: int = toml_key(200, min=1)
@@ -168,6 +179,7 @@ class Learn:
 class ExperimentConfig:
     """What every kind has: [experiment] and the checked [quick] overrides
     (section -> key -> value, read-only)."""
+
     experiment: Experiment
     quick: Mapping[str, Mapping[str, object]] = field(default_factory=lambda: MappingProxyType({}))
 
@@ -179,13 +191,13 @@ class ExperimentConfig:
 @dataclass(frozen=True)
 class TrackingConfig(ExperimentConfig):
     """A trained model tracking test sequences: Table 6.3, figs. 6.4-6.7."""
+
     data: Data = _section(Data)
     model: Model = _section(Model)
     tracker: Tracker = _section(Tracker)
     eval: Eval = _section(Eval)
 
     def check(self, source: str = "config") -> "TrackingConfig":
-        from aspace_jax import body
 
         def bad(key, msg):
             raise ValueError(f"{source}: key '{key}' {msg}")
@@ -205,12 +217,14 @@ class TrackingConfig(ExperimentConfig):
 @dataclass(frozen=True)
 class LearnConfig(TrackingConfig):
     """Tracking with parameters learnt by gradient descent (learnt_vs_thesis)."""
+
     learn: Learn = _section(Learn)
 
 
 @dataclass(frozen=True)
 class Adapt:
     """[adapt]: online subject calibration (`calibration.AdaptConfig`; steps = 0: off)."""
+
     chunk: int = toml_key(20, min=1)
     steps: int = toml_key(0, min=0)
     lr: float = toml_key(0.02, min=0)
@@ -227,6 +241,7 @@ class Person:
     prior's shrinkage); cells with fewer points keep the plain model at model.b.
     ceiling: also track the PFT with the person's true mean offset given (the ceiling
     of any offset estimate; it needs the 3D truth)."""
+
     estimate: bool = False
     obs_std: float = toml_key(0.1, min=0)
     prior_scale: float = toml_key(1.0, min=0)
@@ -240,6 +255,7 @@ class Person:
 @dataclass(frozen=True)
 class LosoConfig(TrackingConfig):
     """Leave-one-subject-out tracking: train on every other subject, track the one left out."""
+
     data: LosoData = _section(LosoData)
     adapt: Adapt = _section(Adapt)
     person: Person = _section(Person)
@@ -250,6 +266,7 @@ class KeypointsData:
     """[data] of the keypoint harness: the action whose model tracks, its training split,
     and the sequences scored — a catalogue test sequence ("S1") is its catalogued frames
     of its trial, a trial id ("16_17") the whole trial."""
+
     action: str = "walk"
     train_split: str = "train"
     sequences: tuple[str, ...] = toml_key(("S1", "S2", "16_17", "16_27"), nonempty=True)
@@ -261,6 +278,7 @@ class KeypointsCamera:
     distance (m) from the path's middle (lateral) or beyond its end (frontal);
     above_pelvis (m) over the sequence's mean pelvis height; f, width, height pixels
     (principal point at the image centre)."""
+
     distance: float = toml_key(6.0, min=0.5)
     above_pelvis: float = 0.3
     f: float = toml_key(1000.0, min=1)
@@ -276,6 +294,7 @@ class KeypointsEval:
     ``turn_deg_s``), the second timed call and the ground-truth-root baseline's camera
     (``same``: the keypoint camera carried into the performance frame; ``named``:
     `camera.viewpoint` of that frame at the same distance and height)."""
+
     runs: int = toml_key(3, min=1)
     views: tuple[View, ...] = toml_key(("lateral", "frontal"), nonempty=True)
     fps: float = toml_key(30.0, min=1)
@@ -290,6 +309,7 @@ class KeypointsEval:
 @dataclass(frozen=True)
 class GaitConfig(ExperimentConfig):
     """Gait identification (Tables 6.1, 6.2)."""
+
     data: GaitData = _section(GaitData)
     gait: Gait = _section(Gait)
 
@@ -298,6 +318,7 @@ class GaitConfig(ExperimentConfig):
 class KeypointsTracker(Tracker):
     """[tracker] of the keypoint harness plus ``rates``, the keypoint tracker's playback
     rates (`TrackerConfig.rates`; the ground-truth-root baseline keeps the one rate)."""
+
     rates: tuple[float, ...] = toml_key((1.0,), min=0.1, nonempty=True)
 
 
@@ -305,6 +326,7 @@ class KeypointsTracker(Tracker):
 class KeypointsConfig(ExperimentConfig):
     """Tracking from 2D keypoint files with no ground truth (`world.track`), scored
     against the motion capture they were made from."""
+
     data: KeypointsData = _section(KeypointsData)
     model: Model = _section(Model)
     tracker: KeypointsTracker = _section(KeypointsTracker)
@@ -313,12 +335,15 @@ class KeypointsConfig(ExperimentConfig):
 
     def check(self, source: str = "config") -> "KeypointsConfig":
         if self.model.b < self.tracker.b_filt:
-            raise ValueError(f"{source}: key 'tracker.b_filt' must be <= model.b={self.model.b}, "
-                             f"got {self.tracker.b_filt}")
+            raise ValueError(
+                f"{source}: key 'tracker.b_filt' must be <= model.b={self.model.b}, got {self.tracker.b_filt}"
+            )
         bad = [v for v in self.tracker.variants if v not in ("pft", "npft")]
         if bad:
-            raise ValueError(f"{source}: key 'tracker.variants' must hold only 'pft' and 'npft' (the world "
-                             f"tracker's proposals), got {bad}")
+            raise ValueError(
+                f"{source}: key 'tracker.variants' must hold only 'pft' and 'npft' (the world "
+                f"tracker's proposals), got {bad}"
+            )
         return self
 
 
@@ -331,6 +356,7 @@ class ActionsData:
     and a run test sequence joined at their closest postures) and ``synthetic``: also
     the synthetic fast walker (the demo's fallback test walk) with a model of the
     synthetic walkers, against the same walk at the mean performance's pace."""
+
     actions: tuple[str, ...] = toml_key(("walk", "run"), nonempty=True)
     walks: tuple[str, ...] = toml_key(("S1", "S2"), nonempty=True)
     runs: tuple[str, ...] = toml_key(("R1", "R2"), nonempty=True)
@@ -345,6 +371,7 @@ class ActionsData:
 class ActionsModel:
     """[model] of the several-action experiment: b directions of the first action's own
     PCA, b_other of each later action's residual (`aspace.fit_nested`)."""
+
     b: int = toml_key(5, min=1, **_DIMS)
     b_other: int = toml_key(5, min=1, **_DIMS)
     d: int = toml_key(10, min=3)
@@ -355,12 +382,14 @@ class ActionsModel:
 @dataclass(frozen=True)
 class ActionsTracker(Tracker):
     """[tracker] plus ``rates``, the playback rates of the speed-tolerant match."""
+
     rates: tuple[float, ...] = toml_key((0.6, 0.8, 1.0, 1.25, 1.6), min=0.1, nonempty=True)
 
 
 @dataclass(frozen=True)
 class ActionsConfig(ExperimentConfig):
     """Several actions in one aSpace, recognition, playback rates, "not my action" flags."""
+
     data: ActionsData = _section(ActionsData)
     model: ActionsModel = _section(ActionsModel)
     tracker: ActionsTracker = _section(ActionsTracker)
@@ -368,23 +397,28 @@ class ActionsConfig(ExperimentConfig):
 
     def check(self, source: str = "config") -> "ActionsConfig":
         if len(self.data.transition) != 2:
-            raise ValueError(f"{source}: key 'data.transition' must name two sequences (before, after), "
-                             f"got {list(self.data.transition)}")
+            raise ValueError(
+                f"{source}: key 'data.transition' must name two sequences (before, after), "
+                f"got {list(self.data.transition)}"
+            )
         for key, specs in (("data.slow", self.data.slow), ("data.misfit", self.data.misfit)):
             for spec in specs:
                 parts = spec.split(":")
                 if len(parts) not in (1, 3) or (len(parts) == 3 and not all(p.isdigit() for p in parts[1:])):
-                    raise ValueError(f"{source}: key '{key}' holds {spec!r}; expected a trial id or "
-                                     f"'trial:start:stop' frames")
+                    raise ValueError(
+                        f"{source}: key '{key}' holds {spec!r}; expected a trial id or 'trial:start:stop' frames"
+                    )
         if self.model.b < self.tracker.b_filt:
-            raise ValueError(f"{source}: key 'tracker.b_filt' must be <= model.b={self.model.b}, "
-                             f"got {self.tracker.b_filt}")
+            raise ValueError(
+                f"{source}: key 'tracker.b_filt' must be <= model.b={self.model.b}, got {self.tracker.b_filt}"
+            )
         return self
 
 
 @dataclass(frozen=True)
 class SyncConfig(ExperimentConfig):
     """Synchronisation of a training set (fig. 4.11)."""
+
     sync: Sync = _section(Sync)
 
 
@@ -452,8 +486,7 @@ def load(path) -> ExperimentConfig:
 
 def apply_quick(cfg: ExperimentConfig) -> ExperimentConfig:
     """The config with its ``[quick]`` overrides applied (and none left)."""
-    return dataclasses.replace(_replace(cfg, cfg.quick, f"{cfg.experiment.name} [quick]"),
-                               quick=MappingProxyType({}))
+    return dataclasses.replace(_replace(cfg, cfg.quick, f"{cfg.experiment.name} [quick]"), quick=MappingProxyType({}))
 
 
 def override(cfg: ExperimentConfig, **sections) -> ExperimentConfig:

@@ -8,14 +8,15 @@ the tracking error is lowest at b = 5, growing as dimensions are added."""
 
 from __future__ import annotations
 
+from aspace_jax.core.aspace import reconstruction_table
+from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.experiments import common, config
+from aspace_jax.plots import figures as plots
 
 THESIS = {"b": 5, "explained_pct": 94.55, "reconstruction_mm": 7.68}
 
 
 def run(cfg: config.TrackingConfig, out_dir, progress, data=None) -> dict:
-    from aspace_jax import datasets, plots
-    from aspace_jax.aspace import reconstruction_table
 
     bs = list(cfg.model.bs)
     cyc = datasets.action_cycles(cfg.data.action, data, split=cfg.data.train_split, min_cycles=2)
@@ -38,13 +39,25 @@ def run(cfg: config.TrackingConfig, out_dir, progress, data=None) -> dict:
         bar.update()
     bar.close()
     track = [r["mean_mm"] for r in rows]
-    plots.lines_vs(bs, {"reconstruction (training postures)": tab["error_mm"],
-                        f"tracking ({variant.upper()}, {seq.name}, {view}, {joints} joints)": track},
-                   out_dir / "fig_6_4b.png", "b (aSpace dimensions)", "mean 3D joint error (mm)",
-                   title=f"error vs b, N = {rows[0]['particles']}, {rows[0]['runs']} runs")
-    return {"reconstruction": {k: tab[k] for k in ("b", "explained", "error_mm", "per_cycle_mm", "postures", "cycles")},
-            "tracking": rows, "sequence": common.sequence_info(seq), "thesis": THESIS,
-            "figures": ["fig_6_4a.png", "fig_6_4b.png"], "timing": {"cells": timing}}
+    plots.lines_vs(
+        bs,
+        {
+            "reconstruction (training postures)": tab["error_mm"],
+            f"tracking ({variant.upper()}, {seq.name}, {view}, {joints} joints)": track,
+        },
+        out_dir / "fig_6_4b.png",
+        "b (aSpace dimensions)",
+        "mean 3D joint error (mm)",
+        title=f"error vs b, N = {rows[0]['particles']}, {rows[0]['runs']} runs",
+    )
+    return {
+        "reconstruction": {k: tab[k] for k in ("b", "explained", "error_mm", "per_cycle_mm", "postures", "cycles")},
+        "tracking": rows,
+        "sequence": common.sequence_info(seq),
+        "thesis": THESIS,
+        "figures": ["fig_6_4a.png", "fig_6_4b.png"],
+        "timing": {"cells": timing},
+    }
 
 
 def markdown(results: dict) -> str:
@@ -52,22 +65,41 @@ def markdown(results: dict) -> str:
     rows = []
     for b, ex, err in zip(rec["b"], rec["explained"], rec["error_mm"]):
         t = trk.get(b)
-        rows.append([b, common.fmt(100 * ex), common.fmt(err), common.fmt(t["mean_mm"]) if t else "–",
-                     common.fmt(t["std_mm"]) if t else "–", common.fmt(t["acceptance"]) if t else "–"])
+        rows.append(
+            [
+                b,
+                common.fmt(100 * ex),
+                common.fmt(err),
+                common.fmt(t["mean_mm"]) if t else "–",
+                common.fmt(t["std_mm"]) if t else "–",
+                common.fmt(t["acceptance"]) if t else "–",
+            ]
+        )
     t0 = results["tracking"][0]
     th = results["thesis"]
     best = min(results["tracking"], key=lambda r: r["mean_mm"])
-    return "\n".join([
-        f"aSpace dimensions b (fig. 6.4): {rec['cycles']} training cycles ({rec['postures']} postures); tracking "
-        f"{t0['tracker'].upper()} on {results['sequence']['name']}, {t0['view']} view, {t0['joints']} joints, "
-        f"N = {t0['particles']}, {t0['runs']} runs per b.",
-        "",
-        common.md_table(rows, ["b", "variance kept %", "reconstruction mm", "tracking mean mm",
-                               "tracking std mm", "predictions/accepted"]),
-        "",
-        f"Lowest tracking error at b = {best['b']} ({best['mean_mm']:.2f} mm). Thesis: b = {th['b']} keeps "
-        f"{th['explained_pct']} % with {th['reconstruction_mm']} mm reconstruction error and gives the lowest "
-        "tracking error.",
-        "",
-        "![fig_6_4a.png](fig_6_4a.png)\n![fig_6_4b.png](fig_6_4b.png)",
-    ])
+    return "\n".join(
+        [
+            f"aSpace dimensions b (fig. 6.4): {rec['cycles']} training cycles ({rec['postures']} postures); tracking "
+            f"{t0['tracker'].upper()} on {results['sequence']['name']}, {t0['view']} view, {t0['joints']} joints, "
+            f"N = {t0['particles']}, {t0['runs']} runs per b.",
+            "",
+            common.md_table(
+                rows,
+                [
+                    "b",
+                    "variance kept %",
+                    "reconstruction mm",
+                    "tracking mean mm",
+                    "tracking std mm",
+                    "predictions/accepted",
+                ],
+            ),
+            "",
+            f"Lowest tracking error at b = {best['b']} ({best['mean_mm']:.2f} mm). Thesis: b = {th['b']} keeps "
+            f"{th['explained_pct']} % with {th['reconstruction_mm']} mm reconstruction error and gives the lowest "
+            "tracking error.",
+            "",
+            "![fig_6_4a.png](fig_6_4a.png)\n![fig_6_4b.png](fig_6_4b.png)",
+        ]
+    )

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from aspace_jax.experiments import common, config
+from aspace_jax.plots import figures as plots
 
 THESIS = {
     "particles": [100, 10000],
@@ -27,7 +28,6 @@ THESIS = {
 
 
 def run(cfg: config.TrackingConfig, out_dir, progress, data=None) -> dict:
-    from aspace_jax import plots
 
     model, train = common.train_model(cfg, data)
     seq = common.test_sequences(cfg, data)[0]
@@ -46,22 +46,50 @@ def run(cfg: config.TrackingConfig, out_dir, progress, data=None) -> dict:
     bar.close()
     err = {v: [r["mean_mm"] for r in rows if r["tracker"] == v] for v in variants}
     th = {v.upper(): (THESIS["particles"], THESIS["mean_mm"][v]) for v in variants}
-    plots.lines_vs(counts, {v.upper(): e for v, e in err.items()}, out_dir / "fig_6_5a_error.png",
-                   "particles N", "mean 3D joint error (mm)", title=f"{seq.name}, {view} view, {joints} joints",
-                   logx=True, logy=True, thesis=th)
+    plots.lines_vs(
+        counts,
+        {v.upper(): e for v, e in err.items()},
+        out_dir / "fig_6_5a_error.png",
+        "particles N",
+        "mean 3D joint error (mm)",
+        title=f"{seq.name}, {view} view, {joints} joints",
+        logx=True,
+        logy=True,
+        thesis=th,
+    )
     ms = {v.upper(): [t["ms_per_frame_per_run"] for t in timing if t["tracker"] == v] for v in variants}
-    plots.lines_vs(counts, ms, out_dir / "fig_6_5a_time.png", "particles N", "ms per frame per run",
-                   title="time per frame (this machine; timing.json)", logx=True, logy=True)
+    plots.lines_vs(
+        counts,
+        ms,
+        out_dir / "fig_6_5a_time.png",
+        "particles N",
+        "ms per frame per run",
+        title="time per frame (this machine; timing.json)",
+        logx=True,
+        logy=True,
+    )
     acc = {f"PFT N={n}": curves[f"pft:{n}"] for n in counts if f"pft:{n}" in curves}
     if acc:
         frames = list(range(int(model.d), int(model.d) + len(next(iter(acc.values())))))
-        plots.lines_vs(frames, acc, out_dir / "fig_6_5b.png", "frame", "predictions per accepted particle",
-                       title="posture-filter acceptance ratio (fig. 6.5b)")
+        plots.lines_vs(
+            frames,
+            acc,
+            out_dir / "fig_6_5b.png",
+            "frame",
+            "predictions per accepted particle",
+            title="posture-filter acceptance ratio (fig. 6.5b)",
+        )
     figs = ["fig_6_5a_error.png", "fig_6_5a_time.png"] + (["fig_6_5b.png"] if acc else [])
     # ms/frame is a wall time: it lives in timing.json and is merged only into table.md
-    return {"train": train, "sequence": common.sequence_info(seq), "cells": rows,
-            "acceptance_per_frame": curves, "thesis": THESIS, "figures": figs,
-            "timing": {"cells": timing}}
+    return {
+        "train": train,
+        "sequence": common.sequence_info(seq),
+        "cells": rows,
+        "acceptance_per_frame": curves,
+        "thesis": THESIS,
+        "figures": figs,
+        "timing": {"cells": timing},
+    }
 
 
 def markdown(results: dict) -> str:
@@ -71,27 +99,49 @@ def markdown(results: dict) -> str:
         v, n = r["tracker"], r["particles"]
         tm = th["mean_mm"].get(v)
         thesis = common.fmt(tm[th["particles"].index(n)]) if tm and n in th["particles"] else "–"
-        rows.append([v.upper(), n, common.fmt(r["mean_mm"]), thesis, common.fmt(r["std_mm"]),
-                     common.fmt(r["acceptance"]), common.fmt(100 * r["bound_hits"], ".3f")])
+        rows.append(
+            [
+                v.upper(),
+                n,
+                common.fmt(r["mean_mm"]),
+                thesis,
+                common.fmt(r["std_mm"]),
+                common.fmt(r["acceptance"]),
+                common.fmt(100 * r["bound_hits"], ".3f"),
+            ]
+        )
     s = results["sequence"]
     figs = "\n".join(f"![{f}]({f})" for f in results["figures"])
-    return "\n".join([
-        f"Error vs N (fig. 6.5) on {s['name']} ({s['trial']}, {s['n_frames']} frames, {s['cycles']} cycle(s)), "
-        f"{results['cells'][0]['runs']} runs per point, {results['cells'][0]['view']} view, "
-        f"{results['cells'][0]['joints']} joints.",
-        "",
-        common.md_table(rows, ["tracker", "N", "mean mm", "thesis mm", "std mm", "predictions/accepted",
-                               "slots at bound %"]),
-        "",
-        f"Thesis mean acceptance ratio (PFT): {th['acceptance_mean']} predictions per accepted particle.",
-        "",
-        figs,
-    ])
+    return "\n".join(
+        [
+            f"Error vs N (fig. 6.5) on {s['name']} ({s['trial']}, {s['n_frames']} frames, {s['cycles']} cycle(s)), "
+            f"{results['cells'][0]['runs']} runs per point, {results['cells'][0]['view']} view, "
+            f"{results['cells'][0]['joints']} joints.",
+            "",
+            common.md_table(
+                rows, ["tracker", "N", "mean mm", "thesis mm", "std mm", "predictions/accepted", "slots at bound %"]
+            ),
+            "",
+            f"Thesis mean acceptance ratio (PFT): {th['acceptance_mean']} predictions per accepted particle.",
+            "",
+            figs,
+        ]
+    )
 
 
 def timing_markdown(timing: dict) -> str:
-    rows = [[t["tracker"].upper(), t["particles"], common.fmt(t["ms_per_frame_per_run"]), common.fmt(t["ms_per_frame"]),
-             common.fmt(t["compile_s"], ".1f")] for t in timing.get("cells", [])]
-    return ("Time per frame (this machine, compile excluded by a second call; thesis: 0.63-0.70 s at N=100, "
-            "63-70 s at N=10000 in MATLAB):\n\n"
-            + common.md_table(rows, ["tracker", "N", "ms/frame per run", "ms/frame (batch of runs)", "compile s"]))
+    rows = [
+        [
+            t["tracker"].upper(),
+            t["particles"],
+            common.fmt(t["ms_per_frame_per_run"]),
+            common.fmt(t["ms_per_frame"]),
+            common.fmt(t["compile_s"], ".1f"),
+        ]
+        for t in timing.get("cells", [])
+    ]
+    return (
+        "Time per frame (this machine, compile excluded by a second call; thesis: 0.63-0.70 s at N=100, "
+        "63-70 s at N=10000 in MATLAB):\n\n"
+        + common.md_table(rows, ["tracker", "N", "ms/frame per run", "ms/frame (batch of runs)", "compile s"])
+    )

@@ -65,20 +65,35 @@ from __future__ import annotations
 
 import time
 import zlib
+from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+from aspace_jax.core import body
+from aspace_jax.core import camera as camera_mod
+from aspace_jax.core.camera import Camera
+from aspace_jax.datasets import catalogue
+from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.experiments import common, config
+from aspace_jax.io import keypoints, mocap
+from aspace_jax.io.mocap.frames import performance_rotation
+from aspace_jax.plots import figures as plots
+from aspace_jax.prior import action_model
+from aspace_jax.tracker import TrackerConfig
+from aspace_jax.tracker import filter as filter_mod
+from aspace_jax.world import driver as world
 
 #: what the harness must show (mm, degrees, ratios); `markdown` marks each number
 TARGETS = {
-    "mpjpe_ratio": 1.5,           # keypoint / GT-root root-relative MPJPE
-    "mpjpe_mm": {"S1": 40.0},     # root-relative MPJPE from the CSV, per named sequence
+    "mpjpe_ratio": 1.5,  # keypoint / GT-root root-relative MPJPE
+    "mpjpe_mm": {"S1": 40.0},  # root-relative MPJPE from the CSV, per named sequence
     "pelvis_mm": 100.0,
-    "heading_deg": 10.0,          # mean (body heading)
+    "heading_deg": 10.0,  # mean (body heading)
     "heading_turn_max_deg": 15.0,  # largest over the turn frames (body heading)
     "coco_csv_mm": 5.0,
-    "realtime": 1.0,              # seconds of video per second of compute (timing.json)
+    "realtime": 1.0,  # seconds of video per second of compute (timing.json)
 }
 FPS_IN = 120.0  # the CMU capture rate of `mocap.load_world`
 
@@ -91,8 +106,6 @@ def load_truth(name: str, data=None, action: str = "walk") -> dict:
     action's catalogue split ("S1": its catalogued frames) or a trial id ("16_17": the
     whole trial).  -> dict with 'name', 'trial', 'frames' [start, stop) in the trial,
     'joints' (T,15,3) m."""
-    from aspace_jax import datasets, mocap
-    from aspace_jax.mocap import catalogue
 
     cat = catalogue.load()
     named = {k.lower(): k for k in cat.splits.get(action, catalogue.Split((), {})).test}
@@ -133,7 +146,6 @@ def walking_frame(pelvis) -> dict:
 def view_camera(view: str, pelvis, cam: config.KeypointsCamera):
     """The keypoint camera of a view (module docstring, step 1).  pelvis (T,3) world.
     -> (`camera.CameraSpec`, position (3,))."""
-    from aspace_jax import camera as camera_mod
 
     w = walking_frame(pelvis)
     up = np.array([0.0, cam.above_pelvis, 0.0])
@@ -151,25 +163,23 @@ def camera_in_performance_frame(camera, joints_world):
     """A world camera expressed in the performance frame of ``joints_world`` (T,15,3)
     (`mocap.to_performance_frame`: X′ = rot (X − p0)), so it sees the performance-frame
     joints where it saw the world ones.  -> `camera.Camera`."""
-    import jax.numpy as jnp
-
-    from aspace_jax import body
-    from aspace_jax.camera import Camera
-    from aspace_jax.mocap.frames import performance_rotation
 
     j = np.asarray(joints_world, float)
     rot = performance_rotation(j)
     p0 = j[0, body.PELVIS]
     R, t = np.asarray(camera.R, float), np.asarray(camera.t, float)
     # X_c = R X + t with X = rotᵀ X′ + p0
-    return Camera(f=jnp.asarray(float(camera.f)), c=jnp.asarray(np.asarray(camera.c, float)),
-                  R=jnp.asarray(R @ rot.T), t=jnp.asarray(R @ p0 + t))
+    return Camera(
+        f=jnp.asarray(float(camera.f)),
+        c=jnp.asarray(np.asarray(camera.c, float)),
+        R=jnp.asarray(R @ rot.T),
+        t=jnp.asarray(R @ p0 + t),
+    )
 
 
 def hip_heading(joints):
     """Heading θ (rad) of each frame's hip line: forward x′ = y × (r_hip − l_hip) on the
     ground, x′ = (cos θ, 0, −sin θ) (as `world`).  joints (…,15,3) -> (…,)."""
-    from aspace_jax import body
 
     j = np.asarray(joints, float)
     h = j[..., body.R_HIP, :] - j[..., body.L_HIP, :]
@@ -204,12 +214,11 @@ def _wrap_deg(a):
 def root_relative_mm(est, gt):
     """Root-relative MPJPE per frame: both pelvis-aligned, mean over the 15 joints of the
     3D distance, mm.  est, gt (…,15,3) m -> (…,)."""
-    from aspace_jax import body
 
     e = np.asarray(est, float)
     g = np.asarray(gt, float)
-    e = e - e[..., body.PELVIS:body.PELVIS + 1, :]
-    g = g - g[..., body.PELVIS:body.PELVIS + 1, :]
+    e = e - e[..., body.PELVIS : body.PELVIS + 1, :]
+    g = g - g[..., body.PELVIS : body.PELVIS + 1, :]
     return 1000.0 * np.linalg.norm(e - g, axis=-1).mean(axis=-1)
 
 
@@ -223,17 +232,19 @@ def scores(res, truth, truth_heading, turn, truth_path_heading) -> dict:
     estimated joints against the truth's hip line (both swing with the pelvis at every
     step); the *path* heading is the tracker's heading state (the direction the model's
     performance frame faces) against the truth's walking direction."""
-    from aspace_jax import body
 
     err_h = _wrap_deg(hip_heading(res.joints) - truth_heading)
     err_p = _wrap_deg(np.asarray(res.heading) - truth_path_heading)
-    return {"mpjpe_mm": float(root_relative_mm(res.joints, truth).mean()),
-            "pelvis_mm": float(1000.0 * np.linalg.norm(res.root - truth[:, body.PELVIS], axis=-1).mean()),
-            "heading_deg": float(err_h.mean()), "heading_max_deg": float(err_h.max()),
-            "heading_turn_max_deg": float(err_h[turn].max()) if turn.any() else None,
-            "path_heading_deg": float(err_p.mean()),
-            "path_turn_max_deg": float(err_p[turn].max()) if turn.any() else None,
-            "scale": float(res.scale)}
+    return {
+        "mpjpe_mm": float(root_relative_mm(res.joints, truth).mean()),
+        "pelvis_mm": float(1000.0 * np.linalg.norm(res.root - truth[:, body.PELVIS], axis=-1).mean()),
+        "heading_deg": float(err_h.mean()),
+        "heading_max_deg": float(err_h.max()),
+        "heading_turn_max_deg": float(err_h[turn].max()) if turn.any() else None,
+        "path_heading_deg": float(err_p.mean()),
+        "path_turn_max_deg": float(err_p[turn].max()) if turn.any() else None,
+        "scale": float(res.scale),
+    }
 
 
 # ----------------------------------------------------------------------------- one cell
@@ -241,15 +252,12 @@ def scores(res, truth, truth_heading, turn, truth_path_heading) -> dict:
 
 def cell_key(seed: int, sequence: str, view: str):
     """The cell's key: PRNGKey(seed) folded with a CRC of "<sequence>/<view>"."""
-    import jax
 
     return jax.random.fold_in(jax.random.PRNGKey(int(seed)), zlib.crc32(f"{sequence}/{view}".encode()) & 0x7FFFFFFF)
 
 
 def write_inputs(out_dir, stem: str, spec, kp) -> dict:
     """The cell's input files in ``out_dir/inputs``.  -> their paths relative to out_dir."""
-    from aspace_jax import camera as camera_mod
-    from aspace_jax import keypoints
 
     d = out_dir / "inputs"
     d.mkdir(parents=True, exist_ok=True)
@@ -263,11 +271,6 @@ def write_inputs(out_dir, stem: str, spec, kp) -> dict:
 def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant: str, out_dir) -> tuple:
     """One sequence × view × variant (module docstring, steps 1-6).  -> (row dict,
     timing dict, curves dict of run 0 for the figure)."""
-    import jax
-
-    from aspace_jax import action_model, body, camera as camera_mod, keypoints, mocap, world
-    from aspace_jax.tracker import TrackerConfig
-    from aspace_jax.tracker import filter as filter_mod
 
     ev, cam = cfg.eval, cfg.camera
     fps = float(ev.fps)
@@ -323,12 +326,19 @@ def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant
     if ev.baseline_camera == "same":
         base_cam = camera_in_performance_frame(camera, truth)
     else:
-        base_cam = camera_mod.viewpoint(view, perf[:, body.PELVIS], distance=cam.distance, height=cam.above_pelvis,
-                                        f=cam.f, c=(cam.width / 2.0, cam.height / 2.0))
+        base_cam = camera_mod.viewpoint(
+            view,
+            perf[:, body.PELVIS],
+            distance=cam.distance,
+            height=cam.above_pelvis,
+            f=cam.f,
+            c=(cam.width / 2.0, cam.height / 2.0),
+        )
     t0 = time.perf_counter()
     base_conf = tconf.replace(reduction=TrackerConfig.defaults(variant).reduction, rates=(1.0,))
-    base = filter_mod.track_sequence(k_base, m30, perf, base_cam, None, base_conf, params, int(ev.runs),
-                                     float(ev.noise_px))
+    base = filter_mod.track_sequence(
+        k_base, m30, perf, base_cam, None, base_conf, params, int(ev.runs), float(ev.noise_px)
+    )
     base_s = time.perf_counter() - t0
     base_mm = root_relative_mm(base.joints, perf[base.frames][None]).mean(axis=-1)  # (R,)
 
@@ -340,46 +350,76 @@ def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant
     scale_true = float(world.body_height(body.limb_lengths(truth)) / world.body_height(model.lengths))
     T = int(truth.shape[0])
     row = {
-        "sequence": seq["name"], "trial": seq["trial"], "frames": list(seq["frames"]), "view": view,
-        "tracker": variant, "n_frames": T, "seconds": T / fps, "d": int(m30.d),
-        "camera_position": position, "camera_height_m": float(position[1]),
-        "keypoints_present": float(present.mean()), "keypoints_in_image": float(inside.sum() / max(present.sum(), 1)),
+        "sequence": seq["name"],
+        "trial": seq["trial"],
+        "frames": list(seq["frames"]),
+        "view": view,
+        "tracker": variant,
+        "n_frames": T,
+        "seconds": T / fps,
+        "d": int(m30.d),
+        "camera_position": position,
+        "camera_height_m": float(position[1]),
+        "keypoints_present": float(present.mean()),
+        "keypoints_in_image": float(inside.sum() / max(present.sum(), 1)),
         "files": files,
-        "mpjpe_mm": float(mpjpe.mean()), "mpjpe_std_mm": float(mpjpe.std()),
-        "pelvis_mm": mean("pelvis_mm"), "heading_deg": mean("heading_deg"),
+        "mpjpe_mm": float(mpjpe.mean()),
+        "mpjpe_std_mm": float(mpjpe.std()),
+        "pelvis_mm": mean("pelvis_mm"),
+        "heading_deg": mean("heading_deg"),
         "heading_max_deg": max(r["heading_max_deg"] for r in per_run),
-        "turn_frames": int(turn.sum()), "truth_turn_deg": float(np.degrees(np.unwrap(th)[-1] - np.unwrap(th)[0])),
+        "turn_frames": int(turn.sum()),
+        "truth_turn_deg": float(np.degrees(np.unwrap(th)[-1] - np.unwrap(th)[0])),
         "max_turn_rate_deg_s": float(np.abs(rate).max()),
         "heading_turn_max_deg": (max(r["heading_turn_max_deg"] for r in per_run) if turn.any() else None),
         "path_heading_deg": mean("path_heading_deg"),
         "path_turn_max_deg": (max(r["path_turn_max_deg"] for r in per_run) if turn.any() else None),
-        "scale": mean("scale"), "scale_true": scale_true,
+        "scale": mean("scale"),
+        "scale_true": scale_true,
         "scale_error_pct": 100.0 * (mean("scale") / scale_true - 1.0),
-        "gt_root_mpjpe_mm": float(base_mm.mean()), "gt_root_mpjpe_std_mm": float(base_mm.std()),
+        "gt_root_mpjpe_mm": float(base_mm.mean()),
+        "gt_root_mpjpe_std_mm": float(base_mm.std()),
         "gt_root_frames": [int(base.frames[0]), int(base.frames[-1]) + 1],
         "ratio": float(mpjpe.mean() / base_mm.mean()),
-        "coco_csv_max_mm": float(coco_mm.max()), "coco_csv_mean_mm": float(coco_mm.mean()),
+        "coco_csv_max_mm": float(coco_mm.max()),
+        "coco_csv_mean_mm": float(coco_mm.mean()),
         "coco_mpjpe_mm": scores(from_coco, truth, th, turn, th_path)["mpjpe_mm"],
         "seeds_max_mm": None if seeds_mm is None else float(seeds_mm.max()),
-        "coco_csv_tracked_max_mm": float(coco_mm[int(m30.d):].max()),
+        "coco_csv_tracked_max_mm": float(coco_mm[int(m30.d) :].max()),
         "runs": per_run,
     }
     row["meets"] = meets(row)
-    timing = {"sequence": seq["name"], "view": view, "tracker": variant, "video_s": T / fps,
-              "first_call_s": first_s, "second_call_s": second_s,
-              "realtime": (T / fps) / second_s if second_s else None, "gt_root_s": base_s}
-    curves = {"truth_root": truth[:, body.PELVIS], "root": results[0].root, "truth_heading": np.unwrap(th),
-              "truth_path_heading": th_path, "heading": hip_heading(results[0].joints),
-              "path_heading": np.asarray(results[0].heading), "turn": turn, "camera": position}
+    timing = {
+        "sequence": seq["name"],
+        "view": view,
+        "tracker": variant,
+        "video_s": T / fps,
+        "first_call_s": first_s,
+        "second_call_s": second_s,
+        "realtime": (T / fps) / second_s if second_s else None,
+        "gt_root_s": base_s,
+    }
+    curves = {
+        "truth_root": truth[:, body.PELVIS],
+        "root": results[0].root,
+        "truth_heading": np.unwrap(th),
+        "truth_path_heading": th_path,
+        "heading": hip_heading(results[0].joints),
+        "path_heading": np.asarray(results[0].heading),
+        "turn": turn,
+        "camera": position,
+    }
     return row, timing, curves
 
 
 def meets(row: dict) -> dict:
     """Each deterministic target of `TARGETS` that applies to a row -> met (bool)."""
-    out = {"mpjpe_ratio": row["ratio"] <= TARGETS["mpjpe_ratio"],
-           "pelvis_mm": row["pelvis_mm"] <= TARGETS["pelvis_mm"],
-           "heading_deg": row["heading_deg"] <= TARGETS["heading_deg"],
-           "coco_csv_mm": row["coco_csv_max_mm"] <= TARGETS["coco_csv_mm"]}
+    out = {
+        "mpjpe_ratio": row["ratio"] <= TARGETS["mpjpe_ratio"],
+        "pelvis_mm": row["pelvis_mm"] <= TARGETS["pelvis_mm"],
+        "heading_deg": row["heading_deg"] <= TARGETS["heading_deg"],
+        "coco_csv_mm": row["coco_csv_max_mm"] <= TARGETS["coco_csv_mm"],
+    }
     if row["sequence"] in TARGETS["mpjpe_mm"]:
         out["mpjpe_mm"] = row["mpjpe_mm"] <= TARGETS["mpjpe_mm"][row["sequence"]]
     if row["heading_turn_max_deg"] is not None:
@@ -393,7 +433,6 @@ def meets(row: dict) -> dict:
 def run(cfg: config.KeypointsConfig, out_dir, progress, data=None) -> dict:
     """Every sequence × view × variant.  -> results (rows, the model's summary, the
     settings); wall times under 'timing'."""
-    from pathlib import Path
 
     out_dir = Path(out_dir)
     # every sequence loads before any work: a bad name fails at once
@@ -417,24 +456,50 @@ def run(cfg: config.KeypointsConfig, out_dir, progress, data=None) -> dict:
         bar.update()
     bar.close()
     figures = [figure(curves, rows, float(cfg.eval.fps), out_dir / "keypoints.png")]
-    return {"train": train, "cells": rows, "targets": TARGETS, "figures": figures,
-            "sequences": [{"name": s["name"], "trial": s["trial"], "frames": list(s["frames"]),
-                           "n_frames_capture": int(len(s["joints"]))} for s in seqs],
-            "camera": {"distance_m": cfg.camera.distance, "above_pelvis_m": cfg.camera.above_pelvis,
-                       "f_px": cfg.camera.f, "image": [cfg.camera.width, cfg.camera.height]},
-            "eval": {"runs": cfg.eval.runs, "fps": cfg.eval.fps, "fps_in": FPS_IN, "noise_px": cfg.eval.noise_px,
-                     "drop": cfg.eval.drop, "turn_deg_s": cfg.eval.turn_deg_s,
-                     "turn_smooth_s": cfg.eval.turn_smooth_s, "baseline_camera": cfg.eval.baseline_camera},
-            "tracker": {"particles": cfg.tracker.particles, "variants": list(cfg.tracker.variants),
-                        "b_filt": cfg.tracker.b_filt, "rates": list(cfg.tracker.rates)},
-            "timing": {"cells": timing, "timing_pass": cfg.eval.timing_pass}}
+    return {
+        "train": train,
+        "cells": rows,
+        "targets": TARGETS,
+        "figures": figures,
+        "sequences": [
+            {
+                "name": s["name"],
+                "trial": s["trial"],
+                "frames": list(s["frames"]),
+                "n_frames_capture": int(len(s["joints"])),
+            }
+            for s in seqs
+        ],
+        "camera": {
+            "distance_m": cfg.camera.distance,
+            "above_pelvis_m": cfg.camera.above_pelvis,
+            "f_px": cfg.camera.f,
+            "image": [cfg.camera.width, cfg.camera.height],
+        },
+        "eval": {
+            "runs": cfg.eval.runs,
+            "fps": cfg.eval.fps,
+            "fps_in": FPS_IN,
+            "noise_px": cfg.eval.noise_px,
+            "drop": cfg.eval.drop,
+            "turn_deg_s": cfg.eval.turn_deg_s,
+            "turn_smooth_s": cfg.eval.turn_smooth_s,
+            "baseline_camera": cfg.eval.baseline_camera,
+        },
+        "tracker": {
+            "particles": cfg.tracker.particles,
+            "variants": list(cfg.tracker.variants),
+            "b_filt": cfg.tracker.b_filt,
+            "rates": list(cfg.tracker.rates),
+        },
+        "timing": {"cells": timing, "timing_pass": cfg.eval.timing_pass},
+    }
 
 
 def figure(curves: dict, rows: list, fps: float, path) -> str:
     """Truth vs estimated (run 0) pelvis path from above and heading over time, one row
     per turning sequence (the first sequence when none turns).  curves: (sequence,
     view, variant) -> `track_cell`'s curves; fps: their rate.  -> the file name."""
-    from aspace_jax import plots
 
     plt = plots.plt
     turning = list(dict.fromkeys(r["sequence"] for r in rows if r["turn_frames"] > 0))
@@ -449,8 +514,9 @@ def figure(curves: dict, rows: list, fps: float, path) -> str:
         ax_h.plot(t, np.degrees(truth["truth_heading"]), "k-", lw=2, label="truth, body (hip line)")
         ax_h.plot(t, np.degrees(truth["truth_path_heading"]), "k:", lw=1.5, label="truth, path (over a stride)")
         if truth["turn"].any():
-            ax_h.fill_between(t, 0, 1, where=truth["turn"], transform=ax_h.get_xaxis_transform(), color="0.85",
-                              label="turn frames")
+            ax_h.fill_between(
+                t, 0, 1, where=truth["turn"], transform=ax_h.get_xaxis_transform(), color="0.85", label="turn frames"
+            )
         for (_, view, variant), c in cells:
             lab = view + ("" if variant == "pft" else f" {variant.upper()}")
             col = colours.get(view)
@@ -470,7 +536,7 @@ def figure(curves: dict, rows: list, fps: float, path) -> str:
         ax_h.set_ylabel("heading θ (deg)")
         ax_h.set_title(f"{name}: heading")
         ax_h.legend(fontsize=8)
-    plots._save(fig, path)
+    plots.save_figure(fig, path)
     return path.name
 
 
@@ -487,63 +553,86 @@ def markdown(results: dict) -> str:
     T = results["targets"]
     ev, cam, trk = results["eval"], results["camera"], results["tracker"]
     variants = trk["variants"]
-    head = ["sequence", "view"] + (["tracker"] if len(variants) > 1 else []) + [
-        "frames", "MPJPE (mm)", "GT-root (mm)", "ratio", "pelvis (mm)", "heading (°)", "turn max (°)",
-        "scale found / true", "COCO−CSV max (mm) (seeds)"]
+    head = (
+        ["sequence", "view"]
+        + (["tracker"] if len(variants) > 1 else [])
+        + [
+            "frames",
+            "MPJPE (mm)",
+            "GT-root (mm)",
+            "ratio",
+            "pelvis (mm)",
+            "heading (°)",
+            "turn max (°)",
+            "scale found / true",
+            "COCO−CSV max (mm) (seeds)",
+        ]
+    )
     body = []
     for r in rows:
         m = r["meets"]
-        body.append([r["sequence"], r["view"]] + ([r["tracker"].upper()] if len(variants) > 1 else []) + [
-            str(r["n_frames"]),
-            _mark(f"{common.fmt(r['mpjpe_mm'], '.1f')} ± {common.fmt(r['mpjpe_std_mm'], '.1f')}", m.get("mpjpe_mm")),
-            f"{common.fmt(r['gt_root_mpjpe_mm'], '.1f')} ± {common.fmt(r['gt_root_mpjpe_std_mm'], '.1f')}",
-            _mark(r["ratio"], m["mpjpe_ratio"], ".2f"),
-            _mark(r["pelvis_mm"], m["pelvis_mm"], ".0f"),
-            _mark(r["heading_deg"], m["heading_deg"]),
-            _mark(r["heading_turn_max_deg"], m.get("heading_turn_max_deg")),
-            f"{r['scale']:.3f} / {r['scale_true']:.3f} ({r['scale_error_pct']:+.1f} %)",
-            _mark(r["coco_csv_max_mm"], m["coco_csv_mm"]) + f" ({common.fmt(r['seeds_max_mm'], '.0f')})",
-        ])
+        body.append(
+            [r["sequence"], r["view"]]
+            + ([r["tracker"].upper()] if len(variants) > 1 else [])
+            + [
+                str(r["n_frames"]),
+                _mark(
+                    f"{common.fmt(r['mpjpe_mm'], '.1f')} ± {common.fmt(r['mpjpe_std_mm'], '.1f')}", m.get("mpjpe_mm")
+                ),
+                f"{common.fmt(r['gt_root_mpjpe_mm'], '.1f')} ± {common.fmt(r['gt_root_mpjpe_std_mm'], '.1f')}",
+                _mark(r["ratio"], m["mpjpe_ratio"], ".2f"),
+                _mark(r["pelvis_mm"], m["pelvis_mm"], ".0f"),
+                _mark(r["heading_deg"], m["heading_deg"]),
+                _mark(r["heading_turn_max_deg"], m.get("heading_turn_max_deg")),
+                f"{r['scale']:.3f} / {r['scale_true']:.3f} ({r['scale_error_pct']:+.1f} %)",
+                _mark(r["coco_csv_max_mm"], m["coco_csv_mm"]) + f" ({common.fmt(r['seeds_max_mm'], '.0f')})",
+            ]
+        )
     s1 = ", ".join(f"≤ {v:g} mm on {k}" for k, v in T["mpjpe_mm"].items())
     failed = [f"{r['sequence']}/{r['view']}: {k}" for r in rows for k, ok in r["meets"].items() if not ok]
     n_checks = sum(len(r["meets"]) for r in rows)
-    turns = "; ".join(f"{r['sequence']}: {r['turn_frames']} turn frames (truth turns {r['truth_turn_deg']:+.0f}°, "
-                      f"at most {r['max_turn_rate_deg_s']:.0f}°/s)"
-                      for r in rows if r["view"] == rows[0]["view"] and r["tracker"] == rows[0]["tracker"])
+    turns = "; ".join(
+        f"{r['sequence']}: {r['turn_frames']} turn frames (truth turns {r['truth_turn_deg']:+.0f}°, "
+        f"at most {r['max_turn_rate_deg_s']:.0f}°/s)"
+        for r in rows
+        if r["view"] == rows[0]["view"] and r["tracker"] == rows[0]["tracker"]
+    )
     first = rows[0]
     coco = ", ".join(f"{r['sequence']}/{r['view']} {r['coco_mpjpe_mm']:.1f} mm" for r in rows)
-    return "\n".join([
-        f"Tracking from 2D keypoint files in the world (`world.track`: root, heading, body size and first postures "
-        f"estimated; no ground truth given), {'/'.join(v.upper() for v in variants)}, N = {trk['particles']}, "
-        f"{ev['runs']} runs per cell (mean ± run std).  Inputs: CMU motion capture projected at {ev['fps']:g} fps "
-        f"(from {ev['fps_in']:g}), {ev['noise_px']:g} px noise, {100 * ev['drop']:g} % of keypoints "
-        f"dropped, written as CSV and COCO JSON with the camera TOML (`inputs/`); f = {cam['f_px']:g} px, "
-        f"{cam['image'][0]}×{cam['image'][1]}, camera {cam['distance_m']:g} m from the path, "
-        f"{cam['above_pelvis_m']:g} m above the mean pelvis height (≈ {first['camera_height_m']:.2f} m for "
-        f"{first['sequence']}).",
-        "",
-        common.md_table(body, head),
-        "",
-        f"MPJPE: root-relative (pelvis aligned), all 15 joints, every frame, from the CSV.  GT-root: "
-        f"`tracker.track_sequence` (root, limb lengths and first d postures from the truth) on the same "
-        f"{ev['fps']:g} fps sequence, noise and joints, camera '{ev['baseline_camera']}', frames d..T−1.  Pelvis: "
-        f"mean 3D error.  Heading: mean |θ − θ_true| between the hip lines' perpendiculars of the "
-        f"estimated and the true joints (both swing with the pelvis at each step).  Turn max: the largest "
-        f"over the frames whose truth heading, smoothed over {ev['turn_smooth_s']:g} s, turns faster than "
-        f"{ev['turn_deg_s']:g}°/s ({turns}).  Scale: the body scale found (mean of runs) / the truth's body height "
-        f"over the model body's.  COCO−CSV: the COCO file and the CSV of its content, both tracked with run 0's "
-        f"key, largest per-frame mean joint distance (every frame, the initial search's d included); in brackets "
-        f"the same distance "
-        f"between the CSV's runs 0 and 1 (two seeds, '–' with one run): the tracker's own spread.  MPJPE from the "
-        f"COCO file: {coco}.",
-        "",
-        f"Targets: MPJPE ≤ {T['mpjpe_ratio']:g}× GT-root and {s1}; pelvis ≤ {T['pelvis_mm']:g} mm; heading ≤ "
-        f"{T['heading_deg']:g}° mean, ≤ {T['heading_turn_max_deg']:g}° through a turn; COCO−CSV ≤ "
-        f"{T['coco_csv_mm']:g} mm; real-time factor ≥ {T['realtime']:g} (timing table).  Met: "
-        f"{n_checks - len(failed)} of {n_checks}" + (f"; missed: {', '.join(failed)}." if failed else "."),
-        "",
-        f"![truth vs estimate: pelvis path and heading]({results['figures'][0]})",
-    ])
+    return "\n".join(
+        [
+            f"Tracking from 2D keypoint files in the world (`world.track`: root, heading, body size and first postures "
+            f"estimated; no ground truth given), {'/'.join(v.upper() for v in variants)}, N = {trk['particles']}, "
+            f"{ev['runs']} runs per cell (mean ± run std).  Inputs: CMU motion capture projected at {ev['fps']:g} fps "
+            f"(from {ev['fps_in']:g}), {ev['noise_px']:g} px noise, {100 * ev['drop']:g} % of keypoints "
+            f"dropped, written as CSV and COCO JSON with the camera TOML (`inputs/`); f = {cam['f_px']:g} px, "
+            f"{cam['image'][0]}×{cam['image'][1]}, camera {cam['distance_m']:g} m from the path, "
+            f"{cam['above_pelvis_m']:g} m above the mean pelvis height (≈ {first['camera_height_m']:.2f} m for "
+            f"{first['sequence']}).",
+            "",
+            common.md_table(body, head),
+            "",
+            f"MPJPE: root-relative (pelvis aligned), all 15 joints, every frame, from the CSV.  GT-root: "
+            f"`tracker.track_sequence` (root, limb lengths and first d postures from the truth) on the same "
+            f"{ev['fps']:g} fps sequence, noise and joints, camera '{ev['baseline_camera']}', frames d..T−1.  Pelvis: "
+            f"mean 3D error.  Heading: mean |θ − θ_true| between the hip lines' perpendiculars of the "
+            f"estimated and the true joints (both swing with the pelvis at each step).  Turn max: the largest "
+            f"over the frames whose truth heading, smoothed over {ev['turn_smooth_s']:g} s, turns faster than "
+            f"{ev['turn_deg_s']:g}°/s ({turns}).  Scale: the body scale found (mean of runs) / the truth's body height "
+            f"over the model body's.  COCO−CSV: the COCO file and the CSV of its content, both tracked with run 0's "
+            f"key, largest per-frame mean joint distance (every frame, the initial search's d included); in brackets "
+            f"the same distance "
+            f"between the CSV's runs 0 and 1 (two seeds, '–' with one run): the tracker's own spread.  MPJPE from the "
+            f"COCO file: {coco}.",
+            "",
+            f"Targets: MPJPE ≤ {T['mpjpe_ratio']:g}× GT-root and {s1}; pelvis ≤ {T['pelvis_mm']:g} mm; heading ≤ "
+            f"{T['heading_deg']:g}° mean, ≤ {T['heading_turn_max_deg']:g}° through a turn; COCO−CSV ≤ "
+            f"{T['coco_csv_mm']:g} mm; real-time factor ≥ {T['realtime']:g} (timing table).  Met: "
+            f"{n_checks - len(failed)} of {n_checks}" + (f"; missed: {', '.join(failed)}." if failed else "."),
+            "",
+            f"![truth vs estimate: pelvis path and heading]({results['figures'][0]})",
+        ]
+    )
 
 
 def timing_markdown(timing: dict) -> str:
@@ -551,15 +640,38 @@ def timing_markdown(timing: dict) -> str:
     cells = timing.get("cells", [])
     if not cells:
         return ""
-    rows = [[t["sequence"], t["view"], t["tracker"].upper(), common.fmt(t["video_s"], ".2f"),
-             common.fmt(t["first_call_s"], ".1f"), common.fmt(t["second_call_s"], ".2f"),
-             _mark(t["realtime"], None if t["realtime"] is None else t["realtime"] >= TARGETS["realtime"], ".2f"),
-             common.fmt(t["gt_root_s"], ".1f")] for t in cells]
-    return "\n".join([
-        "Wall time of `world.track` on run 0's input: the first call (compiles) and a second call on the same input "
-        "(compile excluded); real-time factor = seconds of video / seconds of the second call.  GT-root: the "
-        "baseline's call, all runs at once, compile included.",
-        "",
-        common.md_table(rows, ["sequence", "view", "tracker", "video (s)", "first call (s)", "second call (s)",
-                               f"real-time factor (≥ {TARGETS['realtime']:g})", "GT-root (s)"]),
-    ])
+    rows = [
+        [
+            t["sequence"],
+            t["view"],
+            t["tracker"].upper(),
+            common.fmt(t["video_s"], ".2f"),
+            common.fmt(t["first_call_s"], ".1f"),
+            common.fmt(t["second_call_s"], ".2f"),
+            _mark(t["realtime"], None if t["realtime"] is None else t["realtime"] >= TARGETS["realtime"], ".2f"),
+            common.fmt(t["gt_root_s"], ".1f"),
+        ]
+        for t in cells
+    ]
+    return "\n".join(
+        [
+            "Wall time of `world.track` on run 0's input: the first call (compiles) and a "
+            "second call on the same input "
+            "(compile excluded); real-time factor = seconds of video / seconds of the second call.  GT-root: the "
+            "baseline's call, all runs at once, compile included.",
+            "",
+            common.md_table(
+                rows,
+                [
+                    "sequence",
+                    "view",
+                    "tracker",
+                    "video (s)",
+                    "first call (s)",
+                    "second call (s)",
+                    f"real-time factor (≥ {TARGETS['realtime']:g})",
+                    "GT-root (s)",
+                ],
+            ),
+        ]
+    )

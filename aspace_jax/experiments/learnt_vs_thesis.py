@@ -18,23 +18,25 @@ from __future__ import annotations
 import dataclasses
 import itertools
 
+import jax
+import optax
+
 from aspace_jax.experiments import common, config
+from aspace_jax.plots import figures as plots
+from aspace_jax.tracker import TrackerParams
+from aspace_jax.tracker.differentiable import GradConfig
+from aspace_jax.tuning import fit as learn
+from aspace_jax.tuning.refine import RefineConfig
 
 
 def run(cfg: config.LearnConfig, out_dir, progress, data=None) -> dict:
-    import jax
-    import optax
-
-    from aspace_jax import learn
-    from aspace_jax.tracker import TrackerParams
-    from aspace_jax.tracker.differentiable import GradConfig
-    from aspace_jax.refine import RefineConfig
 
     L, t, e = cfg.learn, cfg.tracker, cfg.eval
     model, msum = common.train_model(cfg, data)
     thesis = TrackerParams.defaults(alpha=t.alpha, gamma=t.gamma, k=t.k, noise_scale=t.noise_scale)
-    seqs, trials = learn.load_train_sequences(model, data, cfg.data.action, L.train_frames, e.views, e.joint_sets,
-                                              L.windows)
+    seqs, trials = learn.load_train_sequences(
+        model, data, cfg.data.action, L.train_frames, e.views, e.joint_sets, L.windows
+    )
     fit_config, _ = common.tracker_setup(cfg, "pft", model.d, particles=L.particles)
     configs = {v: common.tracker_setup(cfg, v, model.d)[0] for v in t.variants}
     seed = cfg.experiment.seed
@@ -42,45 +44,74 @@ def run(cfg: config.LearnConfig, out_dir, progress, data=None) -> dict:
     tests = common.test_sequences(cfg, data)
     bar = progress(1 + len(tests), cfg.experiment.name)
     learnt, hist = learn.fit_tracker_params(
-        model, seqs, thesis, optax.adam(L.learning_rate), L.steps, jax.random.PRNGKey(seed),
-        config=fit_config, grad=GradConfig(), objective=L.objective, use_3d=False, n_keys=1, learn=L.params)
+        model,
+        seqs,
+        thesis,
+        optax.adam(L.learning_rate),
+        L.steps,
+        jax.random.PRNGKey(seed),
+        config=fit_config,
+        grad=GradConfig(),
+        objective=L.objective,
+        use_3d=False,
+        n_keys=1,
+        learn=L.params,
+    )
     bar.update()
     refine = RefineConfig(steps=L.refine_steps, lr=L.refine_lr) if L.refine_steps > 0 else None
     comparisons = {}
     for seq in tests:
-        comparisons[seq.name] = learn.compare_params(model, seq, thesis, learnt, cells, runs=e.runs, seed=seed,
-                                                     refine=refine, configs=configs)
+        comparisons[seq.name] = learn.compare_params(
+            model, seq, thesis, learnt, cells, runs=e.runs, seed=seed, refine=refine, configs=configs
+        )
         bar.update()
     bar.close()
-    from aspace_jax import plots
 
-    plots.lines_vs(list(range(len(hist["objective"]))), {f"{L.objective} objective": list(hist["objective"])},
-                   out_dir / "objective.png", "optax step", "training objective",
-                   title=f"fit on {len(trials)} training trials, N = {L.particles}")
+    plots.lines_vs(
+        list(range(len(hist["objective"]))),
+        {f"{L.objective} objective": list(hist["objective"])},
+        out_dir / "objective.png",
+        "optax step",
+        "training objective",
+        title=f"fit on {len(trials)} training trials, N = {L.particles}",
+    )
     as_dict = lambda p: {f: float(getattr(p, f)) for f in TrackerParams._fields}  # noqa: E731
     return {
-        "model": msum, "training_trials": list(trials), "learn": dataclasses.asdict(L),
-        "thesis_params": as_dict(thesis), "learnt_params": as_dict(learnt),
+        "model": msum,
+        "training_trials": list(trials),
+        "learn": dataclasses.asdict(L),
+        "thesis_params": as_dict(thesis),
+        "learnt_params": as_dict(learnt),
         "objective": [float(v) for v in hist["objective"]],
         "sequences": [common.sequence_info(s) for s in tests],
-        "comparisons": comparisons, "figures": ["objective.png"],
+        "comparisons": comparisons,
+        "figures": ["objective.png"],
     }
 
 
 def markdown(results: dict) -> str:
     """The comparison table: thesis vs learnt (and refined) mean error per cell, mm."""
     tp, lp = results["thesis_params"], results["learnt_params"]
-    head = (f"Tracker parameters learnt by optax on {len(results['training_trials'])} training trials "
-            f"({results['learn']['objective']} objective, moving {', '.join(results['learn']['params'])}; "
-            f"{results['learn']['steps']} steps, N = {results['learn']['particles']}): "
-            + ", ".join(f"{k} {tp[k]:.3g} → {lp[k]:.3g}" for k in tp)
-            + f". Training objective {results['objective'][0]:.3f} → {results['objective'][-1]:.3f}.")
+    head = (
+        f"Tracker parameters learnt by optax on {len(results['training_trials'])} training trials "
+        f"({results['learn']['objective']} objective, moving {', '.join(results['learn']['params'])}; "
+        f"{results['learn']['steps']} steps, N = {results['learn']['particles']}): "
+        + ", ".join(f"{k} {tp[k]:.3g} → {lp[k]:.3g}" for k in tp)
+        + f". Training objective {results['objective'][0]:.3f} → {results['objective'][-1]:.3f}."
+    )
     refined = any("thesis_refined_mm" in row for rows in results["comparisons"].values() for row in rows.values())
-    headers = ["sequence", "cell", "thesis mm", "learnt mm"] + (["thesis refined mm", "learnt refined mm"] if refined else [])
+    headers = ["sequence", "cell", "thesis mm", "learnt mm"] + (
+        ["thesis refined mm", "learnt refined mm"] if refined else []
+    )
     rows = []
     for seq, cells in results["comparisons"].items():
         for cell, r in cells.items():
-            row = [seq, cell, f"{r['thesis_mm']:.2f} ± {r['thesis_std_mm']:.2f}", f"{r['learnt_mm']:.2f} ± {r['learnt_std_mm']:.2f}"]
+            row = [
+                seq,
+                cell,
+                f"{r['thesis_mm']:.2f} ± {r['thesis_std_mm']:.2f}",
+                f"{r['learnt_mm']:.2f} ± {r['learnt_std_mm']:.2f}",
+            ]
             if refined:
                 row += [common.fmt(r.get("thesis_refined_mm")), common.fmt(r.get("learnt_refined_mm"))]
             rows.append(row)

@@ -19,8 +19,14 @@ import itertools
 import jax
 import numpy as np
 
+from aspace_jax.core import aspace, body
+from aspace_jax.datasets import catalogue
+from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.experiments import common, config
-
+from aspace_jax.prior import action_model, population
+from aspace_jax.tracker import person
+from aspace_jax.tracker.person import PersonConfig
+from aspace_jax.tuning.calibration import AdaptConfig
 
 #: a subject is left out in turn when it has at least this many complete straight cycles
 #: (one cycle is too little of a person to score: subject 26's one straight cycle trains)
@@ -33,7 +39,6 @@ FLOOR_BS = (5, 10, 15)
 def folds(cfg: config.LosoConfig, data=None):
     """(subject, training cycles, the subject's trial ids, the training cycles'
     subjects) for each subject left out."""
-    from aspace_jax import datasets
 
     cyc = datasets.action_cycles(cfg.data.action, data, split=None, straight=True, mirror=cfg.model.mirror)
     person = [sub.split("~")[0] for sub in cyc.subject]  # a mirror image is its subject's
@@ -43,13 +48,16 @@ def folds(cfg: config.LosoConfig, data=None):
     out = []
     for s in subjects:
         if s not in real:
-            raise ValueError(f"key 'data.subjects': subject {s!r} has no complete straight {cfg.data.action} cycle; "
-                             f"expected some of {real}")
+            raise ValueError(
+                f"key 'data.subjects': subject {s!r} has no complete straight {cfg.data.action} cycle; "
+                f"expected some of {real}"
+            )
         train = [j for j, p in zip(cyc.joints, person) if p != s]
         if len(train) < 2:
             raise ValueError(f"leaving subject {s!r} out leaves {len(train)} training cycle(s); need 2")
-        out.append((s, train, sorted({t for t, sub in zip(cyc.trial, cyc.subject) if sub == s}),
-                    [p for p in person if p != s]))
+        out.append(
+            (s, train, sorted({t for t, sub in zip(cyc.trial, cyc.subject) if sub == s}), [p for p in person if p != s])
+        )
     return out, cyc.source
 
 
@@ -59,10 +67,9 @@ def floors_mm(train, owners, joints, bs=FLOOR_BS) -> dict:
     postures freed of their subjects' offsets, the sequence freed of its own mean
     offset: what a tracker that knew the person's offset could reach).
     -> {"plain": {b: mm}, "offset_free": {b: mm}}."""
-    from aspace_jax import aspace, body, person
 
     psi_train = [np.asarray(body.directions(j)) for j in train]
-    offs = person.subject_offsets(psi_train, owners)
+    offs = population.subject_offsets(psi_train, owners)
     flat = np.concatenate(psi_train)
     free = np.concatenate([p - offs[o] for p, o in zip(psi_train, owners)])
     psi = np.asarray(body.directions(joints))
@@ -82,16 +89,15 @@ def cycle_frames(cfg: config.LosoConfig, train) -> int | None:
 
 def floor_mm(model, joints) -> float:
     """Reconstruction floor of one sequence (T,15,3) at the model's b (mm)."""
-    from aspace_jax import aspace, body
 
     psi = body.directions(joints)
-    return float(np.mean(aspace.reconstruction_error_mm(model.space, psi, body.limb_lengths(joints),
-                                                        joints[:, body.PELVIS])))
+    return float(
+        np.mean(aspace.reconstruction_error_mm(model.space, psi, body.limb_lengths(joints), joints[:, body.PELVIS]))
+    )
 
 
 def person_config(cfg: config.LosoConfig):
     """The `person.PersonConfig` of [person]."""
-    from aspace_jax.person import PersonConfig
 
     p = cfg.person
     return PersonConfig(obs_std=float(p.obs_std), prior_scale=float(p.prior_scale), in_span=bool(p.in_span))
@@ -101,7 +107,6 @@ def adapts(cfg: config.LosoConfig, joints: str) -> bool:
     """Whether a cell of joint set ``joints`` estimates the person's offset: [person]
     estimate is on and the set observes at least min_points joints (fewer do not
     constrain a 36-D offset against the posture's own motion)."""
-    from aspace_jax import body, person
 
     return bool(cfg.person.estimate) and person.observes_enough(body.parse_joint_set(joints), cfg.person.min_points)
 
@@ -111,8 +116,6 @@ def track(cfg: config.LosoConfig, models: dict, seq, variant: str, view: str, jo
     person's offset estimated online where `adapts`, else the plain model, with online
     subject calibration when [adapt] steps > 0; variant "pft-ceiling": the PFT with the
     person's true mean offset given (`person.oracle_offset`).  -> the cell's row."""
-    from aspace_jax import person
-    from aspace_jax.calibration import AdaptConfig
 
     if variant == "pft-ceiling":
         # at the b the cell tracks with: b_observed where the offset is estimated, else model.b
@@ -131,15 +134,15 @@ def fold_models(cfg: config.LosoConfig, train, owners) -> tuple[dict, dict]:
     [person] estimate or ceiling, "free" (person.b_observed, offset-free postures and
     the person prior), with the ceiling also "free_plain_b" (the same at model.b).
     -> (models, info of the plain model)."""
-    from aspace_jax import action_model
 
     m = cfg.model
     kw = dict(d=m.d, max_disparity=common.sync_disparity(m.max_disparity), mu=m.mu, F=cycle_frames(cfg, train))
     plain, info = action_model.learn_from_motions(train, b=m.b, **kw)
     models = {"plain": plain}
     if cfg.person.estimate or cfg.person.ceiling:
-        free = lambda b: action_model.learn_from_motions(train, b=b, subjects=owners,
-                                                         person_shrinkage=float(cfg.person.shrinkage), **kw)[0]
+        free = lambda b: action_model.learn_from_motions(
+            train, b=b, subjects=owners, person_shrinkage=float(cfg.person.shrinkage), **kw
+        )[0]
         models["free"] = free(cfg.person.b_observed)
         if cfg.person.ceiling and cfg.person.b_observed != m.b:
             models["free_plain_b"] = free(m.b)
@@ -148,12 +151,10 @@ def fold_models(cfg: config.LosoConfig, train, owners) -> tuple[dict, dict]:
 
 def run(cfg: config.LosoConfig, out_dir, progress, data=None) -> dict:
     """Every fold, every cell.  -> results with per-subject rows and the mean over subjects."""
-    from aspace_jax import datasets
 
     fold_list, source = folds(cfg, data)
     variants = list(cfg.tracker.variants) + (["pft-ceiling"] if cfg.person.ceiling else [])
     grid = list(itertools.product(cfg.eval.joint_sets, cfg.eval.views, variants))
-    from aspace_jax.mocap import catalogue
 
     cat = catalogue.load()
     # a trial straight only in parts is one sequence per catalogued span
@@ -168,17 +169,28 @@ def run(cfg: config.LosoConfig, out_dir, progress, data=None) -> dict:
         jax.clear_caches()
         models, info = fold_models(cfg, train, owners)
         model = models["plain"]
-        seqs = [common.first_frames(seq, cfg.data.frames) for tid in trials
-                for seq in datasets.trial_sequences(tid, data)]
+        seqs = [
+            common.first_frames(seq, cfg.data.frames) for tid in trials for seq in datasets.trial_sequences(tid, data)
+        ]
         floors = [floor_mm(model, np.asarray(s.joints)) for s in seqs]
         w = np.asarray([len(s.joints) for s in seqs], float)
         per_b = [floors_mm(train, owners, np.asarray(s.joints)) for s in seqs]
-        floor_b = {k: {str(b): float(np.average([f[k][b] for f in per_b], weights=w)) for b in FLOOR_BS}
-                   for k in ("plain", "offset_free")}
-        subjects.append({"subject": subject, "train_cycles": int(info["n_cycles"]), "F": int(model.mean.shape[0]),
-                         "explained": float(model.space.explained), "trials": trials,
-                         "frames": [int(len(s.joints)) for s in seqs], "floor_mm": float(np.average(floors, weights=w)),
-                         "floors_mm": floor_b})
+        floor_b = {
+            k: {str(b): float(np.average([f[k][b] for f in per_b], weights=w)) for b in FLOOR_BS}
+            for k in ("plain", "offset_free")
+        }
+        subjects.append(
+            {
+                "subject": subject,
+                "train_cycles": int(info["n_cycles"]),
+                "F": int(model.mean.shape[0]),
+                "explained": float(model.space.explained),
+                "trials": trials,
+                "frames": [int(len(s.joints)) for s in seqs],
+                "floor_mm": float(np.average(floors, weights=w)),
+                "floors_mm": floor_b,
+            }
+        )
         for joints, view, variant in grid:
             per = []
             for seq in seqs:
@@ -186,16 +198,33 @@ def run(cfg: config.LosoConfig, out_dir, progress, data=None) -> dict:
                 bar.update()
             w = np.asarray([r["frames"] for r in per], float)
             avg = lambda k: float(np.average([r[k] for r in per], weights=w))
-            rows.append({"subject": subject, "joints": joints, "view": view, "tracker": variant,
-                         "mean_mm": avg("mean_mm"), "std_mm": avg("std_mm"), "max_mm": max(r["max_mm"] for r in per),
-                         "acceptance": avg("acceptance"), "bound_hits": avg("bound_hits"),
-                         "per_trial_mm": {r["sequence"]: r["mean_mm"] for r in per},
-                         "person": variant != "pft-ceiling" and adapts(cfg, joints)})
+            rows.append(
+                {
+                    "subject": subject,
+                    "joints": joints,
+                    "view": view,
+                    "tracker": variant,
+                    "mean_mm": avg("mean_mm"),
+                    "std_mm": avg("std_mm"),
+                    "max_mm": max(r["max_mm"] for r in per),
+                    "acceptance": avg("acceptance"),
+                    "bound_hits": avg("bound_hits"),
+                    "per_trial_mm": {r["sequence"]: r["mean_mm"] for r in per},
+                    "person": variant != "pft-ceiling" and adapts(cfg, joints),
+                }
+            )
     bar.close()
-    return {"source": common.source_label(source), "subjects": subjects, "cells": rows,
-            "summary": summarise(rows), "tracker": {"particles": cfg.tracker.particles, "b_filt": cfg.tracker.b_filt},
-            "model": {"b": m.b, "mirror": m.mirror, "pace": m.pace}, "adapt": dataclasses.asdict(cfg.adapt),
-            "person": dataclasses.asdict(cfg.person), "runs": cfg.eval.runs}
+    return {
+        "source": common.source_label(source),
+        "subjects": subjects,
+        "cells": rows,
+        "summary": summarise(rows),
+        "tracker": {"particles": cfg.tracker.particles, "b_filt": cfg.tracker.b_filt},
+        "model": {"b": m.b, "mirror": m.mirror, "pace": m.pace},
+        "adapt": dataclasses.asdict(cfg.adapt),
+        "person": dataclasses.asdict(cfg.person),
+        "runs": cfg.eval.runs,
+    }
 
 
 def summarise(rows) -> list:
@@ -205,10 +234,17 @@ def summarise(rows) -> list:
     for joints, view, variant in keys:
         sel = [r for r in rows if (r["joints"], r["view"], r["tracker"]) == (joints, view, variant)]
         worst = max(sel, key=lambda r: r["mean_mm"])
-        out.append({"joints": joints, "view": view, "tracker": variant,
-                    "mean_mm": float(np.mean([r["mean_mm"] for r in sel])),
-                    "worst_mm": worst["mean_mm"], "worst_subject": worst["subject"],
-                    "max_std_mm": max(r["std_mm"] for r in sel)})
+        out.append(
+            {
+                "joints": joints,
+                "view": view,
+                "tracker": variant,
+                "mean_mm": float(np.mean([r["mean_mm"] for r in sel])),
+                "worst_mm": worst["mean_mm"],
+                "worst_subject": worst["subject"],
+                "max_std_mm": max(r["std_mm"] for r in sel),
+            }
+        )
     return out
 
 
@@ -234,39 +270,76 @@ def markdown(results: dict) -> str:
             r = summ.get((j, v, t))
             mean_line.append("–" if r is None else common.fmt(r["mean_mm"]))
     body.append(mean_line)
-    floor_rows = [[s["subject"]] + [common.fmt(s["floors_mm"][k][str(b)]) for k in ("plain", "offset_free") for b in FLOOR_BS]
-                  for s in results["subjects"] if "floors_mm" in s]
+    floor_rows = [
+        [s["subject"]] + [common.fmt(s["floors_mm"][k][str(b)]) for k in ("plain", "offset_free") for b in FLOOR_BS]
+        for s in results["subjects"]
+        if "floors_mm" in s
+    ]
     if floor_rows:
-        floor_rows.append(["mean"] + [common.fmt(float(np.mean([s["floors_mm"][k][str(b)] for s in results["subjects"]])))
-                                      for k in ("plain", "offset_free") for b in FLOOR_BS])
+        floor_rows.append(
+            ["mean"]
+            + [
+                common.fmt(float(np.mean([s["floors_mm"][k][str(b)] for s in results["subjects"]])))
+                for k in ("plain", "offset_free")
+                for b in FLOOR_BS
+            ]
+        )
     pers = results.get("person") or {}
-    person_line = ("the person's offset estimated online (obs_std " f"{pers.get('obs_std')} m, prior scale "
-                   f"{pers.get('prior_scale')}, shrinkage {pers.get('shrinkage')}) in cells observing at least "
-                   f"{pers.get('min_points')} joints, with the offset-free model at b = {pers.get('b_observed')}"
-                   if pers.get("estimate") else "the person's offset not estimated")
-    acc = "; ".join(f"{r['subject']} {r['joints']}/{r['view']} {r['acceptance']:.2f} ({100 * r['bound_hits']:.1f} %)"
-                    for r in rows if r["tracker"] == "pft")
-    folds_ = "; ".join(f"{s['subject']}: trained on {s['train_cycles']} cycles, tracked {', '.join(s['trials'])}"
-                       for s in results["subjects"])
-    return "\n".join([
-        f"Leave-one-subject-out tracking error (eq. 6.1, mm, mean ± run std), {results['runs']} runs per cell, "
-        f"N = {results['tracker']['particles']}; floor = the aSpace reconstruction floor of the subject's trials.",
-        f"Folds: {folds_}.",
-        f"Model: b = {results['model']['b']}, mirrored training cycles: {'yes' if results['model']['mirror'] else 'no'}; "
-        f"online subject calibration: " + (f"{results['adapt']['steps']} Adam steps every {results['adapt']['chunk']} "
-                                           f"frames, prior std {results['adapt']['prior_std']}"
-                                           + (", symmetric" if results['adapt'].get('symmetric') else "")
-                                           if results['adapt']['steps'] else "off") + f"; {person_line}"
-        + ("; PFT-CEILING: the PFT given the person's true mean offset" if pers.get("ceiling") else "") + ".",
-        "",
-        common.md_table(body, head),
-        "",
-    ] + ([
-        "Reconstruction floors (mm) at b = " + ", ".join(str(b) for b in FLOOR_BS) + ": plain aSpace, and offset-free "
-        "(training postures and the sequence freed of their people's mean offsets).",
-        "",
-        common.md_table(floor_rows, ["subject"] + [f"{k} b={b}" for k in ("plain", "offset-free") for b in FLOOR_BS]),
-        "",
-    ] if floor_rows else []) + [
-        f"PFT predictions per accepted particle (bound hits): {acc}.",
-    ])
+    person_line = (
+        "the person's offset estimated online (obs_std "
+        f"{pers.get('obs_std')} m, prior scale "
+        f"{pers.get('prior_scale')}, shrinkage {pers.get('shrinkage')}) in cells observing at least "
+        f"{pers.get('min_points')} joints, with the offset-free model at b = {pers.get('b_observed')}"
+        if pers.get("estimate")
+        else "the person's offset not estimated"
+    )
+    acc = "; ".join(
+        f"{r['subject']} {r['joints']}/{r['view']} {r['acceptance']:.2f} ({100 * r['bound_hits']:.1f} %)"
+        for r in rows
+        if r["tracker"] == "pft"
+    )
+    folds_ = "; ".join(
+        f"{s['subject']}: trained on {s['train_cycles']} cycles, tracked {', '.join(s['trials'])}"
+        for s in results["subjects"]
+    )
+    return "\n".join(
+        [
+            f"Leave-one-subject-out tracking error (eq. 6.1, mm, mean ± run std), {results['runs']} runs per cell, "
+            f"N = {results['tracker']['particles']}; floor = the aSpace reconstruction floor of the subject's trials.",
+            f"Folds: {folds_}.",
+            f"Model: b = {results['model']['b']}, "
+            f"mirrored training cycles: {'yes' if results['model']['mirror'] else 'no'}; "
+            f"online subject calibration: "
+            + (
+                f"{results['adapt']['steps']} Adam steps every {results['adapt']['chunk']} "
+                f"frames, prior std {results['adapt']['prior_std']}"
+                + (", symmetric" if results["adapt"].get("symmetric") else "")
+                if results["adapt"]["steps"]
+                else "off"
+            )
+            + f"; {person_line}"
+            + ("; PFT-CEILING: the PFT given the person's true mean offset" if pers.get("ceiling") else "")
+            + ".",
+            "",
+            common.md_table(body, head),
+            "",
+        ]
+        + (
+            [
+                "Reconstruction floors (mm) at b = "
+                + ", ".join(str(b) for b in FLOOR_BS)
+                + ": plain aSpace, and offset-free "
+                "(training postures and the sequence freed of their people's mean offsets).",
+                "",
+                common.md_table(
+                    floor_rows, ["subject"] + [f"{k} b={b}" for k in ("plain", "offset-free") for b in FLOOR_BS]
+                ),
+                "",
+            ]
+            if floor_rows
+            else []
+        )
+        + [
+            f"PFT predictions per accepted particle (bound hits): {acc}.",
+        ]
+    )

@@ -16,14 +16,26 @@ import re
 from pathlib import Path
 from typing import NamedTuple
 
-from aspace_jax.data import atomic_write
+from aspace_jax.core.files import atomic_write
+from aspace_jax.experiments import config, runner
 
 BEGIN = "<!-- BEGIN GENERATED: aspace-jax report -->"
 END = "<!-- END GENERATED -->"
 
 #: the report's order (configs not listed follow, alphabetically)
-ORDER = ("sync_4_11", "table_6_1_2", "fig_6_4", "fig_6_5", "table_6_3", "table_6_3_t42", "fig_6_6_7", "learnt_vs_thesis", "loso",
-         "keypoints", "actions")
+ORDER = (
+    "sync_4_11",
+    "table_6_1_2",
+    "fig_6_4",
+    "fig_6_5",
+    "table_6_3",
+    "table_6_3_t42",
+    "fig_6_6_7",
+    "learnt_vs_thesis",
+    "loso",
+    "keypoints",
+    "actions",
+)
 TITLES = {
     "sync_4_11": "Synchronisation of the training set (§4.3, fig. 4.11, §6.1)",
     "table_6_1_2": "Gait identification (§6.2, Tables 6.1 and 6.2)",
@@ -35,7 +47,7 @@ TITLES = {
     "learnt_vs_thesis": "Learnt vs thesis-tuned tracker parameters (differentiable tracking)",
     "loso": "Leave-one-subject-out: people the model has never seen",
     "keypoints": "Tracking from 2D keypoint files in the world, no ground truth given",
-    "actions": "Several actions: walk and run in one aSpace, recognition, pace, \"not my action\"",
+    "actions": 'Several actions: walk and run in one aSpace, recognition, pace, "not my action"',
 }
 _IMG = re.compile(r"!\[([^\]]*)\]\(([^)/]+)\)")
 
@@ -68,7 +80,6 @@ def plan(cfg_dir, out_root, quick: bool = False, only=None, reuse: bool = False,
     checked (ValueError naming the file and key), in report order.  only: names to
     (re)run (ValueError for a name without a config); reuse: configs whose folder holds
     results do not run; run=False: none runs.  -> list of `Planned`."""
-    from aspace_jax.experiments import config, runner
 
     base = Path(out_root) / "quick" if quick else Path(out_root)
     paths = config_files(cfg_dir)
@@ -86,8 +97,9 @@ def plan(cfg_dir, out_root, quick: bool = False, only=None, reuse: bool = False,
         names = [it.cfg.experiment.name for it in items]
         unknown = [n for n in only if n not in names]
         if unknown:
-            raise ValueError(f"only: no config for experiment(s) {', '.join(unknown)}; expected some of "
-                             f"{', '.join(names)}")
+            raise ValueError(
+                f"only: no config for experiment(s) {', '.join(unknown)}; expected some of {', '.join(names)}"
+            )
     return items
 
 
@@ -103,15 +115,24 @@ def _check_markers(report_md: Path) -> None:
             raise ValueError(f"{report_md}: missing the markers {BEGIN!r} and {END!r} around the generated section")
 
 
-def build(cfg_dir, out_root, quick: bool = False, only=None, reuse: bool = False, report_md=None,
-          data=None, progress=None, run: bool = True, say=None) -> list:
+def build(
+    cfg_dir,
+    out_root,
+    quick: bool = False,
+    only=None,
+    reuse: bool = False,
+    report_md=None,
+    data=None,
+    progress=None,
+    run: bool = True,
+    say=None,
+) -> list:
     """Run the configs and write the report(s).  only: names to (re)run (others reused
     when present); reuse: skip configs whose results.json exists; run=False: only
     assemble what is there; report_md: also rewrite the generated section of this
     Markdown file (None: none).  Every config, its data and ``report_md``'s markers are
     checked before the first experiment runs.  say: optional callable(str), told which
     experiment runs or is reused.  -> written paths."""
-    from aspace_jax.experiments import config, runner
 
     items = plan(cfg_dir, out_root, quick, only, reuse, run)
     if report_md is not None:
@@ -138,8 +159,11 @@ def build(cfg_dir, out_root, quick: bool = False, only=None, reuse: bool = False
         elif say:
             say(f"reusing {it.out}")
         sections.append((name, it.path, (it.out / "table.md").read_text()))
-    label = ("Quick runs (reduced N, runs and frames; CI-sized, not the thesis's settings)." if quick
-             else "Full runs with the settings of each config.")
+    label = (
+        "Quick runs (reduced N, runs and frames; CI-sized, not the thesis's settings)."
+        if quick
+        else "Full runs with the settings of each config."
+    )
 
     def assemble(prefix_of):
         parts = [label, ""] + [_section(n, p, t, prefix_of(n), quick) for n, p, t in sections]

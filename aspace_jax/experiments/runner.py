@@ -24,9 +24,14 @@ import tempfile
 import time
 from pathlib import Path
 
-from aspace_jax import sharding
-from aspace_jax.data import atomic_folder, atomic_write
-from aspace_jax.experiments import common, config as config_mod
+import jax
+
+from aspace_jax.core.files import atomic_folder, atomic_write
+from aspace_jax.datasets import catalogue
+from aspace_jax.datasets import catalogued as datasets
+from aspace_jax.experiments import common
+from aspace_jax.experiments import config as config_mod
+from aspace_jax.tracker import TrackerParams, sharding
 
 
 def module_for(kind: str, source: str = "config"):
@@ -35,8 +40,10 @@ def module_for(kind: str, source: str = "config"):
     its config file)."""
     mod = importlib.import_module(f"aspace_jax.experiments.{kind}") if kind in config_mod.KINDS else None
     if mod is None or not (callable(getattr(mod, "run", None)) and callable(getattr(mod, "markdown", None))):
-        raise ValueError(f"{source}: key 'experiment.kind' must be one of {sorted(config_mod.KINDS)} (a module of "
-                         f"aspace_jax.experiments with run and markdown), got {kind!r}")
+        raise ValueError(
+            f"{source}: key 'experiment.kind' must be one of {sorted(config_mod.KINDS)} (a module of "
+            f"aspace_jax.experiments with run and markdown), got {kind!r}"
+        )
     return mod
 
 
@@ -50,8 +57,6 @@ def check_data(cfg: config_mod.ExperimentConfig, data=None, source: str = "confi
     unknown name or more cycles than it has fail here, not after the training), the
     left-out subjects and the tracker-parameter file.  ValueError naming ``source`` (the
     config file) and the key; a missing data folder is the data folder's own error."""
-    from aspace_jax import datasets
-    from aspace_jax.mocap import catalogue
 
     def bad(key, exc):
         return ValueError(f"{source}: key '{key}': {exc}")
@@ -77,8 +82,10 @@ def check_data(cfg: config_mod.ExperimentConfig, data=None, source: str = "confi
         known = sorted({cat.entries[t].subject for t in cat.trials(d.action)})
         unknown = [s for s in d.subjects if s not in known]
         if unknown:
-            raise ValueError(f"{source}: key 'data.subjects': no {d.action} trials of subject(s) "
-                             f"{', '.join(unknown)}; expected some of {', '.join(known)}")
+            raise ValueError(
+                f"{source}: key 'data.subjects': no {d.action} trials of subject(s) "
+                f"{', '.join(unknown)}; expected some of {', '.join(known)}"
+            )
     for name in getattr(d, "tests", ()):
         try:
             datasets.test_sequence(name, data, d.test_cycles or None, action=d.action)
@@ -93,8 +100,6 @@ def check_data(cfg: config_mod.ExperimentConfig, data=None, source: str = "confi
             raise bad(key, str(exc).removeprefix("--cycles: ")) from None  # the key, not the option, here
     params_file = getattr(getattr(cfg, "tracker", None), "params_file", "")
     if params_file:
-        from aspace_jax.tracker import TrackerParams
-
         try:
             TrackerParams.from_toml(params_file)
         except (ValueError, FileNotFoundError) as exc:
@@ -103,15 +108,20 @@ def check_data(cfg: config_mod.ExperimentConfig, data=None, source: str = "confi
 
 def machine() -> dict:
     """Where the timings were taken."""
-    import jax
 
-    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-            "jax": jax.__version__, "backend": jax.default_backend(),
-            "devices": [str(d) for d in jax.devices()], "x64": bool(jax.config.jax_enable_x64)}
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "jax": jax.__version__,
+        "backend": jax.default_backend(),
+        "devices": [str(d) for d in jax.devices()],
+        "x64": bool(jax.config.jax_enable_x64),
+    }
 
 
-def run_experiment(cfg: config_mod.ExperimentConfig, out_dir, quick: bool = False, progress=None,
-                   data=None, source: str | None = None) -> dict:
+def run_experiment(
+    cfg: config_mod.ExperimentConfig, out_dir, quick: bool = False, progress=None, data=None, source: str | None = None
+) -> dict:
     """Run a checked config (`config.load`) and write its files into ``out_dir``.
 
     quick: apply the config's [quick] table first; source: the config file, named in
@@ -144,8 +154,10 @@ def _run(mod, run_cfg, out: Path, quick: bool, progress, data) -> dict:
     md = mod.markdown(results)
     tmd = getattr(mod, "timing_markdown", None)
     extra = tmd(timing["experiment"]) if tmd else ""
-    line = f"Wall time of the whole experiment: {wall:.1f} s on {timing['machine']['backend']} " \
-           f"({timing['machine']['processor']})."
+    line = (
+        f"Wall time of the whole experiment: {wall:.1f} s on {timing['machine']['backend']} "
+        f"({timing['machine']['processor']})."
+    )
     table = "\n\n".join(p for p in (md, extra, line) if p) + "\n"
     atomic_write(out / "table.md", lambda fh: fh.write(table), binary=False)
     return results

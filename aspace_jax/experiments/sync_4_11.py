@@ -1,5 +1,5 @@
 """Synchronisation of a training set (thesis §4.3, fig. 4.11; timings of §6.1) through
-`aspace_jax.training.sync_report`: the action's training cycles in a b-D aSpace,
+`aspace_jax.prior.training.sync_report`: the action's training cycles in a b-D aSpace,
 resampled to F frames, synchronised onto the pattern n* (eq. 4.23); before/after plot.
 
 Timing (timing.json): the whole set and one pair (`sync.dsi`), each after a warm-up
@@ -10,9 +10,14 @@ from __future__ import annotations
 
 import time
 
+import jax
 import numpy as np
 
+from aspace_jax.core import aspace, body
+from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.experiments import common, config
+from aspace_jax.prior import sync
+from aspace_jax.prior.training import sync_report
 
 THESIS = {"pair_s": 1.5e-2, "set_s": 0.6, "set_size": 51}
 
@@ -28,10 +33,6 @@ def _best(fn, repeats: int) -> float:
 
 
 def run(cfg: config.SyncConfig, out_dir, progress, data=None) -> dict:
-    import jax
-
-    from aspace_jax import aspace, body, datasets, sync
-    from aspace_jax.training import sync_report
 
     s = cfg.sync
     D = common.sync_disparity(s.max_disparity)
@@ -59,24 +60,36 @@ def run(cfg: config.SyncConfig, out_dir, progress, data=None) -> dict:
 
 def markdown(results: dict) -> str:
     r = results
-    rows = [["mean squared distance per frame to the pattern", common.fmt(r["mean_sq_dist_before"], ".4f"),
-             common.fmt(r["mean_sq_dist_after"], ".4f")],
-            ["mean path cost D_n*,m (eq. 4.16)", common.fmt(r["mean_cost_before"], ".4f"),
-             common.fmt(r["mean_cost_after"], ".4f")]]
-    return "\n".join([
-        f"Synchronisation (§4.3, fig. 4.11): {r['cycles']} '{r['action']}' training cycles, F = {r['frames']}, "
-        f"b = {r['b']}, D = {r['max_disparity'] or 'unbounded'}, µ = {r['mu']}; pattern = cycle {r['pattern']} "
-        f"({r['pattern_trial']}), max |Δ| = {r['max_abs_disparity']}, after/before = {r['ratio']:.3f}.",
-        "",
-        common.md_table(rows, ["", "linear resampling", "synchronised"]),
-        "",
-        "![fig_4_11.png](fig_4_11.png)",
-    ])
+    rows = [
+        [
+            "mean squared distance per frame to the pattern",
+            common.fmt(r["mean_sq_dist_before"], ".4f"),
+            common.fmt(r["mean_sq_dist_after"], ".4f"),
+        ],
+        [
+            "mean path cost D_n*,m (eq. 4.16)",
+            common.fmt(r["mean_cost_before"], ".4f"),
+            common.fmt(r["mean_cost_after"], ".4f"),
+        ],
+    ]
+    return "\n".join(
+        [
+            f"Synchronisation (§4.3, fig. 4.11): {r['cycles']} '{r['action']}' training cycles, F = {r['frames']}, "
+            f"b = {r['b']}, D = {r['max_disparity'] or 'unbounded'}, µ = {r['mu']}; pattern = cycle {r['pattern']} "
+            f"({r['pattern_trial']}), max |Δ| = {r['max_abs_disparity']}, after/before = {r['ratio']:.3f}.",
+            "",
+            common.md_table(rows, ["", "linear resampling", "synchronised"]),
+            "",
+            "![fig_4_11.png](fig_4_11.png)",
+        ]
+    )
 
 
 def timing_markdown(timing: dict) -> str:
     if not timing:
         return ""
-    return (f"Timing (after compilation, best of repeats): one pair {timing['pair_s'] * 1e3:.2f} ms, the whole set of "
-            f"{timing['set_size']} × {timing['frames']} frames {timing['set_s'] * 1e3:.1f} ms (thesis, C++: "
-            f"{THESIS['pair_s'] * 1e3:.0f} ms per pair, {THESIS['set_s']} s for {THESIS['set_size']} performances).")
+    return (
+        f"Timing (after compilation, best of repeats): one pair {timing['pair_s'] * 1e3:.2f} ms, the whole set of "
+        f"{timing['set_size']} × {timing['frames']} frames {timing['set_s'] * 1e3:.1f} ms (thesis, C++: "
+        f"{THESIS['pair_s'] * 1e3:.0f} ms per pair, {THESIS['set_s']} s for {THESIS['set_size']} performances)."
+    )

@@ -36,7 +36,23 @@ from aspace_jax.tracker.state import (
 )
 
 __all__ = [
-    "Proposal", "Protocol", "TrackResult", "build", "make_contexts", "observe", "proposals", "protocol",
-    "redraw_budgets", "track_result", "track_sequence", "weighted_mean", "Context", "Observation", "StepOutput", "Tracker", "TrackerConfig",
-    "TrackerParams", "TrackerState",
+    "Proposal",
+    "Protocol",
+    "TrackResult",
+    "build",
+    "make_contexts",
+    "observe",
+    "proposals",
+    "protocol",
+    "redraw_budgets",
+    "track_result",
+    "track_sequence",
+    "weighted_mean",
+    "Context",
+    "Observation",
+    "StepOutput",
+    "Tracker",
+    "TrackerConfig",
+    "TrackerParams",
+    "TrackerState",
 ]

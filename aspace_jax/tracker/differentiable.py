@@ -38,8 +38,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from aspace_jax import camera as camera_mod
-from aspace_jax.action_model import ActionModel
+from aspace_jax.core import camera as camera_mod
+from aspace_jax.prior.action_model import ActionModel
 from aspace_jax.tracker import likelihood
 from aspace_jax.tracker.filter import build
 from aspace_jax.tracker.state import Context, Observation, TrackerConfig, TrackerParams
@@ -122,12 +122,22 @@ def reprojection_error(points2d, obs: Observation, ctx: Context, unlabeled: bool
     dist = likelihood.point_distances(points2d[None], obs, unlabeled)[0]
     valid = likelihood.valid_mask(obs).astype(dist.dtype)
     n = jnp.sum(valid)
-    return jnp.where(n > 0, jnp.sum(dist * valid) / jnp.maximum(n, 1.0), 0.0) * camera_mod.metres_per_pixel(ctx.camera, ctx.root)
+    return jnp.where(n > 0, jnp.sum(dist * valid) / jnp.maximum(n, 1.0), 0.0) * camera_mod.metres_per_pixel(
+        ctx.camera, ctx.root
+    )
 
 
 @partial(jax.jit, static_argnames=("config", "grad"))
-def run(key, model: ActionModel, initial_postures, observations: Observation, contexts: Context,
-        config: TrackerConfig, params: TrackerParams, grad: GradConfig = GradConfig()):
+def run(
+    key,
+    model: ActionModel,
+    initial_postures,
+    observations: Observation,
+    contexts: Context,
+    config: TrackerConfig,
+    params: TrackerParams,
+    grad: GradConfig = GradConfig(),
+):
     """Track a sequence in the differentiable mode and add the learning objectives'
     terms.  -> DiffOutput (T,…), differentiable w.r.t. params (and initial postures,
     model arrays).
@@ -157,4 +167,3 @@ def log_marginal(outs: DiffOutput, normalised: bool = True):
     default (`log_normaliser`).  -> ()."""
     ll = jnp.sum(outs.log_lik, axis=-1)
     return ll + jnp.sum(outs.log_norm, axis=-1) if normalised else ll
-

@@ -22,9 +22,14 @@ import math
 import jax
 import jax.numpy as jnp
 
-from aspace_jax import matching
-from aspace_jax.action_model import ActionModel, at_position, fractional_frames, free_dims, successor
-
+from aspace_jax.prior import matching
+from aspace_jax.prior.action_model import (
+    ActionModel,
+    at_position,
+    fractional_frames,
+    free_dims,
+    successor,
+)
 
 _BLOCK = 16  # block width of the two-level row cumsum
 
@@ -40,7 +45,8 @@ def match_weights(model: ActionModel, history, particles, alpha, shared=None, fa
     sums of their blocks of 16 columns, (N, padded_windows(F)/16).
 
     Each row is scaled by its maximum (log-sum-exp, no overflow or underflow); a row
-    with no finite log s (NaN input) is NaN, and `sample_weights` treats it as uniform over the F windows.  No data-dependent
+    with no finite log s (NaN input) is NaN, and `sample_weights` treats it as uniform over the F
+    windows.  No data-dependent
     branch, so the cost is the same inside vmap (where a lax.cond runs both branches).
     The full row cumsum is not formed: `sample_weights` finds the block from the block
     sums and sums the 16 weights of that block only (one contiguous row segment).
@@ -119,14 +125,17 @@ def _weights_core_cv_F(F: int):
         sb, vb, pb, mb, db, ab = in_batched
         R = axis_size
         if mb or db:  # a batch of models: plain vmap of the unbatched computation
+
             def one(s_, v_, p_, m_, d_, a_):
                 w, bc = _weights_rows(s_[None], v_[None], p_[None], m_, d_, a_, F)
                 return w[0], bc[0]
+
             out = jax.vmap(one, in_axes=tuple(0 if b_ else None for b_ in in_batched))(shared, v, p, mu, dirs, alpha)
             return out, (True, True)
         bcast = lambda a, b_, shape: a if b_ else jnp.broadcast_to(a, (R,) + shape)
-        w, bc = _weights_rows(bcast(shared, sb, shared.shape), bcast(v, vb, v.shape), bcast(p, pb, p.shape),
-                              mu, dirs, alpha, F)
+        w, bc = _weights_rows(
+            bcast(shared, sb, shared.shape), bcast(v, vb, v.shape), bcast(p, pb, p.shape), mu, dirs, alpha, F
+        )
         return (w, bc), (True, True)
 
     return core

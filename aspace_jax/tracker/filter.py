@@ -42,13 +42,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from aspace_jax import action_model
-from aspace_jax import aspace as aspace_mod
-from aspace_jax import body, sharding
-from aspace_jax import camera as camera_mod
-from aspace_jax.action_model import ActionModel
-from aspace_jax.evaluate import RunSummary, joint_error_mm, summarise_runs
-from aspace_jax.tracker import likelihood, proposals, resampling
+from aspace_jax.core import aspace as aspace_mod
+from aspace_jax.core import body
+from aspace_jax.core import camera as camera_mod
+from aspace_jax.core.metrics import RunSummary, joint_error_mm, summarise_runs
+from aspace_jax.prior import action_model
+from aspace_jax.prior.action_model import ActionModel
+from aspace_jax.tracker import likelihood, proposals, resampling, sharding
 from aspace_jax.tracker.state import (
     Context,
     Observation,
@@ -58,7 +58,6 @@ from aspace_jax.tracker.state import (
     TrackerParams,
     TrackerState,
 )
-
 
 # ----------------------------------------------------------------------------- pieces
 
@@ -92,7 +91,8 @@ def redraw_budgets(config: TrackerConfig):
 def _fill(filled, idx, new, old):
     """Slot n takes new[idx[n]] where filled[n] (every leaf of a pytree)."""
     return jax.tree_util.tree_map(
-        lambda a, b: jnp.where(filled.reshape(filled.shape + (1,) * (a.ndim - 1)), a[idx], b), new, old)
+        lambda a, b: jnp.where(filled.reshape(filled.shape + (1,) * (a.ndim - 1)), a[idx], b), new, old
+    )
 
 
 def _redraw_stage(carry, D: int, sample, res_cdf, max_total: int, track_parents: bool):
@@ -149,8 +149,16 @@ def _model_d(model: ActionModel):
         return None
 
 
-def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | None = None, *,
-          proposal=None, log_likelihood=None, resample=None, gradient=None) -> Tracker:
+def build(
+    model: ActionModel,
+    config: TrackerConfig,
+    params: TrackerParams | None = None,
+    *,
+    proposal=None,
+    log_likelihood=None,
+    resample=None,
+    gradient=None,
+) -> Tracker:
     """Build a tracker: pure `init` / `step` / `run` / `run_batch` closed over the model,
     the config, the parameters and the parts (Algorithm 5.1).
 
@@ -212,13 +220,22 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
         except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
             shortest = None  # inside a trace: `protocol` and the CLI check before tracing
         if shortest is not None and (d - 1) * max(rates) >= shortest:
-            raise ValueError(f"config.rates: a window of d={d} postures at rate {max(rates)} spans "
-                             f"{(d - 1) * max(rates):g} frames, more than the shortest action's {shortest}")
-    prop = (proposals.for_variant(config.variant, model, params, b_filt, gradient, rates) if proposal is None
-            else proposals.as_proposal(proposal))
+            raise ValueError(
+                f"config.rates: a window of d={d} postures at rate {max(rates)} spans "
+                f"{(d - 1) * max(rates):g} frames, more than the shortest action's {shortest}"
+            )
+    prop = (
+        proposals.for_variant(config.variant, model, params, b_filt, gradient, rates)
+        if proposal is None
+        else proposals.as_proposal(proposal)
+    )
     n_actions = model.n_actions
     rate_values = jnp.asarray(rates)
-    loglik = likelihood.eq_5_10(model.space, bool(config.unlabeled), config.reduction) if log_likelihood is None else log_likelihood
+    loglik = (
+        likelihood.eq_5_10(model.space, bool(config.unlabeled), config.reduction)
+        if log_likelihood is None
+        else log_likelihood
+    )
     resample_fn = resampling.RESAMPLERS[config.resampling] if resample is None else resample
     N = int(config.n_particles)
     sg = jax.lax.stop_gradient
@@ -232,8 +249,9 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
         else:
             ll = loglik(likelihood.particle_joints(model.space, phi, ctx), obs, ctx, params)
         if jnp.shape(ll) != (N,):
-            raise ValueError(f"log_likelihood: must return one log weight per particle, shape ({N},), "
-                             f"got {jnp.shape(ll)}")
+            raise ValueError(
+                f"log_likelihood: must return one log weight per particle, shape ({N},), got {jnp.shape(ll)}"
+            )
         return ll
 
     def init(key, initial_postures) -> TrackerState:
@@ -281,8 +299,10 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
             M = par.shape[0]
             phi_ = jnp.asarray(phi_)
             if phi_.shape != (M, b) or phi_.dtype != dtype:
-                raise ValueError(f"proposal: predictions must be ({M}, {b}) {dtype} (one per parent, the "
-                                 f"state's dtype), got {phi_.shape} {phi_.dtype}")
+                raise ValueError(
+                    f"proposal: predictions must be ({M}, {b}) {dtype} (one per parent, the "
+                    f"state's dtype), got {phi_.shape} {phi_.dtype}"
+                )
             if jnp.shape(ok_) != (M,):
                 raise ValueError(f"proposal: accepted must have shape ({M},), got {jnp.shape(ok_)}")
             if not isinstance(aux_, dict):
@@ -310,9 +330,11 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
                     # run the stage only if some slot is pending: a while_loop of at most
                     # one iteration, which (unlike lax.cond) is also skipped inside vmap
                     # when no run needs it
-                    carry = jax.lax.while_loop(lambda c: c[0] & pending_any(c[1]),
-                                               lambda c, D=D: (jnp.asarray(False), stage(D)(c[1])),
-                                               (jnp.asarray(True), carry))[1]
+                    carry = jax.lax.while_loop(
+                        lambda c: c[0] & pending_any(c[1]),
+                        lambda c, D=D: (jnp.asarray(False), stage(D)(c[1])),
+                        (jnp.asarray(True), carry),
+                    )[1]
                 carry = jax.lax.while_loop(pending_any, stage(budgets[-1]), carry)
             else:
                 # reverse-mode differentiation needs a static number of stages: the
@@ -351,8 +373,9 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
         estimate = weighted_mean(phi, logw)
         pi = resampling.normalise(logw)
         if n_actions > 1 and "window" in aux:
-            action_post = jax.ops.segment_sum(pi, action_model.frame_action(model, aux["window"]),
-                                              num_segments=n_actions)
+            action_post = jax.ops.segment_sum(
+                pi, action_model.frame_action(model, aux["window"]), num_segments=n_actions
+            )
         else:
             action_post = jnp.full((n_actions,), 1.0 / n_actions, phi.dtype)
         if "rate" in aux and len(rates) > 1:
@@ -376,8 +399,11 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
             hit_bound=hit_bound,
             ess=resampling.ess(logw),
             log_lik=resampling.log_mean_weight(logw),
-            observed=(jnp.any(likelihood.valid_mask(observation)) if isinstance(observation, Observation)
-                      else jnp.asarray(True)),
+            observed=(
+                jnp.any(likelihood.valid_mask(observation))
+                if isinstance(observation, Observation)
+                else jnp.asarray(True)
+            ),
             action_posterior=action_post,
             rate=rate,
         )
@@ -386,8 +412,14 @@ def build(model: ActionModel, config: TrackerConfig, params: TrackerParams | Non
     def run(state: TrackerState, observations: Observation, contexts: Context):
         return jax.lax.scan(lambda s, xs: step(s, *xs), _complete(state), (observations, contexts))
 
-    def run_batch(keys, initial_postures, observations: Observation, contexts: Context, batch_sequences: bool = False,
-                  devices=None):
+    def run_batch(
+        keys,
+        initial_postures,
+        observations: Observation,
+        contexts: Context,
+        batch_sequences: bool = False,
+        devices=None,
+    ):
         seq_axis = 0 if batch_sequences else None
         fn = jax.vmap(lambda k, ip, ob, cx: run(init(k, ip), ob, cx), in_axes=(0, seq_axis, seq_axis, seq_axis))
         args = (keys, initial_postures, observations, contexts)
@@ -405,8 +437,14 @@ def _batch_jit(keys, model, params, initial_postures, observations, contexts, co
     trk = build(model, config, params)
     # mesh None: one device, the plain vmap (a one-device list, since None would mean the
     # process-wide choice)
-    outs = trk.run_batch(keys, initial_postures, observations, contexts, batch_sequences,
-                         devices=jax.local_devices()[:1] if mesh is None else mesh)[1]
+    outs = trk.run_batch(
+        keys,
+        initial_postures,
+        observations,
+        contexts,
+        batch_sequences,
+        devices=jax.local_devices()[:1] if mesh is None else mesh,
+    )[1]
     if mesh is not None:
         # every device (so every process) gets all runs: the outputs are small next to the
         # work, and one process can then read and write them all
@@ -414,8 +452,9 @@ def _batch_jit(keys, model, params, initial_postures, observations, contexts, co
     return outs
 
 
-def _batch_outputs(keys, model, params, initial_postures, observations, contexts, config, batch_sequences=False,
-                   devices=None):
+def _batch_outputs(
+    keys, model, params, initial_postures, observations, contexts, config, batch_sequences=False, devices=None
+):
     """The default tracker's `run_batch` outputs (StepOutput, leaves (R,T,…)), compiled
     once per config, shapes and device choice (model and params are traced arguments,
     so new values never recompile).
@@ -426,8 +465,9 @@ def _batch_outputs(keys, model, params, initial_postures, observations, contexts
     on every process, equal to the one-device outputs (in float32 up to XLA's
     batch-size-dependent rounding, see `sharding`)."""
     mesh = sharding.batch_mesh(devices)
-    outs = _batch_jit(keys, model, params, initial_postures, observations, contexts, config, bool(batch_sequences),
-                      mesh)
+    outs = _batch_jit(
+        keys, model, params, initial_postures, observations, contexts, config, bool(batch_sequences), mesh
+    )
     return outs if mesh is None else sharding.to_local(outs)
 
 
@@ -447,7 +487,9 @@ def make_contexts(camera: camera_mod.Camera, roots, lengths):
     return Context(camera=cam, root=roots, lengths=jnp.broadcast_to(lengths, (T,) + lengths.shape[-1:]))
 
 
-def observe(camera: camera_mod.Camera, joints, joint_ids=None, unlabeled: bool = False, noise_px: float = 0.0, key=None):
+def observe(
+    camera: camera_mod.Camera, joints, joint_ids=None, unlabeled: bool = False, noise_px: float = 0.0, key=None
+):
     """Observations by projecting 3D joints (T,15,3) with a camera (§6.3.4).
 
     joint_ids: the observed joints (default all 15).  Labeled: (T,15,2) points with a
@@ -528,8 +570,10 @@ def person_lengths(joints_gt, model_lengths=None) -> np.ndarray:
         return lengths
     lost = [body.LIMB_NAMES[i] for i in np.flatnonzero(~have)]
     if model_lengths is None:
-        raise ValueError(f"joints_gt: limb(s) {', '.join(lost)} missing in every frame and the model has no "
-                         "limb lengths to take them from (trained before they were stored); retrain it")
+        raise ValueError(
+            f"joints_gt: limb(s) {', '.join(lost)} missing in every frame and the model has no "
+            "limb lengths to take them from (trained before they were stored); retrain it"
+        )
     ref = np.asarray(model_lengths, np.float64)
     scale = lengths[have].sum() / ref[have].sum()
     return np.where(have, lengths, scale * ref)
@@ -550,9 +594,17 @@ def partial_project(space, psi):
     return out
 
 
-def protocol(key, model: ActionModel, joints_gt, camera="lateral", joint_ids=None,
-             config: TrackerConfig | None = None, params: TrackerParams | None = None,
-             runs: int = 30, noise_px: float = 0.0) -> Protocol:
+def protocol(
+    key,
+    model: ActionModel,
+    joints_gt,
+    camera="lateral",
+    joint_ids=None,
+    config: TrackerConfig | None = None,
+    params: TrackerParams | None = None,
+    runs: int = 30,
+    noise_px: float = 0.0,
+) -> Protocol:
     """Check a ground-truth sequence and derive what the thesis's experiment tracks
     (arguments as `track_sequence`): 2D observations are the projected ground truth (+
     optional pixel noise), root and limb lengths come from the ground truth, the first d
@@ -582,12 +634,16 @@ def protocol(key, model: ActionModel, joints_gt, camera="lateral", joint_ids=Non
         partial = np.isnan(g).any(axis=-1) & ~np.isnan(g).all(axis=-1)
         if partial.any():
             t, j = np.argwhere(partial)[0]
-            raise ValueError(f"joints_gt: joint {body.JOINTS[j]} of frame {t} has a NaN coordinate beside finite "
-                             "ones (a missing joint is NaN in all three)")
+            raise ValueError(
+                f"joints_gt: joint {body.JOINTS[j]} of frame {t} has a NaN coordinate beside finite "
+                "ones (a missing joint is NaN in all three)"
+            )
         if not present[:, body.PELVIS].all():
             frames = np.flatnonzero(~present[:, body.PELVIS])
-            raise ValueError(f"joints_gt: the pelvis is missing in {len(frames)} frame(s) (first {frames[0]}); "
-                             "the protocol takes the root and the camera from it")
+            raise ValueError(
+                f"joints_gt: the pelvis is missing in {len(frames)} frame(s) (first {frames[0]}); "
+                "the protocol takes the root and the camera from it"
+            )
     build(model, config, params)  # checks the config against the model
     for name in ("alpha", "gamma", "k", "noise_scale"):
         v = np.asarray(getattr(params, name))
@@ -640,9 +696,18 @@ def track_result(p: Protocol, outputs: StepOutput) -> TrackResult:
     )
 
 
-def track_sequence(key, model: ActionModel, joints_gt, camera="lateral", joint_ids=None,
-                   config: TrackerConfig | None = None, params: TrackerParams | None = None,
-                   runs: int = 30, noise_px: float = 0.0, devices=None) -> TrackResult:
+def track_sequence(
+    key,
+    model: ActionModel,
+    joints_gt,
+    camera="lateral",
+    joint_ids=None,
+    config: TrackerConfig | None = None,
+    params: TrackerParams | None = None,
+    runs: int = 30,
+    noise_px: float = 0.0,
+    devices=None,
+) -> TrackResult:
     """The thesis's tracking experiment on one ground-truth sequence (§6.3.4).
 
     joints_gt: (T,15,3) in the performance frame (a joint no marker gives NaN, see
@@ -678,7 +743,10 @@ def pad_frames(observations: Observation, contexts: Context, multiple: int = PAD
     if extra == 0:
         return observations, contexts
     tail = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], extra, axis=0)], axis=0)
-    obs = Observation(points2d=tail(observations.points2d),
-                      mask=jnp.concatenate([jnp.asarray(observations.mask, bool),
-                                            jnp.zeros((extra,) + observations.mask.shape[1:], bool)], axis=0))
+    obs = Observation(
+        points2d=tail(observations.points2d),
+        mask=jnp.concatenate(
+            [jnp.asarray(observations.mask, bool), jnp.zeros((extra,) + observations.mask.shape[1:], bool)], axis=0
+        ),
+    )
     return obs, jax.tree_util.tree_map(tail, contexts)

@@ -31,10 +31,10 @@ from typing import Callable, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from aspace_jax import aspace as aspace_mod
-from aspace_jax import body
-from aspace_jax import camera as camera_mod
-from aspace_jax.aspace import ASpace
+from aspace_jax.core import aspace as aspace_mod
+from aspace_jax.core import body
+from aspace_jax.core import camera as camera_mod
+from aspace_jax.core.aspace import ASpace
 
 # Squared distances are floored here before the square root so its gradient stays
 # finite when a projected joint lands exactly on its observation.
@@ -97,7 +97,8 @@ def point_distances(projected, obs, unlabeled: bool = False):
 def _projected_xy(space: ASpace, particles, ctx):
     """The particles' projected joints X_t (eq. 5.8) as two (15,N) arrays (x and y
     pixels, joint-major), the layout the likelihood uses: reconstruction, forward
-    kinematics and the camera rotation are folded into one (45,36)×(36,N) matmul, and the unprojection is done per coordinate (three (12,N)
+    kinematics and the camera rotation are folded into one (45,36)×(36,N) matmul, and the
+    unprojection is done per coordinate (three (12,N)
     blocks of limb components), so the limb norms, the camera coordinates and the sum
     over joints are element-wise work along the long particle axis (XLA's CPU backend
     vectorises that axis; a trailing axis of 15, 3 or 2 it does not)."""
@@ -108,10 +109,10 @@ def _projected_xy(space: ASpace, particles, ctx):
     basis = space.basis.astype(dtype)[perm]  # (36,b)
     mean = space.mean.astype(dtype)[perm]
     u = mean[:, None] + basis @ particles.T  # (36,N) in component-major order
-    ux, uy, uz = u[:L], u[L:2 * L], u[2 * L:]
+    ux, uy, uz = u[:L], u[L : 2 * L], u[2 * L :]
     n = jnp.sqrt(ux * ux + uy * uy + uz * uz)
-    inv_ok = n > body._EPS
-    den = jnp.maximum(n, body._EPS)
+    inv_ok = n > body.EPS
+    den = jnp.maximum(n, body.EPS)
     un = jnp.concatenate([jnp.where(inv_ok, c / den, 0.0) for c in (ux, uy, uz)], axis=0)  # (36,N)
     R = cam.R.astype(dtype)
     AL = jnp.asarray(_FK, dtype) * ctx.lengths.astype(dtype)[None, :]  # (15,12)
@@ -119,9 +120,9 @@ def _projected_xy(space: ASpace, particles, ctx):
     c0 = R @ ctx.root.astype(dtype) + cam.t.astype(dtype)
     xc = M @ un  # (45,N): x_c of the 15 joints, then y_c, then z_c
     J = body.N_JOINTS
-    fz = cam.f.astype(dtype) / jnp.maximum(xc[2 * J:] + c0[2], camera_mod.MIN_DEPTH)  # one division per joint
+    fz = cam.f.astype(dtype) / jnp.maximum(xc[2 * J :] + c0[2], camera_mod.MIN_DEPTH)  # one division per joint
     c = cam.c.astype(dtype)
-    return fz * (xc[:J] + c0[0]) + c[0], fz * (xc[J:2 * J] + c0[1]) + c[1]
+    return fz * (xc[:J] + c0[0]) + c[0], fz * (xc[J : 2 * J] + c0[1]) + c[1]
 
 
 REDUCTIONS = ("sum", "mean")

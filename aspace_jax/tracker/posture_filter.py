@@ -6,7 +6,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from aspace_jax.action_model import ActionModel, at_position, free_dims
+from aspace_jax.prior.action_model import ActionModel, at_position, free_dims
 
 
 def accept(model: ActionModel, phi, nxt, k, b_filt: int):

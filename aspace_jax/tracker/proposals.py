@@ -36,8 +36,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from aspace_jax import action_model, matching
-from aspace_jax.action_model import ActionModel
+from aspace_jax.prior import action_model, matching
+from aspace_jax.prior.action_model import ActionModel
 from aspace_jax.tracker import dynamics, posture_filter
 from aspace_jax.tracker.state import TrackerParams
 
@@ -63,12 +63,15 @@ def _nothing(*_):
 def from_function(fn, can_reject: bool = True) -> Proposal:
     """A `Proposal` from a plain ``fn(key, state, parents, context) -> (predictions
     (M,b), accepted (M,), aux)``; nothing is cached or prepared per frame."""
+
     def sample(key, state, parents, context, frame):
         phi, ok, aux = fn(key, state, parents, context)
         aux = {} if aux is None else aux
         if not isinstance(aux, dict) or set(aux) - {"log_weight"}:
-            raise ValueError(f"proposal: a plain-function proposal's aux must be {{}} or {{'log_weight': (M,)}}, "
-                             f"got {aux!r}; keep per-particle state with a Proposal and its init_aux")
+            raise ValueError(
+                f"proposal: a plain-function proposal's aux must be {{}} or {{'log_weight': (M,)}}, "
+                f"got {aux!r}; keep per-particle state with a Proposal and its init_aux"
+            )
         return phi, ok, aux
 
     return Proposal(cache=_nothing, prepare=_nothing, sample=sample, can_reject=can_reject)
@@ -188,11 +191,13 @@ def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None
 
     def prepare(state, context):
         if gradient is None:
-            w, bcum = dynamics.match_weights(model, state.history, state.particles, params.alpha,
-                                             shared_of(state.cache))
+            w, bcum = dynamics.match_weights(
+                model, state.history, state.particles, params.alpha, shared_of(state.cache)
+            )
         else:
-            w, bcum = dynamics.match_weights(model, sg(state.history), sg(state.particles), sg(params.alpha),
-                                             sg(shared_of(state.cache)), fast=False)
+            w, bcum = dynamics.match_weights(
+                model, sg(state.history), sg(state.particles), sg(params.alpha), sg(shared_of(state.cache)), fast=False
+            )
         return w, bcum
 
     def sample(key, state, parents, context, frame):
@@ -202,8 +207,7 @@ def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None
             ku, kz, kr = jax.random.split(key, 3)
         dtype = state.particles.dtype
         M = parents.shape[0]
-        i = dynamics.sample_weights(frame[0], frame[1], parents, jax.random.uniform(ku, (M,), dtype=dtype),
-                                    n_valid=F)
+        i = dynamics.sample_weights(frame[0], frame[1], parents, jax.random.uniform(ku, (M,), dtype=dtype), n_valid=F)
         z = dynamics.draw_normals(kz, (M, state.particles.shape[1]), dtype)
         parent_phi = state.particles[parents]
         if switching:
@@ -230,8 +234,7 @@ def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None
             if state.aux is not None and "rate" in state.aux:
                 rate_logits = rate_logits + log_switch[state.aux["rate"][parents]]
             ri = jax.random.categorical(kr, sg(rate_logits), axis=-1).astype(jnp.int32)
-            phi, pos = dynamics.propagate_rate(model, parent_phi, i, rate_arr[ri].astype(dtype), z,
-                                               params.noise_scale)
+            phi, pos = dynamics.propagate_rate(model, parent_phi, i, rate_arr[ri].astype(dtype), z, params.noise_scale)
             nxt = jnp.where(pos[2] < 0.5, pos[0], pos[1])
             accept = lambda: posture_filter.accept_at(model, phi, pos, params.k, b_filt)
             aux = {"window": nxt.astype(jnp.int32), "rate": ri}
@@ -240,8 +243,9 @@ def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None
             return phi, ok, aux
         log_f = jnp.zeros((M,), dtype)
         if gradient.match_score:
-            log_s = matching.log_similarity_split(model, shared_of(state.cache), state.history, parent_phi,
-                                                  params.alpha)
+            log_s = matching.log_similarity_split(
+                model, shared_of(state.cache), state.history, parent_phi, params.alpha
+            )
             logp = jnp.take_along_axis(jax.nn.log_softmax(log_s, axis=-1), i[:, None], axis=-1)[:, 0]
             if not plain:
                 lr = jnp.take_along_axis(jax.nn.log_softmax(rate_logits, axis=-1), ri[:, None], axis=-1)[:, 0]
@@ -250,8 +254,9 @@ def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None
         if soft:
             if not plain:
                 raise ValueError("gradient: filter='sigmoid' is not available with several playback rates")
-            log_f = log_f + posture_filter.soft_accept_log(model, phi, nxt, params.k, b_filt,
-                                                           float(gradient.temperature))
+            log_f = log_f + posture_filter.soft_accept_log(
+                model, phi, nxt, params.k, b_filt, float(gradient.temperature)
+            )
         return phi, ok, {**aux, "log_weight": log_f}
 
     def init_aux(state):
@@ -260,8 +265,7 @@ def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None
             aux["rate"] = jnp.full(state.particles.shape[:1], rates.index(1.0) if 1.0 in rates else 0, jnp.int32)
         return aux
 
-    return Proposal(cache=cache, prepare=prepare, sample=sample, can_reject=b_filt > 0 and not soft,
-                    init_aux=init_aux)
+    return Proposal(cache=cache, prepare=prepare, sample=sample, can_reject=b_filt > 0 and not soft, init_aux=init_aux)
 
 
 def pft(model: ActionModel, params: TrackerParams, b_filt: int = 3, gradient=None, rates=(1.0,)) -> Proposal:
@@ -289,8 +293,9 @@ def generic(model: ActionModel, params: TrackerParams) -> Proposal:
     return Proposal(cache=_nothing, prepare=_nothing, sample=sample, can_reject=False)
 
 
-def for_variant(variant: str, model: ActionModel, params: TrackerParams, b_filt: int, gradient=None,
-                rates=(1.0,)) -> Proposal:
+def for_variant(
+    variant: str, model: ActionModel, params: TrackerParams, b_filt: int, gradient=None, rates=(1.0,)
+) -> Proposal:
     """The proposal of a `TrackerConfig.variant` ('pft' | 'npft' | 'generic'); the PFT
     and NPFT differ only in b_filt (0 for the NPFT); rates: `TrackerConfig.rates` (the
     generic PF matches nothing, so it has none)."""

@@ -15,7 +15,8 @@ from typing import Any, Callable, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from aspace_jax.camera import Camera
+from aspace_jax.core.camera import Camera
+from aspace_jax.core.files import read_toml
 
 VARIANTS = ("pft", "npft", "generic")
 RESAMPLING = ("multinomial", "systematic")
@@ -68,8 +69,7 @@ class TrackerConfig:
             rates = tuple(float(r) for r in rates)
         except (TypeError, ValueError):
             raise ValueError(f"rates: expected a sequence of positive numbers, got {self.rates!r}") from None
-        if not rates or not all(math.isfinite(r) and 0.1 <= r <= 4.0 for r in rates) \
-                or len(set(rates)) != len(rates):
+        if not rates or not all(math.isfinite(r) and 0.1 <= r <= 4.0 for r in rates) or len(set(rates)) != len(rates):
             raise ValueError(f"rates: expected distinct playback rates in [0.1, 4], got {self.rates!r}")
         object.__setattr__(self, "rates", rates)
         if self.variant not in VARIANTS:
@@ -81,8 +81,9 @@ class TrackerConfig:
         if self.b_filt is None:  # the variant's own: the PFT filters 3 dimensions, the others none
             object.__setattr__(self, "b_filt", 3 if self.variant == "pft" else 0)
         elif self.variant != "pft" and not isinstance(self.b_filt, bool) and self.b_filt != 0:
-            raise ValueError(f"b_filt: the {self.variant!r} variant has no posture filter, so b_filt must be 0, "
-                             f"got {self.b_filt}")
+            raise ValueError(
+                f"b_filt: the {self.variant!r} variant has no posture filter, so b_filt must be 0, got {self.b_filt}"
+            )
         for name, low in (("n_particles", 1), ("b_filt", 0), ("max_rounds", 1), ("d", 3), ("round_stages", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
@@ -136,7 +137,6 @@ class TrackerParams(NamedTuple):
     def from_toml(cls, path) -> "TrackerParams":
         """Read a [tracker] table (alpha, gamma, k, noise_scale; missing keys keep the
         thesis defaults).  Raises ValueError naming the file and key."""
-        from aspace_jax.data import read_toml
 
         raw = read_toml(path, "parameter")
         tab = raw.get("tracker")

@@ -1,4 +1,4 @@
-"""Plain NumPy twins of aspace_jax.body and aspace_jax.aspace (loops, no vectorisation)."""
+"""Plain NumPy twins of aspace_jax.core.body and aspace_jax.core.aspace (loops, no vectorisation)."""
 
 import numpy as np
 
@@ -11,7 +11,7 @@ def directions(X):
     for t in range(T):
         for l, (s, e) in enumerate(LIMBS):
             v = X[t, e] - X[t, s]
-            out[t, 3 * l:3 * l + 3] = v / np.sqrt(v @ v)
+            out[t, 3 * l : 3 * l + 3] = v / np.sqrt(v @ v)
     return out
 
 
@@ -19,7 +19,7 @@ def forward(psi, lengths, root):
     T = psi.shape[0]
     J = np.zeros((T, 15, 3))
     for t in range(T):
-        u = [psi[t, 3 * l:3 * l + 3] * lengths[l] for l in range(12)]
+        u = [psi[t, 3 * l : 3 * l + 3] * lengths[l] for l in range(12)]
         J[t, 0] = root[t]
         J[t, 1] = root[t] - u[0] / 2
         J[t, 2] = root[t] + u[0] / 2

@@ -12,15 +12,37 @@ import math
 import numpy as np
 
 CGSPEED_NAMES = {
-    "root": "Hips", "lhipjoint": "LHipJoint", "lfemur": "LeftUpLeg", "ltibia": "LeftLeg",
-    "lfoot": "LeftFoot", "ltoes": "LeftToeBase", "rhipjoint": "RHipJoint", "rfemur": "RightUpLeg",
-    "rtibia": "RightLeg", "rfoot": "RightFoot", "rtoes": "RightToeBase", "lowerback": "LowerBack",
-    "upperback": "Spine", "thorax": "Spine1", "lowerneck": "Neck", "upperneck": "Neck1",
-    "head": "Head", "lclavicle": "LeftShoulder", "lhumerus": "LeftArm", "lradius": "LeftForeArm",
-    "lwrist": "LeftHand", "lhand": "LeftFingerBase", "lfingers": "LeftHandIndex1",
-    "lthumb": "LThumb", "rclavicle": "RightShoulder", "rhumerus": "RightArm",
-    "rradius": "RightForeArm", "rwrist": "RightHand", "rhand": "RightFingerBase",
-    "rfingers": "RightHandIndex1", "rthumb": "RThumb",
+    "root": "Hips",
+    "lhipjoint": "LHipJoint",
+    "lfemur": "LeftUpLeg",
+    "ltibia": "LeftLeg",
+    "lfoot": "LeftFoot",
+    "ltoes": "LeftToeBase",
+    "rhipjoint": "RHipJoint",
+    "rfemur": "RightUpLeg",
+    "rtibia": "RightLeg",
+    "rfoot": "RightFoot",
+    "rtoes": "RightToeBase",
+    "lowerback": "LowerBack",
+    "upperback": "Spine",
+    "thorax": "Spine1",
+    "lowerneck": "Neck",
+    "upperneck": "Neck1",
+    "head": "Head",
+    "lclavicle": "LeftShoulder",
+    "lhumerus": "LeftArm",
+    "lradius": "LeftForeArm",
+    "lwrist": "LeftHand",
+    "lhand": "LeftFingerBase",
+    "lfingers": "LeftHandIndex1",
+    "lthumb": "LThumb",
+    "rclavicle": "RightShoulder",
+    "rhumerus": "RightArm",
+    "rradius": "RightForeArm",
+    "rwrist": "RightHand",
+    "rhand": "RightFingerBase",
+    "rfingers": "RightHandIndex1",
+    "rthumb": "RThumb",
 }
 
 
@@ -132,16 +154,44 @@ def joints_ref(asf_path, amc_path, frame):
         H, seg = tf[name]
         return (H @ np.append(frac * seg, 1.0))[:3] * scale
 
-    ends = {k: at(b, 1.0) for k, b in [
-        ("lh", "lhipjoint"), ("rh", "rhipjoint"), ("ls", "lclavicle"), ("le", "lhumerus"),
-        ("lw", "lradius"), ("rs", "rclavicle"), ("re", "rhumerus"), ("rw", "rradius"),
-        ("lk", "lfemur"), ("la", "ltibia"), ("rk", "rfemur"), ("ra", "rtibia")]}
+    ends = {
+        k: at(b, 1.0)
+        for k, b in [
+            ("lh", "lhipjoint"),
+            ("rh", "rhipjoint"),
+            ("ls", "lclavicle"),
+            ("le", "lhumerus"),
+            ("lw", "lradius"),
+            ("rs", "rclavicle"),
+            ("re", "rhumerus"),
+            ("rw", "rradius"),
+            ("lk", "lfemur"),
+            ("la", "ltibia"),
+            ("rk", "rfemur"),
+            ("ra", "rtibia"),
+        ]
+    }
     head = at("head", 0.5)
     e = ends
-    return np.array([
-        (e["lh"] + e["rh"]) / 2, e["lh"], e["rh"], (e["ls"] + e["rs"]) / 2, head,
-        e["ls"], e["le"], e["lw"], e["rs"], e["re"], e["rw"], e["lk"], e["la"], e["rk"], e["ra"],
-    ])
+    return np.array(
+        [
+            (e["lh"] + e["rh"]) / 2,
+            e["lh"],
+            e["rh"],
+            (e["ls"] + e["rs"]) / 2,
+            head,
+            e["ls"],
+            e["le"],
+            e["lw"],
+            e["rs"],
+            e["re"],
+            e["rw"],
+            e["lk"],
+            e["la"],
+            e["rk"],
+            e["ra"],
+        ]
+    )
 
 
 def _zyx_degrees(R):

@@ -1,4 +1,4 @@
-"""Plain NumPy twins of aspace_jax.action_model and aspace_jax.matching (loops, no
+"""Plain NumPy twins of aspace_jax.prior.action_model and aspace_jax.prior.matching (loops, no
 vectorisation).  Junction smoothing uses scipy's CubicSpline as an independent spline."""
 
 import math

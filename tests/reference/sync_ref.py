@@ -1,4 +1,4 @@
-"""Plain-loop NumPy twin of ``aspace_jax.sync`` (thesis eq. 4.10-4.23).
+"""Plain-loop NumPy twin of ``aspace_jax.prior.sync`` (thesis eq. 4.10-4.23).
 
 Deliberately naive: the full (F, 2 min(D, F-1) + 1) trellis, one cell at a time, and
 scipy's ``CubicSpline`` (a different solver and parametrisation) for the spline. Same

@@ -48,8 +48,9 @@ def multinomial(logw, u):
 
 def systematic(logw, u0, n):
     cdf = np.cumsum(normalise(logw))
-    return np.array([min(int(np.searchsorted(cdf, (i + u0) / n * cdf[-1], side="right")), len(cdf) - 1)
-                     for i in range(n)])
+    return np.array(
+        [min(int(np.searchsorted(cdf, (i + u0) / n * cdf[-1], side="right")), len(cdf) - 1) for i in range(n)]
+    )
 
 
 def weighted_mean(particles, logw):
@@ -67,8 +68,14 @@ def weighted_mean(particles, logw):
 def match_probs(model, history, phi, alpha):
     """p(Ψ̄_i | Φ) for Φ = (history, φ) (eq. 5.4-5.5).  -> (F,)."""
     H = np.concatenate([history, phi[None]], axis=0)
-    ls = model_ref.log_similarity(np.asarray(model.mean), np.asarray(model.direction),
-                                  np.asarray(model.space.eigvals), H, bool(model.cyclic), alpha)
+    ls = model_ref.log_similarity(
+        np.asarray(model.mean),
+        np.asarray(model.direction),
+        np.asarray(model.space.eigvals),
+        H,
+        bool(model.cyclic),
+        alpha,
+    )
     m = ls.max()
     p = np.exp(ls - m) if np.isfinite(m) else np.ones_like(ls)
     return p / p.sum()
@@ -108,9 +115,9 @@ def reconstruct(space, x):
     psi = np.asarray(space.mean) + np.asarray(space.basis) @ x
     out = np.zeros(36)
     for l in range(12):
-        v = psi[3 * l:3 * l + 3]
+        v = psi[3 * l : 3 * l + 3]
         n = math.sqrt(float(v @ v))
-        out[3 * l:3 * l + 3] = v / n if n > 1e-12 else 0.0
+        out[3 * l : 3 * l + 3] = v / n if n > 1e-12 else 0.0
     return out
 
 

@@ -1,0 +1,885 @@
+"""End-to-end checks of the ``aspace-jax`` subcommands the lead owns (sync, track, demo),
+the options every subcommand shares, and the layering (experiments never import the CLI)."""
+
+import argparse
+import ast
+import contextlib
+import io
+import json
+import re
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from aspace_jax.cli import build_parser, main
+
+REPO = Path(__file__).resolve().parents[2]
+COMMANDS = {
+    "info",
+    "aspace",
+    "sync",
+    "train",
+    "gait-id",
+    "track",
+    "recognise",
+    "fit-params",
+    "experiment",
+    "report",
+    "demo",
+}
+#: the --json keys of `aspace-jax track` (with --refine also refine_steps and refined_*_mm)
+TRACK_KEYS = {
+    "sequence",
+    "trial",
+    "view",
+    "joints",
+    "tracker",
+    "particles",
+    "runs",
+    "seed",
+    "mean_mm",
+    "max_mm",
+    "min_mm",
+    "std_mm",
+    "estimate_std_mm",
+    "acceptance",
+    "bound_hits",
+    "frames",
+    "ms_per_frame",
+    "compile_s",
+    "rates",
+    "misfit_frames",
+    "misfit_reference_mm",
+    "joints_scored",
+    "joints_missing",
+    "resampled_from_fps",
+    "person",
+}
+REFINE_KEYS = {
+    "refine_steps",
+    "refined_mean_mm",
+    "refined_max_mm",
+    "refined_min_mm",
+    "refined_std_mm",
+    "refined_estimate_std_mm",
+}
+TRAIN_KEYS = {
+    "action",
+    "source",
+    "trials",
+    "cycles",
+    "F",
+    "b",
+    "d",
+    "explained",
+    "pattern",
+    "pattern_trial",
+    "mean_sigma",
+    "seconds",
+    "output",
+    "mirror",
+}
+
+
+def _last_json(capsys):
+    return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+
+def _subparsers():
+    parser = build_parser()
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return action.choices
+
+
+def test_help_lists_every_command():
+    text = build_parser().format_help()
+    # the subcommand lines of the COMMAND group: four spaces, the name, then its help
+    # (on the same line or, for a long name, indented further on the next)
+    listed = {m.group(1) for m in re.finditer(r"^ {4}(\S+)", text, re.M)}
+    assert listed == COMMANDS
+    assert set(_subparsers()) == COMMANDS
+
+
+def test_shared_options_declared_alike():
+    for name, p in _subparsers().items():
+        opts = {o: a for a in p._actions for o in a.option_strings}
+        assert opts["--data"].metavar == "DIR" and opts["--data"].default is None, name
+        if name != "report":
+            assert opts["--json"].default is False, name
+        if "--plot" in opts:
+            assert opts["--plot"].metavar == "PNG" and opts["--plot"].default is None, name
+        if "--output" in opts:
+            # track writes a file only with --keypoints, which then requires -o (track_keypoints.check_args)
+            assert opts["-o"] is opts["--output"] and opts["--output"].required == (name != "track"), name
+    subs = _subparsers()
+    assert {n for n, p in subs.items() if "--plot" in p.format_help()} == {
+        "aspace",
+        "sync",
+        "train",
+        "gait-id",
+        "track",
+        "recognise",
+        "fit-params",
+    }
+    outs = {n: a.default for n, p in subs.items() for a in p._actions if "--out" in a.option_strings}
+    assert outs == {"experiment": None, "report": "results", "demo": "results/demo"}
+    # every command that writes a file can be told to overwrite it, the same way
+    writes = {
+        n
+        for n, p in subs.items()
+        if {"--plot", "--output", "--out"} & {o for a in p._actions for o in a.option_strings}
+    }
+    forced = {n for n, p in subs.items() for a in p._actions if "--force" in a.option_strings}
+    assert forced == writes and "info" not in forced
+    assert all(a.default is False for p in subs.values() for a in p._actions if "--force" in a.option_strings)
+
+
+def test_experiments_never_import_the_cli():
+    root = Path(__file__).resolve().parents[2] / "aspace_jax" / "experiments"
+    for path in sorted(root.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or ""]
+                if isinstance(node, ast.ImportFrom)
+                else []
+            )
+            assert not any(n == "aspace_jax.cli" or n.startswith("aspace_jax.cli.") for n in names), path.name
+
+
+@pytest.fixture(scope="module")
+def synthetic_train(tmp_path_factory):
+    out = tmp_path_factory.mktemp("model") / "walk.npz"
+    text = io.StringIO()
+    with contextlib.redirect_stdout(text):
+        assert main(["train", "--synthetic", "--b", "5", "-o", str(out), "--json"]) == 0
+    return out, json.loads(text.getvalue().strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="module")
+def synthetic_model(synthetic_train):
+    return synthetic_train[0]
+
+
+def test_train_json(synthetic_train):
+    path, summary = synthetic_train
+    assert set(summary) == TRAIN_KEYS
+    assert summary["source"] == "synthetic" and summary["output"] == str(path) and summary["b"] == 5
+    assert summary["cycles"] == 32 and 0.5 < summary["explained"] <= 1.0
+
+
+def test_track_synthetic_json(synthetic_model, capsys):
+    capsys.readouterr()
+    assert (
+        main(
+            [
+                "track",
+                "--model",
+                str(synthetic_model),
+                "--test",
+                "synthetic",
+                "--cycles",
+                "1",
+                "--view",
+                "frontal",
+                "--joints",
+                "3",
+                "--particles",
+                "64",
+                "--runs",
+                "3",
+                "--json",
+            ]
+        )
+        == 0
+    )
+    out = _last_json(capsys)
+    assert set(out) == TRACK_KEYS
+    for k in (
+        "mean_mm",
+        "max_mm",
+        "min_mm",
+        "std_mm",
+        "estimate_std_mm",
+        "acceptance",
+        "bound_hits",
+        "frames",
+        "ms_per_frame",
+        "compile_s",
+    ):
+        assert np.isfinite(out[k]), k
+    assert (out["sequence"], out["tracker"], out["particles"], out["runs"], out["seed"]) == (
+        "synthetic",
+        "pft",
+        64,
+        3,
+        0,
+    )
+    assert out["min_mm"] <= out["mean_mm"] <= out["max_mm"]
+    assert out["acceptance"] >= 1.0 and 0.0 <= out["bound_hits"] <= 1.0
+    assert out["mean_mm"] < 80.0  # a tracked synthetic walk, not a lost one
+    assert out["frames"] > 50
+
+
+def test_track_params_file(synthetic_model, tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[tracker]\nbeta = 1.0\n")
+    assert main(["track", "--model", str(synthetic_model), "--test", "synthetic", "--params", str(bad)]) == 2
+    assert "tracker.beta" in capsys.readouterr().err
+    good = tmp_path / "p.toml"
+    good.write_text("[tracker]\ngamma = 60.0\nk = 2.5\n")
+    from aspace_jax.cli.track import load_params
+
+    p = load_params(good)
+    assert float(p.gamma) == 60.0 and float(p.k) == 2.5 and float(p.alpha) == 30.0
+    neg = tmp_path / "neg.toml"
+    neg.write_text("[tracker]\ngamma = -1.0\n")
+    with pytest.raises(ValueError, match=r"tracker\.gamma' must be .*positive"):
+        load_params(neg)
+    # the file reaches the tracker: a much sharper likelihood changes the estimates
+    sharp = tmp_path / "sharp.toml"
+    sharp.write_text("[tracker]\ngamma = 2000.0\n")
+    common = [
+        "track",
+        "--model",
+        str(synthetic_model),
+        "--test",
+        "synthetic",
+        "--cycles",
+        "1",
+        "--particles",
+        "64",
+        "--runs",
+        "2",
+        "--json",
+    ]
+    capsys.readouterr()
+    assert main(common) == 0
+    base = _last_json(capsys)
+    assert main(common + ["--params", str(sharp)]) == 0
+    tuned = _last_json(capsys)
+    assert tuned["mean_mm"] != base["mean_mm"]
+
+
+def test_track_user_errors(tmp_path, capsys):
+    assert main(["track", "--model", str(tmp_path / "missing.npz"), "--test", "synthetic"]) == 2
+    assert "missing.npz" in capsys.readouterr().err
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_sync_cli_real_data(data_root, tmp_path, capsys):
+    png = tmp_path / "sync.png"
+    assert main(["sync", "--action", "walk", "--data", str(data_root), "--json", "--plot", str(png)]) == 0
+    out = _last_json(capsys)
+    assert png.stat().st_size > 10_000
+    text = json.dumps(out)
+    assert "pattern" in out
+    # synchronisation must lower the distance to the pattern (see tests/prior/test_sync.py for the ratio)
+    before = [v for k, v in out.items() if "before" in k and isinstance(v, (int, float))]
+    after = [v for k, v in out.items() if "after" in k and isinstance(v, (int, float))]
+    assert before and after and all(a < b for a, b in zip(after, before)), text
+
+
+def test_track_sequence_rejects_inconsistent_input(synthetic_model):
+    import jax
+
+    from aspace_jax.datasets import catalogued as datasets
+    from aspace_jax.prior import action_model
+    from aspace_jax.tracker import TrackerConfig, TrackerParams, track_sequence
+
+    model = action_model.load(synthetic_model)
+    gt = datasets.test_sequence("synthetic", cycles=1).joints
+    key = jax.random.PRNGKey(0)
+    bad = gt.copy()
+    bad[5, 3, 1] = np.nan  # a missing joint is NaN in all three coordinates (tests/test_missing_joints.py)
+    with pytest.raises(ValueError, match="joints_gt: joint neck of frame 5 has a NaN coordinate"):
+        track_sequence(key, model, bad, runs=1)
+    bad[5, 3] = np.inf
+    with pytest.raises(ValueError, match="joints_gt: contains inf"):
+        track_sequence(key, model, bad, runs=1)
+    bad = gt.copy()
+    bad[7, 0] = np.nan
+    with pytest.raises(ValueError, match="pelvis is missing in 1 frame"):
+        track_sequence(key, model, bad, runs=1)
+    with pytest.raises(ValueError, match="config.d"):
+        track_sequence(key, model, gt, config=TrackerConfig.defaults("pft", d=8), runs=1)
+    with pytest.raises(ValueError, match="config.b_filt"):
+        track_sequence(key, model, gt, config=TrackerConfig.defaults("pft", b_filt=9), runs=1)
+    with pytest.raises(ValueError, match="params.gamma"):
+        track_sequence(key, model, gt, params=TrackerParams.defaults(gamma=-1.0), runs=1)
+
+
+def test_track_refine_option(synthetic_model, capsys):
+    capsys.readouterr()
+    assert (
+        main(
+            [
+                "track",
+                "--model",
+                str(synthetic_model),
+                "--test",
+                "synthetic",
+                "--cycles",
+                "1",
+                "--particles",
+                "32",
+                "--runs",
+                "2",
+                "--refine",
+                "3",
+                "--json",
+            ]
+        )
+        == 0
+    )
+    out = _last_json(capsys)
+    assert set(out) == TRACK_KEYS | REFINE_KEYS
+    assert out["refine_steps"] == 3
+    assert np.isfinite(out["refined_mean_mm"]) and out["refined_mean_mm"] != out["mean_mm"]
+    assert abs(out["refined_mean_mm"] - out["mean_mm"]) < 0.5 * out["mean_mm"]
+    assert main(["track", "--model", str(synthetic_model), "--test", "synthetic", "--refine", "-1"]) == 2
+
+
+def test_track_adapt_option(synthetic_model, capsys):
+    """--adapt learns a subject offset online: the JSON says so, the offset is non-zero,
+    the tracking still follows the walk; bad values exit 2."""
+    capsys.readouterr()
+    assert (
+        main(
+            [
+                "track",
+                "--model",
+                str(synthetic_model),
+                "--test",
+                "synthetic",
+                "--cycles",
+                "1",
+                "--particles",
+                "32",
+                "--runs",
+                "2",
+                "--adapt",
+                "5",
+                "--json",
+            ]
+        )
+        == 0
+    )
+    out = _last_json(capsys)
+    assert set(out) == TRACK_KEYS | {"adapt_steps", "offset_norm"}
+    assert out["adapt_steps"] == 5 and 0.0 < out["offset_norm"] < 1.0 and out["mean_mm"] < 80.0
+    assert (
+        main(["track", "--model", str(synthetic_model), "--test", "synthetic", "--adapt", "3", "--adapt-prior", "0"])
+        == 2
+    )
+
+
+def test_cli_and_experiments_track_through_one_function(synthetic_model, capsys):
+    """`aspace-jax track --json` is `tracking.track_test_sequence`'s row plus trial, seed
+    and timings; a second equal call compiles nothing and skips the timing pass."""
+    from aspace_jax.datasets import catalogued as datasets
+    from aspace_jax.evaluation.protocol import track_test_sequence
+    from aspace_jax.prior import action_model
+    from aspace_jax.tracker import TrackerConfig, TrackerParams
+
+    args = [
+        "track",
+        "--model",
+        str(synthetic_model),
+        "--test",
+        "synthetic",
+        "--cycles",
+        "1",
+        "--view",
+        "frontal",
+        "--joints",
+        "3",
+        "--tracker",
+        "npft",
+        "--particles",
+        "48",
+        "--runs",
+        "2",
+        "--seed",
+        "3",
+        "--json",
+    ]
+    capsys.readouterr()
+    assert main(args) == 0
+    cli = _last_json(capsys)
+    model = action_model.load(synthetic_model)
+    seq = datasets.test_sequence("synthetic", cycles=1)
+    config = TrackerConfig.defaults("npft", n_particles=48, d=int(model.d))
+    run = track_test_sequence(model, seq, "frontal", "3", config, TrackerParams.defaults(), seed=3, runs=2)
+    # the row names the joints scored and a resampling only when there is something to
+    # say (complete data at the model's rate here); the command always does
+    assert set(cli) == set(run.row) | {
+        "trial",
+        "seed",
+        "ms_per_frame",
+        "compile_s",
+        "rates",
+        "misfit_frames",
+        "misfit_reference_mm",
+        "joints_scored",
+        "joints_missing",
+        "resampled_from_fps",
+        "person",
+    }
+    assert (len(cli["joints_scored"]), cli["joints_missing"], cli["resampled_from_fps"]) == (15, [], None)
+    for k, v in run.row.items():
+        assert cli[k] == v, k  # the same key and program: the same numbers
+    assert run.timing["compiled"] is False and run.timing["compile_s"] is None  # compiled by the CLI call
+    assert run.timing["steady_s"] == run.timing["seconds"]
+    assert run.result.errors.shape[0] == 2
+
+
+@pytest.mark.parametrize("make", ["text", "toml_renamed", "truncated", "directory", "other_npz"])
+def test_model_file_that_is_not_one_exits_2_naming_it(make, tmp_path, synthetic_train, capsys):
+    """--model given something that is not a model: a clear message naming the file,
+    exit 2, and numpy's pickle advice never shows."""
+    path = tmp_path / "m.npz"
+    if make == "text":
+        path.write_text("hello\n")
+    elif make == "toml_renamed":
+        path.write_text("[tracker]\nalpha = 30.0\n")
+    elif make == "truncated":
+        good, _ = synthetic_train
+        path.write_bytes(good.read_bytes()[:300])
+    elif make == "directory":
+        path.mkdir()
+    else:
+        np.savez(path, x=np.zeros(3))
+    capsys.readouterr()
+    assert main(["track", "--model", str(path), "--test", "synthetic", "--runs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and "aspace_jax model file" in err and "pickle" not in err, err
+    assert "Traceback" not in err
+
+
+def test_json_output_is_strict(capsys):
+    """print_json writes null for a non-finite number (NaN / Infinity are not JSON)."""
+    import json
+
+    from aspace_jax.cli._common import print_json
+
+    print_json({"a": float("nan"), "b": [1.0, float("inf")], "c": np.float32(2.5), "d": jnp.asarray(3.0)})
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    assert "NaN" not in line and "Infinity" not in line
+    assert json.loads(line) == {"a": None, "b": [1.0, None], "c": 2.5, "d": 3.0}
+
+
+@pytest.mark.parametrize(
+    "argv,named",
+    [
+        (["train", "--synthetic", "--d", "2", "-o", "{tmp}/m.npz"], "--d"),
+        (["train", "--synthetic", "-o", "{tmp}/model_noext"], "model_noext.npz"),
+        (["gait-id", "--synthetic", "--repeats", "0"], "--repeats"),
+        (["gait-id", "--synthetic", "--alpha", "-1"], "--alpha"),
+        (["demo", "--particles", "0", "--out", "{tmp}/demo"], "--particles"),
+        (["track", "--model", "{model}", "--test", "S9"], "S1, S2"),
+        (["track", "--model", "{model}", "--test", "synthetic", "--joints", "head,head"], "head"),
+    ],
+)
+def test_user_errors_exit_2_before_any_work(argv, named, tmp_path, synthetic_train, capsys):
+    """Bad option values are refused up front, naming the option (and the valid names)."""
+    model, _ = synthetic_train
+    argv = [a.format(tmp=tmp_path, model=model) for a in argv]
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert named in err and "Traceback" not in err, err
+    assert not (tmp_path / "demo").exists() and not list(tmp_path.glob("model_noext*"))
+
+
+def test_info_and_track_resolve_the_same_names(data_root, capsys):
+    """`info S1` reads the trial `track --test S1` tracks; an unknown name lists the valid ones."""
+    capsys.readouterr()
+    assert main(["info", "S1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert "16_16" in json.dumps(out)
+    assert main(["info", "S9"]) == 2
+    err = capsys.readouterr().err
+    assert "S1, S2" in err and "16_15" in err
+
+
+@pytest.mark.parametrize("case", ["existing_folder", "under_a_file", "out_is_a_file"])
+def test_unwritable_outputs_exit_2_before_any_work(case, tmp_path, capsys):
+    """-o / --plot / --out that cannot be written are refused before any work, naming the
+    option and the path; nothing is written."""
+    a_file = tmp_path / "f.txt"
+    a_file.write_text("x")
+    argv = {
+        "existing_folder": ["train", "--synthetic", "-o", str(tmp_path)],
+        "under_a_file": ["train", "--synthetic", "-o", str(tmp_path / "m.npz"), "--plot", str(a_file / "p.png")],
+        "out_is_a_file": ["demo", "--out", str(a_file)],
+    }[case]
+    before = sorted(tmp_path.rglob("*"))
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert ("-o" in err or "--plot" in err or "--out" in err) and str(tmp_path) in err, err
+    assert sorted(tmp_path.rglob("*")) == before
+
+
+def test_outputs_go_to_missing_folders_all_at_once(tmp_path, synthetic_train):
+    """One rule for every output: missing folders are created; a save that fails leaves
+    no partial file behind (the temporary file is removed)."""
+    from aspace_jax.core.files import atomic_write
+    from aspace_jax.prior import action_model
+
+    model = action_model.load(synthetic_train[0])
+    dest = tmp_path / "new" / "deeper" / "walk.npz"
+    action_model.save(model, dest)
+    assert action_model.load(dest).mean.shape == model.mean.shape
+    assert [p.name for p in dest.parent.iterdir()] == ["walk.npz"]
+
+    def boom(fh):
+        fh.write(b"half")
+        raise RuntimeError("interrupted")
+
+    with pytest.raises(RuntimeError):
+        atomic_write(tmp_path / "x.bin", boom)
+    assert not list(tmp_path.glob("*x.bin*"))
+
+
+@pytest.mark.slow
+def test_demo_without_data_says_how_to_get_it(tmp_path, monkeypatch, capsys):
+    """No data folder: the demo runs on the synthetic walker, says how to point at the
+    CMU data, and labels its numbers as synthetic instead of setting them beside the
+    thesis's."""
+    from aspace_jax.datasets import catalogued as datasets
+
+    monkeypatch.delenv("ASPACE_DATA", raising=False)
+    monkeypatch.setattr(datasets, "DEFAULT_DATA", tmp_path / "nowhere")
+    capsys.readouterr()
+    assert main(["demo", "--out", str(tmp_path / "demo"), "--particles", "16", "--runs", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "--data DIR" in out and "ASPACE_DATA" in out
+    assert "synthetic-walker results" in out and "thesis Table 6.3 (frontal" not in out
+
+
+# ----------------------------------------------------------------------------- overwrite policy
+
+
+@pytest.mark.parametrize(
+    "argv,existing",
+    [
+        (["train", "--synthetic", "-o", "{tmp}/m.npz"], "m.npz"),
+        (["train", "--synthetic", "-o", "{tmp}/new.npz", "--plot", "{tmp}/m.png"], "m.png"),
+        (["track", "--model", "{model}", "--test", "synthetic", "--plot", "{tmp}/m.png"], "m.png"),
+        (["fit-params", "--model", "{model}", "-o", "{tmp}/p.toml"], "p.toml"),
+        (["gait-id", "--synthetic", "--plot", "{tmp}/m.png"], "m.png"),
+        (["demo", "--out", "{tmp}/demo"], "demo/walk_model.npz"),
+        (["experiment", "{cfg}", "--out", "{tmp}/exp"], "exp/results.json"),
+        (["report", "--no-run", "--configs", "{tmp}/configs", "--out", "{tmp}/res"], "res/REPORT.md"),
+    ],
+)
+def test_existing_outputs_are_refused_without_force(argv, existing, tmp_path, synthetic_train, capsys):
+    """An output that exists (a file, or a folder holding files) is refused before any
+    work, exit 2, naming the path and --force; nothing is touched."""
+    cfgs = tmp_path / "configs"
+    cfgs.mkdir()
+    cfg = cfgs / "table_6_3.toml"
+    cfg.write_text((REPO / "configs" / "table_6_3.toml").read_text())
+    target = tmp_path / existing
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text("earlier result\n")
+    argv = [a.format(tmp=tmp_path, model=synthetic_train[0], cfg=cfg) for a in argv]
+    before = sorted(tmp_path.rglob("*"))
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    named = target if existing.count("/") == 0 or argv[0] == "report" else target.parent
+    assert str(named) in err and "--force" in err and "Traceback" not in err, err
+    assert target.read_text() == "earlier result\n" and sorted(tmp_path.rglob("*")) == before
+
+
+def test_force_overwrites(tmp_path, capsys):
+    out = tmp_path / "m.npz"
+    out.write_text("earlier result\n")
+    assert main(["train", "--synthetic", "-o", str(out), "--json", "--force"]) == 0
+    from aspace_jax.prior import action_model
+
+    assert action_model.load(out).mean.ndim == 2  # replaced by a model
+    assert [p.name for p in tmp_path.iterdir()] == ["m.npz"]
+
+
+def test_report_rewrites_a_markdown_file_only_when_named(tmp_path, capsys):
+    """report writes <out>/REPORT.md; another Markdown file's generated section only with
+    --report FILE (its markers checked before any work); a second run needs --force."""
+    from aspace_jax.experiments import report
+
+    cfgs = tmp_path / "configs"
+    cfgs.mkdir()
+    (cfgs / "table_6_3.toml").write_text((REPO / "configs" / "table_6_3.toml").read_text())
+    md = tmp_path / "REPORT.md"
+    md.write_text(f"# R\n\nintro\n\n{report.BEGIN}\nold\n{report.END}\n")
+    base = ["report", "--no-run", "--configs", str(cfgs), "--out", str(tmp_path / "res")]
+    assert main(base) == 0
+    assert (tmp_path / "res" / "REPORT.md").is_file() and "old" in md.read_text()
+    assert main(base + ["--report", str(md)]) == 2  # res/REPORT.md exists now
+    assert main(base + ["--report", str(md), "--force"]) == 0
+    assert "old" not in md.read_text() and "intro" in md.read_text() and "table_6_3" in md.read_text()
+    plain = tmp_path / "plain.md"
+    plain.write_text("no markers\n")
+    capsys.readouterr()
+    assert main(base + ["--report", str(plain), "--force"]) == 2
+    assert "markers" in capsys.readouterr().err and plain.read_text() == "no markers\n"
+
+
+def test_makefile_targets_run_twice():
+    """make demo and make report replace their own outputs (--force); make report names
+    REPORT.md, the one place it rewrites the repository's report."""
+    text = (REPO / "Makefile").read_text()
+    demo = re.search(r"^demo:.*\n\t(.*)$", text, re.M).group(1)
+    rep = re.search(r"^report:.*\n\t(.*)$", text, re.M).group(1)
+    assert "aspace-jax demo" in demo and "--force" in demo
+    assert "aspace-jax report" in rep and "--force" in rep and "--report REPORT.md" in rep
+
+
+# ----------------------------------------------------------------------------- progress, timing, warnings
+
+
+def test_track_shows_progress_before_the_result_and_tracks_once(synthetic_model, monkeypatch):
+    """In a log (not a terminal) track prints a header and one line per step on stderr,
+    all before the result; the tracking runs once, timing included (no second call)."""
+    import aspace_jax.tracker as tracker_pkg
+
+    calls = []
+    real = tracker_pkg.track_sequence
+    monkeypatch.setattr(tracker_pkg, "track_sequence", lambda *a, **k: calls.append(1) or real(*a, **k))
+    log = io.StringIO()  # stdout and stderr in one stream, as in `cmd > log 2>&1`
+    with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+        # N=24 compiles here (no other test tracks with it): the timing splits a compiling call
+        assert (
+            main(
+                [
+                    "track",
+                    "--model",
+                    str(synthetic_model),
+                    "--test",
+                    "synthetic",
+                    "--cycles",
+                    "1",
+                    "--particles",
+                    "24",
+                    "--runs",
+                    "2",
+                    "--json",
+                ]
+            )
+            == 0
+        )
+    lines = log.getvalue().splitlines()
+    out = json.loads(lines[-1])
+    assert calls == [1, 1]  # the sequence, then the model's own mean performance (the misfit reference)
+    assert out["compile_s"] > 0 and 0 < out["ms_per_frame"] < 1000.0 * out["compile_s"] / out["frames"]
+    head = next(i for i, l in enumerate(lines) if l.startswith("track: synthetic with model"))
+    steps = [i for i, l in enumerate(lines) if re.match(r"track: \d/3 ", l)]
+    assert head < steps[0] and steps[-1] < len(lines) - 1
+    assert [lines[i].split()[1] for i in steps if "/" in lines[i].split()[1]][-1] == "3/3"
+    assert "\r" not in log.getvalue()  # no bar redrawn in place in a log
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["track", "--test", "synthetic"],
+        ["fit-params", "-o", "{tmp}/p.toml"],
+    ],
+)
+def test_one_particle_warns_and_goes_on(argv, tmp_path, capsys):
+    """--particles 1 runs (exit status as without it: here the missing model) but says
+    that one particle is no filter."""
+    argv = [a.format(tmp=tmp_path) for a in argv] + ["--model", str(tmp_path / "missing.npz"), "--particles", "1"]
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "warning: --particles 1: a particle filter of one particle is not a filter" in err
+    assert "missing.npz" in err  # it went on to read the model
+
+
+def test_frames_without_observation_are_reported(synthetic_model, monkeypatch, capsys):
+    """Frames whose observation has no valid point are tracked on the prior alone: track
+    says how many and which (indices into the sequence)."""
+    from aspace_jax.tracker import filter as filter_mod
+
+    real = filter_mod.observe
+
+    def occluded(*args, **kwargs):
+        obs = real(*args, **kwargs)
+        return obs._replace(mask=obs.mask.at[3:6].set(False))  # observation index 3 = frame d + 3
+
+    monkeypatch.setattr(filter_mod, "observe", occluded)
+    capsys.readouterr()
+    assert (
+        main(
+            [
+                "track",
+                "--model",
+                str(synthetic_model),
+                "--test",
+                "synthetic",
+                "--cycles",
+                "1",
+                "--view",
+                "frontal",
+                "--joints",
+                "3",
+                "--particles",
+                "64",
+                "--runs",
+                "3",
+                "--json",
+            ]
+        )
+        == 0
+    )
+    err = capsys.readouterr().err
+    assert re.search(r"warning: 3 of \d+ tracked frames had no valid observation \(frames 13, 14, 15\)", err), err
+    monkeypatch.setattr(filter_mod, "observe", real)
+    assert (
+        main(
+            [
+                "track",
+                "--model",
+                str(synthetic_model),
+                "--test",
+                "synthetic",
+                "--cycles",
+                "1",
+                "--view",
+                "frontal",
+                "--joints",
+                "3",
+                "--particles",
+                "64",
+                "--runs",
+                "3",
+                "--json",
+            ]
+        )
+        == 0
+    )
+    assert "no valid observation" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "motion,skeleton,warned",
+    [
+        ("02_01.amc", "16.asf", True),
+        ("16_01.amc", "16.asf", False),
+        ("walk.amc", "16.asf", False),  # a name without a subject says nothing
+    ],
+)
+def test_skeleton_of_another_subject_warns(motion, skeleton, warned, tmp_path, capsys):
+    from tests.test_fuzz import synthetic_amc, synthetic_asf
+
+    (tmp_path / skeleton).write_text(synthetic_asf())
+    (tmp_path / motion).write_text(synthetic_amc(frames=5))
+    capsys.readouterr()
+    assert main(["info", str(tmp_path / motion), "--skeleton", str(tmp_path / skeleton)]) == 0
+    err = capsys.readouterr().err
+    assert ("warning:" in err and "subject '16'" in err and "subject '02'" in err) == warned, err
+
+
+# ----------------------------------------------------------------------------- issue #15 reproduction gaps
+
+
+def test_demo_with_a_bad_data_folder_leaves_no_folder(tmp_path, monkeypatch, capsys):
+    """ASPACE_DATA naming a folder without cmu/ is refused (exit 2, naming it) before the
+    demo makes its --out folder; a demo that fails later leaves neither its files nor
+    an empty folder (they are written beside --out and moved there at the end)."""
+    out = tmp_path / "new" / "demo"
+    monkeypatch.setenv("ASPACE_DATA", str(tmp_path / "nonexistent"))
+    capsys.readouterr()
+    assert main(["demo", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "ASPACE_DATA" in err and str(tmp_path / "nonexistent") in err and "Traceback" not in err, err
+    assert list(tmp_path.iterdir()) == []
+
+    from aspace_jax.prior import training
+
+    def fails_after_a_file(action, data, max_b, synthetic_fallback=False, plot=None):
+        Path(plot).write_bytes(b"half a demo")  # the first figure is written, then the data turn out bad
+        raise ValueError("bad.amc:3: bone 'lfemur': non-finite value 'nan'")
+
+    monkeypatch.delenv("ASPACE_DATA")
+    monkeypatch.setattr(training, "aspace_report", fails_after_a_file)
+    assert main(["demo", "--out", str(out), "--data", str(tmp_path / "nonexistent")]) == 2  # --data checked first
+    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "cmu").mkdir()
+    assert main(["demo", "--out", str(out), "--data", str(tmp_path)]) == 2
+    assert "non-finite value" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cmu"]  # no new/, no new/demo, no partial figure
+
+
+def test_info_skeleton_that_is_a_directory_or_missing(tmp_path, capsys):
+    """--skeleton naming a folder or nothing is an error naming --skeleton, not a warning
+    about whose skeleton it is followed by 'not found'."""
+    from tests.test_fuzz import synthetic_amc
+
+    amc = tmp_path / "16_01.amc"
+    amc.write_text(synthetic_amc(frames=5))
+    for skel, said in ((tmp_path, "is a directory"), (tmp_path / "16.asf", "no such ASF skeleton file")):
+        capsys.readouterr()
+        assert main(["info", str(amc), "--skeleton", str(skel)]) == 2
+        err = capsys.readouterr().err
+        assert f"--skeleton {skel}: {said}" in err and "warning" not in err and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize("cut", ["frame_number", "bone_name"])
+def test_amc_cut_mid_line_says_truncated_wherever_the_cut(cut, tmp_path, capsys):
+    """A file cut in the middle of its last frame's number or of a bone name is named
+    truncated (with file and line), not only 'frame number: expected 12, got 1' or
+    'unknown bone'."""
+    from tests.test_fuzz import synthetic_amc, synthetic_asf
+
+    text = synthetic_amc(frames=12)
+    end = text.rindex("\n12\n") + 2 if cut == "frame_number" else text.rindex("lfemur") + 3
+    amc = tmp_path / "16_01.amc"
+    amc.write_text(text[:end])
+    (tmp_path / "16.asf").write_text(synthetic_asf())
+    capsys.readouterr()
+    assert main(["info", str(amc)]) == 2
+    err = capsys.readouterr().err
+    line = text[:end].count("\n") + 1
+    assert f"{amc}:{line}: " in err and "(file truncated mid-line)" in err and "Traceback" not in err, err
+    if cut == "bone_name":  # cut at the line end before it instead: the frame's missing bones say it
+        amc.write_text(text[:end].rsplit("\n", 1)[0] + "\n")
+        assert main(["info", str(amc)]) == 2
+        err = capsys.readouterr().err
+        assert "frame 12: missing bone(s)" in err and "lfemur" in err and "(file truncated?)" in err, err
+
+
+def test_experiment_progress_in_a_log_never_goes_quiet():
+    """In a log, the experiment's progress says what runs before its first step and keeps
+    printing during a long step (a heartbeat), and every bar stops with the command, also
+    when the run fails (no line after it)."""
+    import time
+
+    from aspace_jax.cli._common import step_progress
+
+    log = io.StringIO()
+    with contextlib.redirect_stderr(log):
+        with pytest.raises(RuntimeError):
+            with step_progress("exp", what="training", heartbeat=0.2) as make:
+                time.sleep(0.5)  # work before the first bar: data, training
+                bar = make(2, "exp")
+                time.sleep(0.5)  # a long first step
+                bar.update()
+                raise RuntimeError("the module failed without closing its bar")
+        n = len(log.getvalue())
+        time.sleep(0.5)
+    text = log.getvalue()
+    assert len(text) == n  # nothing printed after the command ended
+    lines = text.splitlines()
+    assert re.match(r"exp: training \(still running, ", lines[0]), lines
+    assert any(l.startswith("exp: 0/2 (0.0 s)") for l in lines), lines
+    assert any(l.startswith("exp: 0/2 (still running") for l in lines), lines
+    assert "exp: 1/2" in text and "\r" not in text

@@ -1,0 +1,177 @@
+"""The keypoint-tracking harness (experiments/keypoints.py): its geometry on its own, and
+the quick config end to end on the real data (S1, lateral camera, 1 run, N = 100)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from aspace_jax.core import body, camera
+from aspace_jax.experiments import config, report, runner
+from aspace_jax.experiments import keypoints as harness
+from aspace_jax.io import keypoints
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _walk(direction, T=50):
+    """A pelvis path (T,3): 3 m along the ground ``direction`` at 0.9 m height."""
+    u = np.array([direction[0], 0.0, direction[1]], float)
+    u /= np.linalg.norm(u)
+    s = np.linspace(0.0, 3.0, T)[:, None]
+    return np.array([1.0, 0.9, -2.0]) + s * u
+
+
+def test_the_cameras_see_the_walk_from_the_side_and_from_ahead():
+    cam_cfg = config.KeypointsCamera()
+    pelvis = _walk((1.0, 1.0))
+    mid = 0.5 * (pelvis[0] + pelvis[-1])
+    lat, pos_l = harness.view_camera("lateral", pelvis, cam_cfg)
+    fro, pos_f = harness.view_camera("frontal", pelvis, cam_cfg)
+    u = np.array([1.0, 0.0, 1.0]) / np.sqrt(2)
+    # lateral: 6 m to the walker's right of the middle, 0.3 m above the pelvis
+    np.testing.assert_allclose(pos_l - mid, 6.0 * np.cross(u, [0, 1, 0]) + [0, 0.3, 0], atol=1e-9)
+    # frontal: on the walking line, 6 m beyond the end
+    np.testing.assert_allclose(pos_f - pelvis[-1], 6.0 * u + [0, 0.3, 0], atol=1e-9)
+    for spec in (lat, fro):
+        uv = np.asarray(camera.project(spec.camera, mid[None]))[0]
+        np.testing.assert_allclose(uv, [640.0, 360.0], atol=1e-6)  # the middle at the principal point
+        assert (spec.width, spec.height, float(spec.camera.f)) == (1280.0, 720.0, 1000.0)
+
+
+def test_hip_heading_follows_the_world_convention():
+    # a body facing θ: x′ = (cos θ, 0, −sin θ), its right hip along z′ = x′ × y
+    for theta in (0.0, 0.7, -2.5):
+        x = np.array([np.cos(theta), 0.0, -np.sin(theta)])
+        z = np.cross(x, [0.0, 1.0, 0.0])
+        J = np.zeros((1, body.N_JOINTS, 3))
+        J[0, body.L_HIP], J[0, body.R_HIP] = -0.1 * z, 0.1 * z
+        assert harness.hip_heading(J)[0] == pytest.approx(theta)
+
+
+def test_turn_frames_ignore_the_stride_sway_and_find_a_turn():
+    fps = 30.0
+    t = np.arange(150) / fps
+    sway = np.radians(6.0) * np.sin(2 * np.pi * t / 1.1)  # the pelvis's swing, one stride
+    straight, _ = harness.turn_frames(sway, fps, 20.0, 1.0)
+    assert not straight.any()
+    turn = sway + np.radians(90.0) * np.clip((t - 2.0) / 1.5, 0, 1)  # 60°/s for 1.5 s
+    found, rate = harness.turn_frames(turn, fps, 20.0, 1.0)
+    assert found.any() and np.abs(rate).max() == pytest.approx(60.0, rel=0.1)
+    assert found[int(2.75 * fps)] and not found[10] and not found[-10]
+
+
+def test_body_and_path_headings_are_each_scored_against_their_like():
+    """A walker whose hip line swings ±8° about a constant direction: an estimate with
+    the true joints and the walking direction as its heading state scores 0° on both
+    headings; the same state against the raw hip line would have missed by the swing."""
+    from types import SimpleNamespace
+
+    fps, T = 30.0, 120
+    t = np.arange(T) / fps
+    walk = 0.4
+    hip = walk + np.radians(8.0) * np.sin(2 * np.pi * t / 1.0)  # one stride = 1 s
+    x = np.stack([np.cos(hip), np.zeros(T), -np.sin(hip)], -1)
+    z = np.cross(x, [0.0, 1.0, 0.0])
+    J = np.zeros((T, body.N_JOINTS, 3)) + [0.0, 0.9, 0.0]
+    J[:, body.L_HIP] -= 0.1 * z
+    J[:, body.R_HIP] += 0.1 * z
+    path = harness.smooth_heading(hip, fps, 1.0)
+    inner = slice(15, T - 15)  # away from the held edges, the average over a stride is the direction
+    np.testing.assert_allclose(path[inner], walk, atol=np.radians(0.3))
+    res = SimpleNamespace(joints=J, root=J[:, body.PELVIS], heading=np.full(T, walk), scale=1.0)
+    turn = np.zeros(T, bool)
+    turn[inner] = True
+    s = harness.scores(res, J, harness.hip_heading(J), turn, path)
+    assert s["heading_deg"] == pytest.approx(0.0, abs=1e-9) and s["heading_turn_max_deg"] == pytest.approx(
+        0.0, abs=1e-9
+    )
+    assert s["path_turn_max_deg"] < 0.3 and s["mpjpe_mm"] == 0.0 and s["pelvis_mm"] == 0.0
+    raw = np.degrees(np.abs(res.heading - harness.hip_heading(J)))
+    assert raw[turn].max() > 7.5  # what the old, mixed comparison reported
+
+
+def test_the_camera_carried_into_the_performance_frame_sees_the_same_image():
+    from aspace_jax.io import mocap
+
+    rng = np.random.default_rng(0)
+    J = rng.normal(size=(5, body.N_JOINTS, 3)) * 0.2 + [2.0, 0.9, 1.0]
+    spec, _ = harness.view_camera(
+        "lateral", J[:, body.PELVIS] + np.arange(5)[:, None] * [0.3, 0, 0.1], config.KeypointsCamera()
+    )
+    moved = harness.camera_in_performance_frame(spec.camera, J)
+    np.testing.assert_allclose(
+        np.asarray(camera.project(moved, mocap.to_performance_frame(J))),
+        np.asarray(camera.project(spec.camera, J)),
+        atol=1e-9,
+    )
+
+
+def test_the_kind_is_registered_and_in_the_report():
+    cfg = config.load(REPO / "configs" / "keypoints.toml")
+    assert isinstance(cfg, config.KeypointsConfig) and runner.module_for("keypoints") is harness
+    assert "keypoints" in report.ORDER and "keypoints" in report.TITLES
+    q = config.apply_quick(cfg)
+    assert (q.data.sequences, q.eval.views, q.eval.runs, q.tracker.particles) == (("S1",), ("lateral",), 1, 100)
+    with pytest.raises(ValueError, match=r"tracker\.variants"):
+        config.override(cfg, tracker={"variants": ["generic"]})
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_quick_run_tracks_s1_from_its_files(data_root, tmp_path, monkeypatch):
+    """The CI-sized run: the input files exist and read back, and the numbers are finite
+    and within loose bounds.  The keypoint tracker averages eq. 5.10 over the keypoints
+    (the config's reduction) at the config's playback rates, the ground-truth-root
+    baseline sums them (the default) at the one rate."""
+    from aspace_jax.tracker import filter as filter_mod
+    from aspace_jax.world import driver as world
+
+    seen = {}
+
+    def spy(name, real, config_arg):
+        def call(*a, **k):
+            seen.setdefault(name, (a[config_arg].reduction, a[config_arg].rates))
+            return real(*a, **k)
+
+        return call
+
+    monkeypatch.setattr(world, "track", spy("world", world.track, 6))  # config: 7th argument
+    monkeypatch.setattr(filter_mod, "track_sequence", spy("base", filter_mod.track_sequence, 5))
+    cfg = config.override(config.load(REPO / "configs" / "keypoints.toml"), tracker={"rates": [0.8, 1.0, 1.25]})
+    res = runner.run_experiment(cfg, tmp_path, quick=True, data=data_root)
+    assert seen == {"world": ("mean", (0.8, 1.0, 1.25)), "base": ("sum", (1.0,))}
+    (row,) = res["cells"]
+    assert (row["sequence"], row["view"], row["tracker"]) == ("S1", "lateral", "pft")
+    for k in (
+        "mpjpe_mm",
+        "pelvis_mm",
+        "heading_deg",
+        "gt_root_mpjpe_mm",
+        "ratio",
+        "coco_csv_max_mm",
+        "scale",
+        "scale_true",
+    ):
+        assert np.isfinite(row[k]), k
+    assert 5.0 < row["mpjpe_mm"] < 80.0
+    assert 5.0 < row["gt_root_mpjpe_mm"] < 80.0
+    assert row["pelvis_mm"] < 300.0 and row["heading_deg"] < 30.0
+    assert 0.8 < row["scale"] < 1.2 and 0.9 < row["scale_true"] < 1.1
+    assert row["coco_mpjpe_mm"] < 80.0 and row["coco_csv_max_mm"] < 500.0
+    assert row["keypoints_in_image"] == 1.0 and 0.85 < row["keypoints_present"] < 0.95
+    assert row["n_frames"] == 109 and row["heading_turn_max_deg"] is None  # S1 walks straight
+    # the inputs: files in the out folder that read back to the sequence tracked
+    spec = camera.load_toml(tmp_path / row["files"]["camera"])
+    assert (spec.width, spec.height, float(spec.camera.f)) == (1280.0, 720.0, 1000.0)
+    np.testing.assert_allclose(np.asarray(spec.camera.c), [640.0, 360.0])
+    csv = keypoints.read(tmp_path / row["files"]["csv"])
+    coco = keypoints.read(tmp_path / row["files"]["coco"])
+    assert csv.points.shape == coco.points.shape == (109, body.N_JOINTS, 2)
+    # COCO keeps the 13 joints with a slot of their own exactly
+    own = [j for j in range(body.N_JOINTS) if j not in (body.PELVIS, body.NECK)]
+    np.testing.assert_array_equal(csv.points[:, own], coco.points[:, own])
+    for f in ("results.json", "timing.json", "table.md", "keypoints.png"):
+        assert (tmp_path / f).is_file(), f
+    md = (tmp_path / "table.md").read_text()
+    assert "| S1 | lateral |" in md and "real-time factor" in md

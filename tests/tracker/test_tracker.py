@@ -1,0 +1,467 @@
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from aspace_jax import tracker
+from aspace_jax.core import aspace, body, camera
+from aspace_jax.datasets import synthetic
+from aspace_jax.prior import action_model, matching
+from aspace_jax.tracker import (
+    Context,
+    Observation,
+    TrackerConfig,
+    TrackerParams,
+    dynamics,
+    likelihood,
+    posture_filter,
+    resampling,
+)
+from tests.reference import tracker_ref as ref
+
+D = 10
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def jstep(state, obs, ctx, model, config, params):
+    """The default tracker's step, compiled once per config (model, params traced)."""
+    return tracker.build(model, config, params).step(state, obs, ctx)
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def jrun(key, model, initial, obs, ctxs, config, params):
+    trk = tracker.build(model, config, params)
+    return trk.run(trk.init(key, initial), obs, ctxs)[1]
+
+
+@pytest.fixture(scope="module")
+def setup():
+    """A walking model from synthetic trials and a held-out trial of a training subject."""
+    motions = synthetic.walker(seed=0, n_subjects=3, n_cycles=3, trials_per_subject=2)
+    model, _ = action_model.learn_from_motions(motions[0::2], b=5, d=D)
+    gt = jnp.asarray(motions[1].joints)
+    roots = gt[:, body.PELVIS]
+    cam = camera.lateral(np.asarray(roots))
+    x = aspace.project(model.space, body.directions(gt))
+    return model, gt, cam, x
+
+
+def _frame(setup, t, ids=None, unlabeled=False):
+    model, gt, cam, x = setup
+    obs = jax.tree_util.tree_map(lambda a: a[t], tracker.observe(cam, gt, ids, unlabeled))
+    ctx = Context(camera=cam, root=gt[t, 0], lengths=body.limb_lengths(gt))
+    return obs, ctx
+
+
+def _state(setup, t, N, key=0, spread=0.02):
+    model, gt, cam, x = setup
+    parts = x[t] + spread * jax.random.normal(jax.random.key(key + 100), (N, x.shape[1]))
+    lw = -jnp.abs(jax.random.normal(jax.random.key(key + 200), (N,)))
+    return tracker.TrackerState(
+        particles=parts, log_weights=lw, history=x[t - D + 1 : t], estimate=x[t], key=jax.random.key(key)
+    )
+
+
+# ----------------------------------------------------------------------------- kernels
+
+
+def test_resampling_exact_and_frequencies():
+    lw = jnp.log(jnp.asarray([0.1, 0.0, 0.5, 0.25, 0.15])) - 3.0
+    u = jax.random.uniform(jax.random.key(0), (64,))
+    np.testing.assert_array_equal(resampling.multinomial_from_uniforms(lw, u), ref.multinomial(lw, u))
+    np.testing.assert_array_equal(resampling.systematic_from_uniform(lw, 0.37, 20), ref.systematic(lw, 0.37, 20))
+    p = np.array([0.1, 0.0, 0.5, 0.25, 0.15])
+    n = 20000
+    for scheme in ("multinomial", "systematic"):
+        counts = np.zeros(5)
+        for s in range(5):
+            idx = resampling.resample(jax.random.key(s), lw, n, scheme)
+            counts += np.bincount(np.asarray(idx), minlength=5)
+        freq = counts / (5 * n)
+        se = np.sqrt(p * (1 - p) / (5 * n))
+        assert np.all(np.abs(freq - p) <= 4 * se + 1e-12), (scheme, freq)
+    # all weights −inf / NaN -> uniform, no NaN
+    bad = jnp.asarray([-jnp.inf, jnp.nan, -jnp.inf])
+    np.testing.assert_allclose(resampling.normalise(bad), 1 / 3)
+    assert np.all(np.asarray(resampling.multinomial(jax.random.key(1), bad, 10)) < 3)
+
+
+def test_match_table_agrees_with_primitive_and_reference(setup):
+    """The fast match table (`dynamics.match_weights`, both batching paths) is eq. 5.4's
+    primitive `matching.log_similarity_split` in another layout, and both equal the
+    NumPy reference."""
+    model, gt, cam, x = setup
+    st = _state(setup, 40, 7)
+    F = model.mean.shape[0]
+    log_s = matching.log_similarity_split(
+        model, matching.window_terms(model, st.history), st.history, st.particles, 30.0
+    )
+    want = np.asarray(jax.nn.softmax(log_s, axis=-1))
+    for fast in (True, False):
+        w, _ = dynamics.match_weights(model, st.history, st.particles, 30.0, fast=fast)
+        p = np.asarray(w[:, :F]) / np.asarray(w[:, :F]).sum(1, keepdims=True)
+        np.testing.assert_allclose(p, want, rtol=1e-9, atol=1e-12)
+    for n in range(3):
+        np.testing.assert_allclose(
+            want[n], ref.match_probs(model, np.asarray(st.history), np.asarray(st.particles[n]), 30.0), atol=1e-10
+        )
+
+
+def test_propagate_and_filter_match_reference(setup):
+    model = setup[0]
+    F, b = model.mean.shape
+    rng = np.random.default_rng(1)
+    phi = jnp.asarray(np.asarray(model.mean)[rng.integers(0, F, 9)] + 0.03 * rng.normal(size=(9, b)))
+    i = jnp.asarray(rng.integers(0, F, 9))
+    z = jnp.asarray(rng.normal(size=(9, b)))
+    new, nxt = dynamics.propagate(model, phi, i, z, 0.7)
+    ok = posture_filter.accept(model, new, nxt, 3.0, 3)
+    for n in range(9):
+        p, nx = ref.propagate(model, np.asarray(phi[n]), int(i[n]), np.asarray(z[n]), 0.7)
+        np.testing.assert_allclose(new[n], p, atol=1e-12)
+        assert int(nxt[n]) == nx
+        assert bool(ok[n]) == ref.accept(model, p, nx, 3.0, 3)
+    assert bool(jnp.all(posture_filter.accept(model, new, nxt, 3.0, 0)))
+
+
+@pytest.mark.parametrize("unlabeled,reduction", [(False, "sum"), (True, "sum"), (False, "mean")])
+def test_likelihood_matches_reference(setup, unlabeled, reduction):
+    model, gt, cam, x = setup
+    ids = body.JOINT_SETS["3"] if unlabeled else None
+    obs, ctx = _frame(setup, 30, ids, unlabeled)
+    if not unlabeled:  # one missing joint and one NaN observation
+        mask = np.asarray(obs.mask).copy()
+        mask[2] = False
+        pts = np.asarray(obs.points2d).copy()
+        pts[7] = np.nan
+        obs = Observation(points2d=jnp.asarray(pts), mask=jnp.asarray(mask))
+    parts = _state(setup, 30, 6, spread=0.1).particles
+    got = likelihood.log_likelihood(model.space, parts, obs, ctx, 80.0, unlabeled, reduction)
+    want = ref.log_likelihood(model.space, np.asarray(parts), obs, ctx, 80.0, unlabeled, reduction)
+    np.testing.assert_allclose(got, want, rtol=1e-10)
+    # the joints form of the same likelihood (what a user part receives) agrees
+    on_joints = likelihood.log_likelihood_joints(
+        likelihood.particle_joints(model.space, parts, ctx), obs, ctx, 80.0, unlabeled, reduction
+    )
+    np.testing.assert_allclose(on_joints, want, rtol=1e-9)
+    if reduction == "mean":  # the mean is the sum over the 13 points seen
+        total = likelihood.log_likelihood(model.space, parts, obs, ctx, 80.0, unlabeled, "sum")
+        np.testing.assert_allclose(np.asarray(got) * 13, total, rtol=1e-10)
+
+
+def test_weighted_mean_matches_reference():
+    rng = np.random.default_rng(2)
+    p = rng.normal(size=(8, 5))
+    lw = rng.normal(size=8) * 5
+    np.testing.assert_allclose(
+        tracker.weighted_mean(jnp.asarray(p), jnp.asarray(lw)), ref.weighted_mean(p, lw), atol=1e-12
+    )
+    np.testing.assert_allclose(tracker.weighted_mean(jnp.asarray(p), jnp.full(8, -jnp.inf)), p.mean(0), atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- whole step
+
+
+@pytest.mark.parametrize(
+    "variant,resampling_",
+    [("pft", "multinomial"), ("pft", "systematic"), ("npft", "multinomial"), ("generic", "systematic")],
+)
+def test_step_equals_reference(setup, variant, resampling_):
+    model = setup[0]
+    N = 6
+    cfg = TrackerConfig.defaults(variant, n_particles=N, resampling=resampling_, max_rounds=12, round_fraction=0.5)
+    params = TrackerParams.defaults(k=1.0)  # tight filter: exercises the rejection rounds
+    st = _state(setup, 40, N, spread=0.05)
+    obs, ctx = _frame(setup, 41)
+    new, out = jstep(st, obs, ctx, model, cfg, params)
+    phi, lw, hist, est, _, pred, hit = ref.step(st, obs, ctx, model, cfg, params)
+    np.testing.assert_allclose(new.particles, phi, atol=1e-9)
+    np.testing.assert_allclose(new.log_weights, lw, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(new.history, hist)
+    np.testing.assert_allclose(new.estimate, est, atol=1e-9)
+    assert float(out.predictions) == pytest.approx(pred)
+    assert float(out.hit_bound) == pytest.approx(hit)
+    if variant == "pft":
+        assert float(out.predictions) > 1.0  # some predictions were rejected and redrawn
+
+
+def test_accepted_predictions_satisfy_eq_5_7(setup):
+    model = setup[0]
+    cfg = TrackerConfig.defaults("pft", n_particles=32)  # the config of the NaN tests: one compilation
+    params = TrackerParams.defaults(k=2.0)
+    st = _state(setup, 50, 32, spread=0.02)
+    obs, ctx = _frame(setup, 51)
+    new, out = jstep(st, obs, ctx, model, cfg, params)
+    assert float(out.hit_bound) == 0.0
+    mean, sigma = np.asarray(model.mean), np.asarray(model.sigma)
+    dev = np.abs(np.asarray(new.particles)[:, None, :3] - mean[None, :, :3]) < 2.0 * sigma[None, :, :3]
+    assert np.all(dev.all(-1).any(-1))  # each lies inside the bounds of some successor ψ̄_{i+1}
+
+
+# ----------------------------------------------------------------------------- robustness
+
+
+def _finite(tree):
+    return all(
+        bool(jnp.all(jnp.isfinite(a))) for a in jax.tree_util.tree_leaves(tree) if jnp.issubdtype(a.dtype, jnp.floating)
+    )
+
+
+def test_no_nan_when_every_prediction_is_rejected(setup):
+    model = setup[0]
+    cfg = TrackerConfig.defaults("pft", n_particles=32)
+    st = _state(setup, 40, 32)
+    obs, ctx = _frame(setup, 41)
+    new, out = jstep(st, obs, ctx, model, cfg, TrackerParams.defaults(k=1e-9))
+    assert float(out.hit_bound) == 1.0
+    assert float(out.predictions) == pytest.approx(32 * cfg.max_rounds)
+    assert _finite(new.particles) and _finite(out)
+
+
+def test_no_nan_when_nothing_is_observed(setup):
+    """A frame with no valid observation: uniform weights, finite outputs, and the frame
+    flagged as unobserved (`StepOutput.observed`); an observed frame is not."""
+    model = setup[0]
+    obs, ctx = _frame(setup, 41)
+    st = _state(setup, 40, 32)
+    cfg = TrackerConfig.defaults("pft", n_particles=32)
+    new, out = jstep(st, obs._replace(mask=jnp.zeros(15, bool)), ctx, model, cfg, TrackerParams.defaults())
+    assert float(out.log_lik) == 0.0 and float(out.ess) == pytest.approx(32.0)
+    assert _finite(out) and _finite(new.log_weights)
+    assert not bool(out.observed)
+    _, seen = jstep(st, obs, ctx, model, cfg, TrackerParams.defaults())
+    assert bool(seen.observed)
+    _, nan_all = jstep(
+        st, obs._replace(points2d=jnp.full_like(obs.points2d, jnp.nan)), ctx, model, cfg, TrackerParams.defaults()
+    )
+    assert not bool(nan_all.observed)
+
+
+def test_no_nan_with_nan_observations(setup):
+    model = setup[0]
+    obs, ctx = _frame(setup, 41)
+    st = _state(setup, 40, 32)
+    cfg = TrackerConfig.defaults("pft", n_particles=32)
+    nan_obs = obs._replace(points2d=obs.points2d.at[3].set(jnp.nan))
+    new, out = jstep(st, nan_obs, ctx, model, cfg, TrackerParams.defaults())
+    ref_new, ref_out = jstep(
+        st, obs._replace(mask=obs.mask.at[3].set(False)), ctx, model, cfg, TrackerParams.defaults()
+    )
+    assert _finite(out)
+    np.testing.assert_allclose(new.log_weights, ref_new.log_weights)
+    all_nan = obs._replace(points2d=jnp.full_like(obs.points2d, jnp.nan))
+    _, out2 = jstep(st, all_nan, ctx, model, cfg, TrackerParams.defaults())
+    assert _finite(out2) and float(out2.log_lik) == 0.0
+
+
+def test_no_nan_when_weights_underflow(setup):
+    model = setup[0]
+    obs, ctx = _frame(setup, 41)
+    st = _state(setup, 40, 32)
+    for gamma in (1e6, 1e300):
+        new, out = jstep(
+            st, obs, ctx, model, TrackerConfig.defaults("pft", n_particles=32), TrackerParams.defaults(gamma=gamma)
+        )
+        assert _finite(out.estimate) and _finite(out.joints) and _finite(out.ess)
+        assert 1.0 <= float(out.ess) <= 32.0
+    new, out = jstep(
+        st, obs, ctx, model, TrackerConfig.defaults("pft", n_particles=32), TrackerParams.defaults(gamma=jnp.inf)
+    )  # every weight −inf
+    assert _finite(out.estimate) and float(out.ess) == pytest.approx(32.0)
+
+
+# ----------------------------------------------------------------------------- compilation, batching, accuracy
+
+
+def test_n_is_static_one_compilation_per_n(setup):
+    """track_sequence's compiled batch is reused for new params and keys; a new N
+    compiles once."""
+    from aspace_jax.tracker.filter import _batch_outputs
+
+    model, gt, cam, x = setup
+    before = _batch_outputs._cache_size()
+    for N in (8, 8, 16):
+        for seed in (0, 1):
+            cfg = TrackerConfig.defaults("npft", n_particles=N)
+            res = tracker.track_sequence(
+                jax.random.key(seed),
+                model,
+                gt[: D + 5],
+                "lateral",
+                None,
+                cfg,
+                TrackerParams.defaults(gamma=80.0 + seed),
+                runs=2,
+            )
+            assert res.estimates.shape == (2, 5, x.shape[1])
+    assert _batch_outputs._cache_size() - before == 2
+
+
+def test_run_is_a_scan_of_step_and_batches(setup):
+    """run(state, …) equals a Python loop of step; run_batch equals single runs, over
+    keys and over stacked sequences."""
+    model, gt, cam, x = setup
+    T = 5
+    obs = tracker.observe(cam, gt[D : D + T])
+    ctxs = tracker.make_contexts(cam, gt[D : D + T, 0], body.limb_lengths(gt))
+    cfg = TrackerConfig.defaults("pft", n_particles=8, max_rounds=4)
+    p = TrackerParams.defaults(k=1.5)
+    trk = tracker.build(model, cfg, p)
+    state0 = trk.init(jax.random.key(7), x[:D])
+    final, outs = jax.jit(trk.run)(state0, obs, ctxs)
+    step = jax.jit(trk.step)
+    st = state0
+    for t in range(T):
+        st, out = step(st, *(jax.tree_util.tree_map(lambda a: a[t], v) for v in (obs, ctxs)))
+        for f in out._fields:
+            np.testing.assert_allclose(getattr(outs, f)[t], getattr(out, f), rtol=1e-12, atol=1e-12, err_msg=f)
+    for a, b in zip(jax.tree_util.tree_leaves(final), jax.tree_util.tree_leaves(st)):
+        if jnp.issubdtype(a.dtype, jnp.floating) or jnp.issubdtype(a.dtype, jnp.integer):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    assert float(outs.predictions.mean()) > 1.0  # rejections happened
+
+    keys = jax.random.split(jax.random.key(3), 3)
+    _, bouts = jax.jit(trk.run_batch)(keys, x[:D], obs, ctxs)
+    assert bouts.joints.shape == (3, T, 15, 3)
+    _, single = jax.jit(trk.run)(trk.init(keys[1], x[:D]), obs, ctxs)
+    np.testing.assert_allclose(bouts.estimate[1], single.estimate, atol=1e-9)
+    stack = lambda t: jax.tree_util.tree_map(lambda a: jnp.stack([a] * 3), t)
+    _, bouts2 = jax.jit(functools.partial(trk.run_batch, batch_sequences=True))(
+        keys, stack(x[:D]), stack(obs), stack(ctxs)
+    )
+    np.testing.assert_allclose(bouts2.estimate, bouts.estimate, atol=1e-9)
+
+
+def test_accepted_predictions_lie_in_their_matched_band(setup):
+    """eq. 5.7 for the window each particle was matched to (state.aux['window'])."""
+    model = setup[0]
+    cfg = TrackerConfig.defaults("pft", n_particles=32)
+    params = TrackerParams.defaults(k=2.0)
+    st = _state(setup, 50, 32, spread=0.02)
+    obs, ctx = _frame(setup, 51)
+    new, out = jstep(st, obs, ctx, model, cfg, params)
+    assert float(out.hit_bound) == 0.0 and float(out.predictions) > 1.0
+    nxt = np.asarray(new.aux["window"])
+    mean, sigma = np.asarray(model.mean), np.asarray(model.sigma)
+    dev = np.abs(np.asarray(new.particles)[:, :3] - mean[nxt, :3])
+    assert np.all(dev < 2.0 * sigma[nxt, :3])
+    # and the matched windows are the reference's
+    ref_nxt = ref.step(st, obs, ctx, model, cfg, params, return_windows=True)[-1]
+    np.testing.assert_array_equal(nxt, ref_nxt)
+
+
+def test_tracking_synthetic_walk_is_accurate_and_pft_beats_generic(setup):
+    model, gt, cam, x = setup
+    seq = gt[:70]
+    errs = {}
+    for variant, joints in (("pft", None), ("pft", "3"), ("generic", "3")):
+        ids = None if joints is None else body.JOINT_SETS[joints]
+        res = tracker.track_sequence(
+            jax.random.key(0),
+            model,
+            seq,
+            "lateral",
+            ids,
+            TrackerConfig.defaults(variant, n_particles=200),
+            TrackerParams.defaults(),
+            runs=3,
+        )
+        assert res.errors.shape == (3, 60) and np.all(np.isfinite(res.errors))
+        errs[variant, joints] = res.summary.mean
+    assert errs["pft", None] < 10.0, errs  # measured 6.4 mm; from 3 joints PFT 9.0, generic 30.8 mm
+    # from 3 joints the learnt prior is what fills in the rest of the body
+    assert errs["pft", "3"] <= errs["generic", "3"], errs
+
+
+def test_config_errors_name_the_field(setup):
+    with pytest.raises(ValueError, match="variant"):
+        TrackerConfig(variant="kalman")
+    with pytest.raises(ValueError, match="variant"):
+        TrackerConfig.defaults("kalman")
+    with pytest.raises(ValueError, match="resampling"):
+        TrackerConfig.defaults(resampling="stratified")
+    with pytest.raises(ValueError, match="round_fraction"):
+        TrackerConfig.defaults(round_fraction=0.0)
+    with pytest.raises(ValueError, match="round_stages"):
+        TrackerConfig(round_stages=0)
+    with pytest.raises(ValueError, match="reduction"):
+        TrackerConfig(reduction="median")
+    with pytest.raises(ValueError, match="n_particles"):
+        TrackerConfig(n_particles=2.5)
+    with pytest.raises(ValueError, match="n_particles"):
+        TrackerConfig.defaults().replace(n_particles=0)
+    assert TrackerConfig.defaults("npft").b_filt == 0 and TrackerConfig.defaults().n_particles == 500
+    assert TrackerConfig(variant="npft").b_filt == 0 and TrackerConfig().b_filt == 3
+    with pytest.raises(ValueError, match="b_filt"):
+        TrackerConfig(variant="npft", b_filt=3)  # would silently run the PFT
+    model = setup[0]
+    with pytest.raises(ValueError, match="config.d"):
+        tracker.build(model, TrackerConfig.defaults(d=8))
+    with pytest.raises(ValueError, match="b_filt"):
+        tracker.build(model, TrackerConfig.defaults(b_filt=9))
+
+
+def test_redraw_budgets_halve_to_a_floor():
+    from aspace_jax.tracker.filter import redraw_budgets
+
+    assert redraw_budgets(TrackerConfig.defaults(n_particles=500)) == (250, 125, 63)
+    assert redraw_budgets(TrackerConfig.defaults(n_particles=500, round_stages=9)) == (250, 125, 63, 32)
+    assert redraw_budgets(TrackerConfig.defaults(n_particles=6, round_fraction=0.5)) == (3,)
+
+
+def test_block_sampling_is_the_inverse_cdf(setup):
+    """`sample_weights` (block sums) draws the smallest i with cdf_i > u·cdf_F (NumPy's
+    searchsorted on the full row cumsum), for rows of the real table and for a row with
+    zero weights outside one block; a NaN row draws uniformly."""
+    model, gt, cam, x = setup
+    st = _state(setup, 40, 9)
+    F = model.mean.shape[0]
+    w, bcum = dynamics.match_weights(model, st.history, st.particles, 30.0)
+    w = np.asarray(w).copy()
+    w[8] = 0.0
+    w[8, 20:23] = [0.2, 0.0, 0.5]  # mass in one block only
+    w[7] = np.nan
+    bcum = np.stack([w.reshape(9, -1, 16).sum(-1).cumsum(-1)[r] for r in range(9)])
+    rows = np.random.default_rng(0).integers(0, 9, 4000)
+    u = np.asarray(jax.random.uniform(jax.random.key(3), (4000,)))
+    got = np.asarray(dynamics.sample_weights(jnp.asarray(w), jnp.asarray(bcum), jnp.asarray(rows), jnp.asarray(u), F))
+    for r, uu, g in zip(rows, u, got):
+        want = int(np.floor(uu * F)) if r == 7 else ref.sample_index(w[r, :F], uu)
+        assert g == want, (r, uu, g, want)
+    assert got.max() < F and set(got[rows == 8]) <= {20, 22}
+
+
+def test_batched_match_weights_equal_unbatched(setup):
+    """The flat batching rule of the match table (R runs at once) gives each run's table."""
+    model, gt, cam, x = setup
+    states = [_state(setup, 30 + 5 * r, 6, key=r) for r in range(3)]
+    hist = jnp.stack([s.history for s in states])
+    parts = jnp.stack([s.particles for s in states])
+    wb, cb = jax.vmap(lambda h, p: dynamics.match_weights(model, h, p, 30.0))(hist, parts)
+    for r in range(3):
+        w1, c1 = dynamics.match_weights(model, hist[r], parts[r], 30.0)
+        np.testing.assert_allclose(wb[r], w1, rtol=1e-10, atol=1e-14)
+        np.testing.assert_allclose(cb[r], c1, rtol=1e-10, atol=1e-14)
+
+
+def test_padded_frames_leave_the_real_frames_unchanged(setup):
+    """track_sequence pads a sequence to a multiple of PAD_FRAMES unobserved frames (one
+    compiled program for nearby lengths): the filter is causal, so the real frames'
+    outputs equal those of the unpadded run exactly."""
+    from aspace_jax.tracker import filter as filter_mod
+
+    model, gt, cam, x = setup
+    g = gt[: 10 + 45]  # 45 tracked frames: padded to 64
+    config, params = TrackerConfig.defaults("pft", n_particles=64), TrackerParams.defaults()
+    p = filter_mod.protocol(jax.random.PRNGKey(3), model, g, "lateral", body.JOINT_SETS["3"], config, params, runs=2)
+    obs, ctxs = filter_mod.pad_frames(p.observations, p.contexts)
+    assert obs.mask.shape[0] == 64 and not np.asarray(obs.mask[45:]).any()
+    plain = filter_mod._batch_outputs(p.keys, model, params, p.initial_postures, p.observations, p.contexts, config)
+    res = tracker.track_sequence(
+        jax.random.PRNGKey(3), model, g, "lateral", body.JOINT_SETS["3"], config, params, runs=2
+    )
+    assert res.joints.shape[1] == 45
+    np.testing.assert_array_equal(res.joints, np.asarray(plain.joints))
+    np.testing.assert_array_equal(res.outputs.log_lik, np.asarray(plain.log_lik))

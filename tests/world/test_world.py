@@ -1,0 +1,509 @@
+"""Tracking from keypoints without ground truth (aspace_jax.world), the frame-rate
+resampling of a model (action_model.resample_rate) and the body fields of model files.
+
+NumPy references are written here from the definitions, independently of the code."""
+
+import json
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from aspace_jax.core import body, camera
+from aspace_jax.datasets import synthetic
+from aspace_jax.io import keypoints
+from aspace_jax.prior import action_model
+from aspace_jax.tracker import TrackerConfig, TrackerParams
+from aspace_jax.world import driver as world
+
+
+def yaw_ref(theta):
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def test_heading_matrix_turns_forward_to_the_heading():
+    for th in (0.0, 0.7, -2.0, np.pi):
+        R = np.asarray(world.heading_matrix(jnp.asarray(th)))
+        np.testing.assert_allclose(R, yaw_ref(th), atol=1e-12)
+        # forward x′ -> (cos θ, 0, −sin θ); a rotation
+        np.testing.assert_allclose(R @ [1, 0, 0], [np.cos(th), 0, -np.sin(th)], atol=1e-12)
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+
+
+def test_world_joints_put_the_lower_heel_on_the_floor():
+    rng = np.random.default_rng(0)
+    rel = rng.normal(size=(4, 15, 3))
+    rel[:, body.PELVIS] = 0.0
+    ground = rng.normal(size=(4, 2))
+    theta = rng.uniform(-3, 3, size=4)
+    foot = 0.08
+    J = np.asarray(world.world_joints(jnp.asarray(rel), jnp.asarray(ground), jnp.asarray(theta), foot))
+    for i in range(4):
+        w = rel[i] @ yaw_ref(theta[i]).T
+        root_y = foot - min(w[body.L_HEEL, 1], w[body.R_HEEL, 1])
+        ref = w + np.array([ground[i, 0], root_y, ground[i, 1]])
+        np.testing.assert_allclose(J[i], ref, atol=1e-12)
+        assert min(J[i, body.L_HEEL, 1], J[i, body.R_HEEL, 1]) == pytest.approx(foot)
+
+
+def test_weighted_log_lik_matches_the_definition():
+    rng = np.random.default_rng(1)
+    cam = camera.look_at([0.0, 1.2, 6.0], [0.0, 0.9, 0.0])
+    J = rng.normal(scale=0.3, size=(3, 15, 3)) + [0, 0.9, 0]
+    pts = np.asarray(camera.project(cam, J[0])) + rng.normal(scale=4, size=(15, 2))
+    w = rng.uniform(0, 1, size=15)
+    w[[2, 5]] = 0.0
+    pts[5] = np.nan
+    obs = world.WorldObservation(jnp.asarray(pts), jnp.asarray(w))
+    gamma = 80.0
+    got = np.asarray(world.weighted_log_lik(jnp.asarray(J), obs, cam, gamma))
+    mean = np.asarray(world.weighted_log_lik(jnp.asarray(J), obs, cam, gamma, "mean"))
+    R, t, f, c = (np.asarray(a) for a in (cam.R, cam.t, cam.f, cam.c))
+    for n in range(3):
+        Xc = J[n] @ R.T + t
+        uv = f * Xc[:, :2] / Xc[:, 2:3] + c
+        ok = w > 0
+        d = np.linalg.norm(uv[ok] - pts[ok], axis=1)
+        ref = -gamma * (Xc[body.PELVIS, 2] / f) * np.sum(w[ok] * d)  # summed over the points
+        assert got[n] == pytest.approx(ref, rel=1e-10)
+        assert mean[n] == pytest.approx(ref / np.sum(w[ok]), rel=1e-10)
+    empty = world.WorldObservation(jnp.asarray(pts), jnp.zeros(15))
+    assert np.all(np.asarray(world.weighted_log_lik(jnp.asarray(J), empty, cam, gamma)) == 0.0)
+
+
+@pytest.fixture(scope="module")
+def walk_model():
+    """A walking model of synthetic subjects 0, 2, 4 at 120 fps, and a held-out trial of
+    subject 1 in a world frame (floor y = 0, its heel joint 0.08 m above it in stance)."""
+    motions = synthetic.walker(seed=3, n_subjects=5, n_cycles=4)
+    model, _ = action_model.learn_from_motions(motions[0::2], b=5, d=10)
+    J = np.asarray(motions[1].joints, float)
+    J = J - [0.0, J[:, [body.L_HEEL, body.R_HEEL], 1].min() - 0.08, 0.0]
+    return model, J
+
+
+def test_model_records_body_and_rate(walk_model, tmp_path):
+    model, _ = walk_model
+    assert float(model.fps) == 120.0
+    motions = synthetic.walker(seed=3, n_subjects=5, n_cycles=4)[0::2]
+    cyc = [
+        np.asarray(action_model_cycles)
+        for m in motions
+        for action_model_cycles in __import__(
+            "aspace_jax.io.mocap", fromlist=["cycle_performances"]
+        ).cycle_performances(m)[0]
+    ]
+    ref = np.mean([np.linalg.norm(c[:, body.LIMB_END] - c[:, body.LIMB_START], axis=-1).mean(0) for c in cyc], 0)
+    np.testing.assert_allclose(np.asarray(model.lengths), ref, rtol=1e-9)
+    path = tmp_path / "m.npz"
+    action_model.save(model, path)
+    back = action_model.load(path)
+    np.testing.assert_allclose(np.asarray(back.lengths), np.asarray(model.lengths))
+    assert float(back.fps) == 120.0
+    # a file without the body fields (older) loads with None; a bad one is named
+    z = dict(np.load(path))
+    old = tmp_path / "old.npz"
+    np.savez(old, **{k: v for k, v in z.items() if k not in ("lengths", "fps")})
+    assert action_model.load(old).lengths is None
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, **{**z, "lengths": -z["lengths"]})
+    with pytest.raises(ValueError, match=r"bad\.npz.*'lengths'"):
+        action_model.load(bad)
+
+
+def test_resample_rate_against_reference(walk_model):
+    model, _ = walk_model
+    m = action_model.resample_rate(model, 30.0)
+    F = model.F
+    Fn = int(round(F * 30 / 120))
+    assert m.F == Fn and int(m.d) == max(3, round(10 * 30 / 120)) and float(m.fps) == 30.0
+    mean = np.asarray(model.mean)
+    for j in (0, 1, Fn // 2, Fn - 1):
+        t = j * F / Fn
+        i0, w = int(np.floor(t)), t - np.floor(t)
+        ref = (1 - w) * mean[i0 % F] + w * mean[(i0 + 1) % F]
+        np.testing.assert_allclose(np.asarray(m.mean[j]), ref, atol=1e-12)
+        covr = 4.0 * ((1 - w) * np.asarray(model.noise_cov[i0 % F]) + w * np.asarray(model.noise_cov[(i0 + 1) % F]))
+        np.testing.assert_allclose(np.asarray(m.noise_cov[j]), covr, atol=1e-12)
+        L = np.asarray(m.noise_chol[j])
+        np.testing.assert_allclose(L @ L.T, covr, atol=1e-10)
+    # v_t on the new mean: the unit mean of the unit steps over the last d frames
+    steps = np.diff(np.concatenate([np.asarray(m.mean)[-1:], np.asarray(m.mean)]), axis=0)
+    steps /= np.linalg.norm(steps, axis=1, keepdims=True)
+    d = int(m.d)
+    v = np.mean([steps[(5 - k) % Fn] for k in range(d)], axis=0)
+    np.testing.assert_allclose(np.asarray(m.direction[5]), v / np.linalg.norm(v), atol=1e-9)
+    assert action_model.resample_rate(model, 120.0) is model
+    with pytest.raises(ValueError, match="frame rate is unknown"):
+        action_model.resample_rate(model._replace(fps=None), 30.0)
+
+
+def _scene(J):
+    """A lateral camera 6 m from the middle of the path, 1.3 m high; keypoints at 30 fps
+    with 2 px noise and 10 % dropped."""
+    root = J[:, body.PELVIS]
+    centre = root.mean(0)
+    fwd = root[-1] - root[0]
+    fwd[1] = 0
+    fwd /= np.linalg.norm(fwd)
+    side = np.cross(fwd, [0, 1, 0])
+    cam = camera.look_at(centre * [1, 0, 1] + [0, 1.3, 0] + 6.0 * side, centre, c=(640.0, 360.0))
+    kp, truth = keypoints.project_sequence(jax.random.key(0), J, cam, 120.0, 30.0, noise_px=2.0, drop=0.1)
+    return cam, kp, truth
+
+
+def _truth_heading(J):
+    z = J[:, body.R_HIP] - J[:, body.L_HIP]
+    z[:, 1] = 0
+    x = np.cross([0, 1, 0], z / np.linalg.norm(z, axis=1, keepdims=True))
+    return np.arctan2(-x[:, 2], x[:, 0])
+
+
+def test_tracks_a_held_out_walker_with_nothing_but_the_camera(walk_model):
+    model, J = walk_model
+    cam, kp, truth = _scene(J)
+    m30 = action_model.resample_rate(model, 30.0)
+    cfg = TrackerConfig.defaults("pft", n_particles=200, d=int(m30.d))
+    res = world.track(jax.random.key(0), model, kp.points, kp.confidence, cam, 30.0, cfg, TrackerParams.defaults())
+    assert res.joints.shape == truth.shape and np.all(np.isfinite(res.joints))
+    rel = lambda X: X - X[:, body.PELVIS : body.PELVIS + 1]  # noqa: E731
+    mpjpe = 1000 * np.linalg.norm(rel(res.joints) - rel(truth), axis=-1).mean()
+    pelvis = 1000 * np.linalg.norm(res.root - truth[:, body.PELVIS], axis=-1).mean()
+    head_err = np.degrees(np.abs(np.angle(np.exp(1j * (res.heading - _truth_heading(truth))))))
+    scale_true = float(world.body_height(body.limb_lengths(truth)) / world.body_height(model.lengths))
+    assert mpjpe < 45.0, mpjpe
+    # the synthetic walker's lowest heel moves up and down by ~0.1 m (it is not grounded
+    # as a real walker is), which the floor contact cannot follow: real walks do far
+    # better (the keypoints experiment), this bounds a broken depth or scale
+    assert pelvis < 250.0, pelvis
+    assert head_err.mean() < 10.0, head_err.mean()
+    assert abs(res.scale - scale_true) < 0.08
+    # the same walker with the root held at the first frame's search is far worse: the
+    # global pose is tracked, not fixed
+    frozen = (
+        1000 * np.linalg.norm(np.broadcast_to(res.root[:1], res.root.shape) - truth[:, body.PELVIS], axis=-1).mean()
+    )
+    assert pelvis < 0.3 * frozen
+
+
+def test_initial_search_finds_heading_and_phase(walk_model):
+    model, J = walk_model
+    cam, kp, truth = _scene(J)
+    m30 = action_model.resample_rate(model, 30.0)
+    obs = world.WorldObservation(jnp.asarray(kp.points), jnp.asarray(kp.confidence))
+    s = world.initial_search(m30, obs, cam, m30.lengths, 80.0, world.WorldParams(), 30.0)
+    err = np.degrees(np.abs(np.angle(np.exp(1j * (float(s.heading) - _truth_heading(truth)[0])))))
+    assert err < 15.0
+    pel = np.linalg.norm(np.asarray(s.ground[0]) - truth[0, body.PELVIS, [0, 2]])
+    assert pel < 0.25
+    speed = np.linalg.norm(np.diff(truth[:, body.PELVIS, [0, 2]], axis=0), axis=1).mean() * 30
+    assert abs(float(s.speed) - speed) < 0.5
+    # stage 3 refines stage 2's scale (grid 2.5 % apart) on a grid 0.5 % apart within one
+    # step of it, and the score it keeps is no lower
+    s2 = world.initial_search(m30, obs, cam, m30.lengths, 80.0, world.WorldParams(), 30.0, n_refine=0)
+    assert float(s2.scale) == pytest.approx(0.85 + 0.025 * round((float(s2.scale) - 0.85) / 0.025), abs=1e-12)
+    steps = (float(s.scale) - float(s2.scale)) / 0.005
+    assert abs(steps) <= 5 + 1e-9 and steps == pytest.approx(round(steps), abs=1e-9)
+    assert float(s.score) >= float(s2.score) and int(s.phase) == int(s2.phase)
+
+
+def test_search_hypotheses_equal_placing_each_body_and_scoring_it():
+    """The search's shortcut (rotate each posture once per heading, translate per depth)
+    gives what placing every hypothesis by the definition gives: the centroid of the
+    observed joints on the ray through the keypoints' centroid, the lower heel on the
+    floor, eq. 5.10 with confidence weights."""
+    rng = np.random.default_rng(4)
+    cam = camera.look_at([0.5, 1.3, 7.0], [0.0, 0.9, 0.0], f=900.0, c=(640.0, 360.0))
+    rel = rng.normal(scale=0.3, size=(3, 15, 3))
+    rel[:, body.PELVIS] = 0.0
+    pts = rng.uniform(500, 800, size=(15, 2))
+    w = rng.uniform(0.2, 1.0, size=15)
+    w[[4, 9]] = 0.0
+    pts[9] = np.nan
+    headings, depths, sc, gamma, foot = np.array([0.3, -1.2]), np.array([5.0, 7.5, 9.0, 12.0]), 1.04, 80.0, 0.08
+    ll, ground = world._hypotheses(
+        jnp.asarray(rel),
+        world.WorldObservation(jnp.asarray(pts), jnp.asarray(w)),
+        cam,
+        jnp.asarray(headings),
+        jnp.asarray(depths),
+        sc,
+        gamma,
+        foot,
+    )
+    R, t, f, c = (np.asarray(a, float) for a in (cam.R, cam.t, cam.f, cam.c))
+    ok = w > 0
+    uv = (w[ok, None] * pts[ok]).sum(0) / w[ok].sum()
+    ray = R.T @ np.append((uv - c) / f, 1.0)
+    centre = -R.T @ t
+    for z, Z in enumerate(depths):
+        for p in range(3):
+            for k, th in enumerate(headings):
+                body_w = (sc * rel[p]) @ yaw_ref(th).T
+                cen = (w[:, None] * body_w).sum(0) / w.sum()
+                g = (centre + Z * ray - cen)[[0, 2]]
+                y = foot * sc - min(body_w[body.L_HEEL, 1], body_w[body.R_HEEL, 1])
+                Jw = body_w + [g[0], y, g[1]]
+                xc = Jw @ R.T + t
+                proj = f * xc[:, :2] / xc[:, 2:] + c
+                dist = np.linalg.norm(proj[ok] - pts[ok], axis=-1)
+                ref = -gamma * (xc[body.PELVIS, 2] / f) * (w[ok] * dist).sum() / w[ok].sum()
+                np.testing.assert_allclose(np.asarray(ground)[z, p, k], g, atol=1e-9)
+                np.testing.assert_allclose(float(ll[z, p, k]), ref, rtol=1e-9)
+
+
+def test_search_depth_windows_find_what_a_full_grid_finds(walk_model):
+    """Stages 2-3 score each frame's depths only within ×/÷ 1.3 of its stage-1 best:
+    the same phase, heading and scale, ground positions within a step of the depth grids
+    (about 1.1 % of the 6-7 m: 7 cm) and as high a score as a window wide enough to hold
+    almost the whole stage-1 range at the same resolution."""
+    model, J = walk_model
+    cam, kp, _ = _scene(J)
+    m30 = action_model.resample_rate(model, 30.0)
+    obs = world.WorldObservation(jnp.asarray(kp.points), jnp.asarray(kp.confidence))
+    a = world.initial_search(m30, obs, cam, m30.lengths, 80.0, world.WorldParams(), 30.0)
+    b = world.initial_search(
+        m30, obs, cam, m30.lengths, 80.0, world.WorldParams(), 30.0, depth_window=4.0, n_window=265
+    )
+    assert int(a.phase) == int(b.phase) and float(a.heading) == pytest.approx(float(b.heading), abs=1e-9)
+    assert float(a.scale) == pytest.approx(float(b.scale), abs=1e-9)
+    assert np.linalg.norm(np.asarray(a.ground) - np.asarray(b.ground), axis=-1).max() < 0.07
+    assert float(a.score) >= float(b.score) - 0.05
+
+
+def test_track_refuses_bad_input(walk_model):
+    model, J = walk_model
+    cam, kp, _ = _scene(J)
+    with pytest.raises(ValueError, match="points2d"):
+        world.track(jax.random.key(0), model, kp.points[:, :14], kp.confidence, cam, 30.0)
+    with pytest.raises(ValueError, match="weight"):
+        world.track(jax.random.key(0), model, kp.points, kp.confidence * 2, cam, 30.0)
+    with pytest.raises(ValueError, match="lengths"):
+        world.track(jax.random.key(0), model._replace(lengths=None), kp.points, kp.confidence, cam, 30.0)
+    with pytest.raises(ValueError, match="more than d"):
+        world.track(jax.random.key(0), model, kp.points[:3], kp.confidence[:3], cam, 30.0)
+
+
+def _cli(*args, check=True):
+    r = subprocess.run([sys.executable, "-m", "aspace_jax", *map(str, args)], capture_output=True, text=True)
+    if check and r.returncode != 0:
+        raise AssertionError(r.stderr)
+    return r
+
+
+def test_cli_keypoints_to_json_csv_bvh(walk_model, tmp_path):
+    from aspace_jax.io import mocap
+
+    model, J = walk_model
+    cam, kp, truth = _scene(J)
+    action_model.save(model, tmp_path / "walk.npz")
+    camera.save_toml(tmp_path / "cam.toml", camera.CameraSpec(cam, 1280.0, 720.0, 1.0))
+    keypoints.write_csv(tmp_path / "kp.csv", kp)
+    keypoints.write_coco(tmp_path / "kp.json", kp)
+    common = [
+        "track",
+        "--model",
+        tmp_path / "walk.npz",
+        "--camera",
+        tmp_path / "cam.toml",
+        "--particles",
+        100,
+        "--min-confidence",
+        0.0,
+    ]
+    r = _cli(
+        *common,
+        "--keypoints",
+        tmp_path / "kp.csv",
+        "-o",
+        tmp_path / "out.json",
+        "--csv",
+        tmp_path / "out.csv",
+        "--bvh",
+        tmp_path / "out.bvh",
+        "--plot",
+        tmp_path / "fit.png",
+        "--json",
+        "--rates",
+        "0.8,1,1.25",
+    )
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["frames"] == len(truth)
+    assert (tmp_path / "fit.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    out = json.loads((tmp_path / "out.json").read_text())
+    joints = np.asarray(out["joints"])
+    assert joints.shape == truth.shape and out["joint_names"] == list(body.JOINTS) and out["fps"] == 30.0
+    assert len(out["heading"]) == len(truth) and out["log_likelihood"][0] is None
+    # the playback rates reach the tracker: the mean rate of each tracked frame is theirs
+    rate = [r for r in out["rate"] if r is not None]
+    assert out["rates"] == [0.8, 1.0, 1.25] and out["rate"][0] is None
+    assert len(rate) == len(truth) - out["initial_frames"]
+    assert 0.8 <= min(rate) and max(rate) <= 1.25 and np.ptp(rate) > 0.01
+    rows = (tmp_path / "out.csv").read_text().splitlines()
+    assert rows[0] == "frame,joint,x,y,z" and len(rows) == 1 + 15 * len(truth)
+    back = mocap.load_world(tmp_path / "out.bvh").joints
+    assert np.abs(back - joints).max() < 1e-3
+    # a COCO file and the CSV of what it holds (pelvis and neck re-derived from the hips
+    # and shoulders) give the same motion
+    keypoints.write_csv(tmp_path / "coco.csv", keypoints.read(tmp_path / "kp.json"))
+    _cli(*common, "--keypoints", tmp_path / "kp.json", "-o", tmp_path / "coco.json")
+    _cli(*common, "--keypoints", tmp_path / "coco.csv", "-o", tmp_path / "coco_csv.json")
+    a, b = (np.asarray(json.loads((tmp_path / f).read_text())["joints"]) for f in ("coco.json", "coco_csv.json"))
+    assert {r for r in json.loads((tmp_path / "coco.json").read_text())["rate"] if r is not None} == {1.0}
+    assert 1000 * np.linalg.norm(a - b, axis=-1).max() < 5.0
+    # an existing output is refused; a bad keypoint file is named, exit 2, nothing written
+    r = _cli(*common, "--keypoints", tmp_path / "kp.csv", "-o", tmp_path / "out.json", check=False)
+    assert r.returncode == 2 and "--force" in r.stderr
+    (tmp_path / "bad.csv").write_text("frame,joint,x,y,confidence\n0,nose,1,2,1\n")
+    r = _cli(*common, "--keypoints", tmp_path / "bad.csv", "-o", tmp_path / "bad.json", check=False)
+    assert r.returncode == 2 and "bad.csv" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "bad.json").exists()
+
+
+@pytest.fixture(scope="module")
+def short_track(walk_model):
+    """The held-out walker's first 24 frames at 30 fps (two noise draws), the model at
+    30 fps and a small NPFT tracker (N = 64: the cheapest to compile; the PFT's redraw
+    loop under vmap is `run_batch`'s, tested with the tracker), for the traceable
+    pipeline's tests."""
+    from functools import partial
+
+    model, J = walk_model
+    cam, kp, _ = _scene(J)
+    kp2, _ = keypoints.project_sequence(jax.random.key(7), J, cam, 120.0, 30.0, noise_px=2.0, drop=0.1)
+    m30 = action_model.resample_rate(model, 30.0)
+    cfg = TrackerConfig.defaults("npft", n_particles=64, d=int(m30.d))
+    params = TrackerParams.defaults()
+
+    def obs(k):
+        pts, w = np.asarray(k.points[:24], float), np.asarray(k.confidence[:24], float)
+        # what `track` feeds the pipeline: a missing point weighs 0
+        return world.WorldObservation(jnp.asarray(pts), jnp.asarray(np.where(np.isfinite(pts).all(-1), w, 0.0)))
+
+    fn = jax.jit(partial(world.track_arrays, model=m30, fps=30.0, config=cfg, params=params))
+    return {"model": model, "cam": cam, "kp": kp, "obs": (obs(kp), obs(kp2)), "cfg": cfg, "params": params, "fn": fn}
+
+
+def test_track_arrays_under_jit_equals_track(short_track):
+    st = short_track
+    key = jax.random.key(3)
+    got = st["fn"](key, st["obs"][0], st["cam"])
+    assert got.joints.shape == (24, 15, 3) and got.estimate.shape == (24, 5) and got.scale.shape == ()
+    assert np.all(np.isfinite(np.asarray(got.joints)))
+    # track: checks, the same pieces in chunks of 8 frames (the last one padded)
+    ref = world.track(
+        key,
+        st["model"],
+        st["kp"].points[:24],
+        st["kp"].confidence[:24],
+        st["cam"],
+        30.0,
+        st["cfg"],
+        st["params"],
+        chunk_frames=8,
+    )
+    for name in ("joints", "root", "heading", "estimate", "log_lik", "ess", "rate", "lengths"):
+        np.testing.assert_allclose(np.asarray(getattr(got, name)), getattr(ref, name), rtol=0, atol=1e-9, err_msg=name)
+    assert float(got.scale) == ref.scale
+    assert int(got.search.phase) == int(ref.search.phase) and float(got.search.heading) == float(ref.search.heading)
+    d = ref.d
+    assert np.all(np.isnan(np.asarray(got.log_lik)[:d])) and np.all(np.isfinite(np.asarray(got.log_lik)[d:]))
+
+
+def test_track_arrays_vmaps_over_keys_and_sequences(short_track):
+    st = short_track
+    keys = jax.random.split(jax.random.key(5), 2)
+    batch = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), *st["obs"])
+    # keys outside, sequences inside: (2 keys, 2 sequences, …)
+    over_seqs = jax.vmap(st["fn"], in_axes=(None, 0, None))
+    grid = jax.jit(jax.vmap(over_seqs, in_axes=(0, None, None)))(keys, batch, st["cam"])
+    assert grid.joints.shape == (2, 2, 24, 15, 3) and grid.scale.shape == (2, 2)
+    for i in range(2):
+        for j in range(2):
+            one = st["fn"](keys[i], st["obs"][j], st["cam"])
+            for name in ("joints", "heading", "estimate", "log_lik", "ess", "rate", "lengths"):
+                np.testing.assert_allclose(
+                    np.asarray(getattr(grid, name))[i, j],
+                    np.asarray(getattr(one, name)),
+                    rtol=0,
+                    atol=1e-9,
+                    err_msg=f"{name} key {i} sequence {j}",
+                )
+            assert float(grid.search.scale[i, j]) == float(one.search.scale)
+    # two keys, two filters after the same search
+    assert np.abs(np.asarray(grid.joints[0, 0]) - np.asarray(grid.joints[1, 0])).max() > 1e-3
+
+
+def test_lag_window_follows_each_particle_s_parent():
+    """The fixed-lag smoother's memory (`world.proposal` with lag L): each prediction's
+    window is its parent's shifted by one frame, its own new ground position, heading
+    and posture appended; the readout is the weighted mean of the oldest entry."""
+    from types import SimpleNamespace
+
+    from aspace_jax.tracker import proposals
+
+    N, L, b = 5, 4, 3
+    rng = np.random.default_rng(0)
+    base = proposals.from_function(lambda key, st, par, ctx: (st.particles[par] + 1.0, jnp.ones(par.shape, bool), {}))
+    initial = {
+        "ground": rng.normal(size=(N, 2)),
+        "heading": rng.normal(size=N),
+        "turn": np.zeros(N),
+        "speed": np.ones(N),
+    }
+    prop = world.proposal(base, initial, 1 / 30, world.WorldParams(), lag=L)
+    state = SimpleNamespace(particles=jnp.asarray(rng.normal(size=(N, b))), aux=None)
+    aux0 = prop.initial_aux(state)
+    np.testing.assert_array_equal(np.asarray(aux0["lag_heading"]), np.repeat(initial["heading"][:, None], L, 1))
+    hist = {
+        "lag_ground": rng.normal(size=(N, L, 2)),
+        "lag_heading": rng.normal(size=(N, L)),
+        "lag_phi": rng.normal(size=(N, L, b)),
+    }
+    state.aux = {**{k: jnp.asarray(v) for k, v in aux0.items()}, **{k: jnp.asarray(v) for k, v in hist.items()}}
+    parents = jnp.asarray([3, 3, 0, 4, 1])
+    phi, _, aux = prop.sample(jax.random.PRNGKey(1), state, parents, None, None)
+    p = np.asarray(parents)
+    now = {"lag_ground": aux["ground"], "lag_heading": aux["heading"], "lag_phi": phi}
+    for k, h in hist.items():
+        want = np.concatenate([h[p][:, 1:], np.asarray(now[k])[:, None]], axis=1)
+        np.testing.assert_allclose(np.asarray(aux[k]), want, rtol=0, atol=0)
+    logw = jnp.log(jnp.asarray([0.1, 0.2, 0.3, 0.15, 0.25]))
+    est, ground, theta = world._lagged(SimpleNamespace(log_weights=logw, aux=aux), 0)
+    w = np.array([0.1, 0.2, 0.3, 0.15, 0.25])
+    np.testing.assert_allclose(np.asarray(est), w @ np.asarray(aux["lag_phi"])[:, 0], atol=1e-12)
+    np.testing.assert_allclose(np.asarray(ground), w @ np.asarray(aux["lag_ground"])[:, 0], atol=1e-12)
+    h0 = np.asarray(aux["lag_heading"])[:, 0]
+    assert float(theta) == pytest.approx(np.arctan2(w @ np.sin(h0), w @ np.cos(h0)), abs=1e-12)
+    assert world.lag_frames(world.WorldParams(lag_s=0.0), 30.0) == 1
+    assert world.lag_frames(world.WorldParams(), 30.0) == 9  # 0.25 s at 30 fps, plus the frame itself
+
+
+def test_playback_rates_follow_a_faster_walker(walk_model):
+    """The held-out walker replayed 1.25x faster: with rates 0.8, 1, 1.25 the particles'
+    mean rate moves to the fast one and the posture error falls; with the one rate the
+    output rate is 1 on every tracked frame (and NaN on the search's)."""
+    model, J = walk_model
+    t = np.arange(0.0, len(J) - 1, 1.25)
+    i0 = np.floor(t).astype(int)
+    w = (t - i0)[:, None, None]
+    fast = (1 - w) * J[i0] + w * J[i0 + 1]
+    cam, kp, truth = _scene(fast)
+    m30 = action_model.resample_rate(model, 30.0)
+    d = int(m30.d)
+    rel = lambda X: X - X[:, body.PELVIS : body.PELVIS + 1]  # noqa: E731
+    out = {}
+    for rates in ((1.0,), (0.8, 1.0, 1.25)):
+        cfg = TrackerConfig.defaults("pft", n_particles=200, d=d, rates=rates)
+        res = world.track(jax.random.key(1), model, kp.points, kp.confidence, cam, 30.0, cfg, TrackerParams.defaults())
+        assert np.all(np.isnan(res.rate[:d])) and np.all(np.isfinite(res.rate[d:]))
+        out[rates] = (res.rate[d:], 1000 * np.linalg.norm(rel(res.joints) - rel(truth), axis=-1).mean())
+    one, several = out[(1.0,)], out[(0.8, 1.0, 1.25)]
+    np.testing.assert_array_equal(one[0], 1.0)
+    assert several[0].mean() > 1.1, several[0].mean()
+    # measured 71 mm at the one rate, 27 mm with the three
+    assert several[1] < 0.6 * one[1], (several[1], one[1])
