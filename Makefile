@@ -7,7 +7,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint report bench clean
+.PHONY: demo test report bench docs clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -30,6 +30,12 @@ test: $(STAMP)
 	$(PY) -m ruff format --check $(LINTED)
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
+# the API reference from the docstrings, into docs/api/ (git-ignored); the suite's
+# tests/test_docs.py fails on a backticked reference that resolves to nothing
+docs: $(STAMP)
+	$(PY) -m pip install -q -e '.[docs]'
+	MPLBACKEND=Agg $(PY) -m pdoc --docformat markdown -o docs/api aspace_jax
+
 report: $(STAMP)
 	$(VENV)/bin/aspace-jax report --force --report REPORT.md
 
@@ -38,4 +44,4 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_tracker.py
 
 clean:
-	rm -rf $(VENV) results .pytest_cache
+	rm -rf $(VENV) results .pytest_cache docs/api
