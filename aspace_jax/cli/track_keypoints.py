@@ -8,6 +8,7 @@ import sys
 import jax
 import numpy as np
 
+from aspace_jax import world
 from aspace_jax.cli._common import check_output, print_json, progress, table, warn
 from aspace_jax.core import camera as camera_mod
 from aspace_jax.io import keypoints
@@ -15,7 +16,6 @@ from aspace_jax.io.mocap.bvh_write import write_bvh
 from aspace_jax.plots import world as plots_world
 from aspace_jax.prior import action_model
 from aspace_jax.tracker import TrackerConfig, TrackerParams
-from aspace_jax.world import driver as world
 
 
 def add_args(p) -> None:

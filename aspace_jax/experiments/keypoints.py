@@ -71,6 +71,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from aspace_jax import world
 from aspace_jax.core import body
 from aspace_jax.core import camera as camera_mod
 from aspace_jax.core.camera import Camera
@@ -83,7 +84,6 @@ from aspace_jax.plots import figures as plots
 from aspace_jax.prior import action_model
 from aspace_jax.tracker import TrackerConfig
 from aspace_jax.tracker import filter as filter_mod
-from aspace_jax.world import driver as world
 
 #: what the harness must show (mm, degrees, ratios); `markdown` marks each number
 TARGETS = {

@@ -124,8 +124,8 @@ def test_quick_run_tracks_s1_from_its_files(data_root, tmp_path, monkeypatch):
     and within loose bounds.  The keypoint tracker averages eq. 5.10 over the keypoints
     (the config's reduction) at the config's playback rates, the ground-truth-root
     baseline sums them (the default) at the one rate."""
+    from aspace_jax import world
     from aspace_jax.tracker import filter as filter_mod
-    from aspace_jax.world import driver as world
 
     seen = {}
 

@@ -12,12 +12,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from aspace_jax import world
 from aspace_jax.core import body, camera
 from aspace_jax.datasets import synthetic
 from aspace_jax.io import keypoints
 from aspace_jax.prior import action_model
 from aspace_jax.tracker import TrackerConfig, TrackerParams
-from aspace_jax.world import driver as world
 
 
 def yaw_ref(theta):
@@ -225,7 +225,7 @@ def test_search_hypotheses_equal_placing_each_body_and_scoring_it():
     w[[4, 9]] = 0.0
     pts[9] = np.nan
     headings, depths, sc, gamma, foot = np.array([0.3, -1.2]), np.array([5.0, 7.5, 9.0, 12.0]), 1.04, 80.0, 0.08
-    ll, ground = world._hypotheses(
+    ll, ground = world.hypotheses(
         jnp.asarray(rel),
         world.WorldObservation(jnp.asarray(pts), jnp.asarray(w)),
         cam,
@@ -473,7 +473,7 @@ def test_lag_window_follows_each_particle_s_parent():
         want = np.concatenate([h[p][:, 1:], np.asarray(now[k])[:, None]], axis=1)
         np.testing.assert_allclose(np.asarray(aux[k]), want, rtol=0, atol=0)
     logw = jnp.log(jnp.asarray([0.1, 0.2, 0.3, 0.15, 0.25]))
-    est, ground, theta = world._lagged(SimpleNamespace(log_weights=logw, aux=aux), 0)
+    est, ground, theta = world.lagged_estimate(SimpleNamespace(log_weights=logw, aux=aux), 0)
     w = np.array([0.1, 0.2, 0.3, 0.15, 0.25])
     np.testing.assert_allclose(np.asarray(est), w @ np.asarray(aux["lag_phi"])[:, 0], atol=1e-12)
     np.testing.assert_allclose(np.asarray(ground), w @ np.asarray(aux["lag_ground"])[:, 0], atol=1e-12)

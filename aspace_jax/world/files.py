@@ -1,0 +1,100 @@
+"""A world track from a keypoint file's record and a camera file's spec, and its output
+files: JSON (`result_dict`, `write_json`) and CSV (`write_csv`)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from aspace_jax.core import body
+from aspace_jax.core import camera as camera_mod
+from aspace_jax.core.files import atomic_write
+from aspace_jax.io import keypoints as kp_mod
+from aspace_jax.prior.action_model import ActionModel
+from aspace_jax.tracker.state import TrackerConfig, TrackerParams
+from aspace_jax.world.geometry import body_height
+from aspace_jax.world.pipeline import WorldResult, track
+from aspace_jax.world.state import WorldParams
+
+
+def track_keypoints(
+    key,
+    model: ActionModel,
+    kp,
+    spec,
+    fps: float,
+    config: TrackerConfig | None = None,
+    params: TrackerParams | None = None,
+    wp: WorldParams = WorldParams(),
+    height=None,
+    min_confidence: float = 0.0,
+    progress=None,
+) -> WorldResult:
+    """`track` on a `keypoints.Keypoints` record seen by a `camera.CameraSpec`: pixels
+    brought to square pixels (`camera.square_pixels`), keypoints under
+    ``min_confidence`` masked, confidences as the likelihood's weights."""
+
+    if min_confidence > 0:
+        kp = kp_mod.mask_low_confidence(kp, min_confidence)
+    pts = np.asarray(camera_mod.square_pixels(np.asarray(kp.points, float), spec))
+    return track(
+        key,
+        model,
+        pts,
+        np.asarray(kp.confidence, float),
+        spec.camera,
+        fps,
+        config,
+        params,
+        wp,
+        height=height,
+        progress=progress,
+    )
+
+
+def result_dict(res: WorldResult, frames=None) -> dict:
+    """The JSON output of a world track: fps, joint_names, frames, joints (T,15,3) world
+    metres, root (T,3), heading (T,) rad, log_likelihood and ess per frame (None for the
+    initial search's frames), the body scale, its height and limb lengths."""
+    T = res.joints.shape[0]
+    frames = np.arange(T) if frames is None else np.asarray(frames)
+    none_nan = lambda a: [None if not np.isfinite(v) else float(v) for v in np.asarray(a, float)]  # noqa: E731
+    return {
+        "fps": float(res.fps),
+        "joint_names": list(body.JOINTS),
+        "frames": [int(f) for f in frames],
+        "joints": np.round(res.joints, 6).tolist(),
+        "root": np.round(res.root, 6).tolist(),
+        "heading": np.round(res.heading, 6).tolist(),
+        "log_likelihood": none_nan(res.log_lik),
+        "ess": none_nan(res.ess),
+        "rate": none_nan(res.rate),
+        "scale": float(res.scale),
+        "height_m": float(body_height(res.lengths)),
+        "lengths": dict(zip(body.LIMB_NAMES, np.round(res.lengths, 6).tolist())),
+        "initial_frames": int(res.d),
+    }
+
+
+def write_json(path, res: WorldResult, frames=None, extra: dict | None = None) -> None:
+    """`result_dict` (plus ``extra``) as strict JSON, written whole (`core.files.atomic_write`)."""
+
+    obj = {**result_dict(res, frames), **(extra or {})}
+    atomic_write(path, lambda fh: json.dump(obj, fh, allow_nan=False), binary=False)
+
+
+def write_csv(path, res: WorldResult, frames=None) -> None:
+    """The world joints as CSV rows ``frame,joint,x,y,z`` (metres)."""
+
+    T = res.joints.shape[0]
+    frames = np.arange(T) if frames is None else np.asarray(frames)
+
+    def write(fh):
+        fh.write("frame,joint,x,y,z\n")
+        for t in range(T):
+            for j, name in enumerate(body.JOINTS):
+                x, y, z = res.joints[t, j]
+                fh.write(f"{int(frames[t])},{name},{x:.6f},{y:.6f},{z:.6f}\n")
+
+    atomic_write(path, write, binary=False)

@@ -1,0 +1,383 @@
+"""The world tracker's pipeline: the initial search, the filter's start around its
+global pose, the filter over the remaining frames, and the fixed-lag readout.
+
+The posture part of each particle is the tracker's own (PFT / NPFT proposal, posture
+filter, subsequence matching at ``config.rates``' playback paces); the world proposal
+(`dynamics.proposal`) wraps it and adds the global pose to the particles' ``aux``, the
+likelihood scores their world joints (`keypoint_likelihood.likelihood`).  The model is
+resampled to the input's frame rate first (`action_model.resample_rate`), and the
+output of frame t is read ``lag_s`` seconds later (`WorldParams.lag_s`).  The playback
+rates match the history against Ψ̄ played at several paces, so a walker faster or
+slower than the mean cycle is followed; the root's speed is a state of its own, so a
+posture at another pace does not carry the body's depth with it.
+
+`track_arrays` is the whole pipeline as one traceable function (jit, vmap over keys or
+sequences); `track` is the same pieces behind input checks, in chunks with a progress
+callback, returning NumPy.  Both give world joints (T,15,3) for every frame."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from aspace_jax.core import body
+from aspace_jax.prior import action_model as am
+from aspace_jax.prior.action_model import ActionModel
+from aspace_jax.tracker import filter as filter_mod
+from aspace_jax.tracker import proposals, resampling
+from aspace_jax.tracker.state import Context, TrackerConfig, TrackerParams
+from aspace_jax.world.dynamics import lag_frames, lagged_estimate, proposal, weighted_circular_mean
+from aspace_jax.world.geometry import posture_joints, world_joints
+from aspace_jax.world.keypoint_likelihood import REDUCTION, likelihood
+from aspace_jax.world.search import Search, initial_search, search_length
+from aspace_jax.world.state import WorldObservation, WorldParams
+
+
+class WorldResult(NamedTuple):
+    """`track`'s output, every leading axis T the input frames.
+
+    joints: (T,15,3) world metres; root: (T,3) pelvis; heading: (T,) rad; estimate:
+    (T,b) aSpace posture; log_lik: (T,) log mean weight; ess: (T,); rate: (T,) the
+    particles' weighted mean playback rate (`TrackerConfig.rates`; 1 with the one
+    rate); scale: () body scale; lengths: (12,) limb lengths (m); fps: () the rate
+    tracked at; search: the `Search`; d: () frames taken by the initial search (their
+    outputs come from it; log_lik, ess and rate NaN there)."""
+
+    joints: np.ndarray
+    root: np.ndarray
+    heading: np.ndarray
+    estimate: np.ndarray
+    log_lik: np.ndarray
+    ess: np.ndarray
+    rate: np.ndarray
+    scale: float
+    lengths: np.ndarray
+    fps: float
+    search: Search
+    d: int
+
+
+class WorldTrack(NamedTuple):
+    """`track_arrays`'s output (arrays only, so it maps under jit / vmap), every leading
+    axis T the input frames (a vmap adds its own in front).
+
+    joints: (T,15,3) world metres; root: (T,3) pelvis; heading: (T,) rad; estimate:
+    (T,b) aSpace posture; log_lik: (T,) log mean weight (NaN on frames 0..d−1); ess:
+    (T,) (NaN likewise); rate: (T,) the particles' weighted mean playback rate (NaN
+    likewise); scale: () body scale; lengths: (12,) limb lengths (m); search: the
+    `Search` (frames 0..d−1 come from it)."""
+
+    joints: jnp.ndarray
+    root: jnp.ndarray
+    heading: jnp.ndarray
+    estimate: jnp.ndarray
+    log_lik: jnp.ndarray
+    ess: jnp.ndarray
+    rate: jnp.ndarray
+    scale: jnp.ndarray
+    lengths: jnp.ndarray
+    search: Search
+
+
+class _Begin(NamedTuple):
+    """The search and the filter's start: search; lengths (12,) and foot () of the body
+    found; postures (d,b) the first d; initial: the particles' global pose (dict of
+    (N,…)); state: the filter's state before frame d."""
+
+    search: Search
+    lengths: jnp.ndarray
+    foot: jnp.ndarray
+    postures: jnp.ndarray
+    initial: dict
+    state: object
+
+
+def _check_model(model: ActionModel) -> None:
+    """Refuse a model keypoint tracking cannot use (ValueError naming the field)."""
+    if model.lengths is None:
+        raise ValueError("model: has no body proportions (field 'lengths'); retrain it with this version")
+    if model.segments is not None:
+        # the start search scans one action's phases
+        raise ValueError(
+            f"model: keypoint tracking takes a model of one action, this one has "
+            f"{list(model.action_names)}; pick one with action_model.select(model, name)"
+        )
+
+
+def _tracker(model, params, initial, lengths, foot_height, config, wp, fps):
+    base = proposals.for_variant(config.variant, model, params, min(int(config.b_filt), model.b), rates=config.rates)
+    prop = proposal(base, initial, 1.0 / fps, wp, lag_frames(wp, fps))
+    return filter_mod.build(
+        model,
+        config,
+        params,
+        proposal=prop,
+        log_likelihood=likelihood(model.space, lengths, foot_height, config.reduction),
+    )
+
+
+def _head(obs: WorldObservation, config, fps) -> WorldObservation:
+    """The first frames of obs (T,…) that the initial search sees (`search.search_length`
+    plus one, at most T): `_begin` gets no more, so its compilation does not depend on
+    the sequence's length."""
+    T = obs.weight.shape[0]
+    k = min(T, search_length(T, int(config.d), fps) + 1)
+    return jax.tree_util.tree_map(lambda a: a[:k], obs)
+
+
+def _begin(key, model, obs: WorldObservation, camera, params, height, config, wp, fps) -> _Begin:
+    """The initial search on the first frames (`_head`) and the filter's state before
+    frame d, its particles spread around the search's global pose (``init_*`` of wp).
+    model: at fps; config, wp, fps static; d = config.d."""
+    d, N = int(config.d), int(config.n_particles)
+    dtype = model.mean.dtype
+    lengths0 = jnp.asarray(model.lengths, dtype)
+    search = initial_search(model, obs, camera, lengths0, params.gamma, wp, fps, height=height, d=d)
+    s = search.scale
+    lengths = lengths0 * s
+    foot = jnp.asarray(wp.foot_height, dtype) * s
+    postures = model.mean[(search.phase + jnp.arange(d)) % model.F]
+    initial = {
+        "ground": jnp.broadcast_to(search.ground[d - 1], (N, 2)),
+        "heading": jnp.full((N,), search.heading),
+        "turn": jnp.zeros((N,), dtype),
+        "speed": jnp.full((N,), search.speed),
+    }
+    trk = _tracker(model, params, initial, lengths, foot, config, wp, fps)
+    k_init, k_spread = jax.random.split(key)
+    state = trk.init(k_init, postures)
+    ks = jax.random.split(k_spread, 3)
+    aux = dict(state.aux)
+    aux["ground"] = aux["ground"] + wp.init_pos_std * jax.random.normal(ks[0], (N, 2), dtype)
+    aux["heading"] = aux["heading"] + wp.init_heading_std * jax.random.normal(ks[1], (N,), dtype)
+    aux["speed"] = jnp.maximum(aux["speed"] + wp.init_speed_std * jax.random.normal(ks[2], (N,), dtype), 0.0)
+    return _Begin(search, lengths, foot, postures, initial, state._replace(aux=aux))
+
+
+def _chunk(state, model, params, initial, obs, camera, lengths, foot_height, config, wp, fps):
+    """`lax.scan` of the world tracker's step over frames obs (leading axis K).  ->
+    (state, (estimate (K,b), joints (K,15,3), heading (K,), log_lik (K,), ess (K,),
+    rate (K,)))."""
+    trk = _tracker(model, params, initial, lengths, foot_height, config, wp, fps)
+    ctx = Context(camera=camera, root=jnp.zeros(3, lengths.dtype), lengths=lengths)
+
+    lag = lag_frames(wp, fps)
+
+    def step(st, o):
+        st, out = trk.step(st, o, ctx)
+        if lag > 1:
+            est, ground, theta = lagged_estimate(st, 0)  # frame t − L + 1
+        else:
+            w = resampling.normalise(st.log_weights)
+            est = out.estimate
+            ground = jnp.sum(w[:, None] * st.aux["ground"], 0)
+            theta = weighted_circular_mean(w, st.aux["heading"])
+        J = world_joints(posture_joints(model.space, est, lengths), ground, theta, foot_height)
+        return st, (est, J, theta, out.log_lik, out.ess, out.rate)
+
+    return jax.lax.scan(step, state, obs)
+
+
+def _pad(obs: WorldObservation, k: int) -> WorldObservation:
+    """``k`` frames without keypoints after the last: the steps that read the last
+    frames out of the lag window (`_unlag`)."""
+    if k <= 0:
+        return obs
+    dtype = obs.weight.dtype
+    return WorldObservation(
+        jnp.concatenate([obs.points2d, jnp.full((k, body.N_JOINTS, 2), jnp.nan, dtype)]),
+        jnp.concatenate([obs.weight, jnp.zeros((k, body.N_JOINTS), dtype)]),
+    )
+
+
+def _unlag(out, lag: int, n: int):
+    """`_chunk`'s outputs over n + lag − 1 steps -> n frames: step t's posture, joints
+    and heading are those of frame t − lag + 1, its log-likelihood, ESS and rate its
+    own."""
+    est, J, theta, ll, ess, rate = out
+    k = lag - 1
+    return est[k : k + n], J[k : k + n], theta[k : k + n], ll[:n], ess[:n], rate[:n]
+
+
+def _assemble(model, begin: _Begin, out) -> WorldTrack:
+    """Frames 0..d−1 from the search, the rest from the filter's outputs ``out``
+    (`_chunk`'s, T−d frames).  -> WorldTrack."""
+    est, J, theta, ll, ess, rate = out
+    d = begin.postures.shape[0]
+    dtype = begin.lengths.dtype
+    search = begin.search
+    J0 = world_joints(
+        posture_joints(model.space, begin.postures, begin.lengths),
+        search.ground[:d],
+        jnp.full((d,), search.heading),
+        begin.foot,
+    )
+    joints = jnp.concatenate([J0, J])
+    nan = jnp.full((d,), jnp.nan, dtype)
+    return WorldTrack(
+        joints=joints,
+        root=joints[:, body.PELVIS],
+        heading=jnp.concatenate([jnp.full((d,), search.heading), theta]),
+        estimate=jnp.concatenate([begin.postures, est]),
+        log_lik=jnp.concatenate([nan, ll]),
+        ess=jnp.concatenate([nan, ess]),
+        rate=jnp.concatenate([nan, jnp.asarray(rate, dtype)]),
+        scale=search.scale,
+        lengths=begin.lengths,
+        search=search,
+    )
+
+
+_STATIC = ("config", "wp", "fps")
+_begin_jit = jax.jit(_begin, static_argnames=_STATIC)
+_chunk_jit = jax.jit(_chunk, static_argnames=_STATIC)
+
+
+def track_arrays(
+    key,
+    observations: WorldObservation,
+    camera,
+    *,
+    model: ActionModel,
+    fps: float,
+    config: TrackerConfig,
+    params: TrackerParams | None = None,
+    wp: WorldParams = WorldParams(),
+    height=None,
+) -> WorldTrack:
+    """The whole world track as one traceable function: initial search, start and a
+    `lax.scan` over every frame (`track` without its checks, chunks and NumPy).
+
+    observations: WorldObservation of (T,15,2) pixels and (T,15) weights (0 where a
+    point is missing or NaN: `track` makes them so); camera: the calibrated `Camera`;
+    model: the action model at ``fps`` (`action_model.resample_rate`), of one action
+    with lengths, concrete (closed over); fps, config (its d the model's), wp: static;
+    params: traced or closed over (default `TrackerParams.defaults`); height: None
+    (static: the scale is searched) or the person's `body_height` (() m).  Bind the
+    keyword arguments with `functools.partial` to jit it, vmap it over keys, over
+    observations (and cameras) of equal T, or both.  -> WorldTrack."""
+    _check_model(model)
+    params = TrackerParams.defaults() if params is None else params
+    d = int(config.d)
+    if not isinstance(model.d, jax.core.Tracer) and int(model.d) != d:
+        raise ValueError(f"config.d: the model has d={int(model.d)}, got d={d}")
+    T = observations.weight.shape[0]
+    if T <= d:
+        raise ValueError(f"observations: need more than d={d} frames, got {T}")
+    dtype = model.mean.dtype
+    cast = lambda tree: jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), tree)  # noqa: E731
+    obs, cam = cast(observations), cast(camera)
+    height = None if height is None else jnp.asarray(height, dtype)
+    begin = _begin(key, model, _head(obs, config, float(fps)), cam, params, height, config, wp, float(fps))
+    lag = lag_frames(wp, fps)
+    tracked = _pad(jax.tree_util.tree_map(lambda a: a[d:], obs), lag - 1)
+    _, out = _chunk(
+        begin.state, model, params, begin.initial, tracked, cam, begin.lengths, begin.foot, config, wp, float(fps)
+    )
+    return _assemble(model, begin, _unlag(out, lag, T - d))
+
+
+def _checked_inputs(points2d, weight, height):
+    """`track`'s inputs checked (ValueError naming the argument): points2d (T,15,2) and
+    weight (T,15) as float arrays, a non-finite point's weight 0."""
+    pts = np.asarray(points2d, float)
+    w = np.asarray(weight, float)
+    if pts.ndim != 3 or pts.shape[1:] != (body.N_JOINTS, 2):
+        raise ValueError(f"points2d: expected shape (T, {body.N_JOINTS}, 2), got {pts.shape}")
+    if w.shape != pts.shape[:2]:
+        raise ValueError(f"weight: expected shape {pts.shape[:2]}, got {w.shape}")
+    if np.any(~np.isfinite(w)) or np.any((w < 0) | (w > 1)):
+        raise ValueError("weight: confidences must be finite and in [0, 1]")
+    w = np.where(np.all(np.isfinite(pts), -1), w, 0.0)
+    if height is not None and not (np.isfinite(height) and height > 0):
+        raise ValueError(f"height: expected a positive number of metres, got {height}")
+    return pts, w
+
+
+def _chunked(begin: _Begin, model, params, tracked, cam, config, wp, fps, chunk_frames, progress):
+    """`_chunk_jit` over the frames tracked (leading axis K) from begin's state, in
+    chunks of a fixed length (one compilation), the last one padded with empty frames
+    (after the last real one, so they change nothing before it); progress(done, K)
+    after each.  -> `_chunk`'s outputs over the K frames."""
+    total = tracked.weight.shape[0]
+    chunk = int(min(chunk_frames, total))
+    state, outs = begin.state, []
+    for a in range(0, total, chunk):
+        o = jax.tree_util.tree_map(lambda x: x[a : a + chunk], tracked)
+        k = o.weight.shape[0]
+        o = _pad(o, chunk - k)
+        state, out = _chunk_jit(
+            state, model, params, begin.initial, o, cam, begin.lengths, begin.foot, config=config, wp=wp, fps=fps
+        )
+        outs.append(jax.tree_util.tree_map(lambda x: x[:k], out))
+        if progress is not None:
+            progress(a + k, total)
+    return tuple(jnp.concatenate(parts) for parts in zip(*outs))
+
+
+def track(
+    key,
+    model: ActionModel,
+    points2d,
+    weight,
+    camera,
+    fps: float,
+    config: TrackerConfig | None = None,
+    params: TrackerParams | None = None,
+    wp: WorldParams = WorldParams(),
+    height=None,
+    chunk_frames: int = 256,
+    progress=None,
+) -> WorldResult:
+    """Track 2D keypoints with nothing but the camera: root, heading, body size, first
+    postures estimated (`aspace_jax.world`).
+
+    points2d (T,15,2) pixels (NaN where missing); weight (T,15) confidences in [0,1];
+    camera: the calibrated `Camera` (world Y up, floor y = 0); fps: the keypoints' rate
+    (the model is resampled to it); config / params: the posture tracker's (its d must
+    be the resampled model's, `action_model.resample_rate`; its rates are the match's
+    playback rates; default PFT with the mean over the keypoints, `REDUCTION`, at the
+    one rate); height: the person's
+    `body_height` in metres, or None to estimate it; chunk_frames: frames per jitted
+    call (progress(done, total) is called after each).  The same pieces as
+    `track_arrays`, whose result it equals for the same key, checked and in chunks.
+    -> WorldResult (frames 0..d−1 from the initial search, the rest filtered).
+    """
+    _check_model(model)
+    pts, w = _checked_inputs(points2d, weight, height)
+    m = am.resample_rate(model, fps)
+    config = config or TrackerConfig.defaults("pft", d=int(m.d), reduction=REDUCTION)
+    params = params or TrackerParams.defaults()
+    d = int(m.d)
+    if int(config.d) != d:
+        raise ValueError(f"config.d: the model at {fps:g} fps has d={d}, got d={config.d}")
+    T = pts.shape[0]
+    if T <= d:
+        raise ValueError(f"points2d: need more than d={d} frames, got {T}")
+    dtype = m.mean.dtype
+    fps = float(fps)
+    cam = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), camera)
+    obs = WorldObservation(jnp.asarray(pts, dtype), jnp.asarray(w, dtype))
+    h = None if height is None else jnp.asarray(height, dtype)
+    begin = _begin_jit(key, m, _head(obs, config, fps), cam, params, h, config=config, wp=wp, fps=fps)
+    lag = lag_frames(wp, fps)
+    tracked = _pad(jax.tree_util.tree_map(lambda x: x[d:], obs), lag - 1)
+    out = _chunked(begin, m, params, tracked, cam, config, wp, fps, chunk_frames, progress)
+    res = jax.device_get(_assemble(m, begin, _unlag(out, lag, T - d)))
+    return WorldResult(
+        joints=res.joints,
+        root=res.root,
+        heading=res.heading,
+        estimate=res.estimate,
+        log_lik=res.log_lik,
+        ess=res.ess,
+        rate=res.rate,
+        scale=float(res.scale),
+        lengths=res.lengths,
+        fps=fps,
+        search=begin.search,
+        d=d,
+    )

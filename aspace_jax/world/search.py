@@ -1,0 +1,251 @@
+"""The start: the phase of Ψ̄, heading, depth and (unless the height is given) body
+scale that best explain the first frames' keypoints, with nothing from the ground truth.
+
+Every phase of Ψ̄ × heading × depth (× scale) is scored on the first frames with the
+confidence-weighted eq. 5.10 (vectorised), assuming the performer advances one model
+frame per input frame; a hypothesis places the body's centroid of observed joints on
+the camera ray through the keypoints' centroid, at each depth, its lower heel on the
+floor, so that a body too near or too far lands its feet at the wrong image rows.  The
+finer stages score each frame's depths only near that frame's best depth of the coarse
+stage, which keeps the search cheap."""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from aspace_jax.prior.action_model import ActionModel
+from aspace_jax.world.geometry import body_height, heading_matrix, posture_joints, world_joints
+from aspace_jax.world.keypoint_likelihood import keypoint_weights, weighted_log_lik
+from aspace_jax.world.state import WorldObservation, WorldParams
+
+
+class Search(NamedTuple):
+    """The initial search's best hypothesis.
+
+    phase: () index into Ψ̄ at frame 0; heading: () θ; scale: () body scale s;
+    ground: (n,2) pelvis ground positions of the n frames searched, on the
+    constant-velocity line fitted to each frame's best position; speed: () m/s along
+    the heading (that line's slope); score: () its summed log-likelihood."""
+
+    phase: jnp.ndarray
+    heading: jnp.ndarray
+    scale: jnp.ndarray
+    ground: jnp.ndarray
+    speed: jnp.ndarray
+    score: jnp.ndarray
+
+
+def _centroid_rays(camera, obs: WorldObservation):
+    """Unit-depth ray (3,) through the weighted mean of a frame's keypoints, the camera
+    centre (3,), and whether the frame has any keypoint.  World coordinates."""
+    w = keypoint_weights(obs)
+    pts = jnp.where(jnp.isfinite(obs.points2d), obs.points2d, 0.0)
+    n = jnp.sum(w)
+    uv = jnp.sum(w[:, None] * pts, 0) / jnp.maximum(n, 1e-12)
+    dc = jnp.concatenate([(uv - camera.c) / camera.f, jnp.ones((1,), uv.dtype)])
+    return camera.R.T @ dc, -camera.R.T @ camera.t, n > 0
+
+
+def hypotheses(rel, o: WorldObservation, camera, headings, depths, sc, gamma, foot_height):
+    """Log-likelihoods (Z,F,K) and pelvis ground positions (Z,F,K,2) of postures rel
+    (F,15,3) × headings (K,) × depths (Z,) at body scale sc, for one frame's keypoints:
+    the body's centroid of observed joints is put on the camera ray through the
+    keypoints' centroid at each depth, the lower heel on the floor."""
+    ray, centre, _ = _centroid_rays(camera, o)
+    w = keypoint_weights(o)
+    rs = rel * sc
+    cen = jnp.sum(w[:, None] * rs, 1) / jnp.maximum(jnp.sum(w), 1e-12)  # (F,3)
+    cw = jnp.einsum("kij,fj->fki", heading_matrix(headings), cen)  # (F,K,3)
+    pts = centre + depths[..., None] * ray  # (Z,3)
+    ground = pts[:, None, None, :][..., jnp.array([0, 2])] - cw[None][..., jnp.array([0, 2])]  # (Z,F,K,2)
+    J = world_joints(rs[None, :, None], ground, headings[None, None, :], foot_height * sc)
+    # the mean: every searched frame weighs the same, however many keypoints it has
+    return weighted_log_lik(J, o, camera, gamma, "mean"), ground
+
+
+@jax.jit
+def _scores(
+    model: ActionModel,
+    obs: WorldObservation,
+    camera,
+    lengths,
+    phases,
+    scales,
+    headings,
+    depths,
+    frames,
+    gamma,
+    foot_height,
+):
+    """Summed best-depth log-likelihoods (S,P,K) of phases (P,) at frame 0 × scales (S,)
+    × headings (K,) over the frames (n,) indices; a frame's posture is the phase plus
+    its index (one model frame per input frame).  depths: (Z,) for every frame, or
+    (T,Z) a row per frame of obs."""
+    F = model.mean.shape[0]
+    rel = posture_joints(model.space, model.mean, lengths)  # (F,15,3) at scale 1
+
+    def frame(t):
+        o = jax.tree_util.tree_map(lambda a: a[t], obs)
+        seen = jnp.any(o.weight > 0)
+        r = rel[(phases + t) % F]
+        z = depths[t] if depths.ndim == 2 else depths
+        # a loop over scales bounds the memory (Z·P·K·15 points per scale)
+        ll = jax.lax.map(
+            lambda sc: jnp.max(hypotheses(r, o, camera, headings, z, sc, gamma, foot_height)[0], axis=0), scales
+        )
+        return jnp.where(seen, ll, 0.0)
+
+    return jnp.sum(jax.lax.map(frame, frames), axis=0)
+
+
+@partial(jax.jit, static_argnames=("n",))
+def _fine(
+    model: ActionModel,
+    obs: WorldObservation,
+    camera,
+    lengths,
+    phase,
+    heading,
+    scale,
+    depths,
+    gamma,
+    foot_height,
+    n: int,
+):
+    """Per frame 0..n−1 the best pelvis ground position (n,2) of one hypothesis over the
+    depths ((Z,), or (T,Z) a row per frame), its depth (n,), and whether the frame had
+    keypoints (n,)."""
+    F = model.mean.shape[0]
+    rel = posture_joints(model.space, model.mean, lengths)
+
+    def frame(t):
+        o = jax.tree_util.tree_map(lambda a: a[t], obs)
+        r = rel[(phase + t) % F][None]
+        z = depths[t] if depths.ndim == 2 else depths
+        ll, g = hypotheses(r, o, camera, heading[None], z, scale, gamma, foot_height)
+        i = jnp.argmax(ll[:, 0, 0])
+        return g[i, 0, 0], z[i], jnp.any(o.weight > 0)
+
+    return jax.lax.map(frame, jnp.arange(n))
+
+
+_SEARCH_SECONDS = 0.5
+
+
+def search_length(T: int, d: int, fps: float, seconds: float = _SEARCH_SECONDS) -> int:
+    """Frames n the initial search scores: max(d, seconds·fps), fewer than the T given."""
+    return max(int(d), min(int(round(seconds * fps)), int(T) - 1))
+
+
+def _best_scale_heading(model, obs, camera, lengths, phase, scales, headings, depths, gamma, foot, n):
+    """The best of phase () × scales (S,) × headings (K,) on frames 0..n−1 of obs, at
+    the depths (n,Z) a row per frame (`_scores`).  -> (scale, heading, its summed
+    score)."""
+    frames = jnp.arange(n)
+    score = _scores(
+        model, obs, camera, lengths, jnp.reshape(phase, (1,)), scales, headings, depths, frames, gamma, foot
+    )
+    s, _, k = jnp.unravel_index(jnp.argmax(score), score.shape)
+    return scales[s], headings[k], score[s, 0, k]
+
+
+def _speed_line(ground, seen, theta, fps, dtype):
+    """The constant-velocity line along heading θ through per-frame pelvis positions
+    ground (n,2) of the frames seen (n,) bool, times in frames at fps.  -> (the line's
+    positions (n,2), its speed () m/s, at least 0)."""
+    n = ground.shape[0]
+    fwd = jnp.stack([jnp.cos(theta), -jnp.sin(theta)])
+    t = jnp.arange(n, dtype=dtype)
+    wt = seen.astype(dtype)
+    tm = jnp.sum(wt * t) / jnp.maximum(jnp.sum(wt), 1)
+    along = ground @ fwd
+    am_ = jnp.sum(wt * along) / jnp.maximum(jnp.sum(wt), 1)
+    v = jnp.maximum(jnp.sum(wt * (t - tm) * (along - am_)) / jnp.maximum(jnp.sum(wt * (t - tm) ** 2), 1e-12) * fps, 0.0)
+    # each frame's own best position is a depth-grid step and the image noise off (5-20
+    # cm); the constant-velocity line through all n of them is the start the filter
+    # gets: a start off by 10 cm stays in the pelvis error for seconds
+    mean = jnp.sum(wt[:, None] * ground, 0) / jnp.maximum(jnp.sum(wt), 1)
+    return mean + ((t - tm) * v / fps)[:, None] * fwd, v
+
+
+def initial_search(
+    model: ActionModel,
+    obs: WorldObservation,
+    camera,
+    lengths,
+    gamma,
+    wp: WorldParams,
+    fps: float,
+    height=None,
+    n_headings: int = 36,
+    n_depths: int = 48,
+    n_scales: int = 13,
+    depth_range=(1.0, 40.0),
+    scale_range=(0.85, 1.15),
+    seconds: float = _SEARCH_SECONDS,
+    n_refine: int = 11,
+    d: int | None = None,
+    depth_window: float = 1.3,
+    n_window: int = 49,
+) -> Search:
+    """Best phase × heading × depth (× scale) on the first frames (vectorised, traceable).
+
+    Three stages on the first n = max(d, seconds·fps) frames, each frame at its own best
+    depth (the performer moves): (1) every phase of Ψ̄ at frame 0 × ``n_headings``
+    headings × ``n_depths`` geometric depths over ``depth_range`` metres, at the model
+    body's size (or ``height``), on up to 6 of the frames, a frame's posture being the
+    phase plus its index (one model frame per input frame); (2) at the best phase,
+    ``n_scales`` body scales over ``scale_range`` (unless ``height`` is given) × headings
+    within half a step of the best × ``n_window`` depths within ×/÷ ``depth_window`` of
+    each frame's best depth of stage 1's hypothesis (about 8× finer than stage 1's
+    steps; the scales move the best depth by their own ratio, well inside), on all n
+    frames: size and depth, alike in the image, are told apart by the floor contact;
+    (3) unless ``height`` is given or ``n_refine`` < 2, ``n_refine`` scales within one
+    stage-2 step of its best × 5 headings within half a stage-2 heading step of its
+    best, the same frames and depths.  The best hypothesis's per-frame pelvis positions
+    give its speed (a line fitted along the heading, `_speed_line`).
+    obs: WorldObservation with a leading axis of frames; lengths (12,) the model
+    body's; height: None or the person's `body_height` (m, () array or number); d: the
+    model's history length (default int(model.d); give it when the model is traced).
+    Every argument but model, obs, camera, lengths, gamma and height is static.  -> Search
+    (ground over the n frames).
+    """
+    d = int(model.d) if d is None else int(d)
+    n = search_length(obs.weight.shape[0], d, fps, seconds)
+    dtype = model.mean.dtype
+    cast = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    obs_n = jax.tree_util.tree_map(lambda a: cast(a[:n]), obs)
+    cam = jax.tree_util.tree_map(cast, camera)
+    lengths, gamma, foot = cast(lengths), cast(gamma), cast(wp.foot_height)
+    s_model = jnp.reshape(cast(height) / body_height(lengths) if height is not None else cast(1.0), (1,))
+    depths = cast(np.geomspace(depth_range[0], depth_range[1], n_depths))
+    # 1. phase × heading × depth at the given (or the model's) size, on a few frames
+    frames = jnp.asarray(np.unique(np.linspace(0, n - 1, min(n, 6)).round().astype(int)))
+    headings = cast(np.arange(n_headings) * (2 * np.pi / n_headings))
+    score = _scores(model, obs_n, cam, lengths, jnp.arange(model.F), s_model, headings, depths, frames, gamma, foot)
+    _, f, k = jnp.unravel_index(jnp.argmax(score), score.shape)
+    # 2. scale × heading near the best × fine depth, on every frame; size and depth are
+    # told apart by the floor contact
+    step = 2 * np.pi / n_headings
+    near = headings[k] + cast(np.linspace(-0.5, 0.5, 9) * step)
+    scales = s_model if height is not None else cast(np.linspace(scale_range[0], scale_range[1], n_scales))
+    # each frame's depth window, centred on its best depth for stage 1's hypothesis
+    _, z1, _ = _fine(model, obs_n, cam, lengths, f, headings[k], s_model[0], depths, gamma, foot, n)
+    fine = z1[:, None] * cast(np.geomspace(1.0 / depth_window, depth_window, n_window))  # (n,Zw)
+    scale, theta, best = _best_scale_heading(model, obs_n, cam, lengths, f, scales, near, fine, gamma, foot, n)
+    if height is None and n_refine > 1:
+        # 3. the scale 2.5 % apart is too coarse: ``n_refine`` scales within one step of
+        # the best × headings within half a stage-2 step of its best (the same frames
+        # and depths); the grid holds stage 2's best, so the score never drops
+        ds = (scale_range[1] - scale_range[0]) / (n_scales - 1)
+        scales3 = scale + cast(np.linspace(-ds, ds, n_refine))
+        near3 = theta + cast(np.linspace(-0.5, 0.5, 5) * step / 8)
+        scale, theta, best = _best_scale_heading(model, obs_n, cam, lengths, f, scales3, near3, fine, gamma, foot, n)
+    ground, _, seen = _fine(model, obs_n, cam, lengths, f, theta, scale, fine, gamma, foot, n)
+    line, v = _speed_line(ground, seen, theta, fps, dtype)
+    return Search(phase=f, heading=theta, scale=scale, ground=line, speed=v, score=best)
