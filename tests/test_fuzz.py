@@ -24,8 +24,8 @@ from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.experiments import config
 from aspace_jax.io import mocap
 from aspace_jax.io.mocap import asf_amc
+from tests.io.test_mocap import TINY, _tiny_frames
 from tests.reference import fk_ref
-from tests.test_mocap import TINY, _tiny_frames
 
 SEED = 15
 #: what replaces a number: non-finite, absurd, tiny, not a number, nothing at all

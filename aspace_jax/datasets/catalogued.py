@@ -2,7 +2,7 @@
 files, and the training and test material cut from the trials (or from the synthetic
 walker).
 
-Data folder: ``--data DIR``, else ``$ASPACE_DATA``, else ``../shared/data`` relative to
+Data folder: the ``data`` argument, else ``$ASPACE_DATA``, else ``../shared/data`` relative to
 the repository, all with the layout of that folder (``cmu/INDEX.csv``,
 ``cmu/<SS>/<SS>.asf``, ``cmu/<SS>/<SS>_<TT>.amc``).  Which trial is which action, the
 training split and the named test sequences (S1, S2) come from the catalogue
@@ -22,8 +22,7 @@ from aspace_jax.core.files import REPO_ROOT
 from aspace_jax.datasets import catalogue, synthetic
 from aspace_jax.datasets import catalogue as catalogue_mod
 from aspace_jax.io import mocap
-from aspace_jax.io.keypoints import resample
-from aspace_jax.io.mocap import cycle_performances, cycles
+from aspace_jax.io.mocap import cycle_performances, cycles, resample
 
 DEFAULT_DATA = REPO_ROOT.parent / "shared" / "data"
 
@@ -35,7 +34,7 @@ def data_dir(explicit: str | os.PathLike | None = None, *, required: bool = True
     ``ASPACE_DATA``) but does not hold ``cmu/``.
     """
     if explicit is not None:
-        cand, why = Path(explicit), "--data"
+        cand, why = Path(explicit), "data"
     elif os.environ.get("ASPACE_DATA"):
         cand, why = Path(os.environ["ASPACE_DATA"]), "ASPACE_DATA"
     else:
@@ -49,7 +48,8 @@ def data_dir(explicit: str | os.PathLike | None = None, *, required: bool = True
         )
     if required:
         raise ValueError(
-            f"no motion-capture data found: pass --data DIR, set ASPACE_DATA, or place it at {DEFAULT_DATA}"
+            "no motion-capture data found: give data (a folder holding cmu/), set ASPACE_DATA, "
+            f"or place it at {DEFAULT_DATA}"
         )
     return None
 
@@ -193,7 +193,7 @@ def _cut_cycles(motions, subjects, source: str, spans=None, fps: float | None = 
     """Every motion cut into its complete cycles (`mocap.cycle_performances`), keeping
     those inside the motion's catalogued ``spans`` (one tuple per motion; None: all);
     a cycle with a joint missing (NaN) in any of its frames goes to ``skipped``.  fps:
-    the rate every cycle is resampled to in time (`keypoints.resample`) after it is cut
+    the rate every cycle is resampled to in time (`mocap.resample`) after it is cut
     at its motion's own rate, so ``frames`` are the motion's own frames."""
 
     out = Cycles([], [], [], source, [], [m.name for m in motions], [], fps)
@@ -353,7 +353,7 @@ class TestSequence(NamedTuple):
 
 def at_rate(seq: TestSequence, fps: float) -> TestSequence:
     """The test sequence at frame rate ``fps``: joints interpolated linearly in time
-    (`keypoints.resample`: frame k at time k/fps within the sequence's span; a missing
+    (`mocap.resample`: frame k at time k/fps within the sequence's span; a missing
     joint stays missing, and a frame next to one where it is missing has it missing);
     ``resampled_from_fps`` says the rate it had.  The same sequence when already at ``fps``."""
 
@@ -420,7 +420,7 @@ def test_sequence(
         seq = cat.test_sequence(*named[spec.lower()])
         if cycles is not None:
             if cycles < 1 or cycles > seq.n_cycles:
-                raise ValueError(f"--cycles: test sequence {seq.name} has {seq.n_cycles} cycles, asked for {cycles}")
+                raise ValueError(f"cycles: test sequence {seq.name} has {seq.n_cycles} cycles, asked for {cycles}")
             seq = seq._replace(n_cycles=cycles)
         m = mocap.load(trial_path(data_dir(data), seq.trial), fps=cat.fps)
         a, b = test_frames(m, seq)
@@ -437,7 +437,7 @@ def test_sequence(
     want = 4 if cycles is None else cycles
     n = min(want, len(seg))
     if cycles is not None and n < cycles:
-        raise ValueError(f"--cycles: {path} has {len(seg)} complete cycles, asked for {cycles}")
+        raise ValueError(f"cycles: {path} has {len(seg)} complete cycles, asked for {cycles}")
     a, b = seg[0][0], seg[n - 1][1]
     return TestSequence(mocap.to_performance_frame(m.joints[a:b]), m.name, m.name, (a, b), n, m.fps, m.source)
 

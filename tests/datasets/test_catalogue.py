@@ -129,7 +129,7 @@ def test_data_dir(tmp_path, monkeypatch):
     assert datasets.data_dir(tmp_path) == tmp_path
     monkeypatch.setenv("ASPACE_DATA", str(tmp_path))
     assert datasets.data_dir() == tmp_path
-    with pytest.raises(ValueError, match=r"--data: data folder .*empty has no cmu/"):
+    with pytest.raises(ValueError, match=r"^data: data folder .*empty has no cmu/"):
         datasets.data_dir(tmp_path / "empty")
     monkeypatch.setenv("ASPACE_DATA", str(tmp_path / "empty"))
     with pytest.raises(ValueError, match="ASPACE_DATA"):
@@ -178,7 +178,7 @@ def test_named_test_sequences(cat, data_root):
     spec = cat.test_sequence("S1")
     assert (s1.name, s1.trial, s1.cycles) == ("S1", spec.trial, spec.n_cycles)
     assert datasets.test_sequence("S1", data_root, cycles=1).frames[0] == s1.frames[0]
-    with pytest.raises(ValueError, match="--cycles: test sequence S1"):
+    with pytest.raises(ValueError, match="^cycles: test sequence S1"):
         datasets.test_sequence("S1", data_root, cycles=spec.n_cycles + 1)
     by_id = datasets.test_sequence(spec.trial, data_root, cycles=1)
     assert by_id.trial == spec.trial and by_id.cycles == 1

@@ -364,7 +364,7 @@ def test_joint_map_errors(tmp_path, walker):
         mocap.load(p, joint_map={"l_hip": "LeftUpLeg"})
     bad = tmp_path / "bad.toml"
     bad.write_text("[joints\nl_hip = 1\n")
-    with pytest.raises(ValueError, match=re.escape(str(bad)) + ": joint map: not valid TOML"):
+    with pytest.raises(ValueError, match=re.escape(str(bad)) + ": not valid TOML"):
         mocap.load(p, joint_map=bad)
     with pytest.raises(FileNotFoundError, match="no such file"):
         mocap.load(p, joint_map=tmp_path / "none.toml")

@@ -14,7 +14,7 @@ from aspace_jax import cli
 from aspace_jax.core import body
 from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.io import mocap
-from aspace_jax.io.mocap import asf_amc, markers
+from aspace_jax.io.mocap import asf_amc, marker_joints, marker_set, markers
 from tests.helpers import walker_joints
 
 # ---------------------------------------------------------------- helpers
@@ -223,7 +223,7 @@ def test_missing_joints_are_nan_not_guessed(tmp_path, walker):
     # the performance frame and the cycles still work around the holes
     perf = mocap.load(p, markerset=pair_markerset()).joints
     assert np.isnan(perf[:, body.HEAD]).all() and np.isfinite(perf[:, body.PELVIS]).all()
-    r = markers.solve_joints(mocap.load_markers(p), pair_markerset())
+    r = marker_joints.solve_joints(mocap.load_markers(p), pair_markerset())
     assert r.coverage["r_knee"] == pytest.approx(1 - 10 / len(walker)) and r.coverage["head"] == 0.0
 
 
@@ -295,7 +295,7 @@ def test_cluster_calibration_exact_on_rigid_motion():
             "r_hip": [{"marker": "c2"}],
         },
     }
-    res = markers.solve_joints(dyn, ms, static, up="y")
+    res = marker_joints.solve_joints(dyn, ms, static, up="y")
     expect = np.einsum("tij,j->ti", R, joint_local) + t
     np.testing.assert_allclose(res.joints[:, body.L_KNEE], expect, atol=1e-9)
     assert res.methods["l_knee"].startswith("cluster seg")
@@ -304,10 +304,10 @@ def test_cluster_calibration_exact_on_rigid_motion():
         match=r"walk\.trc: l_knee: found by cluster seg calibrated on a static trial.*"
         r"static= or --static",
     ):
-        markers.solve_joints(dyn, ms, None)
+        marker_joints.solve_joints(dyn, ms, None)
     lacking = static._replace(positions=static.positions[:, :5], names=tuple(names[:5]))
     with pytest.raises(ValueError, match=r"static\.trc: static trial lacks marker\(s\) med needed to calibrate l_knee"):
-        markers.solve_joints(dyn, ms, lacking)
+        marker_joints.solve_joints(dyn, ms, lacking)
 
 
 def _pelvis_frame(ar, al, back):
@@ -341,7 +341,7 @@ def test_harrington_regression_by_hand():
                 for j in ("l_hip", "r_hip")
             }
         }
-        J = markers.solve_joints(mk, ms, up="y").joints[0]
+        J = marker_joints.solve_joints(mk, ms, up="y").joints[0]
         for joint, s in (("r_hip", 1), ("l_hip", -1)):
             expect = o + np.array(coef(s)) @ ax / 1000
             np.testing.assert_allclose(J[body.JOINT_INDEX[joint]], expect, atol=1e-12)
@@ -385,7 +385,7 @@ def test_markerset_errors(tmp_path, edit, match):
 
     p.write_text("".join(f"{json.dumps(k)} = {toml(v)}\n" for k, v in table.items()))
     with pytest.raises(ValueError, match=re.escape(str(p)) + ": (joints\\.[a-z_]+\\[0\\]: )?" + match):
-        markers.load_markerset(p)
+        marker_set.load_markerset(p)
 
 
 def test_unknown_marker_set_lists_markers(tmp_path, walker):
@@ -400,10 +400,10 @@ def test_unknown_marker_set_lists_markers(tmp_path, walker):
 
 
 def test_shipped_markersets_parse():
-    sets = markers.shipped_markersets()
+    sets = marker_set.shipped_markersets()
     assert {"rajagopal2016", "plugin_gait"} <= set(sets)
     for name in sets:
-        ms = markers.load_markerset(name)
+        ms = marker_set.load_markerset(name)
         assert ms.name == name and ms.detect and ms.citation
 
 
@@ -534,7 +534,7 @@ def test_opensim_static_harrington_against_hand(opensim):
     follow Harrington's equations evaluated here."""
     _, static = opensim
     s = mocap.load_markers(static)
-    r = markers.solve_joints(s)
+    r = marker_joints.solve_joints(s)
     assert r.methods["r_knee"] == "midpoint of R.Knee, R.MKnee"
     g = {n: s.positions[:, i] for i, n in enumerate(s.names)}
     np.testing.assert_allclose(r.joints[:, body.R_KNEE], g["R.KneeJoint"], atol=1e-5)

@@ -17,7 +17,7 @@ from typing import NamedTuple
 import numpy as np
 
 from aspace_jax.core import body
-from aspace_jax.io.mocap import asf_amc, bvh, conventions, markers
+from aspace_jax.io.mocap import asf_amc, bvh, conventions, marker_joints
 from aspace_jax.io.mocap.frames import (
     Motion,
     Span,
@@ -28,9 +28,11 @@ from aspace_jax.io.mocap.frames import (
     mean_speed,
     mirror,
     motion_span,
+    resample,
     to_performance_frame,
 )
-from aspace_jax.io.mocap.markers import Markers, joints_from_markers, load_markers
+from aspace_jax.io.mocap.marker_joints import joints_from_markers
+from aspace_jax.io.mocap.markers import Markers, load_markers
 
 __all__ = [
     "Motion",
@@ -52,6 +54,7 @@ __all__ = [
     "MOTION_TYPES",
     "conventions",
     "mirror",
+    "resample",
 ]
 
 AMC_FPS = 120.0  # CMU's capture rate; AMC files do not store one
@@ -106,6 +109,56 @@ def _motion_only(joints, fps: float, path, trim: bool = True) -> np.ndarray:
     return joints[span.start : span.stop]
 
 
+#: the options of `probe` each motion file type takes
+_TAKES = {
+    ".amc": {"skeleton"},
+    ".bvh": {"scale", "units", "up", "joint_map"},
+    ".trc": {"up", "markerset", "static"},
+    ".c3d": {"up", "markerset", "static"},
+}
+
+
+def _motion_file(path) -> tuple[Path, str]:
+    """(the path, its lower-case extension) of an existing motion file of `MOTION_TYPES`."""
+    p = Path(path)
+    ext = p.suffix.lower()
+    if p.is_dir():
+        raise ValueError(f"{p}: is a directory, not a motion file ({', '.join(MOTION_TYPES)})")
+    if not p.is_file():
+        raise FileNotFoundError(f"{p}: no such file")
+    if ext not in MOTION_TYPES:
+        raise ValueError(f"{p}: unknown motion file type {ext!r} (expected {', '.join(MOTION_TYPES)})")
+    return p, ext
+
+
+def _check_options(p: Path, ext: str, given: dict) -> None:
+    """ValueError naming the options given (not None) that files of type ``ext`` do not take."""
+    takes = _TAKES[ext]
+    wrong = [k for k, v in given.items() if v is not None and k not in takes]
+    if wrong:
+        raise ValueError(
+            f"{p}: {', '.join(f'{k}=' for k in wrong)} do(es) not apply to {ext} files "
+            f"(they take {', '.join(sorted(takes))})"
+        )
+
+
+def _probe_markers(p: Path, ext: str, fps, up, markerset, static) -> Probe:
+    """`probe` of a TRC or C3D file: its markers, the static trial, the joints solved."""
+    mk = load_markers(p)
+    static_mk = None
+    if static not in (None, False):
+        static_mk = load_markers(static)
+    elif static is None and marker_joints.needs_static(mk, markerset):
+        beside = find_static(p)
+        static_mk = load_markers(beside) if beside is not None else None
+    r = marker_joints.solve_joints(mk, markerset, static_mk, up=up)
+    m = Motion(joints=r.joints, fps=mk.rate if fps is None else float(fps), name=p.stem, source=str(p))
+    found, missing = _split(r.joints)
+    return Probe(
+        m, ext[1:], None, r.markerset, mk.units, False, r.up, r.up_inferred, found, missing, dict(r.methods), r.static
+    )
+
+
 def probe(
     path: str | os.PathLike,
     skeleton: str | os.PathLike | None = None,
@@ -131,35 +184,11 @@ def probe(
     False: none), ``up`` as for BVH.  trim: cut the frames at either end of an AMC or BVH
     take that are not motion (a converter's T-pose, all-zero frames, a glitch of the
     pose; `frames.motion_span`), with a warning naming the file; False reads every frame."""
-    p = Path(path)
-    ext = p.suffix.lower()
-    if p.is_dir():
-        raise ValueError(f"{p}: is a directory, not a motion file ({', '.join(MOTION_TYPES)})")
-    if not p.is_file():
-        raise FileNotFoundError(f"{p}: no such file")
-    if ext not in MOTION_TYPES:
-        raise ValueError(f"{p}: unknown motion file type {ext!r} (expected {', '.join(MOTION_TYPES)})")
-    given = {
-        "skeleton": skeleton,
-        "scale": scale,
-        "units": units,
-        "up": up,
-        "joint_map": joint_map,
-        "markerset": markerset,
-        "static": static,
-    }
-    takes = {
-        ".amc": {"skeleton"},
-        ".bvh": {"scale", "units", "up", "joint_map"},
-        ".trc": {"up", "markerset", "static"},
-        ".c3d": {"up", "markerset", "static"},
-    }[ext]
-    wrong = [k for k, v in given.items() if v is not None and k not in takes]
-    if wrong:
-        raise ValueError(
-            f"{p}: {', '.join(f'{k}=' for k in wrong)} do(es) not apply to {ext} files "
-            f"(they take {', '.join(sorted(takes))})"
-        )
+    p, ext = _motion_file(path)
+    given = {"skeleton": skeleton, "scale": scale, "units": units, "up": up}
+    given.update(joint_map=joint_map, markerset=markerset, static=static)
+    _check_options(p, ext, given)
+    # the AMC and BVH branches call _motion_only here: its warning names probe's caller
     if ext == ".amc":
         rate = AMC_FPS if fps is None else float(fps)
         joints = _motion_only(asf_amc.load_world_joints(p, skeleton), rate, p, trim)
@@ -175,19 +204,7 @@ def probe(
         conv = r.convention + (f" (prefix {r.prefix!r})" if r.prefix and r.convention != "mixamo" else "")
         found, missing = _split(r.joints)
         return Probe(m, "bvh", conv, None, r.units, r.units_inferred, r.up, r.up_inferred, found, missing, {}, None)
-    mk = load_markers(p)
-    static_mk = None
-    if static not in (None, False):
-        static_mk = load_markers(static)
-    elif static is None and markers.needs_static(mk, markerset):
-        beside = find_static(p)
-        static_mk = load_markers(beside) if beside is not None else None
-    r = markers.solve_joints(mk, markerset, static_mk, up=up)
-    m = Motion(joints=r.joints, fps=mk.rate if fps is None else float(fps), name=p.stem, source=str(p))
-    found, missing = _split(r.joints)
-    return Probe(
-        m, ext[1:], None, r.markerset, mk.units, False, r.up, r.up_inferred, found, missing, dict(r.methods), r.static
-    )
+    return _probe_markers(p, ext, fps, up, markerset, static)
 
 
 def load_world(path: str | os.PathLike, skeleton: str | os.PathLike | None = None, **kw) -> Motion:

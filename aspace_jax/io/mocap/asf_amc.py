@@ -19,7 +19,7 @@ Lengths are scaled to metres by (1/length)·2.54/100, ``length`` being the ASF's
 
 from __future__ import annotations
 
-import math
+import dataclasses
 import os
 from pathlib import Path
 from typing import NamedTuple
@@ -27,6 +27,8 @@ from typing import NamedTuple
 import numpy as np
 
 from aspace_jax.core import body
+from aspace_jax.io.mocap.rotations import compose_extrinsic
+from aspace_jax.io.text import ABSURD, cut_hint, floats, read_lines
 
 INCH = 0.0254
 
@@ -49,33 +51,6 @@ JOINT_BONES: dict[str, tuple[str, float]] = {
 }
 
 
-def rotation(axis: str, angle):
-    """Right-handed rotation about 'x', 'y' or 'z'.  angle (…,) rad -> (…,3,3)."""
-    a = np.asarray(angle, dtype=np.float64)
-    c, s = np.cos(a), np.sin(a)
-    o, z = np.ones_like(a), np.zeros_like(a)
-    if axis == "x":
-        rows = ((o, z, z), (z, c, -s), (z, s, c))
-    elif axis == "y":
-        rows = ((c, z, s), (z, o, z), (-s, z, c))
-    elif axis == "z":
-        rows = ((c, -s, z), (s, c, z), (z, z, o))
-    else:  # pragma: no cover - callers validate
-        raise ValueError(f"rotation axis must be x, y or z, got {axis!r}")
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
-
-
-def compose_extrinsic(axes, angles):
-    """Rotations applied in the given order about fixed axes: R = R_n ··· R_1.
-
-    axes: sequence of 'x'/'y'/'z'; angles (…,n) rad -> (…,3,3)."""
-    angles = np.asarray(angles, dtype=np.float64)
-    out = np.broadcast_to(np.eye(3), angles.shape[:-1] + (3, 3)).copy()
-    for k, ax in enumerate(axes):
-        out = rotation(ax, angles[..., k]) @ out
-    return out
-
-
 class Skeleton(NamedTuple):
     """An ASF skeleton.  Bones are in parent-before-child order; parents[i] = -1 for a
     child of the root.  directions (B,3) unit, lengths (B,) file units, axes (B,3,3) = C."""
@@ -94,163 +69,129 @@ class Skeleton(NamedTuple):
     source: str
 
 
-def _lines(path):
-    """Lines of a text file with CR removed (CMU ships CRLF and LF files)."""
-    with open(path, "r", encoding="latin-1", newline="") as fh:
-        text = fh.read()
-    return text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+@dataclasses.dataclass
+class _AsfParse:
+    """What `read_asf` has read so far: the current section and bone block, the units,
+    the root's lines, the bones by name and the hierarchy's child lists."""
 
-
-def cut_hint(lines, lineno) -> str:
-    """' (file truncated mid-line)' when ``lineno`` (1-based, of `_lines`) is the last line
-    of a file that does not end with a line break: a file cut in the middle of a line
-    looks like that (a frame number cut short, a bone name or a value half written), so
-    an error about that line says so.  '' otherwise."""
-    return " (file truncated mid-line)" if lineno == len(lines) and lines[-1].strip() else ""
-
-
-#: the largest magnitude a motion-file number may have (degrees, inches, lengths): far
-#: above any real one, so a larger value is a corrupted file, not a pose
-ABSURD = 1e6
-
-
-def _floats(path, lineno, field, tokens):
-    """The tokens as floats; ValueError naming file, line and field for a non-numeric,
-    non-finite (nan, inf) or absurd (|v| > ABSURD) value."""
-    try:
-        vals = [float(t) for t in tokens]
-    except ValueError:
-        bad = next(t for t in tokens if not _is_float(t))
-        raise ValueError(f"{path}:{lineno}: {field}: non-numeric value {bad!r}") from None
-    for t, v in zip(tokens, vals):
-        if not math.isfinite(v) or abs(v) > ABSURD:
-            kind = "non-finite" if not math.isfinite(v) else "absurd"
-            raise ValueError(f"{path}:{lineno}: {field}: {kind} value {t!r}")
-    return vals
-
-
-def _is_float(t):
-    try:
-        float(t)
-        return True
-    except ValueError:
-        return False
-
-
-def read_asf(path: str | os.PathLike) -> Skeleton:
-    """Parse an ASF file.  Raises ValueError naming the file, line and field on bad input."""
-    path = str(path)
-    lines = _lines(path)
-    section = None
-    unit_len, radians = 1.0, False
-    root_order, root_axis_order, root_orient = None, "XYZ", [0.0, 0.0, 0.0]
-    bones: dict[str, dict] = {}
+    path: str
+    section: str | None = None
+    unit_len: float = 1.0
+    radians: bool = False
+    root_order: tuple | None = None
+    root_axis_order: str = "XYZ"
+    root_orient: list = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    bones: dict = dataclasses.field(default_factory=dict)
     bone: dict | None = None
-    children: dict[str, list[str]] = {}
-    hier_open = False
-    for lineno, raw in enumerate(lines, 1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
-        tok = line.split()
-        if tok[0].startswith(":"):
-            if bone is not None:
-                raise ValueError(f"{path}:{lineno}: bone {bone.get('name', '?')!r}: 'begin' without 'end'")
-            section = tok[0][1:]
-            if section == "units" and len(tok) > 1:
-                tok = tok[1:]  # ':units length 0.45' on one line is legal too
-            else:
-                continue
-        key = tok[0]
-        if section == "units":
-            if key == "length":
-                (unit_len,) = _floats(path, lineno, "units length", tok[1:2]) or [None]
-                # a tiny unit is as corrupt as a huge one: lengths / unit_len would overflow
-                if unit_len is None or not 1.0 / ABSURD <= unit_len:
-                    raise ValueError(
-                        f"{path}:{lineno}: units length: must be a positive number of at least "
-                        f"{1.0 / ABSURD:g}, got {' '.join(tok[1:2]) or 'nothing'}"
-                    )
-            elif key == "angle":
-                if len(tok) < 2 or tok[1].lower() not in ("deg", "rad"):
-                    raise ValueError(f"{path}:{lineno}: units angle: expected 'deg' or 'rad'")
-                radians = tok[1].lower() == "rad"
-        elif section == "root":
-            if key == "order":
-                root_order = tuple(t.lower() for t in tok[1:])
-                bad = [t for t in root_order if t not in ("tx", "ty", "tz", "rx", "ry", "rz")]
-                if bad or len(set(root_order)) != len(root_order):
-                    raise ValueError(f"{path}:{lineno}: root order: bad channel list {' '.join(tok[1:])!r}")
-            elif key == "axis":
-                if len(tok) != 2 or sorted(tok[1].upper()) != ["X", "Y", "Z"]:
-                    raise ValueError(f"{path}:{lineno}: root axis: expected a permutation of XYZ")
-                root_axis_order = tok[1].upper()
-            elif key == "orientation":
-                root_orient = _floats(path, lineno, "root orientation", tok[1:])
-                if len(root_orient) != 3:
-                    raise ValueError(f"{path}:{lineno}: root orientation: expected 3 values, got {len(root_orient)}")
-        elif section == "bonedata":
-            if key == "begin":
-                if bone is not None:
-                    raise ValueError(f"{path}:{lineno}: bonedata: 'begin' inside a bone block")
-                bone = {"line": lineno}
-            elif key == "end":
-                if bone is None:
-                    raise ValueError(f"{path}:{lineno}: bonedata: 'end' without 'begin'")
-                for req in ("name", "direction", "length", "axis"):
-                    if req not in bone:
-                        raise ValueError(f"{path}:{bone['line']}: bone {bone.get('name', '?')!r}: missing '{req}'")
-                if bone["name"] in bones or bone["name"] == "root":
-                    raise ValueError(f"{path}:{bone['line']}: bone name: duplicate bone {bone['name']!r}")
-                bones[bone["name"]] = bone
-                bone = None
-            elif bone is None:
-                raise ValueError(f"{path}:{lineno}: bonedata: {key!r} outside a begin/end block")
-            elif key == "name":
-                if len(tok) != 2:
-                    raise ValueError(f"{path}:{lineno}: bone name: expected one name")
-                bone["name"] = tok[1]
-            elif key == "direction":
-                d = _floats(path, lineno, "bone direction", tok[1:])
-                n = np.linalg.norm(d) if len(d) == 3 else 0.0
-                if len(d) != 3 or n == 0.0:
-                    raise ValueError(f"{path}:{lineno}: bone direction: expected a non-zero 3-vector")
-                bone["direction"] = np.array(d) / n
-            elif key == "length":
-                v = _floats(path, lineno, "bone length", tok[1:])
-                if len(v) != 1 or v[0] < 0:
-                    raise ValueError(f"{path}:{lineno}: bone length: expected one non-negative number")
-                bone["length"] = v[0]
-            elif key == "axis":
-                if len(tok) != 5 or sorted(tok[4].upper()) != ["X", "Y", "Z"]:
-                    raise ValueError(f"{path}:{lineno}: bone axis: expected 'axis ax ay az XYZ'")
-                bone["axis"] = (_floats(path, lineno, "bone axis", tok[1:4]), tok[4].upper())
-            elif key == "dof":
-                d = tuple(t.lower() for t in tok[1:])
-                if any(t not in ("rx", "ry", "rz", "tx", "ty", "tz", "l") for t in d):
-                    raise ValueError(f"{path}:{lineno}: bone dof: unknown channel in {' '.join(tok[1:])!r}")
-                if any(t not in ("rx", "ry", "rz") for t in d):
-                    raise ValueError(f"{path}:{lineno}: bone dof: only rotation channels are supported")
-                bone["dof"] = d
-            # 'limits', 'id', 'bodymass', 'cofmass' and limit continuation lines are not
-            # needed for forward kinematics.
-        elif section == "hierarchy":
-            if key == "begin":
-                hier_open = True
-            elif key == "end":
-                hier_open = False
-            elif hier_open:
-                for name in tok:
-                    if name != "root" and name not in bones:
-                        raise ValueError(f"{path}:{lineno}: hierarchy: unknown bone {name!r}")
-                children.setdefault(tok[0], []).extend(tok[1:])
-    if bone is not None:
-        raise ValueError(f"{path}:{len(lines)}: bone {bone.get('name', '?')!r}: file truncated inside a bone block")
-    if not bones:
-        raise ValueError(f"{path}:{len(lines)}: bonedata: no bones found")
-    if root_order is None:
-        raise ValueError(f"{path}:{len(lines)}: root order: missing ':root' 'order' line")
-    # Topological order from the root; bones not reachable from the root are an error.
+    children: dict = dataclasses.field(default_factory=dict)
+    hier_open: bool = False
+
+
+def _units_line(st: _AsfParse, lineno: int, tok: list) -> None:
+    """A ``:units`` line: ``length`` (file units per inch) or ``angle`` (deg / rad)."""
+    path, key = st.path, tok[0]
+    if key == "length":
+        (st.unit_len,) = floats(path, lineno, "units length", tok[1:2]) or [None]
+        # a tiny unit is as corrupt as a huge one: lengths / unit_len would overflow
+        if st.unit_len is None or not 1.0 / ABSURD <= st.unit_len:
+            raise ValueError(
+                f"{path}:{lineno}: units length: must be a positive number of at least "
+                f"{1.0 / ABSURD:g}, got {' '.join(tok[1:2]) or 'nothing'}"
+            )
+    elif key == "angle":
+        if len(tok) < 2 or tok[1].lower() not in ("deg", "rad"):
+            raise ValueError(f"{path}:{lineno}: units angle: expected 'deg' or 'rad'")
+        st.radians = tok[1].lower() == "rad"
+
+
+def _root_line(st: _AsfParse, lineno: int, tok: list) -> None:
+    """A ``:root`` line: the channel ``order``, the ``axis`` order, the ``orientation``."""
+    path, key = st.path, tok[0]
+    if key == "order":
+        st.root_order = tuple(t.lower() for t in tok[1:])
+        bad = [t for t in st.root_order if t not in ("tx", "ty", "tz", "rx", "ry", "rz")]
+        if bad or len(set(st.root_order)) != len(st.root_order):
+            raise ValueError(f"{path}:{lineno}: root order: bad channel list {' '.join(tok[1:])!r}")
+    elif key == "axis":
+        if len(tok) != 2 or sorted(tok[1].upper()) != ["X", "Y", "Z"]:
+            raise ValueError(f"{path}:{lineno}: root axis: expected a permutation of XYZ")
+        st.root_axis_order = tok[1].upper()
+    elif key == "orientation":
+        st.root_orient = floats(path, lineno, "root orientation", tok[1:])
+        if len(st.root_orient) != 3:
+            raise ValueError(f"{path}:{lineno}: root orientation: expected 3 values, got {len(st.root_orient)}")
+
+
+def _bone_line(st: _AsfParse, lineno: int, tok: list) -> None:
+    """A ``:bonedata`` line: ``begin`` / ``end`` of a bone block, or one of its fields."""
+    path, key, bone = st.path, tok[0], st.bone
+    if key == "begin":
+        if bone is not None:
+            raise ValueError(f"{path}:{lineno}: bonedata: 'begin' inside a bone block")
+        st.bone = {"line": lineno}
+    elif key == "end":
+        if bone is None:
+            raise ValueError(f"{path}:{lineno}: bonedata: 'end' without 'begin'")
+        for req in ("name", "direction", "length", "axis"):
+            if req not in bone:
+                raise ValueError(f"{path}:{bone['line']}: bone {bone.get('name', '?')!r}: missing '{req}'")
+        if bone["name"] in st.bones or bone["name"] == "root":
+            raise ValueError(f"{path}:{bone['line']}: bone name: duplicate bone {bone['name']!r}")
+        st.bones[bone["name"]] = bone
+        st.bone = None
+    elif bone is None:
+        raise ValueError(f"{path}:{lineno}: bonedata: {key!r} outside a begin/end block")
+    elif key == "name":
+        if len(tok) != 2:
+            raise ValueError(f"{path}:{lineno}: bone name: expected one name")
+        bone["name"] = tok[1]
+    elif key == "direction":
+        d = floats(path, lineno, "bone direction", tok[1:])
+        n = np.linalg.norm(d) if len(d) == 3 else 0.0
+        if len(d) != 3 or n == 0.0:
+            raise ValueError(f"{path}:{lineno}: bone direction: expected a non-zero 3-vector")
+        bone["direction"] = np.array(d) / n
+    elif key == "length":
+        v = floats(path, lineno, "bone length", tok[1:])
+        if len(v) != 1 or v[0] < 0:
+            raise ValueError(f"{path}:{lineno}: bone length: expected one non-negative number")
+        bone["length"] = v[0]
+    elif key == "axis":
+        if len(tok) != 5 or sorted(tok[4].upper()) != ["X", "Y", "Z"]:
+            raise ValueError(f"{path}:{lineno}: bone axis: expected 'axis ax ay az XYZ'")
+        bone["axis"] = (floats(path, lineno, "bone axis", tok[1:4]), tok[4].upper())
+    elif key == "dof":
+        d = tuple(t.lower() for t in tok[1:])
+        if any(t not in ("rx", "ry", "rz", "tx", "ty", "tz", "l") for t in d):
+            raise ValueError(f"{path}:{lineno}: bone dof: unknown channel in {' '.join(tok[1:])!r}")
+        if any(t not in ("rx", "ry", "rz") for t in d):
+            raise ValueError(f"{path}:{lineno}: bone dof: only rotation channels are supported")
+        bone["dof"] = d
+    # 'limits', 'id', 'bodymass', 'cofmass' and limit continuation lines are not
+    # needed for forward kinematics.
+
+
+def _hierarchy_line(st: _AsfParse, lineno: int, tok: list) -> None:
+    """A ``:hierarchy`` line: ``begin``, ``end`` or ``parent child …``."""
+    key = tok[0]
+    if key == "begin":
+        st.hier_open = True
+    elif key == "end":
+        st.hier_open = False
+    elif st.hier_open:
+        for name in tok:
+            if name != "root" and name not in st.bones:
+                raise ValueError(f"{st.path}:{lineno}: hierarchy: unknown bone {name!r}")
+        st.children.setdefault(tok[0], []).extend(tok[1:])
+
+
+#: the reader of each ASF section's lines (other sections, such as ``:name``, are skipped)
+_SECTION_LINES = {"units": _units_line, "root": _root_line, "bonedata": _bone_line, "hierarchy": _hierarchy_line}
+
+
+def _bone_order(path: str, bones: dict, children: dict) -> tuple[list, list]:
+    """Bones in topological order from the root and their parents' indices (-1: the
+    root); ValueError for a bone with two parents, a cycle or one not reachable."""
     order: list[str] = []
     parents: list[int] = []
     stack = [(c, -1) for c in reversed(children.get("root", []))]
@@ -265,12 +206,43 @@ def read_asf(path: str | os.PathLike) -> Skeleton:
     missing = [b for b in bones if b not in order]
     if missing:
         raise ValueError(f"{path}: hierarchy: bones not connected to the root: {', '.join(missing)}")
-    ang = 1.0 if radians else np.pi / 180.0
+    return order, parents
+
+
+def read_asf(path: str | os.PathLike) -> Skeleton:
+    """Parse an ASF file.  Raises ValueError naming the file, line and field on bad input."""
+    path = str(path)
+    lines = read_lines(path)
+    st = _AsfParse(path)
+    for lineno, raw in enumerate(lines, 1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        tok = line.split()
+        if tok[0].startswith(":"):
+            if st.bone is not None:
+                raise ValueError(f"{path}:{lineno}: bone {st.bone.get('name', '?')!r}: 'begin' without 'end'")
+            st.section = tok[0][1:]
+            if st.section == "units" and len(tok) > 1:
+                tok = tok[1:]  # ':units length 0.45' on one line is legal too
+            else:
+                continue
+        if st.section in _SECTION_LINES:
+            _SECTION_LINES[st.section](st, lineno, tok)
+    if st.bone is not None:
+        raise ValueError(f"{path}:{len(lines)}: bone {st.bone.get('name', '?')!r}: file truncated inside a bone block")
+    if not st.bones:
+        raise ValueError(f"{path}:{len(lines)}: bonedata: no bones found")
+    if st.root_order is None:
+        raise ValueError(f"{path}:{len(lines)}: root order: missing ':root' 'order' line")
+    order, parents = _bone_order(path, st.bones, st.children)
+    bones = st.bones
+    ang = 1.0 if st.radians else np.pi / 180.0
     axes = []
     for name in order:
         vals, ax_order = bones[name]["axis"]
         axes.append(compose_extrinsic(ax_order.lower(), np.array(vals) * ang))
-    root_axis = compose_extrinsic(root_axis_order.lower(), np.array(root_orient) * ang)
+    root_axis = compose_extrinsic(st.root_axis_order.lower(), np.array(st.root_orient) * ang)
     return Skeleton(
         name=Path(path).stem,
         bones=tuple(order),
@@ -279,10 +251,10 @@ def read_asf(path: str | os.PathLike) -> Skeleton:
         lengths=np.array([bones[n]["length"] for n in order]),
         axes=np.array(axes),
         dofs=tuple(bones[n].get("dof", ()) for n in order),
-        root_order=root_order,
+        root_order=st.root_order,
         root_axis=root_axis,
-        unit=INCH / unit_len,
-        radians=radians,
+        unit=INCH / st.unit_len,
+        radians=st.radians,
         source=path,
     )
 
@@ -304,6 +276,86 @@ class AMC(NamedTuple):
     source: str
 
 
+@dataclasses.dataclass
+class _AmcParse:
+    """What `read_amc` has read so far: the values of every frame (bone -> values), the
+    line each frame starts on, the frame being read, the bones of the first frame, the
+    first frame's number and the angle unit."""
+
+    path: str
+    skel: Skeleton
+    ndof: dict
+    degrees: bool
+    frames: list = dataclasses.field(default_factory=list)
+    frame_line: list = dataclasses.field(default_factory=list)
+    current: dict | None = None
+    bone_set: set | None = None
+    first_num: int | None = None
+
+
+def _close_frame(st: _AmcParse, end_line) -> None:
+    """Check the frame just read lists the bones of the first frame (the first: that it
+    has a root line); end_line None: it ends the file."""
+    if st.current is None:
+        return
+    path, frames = st.path, st.frames
+    have = set(st.current)
+    if st.bone_set is None:
+        if "root" not in have:
+            raise ValueError(f"{path}:{st.frame_line[-1]}: frame {len(frames)}: no 'root' line")
+        st.bone_set = have
+    elif have != st.bone_set:
+        lack = sorted(st.bone_set - have)
+        extra = sorted(have - st.bone_set)
+        what = f"missing bone(s) {', '.join(lack)}" if lack else f"bone(s) {', '.join(extra)} not in frame 1"
+        trunc = " (file truncated?)" if end_line is None else ""
+        raise ValueError(f"{path}:{st.frame_line[-1]}: frame {len(frames)}: {what}{trunc}")
+
+
+def _amc_line(st: _AmcParse, lineno: int, line: str) -> None:
+    """One stripped AMC line: a comment, a header keyword, a frame number or a bone's values."""
+    path, skel, ndof = st.path, st.skel, st.ndof
+    if not line or line.startswith("#"):
+        return
+    if line.startswith(":"):
+        if st.current is not None:
+            raise ValueError(f"{path}:{lineno}: header: keyword {line.split()[0]!r} after the first frame")
+        kw = line.split()[0].upper()
+        if kw == ":RADIANS":
+            st.degrees = False
+        elif kw == ":DEGREES":
+            st.degrees = True
+        return
+    tok = line.split()
+    if len(tok) == 1 and tok[0].isascii() and tok[0].isdigit():  # str.isdigit alone takes '²'
+        _close_frame(st, lineno)
+        num = int(tok[0])
+        expect = len(st.frames) + (st.first_num if st.first_num is not None else num)
+        if st.first_num is None:
+            st.first_num = num
+        if num != expect:
+            raise ValueError(f"{path}:{lineno}: frame number: expected {expect}, got {num}")
+        st.current = {}
+        st.frames.append(st.current)
+        st.frame_line.append(lineno)
+        return
+    name = tok[0]
+    if st.current is None:
+        raise ValueError(f"{path}:{lineno}: frame number: expected a frame number before {name!r}")
+    if name not in ndof:
+        raise ValueError(f"{path}:{lineno}: bone {name!r}: unknown bone (not in {skel.source})")
+    if name in st.current:
+        raise ValueError(f"{path}:{lineno}: bone {name!r}: listed twice in frame {len(st.frames)}")
+    if len(tok) - 1 != ndof[name]:
+        # the count comes from the skeleton: name it, the fault may be in either file
+        raise ValueError(
+            f"{path}:{lineno}: bone {name!r}: expected {ndof[name]} value(s) (its "
+            f"{'root order' if name == 'root' else 'dof'} line in {skel.source}), "
+            f"got {len(tok) - 1}"
+        )
+    st.current[name] = floats(path, lineno, f"bone {name!r}", tok[1:])
+
+
 def read_amc(path: str | os.PathLike, skel: Skeleton) -> AMC:
     """Parse an AMC file for ``skel``.  Raises ValueError naming file, line and field.
 
@@ -311,83 +363,23 @@ def read_amc(path: str | os.PathLike, skel: Skeleton) -> AMC:
     the first frame, each with as many values as its ``dof`` line; bones with DOFs that
     the file never lists stay at zero."""
     path = str(path)
-    lines = _lines(path)
+    lines = read_lines(path)
     ndof = {b: len(d) for b, d in zip(skel.bones, skel.dofs)}
     ndof["root"] = len(skel.root_order)
-    degrees = not skel.radians
-    frames: list[dict[str, list[float]]] = []
-    frame_line: list[int] = []
-    current: dict[str, list[float]] | None = None
-    bone_set: set[str] | None = None
-
-    def close(end_line):
-        if current is None:
-            return
-        nonlocal bone_set
-        have = set(current)
-        if bone_set is None:
-            if "root" not in have:
-                raise ValueError(f"{path}:{frame_line[-1]}: frame {len(frames)}: no 'root' line")
-            bone_set = have
-        elif have != bone_set:
-            lack = sorted(bone_set - have)
-            extra = sorted(have - bone_set)
-            what = f"missing bone(s) {', '.join(lack)}" if lack else f"bone(s) {', '.join(extra)} not in frame 1"
-            trunc = " (file truncated?)" if end_line is None else ""
-            raise ValueError(f"{path}:{frame_line[-1]}: frame {len(frames)}: {what}{trunc}")
-
-    first_num = None
+    st = _AmcParse(path, skel, ndof, degrees=not skel.radians)
     for lineno, raw in enumerate(lines, 1):
         try:
-            line = raw.strip()
-            if not line or line.startswith("#"):
-                continue
-            if line.startswith(":"):
-                if current is not None:
-                    raise ValueError(f"{path}:{lineno}: header: keyword {line.split()[0]!r} after the first frame")
-                kw = line.split()[0].upper()
-                if kw == ":RADIANS":
-                    degrees = False
-                elif kw == ":DEGREES":
-                    degrees = True
-                continue
-            tok = line.split()
-            if len(tok) == 1 and tok[0].isascii() and tok[0].isdigit():  # str.isdigit alone takes '²'
-                close(lineno)
-                num = int(tok[0])
-                expect = len(frames) + (first_num if first_num is not None else num)
-                if first_num is None:
-                    first_num = num
-                if num != expect:
-                    raise ValueError(f"{path}:{lineno}: frame number: expected {expect}, got {num}")
-                current = {}
-                frames.append(current)
-                frame_line.append(lineno)
-                continue
-            name = tok[0]
-            if current is None:
-                raise ValueError(f"{path}:{lineno}: frame number: expected a frame number before {name!r}")
-            if name not in ndof:
-                raise ValueError(f"{path}:{lineno}: bone {name!r}: unknown bone (not in {skel.source})")
-            if name in current:
-                raise ValueError(f"{path}:{lineno}: bone {name!r}: listed twice in frame {len(frames)}")
-            if len(tok) - 1 != ndof[name]:
-                # the count comes from the skeleton: name it, the fault may be in either file
-                raise ValueError(
-                    f"{path}:{lineno}: bone {name!r}: expected {ndof[name]} value(s) (its "
-                    f"{'root order' if name == 'root' else 'dof'} line in {skel.source}), "
-                    f"got {len(tok) - 1}"
-                )
-            current[name] = _floats(path, lineno, f"bone {name!r}", tok[1:])
+            _amc_line(st, lineno, raw.strip())
         except ValueError as exc:  # about the last line of a file without its final line break: say it may be cut
             hint = cut_hint(lines, lineno)
             if hint and f":{lineno}:" in str(exc) and "truncated" not in str(exc):
                 raise ValueError(f"{exc}{hint}") from None
             raise
+    frames = st.frames
     if not frames:
         raise ValueError(f"{path}:{len(lines)}: motion: no frames")
-    close(None)
-    scale = np.pi / 180.0 if degrees else 1.0
+    _close_frame(st, None)
+    scale = np.pi / 180.0 if st.degrees else 1.0
     root = np.array([f["root"] for f in frames], dtype=np.float64)
     rot_cols = [i for i, c in enumerate(skel.root_order) if c.startswith("r")]
     root[:, rot_cols] *= scale
@@ -395,7 +387,7 @@ def read_amc(path: str | os.PathLike, skel: Skeleton) -> AMC:
     for b, n in zip(skel.bones, skel.dofs):
         if not n:
             continue
-        if b in bone_set:
+        if b in st.bone_set:
             values[b] = np.array([f[b] for f in frames], dtype=np.float64) * scale
         else:
             values[b] = np.zeros((len(frames), len(n)))

@@ -27,8 +27,9 @@ import numpy as np
 
 from aspace_jax.core import body
 from aspace_jax.io.mocap import conventions
-from aspace_jax.io.mocap.asf_amc import ABSURD, _floats, _lines, cut_hint, rotation
 from aspace_jax.io.mocap.conventions import CGSPEED_SCALE
+from aspace_jax.io.mocap.rotations import rotation
+from aspace_jax.io.text import ABSURD, NON_FINITE, NON_NUMERIC, TOO_LARGE, cut_hint, floats, parse_number, read_lines
 
 #: the CMU cgspeed names (`conventions.CONVENTIONS` holds every convention)
 JOINT_NAMES: dict[str, str] = {
@@ -82,99 +83,124 @@ def _tokens(lines, start, stop):
     return out
 
 
-def _parse_hierarchy(path, lines, motion_idx) -> Hierarchy:
-    toks = _tokens(lines, 0, motion_idx)
-    pos = 0
+class _Cursor:
+    """The hierarchy's (token, line) pairs with a read position, for `_parse_hierarchy`."""
 
-    def err(msg, k=None):
-        lineno = toks[min(k if k is not None else pos, len(toks) - 1)][1] if toks else 1
-        return ValueError(f"{path}:{lineno}: {msg}")
+    def __init__(self, path, lines, motion_idx):
+        self.path, self.lines, self.motion_idx = path, lines, motion_idx
+        self.toks = _tokens(lines, 0, motion_idx)
+        self.pos = 0
 
-    def take(expect=None, desc=None):
+    def err(self, msg, k=None) -> ValueError:
+        """A ValueError naming the line of token ``k`` (default: the next one)."""
+        toks = self.toks
+        lineno = toks[min(k if k is not None else self.pos, len(toks) - 1)][1] if toks else 1
+        return ValueError(f"{self.path}:{lineno}: {msg}")
+
+    def take(self, expect=None, desc=None):
         """Next (token, line); ``expect`` is a keyword it must equal, ``desc`` names it."""
-        nonlocal pos
-        if pos >= len(toks):
-            ln = motion_idx + 1 if motion_idx < len(lines) else len(lines)
-            raise ValueError(f"{path}:{ln}: HIERARCHY: file truncated (expected {expect or desc or 'more'})")
-        t = toks[pos]
+        if self.pos >= len(self.toks):
+            ln = self.motion_idx + 1 if self.motion_idx < len(self.lines) else len(self.lines)
+            raise ValueError(f"{self.path}:{ln}: HIERARCHY: file truncated (expected {expect or desc or 'more'})")
+        t = self.toks[self.pos]
         if expect is not None and t[0].upper() != expect.upper():
-            raise err(f"HIERARCHY: expected {expect!r}, got {t[0]!r}")
-        pos += 1
+            raise self.err(f"HIERARCHY: expected {expect!r}, got {t[0]!r}")
+        self.pos += 1
         return t
 
-    def floats(n, field):
+    def floats(self, n, field):
+        """The next ``n`` tokens as numbers (`text.floats`)."""
         out = []
         for _ in range(n):
-            t, ln = take(desc=field)
-            out.append(_floats(path, ln, field, [t])[0])
+            t, ln = self.take(desc=field)
+            out.append(floats(self.path, ln, field, [t])[0])
         return out
 
-    names, parents, offsets, channels, first, end = [], [], [], [], [], []
-    ncol = 0
-    take("HIERARCHY")
-    _, root_line = take("ROOT")
 
-    def parse_joint(parent):
-        nonlocal ncol
-        name_tok, ln = take(desc="joint name")
-        if name_tok in names:
-            raise ValueError(f"{path}:{ln}: joint name: duplicate joint {name_tok!r}")
-        j = len(names)
-        names.append(name_tok)
-        parents.append(parent)
-        take("{")
-        take("OFFSET")
-        offsets.append(floats(3, f"{name_tok} OFFSET"))
-        t, ln = take(desc="CHANNELS")
-        if t.upper() != "CHANNELS":
-            raise ValueError(f"{path}:{ln}: {name_tok}: expected 'CHANNELS', got {t!r}")
-        nt, ln = take(desc="channel count")
-        if not (nt.isascii() and nt.isdigit()):  # str.isdigit alone takes '²', which int() refuses
-            raise ValueError(f"{path}:{ln}: {name_tok} CHANNELS: count {nt!r} is not an integer")
-        chans = []
-        for _ in range(int(nt)):
-            c, ln = take(desc="channel name")
-            if c.lower() not in _CHANNELS:
-                raise ValueError(f"{path}:{ln}: {name_tok} CHANNELS: unknown channel {c!r}")
-            chans.append(c.lower())
-        if len(set(chans)) != len(chans):
-            raise ValueError(f"{path}:{ln}: {name_tok} CHANNELS: repeated channel")
-        channels.append(tuple(chans))
-        first.append(ncol)
-        ncol += len(chans)
-        end.append(None)
-        while True:
-            t, ln = take(desc="'}', 'JOINT' or 'End Site'")
-            up = t.upper()
-            if up == "}":
-                return
-            if up == "JOINT":
-                child = len(names)
-                parse_joint(j)
-                if end[j] is None:
-                    end[j] = offsets[child]
-            elif up == "END":
-                take("Site")
-                take("{")
-                take("OFFSET")
-                off = floats(3, f"{name_tok} End Site OFFSET")
-                take("}")
-                if end[j] is None:
-                    end[j] = off
-            else:
-                raise ValueError(f"{path}:{ln}: {name_tok}: unexpected token {t!r}")
+class _Joints:
+    """The joints parsed so far, in file order, and the frame columns they take."""
 
-    parse_joint(-1)
-    if pos != len(toks):
-        raise err(f"HIERARCHY: unexpected {toks[pos][0]!r} after the root joint")
+    def __init__(self):
+        self.names, self.parents, self.offsets, self.channels, self.first, self.end = [], [], [], [], [], []
+        self.ncol = 0
+
+
+def _channels(cur: _Cursor, name_tok: str) -> tuple:
+    """A joint's ``CHANNELS n name…`` line: the channel names, lower case."""
+    path = cur.path
+    t, ln = cur.take(desc="CHANNELS")
+    if t.upper() != "CHANNELS":
+        raise ValueError(f"{path}:{ln}: {name_tok}: expected 'CHANNELS', got {t!r}")
+    nt, ln = cur.take(desc="channel count")
+    if not (nt.isascii() and nt.isdigit()):  # str.isdigit alone takes '²', which int() refuses
+        raise ValueError(f"{path}:{ln}: {name_tok} CHANNELS: count {nt!r} is not an integer")
+    chans = []
+    for _ in range(int(nt)):
+        c, ln = cur.take(desc="channel name")
+        if c.lower() not in _CHANNELS:
+            raise ValueError(f"{path}:{ln}: {name_tok} CHANNELS: unknown channel {c!r}")
+        chans.append(c.lower())
+    if len(set(chans)) != len(chans):
+        raise ValueError(f"{path}:{ln}: {name_tok} CHANNELS: repeated channel")
+    return tuple(chans)
+
+
+def _parse_joint(cur: _Cursor, js: _Joints, parent: int) -> None:
+    """One ``ROOT`` / ``JOINT`` block (its name next), with its children, into ``js``."""
+    path = cur.path
+    name_tok, ln = cur.take(desc="joint name")
+    if name_tok in js.names:
+        raise ValueError(f"{path}:{ln}: joint name: duplicate joint {name_tok!r}")
+    j = len(js.names)
+    js.names.append(name_tok)
+    js.parents.append(parent)
+    cur.take("{")
+    cur.take("OFFSET")
+    js.offsets.append(cur.floats(3, f"{name_tok} OFFSET"))
+    chans = _channels(cur, name_tok)
+    js.channels.append(chans)
+    js.first.append(js.ncol)
+    js.ncol += len(chans)
+    js.end.append(None)
+    while True:
+        t, ln = cur.take(desc="'}', 'JOINT' or 'End Site'")
+        up = t.upper()
+        if up == "}":
+            return
+        if up == "JOINT":
+            child = len(js.names)
+            _parse_joint(cur, js, j)
+            if js.end[j] is None:
+                js.end[j] = js.offsets[child]
+        elif up == "END":
+            cur.take("Site")
+            cur.take("{")
+            cur.take("OFFSET")
+            off = cur.floats(3, f"{name_tok} End Site OFFSET")
+            cur.take("}")
+            if js.end[j] is None:
+                js.end[j] = off
+        else:
+            raise ValueError(f"{path}:{ln}: {name_tok}: unexpected token {t!r}")
+
+
+def _parse_hierarchy(path, lines, motion_idx) -> Hierarchy:
+    """The ``HIERARCHY`` section, lines [0, motion_idx) of the file."""
+    cur = _Cursor(path, lines, motion_idx)
+    cur.take("HIERARCHY")
+    _, root_line = cur.take("ROOT")
+    js = _Joints()
+    _parse_joint(cur, js, -1)
+    if cur.pos != len(cur.toks):
+        raise cur.err(f"HIERARCHY: unexpected {cur.toks[cur.pos][0]!r} after the root joint")
     return Hierarchy(
-        names=tuple(names),
-        parents=tuple(parents),
-        offsets=np.array(offsets, dtype=np.float64),
-        channels=tuple(channels),
-        first_channel=tuple(first),
-        end_offset=tuple(end),
-        n_channels=ncol,
+        names=tuple(js.names),
+        parents=tuple(js.parents),
+        offsets=np.array(js.offsets, dtype=np.float64),
+        channels=tuple(js.channels),
+        first_channel=tuple(js.first),
+        end_offset=tuple(js.end),
+        n_channels=js.ncol,
         root_line=root_line,
     )
 
@@ -191,7 +217,7 @@ class BVH(NamedTuple):
 def read_bvh(path: str | os.PathLike) -> BVH:
     """Parse a BVH file.  Raises ValueError naming the file, line and field on bad input."""
     path = str(path)
-    lines = _lines(path)
+    lines = read_lines(path)
     motion_idx = next((i for i, l in enumerate(lines) if l.strip().upper() == "MOTION"), None)
     if motion_idx is None:
         raise ValueError(f"{path}:{len(lines)}: MOTION: section missing (file truncated?)")
@@ -213,7 +239,7 @@ def read_bvh(path: str | os.PathLike) -> BVH:
     dt_tok = l_t.split(":", 1)[1].split()
     if len(dt_tok) != 1:
         raise ValueError(f"{path}:{ln_t}: Frame Time: expected one number, got {len(dt_tok)} values")
-    (dt,) = _floats(path, ln_t, "Frame Time", dt_tok)
+    (dt,) = floats(path, ln_t, "Frame Time", dt_tok)
     if not dt > 0 or not np.isfinite(1.0 / dt):
         raise ValueError(f"{path}:{ln_t}: Frame Time: must be a positive number of seconds, got {dt_tok[0]!r}")
     data = rest[2:]
@@ -230,21 +256,19 @@ def read_bvh(path: str | os.PathLike) -> BVH:
                 f"{path}:{ln}: frame values: expected {hier.n_channels} values, got {len(s)}" + cut_hint(lines, ln)
             )
     try:
-        frames = np.array(split, dtype=np.float64)
+        frames = np.array(split, dtype=np.float64)  # all frames at once; `parse_number` names a fault
     except ValueError:
         for (ln, _), s in zip(data, split):
             for k, t in enumerate(s):
-                try:
-                    float(t)
-                except ValueError:
+                if parse_number(t, limit=None)[1] == NON_NUMERIC:
                     raise ValueError(
-                        f"{path}:{ln}: frame values: non-numeric value {t!r} in column {k + 1}" + cut_hint(lines, ln)
+                        f"{path}:{ln}: frame values: {NON_NUMERIC} value {t!r} in column {k + 1}" + cut_hint(lines, ln)
                     ) from None
         raise  # pragma: no cover
     bad = ~np.isfinite(frames) | (np.abs(frames) > ABSURD)
     if bad.any():
         r, k = (int(i) for i in np.argwhere(bad)[0])
-        kind = "non-finite" if not np.isfinite(frames[r, k]) else "absurd"
+        kind = NON_FINITE if not np.isfinite(frames[r, k]) else TOO_LARGE
         raise ValueError(f"{path}:{data[r][0]}: frame values: {kind} value {split[r][k]!r} in column {k + 1}")
     return BVH(hierarchy=hier, frames=frames, frame_time=dt, source=path)
 

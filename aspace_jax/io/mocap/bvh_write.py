@@ -55,8 +55,8 @@ import numpy as np
 from aspace_jax.core import body
 from aspace_jax.core.files import atomic_write
 from aspace_jax.io.mocap import conventions
-from aspace_jax.io.mocap.asf_amc import ABSURD
 from aspace_jax.io.mocap.bvh import CGSPEED_SCALE
+from aspace_jax.io.text import ABSURD
 
 # Shortest limb (m) that still has a direction; shorter ones cannot be aimed.
 MIN_LIMB = 1e-9
@@ -188,6 +188,145 @@ def _fmt(v) -> str:
     return f"{round(float(v), 8) + 0.0:.8f}"
 
 
+def _file_scale(scale, units) -> float:
+    """Metres per file unit from ``scale`` or ``units`` (default the cgspeed unit)."""
+    if scale is not None and units is not None:
+        raise ValueError("write_bvh: give scale= (metres per unit) or units=, not both")
+    if units is not None:
+        scale = conventions.unit_scale(units, "write_bvh: ")[1]
+    elif scale is None:
+        scale = CGSPEED_SCALE
+    return scale
+
+
+def _naming(convention: str, prefix):
+    """(the convention's renaming of the writer's joint names, the prefix) to write."""
+    if convention not in conventions.CONVENTIONS:
+        raise ValueError(
+            f"write_bvh: convention: unknown {convention!r} (expected {', '.join(conventions.CONVENTIONS)})"
+        )
+    conv = conventions.CONVENTIONS[convention]
+    pre = conv.write_prefix if prefix is None else prefix
+    if not isinstance(pre, str) or any(c.isspace() or c in "{}" for c in pre):
+        raise ValueError(f"write_bvh: prefix: expected a string without spaces or braces, got {pre!r}")
+    return conv.write_names, pre
+
+
+def _rest_offsets(pts, scale: float, rigid: bool):
+    """Rest offsets (3,) of every joint (file units): the first frame's distance from its
+    parent's point along its rest axis; and the position channels (T,3) of the joints
+    ending a limb whose length changes (none when ``rigid``)."""
+    by_name = {jt.name: jt for jt in _SKELETON}
+    offsets = {}
+    stretch = {}  # joint -> (T,3) position channels (file units), for limbs that change length
+    for jt in _SKELETON:
+        offsets[jt.name] = np.zeros(3)
+        if jt.parent is None or not jt.rest_axis.any():
+            continue
+        par = by_name[jt.parent]
+        d0 = float(np.linalg.norm(pts[jt.at][0] - pts[par.at][0]))
+        if d0 < MIN_LIMB:
+            raise ValueError(
+                f"write_bvh: frame 0: limb {_AIM_LIMB[par.name]} has zero length; its rest offset has no direction"
+            )
+        offsets[jt.name] = jt.rest_axis * d0 / scale
+        # the length that matters is the whole aimed limb's (for Head: neck to head, of
+        # which Head sits half-way in the rest pose)
+        L = np.linalg.norm(pts[par.aim] - pts[par.at], axis=-1)
+        if not rigid and float(np.abs(L - L[0]).max()) > LENGTH_TOL:
+            stretch[jt.name] = (L - L[0])[:, None] * jt.rest_axis / scale
+    return offsets, stretch
+
+
+def _end_sites(pts, scale: float) -> dict:
+    """End Site offsets (3,) (file units) of the joints that end the hierarchy."""
+    end_sites = {}
+    for jt in _SKELETON:
+        if jt.end_site == "zero":
+            end_sites[jt.name] = np.zeros(3)  # the body has no toes or fingers
+        elif jt.end_site == "neck":
+            # Head sits half-way along the neck limb; the reader's head is Head plus half
+            # the End Site offset, so the End Site is one neck length further up
+            end_sites[jt.name] = _Y * float(np.linalg.norm(pts["head"][0] - pts["neck"][0])) / scale
+    return end_sites
+
+
+def _local_rotations(pts, T: int) -> dict:
+    """Every joint's rotation (T,3,3) in its parent's frame, parent before child: a joint
+    with an aim turns its moving child's rest offset onto the current limb."""
+    children = {jt.name: [c for c in _SKELETON if c.parent == jt.name] for jt in _SKELETON}
+    moving = {jt.name: next(c for c in children[jt.name] if c.rest_axis.any()) for jt in _SKELETON if jt.aim}
+    world = {}
+    local = {}
+    eye = np.broadcast_to(np.eye(3), (T, 3, 3))
+    for jt in _SKELETON:
+        Wp = world[jt.parent] if jt.parent else eye
+        if jt.aim is None:
+            R = eye
+        else:
+            d = pts[jt.aim] - pts[jt.at]
+            n = np.linalg.norm(d, axis=-1)
+            if np.any(n < MIN_LIMB):
+                t = int(np.argmax(n < MIN_LIMB))
+                raise ValueError(
+                    f"write_bvh: frame {t}: limb {_AIM_LIMB[jt.name]} has zero length; it has no direction"
+                )
+            target = np.einsum("tji,tj->ti", Wp, d / n[:, None])  # Wpᵀ d: in the parent's frame
+            R = _align(moving[jt.name].rest_axis, target)
+        local[jt.name] = R
+        world[jt.name] = Wp @ R
+    return local
+
+
+class _Layout(NamedTuple):
+    """What `_emit` writes: the file's names of the joints, the change of basis C (world
+    Y-up -> file axes), metres per unit, the skeleton points (T,3), rest offsets, position
+    channels, End Sites and local rotations of every joint; children by parent."""
+
+    names: dict
+    C: np.ndarray
+    scale: float
+    pts: dict
+    offsets: dict
+    stretch: dict
+    end_sites: dict
+    local: dict
+    children: dict
+
+
+def _emit(jt: _Joint, depth: int, lay: _Layout, lines: list, cols: list) -> None:
+    """The hierarchy lines of ``jt`` and its children, appended to ``lines``; their frame
+    columns (T,k), in file order, appended to ``cols``."""
+    ind = "  " * depth
+    C = lay.C
+    # a change of basis C turns every vector (v -> C v) and rotation (R -> C R Cᵀ)
+    if jt.parent is None:
+        lines.append(f"{ind}ROOT {lay.names[jt.name]}")
+        chans = "CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation"
+        cols.append(lay.pts[jt.at] @ C.T / lay.scale)
+    elif jt.name in lay.stretch:
+        lines.append(f"{ind}JOINT {lay.names[jt.name]}")
+        chans = "CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation"
+        cols.append(lay.stretch[jt.name] @ C.T)
+    else:
+        lines.append(f"{ind}JOINT {lay.names[jt.name]}")
+        chans = "CHANNELS 3 Zrotation Yrotation Xrotation"
+    cols.append(_euler_zyx(C @ lay.local[jt.name] @ C.T))
+    lines.extend([ind + "{", f"{ind}  OFFSET {' '.join(map(_fmt, C @ lay.offsets[jt.name]))}", f"{ind}  {chans}"])
+    for c in lay.children[jt.name]:
+        _emit(c, depth + 1, lay, lines, cols)
+    if jt.name in lay.end_sites:
+        lines.extend(
+            [
+                f"{ind}  End Site",
+                f"{ind}  {{",
+                f"{ind}    OFFSET {' '.join(map(_fmt, C @ lay.end_sites[jt.name]))}",
+                f"{ind}  }}",
+            ]
+        )
+    lines.append(ind + "}")
+
+
 def write_bvh(
     path,
     joints,
@@ -220,116 +359,30 @@ def write_bvh(
     named).  Written all at once (`data.atomic_write`).
     """
 
-    if scale is not None and units is not None:
-        raise ValueError("write_bvh: give scale= (metres per unit) or units=, not both")
-    if units is not None:
-        scale = conventions.unit_scale(units, "write_bvh: ")[1]
-    elif scale is None:
-        scale = CGSPEED_SCALE
-    if convention not in conventions.CONVENTIONS:
-        raise ValueError(
-            f"write_bvh: convention: unknown {convention!r} (expected {', '.join(conventions.CONVENTIONS)})"
-        )
-    conv = conventions.CONVENTIONS[convention]
-    pre = conv.write_prefix if prefix is None else prefix
-    if not isinstance(pre, str) or any(c.isspace() or c in "{}" for c in pre):
-        raise ValueError(f"write_bvh: prefix: expected a string without spaces or braces, got {pre!r}")
+    scale = _file_scale(scale, units)
+    renames, pre = _naming(convention, prefix)
     up = conventions.check_up(up, "write_bvh: ")
     C = np.eye(3) if up == "y" else conventions.Z_TO_Y.T  # world Y-up -> file axes
-
-    def name_of(jt):
-        return pre + conv.write_names.get(jt.name, jt.name)
-
     j = _check(joints, fps, scale)
     T = j.shape[0]
     pts = _points(j)
-    by_name = {jt.name: jt for jt in _SKELETON}
-    children = {jt.name: [c for c in _SKELETON if c.parent == jt.name] for jt in _SKELETON}
-    moving = {jt.name: next(c for c in children[jt.name] if c.rest_axis.any()) for jt in _SKELETON if jt.aim}
-
-    # rest offsets (file units): the first frame's distance from the parent's point
-    offsets = {}
-    stretch = {}  # joint -> (T,3) position channels (file units), for limbs that change length
-    for jt in _SKELETON:
-        offsets[jt.name] = np.zeros(3)
-        if jt.parent is None or not jt.rest_axis.any():
-            continue
-        par = by_name[jt.parent]
-        d0 = float(np.linalg.norm(pts[jt.at][0] - pts[par.at][0]))
-        if d0 < MIN_LIMB:
-            raise ValueError(
-                f"write_bvh: frame 0: limb {_AIM_LIMB[par.name]} has zero length; its rest offset has no direction"
-            )
-        offsets[jt.name] = jt.rest_axis * d0 / scale
-        # the length that matters is the whole aimed limb's (for Head: neck to head, of
-        # which Head sits half-way in the rest pose)
-        L = np.linalg.norm(pts[par.aim] - pts[par.at], axis=-1)
-        if not rigid and float(np.abs(L - L[0]).max()) > LENGTH_TOL:
-            stretch[jt.name] = (L - L[0])[:, None] * jt.rest_axis / scale
-    end_sites = {}
-    for jt in _SKELETON:
-        if jt.end_site == "zero":
-            end_sites[jt.name] = np.zeros(3)  # the body has no toes or fingers
-        elif jt.end_site == "neck":
-            # Head sits half-way along the neck limb; the reader's head is Head plus half
-            # the End Site offset, so the End Site is one neck length further up
-            end_sites[jt.name] = _Y * float(np.linalg.norm(pts["head"][0] - pts["neck"][0])) / scale
-
-    # rotations, parent before child: a joint with an aim turns its moving child's rest
-    # offset onto the current limb, expressed in its parent's frame
-    world = {}
-    local = {}
-    eye = np.broadcast_to(np.eye(3), (T, 3, 3))
-    for jt in _SKELETON:
-        Wp = world[jt.parent] if jt.parent else eye
-        if jt.aim is None:
-            R = eye
-        else:
-            d = pts[jt.aim] - pts[jt.at]
-            n = np.linalg.norm(d, axis=-1)
-            if np.any(n < MIN_LIMB):
-                t = int(np.argmax(n < MIN_LIMB))
-                raise ValueError(
-                    f"write_bvh: frame {t}: limb {_AIM_LIMB[jt.name]} has zero length; it has no direction"
-                )
-            target = np.einsum("tji,tj->ti", Wp, d / n[:, None])  # Wpᵀ d: in the parent's frame
-            R = _align(moving[jt.name].rest_axis, target)
-        local[jt.name] = R
-        world[jt.name] = Wp @ R
-
+    offsets, stretch = _rest_offsets(pts, scale, rigid)
+    end_sites = _end_sites(pts, scale)
+    local = _local_rotations(pts, T)
+    lay = _Layout(
+        names={jt.name: pre + renames.get(jt.name, jt.name) for jt in _SKELETON},
+        C=C,
+        scale=scale,
+        pts=pts,
+        offsets=offsets,
+        stretch=stretch,
+        end_sites=end_sites,
+        local=local,
+        children={jt.name: [c for c in _SKELETON if c.parent == jt.name] for jt in _SKELETON},
+    )
     lines = ["HIERARCHY"]
     cols = []
-
-    def emit(jt, depth):
-        ind = "  " * depth
-        # a change of basis C turns every vector (v -> C v) and rotation (R -> C R Cᵀ)
-        if jt.parent is None:
-            lines.append(f"{ind}ROOT {name_of(jt)}")
-            chans = "CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation"
-            cols.append(pts[jt.at] @ C.T / scale)
-        elif jt.name in stretch:
-            lines.append(f"{ind}JOINT {name_of(jt)}")
-            chans = "CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation"
-            cols.append(stretch[jt.name] @ C.T)
-        else:
-            lines.append(f"{ind}JOINT {name_of(jt)}")
-            chans = "CHANNELS 3 Zrotation Yrotation Xrotation"
-        cols.append(_euler_zyx(C @ local[jt.name] @ C.T))
-        lines.extend([ind + "{", f"{ind}  OFFSET {' '.join(map(_fmt, C @ offsets[jt.name]))}", f"{ind}  {chans}"])
-        for c in children[jt.name]:
-            emit(c, depth + 1)
-        if jt.name in end_sites:
-            lines.extend(
-                [
-                    f"{ind}  End Site",
-                    f"{ind}  {{",
-                    f"{ind}    OFFSET {' '.join(map(_fmt, C @ end_sites[jt.name]))}",
-                    f"{ind}  }}",
-                ]
-            )
-        lines.append(ind + "}")
-
-    emit(_SKELETON[0], 0)
+    _emit(_SKELETON[0], 0, lay, lines, cols)
     values = np.concatenate(cols, axis=1)  # (T, channels) in file order
     lines += ["MOTION", f"Frames: {T}", f"Frame Time: {1.0 / float(fps):.10f}"]
     lines += [" ".join(map(_fmt, row)) for row in values]

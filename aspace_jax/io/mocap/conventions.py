@@ -29,13 +29,13 @@ from __future__ import annotations
 import math
 import os
 import re
-import tomllib
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
 from aspace_jax.core import body
+from aspace_jax.core.files import read_toml
 from aspace_jax.io.mocap.asf_amc import INCH
 
 #: CMU/cgspeed BVH unit: the ASF length unit of the CMU skeletons (1/0.45 inch)
@@ -321,11 +321,7 @@ def read_joint_map(spec) -> tuple[dict, str]:
     p = Path(os.fspath(spec))
     if not p.is_file():
         raise FileNotFoundError(f"joint map {p}: no such file")
-    try:
-        with open(p, "rb") as fh:
-            return tomllib.load(fh), str(p)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{p}: joint map: not valid TOML ({exc})") from None
+    return read_toml(p, "joint map"), str(p)
 
 
 def user_match(names, spec, where: str = "") -> Match:

@@ -1,5 +1,5 @@
-"""The `Motion` record, the performance frame (fig. 4.2) and walking-cycle segmentation
-(§4.1.2).
+"""The `Motion` record, the performance frame (fig. 4.2), walking-cycle segmentation
+(§4.1.2) and resampling in time (`resample`).
 
 A `Motion` holds the 15 joints of the body model (`body`) for every frame, in metres. `load` in this
 package returns it in the performance frame; `load_world` keeps the capture's world frame
@@ -8,6 +8,7 @@ package returns it in the performance frame; `load_world` keeps the capture's wo
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -263,3 +264,38 @@ def motion_span(joints_world, fps: float, *, max_speed: float = MAX_JOINT_SPEED,
         kinds = sorted({_frame_kind(j[t]) for t in range(stop, T)})
         reasons.append(f"last {T - stop} frame(s) cut: not motion ({'; '.join(kinds)})")
     return Span(start, stop, tuple(reasons))
+
+
+# ---------------------------------------------------------------- resampling in time
+
+
+def check_fps(fn: str, name: str, v) -> float:
+    """A frame rate argument ``name`` of function ``fn`` as a float; ValueError unless it
+    is a positive finite number (not a bool)."""
+    if (
+        isinstance(v, bool)
+        or not isinstance(v, (int, float, np.integer, np.floating))
+        or not math.isfinite(float(v))
+        or not float(v) > 0
+    ):
+        raise ValueError(f"{fn}: {name} must be a positive number, got {v!r}")
+    return float(v)
+
+
+def resample(joints, fps_in: float, fps_out: float):
+    """Linear interpolation in time from ``fps_in`` to ``fps_out``.  joints (T,…) ->
+    (T',…), frame k at time k / fps_out, for every such time within the input's span
+    [0, (T−1)/fps_in]; T' = ⌊(T−1)·fps_out/fps_in⌋ + 1."""
+    j = np.asarray(joints, dtype=np.float64)
+    if j.ndim == 0 or j.shape[0] == 0:
+        raise ValueError(f"resample: joints must have shape (T,…) with T >= 1, got {j.shape}")
+    ratio = check_fps("resample", "fps_in", fps_in) / check_fps("resample", "fps_out", fps_out)
+    T = j.shape[0]
+    if T == 1:
+        return j.copy()
+    # the small margin keeps the last frame when (T−1)·fps_out/fps_in is an integer up to rounding
+    n = int(math.floor((T - 1) / ratio + 1e-9)) + 1
+    s = np.arange(n) * ratio  # fractional input frame of each output frame
+    i0 = np.clip(np.floor(s).astype(np.int64), 0, max(T - 2, 0))
+    w = (s - i0).reshape((n,) + (1,) * (j.ndim - 1))
+    return (1.0 - w) * j[i0] + w * j[i0 + 1]
