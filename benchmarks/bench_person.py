@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from aspace_jax import tracker  # noqa: E402
 from aspace_jax.datasets import catalogued as datasets
-from aspace_jax.prior import action_model
+from aspace_jax.prior import from_motions
 from aspace_jax.tracker import TrackerConfig, TrackerParams, person  # noqa: E402
 
 
@@ -42,7 +42,7 @@ def with_person(key, model, init, obs, ctxs, config, params):
 
 def problem(frames: int):
     cyc = datasets.action_cycles("walk", synthetic_fallback=True)
-    model, _ = action_model.learn_from_motions(cyc.joints, b=10, d=10, subjects=cyc.subject)
+    model, _ = from_motions.learn_from_motions(cyc.joints, b=10, d=10, subjects=cyc.subject)
     if cyc.source.startswith("cmu"):
         gt, name = datasets.test_sequence("S2").joints, "S2"
     else:

@@ -11,7 +11,7 @@ sequence, model from its training trials), else the synthetic walker.  float32.
         [--repeats 3] [--batch 30 --batch-n 500 --batch-frames 0]
         [--actions walk,run] [--rates 0.6,0.8,1,1.25,1.6] [--b-other 3]
 
---actions: a model of several actions in one nested aSpace (`action_model.learn_actions`,
+--actions: a model of several actions in one nested aSpace (`from_motions.learn_actions`,
 b 5 for the first, --b-other (3) for each other) instead of the walking model; --rates: the
 playback rates of the match (`TrackerConfig.rates`).
 
@@ -38,7 +38,7 @@ from aspace_jax import tracker  # noqa: E402
 from aspace_jax.core import aspace, body, camera
 from aspace_jax.core import metrics as evaluate
 from aspace_jax.datasets import synthetic
-from aspace_jax.prior import action_model
+from aspace_jax.prior import from_motions
 from aspace_jax.tracker import TrackerConfig, TrackerParams  # noqa: E402
 
 
@@ -92,15 +92,15 @@ def load_problem(actions=("walk",), b_other: int = 3):
             test = datasets.test_sequence("S1", root)
             if len(actions) > 1:
                 cyc = {a: list(datasets.action_cycles(a, root, split="train", min_cycles=2).joints) for a in actions}
-                model, _ = action_model.learn_actions(cyc, b=[5] + [b_other] * (len(actions) - 1), d=10)
+                model, _ = from_motions.learn_actions(cyc, b=[5] + [b_other] * (len(actions) - 1), d=10)
                 return model, np.asarray(test.joints), f"cmu S1, model of {'+'.join(actions)}"
             train = datasets.action_cycles("walk", root, split="train")
-            model, _ = action_model.learn_from_motions(train.joints, b=5, d=10)
+            model, _ = from_motions.learn_from_motions(train.joints, b=5, d=10)
             return model, np.asarray(test.joints), "cmu S1"
     except Exception as e:  # fall back to synthetic data, saying why
         print(f"# real data not used ({type(e).__name__}: {e}); synthetic walker instead")
     motions = synthetic.walker(seed=0, n_subjects=3, n_cycles=4, trials_per_subject=2)
-    model, _ = action_model.learn_from_motions(motions[0::2], b=5, d=10)
+    model, _ = from_motions.learn_from_motions(motions[0::2], b=5, d=10)
     return model, np.asarray(motions[1].joints), "synthetic"
 
 

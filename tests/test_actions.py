@@ -1,4 +1,4 @@
-"""Models of several actions (`action_model.combine`, segments) and playback rates
+"""Models of several actions (`combined.combine`, segments) and playback rates
 (`TrackerConfig.rates`), each against a plain NumPy reference written here.
 
 The references never call the function they check: frames, windows and positions are
@@ -18,7 +18,7 @@ from aspace_jax.core import aspace, body, camera
 from aspace_jax.core.aspace import ASpace
 from aspace_jax.datasets import synthetic
 from aspace_jax.prior import action_model as am
-from aspace_jax.prior import matching
+from aspace_jax.prior import combined, frame_index, frame_rate, matching, model_file
 from aspace_jax.tracker import (
     TrackerConfig,
     TrackerParams,
@@ -132,7 +132,7 @@ def pair():
     space = make_space(B)
     walk = make_model(7, B, DWIN, True, space, seed=1)
     reach = make_model(5, B, DWIN, False, space, seed=2)
-    return walk, reach, am.combine([walk, reach], ["walk", "reach"]), segs_of([7, 5], [True, False])
+    return walk, reach, combined.combine([walk, reach], ["walk", "reach"]), segs_of([7, 5], [True, False])
 
 
 # ----------------------------------------------------------------------------- 1. frame rules
@@ -153,16 +153,16 @@ def test_successor_predecessor_offset_stay_inside_each_action(pair):
     def rules(m, walk, reach):
         ii = jnp.arange(12)
         return dict(
-            nxt=am.successor(m, ii),
-            prev=am.predecessor(m, ii),
-            off={k: am.offset_frames(m, ii, k) for k in KS},
-            grid=am.offset_frames(m, ii[:, None], jnp.asarray(ks)[None, :]),
-            action=am.frame_action(m, ii),
-            walk_action=am.frame_action(walk, ii[:7]),
-            seg=am.frame_segments(m, ii),
-            walk_next=am.successor(walk, ii[:7]),
-            reach_prev=am.predecessor(reach, ii[:5]),
-            reach_off=am.offset_frames(reach, ii[:5], 2),
+            nxt=frame_index.successor(m, ii),
+            prev=frame_index.predecessor(m, ii),
+            off={k: frame_index.offset_frames(m, ii, k) for k in KS},
+            grid=frame_index.offset_frames(m, ii[:, None], jnp.asarray(ks)[None, :]),
+            action=frame_index.frame_action(m, ii),
+            walk_action=frame_index.frame_action(walk, ii[:7]),
+            seg=frame_index.frame_segments(m, ii),
+            walk_next=frame_index.successor(walk, ii[:7]),
+            reach_prev=frame_index.predecessor(reach, ii[:5]),
+            reach_off=frame_index.offset_frames(reach, ii[:5], 2),
         )
 
     got = jax.tree_util.tree_map(np.asarray, rules(m, walk, reach))
@@ -243,16 +243,16 @@ def test_fractional_positions_and_window_postures_match_interpolation(pair):
 
     @jax.jit
     def positions(m, i, off):
-        i0, i1, w = am.fractional_frames(m, i, off)
+        i0, i1, w = frame_index.fractional_frames(m, i, off)
         ii = jnp.arange(12)
         whole = {}
         for k in WHOLE:
-            f0, f1, fw = am.fractional_frames(m, ii, float(k))
-            whole[k] = (f0, fw, am.at_position(m.mean, f0, f1, fw), am.offset_frames(m, ii, k))
+            f0, f1, fw = frame_index.fractional_frames(m, ii, float(k))
+            whole[k] = (f0, fw, frame_index.at_position(m.mean, f0, f1, fw), frame_index.offset_frames(m, ii, k))
         return dict(
             pos=(i0, i1, w),
-            mean=am.at_position(m.mean, i0, i1, w),
-            chol=am.at_position(m.noise_chol, i0, i1, w),
+            mean=frame_index.at_position(m.mean, i0, i1, w),
+            chol=frame_index.at_position(m.noise_chol, i0, i1, w),
             whole=whole,
             win={(d, r): matching.window_postures(m, d, r) for d in (4,) for r in WRATES + (1.0,)},
             idx={d: matching.window_indices(m, d) for d in (4,)},
@@ -287,7 +287,11 @@ def test_fractional_positions_and_window_postures_match_interpolation(pair):
 def test_fractional_position_just_below_zero_wraps_to_the_first_frame(pair):
     walk, reach, m, segs = pair
     off = -(1.0 + 2.0**-52)  # from frame 1: position −2.2e−16, i.e. frame 0 for all purposes
-    got = jax.jit(lambda m: am.at_position(m.mean, *am.fractional_frames(m, jnp.asarray([1]), jnp.asarray([off]))))(m)
+    got = jax.jit(
+        lambda m: frame_index.at_position(
+            m.mean, *frame_index.fractional_frames(m, jnp.asarray([1]), jnp.asarray([off]))
+        )
+    )(m)
     np.testing.assert_allclose(np.asarray(got)[0], np.asarray(m.mean)[0], atol=1e-12)
 
 
@@ -313,7 +317,7 @@ def test_propagate_rate_matches_reference(pair):
         new, pos = dynamics.propagate_rate(m, phi, i, rate, z, 0.7)
         one = dynamics.propagate_rate(m, phi1, jnp.arange(12), jnp.ones(12), z1, 0.7)
         old = dynamics.propagate(m, phi1, jnp.arange(12), z1, 0.7)
-        return new, am.at_position(m.mean, *pos), one, old
+        return new, frame_index.at_position(m.mean, *pos), one, old
 
     new, at, one, old = jax.tree_util.tree_map(np.asarray, prop(m, *map(jnp.asarray, (phi, i, rate, z, phi1, z1))))
     for n in range(M):
@@ -333,7 +337,7 @@ def test_an_action_moves_only_in_its_own_directions(pair):
     ψ̄ in the others; the reach (dims 3) moves in all.  By hand: eq. 5.6 (and its
     playback-rate form) in the free directions, ψ̄ at the position reached elsewhere."""
     walk, reach, _, segs = pair
-    m = am.combine([walk, reach], ["walk", "reach"], dims=[1, 3])
+    m = combined.combine([walk, reach], ["walk", "reach"], dims=[1, 3])
     rng = np.random.default_rng(12)
     M = 40
     mean, chol = np.asarray(m.mean), np.asarray(m.noise_chol)
@@ -368,7 +372,7 @@ def test_the_posture_filter_skips_the_directions_an_action_does_not_move_in(pair
     # σ = 0 in the walk's fixed directions: checked, every walk prediction would be rejected
     sig = np.asarray(walk.sigma).copy()
     sig[:, 1:] = 0.0
-    m = am.combine([walk._replace(sigma=jnp.asarray(sig)), reach], ["walk", "reach"], dims=[1, 3])
+    m = combined.combine([walk._replace(sigma=jnp.asarray(sig)), reach], ["walk", "reach"], dims=[1, 3])
     rng = np.random.default_rng(14)
     M = 300
     mean, sigma = np.asarray(m.mean), np.asarray(m.sigma)
@@ -378,8 +382,8 @@ def test_the_posture_filter_skips_the_directions_an_action_does_not_move_in(pair
 
     @jax.jit
     def both(m, phi_rate, phi_one, i, rate):
-        pos = am.fractional_frames(m, i, rate)
-        nxt = am.successor(m, i)
+        pos = frame_index.fractional_frames(m, i, rate)
+        nxt = frame_index.successor(m, i)
         return posture_filter.accept_at(m, phi_rate, pos, k, 3), posture_filter.accept(m, phi_one, nxt, k, 3)
 
     mu = np.stack([ref_interp(mean, a, r, segs) for a, r in zip(i, rate)])
@@ -413,7 +417,7 @@ def test_accept_at_matches_reference(pair):
 
     @jax.jit
     def accept(m, phi, i, rate):
-        pos = am.fractional_frames(m, i, rate)
+        pos = frame_index.fractional_frames(m, i, rate)
         return {bf: posture_filter.accept_at(m, phi, pos, k, bf) for bf in (0, 1, 2, 3)}
 
     got = jax.tree_util.tree_map(np.asarray, accept(m, jnp.asarray(phi), jnp.asarray(i), jnp.asarray(rate)))
@@ -449,15 +453,15 @@ def test_combine_split_select(pair):
     np.testing.assert_array_equal(seg.length, [7, 5])
     np.testing.assert_array_equal(seg.cyclic, [True, False])
     assert tuple(seg.names) == ("walk", "reach")
-    parts = am.split(m)
+    parts = combined.split(m)
     assert len(parts) == 2
     for orig, part in zip((walk, reach), parts):
         _fields_equal(orig, part)
         assert part.segments is None
         np.testing.assert_array_equal(part.generic_cov, m.generic_cov)
-    _fields_equal(am.select(m, "reach"), reach)
-    _fields_equal(am.select(m, "walk"), walk)
-    again = am.combine(parts, m.action_names)
+    _fields_equal(combined.select(m, "reach"), reach)
+    _fields_equal(combined.select(m, "walk"), walk)
+    again = combined.combine(parts, m.action_names)
     _fields_equal(
         again,
         m,
@@ -465,44 +469,46 @@ def test_combine_split_select(pair):
     )
     for a, b_ in zip(again.segments[:4], m.segments[:4]):
         np.testing.assert_array_equal(a, b_)
-    assert am.split(walk) == [walk]
+    assert combined.split(walk) == [walk]
     # a model of several actions passes through jit (the names are static)
     np.testing.assert_array_equal(
-        jax.jit(lambda mm: am.successor(mm, jnp.arange(12)))(m), am.successor(m, np.arange(12))
+        jax.jit(lambda mm: frame_index.successor(mm, jnp.arange(12)))(m), frame_index.successor(m, np.arange(12))
     )
 
     with pytest.raises(ValueError, match="aSpace"):
-        am.combine([walk, make_model(5, B, DWIN, False, make_space(B, seed=9), seed=3)], ["a", "b"])
+        combined.combine([walk, make_model(5, B, DWIN, False, make_space(B, seed=9), seed=3)], ["a", "b"])
     with pytest.raises(ValueError, match="distinct"):
-        am.combine([walk, reach], ["a", "a"])
+        combined.combine([walk, reach], ["a", "a"])
     with pytest.raises(ValueError, match="one name per model"):
-        am.combine([walk, reach], ["a"])
+        combined.combine([walk, reach], ["a"])
     with pytest.raises(ValueError, match="several actions"):
-        am.combine([m, reach], ["a", "b"])
+        combined.combine([m, reach], ["a", "b"])
     with pytest.raises(ValueError, match="d="):
-        am.combine([walk, reach._replace(d=jnp.asarray(DWIN + 1))], ["a", "b"])
+        combined.combine([walk, reach._replace(d=jnp.asarray(DWIN + 1))], ["a", "b"])
     with pytest.raises(ValueError, match="walk"):
-        am.select(m, "run")
-    assert m.segments.dims is None and am.free_dims(m, jnp.arange(12)) is None
-    dm = am.combine([walk, reach], ["walk", "reach"], dims=[2, 3])
+        combined.select(m, "run")
+    assert m.segments.dims is None and frame_index.free_dims(m, jnp.arange(12)) is None
+    dm = combined.combine([walk, reach], ["walk", "reach"], dims=[2, 3])
     np.testing.assert_array_equal(
-        am.free_dims(dm, jnp.array([0, 6, 7, 11])), [[1, 1, 0], [1, 1, 0], [1, 1, 1], [1, 1, 1]]
+        frame_index.free_dims(dm, jnp.array([0, 6, 7, 11])), [[1, 1, 0], [1, 1, 0], [1, 1, 1], [1, 1, 1]]
     )
     for bad in ([2], [0, 3], [2, 4]):
         with pytest.raises(ValueError, match="dims"):
-            am.combine([walk, reach], ["walk", "reach"], dims=bad)
+            combined.combine([walk, reach], ["walk", "reach"], dims=bad)
 
 
 def test_resample_rate_of_a_combined_model_is_per_action(pair):
     walk, reach, m, segs = pair
-    r = am.resample_rate(m, 60.0)
+    r = frame_rate.resample_rate(m, 60.0)
     assert r.action_names == ("walk", "reach")
     for name, orig in (("walk", walk), ("reach", reach)):
-        want = am.resample_rate(orig, 60.0)
-        got = am.select(r, name)
+        want = frame_rate.resample_rate(orig, 60.0)
+        got = combined.select(r, name)
         for f in ("mean", "sigma", "direction", "noise_cov", "noise_chol", "cyclic", "d", "fps"):
             np.testing.assert_allclose(np.asarray(getattr(got, f)), np.asarray(getattr(want, f)), atol=1e-12, err_msg=f)
-    np.testing.assert_array_equal(r.segments.length, [am.resample_rate(walk, 60.0).F, am.resample_rate(reach, 60.0).F])
+    np.testing.assert_array_equal(
+        r.segments.length, [frame_rate.resample_rate(walk, 60.0).F, frame_rate.resample_rate(reach, 60.0).F]
+    )
     np.testing.assert_array_equal(r.segments.cyclic, [True, False])
     # one step at 60 fps spans r = 2 old steps: the generic PF's covariance × r³ (the
     # combined model's, shared), the limb lengths unchanged
@@ -514,8 +520,8 @@ def test_resample_rate_of_a_combined_model_is_per_action(pair):
 def test_save_load_round_trip_and_bad_segments(pair, tmp_path):
     walk, reach, m, segs = pair
     path = tmp_path / "two.npz"
-    am.save(m, path)
-    back = am.load(path)
+    model_file.save(m, path)
+    back = model_file.load(path)
     _fields_equal(
         back,
         m,
@@ -524,10 +530,10 @@ def test_save_load_round_trip_and_bad_segments(pair, tmp_path):
     assert back.action_names == ("walk", "reach") and back.n_actions == 2
     for a, b_ in zip(back.segments[:4], m.segments[:4]):
         np.testing.assert_array_equal(a, b_)
-    np.testing.assert_array_equal(am.successor(back, np.arange(12)), am.successor(m, np.arange(12)))
+    np.testing.assert_array_equal(frame_index.successor(back, np.arange(12)), frame_index.successor(m, np.arange(12)))
     # one action: no segment fields written, none read back
-    am.save(walk, tmp_path / "one.npz")
-    assert am.load(tmp_path / "one.npz").segments is None
+    model_file.save(walk, tmp_path / "one.npz")
+    assert model_file.load(tmp_path / "one.npz").segments is None
     with np.load(tmp_path / "one.npz") as z:
         assert "seg_length" not in z.files
 
@@ -546,21 +552,23 @@ def test_save_load_round_trip_and_bad_segments(pair, tmp_path):
         return p
 
     with pytest.raises(ValueError, match="seg_length"):
-        am.load(write("short.npz", seg_length=np.array([7, 4], np.int32)))
+        model_file.load(write("short.npz", seg_length=np.array([7, 4], np.int32)))
     with pytest.raises(ValueError, match="seg_length"):
-        am.load(write("long.npz", seg_length=np.array([7, 6], np.int32)))
+        model_file.load(write("long.npz", seg_length=np.array([7, 6], np.int32)))
     with pytest.raises(ValueError, match="seg_length"):
-        am.load(write("shape.npz", seg_length=np.array([12], np.int32)))
+        model_file.load(write("shape.npz", seg_length=np.array([12], np.int32)))
     with pytest.raises(ValueError, match="action_names"):
-        am.load(write("names.npz", action_names=np.array(["a", "a"])))
+        model_file.load(write("names.npz", action_names=np.array(["a", "a"])))
     with pytest.raises(ValueError, match="seg_cyclic"):
-        am.load(write("missing.npz", seg_cyclic=None))
+        model_file.load(write("missing.npz", seg_cyclic=None))
     assert back.segments.dims is None and "seg_dims" not in arrays
 
     # the directions each action moves in are kept; a file without them moves in all
-    am.save(am.combine([walk, reach], ["walk", "reach"], dims=[2, 3]), tmp_path / "dims.npz")
-    np.testing.assert_array_equal(am.load(tmp_path / "dims.npz").segments.dims, [2, 3])
-    np.testing.assert_array_equal(am.resample_rate(am.load(tmp_path / "dims.npz"), 60.0).segments.dims, [2, 3])
+    model_file.save(combined.combine([walk, reach], ["walk", "reach"], dims=[2, 3]), tmp_path / "dims.npz")
+    np.testing.assert_array_equal(model_file.load(tmp_path / "dims.npz").segments.dims, [2, 3])
+    np.testing.assert_array_equal(
+        frame_rate.resample_rate(model_file.load(tmp_path / "dims.npz"), 60.0).segments.dims, [2, 3]
+    )
     for name, v in (
         ("dims0.npz", np.array([0, 3], np.int32)),
         ("dims4.npz", np.array([2, 4], np.int32)),
@@ -568,7 +576,7 @@ def test_save_load_round_trip_and_bad_segments(pair, tmp_path):
         ("dims_float.npz", np.array([2.0, 3.0])),
     ):
         with pytest.raises(ValueError, match="seg_dims"):
-            am.load(write(name, seg_dims=v))
+            model_file.load(write(name, seg_dims=v))
 
 
 # ----------------------------------------------------------------------------- 7. nested aSpace
@@ -623,7 +631,7 @@ def rate_draw():
     (eq. 5.4 with the window played at r) and of the shared parts shared_r(i)."""
     d, b = 3, 2
     space = make_space(b, seed=4)
-    m = am.combine(
+    m = combined.combine(
         [make_model(5, b, d, True, space, seed=21, scale=1.5), make_model(4, b, d, False, space, seed=22, scale=1.5)],
         ["a", "b"],
     )
@@ -929,7 +937,7 @@ def walks():
         bm = one(cycle + shift)
         xs = (cycle + shift)[np.arange(7, 7 + T) % F]
         data = (jnp.asarray(xs[:D_E2E]),) + observed(jnp.asarray(xs))
-        out[name] = (bm, am.combine([a, bm], ["walk", "shifted"]), xs, data)
+        out[name] = (bm, combined.combine([a, bm], ["walk", "shifted"]), xs, data)
     return out
 
 
@@ -1002,7 +1010,7 @@ def test_a_walk_particle_follows_the_mean_in_the_other_actions_directions(walks)
     particles move in all four."""
     cfg = TrackerConfig.defaults("pft", n_particles=64, d=D_E2E, max_rounds=8)
     bm, m, xs, data = walks["near"]
-    m = am.combine(am.split(m), m.action_names, dims=[2, 4])
+    m = combined.combine(combined.split(m), m.action_names, dims=[2, 4])
     final, _ = _track(jax.random.key(3), m, *data, cfg)
     win = np.asarray(final.aux["window"])
     phi, mean = np.asarray(final.particles), np.asarray(m.mean)
@@ -1037,4 +1045,4 @@ def test_keypoint_tracking_refuses_a_model_of_several_actions(pair):
     pts = np.zeros((5, 15, 2))
     with pytest.raises(ValueError, match=r"one action.*\['walk', 'reach'\].*select"):
         world.track(jax.random.key(0), m, pts, np.ones((5, 15)), camera.default_camera(1280, 720), 30.0)
-    assert am.select(m, "reach").segments is None
+    assert combined.select(m, "reach").segments is None

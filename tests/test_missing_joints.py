@@ -19,7 +19,7 @@ from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.datasets import synthetic
 from aspace_jax.evaluation.protocol import at_model_rate, track_test_sequence
 from aspace_jax.io import mocap
-from aspace_jax.prior import action_model, training
+from aspace_jax.prior import from_motions, model_file, training
 from aspace_jax.tracker import TrackerConfig, TrackerParams
 from aspace_jax.tracker import filter as filter_mod
 
@@ -112,7 +112,7 @@ def cmu(data_root):
     """A walking model from two training trials and the first 40 frames of S1 (every
     tracking below has 30 tracked frames, N = 64 and 2 runs: one compilation)."""
     cyc = datasets.motion_cycles(["16_15", "16_21"], data_root)
-    model, _ = action_model.learn_from_motions(cyc.joints, b=5, d=D)
+    model, _ = from_motions.learn_from_motions(cyc.joints, b=5, d=D)
     seq = datasets.test_sequence("S1", data_root)
     return model, seq._replace(joints=seq.joints[:40])
 
@@ -228,7 +228,7 @@ def test_cli_tracks_the_opensim_walk(cmu, opensim_walk, tmp_path, capsys):
     to 120, the head (no markers) neither observed nor scored."""
     model, _ = cmu
     path = tmp_path / "walk.npz"
-    action_model.save(model, path)
+    model_file.save(model, path)
     capsys.readouterr()
     assert (
         main(["track", "--model", str(path), "--test", str(opensim_walk), "--particles", "32", "--runs", "2", "--json"])
@@ -327,7 +327,7 @@ def test_train_cli_on_marker_files_names_what_it_leaves_out(tmp_path, capsys):
     assert out["source"] == "files" and out["fps"] == 120.0 and out["trials"] == ["holed", "whole"]
     assert len(out["skipped"]) == 1 and out["skipped"][0].startswith("holed: 1 cycle(s) skipped (frames ")
     assert "warning: cycle(s) left out of training: holed: 1 cycle(s)" in cap.err and "l_wrist missing" in cap.err
-    assert float(action_model.load(tmp_path / "m.npz").fps) == 120.0
+    assert float(model_file.load(tmp_path / "m.npz").fps) == 120.0
     headless = _pair_trc(tmp_path / "headless.trc", slow.joints, 100.0, skip=("head",))
     assert main(["train", str(headless), "--markerset", str(pairs), "-o", str(tmp_path / "n.npz")]) == 2
     err = capsys.readouterr().err

@@ -35,7 +35,7 @@ from aspace_jax.cli._common import (
 from aspace_jax.core.files import atomic_write
 from aspace_jax.datasets import catalogue
 from aspace_jax.datasets import catalogued as datasets
-from aspace_jax.prior import action_model
+from aspace_jax.prior import model_file
 from aspace_jax.tracker import TrackerConfig, TrackerParams
 from aspace_jax.tracker.differentiable import GradConfig
 from aspace_jax.tuning import fit as learn
@@ -117,7 +117,7 @@ def run(args) -> int:
         file=sys.stderr,
         flush=True,
     )
-    model = action_model.load(args.model)
+    model = model_file.load(args.model)
     holdout = holdout_subject(args.holdout, args.action)
     seqs, trials = learn.load_train_sequences(
         model,

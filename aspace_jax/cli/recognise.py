@@ -26,7 +26,7 @@ from aspace_jax.evaluation import recognition
 from aspace_jax.evaluation.protocol import unobserved_frames
 from aspace_jax.experiments.common import clean
 from aspace_jax.plots import actions as plots_actions
-from aspace_jax.prior import action_model
+from aspace_jax.prior import model_file
 
 #: the refusal of a model of one action
 ONE_ACTION = "recognise needs a model of several actions: train one with --actions walk,run"
@@ -120,7 +120,7 @@ def run(args) -> int:
     )
     with progress(4 if args.plot else 3, "recognise", every=0.0, heartbeat=HEARTBEAT_S, eta=False) as bar:
         bar.note("reading the model")
-        model = action_model.load(args.model)
+        model = model_file.load(args.model)
         if model.n_actions < 2:
             raise ValueError(f"--model {args.model}: {ONE_ACTION}")
         names = tuple(model.action_names)

@@ -24,7 +24,7 @@ from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.evaluation import misfit
 from aspace_jax.evaluation.protocol import at_model_rate, for_model, track_test_sequence, unobserved_frames
 from aspace_jax.plots import figures as plots
-from aspace_jax.prior import action_model
+from aspace_jax.prior import model_file
 from aspace_jax.tracker import TrackerConfig, TrackerParams
 from aspace_jax.tracker.person import PersonConfig, observes_enough
 from aspace_jax.tuning.calibration import AdaptConfig
@@ -281,7 +281,7 @@ def run(args) -> int:
     # the tracking is one compiled call: a heartbeat keeps the display alive while it runs
     with progress(4 if args.plot else 3, "track", every=0.0, heartbeat=HEARTBEAT_S, eta=False) as bar:
         bar.note("reading the model")
-        model = action_model.load(args.model)
+        model = model_file.load(args.model)
         bar.update(what=f"model read (b={int(model.b)}, d={int(model.d)})")
         seq = datasets.test_sequence(args.test, args.data, args.cycles, options=options)
         # resampled here, not only inside the tracking, so the fit check and the plot

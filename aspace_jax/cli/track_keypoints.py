@@ -13,7 +13,7 @@ from aspace_jax.core import camera as camera_mod
 from aspace_jax.io import keypoints
 from aspace_jax.io.mocap.bvh_write import write_bvh
 from aspace_jax.plots import world as plots_world
-from aspace_jax.prior import action_model
+from aspace_jax.prior import frame_rate, model_file
 from aspace_jax.tracker import TrackerConfig, TrackerParams
 from aspace_jax.world import driver as world
 
@@ -101,13 +101,13 @@ def run(args, rates=(1.0,)) -> int:
             "no --camera: assuming a level camera 1 m above the floor with f = "
             f"{max(args.image_size):g} px; the root, depth and height are only as good as that guess",
         )
-    model = action_model.load(args.model)
+    model = model_file.load(args.model)
     if model.lengths is None or model.fps is None:
         raise ValueError(
             f"{args.model}: the model has no body proportions or frame rate (fields 'lengths', "
             "'fps'); retrain it with 'aspace-jax train'"
         )
-    m = action_model.resample_rate(model, args.fps)
+    m = frame_rate.resample_rate(model, args.fps)
     config = TrackerConfig.defaults(
         args.tracker, n_particles=args.particles, d=int(m.d), reduction=world.REDUCTION, rates=rates
     )

@@ -49,7 +49,7 @@ import numpy as np
 from aspace_jax.core import aspace as aspace_mod
 from aspace_jax.core import body
 from aspace_jax.io import mocap
-from aspace_jax.prior import action_model
+from aspace_jax.prior import action_model, combined
 from aspace_jax.tracker import TrackerConfig, TrackerParams, track_sequence
 
 RATIO = 13.0
@@ -130,7 +130,7 @@ def mean_performances(model, cycles: int = 3, speed: float = 1.3) -> list:
         raise ValueError("model: has no limb lengths (trained before they were stored); retrain it")
     fps = float(model.fps) if model.fps is not None else action_model.DEFAULT_FPS
     out = []
-    for m in action_model.split(model):
+    for m in combined.split(model):
         x = np.asarray(m.mean)
         if bool(m.cyclic):
             x = np.tile(x, (int(cycles), 1))

@@ -1,6 +1,6 @@
 """Action recognition from a tracker's action posterior (several-action models).
 
-A model of several actions (`action_model.combine`) lets each particle's window belong
+A model of several actions (`combined.combine`) lets each particle's window belong
 to any action; the weight share of each action, `StepOutput.action_posterior`, is the
 tracker's posterior over actions for that frame.  The label of a frame is the action of
 largest posterior averaged over the runs.

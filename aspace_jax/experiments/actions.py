@@ -2,7 +2,7 @@
 not my action" flags.
 
 1. **Models.** The walking model of the other experiments (its own aSpace, model.b) and
-   a model of data.actions in one nested aSpace (`action_model.learn_actions`: the
+   a model of data.actions in one nested aSpace (`from_motions.learn_actions`: the
    walk's model.b directions, then model.b_other for each later action), every action
    trained on its catalogue training split.  The PFT of the model of several actions
    filters every direction (b_filt = b): its first directions are the first action's
@@ -42,7 +42,7 @@ from aspace_jax.evaluation.protocol import for_model, track_test_sequence
 from aspace_jax.experiments import common, config
 from aspace_jax.io import mocap
 from aspace_jax.plots import actions as plots_actions
-from aspace_jax.prior import action_model
+from aspace_jax.prior import from_motions
 
 
 def _config(cfg, variant: str, d: int, rates=(1.0,)):
@@ -100,7 +100,7 @@ def synthetic_pace(b: int, d: int, kw: dict) -> list:
     model, base name)] for the walk replayed at the model's pace and at its own."""
 
     cyc = datasets.synthetic_cycles()
-    model, _ = action_model.learn_from_motions(list(cyc.joints), b=b, d=d, **kw)
+    model, _ = from_motions.learn_from_motions(list(cyc.joints), b=b, d=d, **kw)
     seq = datasets.test_sequence("synthetic", None)
     pace = len(seq.joints) / seq.cycles / int(model.mean.shape[0])  # < 1: slowed to the mean cycle
     normal = _sequence(played_at(seq.joints, pace), "synthetic at 1.0", seq.fps)
@@ -132,8 +132,8 @@ def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
     kw = dict(max_disparity=common.sync_disparity(m.max_disparity), mu=m.mu)
     cycles = {a: datasets.action_cycles(a, data, split="train", min_cycles=2) for a in cfg.data.actions}
     first = cfg.data.actions[0]
-    walk, _ = action_model.learn_from_motions(list(cycles[first].joints), b=m.b, d=m.d, **kw)
-    multi, infos = action_model.learn_actions(
+    walk, _ = from_motions.learn_from_motions(list(cycles[first].joints), b=m.b, d=m.d, **kw)
+    multi, infos = from_motions.learn_actions(
         {a: list(c.joints) for a, c in cycles.items()}, b=[m.b] + [m.b_other] * (len(cycles) - 1), d=m.d, **kw
     )
     names = multi.action_names

@@ -80,7 +80,7 @@ from aspace_jax.experiments import common, config
 from aspace_jax.io import keypoints, mocap
 from aspace_jax.io.mocap.frames import performance_rotation
 from aspace_jax.plots import figures as plots
-from aspace_jax.prior import action_model
+from aspace_jax.prior import frame_rate
 from aspace_jax.tracker import TrackerConfig
 from aspace_jax.tracker import filter as filter_mod
 from aspace_jax.world import driver as world
@@ -288,7 +288,7 @@ def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant
     if spec_r.fy_over_fx != 1.0 or csv.points.shape[0] != truth.shape[0] or coco.points.shape[0] != truth.shape[0]:
         raise RuntimeError(f"{stem}: the input files did not read back to the sequence written")
     camera = spec_r.camera
-    m30 = action_model.resample_rate(model, fps)
+    m30 = frame_rate.resample_rate(model, fps)
     tconf, params = common.tracker_setup(cfg, variant, int(m30.d))
     tconf = tconf.replace(rates=tuple(cfg.tracker.rates))
     th = hip_heading(truth)

@@ -23,7 +23,7 @@ from aspace_jax.core import aspace, body
 from aspace_jax.datasets import catalogue
 from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.experiments import common, config
-from aspace_jax.prior import action_model, population
+from aspace_jax.prior import from_motions, population
 from aspace_jax.tracker import person
 from aspace_jax.tracker.person import PersonConfig
 from aspace_jax.tuning.calibration import AdaptConfig
@@ -137,10 +137,10 @@ def fold_models(cfg: config.LosoConfig, train, owners) -> tuple[dict, dict]:
 
     m = cfg.model
     kw = dict(d=m.d, max_disparity=common.sync_disparity(m.max_disparity), mu=m.mu, F=cycle_frames(cfg, train))
-    plain, info = action_model.learn_from_motions(train, b=m.b, **kw)
+    plain, info = from_motions.learn_from_motions(train, b=m.b, **kw)
     models = {"plain": plain}
     if cfg.person.estimate or cfg.person.ceiling:
-        free = lambda b: action_model.learn_from_motions(
+        free = lambda b: from_motions.learn_from_motions(
             train, b=b, subjects=owners, person_shrinkage=float(cfg.person.shrinkage), **kw
         )[0]
         models["free"] = free(cfg.person.b_observed)

@@ -22,7 +22,7 @@ The tracker matches N particles against all F windows each frame.  The history p
 once per frame, and `log_similarity_split` adds each particle's own terms.
 `log_similarity` is defined through the split form, so both agree exactly.
 
-A model of several actions (`action_model.combine`) is matched over the union of its
+A model of several actions (`combined.combine`) is matched over the union of its
 actions' windows, each window inside its own action.  A window played at a rate r
 (`window_postures`) holds Ψ̄ at i − (d−1−k)·r, interpolated between frames: it still
 ends at ψ̄_i, so only the history part of eq. 5.4 changes with the rate.
@@ -34,14 +34,8 @@ import jax
 import jax.numpy as jnp
 
 from aspace_jax.core import aspace as aspace_mod
-from aspace_jax.prior.action_model import (
-    ActionModel,
-    at_position,
-    fractional_frames,
-    normalise,
-    offset_frames,
-    unit_steps,
-)
+from aspace_jax.prior.action_model import ActionModel, normalise, unit_steps
+from aspace_jax.prior.frame_index import at_position, fractional_frames, offset_frames
 
 DEFAULT_ALPHA = 30.0
 

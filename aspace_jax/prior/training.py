@@ -18,7 +18,7 @@ from aspace_jax.core.aspace import reconstruction_table
 from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.plots import figures as plots
 from aspace_jax.plots import model as plots_model
-from aspace_jax.prior import action_model, sync
+from aspace_jax.prior import combined, from_motions, model_file, sync
 
 #: actions whose performances are cyclic (the model wraps around at the cycle's end)
 CYCLIC_ACTIONS = ("walk", "run")
@@ -32,7 +32,7 @@ def aspace_report(
     with action, source and trials.  plot: path of the box plot of fig. 6.4a."""
 
     if max_b < 1:
-        raise ValueError(f"--max-b: expected a positive number, got {max_b}")
+        raise ValueError(f"max_b: expected a positive number, got {max_b}")
     cyc = datasets.action_cycles(action, data, split="train", synthetic_fallback=synthetic_fallback, min_cycles=2)
     tab = reconstruction_table(cyc.joints, bs=range(1, max_b + 1))
     tab.update(action=action, source=cyc.source, trials=cyc.trials())
@@ -55,7 +55,7 @@ def sync_report(
     largest |disparity|, seconds (including compilation).  plot: fig. 4.11's path."""
 
     if b < 1:
-        raise ValueError(f"--b: expected a positive number of dimensions, got {b}")
+        raise ValueError(f"b: expected a positive number of dimensions, got {b}")
     cyc = datasets.action_cycles(action, data, split="train", min_cycles=2)
     psi = [np.asarray(body.directions(j)).reshape(len(j), -1) for j in cyc.joints]
     space = aspace.fit(np.concatenate(psi), b=b)
@@ -98,78 +98,22 @@ def sync_report(
     return out
 
 
-def train_report(
-    action: str = "walk",
-    data=None,
-    b: int = 5,
-    d: int = 10,
-    output: str | None = None,
-    plot: str | None = None,
-    max_disparity: int | None = None,
-    mu: float | None = None,
-    synthetic: bool = False,
-    synthetic_fallback: bool = False,
-    mirror: bool = False,
-    files=None,
-    options: dict | None = None,
-    split: str = "train",
-    person: bool = False,
-):
-    """Learn the action model Γ of ``action`` (`action_model.learn_from_motions`) from its
-    training cycles (the catalogue's ``split``: "train", or "table_4_2" for the thesis's
-    own training set as far as the data holds it; ``synthetic``: the synthetic walkers; ``files``: the cycles of
-    these motion files, trial ids or `Motion`s instead of the catalogue's split,
-    `datasets.motion_cycles`, read with the `mocap.load` ``options``), save it to
-    ``output`` (.npz) and its figures to ``plot`` when given.  mirror: add the cycles'
-    left-right mirror images (`mocap.mirror`) to the training set.  person: name the
-    training subjects, so the aSpace is fitted on postures freed of each subject's
-    static offset and the model carries the prior of a new person's offset (`person`;
-    a mirror image counts as a subject of its own).  A cycle in which a
-    joint is missing is left out (an aSpace takes no NaN posture); ValueError naming
-    the files when fewer than 2 cycles are left.
-
-    -> (ActionModel, summary dict: action, source, trials, cycles, F, b, d, explained,
-    pattern, pattern_trial, mean_sigma, seconds, output[, plot]; with ``files`` or a
-    cycle left out also skipped: one line per trial, `datasets.skipped_messages`;
-    with ``files`` also fps, the rate the model's frames are at)."""
-
-    if b < 1:
-        raise ValueError(f"--b must be positive, got {b}")
+def _check_d(d: int) -> None:
+    """ValueError unless the history length d leaves the tracker two estimates (d ≥ 3)."""
     if d < 3:
-        raise ValueError(f"--d must be at least 3 (the tracker's history needs two estimates), got {d}")
+        raise ValueError(f"d: must be at least 3 (the tracker's history needs two estimates), got {d}")
+
+
+def _check_model_path(output: str | None) -> None:
+    """ValueError unless ``output`` (a model file to write, or None) ends in .npz."""
     if output and Path(output).suffix != ".npz":
         # numpy would append .npz silently: say the name the file gets, everywhere
-        raise ValueError(f"-o {output}: a model file ends in .npz (e.g. {output}.npz)")
-    if files is not None and synthetic:
-        raise ValueError("files and --synthetic: train on one of them")
-    if synthetic:
-        cyc = datasets.synthetic_cycles()
-    elif files is not None:
-        cyc = datasets.motion_cycles(files, data, options, mirror=mirror, min_cycles=2)
-    else:
-        cyc = datasets.action_cycles(
-            action, data, split=split, synthetic_fallback=synthetic_fallback, min_cycles=2, mirror=mirror
-        )
-    if person and len(set(cyc.subject)) < 2:
-        raise ValueError(
-            f"--person: the training cycles come from {len(set(cyc.subject))} subject(s); the spread "
-            "of people needs at least 2"
-        )
-    model, info = action_model.learn_from_motions(
-        cyc.joints,
-        b=b,
-        d=d,
-        cyclic=action in CYCLIC_ACTIONS,
-        max_disparity=max_disparity,
-        mu=mu,
-        subjects=list(cyc.subject) if person else None,
-    )
-    if files is not None:
-        # the cycles come as joint arrays, which learn_from_motions takes to be at the
-        # CMU rate: the files' own rate is the one the model's frames are at
-        model = model._replace(fps=jnp.asarray(float(cyc.fps)))
-    if output:
-        action_model.save(model, output)
+        raise ValueError(f"output: a model file ends in .npz, got {output} (e.g. {output}.npz)")
+
+
+def _train_summary(action: str, cyc, info: dict, d: int, output, mirror: bool, person: bool, from_files: bool) -> dict:
+    """The summary of `train_report` from the training cycles ``cyc`` and the info dict
+    of `from_motions.learn_from_motions` (the keys `train_report` lists)."""
     summary = dict(
         action=action,
         source=cyc.source,
@@ -188,10 +132,83 @@ def train_report(
     )
     if person:  # only then, so the summaries of plain models keep their keys
         summary["person"] = True
-    if files is not None or cyc.skipped:
+    if from_files or cyc.skipped:
         summary["skipped"] = datasets.skipped_messages(cyc.skipped)
-    if files is not None:
+    if from_files:
         summary["fps"] = float(cyc.fps)
+    return summary
+
+
+def train_report(
+    action: str = "walk",
+    data=None,
+    b: int = 5,
+    d: int = 10,
+    output: str | None = None,
+    plot: str | None = None,
+    max_disparity: int | None = None,
+    mu: float | None = None,
+    synthetic: bool = False,
+    synthetic_fallback: bool = False,
+    mirror: bool = False,
+    files=None,
+    options: dict | None = None,
+    split: str = "train",
+    person: bool = False,
+):
+    """Learn the action model Γ of ``action`` (`from_motions.learn_from_motions`) from its
+    training cycles (the catalogue's ``split``: "train", or "table_4_2" for the thesis's
+    own training set as far as the data holds it; ``synthetic``: the synthetic walkers; ``files``: the cycles of
+    these motion files, trial ids or `Motion`s instead of the catalogue's split,
+    `datasets.motion_cycles`, read with the `mocap.load` ``options``), save it to
+    ``output`` (.npz) and its figures to ``plot`` when given.  mirror: add the cycles'
+    left-right mirror images (`mocap.mirror`) to the training set.  person: name the
+    training subjects, so the aSpace is fitted on postures freed of each subject's
+    static offset and the model carries the prior of a new person's offset (`person`;
+    a mirror image counts as a subject of its own).  A cycle in which a
+    joint is missing is left out (an aSpace takes no NaN posture); ValueError naming
+    the files when fewer than 2 cycles are left.
+
+    -> (ActionModel, summary dict: action, source, trials, cycles, F, b, d, explained,
+    pattern, pattern_trial, mean_sigma, seconds, output[, plot]; with ``files`` or a
+    cycle left out also skipped: one line per trial, `datasets.skipped_messages`;
+    with ``files`` also fps, the rate the model's frames are at)."""
+
+    if b < 1:
+        raise ValueError(f"b: must be positive, got {b}")
+    _check_d(d)
+    _check_model_path(output)
+    if files is not None and synthetic:
+        raise ValueError("files and synthetic: train on one of them")
+    if synthetic:
+        cyc = datasets.synthetic_cycles()
+    elif files is not None:
+        cyc = datasets.motion_cycles(files, data, options, mirror=mirror, min_cycles=2)
+    else:
+        cyc = datasets.action_cycles(
+            action, data, split=split, synthetic_fallback=synthetic_fallback, min_cycles=2, mirror=mirror
+        )
+    if person and len(set(cyc.subject)) < 2:
+        raise ValueError(
+            f"person: the training cycles come from {len(set(cyc.subject))} subject(s); the spread "
+            "of people needs at least 2"
+        )
+    model, info = from_motions.learn_from_motions(
+        cyc.joints,
+        b=b,
+        d=d,
+        cyclic=action in CYCLIC_ACTIONS,
+        max_disparity=max_disparity,
+        mu=mu,
+        subjects=list(cyc.subject) if person else None,
+    )
+    if files is not None:
+        # the cycles come as joint arrays, which learn_from_motions takes to be at the
+        # CMU rate: the files' own rate is the one the model's frames are at
+        model = model._replace(fps=jnp.asarray(float(cyc.fps)))
+    if output:
+        model_file.save(model, output)
+    summary = _train_summary(action, cyc, info, d, output, mirror, person, files is not None)
     if plot:
         plots_model.model_summary(model, plot, title=f"{action}: {summary['cycles']} cycles, b={b}")
         summary["plot"] = plot
@@ -203,12 +220,12 @@ def parse_actions(text: str) -> list:
     `CYCLIC_ACTIONS` (ValueError naming the unknown one and the known ones)."""
     names = [a.strip() for a in str(text).split(",") if a.strip()]
     if not names:
-        raise ValueError(f"--actions: expected a comma list of actions such as walk,run, got {text!r}")
+        raise ValueError(f"actions: expected a comma list of actions such as walk,run, got {text!r}")
     for a in names:
         if a not in CYCLIC_ACTIONS:
-            raise ValueError(f"--actions: unknown action {a!r}; known: {', '.join(CYCLIC_ACTIONS)}")
+            raise ValueError(f"actions: unknown action {a!r}; known: {', '.join(CYCLIC_ACTIONS)}")
     if len(set(names)) != len(names):
-        raise ValueError(f"--actions: an action is named twice in {text!r}")
+        raise ValueError(f"actions: an action is named twice in {text!r}")
     return names
 
 
@@ -223,7 +240,7 @@ def train_actions_report(
     mu: float | None = None,
     b_other: int = 5,
 ):
-    """Learn one model of several actions (`action_model.learn_actions`: one aSpace over
+    """Learn one model of several actions (`from_motions.learn_actions`: one aSpace over
     every action's training postures, one Γ per action) from each action's training
     cycles, save it to ``output`` (.npz).
 
@@ -236,19 +253,17 @@ def train_actions_report(
     if isinstance(actions, str):
         actions = parse_actions(actions)
     if b < 1 or b_other < 1:
-        raise ValueError(f"--b and --b-other must be positive, got {b} and {b_other}")
+        raise ValueError(f"b and b_other: must be positive, got {b} and {b_other}")
     if b + (len(actions) - 1) * b_other > 36:
         raise ValueError(
-            f"--b {b} + {len(actions) - 1} × --b-other {b_other}: more than the 36 direction cosines of a posture"
+            f"b {b} + {len(actions) - 1} × b_other {b_other}: more than the 36 direction cosines of a posture"
         )
-    if d < 3:
-        raise ValueError(f"--d must be at least 3 (the tracker's history needs two estimates), got {d}")
-    if output and Path(output).suffix != ".npz":
-        raise ValueError(f"-o {output}: a model file ends in .npz (e.g. {output}.npz)")
+    _check_d(d)
+    _check_model_path(output)
     t0 = time.perf_counter()
     cycles = {a: datasets.action_cycles(a, data, split="train", min_cycles=2) for a in actions}
     kw = {k: v for k, v in (("max_disparity", max_disparity), ("mu", mu)) if v is not None}
-    model, infos = action_model.learn_actions(
+    model, infos = from_motions.learn_actions(
         {a: list(c.joints) for a, c in cycles.items()},
         b=[b] + [b_other] * (len(actions) - 1),
         d=d,
@@ -256,7 +271,7 @@ def train_actions_report(
         **kw,
     )
     if output:
-        action_model.save(model, output)
+        model_file.save(model, output)
     per = {
         a: dict(
             trials=cycles[a].trials(),
@@ -281,7 +296,7 @@ def train_actions_report(
     )
     if plot:
         plots_model.model_summary(
-            action_model.select(model, actions[0]),
+            combined.select(model, actions[0]),
             plot,
             title=f"{actions[0]} in the aSpace of {'+'.join(actions)}, b={b}",
         )

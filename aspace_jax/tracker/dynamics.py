@@ -23,13 +23,8 @@ import jax
 import jax.numpy as jnp
 
 from aspace_jax.prior import matching
-from aspace_jax.prior.action_model import (
-    ActionModel,
-    at_position,
-    fractional_frames,
-    free_dims,
-    successor,
-)
+from aspace_jax.prior.action_model import ActionModel
+from aspace_jax.prior.frame_index import at_position, fractional_frames, free_dims, successor
 
 _BLOCK = 16  # block width of the two-level row cumsum
 
@@ -192,9 +187,9 @@ def propagate_rate(model: ActionModel, phi, i, rate, z, noise_scale):
 
     phi: (M,b); i: (M,) matched windows; rate: (M,) playback rates r; z: (M,b) standard
     normals.  ψ̄(i+r) and L(i+r) are interpolated linearly between frames inside i's
-    action (`action_model.fractional_frames`); one step at rate r spans r steps of the
+    action (`frame_index.fractional_frames`); one step at rate r spans r steps of the
     mean performance, whose errors are treated as independent (Σ·r, as
-    `action_model.resample_rate`); an action's fixed directions are ψ̄(i+r)'s, as in
+    `frame_rate.resample_rate`); an action's fixed directions are ψ̄(i+r)'s, as in
     `propagate`.  -> (φ′ (M,b), (i0, i1, w) the position reached)."""
     i0, i1, w = fractional_frames(model, i, rate)
     target = at_position(model.mean, i0, i1, w)

@@ -46,7 +46,7 @@ from aspace_jax.core import aspace as aspace_mod
 from aspace_jax.core import body
 from aspace_jax.core import camera as camera_mod
 from aspace_jax.core.metrics import RunSummary, joint_error_mm, summarise_runs
-from aspace_jax.prior import action_model
+from aspace_jax.prior import frame_index
 from aspace_jax.prior.action_model import ActionModel
 from aspace_jax.tracker import likelihood, proposals, resampling, sharding
 from aspace_jax.tracker.state import (
@@ -374,7 +374,7 @@ def build(
         pi = resampling.normalise(logw)
         if n_actions > 1 and "window" in aux:
             action_post = jax.ops.segment_sum(
-                pi, action_model.frame_action(model, aux["window"]), num_segments=n_actions
+                pi, frame_index.frame_action(model, aux["window"]), num_segments=n_actions
             )
         else:
             action_post = jnp.full((n_actions,), 1.0 / n_actions, phi.dtype)

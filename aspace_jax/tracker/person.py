@@ -12,7 +12,7 @@ The model.  A posture is
     ψ = normalise_limbs(ψ̄ + δ + U φ)
 
 with φ the aSpace motion the particle filter tracks and δ ∈ R³⁶ the person's static
-offset.  Training (`action_model.learn_from_motions(..., subjects=)`) removes every
+offset.  Training (`from_motions.learn_from_motions(..., subjects=)`) removes every
 training subject's own offset (`prior.population.subject_offsets`: their mean posture over their complete
 cycles, which is independent of the phase, minus the mean over subjects) before the
 aSpace is fitted, so U, Ψ̄, σ_t and Σ_t describe the motion and not who moves, and the
@@ -111,7 +111,7 @@ def init(model: ActionModel, cfg: PersonConfig = PersonConfig()) -> PersonState:
     if model.person_cov is None:
         raise ValueError(
             "model: has no person prior (person_cov); train it with the training subjects named "
-            "(action_model.learn_from_motions(..., subjects=...))"
+            "(aspace_jax.prior.learn_from_motions(..., subjects=...))"
         )
     C = jnp.asarray(model.person_cov, model.mean.dtype) * float(cfg.prior_scale) ** 2
     if not cfg.in_span:

@@ -6,7 +6,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from aspace_jax.prior.action_model import ActionModel, at_position, free_dims
+from aspace_jax.prior.action_model import ActionModel
+from aspace_jax.prior.frame_index import at_position, free_dims
 
 
 def accept(model: ActionModel, phi, nxt, k, b_filt: int):
@@ -18,7 +19,7 @@ def accept(model: ActionModel, phi, nxt, k, b_filt: int):
 
     The inequality is strict as in the thesis, so a dimension with σ = 0 rejects every
     prediction (k tiny behaves the same); NaN predictions are rejected.  The directions
-    an action does not move in (`action_model.free_dims`: they follow ψ̄) are not
+    an action does not move in (`frame_index.free_dims`: they follow ψ̄) are not
     checked.
     """
     b_filt = int(b_filt)

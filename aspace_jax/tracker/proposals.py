@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from aspace_jax.prior import action_model, matching
+from aspace_jax.prior import frame_index, matching
 from aspace_jax.prior.action_model import ActionModel
 from aspace_jax.tracker import dynamics, posture_filter
 from aspace_jax.tracker.state import TrackerParams
@@ -111,7 +111,7 @@ def _switch_windows(model: ActionModel, w, parents, sw, new_a, i):
     got = idx < M
     safe = jnp.minimum(idx, M - 1)
     rows = w[parents[safe]]  # (K,FP)
-    col = jnp.pad(action_model.frame_action(model, jnp.arange(F)), (0, w.shape[-1] - F), constant_values=-1)
+    col = jnp.pad(frame_index.frame_action(model, jnp.arange(F)), (0, w.shape[-1] - F), constant_values=-1)
     best = jnp.argmax(jnp.where(col[None, :] == new_a[safe][:, None], rows, -1.0), axis=-1).astype(jnp.int32)
     at = jnp.where(got, idx, M)  # out of range: dropped
     kept = jnp.zeros((M,), bool).at[at].set(True, mode="drop")
@@ -219,7 +219,7 @@ def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None
             sw = jax.random.uniform(k_sw, (M,), dtype=dtype) < ACTION_SWITCH
             # the parent's own action (its window's), else the one just drawn
             prev = state.aux["window"][parents] if state.aux is not None and "window" in state.aux else i
-            cur = action_model.frame_action(model, jnp.where(prev >= 0, prev, i))
+            cur = frame_index.frame_action(model, jnp.where(prev >= 0, prev, i))
             new_a = (cur + 1 + jax.random.randint(k_act, (M,), 0, A - 1)) % A
             i, sw = _switch_windows(model, frame[0], parents, sw, new_a, i)
             parent_phi = jnp.where(sw[:, None], model.mean[i].astype(dtype), parent_phi)

@@ -37,7 +37,7 @@ of them is given:
   finer stages score each frame's depths only near that frame's best depth of the
   coarse stage, which keeps the whole search near 0.3 s on a 2-core CPU.
 - **Frame rate.**  The model is resampled to the input's rate first
-  (`action_model.resample_rate`).
+  (`frame_rate.resample_rate`).
 - **Playback rates.**  ``config.rates`` (`TrackerConfig.rates`) matches the history
   against Ψ̄ played at several paces, as on ground-truth roots, so a walker faster or
   slower than the mean cycle is followed; `WorldResult.rate` is the particles' mean
@@ -81,7 +81,7 @@ from aspace_jax.core import body
 from aspace_jax.core import camera as camera_mod
 from aspace_jax.core.files import atomic_write
 from aspace_jax.io import keypoints as kp_mod
-from aspace_jax.prior import action_model as am
+from aspace_jax.prior import frame_rate
 from aspace_jax.prior.action_model import ActionModel
 from aspace_jax.tracker import filter as filter_mod
 from aspace_jax.tracker import likelihood as likelihood_mod
@@ -568,7 +568,7 @@ def _check_model(model: ActionModel) -> None:
         # the start search scans one action's phases
         raise ValueError(
             f"model: keypoint tracking takes a model of one action, this one has "
-            f"{list(model.action_names)}; pick one with action_model.select(model, name)"
+            f"{list(model.action_names)}; pick one with aspace_jax.prior.select(model, name)"
         )
 
 
@@ -718,7 +718,7 @@ def track_arrays(
 
     observations: WorldObservation of (T,15,2) pixels and (T,15) weights (0 where a
     point is missing or NaN: `track` makes them so); camera: the calibrated `Camera`;
-    model: the action model at ``fps`` (`action_model.resample_rate`), of one action
+    model: the action model at ``fps`` (`frame_rate.resample_rate`), of one action
     with lengths, concrete (closed over); fps, config (its d the model's), wp: static;
     params: traced or closed over (default `TrackerParams.defaults`); height: None
     (static: the scale is searched) or the person's `body_height` (() m).  Bind the
@@ -765,7 +765,7 @@ def track(
     points2d (T,15,2) pixels (NaN where missing); weight (T,15) confidences in [0,1];
     camera: the calibrated `Camera` (world Y up, floor y = 0); fps: the keypoints' rate
     (the model is resampled to it); config / params: the posture tracker's (its d must
-    be the resampled model's, `action_model.resample_rate`; its rates are the match's
+    be the resampled model's, `frame_rate.resample_rate`; its rates are the match's
     playback rates; default PFT with the mean over the keypoints, `REDUCTION`, at the
     one rate); height: the person's
     `body_height` in metres, or None to estimate it; chunk_frames: frames per jitted
@@ -785,7 +785,7 @@ def track(
     w = np.where(np.all(np.isfinite(pts), -1), w, 0.0)
     if height is not None and not (np.isfinite(height) and height > 0):
         raise ValueError(f"height: expected a positive number of metres, got {height}")
-    m = am.resample_rate(model, fps)
+    m = frame_rate.resample_rate(model, fps)
     config = config or TrackerConfig.defaults("pft", d=int(m.d), reduction=REDUCTION)
     params = params or TrackerParams.defaults()
     d = int(m.d)

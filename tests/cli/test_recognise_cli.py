@@ -27,17 +27,17 @@ def _raise_arms(joints):
 def models(tmp_path_factory):
     """(two-action model path, one-action model path): walk and arms-raised "run"."""
     from aspace_jax.datasets import catalogued as datasets
-    from aspace_jax.prior import action_model
+    from aspace_jax.prior import combined, from_motions, model_file
 
     walk = [np.asarray(j) for j in datasets.synthetic_cycles(n_subjects=2, n_cycles=2, trials_per_subject=1).joints]
-    model, _ = action_model.learn_actions({"walk": walk, "run": [_raise_arms(j) for j in walk]}, b=[3, 2], d=10)
+    model, _ = from_motions.learn_actions({"walk": walk, "run": [_raise_arms(j) for j in walk]}, b=[3, 2], d=10)
     assert model.action_names == ("walk", "run")
     # nested aSpace: the walk moves in its own 3 directions, the run in all 5
     np.testing.assert_array_equal(model.segments.dims, [3, 5])
     root = tmp_path_factory.mktemp("actions")
     multi, single = root / "multi.npz", root / "walk.npz"
-    action_model.save(model, multi)
-    action_model.save(action_model.select(model, "walk"), single)
+    model_file.save(model, multi)
+    model_file.save(combined.select(model, "walk"), single)
     return multi, single
 
 

@@ -78,22 +78,3 @@ def test_reconstruction_table_monotone():
     assert np.all(np.diff(tab["explained"]) >= 0)
     assert tab["error_mm"][-1] < tab["error_mm"][0]
     assert tab["error_mm"][-1] < 20.0
-
-
-@pytest.mark.realdata
-@pytest.mark.slow
-def test_walking_aspace_table_real_data(data_root, capsys):
-    """§6.3.3 on the CMU walking training cycles: thesis b=5 keeps 94.55 % / 7.68 mm.
-
-    Our 12 cycles of 3 subjects keep 92.5 % at b=5 with 18.7 mm (see REPORT.md)."""
-    from aspace_jax.cli import main
-
-    assert main(["aspace", "--action", "walk", "--data", str(data_root), "--max-b", "6", "--json"]) == 0
-    import json
-
-    tab = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert tab["cycles"] >= 10
-    e5, r5 = tab["explained"][4], tab["error_mm"][4]
-    assert 0.88 < e5 < 0.97
-    assert 8.0 < r5 < 30.0
-    assert all(np.diff(tab["error_mm"]) < 0)

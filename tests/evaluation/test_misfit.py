@@ -72,11 +72,11 @@ def test_reference_fits_the_mean_performance_with_the_mean_of_the_distances():
     import jax
 
     from aspace_jax.datasets import catalogued as datasets
-    from aspace_jax.prior import action_model
+    from aspace_jax.prior import from_motions
     from aspace_jax.tracker import TrackerParams, track_sequence
 
     walk = [np.asarray(j) for j in datasets.synthetic_cycles(n_subjects=2, n_cycles=2, trials_per_subject=1).joints]
-    model, _ = action_model.learn_from_motions(walk, b=3, d=10)
+    model, _ = from_motions.learn_from_motions(walk, b=3, d=10)
     key = jax.random.PRNGKey(3)
     cfg = TrackerConfig.defaults("pft", n_particles=64)
     summed = misfit.reference(key, model, "lateral", None, cfg.replace(reduction="sum"), runs=2)

@@ -88,7 +88,7 @@ def test_actions_quick_run(data_root, tmp_path):
 @pytest.mark.slow
 def test_train_actions_cli_writes_a_model_of_two_actions(data_root, tmp_path, capsys):
     from aspace_jax.cli import main
-    from aspace_jax.prior import action_model
+    from aspace_jax.prior import combined, model_file
 
     out = tmp_path / "walk_run.npz"
     assert main(["train", "--actions", "walk,run", "--data", str(data_root), "-o", str(out), "--json"]) == 0
@@ -96,10 +96,10 @@ def test_train_actions_cli_writes_a_model_of_two_actions(data_root, tmp_path, ca
     assert summary["actions"] == ["walk", "run"] and summary["b"] == 10
     assert summary["per_action"]["run"]["cycles"] == 10
     assert [summary["per_action"][a]["dims"] for a in ("walk", "run")] == [5, 10]
-    m = action_model.load(out)
+    m = model_file.load(out)
     np.testing.assert_array_equal(m.segments.dims, [5, 10])
     assert m.action_names == ("walk", "run") and m.F == sum(p["F"] for p in summary["per_action"].values())
-    walk = action_model.select(m, "walk")
+    walk = combined.select(m, "walk")
     assert walk.F == summary["per_action"]["walk"]["F"] and walk.segments is None
     assert main(["train", "--actions", "walk,swim", "--data", str(data_root), "-o", str(tmp_path / "x.npz")]) == 2
     assert "swim" in capsys.readouterr().err

@@ -1,33 +1,12 @@
-"""Action model Γ (eq. 4.25-4.30) against the NumPy twin, and its file format."""
+"""Action model Γ (eq. 4.25-4.30, `action_model.learn`) against the NumPy twin."""
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from aspace_jax.core.aspace import ASpace
 from aspace_jax.prior import action_model as am
+from tests.prior.helpers import make_space, performances
 from tests.reference import model_ref as ref
-
-
-def make_space(b, seed=0):
-    rng = np.random.default_rng(seed)
-    Q, _ = np.linalg.qr(rng.normal(size=(36, 36)))
-    w = np.sort(rng.uniform(0.1, 2.0, size=36))[::-1]
-    return ASpace(
-        mean=jnp.asarray(rng.normal(size=36)),
-        basis=jnp.asarray(Q[:, :b]),
-        eigvals=jnp.asarray(w[:b]),
-        explained=jnp.asarray(w[:b].sum() / w.sum()),
-        all_eigvals=jnp.asarray(w),
-    )
-
-
-def performances(P=7, F=40, b=4, seed=1):
-    rng = np.random.default_rng(seed)
-    t = np.linspace(0, 2 * np.pi, F, endpoint=False)
-    base = np.stack([np.cos((j + 1) * t + j) for j in range(b)], axis=-1)
-    return base[None] + 0.1 * rng.normal(size=(P, F, b))
 
 
 @pytest.mark.parametrize("cyclic", [True, False])
@@ -109,98 +88,9 @@ def test_smooth_junction_float64_without_x64():
     np.testing.assert_allclose(out, ref.smooth_junction(mean, 5), rtol=1e-12, atol=1e-12)
 
 
-def test_successor_predecessor():
-    X = performances(F=10)
-    mc = am.learn(X, make_space(4), d=3, cyclic=True)
-    mn = am.learn(X, make_space(4), d=3, cyclic=False)
-    i = jnp.arange(10)
-    assert list(am.successor(mc, i)) == [1, 2, 3, 4, 5, 6, 7, 8, 9, 0]
-    assert list(am.successor(mn, i)) == [1, 2, 3, 4, 5, 6, 7, 8, 9, 9]
-    assert list(am.predecessor(mc, i)) == [9, 0, 1, 2, 3, 4, 5, 6, 7, 8]
-    assert list(am.predecessor(mn, i)) == [0, 0, 1, 2, 3, 4, 5, 6, 7, 8]
-
-
 def test_learn_errors():
     space = make_space(4)
     with pytest.raises(ValueError, match="b=3"):
         am.learn(performances(b=3), space)
     with pytest.raises(ValueError, match="performances"):
         am.learn(np.zeros((5, 4)), space)
-
-
-def test_save_load_round_trip(tmp_path):
-    m = am.learn(performances(), make_space(4), d=5)
-    path = tmp_path / "walk.npz"
-    am.save(m, path)
-    m2 = am.load(path)
-    for name in am.ActionModel._fields:
-        if name != "space":
-            a, b_ = getattr(m, name), getattr(m2, name)
-            assert (a is None) == (b_ is None), name  # learn() knows no body: lengths and fps stay None
-            if a is not None:
-                np.testing.assert_array_equal(a, b_)
-    for a, b_ in zip(m.space, m2.space):
-        np.testing.assert_array_equal(a, b_)
-    assert bool(m2.cyclic) and int(m2.d) == 5
-
-
-def test_load_foreign_and_mismatched(tmp_path):
-    m = am.learn(performances(), make_space(4), d=5)
-    foreign = tmp_path / "foreign.npz"
-    np.savez(foreign, kind=np.array("aspace"), format_version=np.array(1))
-    with pytest.raises(ValueError, match=r"foreign\.npz.*'kind'"):
-        am.load(foreign)
-    arrays = {k: np.asarray(v) for k, v in m._asdict().items() if k != "space" and v is not None}
-    space = {"space_" + k: np.asarray(v) for k, v in m.space._asdict().items()}
-    bad = tmp_path / "bad_sigma.npz"
-    np.savez(
-        bad,
-        kind=np.array("action_model"),
-        format_version=np.array(1),
-        **{**arrays, "sigma": arrays["sigma"][:-1]},
-        **space,
-    )
-    with pytest.raises(ValueError, match=r"bad_sigma\.npz.*'sigma'"):
-        am.load(bad)
-    missing = tmp_path / "missing.npz"
-    np.savez(
-        missing,
-        kind=np.array("action_model"),
-        format_version=np.array(1),
-        **{k: v for k, v in arrays.items() if k != "noise_chol"},
-        **space,
-    )
-    with pytest.raises(ValueError, match=r"missing\.npz.*'noise_chol'"):
-        am.load(missing)
-    nospace = tmp_path / "nospace.npz"
-    np.savez(nospace, kind=np.array("action_model"), format_version=np.array(1), **arrays)
-    with pytest.raises(ValueError, match=r"nospace\.npz.*space_mean"):
-        am.load(nospace)
-    version = tmp_path / "version.npz"
-    np.savez(version, kind=np.array("action_model"), format_version=np.array(99), **arrays, **space)
-    with pytest.raises(ValueError, match=r"version\.npz.*'format_version'"):
-        am.load(version)
-
-
-def test_train_cli_synthetic(tmp_path, capsys):
-    import json
-
-    from aspace_jax.cli import main
-
-    out, png = tmp_path / "walk.npz", tmp_path / "walk.png"
-    assert main(["train", "--synthetic", "--b", "5", "-o", str(out), "--plot", str(png), "--json"]) == 0
-    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    m = am.load(out)
-    assert summary["F"] == m.mean.shape[0] and summary["b"] == m.mean.shape[1] == 5
-    assert summary["cycles"] >= 8 and 0.5 < summary["explained"] <= 1.0
-    assert png.stat().st_size > 10_000
-    assert np.all(np.linalg.eigvalsh(np.asarray(m.noise_cov)) > 0)
-
-
-def test_cli_user_errors(capsys):
-    from aspace_jax.cli import main
-
-    assert main(["train", "--synthetic", "--b", "0", "-o", "x.npz"]) == 2
-    assert "--b" in capsys.readouterr().err
-    assert main(["gait-id", "--d", "1"]) == 2
-    assert "d >= 2" in capsys.readouterr().err

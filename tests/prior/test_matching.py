@@ -7,8 +7,8 @@ import pytest
 
 from aspace_jax.prior import action_model as am
 from aspace_jax.prior import matching
+from tests.prior.helpers import make_space, performances
 from tests.reference import model_ref as ref
-from tests.test_action_model import make_space, performances
 
 # one compile per shape instead of op-by-op dispatch keeps the suite fast
 log_similarity = jax.jit(matching.log_similarity)

@@ -20,7 +20,7 @@ import pytest
 from aspace_jax import tracker
 from aspace_jax.core import aspace, body, camera
 from aspace_jax.datasets import synthetic
-from aspace_jax.prior import action_model
+from aspace_jax.prior import from_motions
 from aspace_jax.tracker import TrackerConfig, TrackerParams
 from aspace_jax.tracker import differentiable as diff
 from aspace_jax.tracker.filter import _log_q
@@ -37,7 +37,7 @@ def synthetic_case():
     """(model, motions): a b=5, d=10 walking model learnt from synthetic subjects 0 and
     2; motions[1] is a held-out trial.  Cached per process (shared with test_learn)."""
     motions = synthetic.walker(seed=0, n_subjects=3, n_cycles=3, trials_per_subject=2)
-    model, _ = action_model.learn_from_motions(motions[0::2], b=5, d=D)
+    model, _ = from_motions.learn_from_motions(motions[0::2], b=5, d=D)
     return model, motions
 
 

@@ -12,7 +12,7 @@ import pytest
 
 from aspace_jax.core import body, camera
 from aspace_jax.datasets import synthetic
-from aspace_jax.prior import action_model, population
+from aspace_jax.prior import from_motions, model_file, population
 from aspace_jax.tracker import Observation, TrackerConfig, TrackerParams, person, track_sequence
 
 # ----------------------------------------------------------------------------- NumPy references
@@ -96,7 +96,7 @@ def walkers():
 def free_model(walkers):
     train = walkers[:4]  # subjects 0 and 1, two trials each
     subjects = [m.name.split("_")[1] for m in train]
-    return action_model.learn_from_motions(train, b=5, d=10, subjects=subjects)
+    return from_motions.learn_from_motions(train, b=5, d=10, subjects=subjects)
 
 
 def test_offset_free_training(free_model, walkers):
@@ -119,7 +119,7 @@ def test_offset_free_training(free_model, walkers):
         means.append(np.mean([c.mean(0) for c in cyc], axis=0))
     # the two subjects differ (else this test would prove nothing)
     assert np.linalg.norm(means[0] - means[1]) > 0.05
-    plain, _ = action_model.learn_from_motions(walkers[:4], b=5, d=10)
+    plain, _ = from_motions.learn_from_motions(walkers[:4], b=5, d=10)
     assert not np.allclose(np.asarray(plain.space.basis), np.asarray(model.space.basis), atol=1e-3)
     assert plain.person_cov is None
 
@@ -127,17 +127,17 @@ def test_offset_free_training(free_model, walkers):
 def test_person_cov_saved_and_refused_when_bad(free_model, tmp_path):
     model, _ = free_model
     p = tmp_path / "m.npz"
-    action_model.save(model, p)
-    back = action_model.load(p)
+    model_file.save(model, p)
+    back = model_file.load(p)
     np.testing.assert_array_equal(np.asarray(back.person_cov), np.asarray(model.person_cov))
     arrays = dict(np.load(p))
     arrays["person_cov"] = -np.eye(36)
     with pytest.raises(ValueError, match="person_cov"):
-        action_model.from_arrays(arrays)
+        model_file.from_arrays(arrays)
 
 
 def test_init_needs_a_person_prior(walkers):
-    plain, _ = action_model.learn_from_motions(walkers[:4], b=5, d=10)
+    plain, _ = from_motions.learn_from_motions(walkers[:4], b=5, d=10)
     with pytest.raises(ValueError, match="person prior"):
         person.init(plain)
 
@@ -294,7 +294,7 @@ def test_cli_train_person_and_track_auto(tmp_path, capsys):
     plain = tmp_path / "plain.npz"
     assert cli.main(["train", "--synthetic", "--person", "-o", str(model)]) == 0
     assert "person prior" in capsys.readouterr().out
-    assert action_model.load(model).person_cov is not None
+    assert model_file.load(model).person_cov is not None
     assert cli.main(["train", "--synthetic", "-o", str(plain)]) == 0
     capsys.readouterr()
     base = [

@@ -169,12 +169,12 @@ def _worker_devices():
 
     from aspace_jax import tracker
     from aspace_jax.datasets import synthetic
-    from aspace_jax.prior import action_model
+    from aspace_jax.prior import from_motions
     from aspace_jax.tracker import TrackerConfig
     from aspace_jax.tracker import filter as filter_mod
 
     motions = synthetic.walker(seed=0, n_subjects=3, n_cycles=3, trials_per_subject=2)
-    model, _ = action_model.learn_from_motions(motions[0::2], b=5, d=10)
+    model, _ = from_motions.learn_from_motions(motions[0::2], b=5, d=10)
     gt = jnp.asarray(motions[1].joints)
     res = {"device_count": jax.device_count()}
 

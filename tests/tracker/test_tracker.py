@@ -8,7 +8,7 @@ import pytest
 from aspace_jax import tracker
 from aspace_jax.core import aspace, body, camera
 from aspace_jax.datasets import synthetic
-from aspace_jax.prior import action_model, matching
+from aspace_jax.prior import from_motions, matching
 from aspace_jax.tracker import (
     Context,
     Observation,
@@ -40,7 +40,7 @@ def jrun(key, model, initial, obs, ctxs, config, params):
 def setup():
     """A walking model from synthetic trials and a held-out trial of a training subject."""
     motions = synthetic.walker(seed=0, n_subjects=3, n_cycles=3, trials_per_subject=2)
-    model, _ = action_model.learn_from_motions(motions[0::2], b=5, d=D)
+    model, _ = from_motions.learn_from_motions(motions[0::2], b=5, d=D)
     gt = jnp.asarray(motions[1].joints)
     roots = gt[:, body.PELVIS]
     cam = camera.lateral(np.asarray(roots))

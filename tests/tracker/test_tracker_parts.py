@@ -222,10 +222,10 @@ def test_joints_likelihood_part_equals_fast_path_and_differentiates():
     run, and jax.grad reaches γ through it in the differentiable mode."""
     from aspace_jax.core import body
     from aspace_jax.datasets import synthetic
-    from aspace_jax.prior import action_model
+    from aspace_jax.prior import from_motions
 
     walks = synthetic.walker(seed=0, n_subjects=3, n_cycles=3, trials_per_subject=2)
-    model, _ = action_model.learn_from_motions(walks[0::2], b=5, d=10)
+    model, _ = from_motions.learn_from_motions(walks[0::2], b=5, d=10)
     gt = jnp.asarray(walks[1].joints[:18])
     cam = camera.viewpoint("frontal", np.asarray(gt[:, 0]))
     obs = tracker.observe(cam, gt[10:], (4, 7, 12))

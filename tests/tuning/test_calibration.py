@@ -11,7 +11,7 @@ from aspace_jax import tracker
 from aspace_jax.core import aspace, body, camera
 from aspace_jax.datasets import synthetic
 from aspace_jax.io import mocap
-from aspace_jax.prior import action_model
+from aspace_jax.prior import from_motions
 from aspace_jax.tracker import TrackerConfig, TrackerParams
 from aspace_jax.tuning import calibration
 
@@ -21,7 +21,7 @@ D = 10
 @functools.lru_cache(maxsize=None)
 def _case():
     walks = synthetic.walker(seed=0, n_subjects=3, n_cycles=3, trials_per_subject=2)
-    model, _ = action_model.learn_from_motions(walks[0::2], b=5, d=D)
+    model, _ = from_motions.learn_from_motions(walks[0::2], b=5, d=D)
     return model, walks
 
 

@@ -172,13 +172,13 @@ def test_fit_params_writes_what_tracks_the_held_out_subject_better(
     from aspace_jax import cli
     from aspace_jax.cli import fit_params
     from aspace_jax.datasets import synthetic
-    from aspace_jax.prior import action_model
+    from aspace_jax.prior import from_motions, model_file
     from aspace_jax.tracker import TrackerParams
     from aspace_jax.tuning import fit as learn
 
     walks = synthetic.walker(seed=0, n_subjects=2, n_cycles=2, trials_per_subject=1)
     model_path = tmp_path / "m.npz"
-    action_model.save(action_model.learn_from_motions(walks, b=5, d=10)[0], model_path)
+    model_file.save(from_motions.learn_from_motions(walks, b=5, d=10)[0], model_path)
     seen = {}
     real_load = learn.load_train_sequences
 

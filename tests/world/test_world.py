@@ -1,5 +1,5 @@
 """Tracking from keypoints without ground truth (aspace_jax.world), the frame-rate
-resampling of a model (action_model.resample_rate) and the body fields of model files.
+resampling of a model (frame_rate.resample_rate) and the body fields of model files.
 
 NumPy references are written here from the definitions, independently of the code."""
 
@@ -15,7 +15,7 @@ import pytest
 from aspace_jax.core import body, camera
 from aspace_jax.datasets import synthetic
 from aspace_jax.io import keypoints
-from aspace_jax.prior import action_model
+from aspace_jax.prior import frame_rate, from_motions, model_file
 from aspace_jax.tracker import TrackerConfig, TrackerParams
 from aspace_jax.world import driver as world
 
@@ -80,7 +80,7 @@ def walk_model():
     """A walking model of synthetic subjects 0, 2, 4 at 120 fps, and a held-out trial of
     subject 1 in a world frame (floor y = 0, its heel joint 0.08 m above it in stance)."""
     motions = synthetic.walker(seed=3, n_subjects=5, n_cycles=4)
-    model, _ = action_model.learn_from_motions(motions[0::2], b=5, d=10)
+    model, _ = from_motions.learn_from_motions(motions[0::2], b=5, d=10)
     J = np.asarray(motions[1].joints, float)
     J = J - [0.0, J[:, [body.L_HEEL, body.R_HEEL], 1].min() - 0.08, 0.0]
     return model, J
@@ -100,24 +100,24 @@ def test_model_records_body_and_rate(walk_model, tmp_path):
     ref = np.mean([np.linalg.norm(c[:, body.LIMB_END] - c[:, body.LIMB_START], axis=-1).mean(0) for c in cyc], 0)
     np.testing.assert_allclose(np.asarray(model.lengths), ref, rtol=1e-9)
     path = tmp_path / "m.npz"
-    action_model.save(model, path)
-    back = action_model.load(path)
+    model_file.save(model, path)
+    back = model_file.load(path)
     np.testing.assert_allclose(np.asarray(back.lengths), np.asarray(model.lengths))
     assert float(back.fps) == 120.0
     # a file without the body fields (older) loads with None; a bad one is named
     z = dict(np.load(path))
     old = tmp_path / "old.npz"
     np.savez(old, **{k: v for k, v in z.items() if k not in ("lengths", "fps")})
-    assert action_model.load(old).lengths is None
+    assert model_file.load(old).lengths is None
     bad = tmp_path / "bad.npz"
     np.savez(bad, **{**z, "lengths": -z["lengths"]})
     with pytest.raises(ValueError, match=r"bad\.npz.*'lengths'"):
-        action_model.load(bad)
+        model_file.load(bad)
 
 
 def test_resample_rate_against_reference(walk_model):
     model, _ = walk_model
-    m = action_model.resample_rate(model, 30.0)
+    m = frame_rate.resample_rate(model, 30.0)
     F = model.F
     Fn = int(round(F * 30 / 120))
     assert m.F == Fn and int(m.d) == max(3, round(10 * 30 / 120)) and float(m.fps) == 30.0
@@ -137,9 +137,9 @@ def test_resample_rate_against_reference(walk_model):
     d = int(m.d)
     v = np.mean([steps[(5 - k) % Fn] for k in range(d)], axis=0)
     np.testing.assert_allclose(np.asarray(m.direction[5]), v / np.linalg.norm(v), atol=1e-9)
-    assert action_model.resample_rate(model, 120.0) is model
+    assert frame_rate.resample_rate(model, 120.0) is model
     with pytest.raises(ValueError, match="frame rate is unknown"):
-        action_model.resample_rate(model._replace(fps=None), 30.0)
+        frame_rate.resample_rate(model._replace(fps=None), 30.0)
 
 
 def _scene(J):
@@ -166,7 +166,7 @@ def _truth_heading(J):
 def test_tracks_a_held_out_walker_with_nothing_but_the_camera(walk_model):
     model, J = walk_model
     cam, kp, truth = _scene(J)
-    m30 = action_model.resample_rate(model, 30.0)
+    m30 = frame_rate.resample_rate(model, 30.0)
     cfg = TrackerConfig.defaults("pft", n_particles=200, d=int(m30.d))
     res = world.track(jax.random.key(0), model, kp.points, kp.confidence, cam, 30.0, cfg, TrackerParams.defaults())
     assert res.joints.shape == truth.shape and np.all(np.isfinite(res.joints))
@@ -193,7 +193,7 @@ def test_tracks_a_held_out_walker_with_nothing_but_the_camera(walk_model):
 def test_initial_search_finds_heading_and_phase(walk_model):
     model, J = walk_model
     cam, kp, truth = _scene(J)
-    m30 = action_model.resample_rate(model, 30.0)
+    m30 = frame_rate.resample_rate(model, 30.0)
     obs = world.WorldObservation(jnp.asarray(kp.points), jnp.asarray(kp.confidence))
     s = world.initial_search(m30, obs, cam, m30.lengths, 80.0, world.WorldParams(), 30.0)
     err = np.degrees(np.abs(np.angle(np.exp(1j * (float(s.heading) - _truth_heading(truth)[0])))))
@@ -263,7 +263,7 @@ def test_search_depth_windows_find_what_a_full_grid_finds(walk_model):
     almost the whole stage-1 range at the same resolution."""
     model, J = walk_model
     cam, kp, _ = _scene(J)
-    m30 = action_model.resample_rate(model, 30.0)
+    m30 = frame_rate.resample_rate(model, 30.0)
     obs = world.WorldObservation(jnp.asarray(kp.points), jnp.asarray(kp.confidence))
     a = world.initial_search(m30, obs, cam, m30.lengths, 80.0, world.WorldParams(), 30.0)
     b = world.initial_search(
@@ -300,7 +300,7 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, tmp_path):
 
     model, J = walk_model
     cam, kp, truth = _scene(J)
-    action_model.save(model, tmp_path / "walk.npz")
+    model_file.save(model, tmp_path / "walk.npz")
     camera.save_toml(tmp_path / "cam.toml", camera.CameraSpec(cam, 1280.0, 720.0, 1.0))
     keypoints.write_csv(tmp_path / "kp.csv", kp)
     keypoints.write_coco(tmp_path / "kp.json", kp)
@@ -375,7 +375,7 @@ def short_track(walk_model):
     model, J = walk_model
     cam, kp, _ = _scene(J)
     kp2, _ = keypoints.project_sequence(jax.random.key(7), J, cam, 120.0, 30.0, noise_px=2.0, drop=0.1)
-    m30 = action_model.resample_rate(model, 30.0)
+    m30 = frame_rate.resample_rate(model, 30.0)
     cfg = TrackerConfig.defaults("npft", n_particles=64, d=int(m30.d))
     params = TrackerParams.defaults()
 
@@ -493,7 +493,7 @@ def test_playback_rates_follow_a_faster_walker(walk_model):
     w = (t - i0)[:, None, None]
     fast = (1 - w) * J[i0] + w * J[i0 + 1]
     cam, kp, truth = _scene(fast)
-    m30 = action_model.resample_rate(model, 30.0)
+    m30 = frame_rate.resample_rate(model, 30.0)
     d = int(m30.d)
     rel = lambda X: X - X[:, body.PELVIS : body.PELVIS + 1]  # noqa: E731
     out = {}
