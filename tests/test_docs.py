@@ -75,7 +75,10 @@ def _docstrings():
 
 def test_docstring_references_resolve():
     broken = [
-        f"{where} `{m.group(1)}`" for where, doc in _docstrings() for m in REF.finditer(doc) if not _resolves(m.group(1))
+        f"{where} `{m.group(1)}`"
+        for where, doc in _docstrings()
+        for m in REF.finditer(doc)
+        if not _resolves(m.group(1))
     ]
     assert not broken, "\n".join(broken)
 

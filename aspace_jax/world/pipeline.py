@@ -5,7 +5,7 @@ The posture part of each particle is the tracker's own (PFT / NPFT proposal, pos
 filter, subsequence matching at ``config.rates``' playback paces); the world proposal
 (`dynamics.proposal`) wraps it and adds the global pose to the particles' ``aux``, the
 likelihood scores their world joints (`keypoint_likelihood.likelihood`).  The model is
-resampled to the input's frame rate first (`action_model.resample_rate`), and the
+resampled to the input's frame rate first (`frame_rate.resample_rate`), and the
 output of frame t is read ``lag_s`` seconds later (`WorldParams.lag_s`).  The playback
 rates match the history against Ψ̄ played at several paces, so a walker faster or
 slower than the mean cycle is followed; the root's speed is a state of its own, so a
@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from aspace_jax.core import body
-from aspace_jax.prior import action_model as am
+from aspace_jax.prior import frame_rate
 from aspace_jax.prior.action_model import ActionModel
 from aspace_jax.tracker import filter as filter_mod
 from aspace_jax.tracker import proposals, resampling
@@ -103,7 +103,7 @@ def _check_model(model: ActionModel) -> None:
         # the start search scans one action's phases
         raise ValueError(
             f"model: keypoint tracking takes a model of one action, this one has "
-            f"{list(model.action_names)}; pick one with action_model.select(model, name)"
+            f"{list(model.action_names)}; pick one with aspace_jax.prior.select(model, name)"
         )
 
 
@@ -253,7 +253,7 @@ def track_arrays(
 
     observations: WorldObservation of (T,15,2) pixels and (T,15) weights (0 where a
     point is missing or NaN: `track` makes them so); camera: the calibrated `Camera`;
-    model: the action model at ``fps`` (`action_model.resample_rate`), of one action
+    model: the action model at ``fps`` (`frame_rate.resample_rate`), of one action
     with lengths, concrete (closed over); fps, config (its d the model's), wp: static;
     params: traced or closed over (default `TrackerParams.defaults`); height: None
     (static: the scale is searched) or the person's `body_height` (() m).  Bind the
@@ -338,7 +338,7 @@ def track(
     points2d (T,15,2) pixels (NaN where missing); weight (T,15) confidences in [0,1];
     camera: the calibrated `Camera` (world Y up, floor y = 0); fps: the keypoints' rate
     (the model is resampled to it); config / params: the posture tracker's (its d must
-    be the resampled model's, `action_model.resample_rate`; its rates are the match's
+    be the resampled model's, `frame_rate.resample_rate`; its rates are the match's
     playback rates; default PFT with the mean over the keypoints, `REDUCTION`, at the
     one rate); height: the person's
     `body_height` in metres, or None to estimate it; chunk_frames: frames per jitted
@@ -348,7 +348,7 @@ def track(
     """
     _check_model(model)
     pts, w = _checked_inputs(points2d, weight, height)
-    m = am.resample_rate(model, fps)
+    m = frame_rate.resample_rate(model, fps)
     config = config or TrackerConfig.defaults("pft", d=int(m.d), reduction=REDUCTION)
     params = params or TrackerParams.defaults()
     d = int(m.d)
