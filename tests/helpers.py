@@ -11,3 +11,70 @@ def walker_joints(seed: int, seconds: float, fps: float):
     lengths = {k: v * g.scale for k, v in synthetic._BASE.items()}
     t = np.arange(0, seconds, 1 / fps)
     return synthetic.joints_from_phase(t / g.cycle_s, t, g, lengths)
+
+
+# ----------------------------------------------------------------------------- small models of actions
+
+#: the aSpace dimensions and the history length of `two_actions`
+B, DWIN = 3, 4
+
+
+def make_space(b, seed=0):
+    """A random aSpace of b dimensions (orthonormal basis, decreasing eigenvalues)."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from aspace_jax.core.aspace import ASpace
+
+    rng = np.random.default_rng(seed)
+    Q, _ = np.linalg.qr(rng.normal(size=(36, 36)))
+    w = np.sort(rng.uniform(0.3, 2.0, size=36))[::-1]
+    return ASpace(
+        mean=jnp.asarray(rng.normal(size=36)),
+        basis=jnp.asarray(Q[:, :b]),
+        eigvals=jnp.asarray(w[:b]),
+        explained=jnp.asarray(w[:b].sum() / w.sum()),
+        all_eigvals=jnp.asarray(w),
+    )
+
+
+def make_model(F, b, d, cyclic, space, seed, fps=120.0, scale=1.0):
+    """An ActionModel of one action with random (but valid) fields."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from aspace_jax.prior import action_model as am
+
+    rng = np.random.default_rng(seed)
+    mean = scale * rng.normal(size=(F, b))
+    sigma = rng.uniform(0.2, 0.6, size=(F, b))
+    direction = rng.normal(size=(F, b))
+    direction /= np.linalg.norm(direction, axis=-1, keepdims=True)
+    A = 0.3 * rng.normal(size=(F, b, b))
+    noise_cov = A @ np.swapaxes(A, -1, -2) + 0.05 * np.eye(b)
+    G = 0.2 * rng.normal(size=(b, b))
+    return am.ActionModel(
+        mean=jnp.asarray(mean),
+        sigma=jnp.asarray(sigma),
+        direction=jnp.asarray(direction),
+        noise_cov=jnp.asarray(noise_cov),
+        noise_chol=jnp.asarray(np.linalg.cholesky(noise_cov)),
+        generic_cov=jnp.asarray(G @ G.T + 0.1 * np.eye(b)),
+        cyclic=jnp.asarray(bool(cyclic)),
+        d=jnp.asarray(int(d)),
+        space=space,
+        lengths=jnp.asarray(rng.uniform(0.2, 0.5, size=12)),
+        fps=jnp.asarray(float(fps)),
+    )
+
+
+def two_actions():
+    """A cyclic action (F=7) and a non-cyclic one (F=5) in one aSpace (b=B, d=DWIN), and
+    their model.  -> (walk, reach, combined model, segments as `actions_ref.segs_of`)."""
+    from aspace_jax.prior import action_model as am
+    from tests.reference.actions_ref import segs_of
+
+    space = make_space(B)
+    walk = make_model(7, B, DWIN, True, space, seed=1)
+    reach = make_model(5, B, DWIN, False, space, seed=2)
+    return walk, reach, am.combine([walk, reach], ["walk", "reach"]), segs_of([7, 5], [True, False])

@@ -20,8 +20,7 @@ from aspace_jax.datasets import synthetic
 from aspace_jax.evaluation.protocol import at_model_rate, track_test_sequence
 from aspace_jax.io import mocap
 from aspace_jax.prior import action_model, training
-from aspace_jax.tracker import TrackerConfig, TrackerParams
-from aspace_jax.tracker import filter as filter_mod
+from aspace_jax.tracker import TrackerConfig, TrackerParams, sequence
 
 D = 10
 OPENSIM = ("other", "opensim", "rajagopal_motion_capture_walk.trc")
@@ -80,15 +79,15 @@ def test_joint_error_mm_skips_missing_ground_truth():
 def test_person_lengths_reference():
     walk = synthetic.walker(seed=1, n_subjects=1, n_cycles=2)[0].joints[:40]
     model_lengths = np.asarray(body.limb_lengths(walk)) * 1.1 + 0.01 * np.arange(12)
-    np.testing.assert_allclose(filter_mod.person_lengths(walk, model_lengths), body.limb_lengths(walk), rtol=1e-12)
+    np.testing.assert_allclose(sequence.person_lengths(walk, model_lengths), body.limb_lengths(walk), rtol=1e-12)
     gt = walk.copy()
     gt[:, body.HEAD] = np.nan  # the neck limb never present: the model's, scaled
     gt[5:9, body.L_KNEE] = np.nan  # thigh and leg present in the other frames
-    got = filter_mod.person_lengths(gt, model_lengths)
+    got = sequence.person_lengths(gt, model_lengths)
     np.testing.assert_allclose(got, _lengths_ref(gt, model_lengths), rtol=1e-12)
     assert got[body.LIMB_INDEX["neck"]] != pytest.approx(np.asarray(body.limb_lengths(walk))[3])
     with pytest.raises(ValueError, match="neck missing in every frame and the model has no limb lengths"):
-        filter_mod.person_lengths(gt, None)
+        sequence.person_lengths(gt, None)
 
 
 def test_partial_project_is_eq_4_8_on_the_components_present():
@@ -96,9 +95,9 @@ def test_partial_project_is_eq_4_8_on_the_components_present():
     space = aspace.fit(np.asarray(body.directions(walk)), b=5)
     x = np.random.default_rng(3).normal(size=(4, 5)) * np.sqrt(np.asarray(space.eigvals))
     psi = np.array(aspace.unproject(space, x))  # in the aSpace's span: recoverable
-    np.testing.assert_allclose(filter_mod.partial_project(space, psi), aspace.project(space, psi), atol=1e-12)
+    np.testing.assert_allclose(sequence.partial_project(space, psi), aspace.project(space, psi), atol=1e-12)
     psi[:, 9:12] = np.nan  # the neck limb
-    np.testing.assert_allclose(filter_mod.partial_project(space, psi), x, atol=1e-10)
+    np.testing.assert_allclose(sequence.partial_project(space, psi), x, atol=1e-10)
 
 
 # ----------------------------------------------------------------------------- tracking
@@ -124,14 +123,14 @@ def test_protocol_never_observes_a_missing_joint(cmu):
     gt[:, body.HEAD] = np.nan
     for unlabeled in (False, True):
         cfg = TrackerConfig.defaults("pft", n_particles=16, d=D, unlabeled=unlabeled)
-        p = filter_mod.protocol(jax.random.key(0), model, gt, "lateral", body.JOINT_SETS["3"], cfg, None, 2)
+        p = sequence.protocol(jax.random.key(0), model, gt, "lateral", body.JOINT_SETS["3"], cfg, None, 2)
         mask = np.asarray(p.observations.mask)
         col = 0 if unlabeled else body.HEAD  # unlabeled: the points of the joint set, head first
         assert not mask[:, col].any() and mask.sum() == 2 * (len(gt) - D)
         assert np.isfinite(np.asarray(p.initial_postures)).all() and np.isfinite(np.asarray(p.contexts.lengths)).all()
     gt[3, body.PELVIS] = np.nan
     with pytest.raises(ValueError, match="pelvis is missing in 1 frame"):
-        filter_mod.protocol(jax.random.key(0), model, gt, "lateral", None, cfg, None, 2)
+        sequence.protocol(jax.random.key(0), model, gt, "lateral", None, cfg, None, 2)
 
 
 @pytest.mark.realdata
@@ -198,7 +197,7 @@ def test_joint_missing_everywhere(cmu):
     hidden[:, body.R_WRIST] = np.nan
     cfg = TrackerConfig.defaults("pft", n_particles=64, d=D)
     params = TrackerParams.defaults()
-    p = filter_mod.protocol(jax.random.key(0), model, hidden, "lateral", None, cfg, params, 2)
+    p = sequence.protocol(jax.random.key(0), model, hidden, "lateral", None, cfg, params, 2)
     L, Lm = np.asarray(body.limb_lengths(seq.joints)), np.asarray(model.lengths)
     have = np.arange(12) != body.LIMB_INDEX["r_forearm"]
     np.testing.assert_allclose(

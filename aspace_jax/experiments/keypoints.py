@@ -81,8 +81,7 @@ from aspace_jax.io import keypoints, mocap
 from aspace_jax.io.mocap.frames import performance_rotation
 from aspace_jax.plots import figures as plots
 from aspace_jax.prior import action_model
-from aspace_jax.tracker import TrackerConfig
-from aspace_jax.tracker import filter as filter_mod
+from aspace_jax.tracker import TrackerConfig, sequence
 from aspace_jax.world import driver as world
 
 #: what the harness must show (mm, degrees, ratios); `markdown` marks each number
@@ -336,7 +335,7 @@ def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant
         )
     t0 = time.perf_counter()
     base_conf = tconf.replace(reduction=TrackerConfig.defaults(variant).reduction, rates=(1.0,))
-    base = filter_mod.track_sequence(
+    base = sequence.track_sequence(
         k_base, m30, perf, base_cam, None, base_conf, params, int(ev.runs), float(ev.noise_px)
     )
     base_s = time.perf_counter() - t0

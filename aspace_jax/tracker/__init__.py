@@ -9,25 +9,29 @@
     state, outs = trk.run(state, observations, contexts)        # lax.scan of step
     state, outs = trk.run_batch(keys, initial_postures, observations, contexts)
     result = track_sequence(key, model, joints_gt, "lateral", joint_ids, config, params, runs=30)
+
+The modules: `filter` (`build` and the kernel's functions), `proposals`, `dynamics`,
+`posture_filter` and `rejection` (steps 2-4), `likelihood` (step 5), `resampling`
+(step 1), `differentiable` (the gradient mode), `state` (the types and the parts'
+`typing.Protocol`s), `observations` (synthetic observations), `sequence` (the §6.3.4
+protocol), `batch` (its compiled batch of runs), `sharding` (devices), `person` (the
+person's offset).
 """
 
 from aspace_jax.tracker import proposals
-from aspace_jax.tracker.filter import (
-    Protocol,
-    TrackResult,
-    build,
-    make_contexts,
-    observe,
-    protocol,
-    redraw_budgets,
-    track_result,
-    track_sequence,
-    weighted_mean,
-)
+from aspace_jax.tracker.filter import build, weighted_mean
+from aspace_jax.tracker.observations import make_contexts, observe
 from aspace_jax.tracker.proposals import Proposal
+from aspace_jax.tracker.rejection import redraw_budgets
+from aspace_jax.tracker.sequence import ProtocolInputs, TrackResult, protocol, track_result, track_sequence
 from aspace_jax.tracker.state import (
     Context,
+    LogLikelihood,
     Observation,
+    ProposalFunction,
+    ProposalSample,
+    Resampler,
+    StateLogLikelihood,
     StepOutput,
     Tracker,
     TrackerConfig,
@@ -37,7 +41,7 @@ from aspace_jax.tracker.state import (
 
 __all__ = [
     "Proposal",
-    "Protocol",
+    "ProtocolInputs",
     "TrackResult",
     "build",
     "make_contexts",
@@ -49,7 +53,12 @@ __all__ = [
     "track_sequence",
     "weighted_mean",
     "Context",
+    "LogLikelihood",
     "Observation",
+    "ProposalFunction",
+    "ProposalSample",
+    "Resampler",
+    "StateLogLikelihood",
     "StepOutput",
     "Tracker",
     "TrackerConfig",

@@ -1,5 +1,6 @@
 """The tracker's differentiable mode: gradient estimators of the one filter
-(`filter.build(..., gradient=GradConfig(...))`) and the objectives learning uses.
+(`filter.build(..., gradient=GradConfig(...))`, whose steps 1-4 are `predict` here) and
+the objectives learning uses.
 
 The step is the ordinary one; the discrete choices (resampled parents, matched windows,
 accepted predictions) are kept out of the gradient and corrected by weight factors
@@ -17,7 +18,7 @@ whose *value* is 1 and whose *gradient* is the score of the discrete choice:
   match choice and the particle's own value through the reparameterised propagation
   φ′ = φ + Δψ̄_i + s·L_{i+1} z (eq. 5.6, differentiable in s and φ).
 - posture filter (eq. 5.7), 'hard': the rejection redraws, in a static number of stages
-  (`filter.redraw_budgets`; no fallback loop, so reverse mode works).  Acceptance is a
+  (`rejection.redraw_budgets`; no fallback loop, so reverse mode works).  Acceptance is a
   step function of k, so **k gets no gradient under 'hard'**; it learns only under
   'sigmoid'.
 - posture filter, 'sigmoid' (training only): no rejection; each prediction is weighted
@@ -32,6 +33,7 @@ dist) is not normalised in γ, so the marginal likelihood is only a valid object
 
 from __future__ import annotations
 
+import math
 from functools import partial
 from typing import NamedTuple
 
@@ -40,9 +42,10 @@ import jax.numpy as jnp
 
 from aspace_jax.core import camera as camera_mod
 from aspace_jax.prior.action_model import ActionModel
-from aspace_jax.tracker import likelihood
-from aspace_jax.tracker.filter import build
-from aspace_jax.tracker.state import Context, Observation, TrackerConfig, TrackerParams
+from aspace_jax.tracker import likelihood, rejection, resampling
+from aspace_jax.tracker.filter import Prediction, build, first_round
+from aspace_jax.tracker.proposals import Proposal
+from aspace_jax.tracker.state import Context, Observation, TrackerConfig, TrackerParams, TrackerState
 
 RESAMPLING_GRADS = ("stop_gradient", "soft")
 FILTERS = ("hard", "sigmoid")
@@ -76,6 +79,63 @@ class GradConfig(NamedTuple):
         if not float(self.temperature) > 0.0:
             raise ValueError(f"temperature: expected > 0, got {self.temperature}")
         return self
+
+    def predict(self, key, state: TrackerState, context, *, proposal: Proposal, resample, config, b: int):
+        """Steps 1-4 in this mode (`predict` with these settings): what `filter.build`
+        binds in place of `filter.predict`.  -> filter.Prediction."""
+        return predict(key, state, context, gradient=self, proposal=proposal, resample=resample, config=config, b=b)
+
+
+def log_q(log_pi, N: int, gradient: GradConfig):
+    """Soft-resampling proposal log q = log(λ·π + (1−λ)/N); log π when not soft (or λ = 1).
+    log_pi (N,) -> (N,)."""
+    if gradient.resampling_grad == "soft" and float(gradient.soft_mix) < 1.0:
+        lam = float(gradient.soft_mix)
+        return jnp.logaddexp(math.log(lam) + log_pi, math.log(1.0 - lam) - math.log(N))
+    return log_pi
+
+
+def predict(
+    key,
+    state: TrackerState,
+    context,
+    *,
+    gradient: GradConfig,
+    proposal: Proposal,
+    resample,
+    config: TrackerConfig,
+    b: int,
+) -> Prediction:
+    """Steps 1-4 of the differentiable mode for all N slots: parents resampled on
+    stop-gradient weights (from q = λ·π + (1−λ)/N under 'soft'), the proposal's draw,
+    the rejection stages of `rejection.redraw_budgets` run unconditionally (no fallback
+    loop: reverse mode needs a static number of them), and the resampling factor of each
+    slot's parent, π_a / sg(π_a) (value 1; DiffPF) or π_a / q_a (soft), in log_factor.
+    -> filter.Prediction."""
+    dtype = state.particles.dtype
+    N = int(config.n_particles)
+    sg = jax.lax.stop_gradient
+    k_res, k_first, k_loop = jax.random.split(key, 3)
+    lw = sg(state.log_weights)
+    log_pi = resampling.log_normalise(state.log_weights)
+    soft = gradient.resampling_grad == "soft"
+    parents = resample(k_res, sg(log_q(log_pi, N, gradient)) if soft else lw, N)
+    sample, slots, ok, total = first_round(k_first, parents, state, context, proposal=proposal, b=b)
+    if proposal.can_reject and int(config.max_rounds) > 1:
+        limit = rejection.max_total(config)
+        res_cdf = resampling.cumulative(lw)  # once per frame, reused by every stage
+        carry = (slots, ok, total, k_loop)
+        # a stage with nothing pending changes nothing
+        for D in rejection.redraw_budgets(config):
+            carry = rejection.redraw_stage(carry, D, sample, res_cdf, limit, True)
+        slots, ok, total, _ = carry
+    phi, aux, parents, redrawn = slots
+    predictions, hit_bound = rejection.acceptance(ok, total, dtype)
+    # redrawn slots drew their parent from π
+    log_den = sg(log_pi[parents])
+    if soft:
+        log_den = jnp.where(redrawn, log_den, log_q(log_pi, N, gradient)[parents])
+    return Prediction(phi, aux, log_pi[parents] - log_den, predictions, hit_bound)
 
 
 class DiffOutput(NamedTuple):

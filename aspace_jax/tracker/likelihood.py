@@ -11,14 +11,10 @@ in 1/m and does not depend on the image resolution or the camera distance.
 The distances are summed over the observed points, as eq. 5.10 writes it: each point is
 evidence of its own, so fifteen observed joints weigh more than three.  ``reduction=
 "mean"`` averages them instead (γ then weighs a frame the same whatever the number of
-points).  On people the model was not trained on (leave-one-subject-out, 5 subjects,
-γ = 80, PFT) the sum lowers the error with all 15 joints observed by 4 mm (30.6 → 26.5
-mm lateral, 35.7 → 31.9 mm frontal) and by 0.2 mm with 3 joints (the NPFT loses 1.6 mm
-from the front with 3 joints): the
-mean spreads one frame's evidence so thin over 15 joints that the weights hardly differ
-(an effective sample size of 0.98 N), and a walker at another pace than the mean
-performance's slips half a cycle in the frontal view, where a step forward and its
-mirror image project alike.
+points).  The sum is the default because, on people the model was not trained on, the
+mean spreads one frame's evidence so thin over 15 joints that the weights hardly differ,
+and a walker at another pace than the mean performance's slips half a cycle in the
+frontal view, where a step forward and its mirror image project alike.
 
 Missing observations (mask False, or any non-finite coordinate) are left out; a frame
 with nothing observed gives log p = 0 for every particle (uniform weights).
@@ -35,6 +31,7 @@ from aspace_jax.core import aspace as aspace_mod
 from aspace_jax.core import body
 from aspace_jax.core import camera as camera_mod
 from aspace_jax.core.aspace import ASpace
+from aspace_jax.tracker.state import LogLikelihood, StateLogLikelihood
 
 # Squared distances are floored here before the square root so its gradient stays
 # finite when a projected joint lands exactly on its observation.
@@ -187,12 +184,13 @@ def log_likelihood_joints(joints, obs, ctx, gamma, unlabeled: bool = False, redu
 class Likelihood(NamedTuple):
     """A log-likelihood part of the tracker with an optional fast path.
 
-    Called as ``(joints (N,15,3), observation, context, params) -> (N,)`` like any
-    user likelihood; ``on_particles(particles (N,b), observation, context, params)``
-    computes the same from aspace coordinates, which the filter prefers when present
-    (it folds reconstruction, kinematics and projection into one matmul)."""
+    Called like any user likelihood (a `state.LogLikelihood`: joints (N,15,3),
+    observation, context, params -> (N,)); ``on_particles(particles (N,b), observation,
+    context, params)`` computes the same from aspace coordinates, which the filter
+    prefers when present (it folds reconstruction, kinematics and projection into one
+    matmul)."""
 
-    on_joints: Callable
+    on_joints: LogLikelihood
     on_particles: Callable | None = None
 
     def __call__(self, joints, observation, context, params):
@@ -202,11 +200,11 @@ class Likelihood(NamedTuple):
 class StateLikelihood(NamedTuple):
     """A log-likelihood that reads the particles' proposal state as well as φ.
 
-    fn(φ (N,b), aux (dict of (N,…) arrays, `TrackerState.aux` of the new particles),
-    observation, context, params) -> (N,) unnormalised log weights.  For trackers whose
-    particles carry more than a posture (root, heading: `world.likelihood`)."""
+    fn: a `state.StateLogLikelihood` (φ (N,b), aux: `TrackerState.aux` of the new
+    particles, observation, context, params -> (N,) unnormalised log weights).  For
+    trackers whose particles carry more than a posture (root, heading: `world.likelihood`)."""
 
-    fn: Callable
+    fn: StateLogLikelihood
 
 
 def eq_5_10(space: ASpace, unlabeled: bool = False, reduction: str = "sum") -> Likelihood:

@@ -4,8 +4,8 @@ Why.  People differ from each other by a posture offset that hardly changes whil
 walk: how they hold the trunk, the head, the arms, how much the knees stay bent.  An
 aSpace fitted to the training subjects' raw postures spends directions on that
 difference between people, and still cannot represent a new person's offset, most of
-which lies outside it: the reconstruction floor of a person never trained on is 1.5-2×
-that of a training subject, and that part of the error no particle can remove.
+which lies outside it: the reconstruction floor of a person never trained on is well
+above that of a training subject, and that part of the error no particle can remove.
 
 The model.  A posture is
 
@@ -55,8 +55,8 @@ from aspace_jax.core import body
 from aspace_jax.core import camera as camera_mod
 from aspace_jax.core.aspace import complement
 from aspace_jax.prior.action_model import ActionModel
-from aspace_jax.tracker import build, likelihood
-from aspace_jax.tracker import filter as filter_mod
+from aspace_jax.tracker import build, likelihood, sequence
+from aspace_jax.tracker import observations as observations_mod
 from aspace_jax.tracker.state import Observation, StepOutput, TrackerConfig, TrackerParams
 
 #: the fewest observed joints with which the offset is estimated by default: three joints
@@ -241,12 +241,12 @@ def track_sequence(
     config = config or TrackerConfig.defaults()
     params = params or TrackerParams.defaults()
     cfg = cfg.validate()
-    p = filter_mod.protocol(key, model, joints_gt, camera, joint_ids, config, params, runs)
+    p = sequence.protocol(key, model, joints_gt, camera, joint_ids, config, params, runs)
     T = p.observations.mask.shape[0]
-    obs, ctxs = filter_mod.pad_frames(p.observations, p.contexts)  # causal: the real frames are unchanged
+    obs, ctxs = observations_mod.pad_frames(p.observations, p.contexts)  # causal: the real frames are unchanged
     out = _batch(p.keys, model, p.initial_postures, obs, ctxs, config, params, cfg)
     out = out._replace(outputs=jax.tree_util.tree_map(lambda a: a[:, :T], out.outputs), offset=out.offset[:, :T])
-    return filter_mod.track_result(p, out.outputs), out
+    return sequence.track_result(p, out.outputs), out
 
 
 def oracle_offset(model: ActionModel, joints) -> np.ndarray:

@@ -1,6 +1,6 @@
 """Resampling by weight (Algorithm 5.1 step 1), in log space.
 
-Every resampler has one signature, ``(key, log_weights (N,), n) -> indices (n,)``, and a
+Every resampler is a `state.Resampler` (key, log_weights (N,), n -> indices (n,)) with a
 twin that takes its uniform draws explicitly so it can be compared exactly with a NumPy
 reference.  Weights are normalised by subtracting the maximum log weight (log-sum-exp);
 when no weight is finite (all −inf or NaN) the weights are taken as uniform.

@@ -1,8 +1,11 @@
-"""The tracker's configuration, parameters, state, inputs and outputs (ch. 5).
+"""The tracker's configuration, parameters, state, inputs and outputs (ch. 5), and the
+signatures of its pluggable parts.
 
 `TrackerConfig` is static and hashable (it fixes shapes and code
 paths; changing it recompiles once), `TrackerParams` holds the arrays that may carry
 gradients (changing them never recompiles), the rest are NamedTuples of arrays.
+`ProposalFunction`, `ProposalSample`, `LogLikelihood`, `StateLogLikelihood` and
+`Resampler` are the `typing.Protocol`s a part passed to `tracker.build` follows.
 """
 
 from __future__ import annotations
@@ -10,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable, NamedTuple, Protocol
 
 import jax.numpy as jnp
 import numpy as np
@@ -38,7 +41,7 @@ class TrackerConfig:
     nearest projected joint (eq. 5.9);  d: history length of the matching (eq. 5.4,
     thesis 10; must equal the model's);  round_fraction: after the first full round,
     the first rejection stage draws ceil(round_fraction·N) predictions, each later
-    stage half as many (see `filter.redraw_budgets`);  round_stages: the most such
+    stage half as many (see `rejection.redraw_budgets`);  round_stages: the most such
     static stages before the fallback while_loop (both are performance knobs: results
     are the same in distribution for any values);  rates: the playback rates at which
     the match (eq. 5.4-5.5) compares the history with every window of Ψ̄ (default
@@ -247,9 +250,10 @@ class StepOutput(NamedTuple):
 
 
 class Tracker(NamedTuple):
-    """A built tracker (`tracker.build`): four pure functions closed over the model, the
-    config, the parameters and the parts.  None is jitted: wrap them in `jax.jit` (or
-    call them inside a jitted function, which also keeps the parameters traced).
+    """A built tracker (`tracker.build`): four pure functions, `filter.init`, `step`, `run`
+    and `run_batch` bound (`functools.partial`) to the model, the config, the parameters
+    and the parts.  None is jitted: wrap them in `jax.jit` (or call them inside a jitted
+    function, which also keeps the parameters traced).
 
     init(key, initial_postures) -> TrackerState
         initial_postures (d,b) oldest first, or a pair ((d−1,b), (b,)).
@@ -269,3 +273,55 @@ class Tracker(NamedTuple):
     step: Callable
     run: Callable
     run_batch: Callable
+
+
+# ----------------------------------------------------------------------------- pluggable parts
+
+
+class ProposalFunction(Protocol):
+    """A proposal as a plain function (Algorithm 5.1 steps 2-4; `proposals.from_function`
+    wraps it).  One prediction per parent: the filter redraws the rejected ones (eq. 5.7)."""
+
+    def __call__(self, key, state: TrackerState, parents, context: Context) -> tuple[Any, Any, dict]:
+        """key: PRNG key;  state: the particles at t−1;  parents: (M,) int32 indices into
+        them;  context: frame t's.  -> (predictions (M,b) of the state's dtype, accepted
+        (M,) bool, aux: {} or {"log_weight": (M,)}, added to the predictions' log weights)."""
+        ...
+
+
+class ProposalSample(Protocol):
+    """The draw of a `proposals.Proposal` (its ``sample``): a `ProposalFunction` that also
+    gets the frame's tables (``prepare(state, context)``, computed once per frame)."""
+
+    def __call__(self, key, state: TrackerState, parents, context: Context, frame: Any) -> tuple[Any, Any, dict]:
+        """-> (predictions (M,b), accepted (M,) bool, aux: a dict of (M,…) per-prediction
+        arrays, kept per slot through the redraws; "log_weight" (M,) is added to the log
+        weights, the other entries become `TrackerState.aux`)."""
+        ...
+
+
+class LogLikelihood(Protocol):
+    """The observation model (Algorithm 5.1 step 5; default eq. 5.10, `likelihood.eq_5_10`).
+    A `likelihood.Likelihood` follows it and adds a fast path on aSpace coordinates."""
+
+    def __call__(self, joints, observation: Observation, context: Context, params: TrackerParams) -> Any:
+        """joints: (N,15,3) the particles' joints in the performance frame (m).  -> (N,)
+        unnormalised log weights (NaN counts as −inf)."""
+        ...
+
+
+class StateLogLikelihood(Protocol):
+    """The function of a `likelihood.StateLikelihood`: a log-likelihood that reads the
+    particles' proposal state as well as φ (root and heading in `world`)."""
+
+    def __call__(self, particles, aux: dict, observation: Any, context: Any, params: TrackerParams) -> Any:
+        """particles (N,b); aux: the new particles' `TrackerState.aux`.  -> (N,) log weights."""
+        ...
+
+
+class Resampler(Protocol):
+    """Resampling by weight (Algorithm 5.1 step 1; `resampling.multinomial` / `systematic`)."""
+
+    def __call__(self, key, log_weights, n: int) -> Any:
+        """log_weights: (N,) unnormalised.  -> (n,) int32 indices drawn ∝ exp(log_weights)."""
+        ...

@@ -41,8 +41,7 @@ import optax
 from aspace_jax.core import body
 from aspace_jax.core.aspace import complement
 from aspace_jax.prior.action_model import ActionModel
-from aspace_jax.tracker import build, likelihood
-from aspace_jax.tracker import filter as filter_mod
+from aspace_jax.tracker import build, likelihood, sequence
 from aspace_jax.tracker.state import Observation, StepOutput, TrackerConfig, TrackerParams
 
 
@@ -220,9 +219,9 @@ def track_sequence_adaptive(
 
     config = config or TrackerConfig.defaults()
     params = params or TrackerParams.defaults()
-    p = filter_mod.protocol(key, model, joints_gt, camera, joint_ids, config, params, runs)
+    p = sequence.protocol(key, model, joints_gt, camera, joint_ids, config, params, runs)
     out = _adaptive_batch(p.keys, model, p.initial_postures, p.observations, p.contexts, config, params, adapt)
-    return filter_mod.track_result(p, out.outputs), np.asarray(out.final_offset)
+    return sequence.track_result(p, out.outputs), np.asarray(out.final_offset)
 
 
 @partial(jax.jit, static_argnames=("config", "adapt"))

@@ -26,7 +26,7 @@ from aspace_jax.datasets import catalogue
 from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.prior.action_model import ActionModel
 from aspace_jax.tracker import differentiable as diff
-from aspace_jax.tracker.filter import make_contexts, observe, track_sequence
+from aspace_jax.tracker import make_contexts, observe, track_sequence
 from aspace_jax.tracker.state import Context, Observation, TrackerConfig, TrackerParams
 from aspace_jax.tuning.refine import RefineConfig, run_refined
 

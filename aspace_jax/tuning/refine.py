@@ -19,7 +19,7 @@ from aspace_jax.core.metrics import joint_error_mm, summarise_runs
 from aspace_jax.prior import matching
 from aspace_jax.prior.action_model import ActionModel, successor
 from aspace_jax.tracker import likelihood
-from aspace_jax.tracker.filter import protocol, track_sequence
+from aspace_jax.tracker.sequence import protocol, track_sequence
 from aspace_jax.tracker.state import Context, Observation, TrackerConfig, TrackerParams
 
 

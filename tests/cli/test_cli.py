@@ -707,15 +707,15 @@ def test_one_particle_warns_and_goes_on(argv, tmp_path, capsys):
 def test_frames_without_observation_are_reported(synthetic_model, monkeypatch, capsys):
     """Frames whose observation has no valid point are tracked on the prior alone: track
     says how many and which (indices into the sequence)."""
-    from aspace_jax.tracker import filter as filter_mod
+    from aspace_jax.tracker import observations
 
-    real = filter_mod.observe
+    real = observations.observe
 
     def occluded(*args, **kwargs):
         obs = real(*args, **kwargs)
         return obs._replace(mask=obs.mask.at[3:6].set(False))  # observation index 3 = frame d + 3
 
-    monkeypatch.setattr(filter_mod, "observe", occluded)
+    monkeypatch.setattr(observations, "observe", occluded)
     capsys.readouterr()
     assert (
         main(
@@ -742,7 +742,7 @@ def test_frames_without_observation_are_reported(synthetic_model, monkeypatch, c
     )
     err = capsys.readouterr().err
     assert re.search(r"warning: 3 of \d+ tracked frames had no valid observation \(frames 13, 14, 15\)", err), err
-    monkeypatch.setattr(filter_mod, "observe", real)
+    monkeypatch.setattr(observations, "observe", real)
     assert (
         main(
             [

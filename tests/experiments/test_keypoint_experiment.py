@@ -124,7 +124,7 @@ def test_quick_run_tracks_s1_from_its_files(data_root, tmp_path, monkeypatch):
     and within loose bounds.  The keypoint tracker averages eq. 5.10 over the keypoints
     (the config's reduction) at the config's playback rates, the ground-truth-root
     baseline sums them (the default) at the one rate."""
-    from aspace_jax.tracker import filter as filter_mod
+    from aspace_jax.tracker import sequence
     from aspace_jax.world import driver as world
 
     seen = {}
@@ -137,7 +137,7 @@ def test_quick_run_tracks_s1_from_its_files(data_root, tmp_path, monkeypatch):
         return call
 
     monkeypatch.setattr(world, "track", spy("world", world.track, 6))  # config: 7th argument
-    monkeypatch.setattr(filter_mod, "track_sequence", spy("base", filter_mod.track_sequence, 5))
+    monkeypatch.setattr(sequence, "track_sequence", spy("base", sequence.track_sequence, 5))
     cfg = config.override(config.load(REPO / "configs" / "keypoints.toml"), tracker={"rates": [0.8, 1.0, 1.25]})
     res = runner.run_experiment(cfg, tmp_path, quick=True, data=data_root)
     assert seen == {"world": ("mean", (0.8, 1.0, 1.25)), "base": ("sum", (1.0,))}

@@ -23,7 +23,6 @@ from aspace_jax.datasets import synthetic
 from aspace_jax.prior import action_model
 from aspace_jax.tracker import TrackerConfig, TrackerParams
 from aspace_jax.tracker import differentiable as diff
-from aspace_jax.tracker.filter import _log_q
 from aspace_jax.tuning import refine
 
 D = 10
@@ -98,11 +97,11 @@ def test_soft_resampling_proposal():
     forward pass is standard resampling, weight factor π_a/q_a = 1); at λ = 0.5 the
     mixture, normalised."""
     log_pi = jnp.log(jnp.array([0.7, 0.2, 0.1, 0.0]))
-    one = _log_q(log_pi, 4, diff.GradConfig(resampling_grad="soft", soft_mix=1.0))
+    one = diff.log_q(log_pi, 4, diff.GradConfig(resampling_grad="soft", soft_mix=1.0))
     np.testing.assert_array_equal(one, log_pi)
-    half = np.exp(_log_q(log_pi, 4, diff.GradConfig(resampling_grad="soft", soft_mix=0.5)))
+    half = np.exp(diff.log_q(log_pi, 4, diff.GradConfig(resampling_grad="soft", soft_mix=0.5)))
     np.testing.assert_allclose(half, 0.5 * np.array([0.7, 0.2, 0.1, 0.0]) + 0.125, rtol=1e-12)
-    np.testing.assert_array_equal(_log_q(log_pi, 4, diff.GradConfig()), log_pi)
+    np.testing.assert_array_equal(diff.log_q(log_pi, 4, diff.GradConfig()), log_pi)
 
 
 def test_sigmoid_filter_gradients_and_match_score(case):

@@ -5,8 +5,9 @@ script in a subprocess with ``XLA_FLAGS=--xla_force_host_platform_device_count=2
 the multi-process check starts two such scripts joined by `jax.distributed` on
 127.0.0.1:
 
-    python -m tests.test_sharding devices                 # prints one JSON line
-    python -m tests.test_sharding process --coordinator 127.0.0.1:PORT --num-processes 2 --process-id I --out DIR
+    python -m tests.tracker.test_sharding devices                 # prints one JSON line
+    python -m tests.tracker.test_sharding process --coordinator 127.0.0.1:PORT --num-processes 2
+        --process-id I --out DIR
 """
 
 import argparse
@@ -105,7 +106,7 @@ def test_devices_option_makes_host_devices_before_jax_starts():
     over both (no XLA_FLAGS needed)."""
     code = (
         "import argparse, jax\n"
-        "from aspace_jax import sharding\n"
+        "from aspace_jax.tracker import sharding\n"
         "from aspace_jax.cli import _devices\n"
         "p = argparse.ArgumentParser(); _devices.add_device_args(p)\n"
         "w = _devices.apply_device_args(p.parse_args(['--devices', '2']))\n"
@@ -138,7 +139,7 @@ def test_two_devices_shard_runs_with_results_of_one():
     frame is asserted to 1e-6 relative."""
     t0 = time.perf_counter()
     r = subprocess.run(
-        [sys.executable, "-m", "tests.test_sharding", "devices"],
+        [sys.executable, "-m", "tests.tracker.test_sharding", "devices"],
         cwd=REPO,
         capture_output=True,
         text=True,
@@ -170,8 +171,7 @@ def _worker_devices():
     from aspace_jax import tracker
     from aspace_jax.datasets import synthetic
     from aspace_jax.prior import action_model
-    from aspace_jax.tracker import TrackerConfig
-    from aspace_jax.tracker import filter as filter_mod
+    from aspace_jax.tracker import TrackerConfig, batch, sequence
 
     motions = synthetic.walker(seed=0, n_subjects=3, n_cycles=3, trials_per_subject=2)
     model, _ = action_model.learn_from_motions(motions[0::2], b=5, d=10)
@@ -200,18 +200,16 @@ def _worker_devices():
 
     # float64, the experiments' entry point: 5 runs over 2 devices (padded to 6)
     cfg = TrackerConfig.defaults("pft", n_particles=64, max_rounds=20)
-    before = filter_mod._batch_outputs._cache_size()
+    before = batch.trace_count()
     one = tracker.track_sequence(jax.random.key(0), model, gt[:36], "lateral", None, cfg, runs=5, devices=1)
     two = tracker.track_sequence(jax.random.key(0), model, gt[:36], "lateral", None, cfg, runs=5)
     tracker.track_sequence(jax.random.key(1), model, gt[:36], "lateral", None, cfg, runs=5)  # cached
-    res["compiles"] = filter_mod._batch_outputs._cache_size() - before
+    res["compiles"] = batch.trace_count() - before
     res["runs"] = int(two.errors.shape[0])
     params = tracker.TrackerParams.defaults()
-    p = filter_mod.protocol(jax.random.key(0), model, gt[:36], "lateral", None, cfg, params, 5)
+    p = sequence.protocol(jax.random.key(0), model, gt[:36], "lateral", None, cfg, params, 5)
     per_block = blocks(
-        lambda k: filter_mod._batch_outputs(
-            k, model, params, p.initial_postures, p.observations, p.contexts, cfg, devices=1
-        ),
+        lambda k: batch.batch_outputs(k, model, params, p.initial_postures, p.observations, p.contexts, cfg, devices=1),
         p.keys,
     )
     res["f64_vs_blocks"] = diff(two.outputs, per_block)
@@ -220,7 +218,7 @@ def _worker_devices():
     )
     res["differs_across_runs"] = bool(np.any(two.estimates[0] != two.estimates[-1]))
     # the program as traced (lowering only: compiling it again would cost as much as the run)
-    ir = filter_mod._batch_jit.lower(
+    ir = batch.default_batch.lower(
         p.keys, model, params, p.initial_postures, p.observations, p.contexts, cfg, False, sharding.batch_mesh()
     ).as_text()
     res["num_partitions"] = int(re.search(r"mhlo.num_partitions = (\d+)", ir).group(1))
@@ -233,7 +231,7 @@ def _worker_devices():
     m32 = f32(model)
     cfg = TrackerConfig.defaults("npft", n_particles=48)
     seqs = [
-        f32(filter_mod.protocol(jax.random.key(s), m32, gt[5 * s : 5 * s + 30], "lateral", None, cfg, None, 1))
+        f32(sequence.protocol(jax.random.key(s), m32, gt[5 * s : 5 * s + 30], "lateral", None, cfg, None, 1))
         for s in range(3)
     ]
     stack = lambda *t: jax.tree_util.tree_map(lambda *a: jnp.stack(a), *t)  # noqa: E731
@@ -304,7 +302,7 @@ def test_two_processes_write_the_results_of_one(data_root, tmp_path):
             [
                 sys.executable,
                 "-m",
-                "tests.test_sharding",
+                "tests.tracker.test_sharding",
                 "process",
                 "--coordinator",
                 f"127.0.0.1:{port}",

@@ -14,11 +14,15 @@ from aspace_jax.tracker import (
     Observation,
     TrackerConfig,
     TrackerParams,
+    batch,
     dynamics,
     likelihood,
+    observations,
     posture_filter,
     resampling,
+    sequence,
 )
+from aspace_jax.tracker.rejection import redraw_budgets
 from tests.reference import tracker_ref as ref
 
 D = 10
@@ -278,10 +282,8 @@ def test_no_nan_when_weights_underflow(setup):
 def test_n_is_static_one_compilation_per_n(setup):
     """track_sequence's compiled batch is reused for new params and keys; a new N
     compiles once."""
-    from aspace_jax.tracker.filter import _batch_outputs
-
     model, gt, cam, x = setup
-    before = _batch_outputs._cache_size()
+    before = batch.trace_count()
     for N in (8, 8, 16):
         for seed in (0, 1):
             cfg = TrackerConfig.defaults("npft", n_particles=N)
@@ -296,7 +298,7 @@ def test_n_is_static_one_compilation_per_n(setup):
                 runs=2,
             )
             assert res.estimates.shape == (2, 5, x.shape[1])
-    assert _batch_outputs._cache_size() - before == 2
+    assert batch.trace_count() - before == 2
 
 
 def test_run_is_a_scan_of_step_and_batches(setup):
@@ -404,8 +406,6 @@ def test_config_errors_name_the_field(setup):
 
 
 def test_redraw_budgets_halve_to_a_floor():
-    from aspace_jax.tracker.filter import redraw_budgets
-
     assert redraw_budgets(TrackerConfig.defaults(n_particles=500)) == (250, 125, 63)
     assert redraw_budgets(TrackerConfig.defaults(n_particles=500, round_stages=9)) == (250, 125, 63, 32)
     assert redraw_budgets(TrackerConfig.defaults(n_particles=6, round_fraction=0.5)) == (3,)
@@ -450,15 +450,13 @@ def test_padded_frames_leave_the_real_frames_unchanged(setup):
     """track_sequence pads a sequence to a multiple of PAD_FRAMES unobserved frames (one
     compiled program for nearby lengths): the filter is causal, so the real frames'
     outputs equal those of the unpadded run exactly."""
-    from aspace_jax.tracker import filter as filter_mod
-
     model, gt, cam, x = setup
     g = gt[: 10 + 45]  # 45 tracked frames: padded to 64
     config, params = TrackerConfig.defaults("pft", n_particles=64), TrackerParams.defaults()
-    p = filter_mod.protocol(jax.random.PRNGKey(3), model, g, "lateral", body.JOINT_SETS["3"], config, params, runs=2)
-    obs, ctxs = filter_mod.pad_frames(p.observations, p.contexts)
+    p = sequence.protocol(jax.random.PRNGKey(3), model, g, "lateral", body.JOINT_SETS["3"], config, params, runs=2)
+    obs, ctxs = observations.pad_frames(p.observations, p.contexts)
     assert obs.mask.shape[0] == 64 and not np.asarray(obs.mask[45:]).any()
-    plain = filter_mod._batch_outputs(p.keys, model, params, p.initial_postures, p.observations, p.contexts, config)
+    plain = batch.batch_outputs(p.keys, model, params, p.initial_postures, p.observations, p.contexts, config)
     res = tracker.track_sequence(
         jax.random.PRNGKey(3), model, g, "lateral", body.JOINT_SETS["3"], config, params, runs=2
     )

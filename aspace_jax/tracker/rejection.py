@@ -1,0 +1,137 @@
+"""The posture filter's redraws (Algorithm 5.1 step 4, eq. 5.7), vectorised.
+
+A rejected slot redoes steps 1-3 with a new parent, match and noise until one is
+accepted, the frame drawing at most max_rounds·N predictions.  The first round covers
+all N slots (`filter.first_round`); then stages with static budgets D (`redraw_budgets`:
+ceil(round_fraction·N), halving, then a `lax.while_loop` at the last budget until no slot
+is pending) each draw D i.i.d. predictions, and the j-th accepted one fills the j-th
+pending slot.  Every redraw is an i.i.d. draw from the same proposal, so each rejected
+slot ends with a draw from the proposal restricted to the band, and the number of
+predictions drawn (counted up to the one that filled the last slot) has the
+distribution of the thesis's slot-by-slot redraw.  A slot still rejected when the
+frame's total is spent keeps its rejected prediction; the share of such slots is
+reported (`StepOutput.hit_bound`).
+
+Redrawn parents are always multinomial (the thesis's "a new particle is stochastically
+selected"); systematic resampling applies to the first round only.
+
+The slots of a frame: (φ′ (N,b), aux, parent (N,), redrawn (N,)); a stage's carry:
+(slots, accepted (N,), predictions drawn so far (), key).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+
+from aspace_jax.tracker import resampling
+from aspace_jax.tracker.state import TrackerConfig
+
+
+def redraw_budgets(config: TrackerConfig):
+    """Static draw budgets of the rejection stages after the first round.
+
+    The first stage draws D₁ = ceil(round_fraction·N) predictions, each later one half
+    as many, down to a floor of min(D₁, 32), for at most `round_stages` stages; the last
+    budget is also that of the fallback `lax.while_loop` that runs until every slot is
+    accepted or at the bound.  -> tuple of ints."""
+    N = int(config.n_particles)
+    D = max(1, min(N, math.ceil(float(config.round_fraction) * N)))
+    floor_ = min(D, 32)
+    out = [D]
+    while len(out) < int(config.round_stages) and D > floor_:
+        D = max(floor_, math.ceil(D / 2))
+        out.append(D)
+    return tuple(out)
+
+
+def max_total(config: TrackerConfig) -> int:
+    """The most predictions one frame draws, max_rounds·N (an int32 count)."""
+    return min(int(config.max_rounds) * int(config.n_particles), 2**31 - 1)
+
+
+def fill(filled, idx, new, old):
+    """Slot n takes new[idx[n]] where filled[n] (every leaf of a pytree)."""
+    return jax.tree_util.tree_map(
+        lambda a, b: jnp.where(filled.reshape(filled.shape + (1,) * (a.ndim - 1)), a[idx], b), new, old
+    )
+
+
+def redraw_stage(carry, D: int, sample, res_cdf, max_total: int, track_parents: bool):
+    """One rejection stage with a static budget of D predictions.
+
+    carry: (slots, ok (N,), predictions drawn so far (), key) with slots = (φ′ (N,b),
+    aux, parent (N,), redrawn (N,)).  The stage draws D i.i.d. predictions (new parent,
+    then ``sample(key, parents (D,)) -> (φ′, accepted, aux)``); the j-th accepted one goes
+    to the j-th pending slot (lowest-numbered first).  It counts the predictions up to
+    the one that filled the last pending slot (the rest were never needed), else all of
+    them, and never draws past the frame's total of max_total.  track_parents: also
+    record each filled slot's new parent and mark it redrawn (the gradient mode's
+    resampling factors need them).  Nothing changes when no slot is pending."""
+    slots, ok, total, key = carry
+    dtype = slots[0].dtype
+    key, k_par, k_pred = jax.random.split(key, 3)
+    pend = ~ok
+    pos = jnp.cumsum(pend.astype(jnp.int32)) - 1  # rank of each pending slot
+    n_pend = pos[-1] + 1
+    budget = jnp.minimum(D, max_total - total)
+    # redrawn parents are always multinomial (the thesis's "a new particle is
+    # stochastically selected")
+    new_parents = resampling.multinomial_from_cdf(res_cdf, jax.random.uniform(k_par, (D,), dtype=dtype))
+    cand_phi, cand_ok, cand_aux = sample(k_pred, new_parents)
+    j = jnp.arange(D, dtype=jnp.int32)
+    acc = cand_ok & (j < budget)
+    rank = jnp.cumsum(acc.astype(jnp.int32)) - 1  # rank of each accepted prediction
+    n_acc = rank[-1] + 1
+    which = jnp.zeros((D,), jnp.int32).at[jnp.where(acc, rank, D)].set(j, mode="drop")  # j-th accepted
+    filled = pend & (pos < n_acc)
+    idx = which[jnp.clip(pos, 0, D - 1)]
+    if track_parents:
+        slots = fill(filled, idx, (cand_phi, cand_aux, new_parents, jnp.ones((D,), bool)), slots)
+    else:
+        slots = fill(filled, idx, (cand_phi, cand_aux), slots[:2]) + slots[2:]
+    used = jnp.where(n_acc >= n_pend, which[jnp.clip(n_pend - 1, 0, D - 1)] + 1, budget)
+    return slots, ok | filled, total + jnp.where(n_pend > 0, used, 0), key
+
+
+def redraw_until_accepted(slots, ok, total, key, sample, res_cdf, config: TrackerConfig):
+    """The fast filter's redraws: each static stage of `redraw_budgets` runs only if some
+    slot is pending, then a `lax.while_loop` at the last budget until every slot is
+    accepted or the frame's max_rounds·N predictions are spent.  Not reverse-mode
+    differentiable (the gradient mode runs the static stages alone).
+    -> (slots, ok (N,), predictions drawn ())."""
+    limit = max_total(config)
+    budgets = redraw_budgets(config)
+
+    def pending_any(c):
+        _, ok_, total_, _ = c
+        return jnp.any(~ok_) & (total_ < limit)
+
+    def stage(D):
+        return lambda c: redraw_stage(c, D, sample, res_cdf, limit, False)
+
+    carry = (slots, ok, total, key)
+    for D in budgets:
+        # run the stage only if some slot is pending: a while_loop of at most one
+        # iteration, which (unlike lax.cond) is also skipped inside vmap when no run
+        # needs it
+        carry = jax.lax.while_loop(
+            lambda c: c[0] & pending_any(c[1]),
+            lambda c, D=D: (jnp.asarray(False), stage(D)(c[1])),
+            (jnp.asarray(True), carry),
+        )[1]
+    carry = jax.lax.while_loop(pending_any, stage(budgets[-1]), carry)
+    slots, ok, total, _ = carry
+    return slots, ok, total
+
+
+def acceptance(ok, total, dtype):
+    """The frame's diagnostics of the redraws: predictions drawn per accepted particle
+    (fig. 6.5b's prediction acceptance ratio) and the share of slots still rejected.
+    ok (N,) bool, total () -> (predictions (), hit_bound ())."""
+    n_ok = jnp.sum(ok)
+    predictions = total.astype(dtype) / jnp.maximum(n_ok, 1).astype(dtype)
+    hit_bound = jnp.mean((~ok).astype(dtype))
+    return predictions, hit_bound
