@@ -20,7 +20,7 @@ from aspace_jax.prior import matching
 from aspace_jax.prior.action_model import ActionModel
 from aspace_jax.prior.frame_index import successor
 from aspace_jax.tracker import likelihood
-from aspace_jax.tracker.filter import protocol, track_sequence
+from aspace_jax.tracker.sequence import protocol, track_sequence
 from aspace_jax.tracker.state import Context, Observation, TrackerConfig, TrackerParams
 
 
