@@ -3,7 +3,7 @@ synthetic walker, and says which): the walking aSpace, a walking model, and trac
 a held-out walk from three joints (head, left wrist, left heel) seen from the front.
 
 Its files (model, plots) are written into a temporary folder beside ``--out`` and moved
-there when the demo ends (`data.atomic_folder`), like an experiment's: a demo that fails
+there when the demo ends (`files.atomic_folder`), like an experiment's: a demo that fails
 (bad data, an interrupt) leaves no folder, empty or half-filled."""
 
 from __future__ import annotations

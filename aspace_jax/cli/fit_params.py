@@ -268,7 +268,7 @@ def select_on_holdout(model, holdout, learnt, defaults, views, joint_sets, args,
 def judge_on_holdout(model, subject: str, learnt, defaults, views, joint_sets, args) -> dict:
     """The 3D error (eq. 6.1, mm) of the learnt and the default parameters on the held-out
     subject's training trials, PFT, the fit's views × joint sets, the same keys for both
-    (`learn.compare_params`), frame-weighted over the trials.  -> {learnt_mm,
+    (`fit.compare_params`), frame-weighted over the trials.  -> {learnt_mm,
     defaults_mm, selected: "learnt" | "defaults", cells}."""
 
     cat = catalogue.load()

@@ -177,7 +177,7 @@ def track_report(
     rates=(1.0,),
     person=None,
 ) -> tuple[dict, object]:
-    """The command's options -> `tracking.track_test_sequence` (default config of
+    """The command's options -> `protocol.track_test_sequence` (default config of
     ``variant`` at playback ``rates``, thesis parameters unless ``params``) -> (the
     --json dict, TrackResult): the run's row plus trial, seed, ms_per_frame and compile_s,
     and always joints_scored / joints_missing (the joints eq. 6.1 scores, and those the

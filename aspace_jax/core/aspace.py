@@ -207,7 +207,7 @@ def reconstruction_error_mm(space: ASpace, psi, lengths, root=None, b=None):
 
 
 def save(space: ASpace, path) -> None:
-    """Write an ASpace to ``path`` (.npz), all at once (`data.atomic_write`)."""
+    """Write an ASpace to ``path`` (.npz), all at once (`files.atomic_write`)."""
 
     arrays = {k: np.asarray(v) for k, v in space._asdict().items()}
     atomic_write(

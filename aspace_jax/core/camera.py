@@ -293,7 +293,7 @@ def _toml_float(v: float) -> str:
 def save_toml(path, spec: CameraSpec) -> None:
     """Write ``spec`` in the `load_toml` layout (``f`` when fy_over_fx is 1, else ``fx``
     and ``fy``); it reads back to the same numbers.  Validated as `load_toml` validates
-    (ValueError naming the file), then written all at once (`data.atomic_write`)."""
+    (ValueError naming the file), then written all at once (`files.atomic_write`)."""
 
     cam = spec.camera
     fx = float(np.asarray(cam.f))

@@ -6,7 +6,7 @@ Data folder: the ``data`` argument, else ``$ASPACE_DATA``, else ``../shared/data
 the repository, all with the layout of that folder (``cmu/INDEX.csv``,
 ``cmu/<SS>/<SS>.asf``, ``cmu/<SS>/<SS>_<TT>.amc``).  Which trial is which action, the
 training split and the named test sequences (S1, S2) come from the catalogue
-(`mocap.catalogue`, configs/cmu.toml), which this module reads and never duplicates.
+(`catalogue`, configs/cmu.toml), which this module reads and never duplicates.
 """
 
 from __future__ import annotations

@@ -37,7 +37,7 @@ class TrackingRun(NamedTuple):
     slots at the rejection bound), frames; with refinement also refine_steps and
     refined_{mean,max,min,std,estimate_std}_mm.  When the ground truth misses joints
     (NaN: no marker gives them) also joints_scored and joints_missing (names: the
-    errors are over the joints scored, `evaluate.joint_error_mm`); when it was
+    errors are over the joints scored, `metrics.joint_error_mm`); when it was
     resampled to the model's rate (`at_model_rate`) also resampled_from_fps.  A complete
     sequence at the model's rate gives the row it always gave.  No wall times, so equal
     inputs give an equal row.
@@ -130,7 +130,7 @@ def at_model_rate(model, seq):
 def scoring(gt, frames) -> dict:
     """{} for a ground truth complete in the tracked frames, else {joints_scored,
     joints_missing}: the names of the joints eq. 6.1 scores there (present in some
-    tracked frame, `evaluate.scored_joints`) and of those it cannot.
+    tracked frame, `metrics.scored_joints`) and of those it cannot.
     gt (T,15,3); frames: the tracked frame indices."""
 
     scored = scored_joints(np.asarray(gt)[np.asarray(frames)])

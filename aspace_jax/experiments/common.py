@@ -149,11 +149,11 @@ def track_cell(
     adapt=None,
     person=None,
 ):
-    """One tracking cell: `tracking.track_test_sequence` of ``variant`` on ``seq`` with the
+    """One tracking cell: `protocol.track_test_sequence` of ``variant`` on ``seq`` with the
     config's tracker settings (`tracker_setup`), key experiment.seed, eval.runs runs (or
     ``runs``) and eval.timing_pass; adapt: a `calibration.AdaptConfig` or None; person:
     a `person.PersonConfig` (the person's offset estimated online) or None.
-    -> `tracking.TrackingRun` (row, TrackResult, timing)."""
+    -> `protocol.TrackingRun` (row, TrackResult, timing)."""
 
     config, params = tracker_setup(cfg, variant, int(model.d), particles)
     return track_test_sequence(

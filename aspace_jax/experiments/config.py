@@ -6,7 +6,7 @@ is a section structure below (`Experiment`, `Data`, `Model`, `Tracker`, `Eval`, 
 `GaitData`, `Sync`, `Learn`) and each ``experiment.kind`` reads one top-level structure
 of the sections it uses (`KINDS`: `TrackingConfig`, `LearnConfig`, `GaitConfig`,
 `SyncConfig`, `KeypointsConfig`).  `load` / `validate` check a file against the structure's own field annotations
-(`data.parse_table`, the project's one typed-TOML check): an unknown section or key, a wrong type, a missing
+(`files.parse_table`, the project's one typed-TOML check): an unknown section or key, a wrong type, a missing
 required key and a value out of range (a field's ``min``, a ``Literal``'s choices) are
 ``ValueError`` naming the file and the key (``configs/x.toml: key 'eval.runs' ...``).
 
@@ -15,8 +15,8 @@ section by section (``[quick.eval] runs = 2``); `apply_quick` gives the config w
 
 Conventions where TOML has no null: ``model.max_disparity = 0`` and
 ``sync.max_disparity = 0`` mean the synchroniser's default (unbounded, `sync`);
-``data.test_cycles = 0`` means the catalogue's own cycle count of a named test
-sequence; ``data.frames = 0`` means every frame of it (a positive value keeps the
+``files.test_cycles = 0`` means the catalogue's own cycle count of a named test
+sequence; ``files.frames = 0`` means every frame of it (a positive value keeps the
 first ``frames`` frames, for quick runs); ``tracker.params_file = ""`` means the
 [tracker] values of α, γ, k, noise_scale (else a TOML file of `aspace-jax fit-params`,
 relative to the working directory, replaces them).

@@ -1,16 +1,16 @@
 """Thesis-tuned vs gradient-learnt tracker parameters on held-out test sequences.
 
 The learnt parameters are fitted inside the experiment (so it is self-contained and
-reproducible from its config): `learn.fit_tracker_params` with optax Adam on 2D
+reproducible from its config): `fit.fit_tracker_params` with optax Adam on 2D
 observations of the catalogue's walking training trials (never the test sequences),
-objective ``learn.objective`` moving only ``learn.params`` (default α and the noise
+objective ``fit.objective`` moving only ``fit.params`` (default α and the noise
 scale: with a 2D objective γ and k overfit, see `aspace_jax.cli.fit_params`).  Both
 parameter sets then track every Table 6.3 cell of the config with the same N, runs and
-key (`learn.compare_params`) and the same `TrackerConfig` per variant as every other
+key (`fit.compare_params`) and the same `TrackerConfig` per variant as every other
 experiment (`common.tracker_setup`: [tracker] N, b_filt, max_rounds, resampling), with and
 without the post-hoc gradient refinement of the estimates (`refine.run_refined`,
-``learn.refine_steps`` Adam steps).  The fit itself tracks with PFT as configured in
-[tracker], at ``learn.particles`` particles.
+``fit.refine_steps`` Adam steps).  The fit itself tracks with PFT as configured in
+[tracker], at ``fit.particles`` particles.
 """
 
 from __future__ import annotations

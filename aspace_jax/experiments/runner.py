@@ -11,7 +11,7 @@ Files in the out folder: ``results.json`` (deterministic), ``timing.json`` (wall
 compile times, machine), ``table.md`` (the Markdown of `markdown` plus a timing line),
 ``config.json`` (the config as run, after ``--quick``: the sections its kind reads) and
 the module's PNG figures.  The files appear all at once when the experiment ends
-(`data.atomic_folder`): a run that fails, is interrupted or is refused by `check_data`
+(`files.atomic_folder`): a run that fails, is interrupted or is refused by `check_data`
 leaves no folder, empty or half-filled.
 """
 
@@ -127,7 +127,7 @@ def run_experiment(
     quick: apply the config's [quick] table first; source: the config file, named in
     errors (default the experiment's name).  The config is checked against the data
     (`check_data`) before anything runs; the files appear in ``out_dir`` only when the
-    run ends (`data.atomic_folder`).  -> results dict (as in results.json; the wall
+    run ends (`files.atomic_folder`).  -> results dict (as in results.json; the wall
     times go to timing.json)."""
     source = source or cfg.experiment.name
     mod = module_for(cfg.experiment.kind, source)

@@ -154,7 +154,7 @@ def protocol(
     Missing joints (NaN in joints_gt: a marker set without head markers) are never
     observed (their mask is False), the limb lengths are `person_lengths`, the first
     postures `partial_project`ions of the limbs present, and the error counts only the
-    joints present (`evaluate.joint_error_mm`).  The pelvis gives the root and the
+    joints present (`metrics.joint_error_mm`).  The pelvis gives the root and the
     camera, so it must be present in every frame (`check_ground_truth`).  Complete
     ground truth takes exactly the thesis's path."""
     config = config or TrackerConfig.defaults()

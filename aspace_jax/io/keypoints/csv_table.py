@@ -112,7 +112,7 @@ def write_csv(path, kp: Keypoints) -> None:
     """Write ``kp`` as keypoint CSV: every joint of every frame, a missing one as
     ``frame,joint,,,0`` so that frames with nothing present at either end are kept.
     Floats are written exactly (shortest round-trip form); the file is written all at
-    once (`data.atomic_write`)."""
+    once (`files.atomic_write`)."""
 
     kp = check(kp, f"write_csv({path})")
     lines = [",".join(CSV_HEADER)]

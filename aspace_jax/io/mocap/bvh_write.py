@@ -356,7 +356,7 @@ def write_bvh(
     'mixamorig:' for mixamo), up: 'y' or 'z' (module docstring).  ValueError for a wrong
     shape, non-finite joints, a non-positive fps or scale, an unknown unit, convention
     or up axis, or a limb of zero length (< `MIN_LIMB`, no direction; frame and limb
-    named).  Written all at once (`data.atomic_write`).
+    named).  Written all at once (`files.atomic_write`).
     """
 
     scale = _file_scale(scale, units)
