@@ -49,6 +49,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from aspace_jax.core import vectors
 from aspace_jax.core.aspace import ASpace
 from aspace_jax.prior import sync
 
@@ -183,17 +184,6 @@ def normalise(v):
     return jnp.where(n2 > 0, v / jnp.sqrt(safe), 0.0)
 
 
-def _np_unit_steps(x):
-    dx = np.diff(x, axis=-2)
-    n = np.linalg.norm(dx, axis=-1, keepdims=True)
-    return np.where(n > 0, dx / np.where(n > 0, n, 1.0), 0.0)
-
-
-def _np_normalise(v):
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.where(n > 0, v / np.where(n > 0, n, 1.0), 0.0)
-
-
 def smooth_junction(mean, k: int):
     """Replace the first and last k postures of a cyclic mean performance by a natural
     cubic spline through the k postures on either side of them (periodic extension), so
@@ -227,14 +217,14 @@ def directions(mean, d: int, cyclic: bool):
     mean = np.asarray(mean, float)
     F = mean.shape[0]
     if cyclic:
-        steps = _np_unit_steps(np.concatenate([mean[-1:], mean], axis=0))  # step arriving at j
+        steps = vectors.unit(np.diff(np.concatenate([mean[-1:], mean], axis=0), axis=-2))  # step arriving at j
         idx = (np.arange(F)[:, None] - np.arange(d)[None, :]) % F  # j = t, t−1, …, t−d+1
-        return _np_normalise(steps[idx].mean(axis=1))
-    steps = _np_unit_steps(mean)  # steps[j−1] is the step arriving at j, j = 1..F−1
+        return vectors.unit(steps[idx].mean(axis=1))
+    steps = vectors.unit(np.diff(mean, axis=-2))  # steps[j−1] is the step arriving at j, j = 1..F−1
     out = np.zeros_like(mean)
     for t in range(F):
         lo, hi = max(1, t - d + 1), max(1, t)
-        out[t] = _np_normalise(steps[lo - 1 : hi].mean(axis=0))
+        out[t] = vectors.unit(steps[lo - 1 : hi].mean(axis=0))
     return out
 
 

@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from aspace_jax.core import body
+from aspace_jax.core import body, vectors
 from aspace_jax.io.mocap import conventions
 from aspace_jax.io.mocap.frames import Motion
 from aspace_jax.io.mocap.marker_set import REGRESSIONS, detect_markerset, load_markerset
@@ -65,8 +65,8 @@ def _get(markers: Markers, name):
 
 
 def _unit(v):
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.where(n > 1e-12, n, np.nan)
+    # NaN, not zero, where markers coincide: the joint they define is missing
+    return vectors.unit(v, eps=1e-12, fill=np.nan)
 
 
 def hip_regression(asis_r, asis_l, psis_mid, side: str, model: str = "harrington2007"):
