@@ -11,3 +11,14 @@ def unit(v, eps: float = 0.0, fill: float = 0.0) -> np.ndarray:
     ‖v‖ ≤ ``eps``.  v (…,k) -> (…,k)."""
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     return np.where(n > eps, v / np.where(n > eps, n, 1.0), fill)
+
+
+def lerp(x, i0, i1, w) -> np.ndarray:
+    """Linear interpolation along the first (frame) axis, in float64: (1−w)·x[i0] + w·x[i1].
+    x (T,…); i0, i1 (n,) frame indices; w (n,) weights in [0, 1] -> (n,…).  The one
+    resampling in time by a fraction of a frame (a motion to another frame rate, an
+    action model to another rate); the performances of an action are resampled to F
+    frames by a natural cubic spline instead (`sync.resample`, eq. 4.10)."""
+    x = np.asarray(x, float)
+    w = np.reshape(w, (-1,) + (1,) * (x.ndim - 1))
+    return (1.0 - w) * x[i0] + w * x[i1]

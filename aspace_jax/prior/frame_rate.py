@@ -7,15 +7,9 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from aspace_jax.core import vectors
 from aspace_jax.prior.action_model import ActionModel, directions
 from aspace_jax.prior.combined import combine, split
-
-
-def _interpolate(x, i0, i1, w):
-    """(1−w)·x[i0] + w·x[i1] in float64 over a field's frame axis.  x (F,…), i0, i1 (F′,),
-    w (F′,1) -> (F′,…)."""
-    x = np.asarray(x, float)
-    return (1 - w) * x[i0] + w * x[i1]
 
 
 def resample_rate(model: ActionModel, fps: float, d: int | None = None) -> ActionModel:
@@ -62,8 +56,8 @@ def resample_rate(model: ActionModel, fps: float, d: int | None = None) -> Actio
     i1 = (i0 + 1) % F if cyclic else np.minimum(i0 + 1, F - 1)
     i0 = i0 % F if cyclic else np.minimum(i0, F - 1)
 
-    mean = _interpolate(model.mean, i0, i1, w)
-    sigma = _interpolate(model.sigma, i0, i1, w)
+    mean = vectors.lerp(model.mean, i0, i1, w)
+    sigma = vectors.lerp(model.sigma, i0, i1, w)
     r = old / fps
     cov = np.asarray(model.noise_cov, float)
     wc = w[:, :, None]

@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from aspace_jax.core import body
+from aspace_jax.core import body, vectors
 
 
 class Motion(NamedTuple):
@@ -297,5 +297,4 @@ def resample(joints, fps_in: float, fps_out: float):
     n = int(math.floor((T - 1) / ratio + 1e-9)) + 1
     s = np.arange(n) * ratio  # fractional input frame of each output frame
     i0 = np.clip(np.floor(s).astype(np.int64), 0, max(T - 2, 0))
-    w = (s - i0).reshape((n,) + (1,) * (j.ndim - 1))
-    return (1.0 - w) * j[i0] + w * j[i0 + 1]
+    return vectors.lerp(j, i0, i0 + 1, s - i0)
