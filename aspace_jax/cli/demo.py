@@ -12,9 +12,9 @@ from pathlib import Path
 
 from aspace_jax.cli import aspace_cmd, train
 from aspace_jax.cli._common import add_shared_args, particle_warning, print_json, table, warn
-from aspace_jax.cli.track import track_report
 from aspace_jax.core.files import atomic_folder
 from aspace_jax.datasets import catalogued as datasets
+from aspace_jax.evaluation.sequence_report import track_report
 from aspace_jax.plots import figures as plots
 from aspace_jax.prior.training import aspace_report, train_report
 
@@ -63,12 +63,31 @@ def _demo(args, out: Path, work: Path, root) -> dict:
             "cmu/<subject>/<trial>.amc with --data DIR or the ASPACE_DATA environment variable "
             "(default: ../shared/data beside the repository)."
         )
+    tab = aspace_step(args, out, work)
+    model, summary = model_step(args, out, work, real)
+    results = tracking_step(args, work, model, real)
+    return {
+        "data": "cmu" if real else "synthetic",
+        "aspace": {"b": tab["b"], "explained": tab["explained"], "error_mm": tab["error_mm"]},
+        "model": summary,
+        "tracking": results,
+    }
 
+
+def aspace_step(args, out: Path, work: Path) -> dict:
+    """Step 1: the walking aSpace's explained variance and reconstruction error against
+    b (thesis fig. 6.4a), its plot in ``work``.  -> `aspace_report`'s table."""
     print("\n== 1. walking aSpace: explained variance and reconstruction error vs b (thesis fig. 6.4a) ==")
     tab = aspace_report("walk", args.data, 12, synthetic_fallback=True, plot=str(work / "aspace_b.png"))
     print(aspace_cmd.report_text(tab))
     print(f"plot: {out / 'aspace_b.png'}")
+    return tab
 
+
+def model_step(args, out: Path, work: Path, real: bool) -> tuple:
+    """Step 2: a walking action model (thesis §4.4), b = 5, d = 10, on the CMU walks
+    (``real``) or the synthetic walker; its file and plot in ``work``.  -> (ActionModel,
+    `train_report`'s summary with the paths they end up at in ``out``)."""
     print("\n== 2. walking action model (thesis §4.4) ==")
     model, summary = train_report(
         "walk",
@@ -82,7 +101,14 @@ def _demo(args, out: Path, work: Path, root) -> dict:
     summary.update(output=str(out / "walk_model.npz"), plot=str(out / "walk_model.png"))  # where they end up
     print(train.report_text(summary))
     print(f"plot: {summary['plot']}")
+    return model, summary
 
+
+def tracking_step(args, work: Path, model, real: bool) -> dict:
+    """Step 3: the held-out walk (S1, or the synthetic one) tracked by the PFT and the
+    NPFT from head, left wrist and left heel in the frontal view, a plot of each in
+    ``work``; the table beside the thesis's numbers (real data only).  -> {variant:
+    `track_report`'s dict}."""
     seq = datasets.test_sequence("S1" if real else "synthetic", args.data)
     print(
         f"\n== 3. tracking the held-out sequence {seq.name} ({seq.trial}, {seq.cycles} cycles, "
@@ -92,46 +118,18 @@ def _demo(args, out: Path, work: Path, root) -> dict:
     for variant in ("pft", "npft"):
         res, full = track_report(model, seq, "frontal", "3", variant, args.particles, args.runs, args.seed)
         results[variant] = res
-        rows.append(
-            [
-                variant.upper(),
-                res["mean_mm"],
-                res["max_mm"],
-                res["min_mm"],
-                res["std_mm"],
-                res["estimate_std_mm"],
-                res["acceptance"],
-                res["ms_per_frame"],
-            ]
-        )
+        keys = ("mean_mm", "max_mm", "min_mm", "std_mm", "estimate_std_mm", "acceptance", "ms_per_frame")
+        rows.append([variant.upper()] + [res[k] for k in keys])
         plots.tracking_figure(
             full,
             seq.joints,
             work / f"track_{variant}.png",
             title=f"{seq.name}: {variant.upper()}, frontal view, 3 joints, N={args.particles}",
         )
-    print(
-        table(
-            rows,
-            [
-                "tracker",
-                "mean mm",
-                "max mm",
-                "min mm",
-                "std mm",
-                "std estimate mm",
-                "predictions/accepted",
-                f"ms/frame ({args.runs} runs)",
-            ],
-        )
-    )
+    head = ["tracker", "mean mm", "max mm", "min mm", "std mm", "std estimate mm", "predictions/accepted"]
+    print(table(rows, head + [f"ms/frame ({args.runs} runs)"]))
     if real:
         print("thesis Table 6.3 (frontal, 3 joints, S1): PFT 24.42 mm, NPFT 77.08 mm")
     else:
         print("these are synthetic-walker results: not comparable with the thesis's Table 6.3 (CMU/HumanEva data)")
-    return {
-        "data": "cmu" if real else "synthetic",
-        "aspace": {"b": tab["b"], "explained": tab["explained"], "error_mm": tab["error_mm"]},
-        "model": summary,
-        "tracking": results,
-    }
+    return results

@@ -3,14 +3,12 @@ descent through the differentiable filter, on 2D observations of the catalogue's
 walking training trials (never the test sequences).
 
 Default: the 2D reprojection objective moving only α and the noise scale
-(``--learn alpha,noise_scale``; γ and k keep the thesis values).  Why: on held-out S1
-(frontal, 3 joints, PFT, N=500, 30 runs, seed 0) NO learning option beat the thesis
-defaults — fitting all four on 2D pushes γ and k up without bound (sharper weights and
-a looser posture filter always fit the observed points better: γ≈290, k≈8, +2 mm),
-the 3D objective on training trials (``--use-3d``) and the held-out-joints 2D
-objective (``--objective heldout_joints``) also lost (+0.8 to +5 mm); learning α and
-s alone came closest (+0.4 to +0.5 mm, within about one run-std).  It is the least
-harmful default, not a gain: for tracking, the thesis values remain the better choice.
+(``--learn alpha,noise_scale``; γ and k keep the thesis values).  Why: fitting all four
+on 2D pushes γ and k up without bound (sharper weights and a looser posture filter
+always fit the observed points better), and on a held-out test sequence no learning
+option beat the thesis defaults, learning α and s alone coming closest.  It is the
+least harmful default, not a gain: for tracking, the thesis values remain the better
+choice.
 """
 
 from __future__ import annotations
@@ -21,7 +19,6 @@ import time
 import jax
 import matplotlib
 import matplotlib.pyplot as plt
-import numpy as np
 import optax
 
 from aspace_jax.cli._common import (
@@ -33,12 +30,11 @@ from aspace_jax.cli._common import (
     warn,
 )
 from aspace_jax.core.files import atomic_write
-from aspace_jax.datasets import catalogue
-from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.prior import action_model
 from aspace_jax.tracker import TrackerConfig, TrackerParams
 from aspace_jax.tracker.differentiable import GradConfig
 from aspace_jax.tuning import fit as learn
+from aspace_jax.tuning import holdout as holdout_mod
 
 
 def register(sub) -> None:
@@ -94,20 +90,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-
-    for name in ("steps", "particles", "frames", "windows", "keys"):
-        if getattr(args, name) < 1:
-            raise ValueError(f"--{name} must be positive, got {getattr(args, name)}")
-    if not args.lr > 0:
-        raise ValueError(f"--lr must be positive, got {args.lr}")
-    if args.use_3d and args.objective != "reprojection":
-        raise ValueError("--use-3d replaces the reprojection objective; leave --objective at its default")
-    views = tuple(v.strip() for v in args.views.split(",") if v.strip())
-    jsets_arg = args.joint_sets or ("3" if args.objective == "heldout_joints" else "all,3")
-    jsets = tuple(v.strip() for v in jsets_arg.split(",") if v.strip())
-    learn_names = tuple(v.strip() for v in args.learn.split(",") if v.strip())
-    if args.objective == "heldout_joints" and "all" in jsets:
-        raise ValueError("--joint-sets: heldout_joints needs joints hidden from the tracker; drop 'all'")
+    views, jsets, learn_names = check_args(args)
     if (msg := particle_warning(args.particles)) is not None:
         warn(args, msg)
     print(
@@ -118,7 +101,71 @@ def run(args) -> int:
         flush=True,
     )
     model = action_model.load(args.model)
-    holdout = holdout_subject(args.holdout, args.action)
+    try:
+        holdout = holdout_mod.holdout_subject(args.holdout, args.action)
+    except ValueError as exc:
+        raise ValueError(f"--holdout: {exc}") from None
+    params, hist, trials, t0 = fit_with_progress(args, model, holdout, views, jsets, learn_names)
+    obj_name = "3d_joint_error" if args.use_3d else args.objective
+    comment = (
+        f"learnt by aspace-jax fit-params: objective {obj_name}, learn {','.join(learn_names)}, "
+        f"{args.steps} steps, windows {args.windows}x{args.frames} frames, joint sets {','.join(jsets)}, "
+        f"N={args.particles}, trials {', '.join(trials)}\n"
+        f"objective {hist['objective'][0]:.4f} -> {hist['objective'][-1]:.4f}"
+    )
+    params, judged, comment = select_on_holdout(
+        model, holdout, params, TrackerParams.defaults(), views, jsets, args, comment
+    )
+    text = params.to_toml(comment)
+
+    atomic_write(args.output, lambda fh: fh.write(text), binary=False)
+    out = {f: float(getattr(params, f)) for f in TrackerParams._fields}
+    out.update(
+        objective=args.objective,
+        initial=float(hist["objective"][0]),
+        final=float(hist["objective"][-1]),
+        steps=args.steps,
+        output=args.output,
+        seconds=time.perf_counter() - t0,
+        holdout=holdout,
+        judged=judged,
+    )
+    if args.plot:
+        save_objective_plot(args.plot, hist["objective"], args.objective)
+        out["plot"] = args.plot
+    if args.json:
+        print_json(out)
+    else:
+        print(report_text(args, out, holdout, judged))
+    return 0
+
+
+def split_list(text: str) -> tuple:
+    """A comma list option -> its non-empty items, stripped."""
+    return tuple(v.strip() for v in text.split(",") if v.strip())
+
+
+def check_args(args) -> tuple:
+    """Refuse bad options before any work (ValueError naming the option).  -> (views,
+    joint sets, names of the parameters learnt)."""
+    for name in ("steps", "particles", "frames", "windows", "keys"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name} must be positive, got {getattr(args, name)}")
+    if not args.lr > 0:
+        raise ValueError(f"--lr must be positive, got {args.lr}")
+    if args.use_3d and args.objective != "reprojection":
+        raise ValueError("--use-3d replaces the reprojection objective; leave --objective at its default")
+    jsets = split_list(args.joint_sets or ("3" if args.objective == "heldout_joints" else "all,3"))
+    if args.objective == "heldout_joints" and "all" in jsets:
+        raise ValueError("--joint-sets: heldout_joints needs joints hidden from the tracker; drop 'all'")
+    return split_list(args.views), jsets, split_list(args.learn)
+
+
+def fit_with_progress(args, model, holdout, views, jsets, learn_names) -> tuple:
+    """The training windows (less the held-out subject's trials) and the fit from the
+    thesis defaults (`fit.fit_tracker_params`, Adam, PFT), a progress line per step.
+    -> (learnt params, history, training trial ids, `time.perf_counter` at the fit's
+    start)."""
     seqs, trials = learn.load_train_sequences(
         model,
         args.data,
@@ -129,9 +176,6 @@ def run(args) -> int:
         args.windows,
         exclude_subjects=() if holdout is None else (holdout,),
     )
-    config = TrackerConfig.defaults("pft", n_particles=args.particles, d=int(model.d))
-    grad = GradConfig(filter=args.filter, temperature=args.temperature)
-    init = TrackerParams.defaults()
     print(
         f"fit-params: {seqs.joints.shape[0]} windows x {seqs.joints.shape[1]} frames of {', '.join(trials)}",
         file=sys.stderr,
@@ -151,12 +195,12 @@ def run(args) -> int:
         params, hist = learn.fit_tracker_params(
             model,
             seqs,
-            init,
+            TrackerParams.defaults(),
             optax.adam(args.lr),
             args.steps,
             jax.random.PRNGKey(args.seed),
-            config=config,
-            grad=grad,
+            config=TrackerConfig.defaults("pft", n_particles=args.particles, d=int(model.d)),
+            grad=GradConfig(filter=args.filter, temperature=args.temperature),
             objective=args.objective,
             use_3d=args.use_3d,
             n_keys=args.keys,
@@ -165,90 +209,62 @@ def run(args) -> int:
         )
     finally:
         bar.close()
-    obj_name = "3d_joint_error" if args.use_3d else args.objective
-    comment = (
-        f"learnt by aspace-jax fit-params: objective {obj_name}, learn {','.join(learn_names)}, "
-        f"{args.steps} steps, windows {args.windows}x{args.frames} frames, joint sets {','.join(jsets)}, "
-        f"N={args.particles}, trials {', '.join(trials)}\n"
-        f"objective {hist['objective'][0]:.4f} -> {hist['objective'][-1]:.4f}"
-    )
-    params, judged, comment = select_on_holdout(model, holdout, params, init, views, jsets, args, comment)
-    text = params.to_toml(comment)
+    return params, hist, trials, t0
 
-    atomic_write(args.output, lambda fh: fh.write(text), binary=False)
-    out = {f: float(getattr(params, f)) for f in TrackerParams._fields}
-    out.update(
-        objective=args.objective,
-        initial=float(hist["objective"][0]),
-        final=float(hist["objective"][-1]),
-        steps=args.steps,
-        output=args.output,
-        seconds=time.perf_counter() - t0,
-        holdout=holdout,
-        judged=judged,
-    )
+
+def save_objective_plot(path, objective, name: str) -> None:
+    """The objective over the fit's steps as a PNG at ``path``."""
+    matplotlib.use("Agg")
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(objective, marker=".")
+    ax.set_xlabel("step")
+    ax.set_ylabel("reprojection error (mm)" if name == "reprojection" else "−log p̂(I) per frame")
+    ax.set_title("fit-params")
+    fig.tight_layout()
+    atomic_write(path, lambda fh: fig.savefig(fh, dpi=120, format="png"))
+    plt.close(fig)
+
+
+def report_text(args, out, holdout, judged) -> str:
+    """The text form of the fit (without --json): the parameters written, the objective,
+    the held-out judgement."""
+    lines = [
+        table([[out[f] for f in TrackerParams._fields]], list(TrackerParams._fields), floatfmt=".4f"),
+        f"objective {out['initial']:.4f} -> {out['final']:.4f}; saved: {args.output}",
+    ]
+    if judged is not None:
+        lines.append(
+            f"held-out subject {holdout}: learnt {judged['learnt_mm']:.2f} mm, defaults "
+            f"{judged['defaults_mm']:.2f} mm; written: the {judged['selected']}"
+        )
     if args.plot:
-        matplotlib.use("Agg")
-
-        fig, ax = plt.subplots(figsize=(6, 3.5))
-        ax.plot(hist["objective"], marker=".")
-        ax.set_xlabel("step")
-        ax.set_ylabel("reprojection error (mm)" if args.objective == "reprojection" else "−log p̂(I) per frame")
-        ax.set_title("fit-params")
-        fig.tight_layout()
-        atomic_write(args.plot, lambda fh: fig.savefig(fh, dpi=120, format="png"))
-        plt.close(fig)
-        out["plot"] = args.plot
-    if args.json:
-        print_json(out)
-    else:
-        print(table([[out[f] for f in TrackerParams._fields]], list(TrackerParams._fields), floatfmt=".4f"))
-        print(f"objective {out['initial']:.4f} -> {out['final']:.4f}; saved: {args.output}")
-        if judged is not None:
-            print(
-                f"held-out subject {holdout}: learnt {judged['learnt_mm']:.2f} mm, defaults "
-                f"{judged['defaults_mm']:.2f} mm; written: the {judged['selected']}"
-            )
-        if args.plot:
-            print(f"plot: {args.plot}")
-    return 0
-
-
-def holdout_subject(choice: str, action: str):
-    """The training subject --holdout names (auto: the one with the fewest training
-    trials, ties to the last id; none: None).  ValueError naming the subjects there are."""
-
-    cat = catalogue.load()
-    trials = cat.trials(action, "train")
-    subjects = sorted({cat.entries[t].subject for t in trials})
-    if str(choice).lower() == "none":
-        return None
-    if len(subjects) < 2:
-        raise ValueError(
-            f"--holdout: the training split of {action!r} has {len(subjects)} subject(s); holding "
-            "one out needs two (or --holdout none)"
-        )
-    if str(choice).lower() == "auto":
-        count = {s: sum(cat.entries[t].subject == s for t in trials) for s in subjects}
-        return min(reversed(subjects), key=lambda s: count[s])
-    if choice not in subjects:
-        raise ValueError(
-            f"--holdout: {choice!r} is not a training subject of {action!r}; expected one of "
-            f"{', '.join(subjects)}, auto or none"
-        )
-    return choice
+        lines.append(f"plot: {args.plot}")
+    return "\n".join(lines)
 
 
 def select_on_holdout(model, holdout, learnt, defaults, views, joint_sets, args, comment: str):
     """The parameters to write: the learnt ones, or the defaults when they track the
-    held-out subject at least as well (`judge_on_holdout`, said on stderr and in the
-    file's comment).  -> (params, judgement or None, comment)."""
+    held-out subject at least as well (`holdout.judge_on_holdout`, said on stderr and in
+    the file's comment).  -> (params, judgement or None, comment)."""
     if holdout is None:
         return learnt, None, comment
     bar = progress(None, "fit-params")
     bar.note(f"judging learnt against default parameters on held-out subject {holdout}")
     try:
-        judged = judge_on_holdout(model, holdout, learnt, defaults, views, joint_sets, args)
+        judged = holdout_mod.judge_on_holdout(
+            model,
+            holdout,
+            learnt,
+            defaults,
+            views,
+            joint_sets,
+            action=args.action,
+            data=args.data,
+            runs=args.holdout_runs,
+            particles=args.particles,
+            seed=args.seed,
+        )
     finally:
         bar.close()
     comment += (
@@ -263,45 +279,3 @@ def select_on_holdout(model, holdout, learnt, defaults, views, joint_sets, args,
         f"({judged['learnt_mm']:.2f} vs {judged['defaults_mm']:.2f} mm): writing the defaults",
     )
     return defaults, judged, comment
-
-
-def judge_on_holdout(model, subject: str, learnt, defaults, views, joint_sets, args) -> dict:
-    """The 3D error (eq. 6.1, mm) of the learnt and the default parameters on the held-out
-    subject's training trials, PFT, the fit's views × joint sets, the same keys for both
-    (`learn.compare_params`), frame-weighted over the trials.  -> {learnt_mm,
-    defaults_mm, selected: "learnt" | "defaults", cells}."""
-
-    cat = catalogue.load()
-    seqs = [
-        q
-        for t in cat.trials(args.action, "train")
-        if cat.entries[t].subject == subject
-        for q in datasets.trial_sequences(t, args.data)
-    ]
-    cells = [("pft", v, j) for v in views for j in joint_sets]
-    rows, w = [], []
-    for q in seqs:
-        rows.append(
-            learn.compare_params(
-                model,
-                q,
-                defaults,
-                learnt,
-                cells,
-                runs=args.holdout_runs,
-                particles=max(args.particles, 200),
-                seed=args.seed,
-            )
-        )
-        w.append(len(q.joints))
-    mean = lambda k: float(np.average([np.mean([r[c][k] for c in r]) for r in rows], weights=w))
-    out = {
-        "learnt_mm": mean("learnt_mm"),
-        "defaults_mm": mean("thesis_mm"),
-        "cells": {
-            c: {k: float(np.average([r[c][k] for r in rows], weights=w)) for k in ("learnt_mm", "thesis_mm")}
-            for c in rows[0]
-        },
-    }
-    out["selected"] = "learnt" if out["learnt_mm"] < out["defaults_mm"] else "defaults"
-    return out

@@ -18,12 +18,12 @@ from aspace_jax.cli._common import (
     table,
     warn,
 )
-from aspace_jax.cli.track import add_tracking_args, load_params, parse_rates, track_report
+from aspace_jax.cli.track import add_tracking_args, load_params, parse_rates
 from aspace_jax.core.files import atomic_write
-from aspace_jax.datasets import catalogue
 from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.evaluation import recognition
 from aspace_jax.evaluation.protocol import unobserved_frames
+from aspace_jax.evaluation.sequence_report import track_report
 from aspace_jax.experiments.common import clean
 from aspace_jax.plots import actions as plots_actions
 from aspace_jax.prior import action_model
@@ -58,43 +58,6 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def true_action(seq) -> tuple[str | None, str]:
-    """The action a test sequence shows and where that is known from: (name or None,
-    a phrase).  The synthetic walker walks; any other sequence takes the catalogue's
-    label of its trial (None when the trial is not catalogued)."""
-
-    if seq.source == "synthetic":
-        return "walk", "the synthetic walker"
-    cat = catalogue.load()
-    entry = cat.entries.get(seq.trial)
-    if entry is None:
-        return None, f"trial {seq.trial} is not in the catalogue ({cat.source})"
-    return entry.action, f"the catalogue's label of trial {seq.trial}"
-
-
-def segments(frames, labels, posterior, names) -> list[dict]:
-    """Runs of equal labels: [{from, to (frames, inclusive), label (name), frames (count),
-    mean_posterior (that label's mean posterior over the run)}]."""
-
-    labels = np.asarray(labels)
-    out = []
-    start = 0
-    for t in range(1, len(labels) + 1):
-        if t == len(labels) or labels[t] != labels[start]:
-            k = int(labels[start])
-            out.append(
-                {
-                    "from": int(frames[start]),
-                    "to": int(frames[t - 1]),
-                    "label": names[k],
-                    "frames": t - start,
-                    "mean_posterior": float(np.mean(posterior[start:t, k])),
-                }
-            )
-            start = t
-    return out
-
-
 def write_labels(path, obj) -> None:
     """The per-frame labels JSON, written all at once (strict JSON: no NaN tokens)."""
 
@@ -103,7 +66,6 @@ def write_labels(path, obj) -> None:
 
 
 def run(args) -> int:
-
     if args.particles < 1 or args.runs < 1:  # checked before the model and the data are read
         raise ValueError(f"--particles and --runs must be positive, got {args.particles} and {args.runs}")
     rates = parse_rates(args.rates)
@@ -111,55 +73,15 @@ def run(args) -> int:
         check_output(args.labels_json, option="--labels-json", force=args.force)
     if (msg := particle_warning(args.particles)) is not None:
         warn(args, msg)
-    rate_text = ",".join(f"{r:g}" for r in rates)
     print(
         f"recognise: {args.test} with model {args.model}, {args.tracker.upper()}, N={args.particles}, "
-        f"{args.view} view, joints={args.joints}, {args.runs} runs, seed {args.seed}, rates {rate_text}",
+        f"{args.view} view, joints={args.joints}, {args.runs} runs, seed {args.seed}, rates {rate_text(rates)}",
         file=sys.stderr,
         flush=True,
     )
-    with progress(4 if args.plot else 3, "recognise", every=0.0, heartbeat=HEARTBEAT_S, eta=False) as bar:
-        bar.note("reading the model")
-        model = action_model.load(args.model)
-        if model.n_actions < 2:
-            raise ValueError(f"--model {args.model}: {ONE_ACTION}")
-        names = tuple(model.action_names)
-        bar.update(what=f"model read (actions {', '.join(names)}, b={int(model.b)}, d={int(model.d)})")
-        seq = datasets.test_sequence(args.test, args.data, args.cycles)
-        params = load_params(args.params) if args.params else None
-        bar.update(what=f"sequence {seq.name} read ({len(seq.joints)} frames)")
-        bar.note(f"compiling and tracking {args.runs} runs")
-        out, res = track_report(
-            model, seq, args.view, args.joints, args.tracker, args.particles, args.runs, args.seed, params, rates=rates
-        )
-        bar.update(what=f"tracked: {out['ms_per_frame']:.2f} ms/frame, compile {out['compile_s']:.1f} s")
-        action, known = true_action(seq)
-        truth = action if action in names else None
-        rec = recognition.recognise(res.outputs.action_posterior, names, truth)
-        errors = np.asarray(res.errors, float)  # (R,T) mm
-        if args.plot:
-            plots_actions.action_posterior_figure(
-                res.frames,
-                rec.posterior,
-                names,
-                errors,
-                args.plot,
-                truth=truth,
-                labels=rec.labels,
-                title=f"{seq.name}: action posterior, {args.tracker.upper()} {args.view} {args.joints}, "
-                f"N={args.particles}, {args.runs} runs",
-            )
-            bar.update(what=f"plot saved ({args.plot})")
+    seq, names, out, res, rec, (action, known, truth) = recognise_with_progress(args, rates)
     frames = np.asarray(res.frames, int)
-    segs = segments(frames, rec.labels, rec.posterior, names)
-    labels = [names[int(k)] for k in rec.labels]
-    switch = int(frames[rec.switch]) if len(frames) else None
-    if action is None:
-        why = f"{known}, so there is no true action to score against"
-    elif truth is None:
-        why = f"{known} is {action!r}, not one of the model's actions ({', '.join(names)})"
-    else:
-        why = None
+    why = recognition.truth_note(action, truth, known, names)
     if why is not None:
         warn(args, f"no accuracy: {why}")
     missing = unobserved_frames(res)
@@ -170,27 +92,17 @@ def run(args) -> int:
             f"{len(missing)} of {len(frames)} tracked frames had no valid observation (frames {shown}): "
             "their labels are the motion prior's alone",
         )
-    record = {
-        "sequence": seq.name,
-        "trial": seq.trial,
-        "model": str(args.model),
-        "actions": list(names),
-        "frames": frames.tolist(),
-        "labels": labels,
-        "posterior": rec.posterior.tolist(),
-        "truth": truth,
-        "accuracy": rec.accuracy,
-        "switch": switch,
-    }
+    record = labels_record(args, seq, names, frames, rec, truth)
     if args.labels_json:
         write_labels(args.labels_json, record)
+    segs = recognition.segments(frames, rec.labels, rec.posterior, names)
     summary = dict(
         record,
         truth_source=known,
         truth_note=why,
         sequence_action=action,
         segments=segs,
-        errors=errors.mean(axis=0).tolist(),
+        errors=np.asarray(res.errors, float).mean(axis=0).tolist(),
         mean_mm=out["mean_mm"],
         max_mm=out["max_mm"],
         min_mm=out["min_mm"],
@@ -207,17 +119,88 @@ def run(args) -> int:
         compile_s=out["compile_s"],
         labels_json=args.labels_json,
     )
+    emit(args, summary, report_text(args, seq, names, out, record, segs, known, why, rates))
+    return 0
+
+
+def rate_text(rates) -> str:
+    """Playback rates as the command writes them, "0.8,1,1.25"."""
+    return ",".join(f"{r:g}" for r in rates)
+
+
+def recognise_with_progress(args, rates) -> tuple:
+    """Read the model and the sequence, track, recognise and save the plot, each step a
+    line of the progress display.  ValueError for a model of one action.  -> (the
+    sequence, the model's action names, `track_report`'s dict, TrackResult,
+    `recognition.Recognition`, (the sequence's action, where it is known from, the
+    truth scored against or None))."""
+    with progress(4 if args.plot else 3, "recognise", every=0.0, heartbeat=HEARTBEAT_S, eta=False) as bar:
+        bar.note("reading the model")
+        model = action_model.load(args.model)
+        if model.n_actions < 2:
+            raise ValueError(f"--model {args.model}: {ONE_ACTION}")
+        names = tuple(model.action_names)
+        bar.update(what=f"model read (actions {', '.join(names)}, b={int(model.b)}, d={int(model.d)})")
+        seq = datasets.test_sequence(args.test, args.data, args.cycles)
+        params = load_params(args.params) if args.params else None
+        bar.update(what=f"sequence {seq.name} read ({len(seq.joints)} frames)")
+        bar.note(f"compiling and tracking {args.runs} runs")
+        out, res = track_report(
+            model, seq, args.view, args.joints, args.tracker, args.particles, args.runs, args.seed, params, rates=rates
+        )
+        bar.update(what=f"tracked: {out['ms_per_frame']:.2f} ms/frame, compile {out['compile_s']:.1f} s")
+        action, known = recognition.true_action(seq)
+        truth = action if action in names else None
+        rec = recognition.recognise(res.outputs.action_posterior, names, truth)
+        if args.plot:
+            plots_actions.action_posterior_figure(
+                res.frames,
+                rec.posterior,
+                names,
+                np.asarray(res.errors, float),  # (R,T) mm
+                args.plot,
+                truth=truth,
+                labels=rec.labels,
+                title=f"{seq.name}: action posterior, {args.tracker.upper()} {args.view} {args.joints}, "
+                f"N={args.particles}, {args.runs} runs",
+            )
+            bar.update(what=f"plot saved ({args.plot})")
+    return seq, names, out, res, rec, (action, known, truth)
+
+
+def labels_record(args, seq, names, frames, rec, truth) -> dict:
+    """The per-frame labels as --labels-json writes them (and the --json summary
+    begins): sequence, trial, model, actions, frames, labels (names), posterior (T,A),
+    truth, accuracy and switch (the frame from which the label stays the last one)."""
+    return {
+        "sequence": seq.name,
+        "trial": seq.trial,
+        "model": str(args.model),
+        "actions": list(names),
+        "frames": frames.tolist(),
+        "labels": [names[int(k)] for k in rec.labels],
+        "posterior": rec.posterior.tolist(),
+        "truth": truth,
+        "accuracy": rec.accuracy,
+        "switch": int(frames[rec.switch]) if len(frames) else None,
+    }
+
+
+def report_text(args, seq, names, out, record, segs, known, why, rates) -> str:
+    """The text form of a recognition (without --json): the segments, the accuracy (or
+    why there is none), the mean error and timing."""
+    labels, switch = record["labels"], record["switch"]
     rows = [[s["from"], s["to"], s["label"], s["mean_posterior"]] for s in segs]
     lines = [
         f"recognising {seq.name} ({seq.trial}, frames {seq.frames[0]}-{seq.frames[1]}, {seq.cycles} cycles) "
         f"with a model of {', '.join(names)}, {args.tracker.upper()}, N={args.particles}, {args.view} view, "
-        f"joints={args.joints}, {args.runs} runs, rates {rate_text}",
+        f"joints={args.joints}, {args.runs} runs, rates {rate_text(rates)}",
         table(rows, ["from frame", "to frame", "label", "mean posterior"]),
     ]
-    if truth is not None:
+    if record["truth"] is not None:
         lines.append(
-            f"accuracy against {known} ({truth}): {100 * rec.accuracy:.1f} % of {len(frames)} tracked "
-            f"frames; the label stays {labels[-1]} from frame {switch}"
+            f"accuracy against {known} ({record['truth']}): {100 * record['accuracy']:.1f} % of "
+            f"{len(record['frames'])} tracked frames; the label stays {labels[-1]} from frame {switch}"
         )
     else:
         lines.append(f"accuracy: none ({why}); the label stays {labels[-1]} from frame {switch}")
@@ -227,5 +210,4 @@ def run(args) -> int:
     )
     if args.labels_json:
         lines.append(f"labels: {args.labels_json}")
-    emit(args, summary, "\n".join(lines))
-    return 0
+    return "\n".join(lines)

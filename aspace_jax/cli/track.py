@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import sys
 
-import jax
 import numpy as np
 
 from aspace_jax.cli import track_keypoints
@@ -21,14 +20,13 @@ from aspace_jax.cli._common import (
 )
 from aspace_jax.core import body
 from aspace_jax.datasets import catalogued as datasets
-from aspace_jax.evaluation import misfit
-from aspace_jax.evaluation.protocol import at_model_rate, for_model, track_test_sequence, unobserved_frames
+from aspace_jax.evaluation.protocol import at_model_rate, unobserved_frames
+from aspace_jax.evaluation.sequence_report import prior_fit, track_report, tracked_outputs
 from aspace_jax.plots import figures as plots
 from aspace_jax.prior import action_model
 from aspace_jax.tracker import TrackerConfig, TrackerParams
 from aspace_jax.tracker.person import PersonConfig, observes_enough
 from aspace_jax.tuning.calibration import AdaptConfig
-from aspace_jax.tuning.refine import RefineConfig
 
 
 def person_choice(model, joints: str, choice: str, obs_std=None):
@@ -152,72 +150,6 @@ def parse_rates(text, option: str = "--rates") -> tuple:
         raise ValueError(f"{option} {text!r}: {exc}") from None
 
 
-def tracker_config(model, variant: str, particles: int, rates=(1.0,)):
-    """The TrackerConfig of the command's options: ``variant``'s defaults with N =
-    ``particles``, the model's d and the playback ``rates``.  The PFT of a model of
-    several actions filters all its b directions (its first ones are the first action's
-    alone)."""
-
-    return for_model(TrackerConfig.defaults(variant, n_particles=particles, d=int(model.d), rates=tuple(rates)), model)
-
-
-def track_report(
-    model,
-    seq,
-    view: str,
-    joints: str,
-    variant: str,
-    particles: int,
-    runs: int,
-    seed: int,
-    params=None,
-    refine_steps: int = 0,
-    refine_lr: float = 0.02,
-    adapt=None,
-    rates=(1.0,),
-    person=None,
-) -> tuple[dict, object]:
-    """The command's options -> `tracking.track_test_sequence` (default config of
-    ``variant`` at playback ``rates``, thesis parameters unless ``params``) -> (the
-    --json dict, TrackResult): the run's row plus trial, seed, ms_per_frame and compile_s,
-    and always joints_scored / joints_missing (the joints eq. 6.1 scores, and those the
-    ground truth lacks) and resampled_from_fps (the file's rate when it was resampled to
-    the model's, else None)."""
-
-    if particles < 1 or runs < 1:
-        raise ValueError(f"--particles and --runs must be positive, got {particles} and {runs}")
-    if refine_steps < 0 or not refine_lr > 0:
-        raise ValueError(f"--refine must be >= 0 and --refine-lr positive, got {refine_steps} and {refine_lr}")
-    config = tracker_config(model, variant, particles, rates)
-    run = track_test_sequence(
-        model,
-        seq,
-        view,
-        joints,
-        config,
-        params if params is not None else TrackerParams.defaults(),
-        seed=seed,
-        runs=runs,
-        refine=RefineConfig(steps=int(refine_steps), lr=float(refine_lr)),
-        adapt=adapt,
-        person=person,
-    )
-    t = run.timing
-    out = dict(
-        run.row,
-        trial=seq.trial,
-        seed=seed,
-        ms_per_frame=t["ms_per_frame"],
-        compile_s=t["compile_s"] if t["compile_s"] is not None else 0.0,
-    )
-    # the row has these only when something is missing or resampled (so the experiments'
-    # tables of complete CMU data keep their columns); the command always says them
-    out.setdefault("joints_scored", list(body.JOINTS))
-    out.setdefault("joints_missing", [])
-    out.setdefault("resampled_from_fps", None)
-    return out, run.result
-
-
 #: share of tracked frames flagged by `misfit.flags` above which track warns
 MISFIT_WARN = 0.1
 
@@ -234,16 +166,34 @@ def frame_ranges(frames, limit: int = 6) -> str:
     return ", ".join(shown) + (", ..." if len(runs_) > limit else "")
 
 
-def action_shares(model, res) -> dict:
-    """{action name: mean action posterior over runs and frames} of a model of several
-    actions (`StepOutput.action_posterior`)."""
+def check_args(args) -> None:
+    """Refuse bad tracking options of ``--test`` before the model and the data are read
+    (ValueError naming the option)."""
+    if not args.test:
+        raise ValueError("--test: give the test sequence to track (or --keypoints FILE)")
+    for value, option in ((args.output, "-o"), (args.csv, "--csv"), (args.bvh, "--bvh"), (args.camera, "--camera")):
+        if value:
+            raise ValueError(f"{option}: goes with --keypoints, not with --test")
+    if args.refine < 0 or not args.refine_lr > 0:
+        raise ValueError(f"--refine must be >= 0 and --refine-lr positive, got {args.refine} and {args.refine_lr}")
+    if args.adapt and (args.adapt < 0 or args.adapt_chunk < 1 or not args.adapt_prior > 0):
+        raise ValueError(
+            f"--adapt must be >= 0, --adapt-chunk >= 1 and --adapt-prior positive, got "
+            f"{args.adapt}, {args.adapt_chunk}, {args.adapt_prior}"
+        )
 
-    post = np.asarray(res.outputs.action_posterior, float).reshape(-1, model.n_actions)
-    return {n: float(v) for n, v in zip(model.action_names, post.mean(axis=0))}
+
+def adapt_config(args):
+    """The `calibration.AdaptConfig` of --adapt, --adapt-chunk, --adapt-prior and
+    --adapt-symmetric, or None (--adapt 0: no online subject calibration)."""
+    if not args.adapt:
+        return None
+    return AdaptConfig(
+        chunk=args.adapt_chunk, steps=args.adapt, prior_std=args.adapt_prior, symmetric=args.adapt_symmetric
+    )
 
 
 def run(args) -> int:
-
     if args.particles < 1 or args.runs < 1:  # checked before the model and the data are read
         raise ValueError(f"--particles and --runs must be positive, got {args.particles} and {args.runs}")
     rates = parse_rates(args.rates)
@@ -251,17 +201,8 @@ def run(args) -> int:
         if (msg := particle_warning(args.particles)) is not None:
             warn(args, msg)
         return track_keypoints.run(args, rates)
-    if not args.test:
-        raise ValueError("--test: give the test sequence to track (or --keypoints FILE)")
-    for value, option in ((args.output, "-o"), (args.csv, "--csv"), (args.bvh, "--bvh"), (args.camera, "--camera")):
-        if value:
-            raise ValueError(f"{option}: goes with --keypoints, not with --test")
+    check_args(args)
     options = motion_options(args)
-    if args.adapt and (args.adapt < 0 or args.adapt_chunk < 1 or not args.adapt_prior > 0):
-        raise ValueError(
-            f"--adapt must be >= 0, --adapt-chunk >= 1 and --adapt-prior positive, got "
-            f"{args.adapt}, {args.adapt_chunk}, {args.adapt_prior}"
-        )
     if (msg := particle_warning(args.particles)) is not None:
         warn(args, msg)
     print(
@@ -273,12 +214,21 @@ def run(args) -> int:
         file=sys.stderr,
         flush=True,
     )
-    adapt = None
-    if args.adapt:
-        adapt = AdaptConfig(
-            chunk=args.adapt_chunk, steps=args.adapt, prior_std=args.adapt_prior, symmetric=args.adapt_symmetric
-        )
-    # the tracking is one compiled call: a heartbeat keeps the display alive while it runs
+    seq, out, res, fit = track_with_progress(args, rates, options)
+    warn_about(args, res, fit)
+    if args.json:
+        print_json(out)
+    else:
+        print(report_text(args, seq, out, fit, rates))
+    return 0
+
+
+def track_with_progress(args, rates, options) -> tuple:
+    """Read the model and the sequence, track, check the prior's fit and save the plot,
+    each step a line of the progress display (the tracking is one compiled call: a
+    heartbeat keeps the display alive while it runs).  -> (the sequence tracked, the
+    --json dict, TrackResult, the fit check or None)."""
+    adapt = adapt_config(args)
     with progress(4 if args.plot else 3, "track", every=0.0, heartbeat=HEARTBEAT_S, eta=False) as bar:
         bar.note("reading the model")
         model = action_model.load(args.model)
@@ -316,34 +266,28 @@ def run(args) -> int:
             rates=rates,
             person=person,
         )
-        out["person"] = person is not None
-        out["rates"] = list(rates)
-        if len(rates) > 1:
-            out["mean_rate"] = float(np.mean(res.outputs.rate))
-        if model.n_actions > 1:
-            out["action_posterior"] = action_shares(model, res)
-        fit = None
-        if model.lengths is None:  # said after the progress display
-            out.update(misfit_frames=None, misfit_reference_mm=None)
-        else:
+        out.update(tracked_outputs(model, res, rates, person))
+        if model.lengths is not None:
             bar.note("checking the motion prior's fit (reference runs on the model's mean performance)")
-            fit = misfit.check(
-                jax.random.PRNGKey(int(args.seed)),
-                model,
-                res,
-                seq.fps,
-                args.view,
-                body.parse_joint_set(args.joints),
-                tracker_config(model, args.tracker, args.particles, rates),
-                params,
-            )
-            out.update(misfit_frames=fit["misfit_frames"], misfit_reference_mm=fit["misfit_reference_mm"])
+        fit = prior_fit(
+            model, res, seq.fps, args.view, args.joints, args.seed, args.tracker, args.particles, rates, params
+        )
+        out.update(
+            misfit_frames=None if fit is None else fit["misfit_frames"],
+            misfit_reference_mm=None if fit is None else fit["misfit_reference_mm"],
+        )
         bar.update(what=f"tracked: {out['ms_per_frame']:.2f} ms/frame, compile {out['compile_s']:.1f} s")
         if args.plot:
             plots.tracking_figure(
                 res, seq.joints, args.plot, title=f"{seq.name} {args.tracker.upper()} {args.view} {args.joints}"
             )
             bar.update(what=f"plot saved ({args.plot})")
+    return seq, out, res, fit
+
+
+def warn_about(args, res, fit) -> None:
+    """The warnings of a tracked sequence, after the progress display: frames without a
+    valid observation, a model whose fit cannot be checked, a prior that does not fit."""
     missing = unobserved_frames(res)
     if len(missing):
         shown = ", ".join(str(int(f)) for f in missing[:8]) + (", ..." if len(missing) > 8 else "")
@@ -365,58 +309,55 @@ def run(args) -> int:
             f"(frames {frame_ranges(fit['flagged'])}): the person may not be doing the model's action; "
             "estimates there are unreliable",
         )
-    if not args.json:
-        print(
-            f"tracking {seq.name} ({seq.trial}, frames {seq.frames[0]}-{seq.frames[1]}, {seq.cycles} cycles) "
-            f"with {args.tracker.upper()}, N={args.particles}, {args.view} view, joints={args.joints}, {args.runs} runs"
+
+
+def error_table(args, out) -> str:
+    """The table of the errors over runs (mm), with a row of the refined estimates when
+    --refine refined them."""
+    head = ["mean mm", "max mm", "min mm", "std mm", "std estimate mm"]
+    rows = [[out["mean_mm"], out["max_mm"], out["min_mm"], out["std_mm"], out["estimate_std_mm"]]]
+    if "refined_mean_mm" in out:
+        refined = [out[f"refined_{k}"] for k in ("mean_mm", "max_mm", "min_mm", "std_mm", "estimate_std_mm")]
+        rows = [["filter"] + rows[0], [f"refined ({args.refine} steps)"] + refined]
+        head = ["estimate"] + head
+    return table(rows, head)
+
+
+def report_text(args, seq, out, fit, rates) -> str:
+    """The text form of a tracked sequence's report (without --json)."""
+    lines = [
+        f"tracking {seq.name} ({seq.trial}, frames {seq.frames[0]}-{seq.frames[1]}, {seq.cycles} cycles) "
+        f"with {args.tracker.upper()}, N={args.particles}, {args.view} view, joints={args.joints}, {args.runs} runs"
+    ]
+    if out["resampled_from_fps"] is not None:
+        lines.append(f"ground truth resampled from {out['resampled_from_fps']:g} to the model's {seq.fps:g} fps")
+    if out["joints_missing"]:
+        lines.append(
+            f"errors over the {len(out['joints_scored'])} joints the ground truth gives "
+            f"({', '.join(out['joints_missing'])} missing: never observed, not scored)"
         )
-        if out["resampled_from_fps"] is not None:
-            print(f"ground truth resampled from {out['resampled_from_fps']:g} to the model's {seq.fps:g} fps")
-        if out["joints_missing"]:
-            print(
-                f"errors over the {len(out['joints_scored'])} joints the ground truth gives "
-                f"({', '.join(out['joints_missing'])} missing: never observed, not scored)"
-            )
-        head = ["mean mm", "max mm", "min mm", "std mm", "std estimate mm"]
-        rows = [[out["mean_mm"], out["max_mm"], out["min_mm"], out["std_mm"], out["estimate_std_mm"]]]
-        if "refined_mean_mm" in out:
-            rows = [
-                ["filter"] + rows[0],
-                [
-                    f"refined ({args.refine} steps)",
-                    out["refined_mean_mm"],
-                    out["refined_max_mm"],
-                    out["refined_min_mm"],
-                    out["refined_std_mm"],
-                    out["refined_estimate_std_mm"],
-                ],
-            ]
-            head = ["estimate"] + head
-        print(table(rows, head))
-        if "offset_norm" in out:
-            print(
-                f"subject calibration: {out['adapt_steps']} steps every {args.adapt_chunk} frames, "
-                f"final offset norm {out['offset_norm']:.3f}"
-            )
-        print(
-            f"predictions per accepted particle {out['acceptance']:.2f}, slots at the rejection bound "
-            f"{100 * out['bound_hits']:.2f} %, {out['frames']} frames, {out['ms_per_frame']:.2f} ms/frame "
-            f"for {args.runs} runs (compile {out['compile_s']:.1f} s)"
+    lines.append(error_table(args, out))
+    if "offset_norm" in out:
+        lines.append(
+            f"subject calibration: {out['adapt_steps']} steps every {args.adapt_chunk} frames, "
+            f"final offset norm {out['offset_norm']:.3f}"
         )
-        if len(rates) > 1:
-            print(f"playback rates {', '.join(f'{r:g}' for r in rates)}: mean rate followed {out['mean_rate']:.2f}")
-        if "action_posterior" in out:
-            print(
-                "mean action posterior: "
-                + ", ".join(f"{n} {100 * v:.1f} %" for n, v in out["action_posterior"].items())
-            )
-        if fit is not None:
-            print(
-                f"motion prior's fit: {100 * fit['misfit_frames']:.1f} % of the frames flagged as not fitting "
-                f"(reference fit distance {fit['misfit_reference_mm']:.1f} mm)"
-            )
-        if args.plot:
-            print(f"plot: {args.plot}")
-    else:
-        print_json(out)
-    return 0
+    lines.append(
+        f"predictions per accepted particle {out['acceptance']:.2f}, slots at the rejection bound "
+        f"{100 * out['bound_hits']:.2f} %, {out['frames']} frames, {out['ms_per_frame']:.2f} ms/frame "
+        f"for {args.runs} runs (compile {out['compile_s']:.1f} s)"
+    )
+    if len(rates) > 1:
+        lines.append(f"playback rates {', '.join(f'{r:g}' for r in rates)}: mean rate followed {out['mean_rate']:.2f}")
+    if "action_posterior" in out:
+        lines.append(
+            "mean action posterior: " + ", ".join(f"{n} {100 * v:.1f} %" for n, v in out["action_posterior"].items())
+        )
+    if fit is not None:
+        lines.append(
+            f"motion prior's fit: {100 * fit['misfit_frames']:.1f} % of the frames flagged as not fitting "
+            f"(reference fit distance {fit['misfit_reference_mm']:.1f} mm)"
+        )
+    if args.plot:
+        lines.append(f"plot: {args.plot}")
+    return "\n".join(lines)

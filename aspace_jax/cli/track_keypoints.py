@@ -107,6 +107,20 @@ def run(args, rates=(1.0,)) -> int:
             f"{args.model}: the model has no body proportions or frame rate (fields 'lengths', "
             "'fps'); retrain it with 'aspace-jax train'"
         )
+    res = track_with_progress(args, model, kp, spec, rates)
+    write_outputs(args, res, kp, spec, rates)
+    summary = motion_summary(args, res, kp.points.shape[0])
+    if args.json:
+        print_json(summary)
+        return 0
+    print(summary_text(args, summary))
+    return 0
+
+
+def track_with_progress(args, model, kp, spec, rates):
+    """`world.track_keypoints` of the keypoints ``kp`` seen by camera ``spec`` with the
+    command's tracker (the model resampled to --fps for the config's d), a bar over the
+    frames.  -> `world.WorldResult`."""
     m = action_model.resample_rate(model, args.fps)
     config = TrackerConfig.defaults(
         args.tracker, n_particles=args.particles, d=int(m.d), reduction=world.REDUCTION, rates=rates
@@ -132,6 +146,12 @@ def run(args, rates=(1.0,)) -> int:
         progress=lambda done, total: bar.set(done + (T - total)),
     )
     bar.close()
+    return res
+
+
+def write_outputs(args, res, kp, spec, rates) -> None:
+    """The motion as JSON (-o, with the command's settings), and with --csv, --bvh and
+    --plot the joints as CSV, the skeleton as BVH and the figure of the 2D fit."""
     extra = {
         "keypoints": str(args.keypoints),
         "model": str(args.model),
@@ -148,8 +168,13 @@ def run(args, rates=(1.0,)) -> int:
         write_bvh(args.bvh, res.joints, args.fps)
     if args.plot:
         plots_world.keypoint_figure(res, kp, spec, args.plot)
+
+
+def motion_summary(args, res, T: int) -> dict:
+    """The --json summary of the motion found over ``T`` frames: its body height, scale,
+    ground path length (m), mean log-likelihood, ESS and playback rate, the files."""
     path = np.linalg.norm(np.diff(res.root[:, [0, 2]], axis=0), axis=-1).sum()
-    summary = {
+    return {
         "frames": T,
         "fps": args.fps,
         "height_m": float(world.body_height(res.lengths)),
@@ -163,25 +188,21 @@ def run(args, rates=(1.0,)) -> int:
         "bvh": args.bvh,
         "plot": args.plot,
     }
-    if args.json:
-        print_json(summary)
-        return 0
-    print(
-        table(
-            [
-                [
-                    T,
-                    f"{T / args.fps:.1f}",
-                    summary["height_m"],
-                    summary["path_m"],
-                    summary["mean_log_likelihood"],
-                    summary["mean_ess"],
-                ]
-            ],
-            ["frames", "seconds", "height m", "path m", "mean log-lik", "mean ESS"],
-        )
-    )
+
+
+def summary_text(args, summary: dict) -> str:
+    """The text form of `motion_summary` (without --json): a table and the files."""
+    T = summary["frames"]
+    row = [
+        T,
+        f"{T / args.fps:.1f}",
+        summary["height_m"],
+        summary["path_m"],
+        summary["mean_log_likelihood"],
+        summary["mean_ess"],
+    ]
+    lines = [table([row], ["frames", "seconds", "height m", "path m", "mean log-lik", "mean ESS"])]
     for what, value in (("motion", args.output), ("csv", args.csv), ("bvh", args.bvh), ("plot", args.plot)):
         if value:
-            print(f"{what}: {value}")
-    return 0
+            lines.append(f"{what}: {value}")
+    return "\n".join(lines)

@@ -18,24 +18,15 @@ the tracker's own per-frame output (`tracker.StepOutput`) say when that happens:
 
 D_ref is measured with the mean of the distances in place of their sum, whatever the
 tracker uses.  The sum, P times sharper, fits the noise-free mean performance to within
-the particles' spread, the more so the more points are seen (D_ref 0.8-1.4 mm with 15
-joints, 1.7-2.9 mm with 3), while a real person's fit is held up by its own distance
-from the aSpace: a ratio to that D_ref grew with the number of points (S2's median D
-was 7 × D_ref with 3 joints from the side, 16 × with 15 from the front) and no single
-ratio separated walks from jumps.  With the mean the reference moves with the view and
-the joints as the walks do.
+the particles' spread, the more so the more points are seen, while a real person's fit
+is held up by its own distance from the aSpace: a ratio to that D_ref grew with the
+number of points and no single ratio separated walks from jumps.  With the mean the
+reference moves with the view and the joints as the walks do.
 
-The defaults (ratio 13, hit 0.05, 0.25 s) were set on CMU walks of people in and out
-of the training set (S1, S2, two veering and two slow walks) against three jumps and
-three runs, in both views and with 3 and 15 joints (PFT, N = 500, 10 runs): the
-straight and slow walks' median D is 2.5-7 × D_ref, the jumps' and runs' 16-33 ×.
-With them the walking model flags none of S1's and S2's frames nor of the slow walks
-16_33 and 16_34 before their stop, 94-100 % of a high jump's (16_04, frames 80-380)
-and 100 % of a run's (16_36), in every cell; of the other jumps (16_03, 13_11)
-81-100 %, of the other runs (09_11, 35_18) 100 %.  The ratio may lie between about 12.5
-(S2 with 3 joints, 0.4-3.8 % flagged at 12) and 15 (16_04 from the front with 3 joints,
-91 % flagged).  A walk that veers without a model of the veer is flagged too (16_11,
-16_25: 16-80 % of the frames): there the prior does not fit either.
+The defaults (`RATIO`, `HIT`, `WINDOW_S`) were set on CMU walks of people in and out of
+the training set (straight, veering and slow walks) against jumps and runs, in both
+views and with 3 and 15 joints.  A walk that veers without a model of the veer is
+flagged too: there the prior does not fit either.
 """
 
 from __future__ import annotations

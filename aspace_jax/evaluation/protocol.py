@@ -196,29 +196,51 @@ def track_test_sequence(
     seq = at_model_rate(model, seq)
     adaptive = adapt is not None and int(adapt.steps) > 0
     _check_person(person, adaptive, refine)
+    res, offsets, seconds, compiled, compile_s = _timed_call(
+        key, model, seq, view, ids, config, params, runs, adapt if adaptive else None, person
+    )
+    row = run_row(seq, view, joints, config, runs, res)
+    if person is not None or adaptive:
+        row.update(
+            {"person_obs_std": float(person.obs_std)} if person is not None else {"adapt_steps": int(adapt.steps)},
+            offset_norm=float(np.mean(np.linalg.norm(offsets, axis=-1))),
+        )
+    timing = call_timing(seconds, compiled, compile_s, timing_pass, int(len(res.frames)), runs)
+    if refine is not None and int(refine.steps) > 0:
+        _, res = run_refined(key, model, seq.joints, view, ids, config, params, runs=runs, refine=refine)
+        row.update(refined_row(int(refine.steps), res.summary))
+    return TrackingRun(row, res, timing)
+
+
+def _timed_call(key, model, seq, view, ids, config, params, runs, adapt, person):
+    """The one tracking call of `track_test_sequence`, its compile events counted:
+    with ``person`` `person.track_sequence`, else with ``adapt`` (steps > 0)
+    `calibration.track_sequence_adaptive`, else `tracker.track_sequence`.
+    -> (TrackResult, the runs' final offsets (R,36) or None, seconds, whether it
+    compiled anything, compile seconds `_Compiles.seconds`)."""
+
     offsets = None
+    with _compile_count() as compiles:
+        t0 = time.perf_counter()
+        if person is not None:
+            res, offsets = _track_person(key, model, seq, view, ids, config, params, runs, person)
+        elif adapt is not None:
+            res, offsets = track_sequence_adaptive(
+                key, model, seq.joints, view, ids, config, params, runs=runs, adapt=adapt
+            )
+        else:
+            res = track_sequence(key, model, seq.joints, view, ids, config, params, runs=runs)
+        seconds = time.perf_counter() - t0
+    return res, offsets, seconds, len(compiles) > 0, compiles.seconds
 
-    def call():
-        nonlocal offsets
-        with _compile_count() as compiles:
-            t0 = time.perf_counter()
-            if person is not None:
-                res, offsets = _track_person(key, model, seq, view, ids, config, params, runs, person)
-            elif adaptive:
-                res, offsets = track_sequence_adaptive(
-                    key, model, seq.joints, view, ids, config, params, runs=runs, adapt=adapt
-                )
-            else:
-                res = track_sequence(key, model, seq.joints, view, ids, config, params, runs=runs)
-            seconds = time.perf_counter() - t0
-        return res, seconds, len(compiles) > 0, compiles.seconds
 
-    res, seconds, compiled, compile_s = call()
-    # one call: its compile events split it into compiling and executing
-    split = compiled and timing_pass
-    steady = max(seconds - compile_s, 0.0) if split else seconds
+def run_row(seq, view: str, joints: str, config, runs: int, res) -> dict:
+    """The Table 6.3 entry of one tracked test sequence (`TrackingRun.row`, without the
+    adapt, person and refinement fields): the cell, the errors of ``res.summary``
+    (eq. 6.1, mm), acceptance, bound hits, frames, and the joints scored and the source
+    rate when there is something to say (`scoring`, `at_model_rate`)."""
+
     s = res.summary
-    n_frames = int(len(res.frames))
     row = {
         "sequence": seq.name,
         "view": view,
@@ -233,18 +255,24 @@ def track_test_sequence(
         "estimate_std_mm": s.estimate_std,
         "acceptance": float(np.mean(res.outputs.predictions)),
         "bound_hits": float(np.mean(res.outputs.hit_bound)),
-        "frames": n_frames,
+        "frames": int(len(res.frames)),
     }
     row.update(scoring(seq.joints, res.frames))
     if getattr(seq, "resampled_from_fps", None) is not None:
         row["resampled_from_fps"] = float(seq.resampled_from_fps)
-    if person is not None or adaptive:
-        row.update(
-            {"person_obs_std": float(person.obs_std)} if person is not None else {"adapt_steps": int(adapt.steps)},
-            offset_norm=float(np.mean(np.linalg.norm(offsets, axis=-1))),
-        )
+    return row
+
+
+def call_timing(seconds: float, compiled: bool, compile_s: float, timing_pass: bool, n_frames: int, runs: int) -> dict:
+    """`TrackingRun.timing` of one tracking call of ``seconds``: when it ``compiled``
+    and ``timing_pass`` is set, ``compile_s`` of them were compiling and the rest
+    executing (one call: its compile events split it).  Per frame over ``n_frames`` (at
+    least 1), and per run over ``runs``."""
+
+    split = compiled and timing_pass
+    steady = max(seconds - compile_s, 0.0) if split else seconds
     n = max(n_frames, 1)
-    timing = {
+    return {
         "seconds": seconds,
         "compiled": bool(compiled),
         "steady_s": steady,
@@ -252,18 +280,20 @@ def track_test_sequence(
         "ms_per_frame": 1000.0 * steady / n,
         "ms_per_frame_per_run": 1000.0 * steady / n / runs,
     }
-    if refine is not None and int(refine.steps) > 0:
-        _, res = run_refined(key, model, seq.joints, view, ids, config, params, runs=runs, refine=refine)
-        r = res.summary
-        row.update(
-            refine_steps=int(refine.steps),
-            refined_mean_mm=r.mean,
-            refined_max_mm=r.max,
-            refined_min_mm=r.min,
-            refined_std_mm=r.std,
-            refined_estimate_std_mm=r.estimate_std,
-        )
-    return TrackingRun(row, res, timing)
+
+
+def refined_row(steps: int, summary) -> dict:
+    """The refinement's fields of `TrackingRun.row`: refine_steps and the refined
+    estimates' errors (``summary`` of `refine.run_refined`'s result, mm)."""
+
+    return dict(
+        refine_steps=steps,
+        refined_mean_mm=summary.mean,
+        refined_max_mm=summary.max,
+        refined_min_mm=summary.min,
+        refined_std_mm=summary.std,
+        refined_estimate_std_mm=summary.estimate_std,
+    )
 
 
 def unobserved_frames(res) -> np.ndarray:

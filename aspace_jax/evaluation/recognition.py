@@ -12,6 +12,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from aspace_jax.datasets import catalogue
+
 
 class Recognition(NamedTuple):
     """posterior: (T,A) mean action posterior over runs;  labels: (T,) int, its argmax;
@@ -61,3 +63,53 @@ def switch_delay(labels, names, after: str, at: int):
         if np.all(labels[t:] == k):
             return t - int(at)
     return None
+
+
+def true_action(seq) -> tuple[str | None, str]:
+    """The action a test sequence shows and where that is known from: (name or None,
+    a phrase).  The synthetic walker walks; any other sequence takes the catalogue's
+    label of its trial (None when the trial is not catalogued)."""
+
+    if seq.source == "synthetic":
+        return "walk", "the synthetic walker"
+    cat = catalogue.load()
+    entry = cat.entries.get(seq.trial)
+    if entry is None:
+        return None, f"trial {seq.trial} is not in the catalogue ({cat.source})"
+    return entry.action, f"the catalogue's label of trial {seq.trial}"
+
+
+def truth_note(action, truth, known: str, names) -> str | None:
+    """Why a recognition has no accuracy, or None when it has one.  action: the
+    sequence's action (`true_action`, None: unknown); truth: that action when it is one
+    of the model's ``names``, else None; known: where the action is known from."""
+
+    if action is None:
+        return f"{known}, so there is no true action to score against"
+    if truth is None:
+        return f"{known} is {action!r}, not one of the model's actions ({', '.join(names)})"
+    return None
+
+
+def segments(frames, labels, posterior, names) -> list[dict]:
+    """Runs of equal labels: [{from, to (frames, inclusive), label (name), frames (count),
+    mean_posterior (that label's mean posterior over the run)}].  frames (T,) the frame
+    indices; labels (T,) int; posterior (T,A)."""
+
+    labels = np.asarray(labels)
+    out = []
+    start = 0
+    for t in range(1, len(labels) + 1):
+        if t == len(labels) or labels[t] != labels[start]:
+            k = int(labels[start])
+            out.append(
+                {
+                    "from": int(frames[start]),
+                    "to": int(frames[t - 1]),
+                    "label": names[k],
+                    "frames": t - start,
+                    "mean_posterior": float(np.mean(posterior[start:t, k])),
+                }
+            )
+            start = t
+    return out

@@ -21,8 +21,8 @@ not my action" flags.
    time: 0.7 = slower) and on the slow walks before their stop, with one rate (1,) and
    with tracker.rates; the ratio to S1's own error at rate 1.  With data.synthetic,
    also a model of the synthetic walkers (`datasets.synthetic_cycles`) on the held-out
-   synthetic walk, whose cycle is 21 % shorter than the mean performance's, and on the
-   same walk replayed at the mean performance's pace, the ratio's base.
+   synthetic walk, whose cycle is shorter than the mean performance's, and on the same
+   walk replayed at the mean performance's pace, the ratio's base.
 5. **Not my action.** The walking model on the held-out walks and on data.misfit
    (a jump, a run), PFT: the share of frames that `misfit.flags` marks in most runs.
 """
@@ -127,6 +127,8 @@ def _track(cfg, model, seq, variant, view, joints, rates=(1.0,)):
 
 
 def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
+    """The five parts of the module docstring.  -> results: the models, the walks and
+    runs, the transition, pace and the flags."""
 
     m = cfg.model
     kw = dict(max_disparity=common.sync_disparity(m.max_disparity), mu=m.mu)
@@ -144,15 +146,52 @@ def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
     slow = [_chunk(s, data) for s in cfg.data.slow]
     other = [_chunk(s, data) for s in cfg.data.misfit]
     fps = float(tests[cfg.data.walks[0]].fps)
-    n_total = (
-        (len(cfg.data.walks) * 2 + len(cfg.data.runs)) * len(cells)
-        + len(cfg.eval.views) * len(cfg.eval.joint_sets)
-        + (1 + len(cfg.data.paces) + len(slow) + 2 * bool(cfg.data.synthetic)) * len(cells) * 2
-        + (len(cfg.data.walks) + len(other)) * len(cfg.eval.views) * len(cfg.eval.joint_sets)
-    )
-    bar = progress(n_total, cfg.experiment.name)
+    bar = progress(n_steps(cfg, len(cells), len(slow), len(other)), cfg.experiment.name)
+    actions_rows = recognition_rows(cfg, walk, multi, tests, label, cells, bar)
+    transition, figures = transition_cells(cfg, multi, before, after, label, first, fps, out_dir, bar)
+    pace_rows = pace_cells(cfg, walk, tests[cfg.data.walks[0]], slow, fps, kw, cells, bar)
+    flag_rows = misfit_rows(cfg, walk, [tests[n] for n in cfg.data.walks] + other, int(multi.d), bar)
+    bar.close()
+    return {
+        "source": common.source_label(cycles[first].source),
+        "runs": cfg.eval.runs,
+        "particles": cfg.tracker.particles,
+        "rates": list(cfg.tracker.rates),
+        "model": {
+            "actions": list(names),
+            "b": multi.b,
+            "b_first": m.b,
+            "b_other": m.b_other,
+            "explained": infos["space_explained"],
+            "F": {a: infos[a]["F"] for a in names},
+            "cycles": {a: infos[a]["n_cycles"] for a in names},
+        },
+        "figures": figures,
+        "actions": actions_rows,
+        "transition": transition,
+        "pace": pace_rows,
+        "misfit": flag_rows,
+    }
 
-    actions_rows = []
+
+def n_steps(cfg: config.ActionsConfig, n_cells: int, n_slow: int, n_other: int) -> int:
+    """The progress steps of `run`: one per tracked cell of each part (the pace part
+    counts its two trackings of a cell as two)."""
+    views_joints = len(cfg.eval.views) * len(cfg.eval.joint_sets)
+    return (
+        (len(cfg.data.walks) * 2 + len(cfg.data.runs)) * n_cells
+        + views_joints
+        + (1 + len(cfg.data.paces) + n_slow + 2 * bool(cfg.data.synthetic)) * n_cells * 2
+        + (len(cfg.data.walks) + n_other) * views_joints
+    )
+
+
+def recognition_rows(cfg: config.ActionsConfig, walk, multi, tests: dict, label: dict, cells, bar) -> list:
+    """Part 2: each held-out walk with both models and each held-out run with the model
+    of several actions, in every cell.  -> rows: the errors (mm) and the accuracy
+    against ``label`` (sequence -> action)."""
+    names = multi.action_names
+    rows = []
     for name, seq in tests.items():
         for view, js, variant in cells:
             row = {"sequence": name, "truth": label[name], "view": view, "joints": js, "tracker": variant}
@@ -162,9 +201,17 @@ def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
             r = _track(cfg, multi, seq, variant, view, js)
             rec = recognition.recognise(r.result.outputs.action_posterior, names, label[name])
             row.update(multi_mm=r.row["mean_mm"], multi_std_mm=r.row["std_mm"], accuracy=rec.accuracy)
-            actions_rows.append(row)
+            rows.append(row)
             bar.update()
+    return rows
 
+
+def transition_cells(cfg: config.ActionsConfig, multi, before, after, label: dict, first: str, fps, out_dir, bar):
+    """Part 3: ``before`` then ``after`` joined (`join`) and tracked with the model of
+    several actions (PFT) in every view × joint set; the figure of the first cell.
+    -> ({frame: where ``after`` begins, frames, cells: accuracy, mean_mm, delay_s}, the
+    figure names)."""
+    names = multi.action_names
     joined, k = join(before.joints, after.joints, int(multi.segments.length[0]), fps)
     trans_seq = _sequence(joined, f"{before.name}+{after.name}", fps)
     d = int(multi.d)
@@ -196,28 +243,30 @@ def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
             )
             figures.append(name)
         bar.update()
+    return {"frame": int(k), "frames": int(len(joined)), "cells": transition}, figures
 
-    pace_rows = []
+
+def pace_cells(cfg: config.ActionsConfig, walk, s1, slow: list, fps, kw: dict, cells, bar) -> list:
+    """Part 4: the walking model on ``s1`` at its own pace and replayed at data.paces,
+    on the ``slow`` walks and (data.synthetic) the synthetic walker, each cell with one
+    rate and with tracker.rates.  -> rows with the errors (mm), the mean rate followed
+    and the ratio to the base's error at one rate."""
     paced = (
-        [("S1 at 1.0", tests[cfg.data.walks[0]], walk, "S1 at 1.0")]
+        [("S1 at 1.0", s1, walk, "S1 at 1.0")]
         + [
-            (
-                f"S1 at {p:g}",
-                _sequence(played_at(tests[cfg.data.walks[0]].joints, p), f"S1 at {p:g}", fps),
-                walk,
-                "S1 at 1.0",
-            )
+            (f"S1 at {p:g}", _sequence(played_at(s1.joints, p), f"S1 at {p:g}", fps), walk, "S1 at 1.0")
             for p in cfg.data.paces
         ]
         + [(s.name, s, walk, "S1 at 1.0") for s in slow]
     )
     if cfg.data.synthetic:
-        paced += synthetic_pace(m.b, m.d, kw)
+        paced += synthetic_pace(cfg.model.b, cfg.model.d, kw)
+    rows = []
     for name, seq, mdl, base_name in paced:
         for view, js, variant in cells:
             one = _track(cfg, mdl, seq, variant, view, js)
             many = _track(cfg, mdl, seq, variant, view, js, cfg.tracker.rates)
-            pace_rows.append(
+            rows.append(
                 {
                     "sequence": name,
                     "base": base_name,
@@ -231,12 +280,17 @@ def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
                 }
             )
             bar.update(2)
-    base = {(r["sequence"], r["view"], r["joints"], r["tracker"]): r["one_rate_mm"] for r in pace_rows}
-    for r in pace_rows:
+    base = {(r["sequence"], r["view"], r["joints"], r["tracker"]): r["one_rate_mm"] for r in rows}
+    for r in rows:
         r["ratio"] = r["rates_mm"] / base[(r["base"], r["view"], r["joints"], r["tracker"])]
+    return rows
 
-    flag_rows = []
-    for seq in [tests[n] for n in cfg.data.walks] + other:
+
+def misfit_rows(cfg: config.ActionsConfig, walk, seqs: list, d: int, bar) -> list:
+    """Part 5: the walking model on ``seqs`` (PFT, every view × joint set) and the share
+    of frames `misfit.check` flags, its config of d = ``d``.  -> rows."""
+    rows = []
+    for seq in seqs:
         for view, js in itertools.product(cfg.eval.views, cfg.eval.joint_sets):
             r = _track(cfg, walk, seq, "pft", view, js)
             c, params = _config(cfg, "pft", d)
@@ -250,7 +304,7 @@ def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
                 c,
                 params,
             )
-            flag_rows.append(
+            rows.append(
                 {
                     "sequence": seq.name,
                     "view": view,
@@ -261,49 +315,12 @@ def run(cfg: config.ActionsConfig, out_dir, progress, data=None) -> dict:
                 }
             )
             bar.update()
-    bar.close()
-    return {
-        "source": common.source_label(cycles[first].source),
-        "runs": cfg.eval.runs,
-        "particles": cfg.tracker.particles,
-        "rates": list(cfg.tracker.rates),
-        "model": {
-            "actions": list(names),
-            "b": multi.b,
-            "b_first": m.b,
-            "b_other": m.b_other,
-            "explained": infos["space_explained"],
-            "F": {a: infos[a]["F"] for a in names},
-            "cycles": {a: infos[a]["n_cycles"] for a in names},
-        },
-        "figures": figures,
-        "actions": actions_rows,
-        "transition": {"frame": int(k), "frames": int(len(joined)), "cells": transition},
-        "pace": pace_rows,
-        "misfit": flag_rows,
-    }
+    return rows
 
 
 def markdown(results: dict) -> str:
     """The four tables: walks and runs, the transition, pace, the flags."""
     fmt = common.fmt
-    acts = results["actions"]
-    variants = list(dict.fromkeys(r["tracker"] for r in acts))
-    head = (
-        ["sequence", "cell"]
-        + [f"{v.upper()} walk model" for v in variants]
-        + [f"{v.upper()} {'+'.join(results['model']['actions'])}" for v in variants]
-        + ["accuracy PFT"]
-    )
-    by = {(r["sequence"], r["view"], r["joints"], r["tracker"]): r for r in acts}
-    rows = []
-    for s, v, j in dict.fromkeys((r["sequence"], r["view"], r["joints"]) for r in acts):
-        line = [s, f"{v}/{j}"]
-        line += [fmt(by[(s, v, j, t)].get("walk_mm")) if "walk_mm" in by[(s, v, j, t)] else "–" for t in variants]
-        line += [f"{fmt(by[(s, v, j, t)]['multi_mm'])} ± {fmt(by[(s, v, j, t)]['multi_std_mm'])}" for t in variants]
-        acc = by.get((s, v, j, "pft"), by[(s, v, j, variants[0])])["accuracy"]
-        line.append(f"{100 * acc:.1f} %")
-        rows.append(line)
     mdl = results["model"]
     tr = results["transition"]
     trows = [
@@ -347,7 +364,7 @@ def markdown(results: dict) -> str:
             f"(eq. 6.1), mean ± run std; "
             "accuracy = share of frames whose most probable action (mean over runs) is the catalogue's.",
             "",
-            common.md_table(rows, head),
+            common.md_table(*actions_table(results)),
             "",
             f"Walk → run transition: {tr['frames']} frames, the run from frame {tr['frame']} (PFT; delay = from the "
             "switch until every later frame is labelled run).",
@@ -369,3 +386,27 @@ def markdown(results: dict) -> str:
             common.md_table(frow, ["sequence", "cell", "mean mm", "reference mm", "flagged"]),
         ]
     )
+
+
+def actions_table(results: dict) -> tuple:
+    """The walks-and-runs table: per sequence and cell the walking model's and the model
+    of several actions' errors per variant and the PFT's accuracy.  -> (rows, header)."""
+    fmt = common.fmt
+    acts = results["actions"]
+    variants = list(dict.fromkeys(r["tracker"] for r in acts))
+    head = (
+        ["sequence", "cell"]
+        + [f"{v.upper()} walk model" for v in variants]
+        + [f"{v.upper()} {'+'.join(results['model']['actions'])}" for v in variants]
+        + ["accuracy PFT"]
+    )
+    by = {(r["sequence"], r["view"], r["joints"], r["tracker"]): r for r in acts}
+    rows = []
+    for s, v, j in dict.fromkeys((r["sequence"], r["view"], r["joints"]) for r in acts):
+        line = [s, f"{v}/{j}"]
+        line += [fmt(by[(s, v, j, t)].get("walk_mm")) if "walk_mm" in by[(s, v, j, t)] else "–" for t in variants]
+        line += [f"{fmt(by[(s, v, j, t)]['multi_mm'])} ± {fmt(by[(s, v, j, t)]['multi_std_mm'])}" for t in variants]
+        acc = by.get((s, v, j, "pft"), by[(s, v, j, variants[0])])["accuracy"]
+        line.append(f"{100 * acc:.1f} %")
+        rows.append(line)
+    return rows, head

@@ -7,9 +7,8 @@ at 120 fps, and each view of [eval]:
 
 1. **The camera** (`camera.look_at`, f and image size of [camera], principal point at
    the image centre) stands ``camera.distance`` m from the pelvis path and
-   ``camera.above_pelvis`` m above the sequence's mean pelvis height (about 1.2 m for
-   the CMU subjects, whose pelvis is at 0.86-0.90 m), and looks at the path's middle at
-   the mean pelvis height.  The walking direction u is the ground direction from the
+   ``camera.above_pelvis`` m above the sequence's mean pelvis height, and looks at the
+   path's middle at the mean pelvis height.  The walking direction u is the ground direction from the
    first to the last pelvis position; the path's middle is the centre of the path's
    bounding box in the (u, u⊥) frame.  *lateral*: on the walker's right of u, at the
    middle; *frontal*: on the line through the middle along u, ``distance`` m beyond the
@@ -59,375 +58,23 @@ at 120 fps, and each view of [eval]:
 Wall times go to timing.json (`timing_markdown`): the first call of run 0 (compiles),
 a second call on the same input (eval.timing_pass; compile excluded) and the real-time
 factor, seconds of video over seconds of that second call.
+
+The pieces: `keypoints_scene` (the truth and the cameras, steps 1 and 5),
+`keypoints_metrics` (the scores and targets, step 4), `keypoints_cell` (one cell,
+steps 1-6); here the experiment, its figure and its Markdown.
 """
 
 from __future__ import annotations
 
-import time
-import zlib
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from aspace_jax.core import body
-from aspace_jax.core import camera as camera_mod
-from aspace_jax.core.camera import Camera
-from aspace_jax.datasets import catalogue
-from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.experiments import common, config
-from aspace_jax.io import keypoints, mocap
-from aspace_jax.io.mocap.frames import performance_rotation
+from aspace_jax.experiments.keypoints_cell import track_cell
+from aspace_jax.experiments.keypoints_metrics import TARGETS
+from aspace_jax.experiments.keypoints_scene import FPS_IN, load_truth
 from aspace_jax.plots import figures as plots
-from aspace_jax.prior import action_model
-from aspace_jax.tracker import TrackerConfig
-from aspace_jax.tracker import filter as filter_mod
-from aspace_jax.world import driver as world
-
-#: what the harness must show (mm, degrees, ratios); `markdown` marks each number
-TARGETS = {
-    "mpjpe_ratio": 1.5,  # keypoint / GT-root root-relative MPJPE
-    "mpjpe_mm": {"S1": 40.0},  # root-relative MPJPE from the CSV, per named sequence
-    "pelvis_mm": 100.0,
-    "heading_deg": 10.0,  # mean (body heading)
-    "heading_turn_max_deg": 15.0,  # largest over the turn frames (body heading)
-    "coco_csv_mm": 5.0,
-    "realtime": 1.0,  # seconds of video per second of compute (timing.json)
-}
-FPS_IN = 120.0  # the CMU capture rate of `mocap.load_world`
-
-
-# ----------------------------------------------------------------------------- geometry
-
-
-def load_truth(name: str, data=None, action: str = "walk") -> dict:
-    """A sequence's world joints at the capture rate.  name: a test sequence of the
-    action's catalogue split ("S1": its catalogued frames) or a trial id ("16_17": the
-    whole trial).  -> dict with 'name', 'trial', 'frames' [start, stop) in the trial,
-    'joints' (T,15,3) m."""
-
-    cat = catalogue.load()
-    named = {k.lower(): k for k in cat.splits.get(action, catalogue.Split((), {})).test}
-    root = datasets.data_dir(data)
-    if name.lower() in named:
-        seq = datasets.test_sequence(named[name.lower()], data, action=action)
-        trial, (a, b) = seq.trial, seq.frames
-        joints = mocap.load_world(datasets.trial_path(root, trial)).joints[a:b]
-    else:
-        trial = name
-        joints = mocap.load_world(datasets.trial_path(root, trial)).joints
-        a, b = 0, len(joints)
-    return {"name": name, "trial": trial, "frames": (int(a), int(b)), "joints": np.asarray(joints, float)}
-
-
-def walking_frame(pelvis) -> dict:
-    """The walking direction and the path's middle of a pelvis path (T,3), world Y up.
-    -> dict: 'u' (3,) unit ground direction first → last position, 'right' (3,) u × y
-    (the walker's right), 'middle' (3,) centre of the path's bounding box in the
-    (u, right) frame at the mean pelvis height, 'ahead' () metres from the middle to
-    the path's furthest point along u."""
-    p = np.asarray(pelvis, float)
-    g = p[:, [0, 2]]
-    step = g[-1] - g[0]
-    n = float(np.linalg.norm(step))
-    if n < 1e-6:
-        raise ValueError("walking_frame: the path ends where it starts; no walking direction")
-    u = np.array([step[0], 0.0, step[1]]) / n
-    right = np.cross(u, [0.0, 1.0, 0.0])
-    rel = p - p[0]
-    along, across = rel @ u, rel @ right
-    mid_a, mid_c = 0.5 * (along.min() + along.max()), 0.5 * (across.min() + across.max())
-    middle = p[0] + mid_a * u + mid_c * right
-    middle[1] = p[:, 1].mean()
-    return {"u": u, "right": right, "middle": middle, "ahead": float(along.max() - mid_a)}
-
-
-def view_camera(view: str, pelvis, cam: config.KeypointsCamera):
-    """The keypoint camera of a view (module docstring, step 1).  pelvis (T,3) world.
-    -> (`camera.CameraSpec`, position (3,))."""
-
-    w = walking_frame(pelvis)
-    up = np.array([0.0, cam.above_pelvis, 0.0])
-    if view == "lateral":
-        position = w["middle"] + cam.distance * w["right"] + up
-    elif view == "frontal":
-        position = w["middle"] + (w["ahead"] + cam.distance) * w["u"] + up
-    else:
-        raise ValueError(f"view: expected 'lateral' or 'frontal', got {view!r}")
-    c = camera_mod.look_at(position, w["middle"], f=cam.f, c=(cam.width / 2.0, cam.height / 2.0))
-    return camera_mod.CameraSpec(camera=c, width=float(cam.width), height=float(cam.height), fy_over_fx=1.0), position
-
-
-def camera_in_performance_frame(camera, joints_world):
-    """A world camera expressed in the performance frame of ``joints_world`` (T,15,3)
-    (`mocap.to_performance_frame`: X′ = rot (X − p0)), so it sees the performance-frame
-    joints where it saw the world ones.  -> `camera.Camera`."""
-
-    j = np.asarray(joints_world, float)
-    rot = performance_rotation(j)
-    p0 = j[0, body.PELVIS]
-    R, t = np.asarray(camera.R, float), np.asarray(camera.t, float)
-    # X_c = R X + t with X = rotᵀ X′ + p0
-    return Camera(
-        f=jnp.asarray(float(camera.f)),
-        c=jnp.asarray(np.asarray(camera.c, float)),
-        R=jnp.asarray(R @ rot.T),
-        t=jnp.asarray(R @ p0 + t),
-    )
-
-
-def hip_heading(joints):
-    """Heading θ (rad) of each frame's hip line: forward x′ = y × (r_hip − l_hip) on the
-    ground, x′ = (cos θ, 0, −sin θ) (as `world`).  joints (…,15,3) -> (…,)."""
-
-    j = np.asarray(joints, float)
-    h = j[..., body.R_HIP, :] - j[..., body.L_HIP, :]
-    # x′ = (h_z, 0, −h_x), so cos θ ∝ h_z and sin θ ∝ h_x
-    return np.arctan2(h[..., 0], h[..., 2])
-
-
-def smooth_heading(heading, fps: float, smooth_s: float):
-    """The heading (T,) rad unwrapped and averaged over a centred window of ``smooth_s``
-    seconds (an odd number of frames, edges held): over one stride the pelvis's own swing
-    averages out and the walking direction is left.  -> (T,) rad."""
-    h = np.unwrap(np.asarray(heading, float))
-    w = max(1, int(round(smooth_s * fps)))
-    w += 1 - w % 2  # odd, so the average is centred
-    pad = np.pad(h, w // 2, mode="edge")
-    return np.convolve(pad, np.ones(w) / w, mode="valid")
-
-
-def turn_frames(heading, fps: float, threshold_deg_s: float, smooth_s: float):
-    """Frames where the heading (T,) rad, smoothed by a moving average over ``smooth_s``
-    seconds, turns faster than ``threshold_deg_s``.  -> (T,) bool, (T,) rate deg/s."""
-    smooth = smooth_heading(heading, fps, smooth_s)
-    rate = np.degrees(np.gradient(smooth)) * fps if len(smooth) > 1 else np.zeros_like(smooth)
-    return np.abs(rate) > threshold_deg_s, rate
-
-
-def _wrap_deg(a):
-    """Angles (rad) -> |a| wrapped into [0°, 180°]."""
-    return np.abs(np.degrees(np.angle(np.exp(1j * np.asarray(a, float)))))
-
-
-def root_relative_mm(est, gt):
-    """Root-relative MPJPE per frame: both pelvis-aligned, mean over the 15 joints of the
-    3D distance, mm.  est, gt (…,15,3) m -> (…,)."""
-
-    e = np.asarray(est, float)
-    g = np.asarray(gt, float)
-    e = e - e[..., body.PELVIS : body.PELVIS + 1, :]
-    g = g - g[..., body.PELVIS : body.PELVIS + 1, :]
-    return 1000.0 * np.linalg.norm(e - g, axis=-1).mean(axis=-1)
-
-
-def scores(res, truth, truth_heading, turn, truth_path_heading) -> dict:
-    """One run's numbers.  res: `world.WorldResult`; truth (T,15,3) world m;
-    truth_heading (T,) rad, the truth's hip line; turn (T,) bool turn frames;
-    truth_path_heading (T,) rad, the truth's hip line smoothed over a stride (its walking
-    direction).  -> dict of floats (mm, deg).
-
-    Two headings, each compared with its like: the *body* heading is the hip line of the
-    estimated joints against the truth's hip line (both swing with the pelvis at every
-    step); the *path* heading is the tracker's heading state (the direction the model's
-    performance frame faces) against the truth's walking direction."""
-
-    err_h = _wrap_deg(hip_heading(res.joints) - truth_heading)
-    err_p = _wrap_deg(np.asarray(res.heading) - truth_path_heading)
-    return {
-        "mpjpe_mm": float(root_relative_mm(res.joints, truth).mean()),
-        "pelvis_mm": float(1000.0 * np.linalg.norm(res.root - truth[:, body.PELVIS], axis=-1).mean()),
-        "heading_deg": float(err_h.mean()),
-        "heading_max_deg": float(err_h.max()),
-        "heading_turn_max_deg": float(err_h[turn].max()) if turn.any() else None,
-        "path_heading_deg": float(err_p.mean()),
-        "path_turn_max_deg": float(err_p[turn].max()) if turn.any() else None,
-        "scale": float(res.scale),
-    }
-
-
-# ----------------------------------------------------------------------------- one cell
-
-
-def cell_key(seed: int, sequence: str, view: str):
-    """The cell's key: PRNGKey(seed) folded with a CRC of "<sequence>/<view>"."""
-
-    return jax.random.fold_in(jax.random.PRNGKey(int(seed)), zlib.crc32(f"{sequence}/{view}".encode()) & 0x7FFFFFFF)
-
-
-def write_inputs(out_dir, stem: str, spec, kp) -> dict:
-    """The cell's input files in ``out_dir/inputs``.  -> their paths relative to out_dir."""
-
-    d = out_dir / "inputs"
-    d.mkdir(parents=True, exist_ok=True)
-    files = {"camera": f"inputs/{stem}.camera.toml", "csv": f"inputs/{stem}.csv", "coco": f"inputs/{stem}.json"}
-    camera_mod.save_toml(out_dir / files["camera"], spec)
-    keypoints.write_csv(out_dir / files["csv"], kp)
-    keypoints.write_coco(out_dir / files["coco"], kp)
-    return files
-
-
-def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant: str, out_dir) -> tuple:
-    """One sequence × view × variant (module docstring, steps 1-6).  -> (row dict,
-    timing dict, curves dict of run 0 for the figure)."""
-
-    ev, cam = cfg.eval, cfg.camera
-    fps = float(ev.fps)
-    J = seq["joints"]
-    spec, position = view_camera(view, J[:, body.PELVIS], cam)
-    k_obs, k_track, k_base = jax.random.split(cell_key(cfg.experiment.seed, seq["name"], view), 3)
-    kp, truth = keypoints.project_sequence(k_obs, J, spec.camera, FPS_IN, fps, ev.noise_px, ev.drop)
-    stem = f"{seq['name']}_{view}" + ("" if variant == "pft" else f"_{variant}")
-    files = write_inputs(out_dir, stem, spec, kp)
-
-    # what a user of the files would do: read them back
-    spec_r = camera_mod.load_toml(out_dir / files["camera"])
-    csv = keypoints.read(out_dir / files["csv"])
-    coco = keypoints.read(out_dir / files["coco"])
-    if spec_r.fy_over_fx != 1.0 or csv.points.shape[0] != truth.shape[0] or coco.points.shape[0] != truth.shape[0]:
-        raise RuntimeError(f"{stem}: the input files did not read back to the sequence written")
-    camera = spec_r.camera
-    m30 = action_model.resample_rate(model, fps)
-    tconf, params = common.tracker_setup(cfg, variant, int(m30.d))
-    tconf = tconf.replace(rates=tuple(cfg.tracker.rates))
-    th = hip_heading(truth)
-    turn, rate = turn_frames(th, fps, ev.turn_deg_s, ev.turn_smooth_s)
-    th_path = smooth_heading(th, fps, ev.turn_smooth_s)
-
-    def run(key, kp_):
-        return world.track(key, model, kp_.points, kp_.confidence, camera, fps, tconf, params)
-
-    keys = jax.random.split(k_track, int(ev.runs))
-    t0 = time.perf_counter()
-    results = [run(keys[0], csv)]
-    first_s = time.perf_counter() - t0
-    results += [run(k, csv) for k in keys[1:]]
-    second_s = None
-    if ev.timing_pass:
-        t0 = time.perf_counter()
-        again = run(keys[0], csv)
-        second_s = time.perf_counter() - t0
-        if not np.array_equal(again.joints, results[0].joints):
-            raise RuntimeError(f"{stem}: a second call with the same key gave other joints")
-    per_run = [scores(r, truth, th, turn, th_path) for r in results]
-    from_coco = run(keys[0], coco)
-    # the CSV holding exactly what the COCO file holds (pelvis and neck re-derived): the
-    # two readers and the COCO mapping must give the same motion
-    keypoints.write_csv(out_dir / f"inputs/{stem}.coco.csv", coco)
-    from_coco_csv = run(keys[0], keypoints.read(out_dir / f"inputs/{stem}.coco.csv"))
-    dist_mm = lambda a, b: 1000.0 * np.linalg.norm(a.joints - b.joints, axis=-1).mean(axis=-1)  # noqa: E731
-    coco_mm = dist_mm(from_coco, from_coco_csv)
-    # the same distance between two seeds on the CSV: what the tracker's own randomness gives
-    seeds_mm = dist_mm(results[1], results[0]) if len(results) > 1 else None
-
-    # the ground-truth-root baseline, in the truth's performance frame
-    perf = mocap.to_performance_frame(truth)
-    if ev.baseline_camera == "same":
-        base_cam = camera_in_performance_frame(camera, truth)
-    else:
-        base_cam = camera_mod.viewpoint(
-            view,
-            perf[:, body.PELVIS],
-            distance=cam.distance,
-            height=cam.above_pelvis,
-            f=cam.f,
-            c=(cam.width / 2.0, cam.height / 2.0),
-        )
-    t0 = time.perf_counter()
-    base_conf = tconf.replace(reduction=TrackerConfig.defaults(variant).reduction, rates=(1.0,))
-    base = filter_mod.track_sequence(
-        k_base, m30, perf, base_cam, None, base_conf, params, int(ev.runs), float(ev.noise_px)
-    )
-    base_s = time.perf_counter() - t0
-    base_mm = root_relative_mm(base.joints, perf[base.frames][None]).mean(axis=-1)  # (R,)
-
-    uv = csv.points
-    present = csv.confidence > 0
-    inside = present & (uv[..., 0] >= 0) & (uv[..., 0] < cam.width) & (uv[..., 1] >= 0) & (uv[..., 1] < cam.height)
-    mean = lambda k: float(np.mean([r[k] for r in per_run]))  # noqa: E731
-    mpjpe = np.array([r["mpjpe_mm"] for r in per_run])
-    scale_true = float(world.body_height(body.limb_lengths(truth)) / world.body_height(model.lengths))
-    T = int(truth.shape[0])
-    row = {
-        "sequence": seq["name"],
-        "trial": seq["trial"],
-        "frames": list(seq["frames"]),
-        "view": view,
-        "tracker": variant,
-        "n_frames": T,
-        "seconds": T / fps,
-        "d": int(m30.d),
-        "camera_position": position,
-        "camera_height_m": float(position[1]),
-        "keypoints_present": float(present.mean()),
-        "keypoints_in_image": float(inside.sum() / max(present.sum(), 1)),
-        "files": files,
-        "mpjpe_mm": float(mpjpe.mean()),
-        "mpjpe_std_mm": float(mpjpe.std()),
-        "pelvis_mm": mean("pelvis_mm"),
-        "heading_deg": mean("heading_deg"),
-        "heading_max_deg": max(r["heading_max_deg"] for r in per_run),
-        "turn_frames": int(turn.sum()),
-        "truth_turn_deg": float(np.degrees(np.unwrap(th)[-1] - np.unwrap(th)[0])),
-        "max_turn_rate_deg_s": float(np.abs(rate).max()),
-        "heading_turn_max_deg": (max(r["heading_turn_max_deg"] for r in per_run) if turn.any() else None),
-        "path_heading_deg": mean("path_heading_deg"),
-        "path_turn_max_deg": (max(r["path_turn_max_deg"] for r in per_run) if turn.any() else None),
-        "scale": mean("scale"),
-        "scale_true": scale_true,
-        "scale_error_pct": 100.0 * (mean("scale") / scale_true - 1.0),
-        "gt_root_mpjpe_mm": float(base_mm.mean()),
-        "gt_root_mpjpe_std_mm": float(base_mm.std()),
-        "gt_root_frames": [int(base.frames[0]), int(base.frames[-1]) + 1],
-        "ratio": float(mpjpe.mean() / base_mm.mean()),
-        "coco_csv_max_mm": float(coco_mm.max()),
-        "coco_csv_mean_mm": float(coco_mm.mean()),
-        "coco_mpjpe_mm": scores(from_coco, truth, th, turn, th_path)["mpjpe_mm"],
-        "seeds_max_mm": None if seeds_mm is None else float(seeds_mm.max()),
-        "coco_csv_tracked_max_mm": float(coco_mm[int(m30.d) :].max()),
-        "runs": per_run,
-    }
-    row["meets"] = meets(row)
-    timing = {
-        "sequence": seq["name"],
-        "view": view,
-        "tracker": variant,
-        "video_s": T / fps,
-        "first_call_s": first_s,
-        "second_call_s": second_s,
-        "realtime": (T / fps) / second_s if second_s else None,
-        "gt_root_s": base_s,
-    }
-    curves = {
-        "truth_root": truth[:, body.PELVIS],
-        "root": results[0].root,
-        "truth_heading": np.unwrap(th),
-        "truth_path_heading": th_path,
-        "heading": hip_heading(results[0].joints),
-        "path_heading": np.asarray(results[0].heading),
-        "turn": turn,
-        "camera": position,
-    }
-    return row, timing, curves
-
-
-def meets(row: dict) -> dict:
-    """Each deterministic target of `TARGETS` that applies to a row -> met (bool)."""
-    out = {
-        "mpjpe_ratio": row["ratio"] <= TARGETS["mpjpe_ratio"],
-        "pelvis_mm": row["pelvis_mm"] <= TARGETS["pelvis_mm"],
-        "heading_deg": row["heading_deg"] <= TARGETS["heading_deg"],
-        "coco_csv_mm": row["coco_csv_max_mm"] <= TARGETS["coco_csv_mm"],
-    }
-    if row["sequence"] in TARGETS["mpjpe_mm"]:
-        out["mpjpe_mm"] = row["mpjpe_mm"] <= TARGETS["mpjpe_mm"][row["sequence"]]
-    if row["heading_turn_max_deg"] is not None:
-        out["heading_turn_max_deg"] = row["heading_turn_max_deg"] <= TARGETS["heading_turn_max_deg"]
-    return out
-
-
-# ----------------------------------------------------------------------------- the experiment
 
 
 def run(cfg: config.KeypointsConfig, out_dir, progress, data=None) -> dict:
@@ -553,9 +200,41 @@ def markdown(results: dict) -> str:
     T = results["targets"]
     ev, cam, trk = results["eval"], results["camera"], results["tracker"]
     variants = trk["variants"]
+    s1 = ", ".join(f"≤ {v:g} mm on {k}" for k, v in T["mpjpe_mm"].items())
+    failed = [f"{r['sequence']}/{r['view']}: {k}" for r in rows for k, ok in r["meets"].items() if not ok]
+    n_checks = sum(len(r["meets"]) for r in rows)
+    first = rows[0]
+    return "\n".join(
+        [
+            f"Tracking from 2D keypoint files in the world (`world.track`: root, heading, body size and first postures "
+            f"estimated; no ground truth given), {'/'.join(v.upper() for v in variants)}, N = {trk['particles']}, "
+            f"{ev['runs']} runs per cell (mean ± run std).  Inputs: CMU motion capture projected at {ev['fps']:g} fps "
+            f"(from {ev['fps_in']:g}), {ev['noise_px']:g} px noise, {100 * ev['drop']:g} % of keypoints "
+            f"dropped, written as CSV and COCO JSON with the camera TOML (`inputs/`); f = {cam['f_px']:g} px, "
+            f"{cam['image'][0]}×{cam['image'][1]}, camera {cam['distance_m']:g} m from the path, "
+            f"{cam['above_pelvis_m']:g} m above the mean pelvis height (≈ {first['camera_height_m']:.2f} m for "
+            f"{first['sequence']}).",
+            "",
+            common.md_table(*cells_table(rows, len(variants) > 1)),
+            "",
+            scores_note(rows, ev),
+            "",
+            f"Targets: MPJPE ≤ {T['mpjpe_ratio']:g}× GT-root and {s1}; pelvis ≤ {T['pelvis_mm']:g} mm; heading ≤ "
+            f"{T['heading_deg']:g}° mean, ≤ {T['heading_turn_max_deg']:g}° through a turn; COCO−CSV ≤ "
+            f"{T['coco_csv_mm']:g} mm; real-time factor ≥ {T['realtime']:g} (timing table).  Met: "
+            f"{n_checks - len(failed)} of {n_checks}" + (f"; missed: {', '.join(failed)}." if failed else "."),
+            "",
+            f"![truth vs estimate: pelvis path and heading]({results['figures'][0]})",
+        ]
+    )
+
+
+def cells_table(rows: list, by_tracker: bool) -> tuple:
+    """The rows of the cells' table, each number marked against its target (`_mark`),
+    and its header; a tracker column when ``by_tracker``.  -> (rows, header)."""
     head = (
         ["sequence", "view"]
-        + (["tracker"] if len(variants) > 1 else [])
+        + (["tracker"] if by_tracker else [])
         + [
             "frames",
             "MPJPE (mm)",
@@ -573,7 +252,7 @@ def markdown(results: dict) -> str:
         m = r["meets"]
         body.append(
             [r["sequence"], r["view"]]
-            + ([r["tracker"].upper()] if len(variants) > 1 else [])
+            + ([r["tracker"].upper()] if by_tracker else [])
             + [
                 str(r["n_frames"]),
                 _mark(
@@ -588,50 +267,32 @@ def markdown(results: dict) -> str:
                 _mark(r["coco_csv_max_mm"], m["coco_csv_mm"]) + f" ({common.fmt(r['seeds_max_mm'], '.0f')})",
             ]
         )
-    s1 = ", ".join(f"≤ {v:g} mm on {k}" for k, v in T["mpjpe_mm"].items())
-    failed = [f"{r['sequence']}/{r['view']}: {k}" for r in rows for k, ok in r["meets"].items() if not ok]
-    n_checks = sum(len(r["meets"]) for r in rows)
+    return body, head
+
+
+def scores_note(rows: list, ev: dict) -> str:
+    """The paragraph under the table saying what each score is, with the turns of each
+    sequence and the MPJPE from the COCO files."""
     turns = "; ".join(
         f"{r['sequence']}: {r['turn_frames']} turn frames (truth turns {r['truth_turn_deg']:+.0f}°, "
         f"at most {r['max_turn_rate_deg_s']:.0f}°/s)"
         for r in rows
         if r["view"] == rows[0]["view"] and r["tracker"] == rows[0]["tracker"]
     )
-    first = rows[0]
     coco = ", ".join(f"{r['sequence']}/{r['view']} {r['coco_mpjpe_mm']:.1f} mm" for r in rows)
-    return "\n".join(
-        [
-            f"Tracking from 2D keypoint files in the world (`world.track`: root, heading, body size and first postures "
-            f"estimated; no ground truth given), {'/'.join(v.upper() for v in variants)}, N = {trk['particles']}, "
-            f"{ev['runs']} runs per cell (mean ± run std).  Inputs: CMU motion capture projected at {ev['fps']:g} fps "
-            f"(from {ev['fps_in']:g}), {ev['noise_px']:g} px noise, {100 * ev['drop']:g} % of keypoints "
-            f"dropped, written as CSV and COCO JSON with the camera TOML (`inputs/`); f = {cam['f_px']:g} px, "
-            f"{cam['image'][0]}×{cam['image'][1]}, camera {cam['distance_m']:g} m from the path, "
-            f"{cam['above_pelvis_m']:g} m above the mean pelvis height (≈ {first['camera_height_m']:.2f} m for "
-            f"{first['sequence']}).",
-            "",
-            common.md_table(body, head),
-            "",
-            f"MPJPE: root-relative (pelvis aligned), all 15 joints, every frame, from the CSV.  GT-root: "
-            f"`tracker.track_sequence` (root, limb lengths and first d postures from the truth) on the same "
-            f"{ev['fps']:g} fps sequence, noise and joints, camera '{ev['baseline_camera']}', frames d..T−1.  Pelvis: "
-            f"mean 3D error.  Heading: mean |θ − θ_true| between the hip lines' perpendiculars of the "
-            f"estimated and the true joints (both swing with the pelvis at each step).  Turn max: the largest "
-            f"over the frames whose truth heading, smoothed over {ev['turn_smooth_s']:g} s, turns faster than "
-            f"{ev['turn_deg_s']:g}°/s ({turns}).  Scale: the body scale found (mean of runs) / the truth's body height "
-            f"over the model body's.  COCO−CSV: the COCO file and the CSV of its content, both tracked with run 0's "
-            f"key, largest per-frame mean joint distance (every frame, the initial search's d included); in brackets "
-            f"the same distance "
-            f"between the CSV's runs 0 and 1 (two seeds, '–' with one run): the tracker's own spread.  MPJPE from the "
-            f"COCO file: {coco}.",
-            "",
-            f"Targets: MPJPE ≤ {T['mpjpe_ratio']:g}× GT-root and {s1}; pelvis ≤ {T['pelvis_mm']:g} mm; heading ≤ "
-            f"{T['heading_deg']:g}° mean, ≤ {T['heading_turn_max_deg']:g}° through a turn; COCO−CSV ≤ "
-            f"{T['coco_csv_mm']:g} mm; real-time factor ≥ {T['realtime']:g} (timing table).  Met: "
-            f"{n_checks - len(failed)} of {n_checks}" + (f"; missed: {', '.join(failed)}." if failed else "."),
-            "",
-            f"![truth vs estimate: pelvis path and heading]({results['figures'][0]})",
-        ]
+    return (
+        f"MPJPE: root-relative (pelvis aligned), all 15 joints, every frame, from the CSV.  GT-root: "
+        f"`tracker.track_sequence` (root, limb lengths and first d postures from the truth) on the same "
+        f"{ev['fps']:g} fps sequence, noise and joints, camera '{ev['baseline_camera']}', frames d..T−1.  Pelvis: "
+        f"mean 3D error.  Heading: mean |θ − θ_true| between the hip lines' perpendiculars of the "
+        f"estimated and the true joints (both swing with the pelvis at each step).  Turn max: the largest "
+        f"over the frames whose truth heading, smoothed over {ev['turn_smooth_s']:g} s, turns faster than "
+        f"{ev['turn_deg_s']:g}°/s ({turns}).  Scale: the body scale found (mean of runs) / the truth's body height "
+        f"over the model body's.  COCO−CSV: the COCO file and the CSV of its content, both tracked with run 0's "
+        f"key, largest per-frame mean joint distance (every frame, the initial search's d included); in brackets "
+        f"the same distance "
+        f"between the CSV's runs 0 and 1 (two seeds, '–' with one run): the tracker's own spread.  MPJPE from the "
+        f"COCO file: {coco}."
     )
 
 

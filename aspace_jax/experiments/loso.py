@@ -250,6 +250,46 @@ def summarise(rows) -> list:
 
 def markdown(results: dict) -> str:
     """Per-subject errors and the mean over subjects, mm."""
+    floor_rows = floors_table(results)
+    return "\n".join(
+        [
+            f"Leave-one-subject-out tracking error (eq. 6.1, mm, mean ± run std), {results['runs']} runs per cell, "
+            f"N = {results['tracker']['particles']}; floor = the aSpace reconstruction floor of the subject's trials.",
+            settings_line(results),
+            "",
+            common.md_table(*errors_table(results)),
+            "",
+        ]
+        + (
+            [
+                "Reconstruction floors (mm) at b = "
+                + ", ".join(str(b) for b in FLOOR_BS)
+                + ": plain aSpace, and offset-free "
+                "(training postures and the sequence freed of their people's mean offsets).",
+                "",
+                common.md_table(
+                    floor_rows, ["subject"] + [f"{k} b={b}" for k in ("plain", "offset-free") for b in FLOOR_BS]
+                ),
+                "",
+            ]
+            if floor_rows
+            else []
+        )
+        + [
+            "PFT predictions per accepted particle (bound hits): "
+            + "; ".join(
+                f"{r['subject']} {r['joints']}/{r['view']} {r['acceptance']:.2f} ({100 * r['bound_hits']:.1f} %)"
+                for r in results["cells"]
+                if r["tracker"] == "pft"
+            )
+            + ".",
+        ]
+    )
+
+
+def errors_table(results: dict) -> tuple:
+    """Per subject its floor and each cell's error (mean ± run std), then the mean over
+    subjects.  -> (rows, header)."""
     rows = results["cells"]
     variants = list(dict.fromkeys(r["tracker"] for r in rows))
     cells = list(dict.fromkeys((r["joints"], r["view"]) for r in rows))
@@ -270,6 +310,12 @@ def markdown(results: dict) -> str:
             r = summ.get((j, v, t))
             mean_line.append("–" if r is None else common.fmt(r["mean_mm"]))
     body.append(mean_line)
+    return body, head
+
+
+def floors_table(results: dict) -> list:
+    """Per subject the plain and offset-free reconstruction floors at each b of
+    `FLOOR_BS`, then their mean ([] for results without them)."""
     floor_rows = [
         [s["subject"]] + [common.fmt(s["floors_mm"][k][str(b)]) for k in ("plain", "offset_free") for b in FLOOR_BS]
         for s in results["subjects"]
@@ -284,6 +330,11 @@ def markdown(results: dict) -> str:
                 for b in FLOOR_BS
             ]
         )
+    return floor_rows
+
+
+def settings_line(results: dict) -> str:
+    """The folds, the model, the online calibration and the person estimate, one line."""
     pers = results.get("person") or {}
     person_line = (
         "the person's offset estimated online (obs_std "
@@ -293,53 +344,23 @@ def markdown(results: dict) -> str:
         if pers.get("estimate")
         else "the person's offset not estimated"
     )
-    acc = "; ".join(
-        f"{r['subject']} {r['joints']}/{r['view']} {r['acceptance']:.2f} ({100 * r['bound_hits']:.1f} %)"
-        for r in rows
-        if r["tracker"] == "pft"
-    )
     folds_ = "; ".join(
         f"{s['subject']}: trained on {s['train_cycles']} cycles, tracked {', '.join(s['trials'])}"
         for s in results["subjects"]
     )
-    return "\n".join(
-        [
-            f"Leave-one-subject-out tracking error (eq. 6.1, mm, mean ± run std), {results['runs']} runs per cell, "
-            f"N = {results['tracker']['particles']}; floor = the aSpace reconstruction floor of the subject's trials.",
-            f"Folds: {folds_}.",
-            f"Model: b = {results['model']['b']}, "
-            f"mirrored training cycles: {'yes' if results['model']['mirror'] else 'no'}; "
-            f"online subject calibration: "
-            + (
-                f"{results['adapt']['steps']} Adam steps every {results['adapt']['chunk']} "
-                f"frames, prior std {results['adapt']['prior_std']}"
-                + (", symmetric" if results["adapt"].get("symmetric") else "")
-                if results["adapt"]["steps"]
-                else "off"
-            )
-            + f"; {person_line}"
-            + ("; PFT-CEILING: the PFT given the person's true mean offset" if pers.get("ceiling") else "")
-            + ".",
-            "",
-            common.md_table(body, head),
-            "",
-        ]
+    adapt = results["adapt"]
+    return (
+        f"Folds: {folds_}.\n"
+        f"Model: b = {results['model']['b']}, "
+        f"mirrored training cycles: {'yes' if results['model']['mirror'] else 'no'}; "
+        f"online subject calibration: "
         + (
-            [
-                "Reconstruction floors (mm) at b = "
-                + ", ".join(str(b) for b in FLOOR_BS)
-                + ": plain aSpace, and offset-free "
-                "(training postures and the sequence freed of their people's mean offsets).",
-                "",
-                common.md_table(
-                    floor_rows, ["subject"] + [f"{k} b={b}" for k in ("plain", "offset-free") for b in FLOOR_BS]
-                ),
-                "",
-            ]
-            if floor_rows
-            else []
+            f"{adapt['steps']} Adam steps every {adapt['chunk']} frames, prior std {adapt['prior_std']}"
+            + (", symmetric" if adapt.get("symmetric") else "")
+            if adapt["steps"]
+            else "off"
         )
-        + [
-            f"PFT predictions per accepted particle (bound hits): {acc}.",
-        ]
+        + f"; {person_line}"
+        + ("; PFT-CEILING: the PFT given the person's true mean offset" if pers.get("ceiling") else "")
+        + "."
     )

@@ -5,8 +5,8 @@ Why.  The aSpace of an action is fitted to the training subjects' postures.  A n
 person's postures differ from them by an offset that is nearly constant over time —
 trunk lean, shoulder line, head carriage, arm carriage — and that offset lies largely
 *outside* the aSpace: projecting the person's postures and reconstructing them loses it
-(the reconstruction floor of a person never trained on is 1.5-2× that of a training
-subject).  No particle in the aSpace can represent it.
+(the reconstruction floor of a person never trained on is well above that of a
+training subject).  No particle in the aSpace can represent it.
 
 The model.  A posture is ψ = renormalise(ψ̄ + δ + U φ): the aSpace motion φ (what the
 tracker filters, unchanged) plus the subject offset δ ∈ R³⁶, kept orthogonal to the

@@ -228,13 +228,9 @@ def fit_tracker_params(
     treats the observed points as independent, so it pushes γ far above what tracks
     best.  The 3D ground truth enters only with use_3d=True.  'heldout_joints' scores
     the 2D error on joints hidden from the tracker (no 3D; needs partial joint sets).
-
-    Held-out finding (S1 frontal/3 joints, PFT, N=500, 30 runs): none of the options —
-    all four on 2D, α and s only on 2D, use_3d, heldout_joints — beat the thesis
-    defaults; α and s alone came closest.  Learning all four on 2D drives γ and k up
-    (the 2D fit always improves with sharper weights and a looser filter) and loses
-    about 2 mm.  `aspace-jax fit-params` therefore defaults to learn=('alpha',
-    'noise_scale'); this function keeps all four so callers choose explicitly.
+    Learning all four on 2D drives γ and k up (the 2D fit always improves with sharper
+    weights and a looser filter), so `aspace-jax fit-params` defaults to
+    learn=('alpha', 'noise_scale'); this function keeps all four so callers choose.
 
     history: dict with 'objective' (steps+1,) — the loss before each step and after
     the last — and 'params' (steps+1, 4) α, γ, k, noise_scale along the way.
@@ -247,16 +243,10 @@ def fit_tracker_params(
     unknown = set(learn) - set(TrackerParams._fields)
     if unknown:
         raise ValueError(f"learn: unknown parameter(s) {sorted(unknown)}; expected {list(TrackerParams._fields)}")
-    mask = TrackerParams(*[f in learn for f in TrackerParams._fields])
     dtype = model.mean.dtype
     theta = to_log(jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), init_params))
     keys = jax.random.split(key, int(n_keys))
-    # the parameters not learnt get no update at all (optax.masked + set_to_zero), so
-    # neither the clipping nor the optimiser's state sees them
-    frozen = TrackerParams(*[not m for m in mask])
-    opt = optax.chain(
-        optax.zero_nans(), optax.masked(optax.set_to_zero(), frozen), optax.clip_by_global_norm(1.0), optimizer
-    )
+    opt = learning_only(optimizer, learn)
     state = opt.init(theta)
     loss = partial(
         _loss, model=model, seqs=train_sequences, config=config, grad=grad, objective_name=objective, use_3d=use_3d
@@ -280,6 +270,18 @@ def fit_tracker_params(
     # compilation per fit instead of two
     vals.append(float(update(theta, state)[2]))
     return from_log(theta), {"objective": np.asarray(vals), "params": np.asarray(trace)}
+
+
+def learning_only(optimizer, learn):
+    """``optimizer`` (an optax GradientTransformation on `TrackerParams`) moving only
+    the parameters named in ``learn``: NaN gradients zeroed, the others' updates set to
+    zero before the global-norm clip at 1, so neither the clipping nor the optimiser's
+    state sees them (optax.masked + set_to_zero)."""
+    mask = TrackerParams(*[f in learn for f in TrackerParams._fields])
+    frozen = TrackerParams(*[not m for m in mask])
+    return optax.chain(
+        optax.zero_nans(), optax.masked(optax.set_to_zero(), frozen), optax.clip_by_global_norm(1.0), optimizer
+    )
 
 
 def _loss(theta, keys, *, model, seqs, config, grad, objective_name, use_3d):

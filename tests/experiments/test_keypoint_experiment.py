@@ -1,5 +1,6 @@
-"""The keypoint-tracking harness (experiments/keypoints.py): its geometry on its own, and
-the quick config end to end on the real data (S1, lateral camera, 1 run, N = 100)."""
+"""The keypoint-tracking harness (experiments/keypoints.py): its geometry and scores on
+their own (keypoints_scene, keypoints_metrics), and the quick config end to end on the
+real data (S1, lateral camera, 1 run, N = 100)."""
 
 from pathlib import Path
 
@@ -9,6 +10,8 @@ import pytest
 from aspace_jax.core import body, camera
 from aspace_jax.experiments import config, report, runner
 from aspace_jax.experiments import keypoints as harness
+from aspace_jax.experiments import keypoints_metrics as metrics
+from aspace_jax.experiments import keypoints_scene as scene
 from aspace_jax.io import keypoints
 
 REPO = Path(__file__).resolve().parents[2]
@@ -26,8 +29,8 @@ def test_the_cameras_see_the_walk_from_the_side_and_from_ahead():
     cam_cfg = config.KeypointsCamera()
     pelvis = _walk((1.0, 1.0))
     mid = 0.5 * (pelvis[0] + pelvis[-1])
-    lat, pos_l = harness.view_camera("lateral", pelvis, cam_cfg)
-    fro, pos_f = harness.view_camera("frontal", pelvis, cam_cfg)
+    lat, pos_l = scene.view_camera("lateral", pelvis, cam_cfg)
+    fro, pos_f = scene.view_camera("frontal", pelvis, cam_cfg)
     u = np.array([1.0, 0.0, 1.0]) / np.sqrt(2)
     # lateral: 6 m to the walker's right of the middle, 0.3 m above the pelvis
     np.testing.assert_allclose(pos_l - mid, 6.0 * np.cross(u, [0, 1, 0]) + [0, 0.3, 0], atol=1e-9)
@@ -46,17 +49,17 @@ def test_hip_heading_follows_the_world_convention():
         z = np.cross(x, [0.0, 1.0, 0.0])
         J = np.zeros((1, body.N_JOINTS, 3))
         J[0, body.L_HIP], J[0, body.R_HIP] = -0.1 * z, 0.1 * z
-        assert harness.hip_heading(J)[0] == pytest.approx(theta)
+        assert metrics.hip_heading(J)[0] == pytest.approx(theta)
 
 
 def test_turn_frames_ignore_the_stride_sway_and_find_a_turn():
     fps = 30.0
     t = np.arange(150) / fps
     sway = np.radians(6.0) * np.sin(2 * np.pi * t / 1.1)  # the pelvis's swing, one stride
-    straight, _ = harness.turn_frames(sway, fps, 20.0, 1.0)
+    straight, _ = metrics.turn_frames(sway, fps, 20.0, 1.0)
     assert not straight.any()
     turn = sway + np.radians(90.0) * np.clip((t - 2.0) / 1.5, 0, 1)  # 60°/s for 1.5 s
-    found, rate = harness.turn_frames(turn, fps, 20.0, 1.0)
+    found, rate = metrics.turn_frames(turn, fps, 20.0, 1.0)
     assert found.any() and np.abs(rate).max() == pytest.approx(60.0, rel=0.1)
     assert found[int(2.75 * fps)] and not found[10] and not found[-10]
 
@@ -76,18 +79,18 @@ def test_body_and_path_headings_are_each_scored_against_their_like():
     J = np.zeros((T, body.N_JOINTS, 3)) + [0.0, 0.9, 0.0]
     J[:, body.L_HIP] -= 0.1 * z
     J[:, body.R_HIP] += 0.1 * z
-    path = harness.smooth_heading(hip, fps, 1.0)
+    path = metrics.smooth_heading(hip, fps, 1.0)
     inner = slice(15, T - 15)  # away from the held edges, the average over a stride is the direction
     np.testing.assert_allclose(path[inner], walk, atol=np.radians(0.3))
     res = SimpleNamespace(joints=J, root=J[:, body.PELVIS], heading=np.full(T, walk), scale=1.0)
     turn = np.zeros(T, bool)
     turn[inner] = True
-    s = harness.scores(res, J, harness.hip_heading(J), turn, path)
+    s = metrics.scores(res, J, metrics.hip_heading(J), turn, path)
     assert s["heading_deg"] == pytest.approx(0.0, abs=1e-9) and s["heading_turn_max_deg"] == pytest.approx(
         0.0, abs=1e-9
     )
     assert s["path_turn_max_deg"] < 0.3 and s["mpjpe_mm"] == 0.0 and s["pelvis_mm"] == 0.0
-    raw = np.degrees(np.abs(res.heading - harness.hip_heading(J)))
+    raw = np.degrees(np.abs(res.heading - metrics.hip_heading(J)))
     assert raw[turn].max() > 7.5  # what the old, mixed comparison reported
 
 
@@ -96,10 +99,10 @@ def test_the_camera_carried_into_the_performance_frame_sees_the_same_image():
 
     rng = np.random.default_rng(0)
     J = rng.normal(size=(5, body.N_JOINTS, 3)) * 0.2 + [2.0, 0.9, 1.0]
-    spec, _ = harness.view_camera(
+    spec, _ = scene.view_camera(
         "lateral", J[:, body.PELVIS] + np.arange(5)[:, None] * [0.3, 0, 0.1], config.KeypointsCamera()
     )
-    moved = harness.camera_in_performance_frame(spec.camera, J)
+    moved = scene.camera_in_performance_frame(spec.camera, J)
     np.testing.assert_allclose(
         np.asarray(camera.project(moved, mocap.to_performance_frame(J))),
         np.asarray(camera.project(spec.camera, J)),

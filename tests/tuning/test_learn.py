@@ -151,14 +151,14 @@ def test_compare_params_structure(small):
 
 
 def test_fit_params_holdout_subject():
-    from aspace_jax.cli import fit_params
+    from aspace_jax.tuning import holdout
 
     # the default split trains on 02 (2 trials), 16 (5) and 35 (1): auto holds out 35
-    assert fit_params.holdout_subject("auto", "walk") == "35"
-    assert fit_params.holdout_subject("02", "walk") == "02"
-    assert fit_params.holdout_subject("none", "walk") is None
+    assert holdout.holdout_subject("auto", "walk") == "35"
+    assert holdout.holdout_subject("02", "walk") == "02"
+    assert holdout.holdout_subject("none", "walk") is None
     with pytest.raises(ValueError, match="not a training subject"):
-        fit_params.holdout_subject("10", "walk")
+        holdout.holdout_subject("10", "walk")
 
 
 @pytest.mark.parametrize("learnt_mm,written", [(30.0, "defaults"), (20.0, "learnt")])
@@ -170,11 +170,11 @@ def test_fit_params_writes_what_tracks_the_held_out_subject_better(
     import json
 
     from aspace_jax import cli
-    from aspace_jax.cli import fit_params
     from aspace_jax.datasets import synthetic
     from aspace_jax.prior import action_model
     from aspace_jax.tracker import TrackerParams
     from aspace_jax.tuning import fit as learn
+    from aspace_jax.tuning import holdout
 
     walks = synthetic.walker(seed=0, n_subjects=2, n_cycles=2, trials_per_subject=1)
     model_path = tmp_path / "m.npz"
@@ -194,9 +194,9 @@ def test_fit_params_writes_what_tracks_the_held_out_subject_better(
         lambda *a, **kw: (learnt, {"objective": np.array([2.0, 1.0]), "params": np.zeros((2, 4))}),
     )
     monkeypatch.setattr(
-        fit_params,
+        holdout,
         "judge_on_holdout",
-        lambda model, subject, l, d, v, j, args: {
+        lambda model, subject, l, d, v, j, **kw: {
             "learnt_mm": learnt_mm,
             "defaults_mm": 25.0,
             "selected": "learnt" if learnt_mm < 25.0 else "defaults",

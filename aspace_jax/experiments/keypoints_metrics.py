@@ -1,0 +1,111 @@
+"""The scores of the keypoint-tracking harness (`experiments.keypoints`, step 4): body
+and path headings, turn frames, root-relative MPJPE, one run's numbers, and the
+targets a cell must meet."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from aspace_jax.core import body
+
+#: what the harness must show (mm, degrees, ratios); `keypoints.markdown` marks each number
+TARGETS = {
+    "mpjpe_ratio": 1.5,  # keypoint / GT-root root-relative MPJPE
+    "mpjpe_mm": {"S1": 40.0},  # root-relative MPJPE from the CSV, per named sequence
+    "pelvis_mm": 100.0,
+    "heading_deg": 10.0,  # mean (body heading)
+    "heading_turn_max_deg": 15.0,  # largest over the turn frames (body heading)
+    "coco_csv_mm": 5.0,
+    "realtime": 1.0,  # seconds of video per second of compute (timing.json)
+}
+
+
+def hip_heading(joints):
+    """Heading θ (rad) of each frame's hip line: forward x′ = y × (r_hip − l_hip) on the
+    ground, x′ = (cos θ, 0, −sin θ) (as `world`).  joints (…,15,3) -> (…,)."""
+
+    j = np.asarray(joints, float)
+    h = j[..., body.R_HIP, :] - j[..., body.L_HIP, :]
+    # x′ = (h_z, 0, −h_x), so cos θ ∝ h_z and sin θ ∝ h_x
+    return np.arctan2(h[..., 0], h[..., 2])
+
+
+def smooth_heading(heading, fps: float, smooth_s: float):
+    """The heading (T,) rad unwrapped and averaged over a centred window of ``smooth_s``
+    seconds (an odd number of frames, edges held): over one stride the pelvis's own swing
+    averages out and the walking direction is left.  -> (T,) rad."""
+    h = np.unwrap(np.asarray(heading, float))
+    w = max(1, int(round(smooth_s * fps)))
+    w += 1 - w % 2  # odd, so the average is centred
+    pad = np.pad(h, w // 2, mode="edge")
+    return np.convolve(pad, np.ones(w) / w, mode="valid")
+
+
+def turn_frames(heading, fps: float, threshold_deg_s: float, smooth_s: float):
+    """Frames where the heading (T,) rad, smoothed by a moving average over ``smooth_s``
+    seconds, turns faster than ``threshold_deg_s``.  -> (T,) bool, (T,) rate deg/s."""
+    smooth = smooth_heading(heading, fps, smooth_s)
+    rate = np.degrees(np.gradient(smooth)) * fps if len(smooth) > 1 else np.zeros_like(smooth)
+    return np.abs(rate) > threshold_deg_s, rate
+
+
+def _wrap_deg(a):
+    """Angles (rad) -> |a| wrapped into [0°, 180°]."""
+    return np.abs(np.degrees(np.angle(np.exp(1j * np.asarray(a, float)))))
+
+
+def root_relative_mm(est, gt):
+    """Root-relative MPJPE per frame: both pelvis-aligned, mean over the 15 joints of the
+    3D distance, mm.  est, gt (…,15,3) m -> (…,)."""
+
+    e = np.asarray(est, float)
+    g = np.asarray(gt, float)
+    e = e - e[..., body.PELVIS : body.PELVIS + 1, :]
+    g = g - g[..., body.PELVIS : body.PELVIS + 1, :]
+    return 1000.0 * np.linalg.norm(e - g, axis=-1).mean(axis=-1)
+
+
+def scores(res, truth, truth_heading, turn, truth_path_heading) -> dict:
+    """One run's numbers.  res: `world.WorldResult`; truth (T,15,3) world m;
+    truth_heading (T,) rad, the truth's hip line; turn (T,) bool turn frames;
+    truth_path_heading (T,) rad, the truth's hip line smoothed over a stride (its walking
+    direction).  -> dict of floats (mm, deg).
+
+    Two headings, each compared with its like: the *body* heading is the hip line of the
+    estimated joints against the truth's hip line (both swing with the pelvis at every
+    step); the *path* heading is the tracker's heading state (the direction the model's
+    performance frame faces) against the truth's walking direction."""
+
+    err_h = _wrap_deg(hip_heading(res.joints) - truth_heading)
+    err_p = _wrap_deg(np.asarray(res.heading) - truth_path_heading)
+    return {
+        "mpjpe_mm": float(root_relative_mm(res.joints, truth).mean()),
+        "pelvis_mm": float(1000.0 * np.linalg.norm(res.root - truth[:, body.PELVIS], axis=-1).mean()),
+        "heading_deg": float(err_h.mean()),
+        "heading_max_deg": float(err_h.max()),
+        "heading_turn_max_deg": float(err_h[turn].max()) if turn.any() else None,
+        "path_heading_deg": float(err_p.mean()),
+        "path_turn_max_deg": float(err_p[turn].max()) if turn.any() else None,
+        "scale": float(res.scale),
+    }
+
+
+def joint_distance_mm(a, b):
+    """Mean joint distance per frame between two tracked motions (`world.WorldResult`),
+    mm.  -> (T,)."""
+    return 1000.0 * np.linalg.norm(a.joints - b.joints, axis=-1).mean(axis=-1)
+
+
+def meets(row: dict) -> dict:
+    """Each deterministic target of `TARGETS` that applies to a row -> met (bool)."""
+    out = {
+        "mpjpe_ratio": row["ratio"] <= TARGETS["mpjpe_ratio"],
+        "pelvis_mm": row["pelvis_mm"] <= TARGETS["pelvis_mm"],
+        "heading_deg": row["heading_deg"] <= TARGETS["heading_deg"],
+        "coco_csv_mm": row["coco_csv_max_mm"] <= TARGETS["coco_csv_mm"],
+    }
+    if row["sequence"] in TARGETS["mpjpe_mm"]:
+        out["mpjpe_mm"] = row["mpjpe_mm"] <= TARGETS["mpjpe_mm"][row["sequence"]]
+    if row["heading_turn_max_deg"] is not None:
+        out["heading_turn_max_deg"] = row["heading_turn_max_deg"] <= TARGETS["heading_turn_max_deg"]
+    return out
