@@ -16,7 +16,21 @@ import aspace_jax
 
 REPO = Path(__file__).resolve().parents[1]
 #: roots of names that belong to other libraries (not checked)
-EXTERNAL = {"jax", "lax", "jnp", "np", "numpy", "functools", "optax", "typing", "matplotlib", "plt", "os", "sys"}
+EXTERNAL = {
+    "jax",
+    "lax",
+    "jnp",
+    "np",
+    "numpy",
+    "functools",
+    "optax",
+    "typing",
+    "matplotlib",
+    "plt",
+    "os",
+    "sys",
+    "time",
+}
 REF = re.compile(r"(?<![`\w])`([A-Za-z_][\w]*(?:\.[A-Za-z_]\w*)+)`(?!`)")
 
 
