@@ -2,9 +2,10 @@
 and windows, no vectorisation.
 
 Random draws: `step` draws its uniforms and normals with jax.random from the same keys,
-split in the same order, as `aspace_jax.tracker.filter` (JAX is used only as the random
-number generator here); every computation on them is NumPy.  So on the same inputs the
-two must agree to rounding, including the rejection rounds.
+split in the same order, as the tracker's kernel (`aspace_jax.tracker.filter`,
+`rejection`, `proposals`; JAX is used only as the random number generator here); every
+computation on them is NumPy.  So on the same inputs the two must agree to rounding,
+including the rejection rounds.
 """
 
 import math

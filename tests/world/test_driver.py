@@ -7,6 +7,7 @@ import pytest
 
 from aspace_jax.core import camera
 from aspace_jax.prior import action_model as am
+from aspace_jax.world import driver as world
 from tests.helpers import two_actions
 
 
@@ -20,8 +21,6 @@ def pair():
 def test_keypoint_tracking_refuses_a_model_of_several_actions(pair):
     """The world tracker's start search scans one action's phases: a combined model is
     refused by name, before any work, and one of its actions is accepted by `select`."""
-    from aspace_jax.world import driver as world
-
     m = pair[2]._replace(lengths=jnp.full((12,), 0.3), fps=jnp.asarray(120.0))
     pts = np.zeros((5, 15, 2))
     with pytest.raises(ValueError, match=r"one action.*\['walk', 'reach'\].*select"):
