@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 import warnings
 
@@ -45,6 +46,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def as_flags(message: str, args) -> str:
+    """A library error names the argument at fault ("b: must be positive"); the command
+    names its option ("--b: must be positive") where the subcommand has one of that name."""
+    m = re.match(r"([a-z][a-z_]*)(?: and ([a-z][a-z_]*))?: ", message)
+    names = [n for n in (m.groups() if m else ()) if n]
+    if not names or not all(n in vars(args) for n in names):
+        return message
+    return " and ".join("--" + n.replace("_", "-") for n in names) + message[m.end() - 2 :]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -60,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
             check_outputs(args)
             return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError) as exc:
-        print(f"aspace-jax {args.command}: error: {exc}", file=sys.stderr)
+        print(f"aspace-jax {args.command}: error: {as_flags(str(exc), args)}", file=sys.stderr)
         return 2
 
 

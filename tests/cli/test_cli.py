@@ -648,11 +648,14 @@ def test_makefile_targets_run_twice():
 def test_track_shows_progress_before_the_result_and_tracks_once(synthetic_model, monkeypatch):
     """In a log (not a terminal) track prints a header and one line per step on stderr,
     all before the result; the tracking runs once, timing included (no second call)."""
-    import aspace_jax.tracker as tracker_pkg
+    # the protocol and the misfit reference track through their own bindings of
+    # `tracker.track_sequence`
+    from aspace_jax.evaluation import misfit, protocol
 
     calls = []
-    real = tracker_pkg.track_sequence
-    monkeypatch.setattr(tracker_pkg, "track_sequence", lambda *a, **k: calls.append(1) or real(*a, **k))
+    real = protocol.track_sequence
+    for mod in (protocol, misfit):
+        monkeypatch.setattr(mod, "track_sequence", lambda *a, **k: calls.append(1) or real(*a, **k))
     log = io.StringIO()  # stdout and stderr in one stream, as in `cmd > log 2>&1`
     with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
         # N=24 compiles here (no other test tracks with it): the timing splits a compiling call
@@ -803,14 +806,14 @@ def test_demo_with_a_bad_data_folder_leaves_no_folder(tmp_path, monkeypatch, cap
     assert "ASPACE_DATA" in err and str(tmp_path / "nonexistent") in err and "Traceback" not in err, err
     assert list(tmp_path.iterdir()) == []
 
-    from aspace_jax.prior import training
+    from aspace_jax.cli import demo
 
     def fails_after_a_file(action, data, max_b, synthetic_fallback=False, plot=None):
         Path(plot).write_bytes(b"half a demo")  # the first figure is written, then the data turn out bad
         raise ValueError("bad.amc:3: bone 'lfemur': non-finite value 'nan'")
 
     monkeypatch.delenv("ASPACE_DATA")
-    monkeypatch.setattr(training, "aspace_report", fails_after_a_file)
+    monkeypatch.setattr(demo, "aspace_report", fails_after_a_file)
     assert main(["demo", "--out", str(out), "--data", str(tmp_path / "nonexistent")]) == 2  # --data checked first
     assert list(tmp_path.iterdir()) == []
     (tmp_path / "cmu").mkdir()
