@@ -7,6 +7,8 @@ import contextlib
 import io
 import json
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -239,7 +241,8 @@ def test_track_params_file(synthetic_model, tmp_path, capsys):
     neg.write_text("[tracker]\ngamma = -1.0\n")
     with pytest.raises(ValueError, match=r"tracker\.gamma' must be .*positive"):
         load_params(neg)
-    # the file reaches the tracker: a much sharper likelihood changes the estimates
+    # the file reaches the tracker: a much sharper likelihood changes the estimates (N = 64
+    # and 3 runs, the programs test_track_synthetic_json compiled)
     sharp = tmp_path / "sharp.toml"
     sharp.write_text("[tracker]\ngamma = 2000.0\n")
     common = [
@@ -253,7 +256,7 @@ def test_track_params_file(synthetic_model, tmp_path, capsys):
         "--particles",
         "64",
         "--runs",
-        "2",
+        "3",
         "--json",
     ]
     capsys.readouterr()
@@ -267,6 +270,27 @@ def test_track_params_file(synthetic_model, tmp_path, capsys):
 def test_track_user_errors(tmp_path, capsys):
     assert main(["track", "--model", str(tmp_path / "missing.npz"), "--test", "synthetic"]) == 2
     assert "missing.npz" in capsys.readouterr().err
+
+
+def test_the_command_exits_2_with_one_line_across_the_process_boundary(tmp_path):
+    """The command as a process (`python -m aspace_jax`, what the ``aspace-jax`` script
+    runs): a user error is its exit status 2 and one line on stderr, no traceback.  The
+    other tests call `aspace_jax.cli.main` in this process."""
+    argv = [
+        sys.executable,
+        "-m",
+        "aspace_jax",
+        "track",
+        "--model",
+        str(tmp_path / "missing.npz"),
+        "--test",
+        "synthetic",
+    ]
+    r = subprocess.run(argv, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 2, r.stderr
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("aspace-jax track: error: ") and "missing.npz" in last, r.stderr
+    assert "Traceback" not in r.stderr and r.stdout == ""
 
 
 @pytest.mark.realdata
@@ -314,7 +338,7 @@ def test_track_sequence_rejects_inconsistent_input(synthetic_model):
 
 
 def test_track_refine_option(synthetic_model, capsys):
-    capsys.readouterr()
+    capsys.readouterr()  # N = 64 and 3 runs: the filter is the program test_track_synthetic_json compiled
     assert (
         main(
             [
@@ -326,9 +350,9 @@ def test_track_refine_option(synthetic_model, capsys):
                 "--cycles",
                 "1",
                 "--particles",
-                "32",
+                "64",
                 "--runs",
-                "2",
+                "3",
                 "--refine",
                 "3",
                 "--json",
@@ -347,7 +371,7 @@ def test_track_refine_option(synthetic_model, capsys):
 def test_track_adapt_option(synthetic_model, capsys):
     """--adapt learns a subject offset online: the JSON says so, the offset is non-zero,
     the tracking still follows the walk; bad values exit 2."""
-    capsys.readouterr()
+    capsys.readouterr()  # N = 64 and 3 runs: the misfit reference test_track_synthetic_json compiled
     assert (
         main(
             [
@@ -359,9 +383,9 @@ def test_track_adapt_option(synthetic_model, capsys):
                 "--cycles",
                 "1",
                 "--particles",
-                "32",
+                "64",
                 "--runs",
-                "2",
+                "3",
                 "--adapt",
                 "5",
                 "--json",
@@ -648,11 +672,13 @@ def test_makefile_targets_run_twice():
 def test_track_shows_progress_before_the_result_and_tracks_once(synthetic_model, monkeypatch):
     """In a log (not a terminal) track prints a header and one line per step on stderr,
     all before the result; the tracking runs once, timing included (no second call)."""
-    import aspace_jax.tracker as tracker_pkg
+    from aspace_jax.evaluation import misfit, protocol
 
     calls = []
-    real = tracker_pkg.track_sequence
-    monkeypatch.setattr(tracker_pkg, "track_sequence", lambda *a, **k: calls.append(1) or real(*a, **k))
+    real = protocol.track_sequence
+    # where the sequence is tracked, and where the misfit reference tracks the model's mean performance
+    for mod in (protocol, misfit):
+        monkeypatch.setattr(mod, "track_sequence", lambda *a, **k: calls.append(1) or real(*a, **k))
     log = io.StringIO()  # stdout and stderr in one stream, as in `cmd > log 2>&1`
     with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
         # N=24 compiles here (no other test tracks with it): the timing splits a compiling call
@@ -803,14 +829,14 @@ def test_demo_with_a_bad_data_folder_leaves_no_folder(tmp_path, monkeypatch, cap
     assert "ASPACE_DATA" in err and str(tmp_path / "nonexistent") in err and "Traceback" not in err, err
     assert list(tmp_path.iterdir()) == []
 
-    from aspace_jax.prior import training
+    from aspace_jax.cli import demo
 
     def fails_after_a_file(action, data, max_b, synthetic_fallback=False, plot=None):
         Path(plot).write_bytes(b"half a demo")  # the first figure is written, then the data turn out bad
         raise ValueError("bad.amc:3: bone 'lfemur': non-finite value 'nan'")
 
     monkeypatch.delenv("ASPACE_DATA")
-    monkeypatch.setattr(training, "aspace_report", fails_after_a_file)
+    monkeypatch.setattr(demo, "aspace_report", fails_after_a_file)
     assert main(["demo", "--out", str(out), "--data", str(tmp_path / "nonexistent")]) == 2  # --data checked first
     assert list(tmp_path.iterdir()) == []
     (tmp_path / "cmu").mkdir()

@@ -146,9 +146,11 @@ def test_track_rates_and_misfit(models, monkeypatch, capsys):
 def test_track_several_actions_reports_their_posterior(models, capsys):
     multi, _ = models
     capsys.readouterr()
-    assert main(["track", "--model", str(multi), *FAST]) == 0
+    # at the rates of test_recognise_at_several_rates: the same tracker program
+    assert main(["track", "--model", str(multi), *FAST, "--rates", "0.8,1,1.25"]) == 0
     text = capsys.readouterr().out
     assert "mean action posterior: walk" in text and "motion prior's fit:" in text
+    assert "playback rates 0.8, 1, 1.25: mean rate followed" in text
 
 
 def test_recognise_at_several_rates(models, capsys):
