@@ -15,7 +15,7 @@ from aspace_jax.tracker import TrackerConfig, TrackerParams
 from aspace_jax.tracker import differentiable as diff
 from aspace_jax.tuning import fit as learn
 from aspace_jax.tuning.refine import RefineConfig
-from tests.test_differentiable import TH0, D, N, T, synthetic_case
+from tests.tracker.test_differentiable import TH0, D, N, T, synthetic_case
 
 
 @pytest.fixture(scope="module")
