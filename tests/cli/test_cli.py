@@ -7,6 +7,8 @@ import contextlib
 import io
 import json
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -239,7 +241,8 @@ def test_track_params_file(synthetic_model, tmp_path, capsys):
     neg.write_text("[tracker]\ngamma = -1.0\n")
     with pytest.raises(ValueError, match=r"tracker\.gamma' must be .*positive"):
         load_params(neg)
-    # the file reaches the tracker: a much sharper likelihood changes the estimates
+    # the file reaches the tracker: a much sharper likelihood changes the estimates (N = 64
+    # and 3 runs, the programs test_track_synthetic_json compiled)
     sharp = tmp_path / "sharp.toml"
     sharp.write_text("[tracker]\ngamma = 2000.0\n")
     common = [
@@ -253,7 +256,7 @@ def test_track_params_file(synthetic_model, tmp_path, capsys):
         "--particles",
         "64",
         "--runs",
-        "2",
+        "3",
         "--json",
     ]
     capsys.readouterr()
@@ -267,6 +270,27 @@ def test_track_params_file(synthetic_model, tmp_path, capsys):
 def test_track_user_errors(tmp_path, capsys):
     assert main(["track", "--model", str(tmp_path / "missing.npz"), "--test", "synthetic"]) == 2
     assert "missing.npz" in capsys.readouterr().err
+
+
+def test_the_command_exits_2_with_one_line_across_the_process_boundary(tmp_path):
+    """The command as a process (`python -m aspace_jax`, what the ``aspace-jax`` script
+    runs): a user error is its exit status 2 and one line on stderr, no traceback.  The
+    other tests call `aspace_jax.cli.main` in this process."""
+    argv = [
+        sys.executable,
+        "-m",
+        "aspace_jax",
+        "track",
+        "--model",
+        str(tmp_path / "missing.npz"),
+        "--test",
+        "synthetic",
+    ]
+    r = subprocess.run(argv, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 2, r.stderr
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("aspace-jax track: error: ") and "missing.npz" in last, r.stderr
+    assert "Traceback" not in r.stderr and r.stdout == ""
 
 
 @pytest.mark.realdata
@@ -288,10 +312,10 @@ def test_track_sequence_rejects_inconsistent_input(synthetic_model):
     import jax
 
     from aspace_jax.datasets import catalogued as datasets
-    from aspace_jax.prior import model_file
+    from aspace_jax.prior import action_model
     from aspace_jax.tracker import TrackerConfig, TrackerParams, track_sequence
 
-    model = model_file.load(synthetic_model)
+    model = action_model.load(synthetic_model)
     gt = datasets.test_sequence("synthetic", cycles=1).joints
     key = jax.random.PRNGKey(0)
     bad = gt.copy()
@@ -314,7 +338,7 @@ def test_track_sequence_rejects_inconsistent_input(synthetic_model):
 
 
 def test_track_refine_option(synthetic_model, capsys):
-    capsys.readouterr()
+    capsys.readouterr()  # N = 64 and 3 runs: the filter is the program test_track_synthetic_json compiled
     assert (
         main(
             [
@@ -326,9 +350,9 @@ def test_track_refine_option(synthetic_model, capsys):
                 "--cycles",
                 "1",
                 "--particles",
-                "32",
+                "64",
                 "--runs",
-                "2",
+                "3",
                 "--refine",
                 "3",
                 "--json",
@@ -347,7 +371,7 @@ def test_track_refine_option(synthetic_model, capsys):
 def test_track_adapt_option(synthetic_model, capsys):
     """--adapt learns a subject offset online: the JSON says so, the offset is non-zero,
     the tracking still follows the walk; bad values exit 2."""
-    capsys.readouterr()
+    capsys.readouterr()  # N = 64 and 3 runs: the misfit reference test_track_synthetic_json compiled
     assert (
         main(
             [
@@ -359,9 +383,9 @@ def test_track_adapt_option(synthetic_model, capsys):
                 "--cycles",
                 "1",
                 "--particles",
-                "32",
+                "64",
                 "--runs",
-                "2",
+                "3",
                 "--adapt",
                 "5",
                 "--json",
@@ -383,7 +407,7 @@ def test_cli_and_experiments_track_through_one_function(synthetic_model, capsys)
     and timings; a second equal call compiles nothing and skips the timing pass."""
     from aspace_jax.datasets import catalogued as datasets
     from aspace_jax.evaluation.protocol import track_test_sequence
-    from aspace_jax.prior import model_file
+    from aspace_jax.prior import action_model
     from aspace_jax.tracker import TrackerConfig, TrackerParams
 
     args = [
@@ -411,7 +435,7 @@ def test_cli_and_experiments_track_through_one_function(synthetic_model, capsys)
     capsys.readouterr()
     assert main(args) == 0
     cli = _last_json(capsys)
-    model = model_file.load(synthetic_model)
+    model = action_model.load(synthetic_model)
     seq = datasets.test_sequence("synthetic", cycles=1)
     config = TrackerConfig.defaults("npft", n_particles=48, d=int(model.d))
     run = track_test_sequence(model, seq, "frontal", "3", config, TrackerParams.defaults(), seed=3, runs=2)
@@ -530,12 +554,12 @@ def test_outputs_go_to_missing_folders_all_at_once(tmp_path, synthetic_train):
     """One rule for every output: missing folders are created; a save that fails leaves
     no partial file behind (the temporary file is removed)."""
     from aspace_jax.core.files import atomic_write
-    from aspace_jax.prior import model_file
+    from aspace_jax.prior import action_model
 
-    model = model_file.load(synthetic_train[0])
+    model = action_model.load(synthetic_train[0])
     dest = tmp_path / "new" / "deeper" / "walk.npz"
-    model_file.save(model, dest)
-    assert model_file.load(dest).mean.shape == model.mean.shape
+    action_model.save(model, dest)
+    assert action_model.load(dest).mean.shape == model.mean.shape
     assert [p.name for p in dest.parent.iterdir()] == ["walk.npz"]
 
     def boom(fh):
@@ -603,9 +627,9 @@ def test_force_overwrites(tmp_path, capsys):
     out = tmp_path / "m.npz"
     out.write_text("earlier result\n")
     assert main(["train", "--synthetic", "-o", str(out), "--json", "--force"]) == 0
-    from aspace_jax.prior import model_file
+    from aspace_jax.prior import action_model
 
-    assert model_file.load(out).mean.ndim == 2  # replaced by a model
+    assert action_model.load(out).mean.ndim == 2  # replaced by a model
     assert [p.name for p in tmp_path.iterdir()] == ["m.npz"]
 
 
@@ -648,12 +672,11 @@ def test_makefile_targets_run_twice():
 def test_track_shows_progress_before_the_result_and_tracks_once(synthetic_model, monkeypatch):
     """In a log (not a terminal) track prints a header and one line per step on stderr,
     all before the result; the tracking runs once, timing included (no second call)."""
-    # the protocol and the misfit reference track through their own bindings of
-    # `tracker.track_sequence`
     from aspace_jax.evaluation import misfit, protocol
 
     calls = []
     real = protocol.track_sequence
+    # where the sequence is tracked, and where the misfit reference tracks the model's mean performance
     for mod in (protocol, misfit):
         monkeypatch.setattr(mod, "track_sequence", lambda *a, **k: calls.append(1) or real(*a, **k))
     log = io.StringIO()  # stdout and stderr in one stream, as in `cmd > log 2>&1`
@@ -710,15 +733,15 @@ def test_one_particle_warns_and_goes_on(argv, tmp_path, capsys):
 def test_frames_without_observation_are_reported(synthetic_model, monkeypatch, capsys):
     """Frames whose observation has no valid point are tracked on the prior alone: track
     says how many and which (indices into the sequence)."""
-    from aspace_jax.tracker import observations
+    from aspace_jax.tracker import filter as filter_mod
 
-    real = observations.observe
+    real = filter_mod.observe
 
     def occluded(*args, **kwargs):
         obs = real(*args, **kwargs)
         return obs._replace(mask=obs.mask.at[3:6].set(False))  # observation index 3 = frame d + 3
 
-    monkeypatch.setattr(observations, "observe", occluded)
+    monkeypatch.setattr(filter_mod, "observe", occluded)
     capsys.readouterr()
     assert (
         main(
@@ -745,7 +768,7 @@ def test_frames_without_observation_are_reported(synthetic_model, monkeypatch, c
     )
     err = capsys.readouterr().err
     assert re.search(r"warning: 3 of \d+ tracked frames had no valid observation \(frames 13, 14, 15\)", err), err
-    monkeypatch.setattr(observations, "observe", real)
+    monkeypatch.setattr(filter_mod, "observe", real)
     assert (
         main(
             [
