@@ -312,10 +312,10 @@ def test_track_sequence_rejects_inconsistent_input(synthetic_model):
     import jax
 
     from aspace_jax.datasets import catalogued as datasets
-    from aspace_jax.prior import action_model
+    from aspace_jax.prior import model_file
     from aspace_jax.tracker import TrackerConfig, TrackerParams, track_sequence
 
-    model = action_model.load(synthetic_model)
+    model = model_file.load(synthetic_model)
     gt = datasets.test_sequence("synthetic", cycles=1).joints
     key = jax.random.PRNGKey(0)
     bad = gt.copy()
@@ -407,7 +407,7 @@ def test_cli_and_experiments_track_through_one_function(synthetic_model, capsys)
     and timings; a second equal call compiles nothing and skips the timing pass."""
     from aspace_jax.datasets import catalogued as datasets
     from aspace_jax.evaluation.protocol import track_test_sequence
-    from aspace_jax.prior import action_model
+    from aspace_jax.prior import model_file
     from aspace_jax.tracker import TrackerConfig, TrackerParams
 
     args = [
@@ -435,7 +435,7 @@ def test_cli_and_experiments_track_through_one_function(synthetic_model, capsys)
     capsys.readouterr()
     assert main(args) == 0
     cli = _last_json(capsys)
-    model = action_model.load(synthetic_model)
+    model = model_file.load(synthetic_model)
     seq = datasets.test_sequence("synthetic", cycles=1)
     config = TrackerConfig.defaults("npft", n_particles=48, d=int(model.d))
     run = track_test_sequence(model, seq, "frontal", "3", config, TrackerParams.defaults(), seed=3, runs=2)
@@ -554,12 +554,12 @@ def test_outputs_go_to_missing_folders_all_at_once(tmp_path, synthetic_train):
     """One rule for every output: missing folders are created; a save that fails leaves
     no partial file behind (the temporary file is removed)."""
     from aspace_jax.core.files import atomic_write
-    from aspace_jax.prior import action_model
+    from aspace_jax.prior import model_file
 
-    model = action_model.load(synthetic_train[0])
+    model = model_file.load(synthetic_train[0])
     dest = tmp_path / "new" / "deeper" / "walk.npz"
-    action_model.save(model, dest)
-    assert action_model.load(dest).mean.shape == model.mean.shape
+    model_file.save(model, dest)
+    assert model_file.load(dest).mean.shape == model.mean.shape
     assert [p.name for p in dest.parent.iterdir()] == ["walk.npz"]
 
     def boom(fh):
@@ -627,9 +627,9 @@ def test_force_overwrites(tmp_path, capsys):
     out = tmp_path / "m.npz"
     out.write_text("earlier result\n")
     assert main(["train", "--synthetic", "-o", str(out), "--json", "--force"]) == 0
-    from aspace_jax.prior import action_model
+    from aspace_jax.prior import model_file
 
-    assert action_model.load(out).mean.ndim == 2  # replaced by a model
+    assert model_file.load(out).mean.ndim == 2  # replaced by a model
     assert [p.name for p in tmp_path.iterdir()] == ["m.npz"]
 
 
@@ -733,15 +733,15 @@ def test_one_particle_warns_and_goes_on(argv, tmp_path, capsys):
 def test_frames_without_observation_are_reported(synthetic_model, monkeypatch, capsys):
     """Frames whose observation has no valid point are tracked on the prior alone: track
     says how many and which (indices into the sequence)."""
-    from aspace_jax.tracker import filter as filter_mod
+    from aspace_jax.tracker import observations
 
-    real = filter_mod.observe
+    real = observations.observe
 
     def occluded(*args, **kwargs):
         obs = real(*args, **kwargs)
         return obs._replace(mask=obs.mask.at[3:6].set(False))  # observation index 3 = frame d + 3
 
-    monkeypatch.setattr(filter_mod, "observe", occluded)
+    monkeypatch.setattr(observations, "observe", occluded)
     capsys.readouterr()
     assert (
         main(
@@ -768,7 +768,7 @@ def test_frames_without_observation_are_reported(synthetic_model, monkeypatch, c
     )
     err = capsys.readouterr().err
     assert re.search(r"warning: 3 of \d+ tracked frames had no valid observation \(frames 13, 14, 15\)", err), err
-    monkeypatch.setattr(filter_mod, "observe", real)
+    monkeypatch.setattr(observations, "observe", real)
     assert (
         main(
             [
