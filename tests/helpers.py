@@ -19,8 +19,9 @@ def walker_joints(seed: int, seconds: float, fps: float):
 B, DWIN = 3, 4
 
 
-def make_space(b, seed=0):
-    """A random aSpace of b dimensions (orthonormal basis, decreasing eigenvalues)."""
+def make_space(b, seed=0, low=0.3):
+    """A random aSpace of b dimensions (orthonormal basis, decreasing eigenvalues drawn
+    uniformly from [low, 2))."""
     import jax.numpy as jnp
     import numpy as np
 
@@ -28,7 +29,7 @@ def make_space(b, seed=0):
 
     rng = np.random.default_rng(seed)
     Q, _ = np.linalg.qr(rng.normal(size=(36, 36)))
-    w = np.sort(rng.uniform(0.3, 2.0, size=36))[::-1]
+    w = np.sort(rng.uniform(low, 2.0, size=36))[::-1]
     return ASpace(
         mean=jnp.asarray(rng.normal(size=36)),
         basis=jnp.asarray(Q[:, :b]),

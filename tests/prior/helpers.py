@@ -1,24 +1,14 @@
 """Small synthetic inputs of the prior's tests: an aSpace with a random orthonormal basis
 and sinusoidal performances with noise, (P, F, b)."""
 
-import jax.numpy as jnp
 import numpy as np
 
-from aspace_jax.core.aspace import ASpace
+from tests import helpers
 
 
 def make_space(b, seed=0):
-    """An ASpace of b directions: a random orthonormal basis, sorted eigenvalues."""
-    rng = np.random.default_rng(seed)
-    Q, _ = np.linalg.qr(rng.normal(size=(36, 36)))
-    w = np.sort(rng.uniform(0.1, 2.0, size=36))[::-1]
-    return ASpace(
-        mean=jnp.asarray(rng.normal(size=36)),
-        basis=jnp.asarray(Q[:, :b]),
-        eigvals=jnp.asarray(w[:b]),
-        explained=jnp.asarray(w[:b].sum() / w.sum()),
-        all_eigvals=jnp.asarray(w),
-    )
+    """An ASpace of b directions: a random orthonormal basis, eigenvalues in [0.1, 2)."""
+    return helpers.make_space(b, seed, low=0.1)
 
 
 def performances(P=7, F=40, b=4, seed=1):
