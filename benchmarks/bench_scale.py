@@ -223,7 +223,7 @@ def worker_sweep(args) -> dict:
                 "err_seeds_sd": sd,
                 "seeds": len(errs),
                 "digest": hashlib.sha1(est.tobytes()).hexdigest()[:12],
-                "pred_per_acc": float(np.mean(np.asarray(out.predictions))),
+                "pred_per_acc": float(np.mean(np.asarray(out.draws_per_accept))),
                 "peak_rss_mb": _peak_rss_mb(),
             }
         )

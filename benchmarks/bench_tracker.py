@@ -158,7 +158,7 @@ def main(argv=None):
             rows.append((v, N, first - run_s, ms, err))
             print(
                 f"{v:8s} {N:7d} {first - run_s:9.2f} {ms:9.2f} {err:7.2f} "
-                f"{float(out.predictions.mean()):8.2f} {float(out.hit_bound.mean()):6.3f}",
+                f"{float(out.draws_per_accept.mean()):8.2f} {float(out.hit_bound.mean()):6.3f}",
                 flush=True,
             )
 
@@ -180,7 +180,7 @@ def main(argv=None):
                 best = min(best, time.perf_counter() - t0)
             print(
                 f"{v:8s} batch {args.batch}x{args.batch_n}: compile {first - best:.2f} s, {best:.2f} s/cell, "
-                f"{1000 * best / bf:.2f} ms/frame, pred/acc {float(out.predictions.mean()):.2f}",
+                f"{1000 * best / bf:.2f} ms/frame, pred/acc {float(out.draws_per_accept.mean()):.2f}",
                 flush=True,
             )
 

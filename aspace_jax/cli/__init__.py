@@ -47,13 +47,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def as_flags(message: str, args) -> str:
-    """A library error names the argument at fault ("b: must be positive"); the command
-    names its option ("--b: must be positive") where the subcommand has one of that name."""
+    """A library error names the argument at fault ("b: must be positive", "give the
+    static trial (static=FILE)"); the command names its option ("--b: must be positive",
+    "(--static FILE)") where the subcommand has one of that name."""
     m = re.match(r"([a-z][a-z_]*)(?: and ([a-z][a-z_]*))?: ", message)
     names = [n for n in (m.groups() if m else ()) if n]
-    if not names or not all(n in vars(args) for n in names):
-        return message
-    return " and ".join("--" + n.replace("_", "-") for n in names) + message[m.end() - 2 :]
+    if names and all(n in vars(args) for n in names):
+        message = " and ".join(_flag(n) for n in names) + message[m.end() - 2 :]
+    return re.sub(r"\b([a-z][a-z_]*)=(?=\S)", lambda k: _flag(k[1]) + " " if k[1] in vars(args) else k[0], message)
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -111,6 +111,60 @@ def _path(root):
     return 0.5 * (lo + hi), 0.5 * float(hi[0] - lo[0])
 
 
+class PathFrame(NamedTuple):
+    """Where a camera is placed from: the middle of a walking path and its directions.
+
+    middle (3,): the point the camera looks at; forward (3,): unit direction of travel
+    on the ground; right (3,): the walker's right, forward × up; ahead: metres from the
+    middle to the path's furthest point along forward."""
+
+    middle: np.ndarray
+    forward: np.ndarray
+    right: np.ndarray
+    ahead: float
+
+
+def path_frame(pelvis) -> PathFrame:
+    """The `PathFrame` of a world pelvis path (T,3), world Y up: forward from the first
+    to the last position on the ground, the middle at the centre of the path's bounding
+    box in the (forward, right) frame and at the mean pelvis height."""
+    p = np.asarray(pelvis, float)
+    g = p[:, [0, 2]]
+    step = g[-1] - g[0]
+    n = float(np.linalg.norm(step))
+    if n < 1e-6:
+        raise ValueError("pelvis: the path ends where it starts; no walking direction")
+    u = np.array([step[0], 0.0, step[1]]) / n
+    right = np.cross(u, [0.0, 1.0, 0.0])
+    rel = p - p[0]
+    along, across = rel @ u, rel @ right
+    mid_a, mid_c = 0.5 * (along.min() + along.max()), 0.5 * (across.min() + across.max())
+    middle = p[0] + mid_a * u + mid_c * right
+    middle[1] = p[:, 1].mean()
+    return PathFrame(middle, u, right, float(along.max() - mid_a))
+
+
+def placed(view: str, path: PathFrame, distance: float, height: float, f: float, c) -> tuple[Camera, np.ndarray]:
+    """A camera looking at ``path.middle`` from ``height`` m above it: 'lateral' stands
+    ``distance`` m to the walker's right, 'frontal' on the walking line ``distance`` m
+    beyond the path's far end.  -> (`Camera`, its position (3,))."""
+    up = np.array([0.0, height, 0.0])
+    if view == "lateral":
+        position = path.middle + distance * path.right + up
+    elif view == "frontal":
+        position = path.middle + (path.ahead + distance) * path.forward + up
+    else:
+        raise ValueError(f"view: expected 'lateral' or 'frontal', got {view!r}")
+    return look_at(position, path.middle, f=f, c=c), position
+
+
+def _performance_path(root, right) -> PathFrame:
+    """The `PathFrame` of a performance-frame root path (T,3) (or None: the origin):
+    forward x′, the middle at the centre of its bounding box."""
+    centre, half = _path(root)
+    return PathFrame(centre, np.array([1.0, 0.0, 0.0]), np.asarray(right, float), half)
+
+
 def lateral(
     root=None, distance: float = 5.0, height: float = 0.0, side: int = 1, f: float = 1000.0, c=(500.0, 500.0)
 ) -> Camera:
@@ -118,15 +172,12 @@ def lateral(
 
     root: (T,3) pelvis trajectory in the performance frame (or None: the origin).  The
     camera stands ``distance`` m from the middle of the path on the subject's right
-    (side=+1; side=−1: the left), ``height`` m above the path's mean pelvis height, and
-    looks at the middle of the path, so the subject walks across the image (left to
-    right for side=+1).
+    (side=+1; side=−1: the left), ``height`` m above the middle of the path, and looks
+    at it, so the subject walks across the image (left to right for side=+1).
     """
     if side not in (1, -1):
         raise ValueError(f"side: expected +1 or -1, got {side}")
-    centre, _ = _path(root)
-    position = centre + np.array([0.0, height, side * distance])
-    return look_at(position, centre, f=f, c=c)
+    return placed("lateral", _performance_path(root, [0.0, 0.0, side]), distance, height, f, c)[0]
 
 
 def frontal(root=None, distance: float = 5.0, height: float = 0.0, f: float = 1000.0, c=(500.0, 500.0)) -> Camera:
@@ -134,12 +185,10 @@ def frontal(root=None, distance: float = 5.0, height: float = 0.0, f: float = 10
 
     root: (T,3) pelvis trajectory (or None).  The camera stands on the walking line
     through the middle of the path, ``distance`` m beyond the path's far end (the last,
-    most forward pelvis position), ``height`` m above the mean pelvis height, and looks
-    back at the middle of the path.
+    most forward pelvis position), ``height`` m above the middle of the path, and looks
+    back at it.
     """
-    centre, half = _path(root)
-    position = centre + np.array([half + distance, height, 0.0])
-    return look_at(position, centre, f=f, c=c)
+    return placed("frontal", _performance_path(root, [0.0, 0.0, 1.0]), distance, height, f, c)[0]
 
 
 def viewpoint(name: str, root=None, **kwargs) -> Camera:

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+
+from aspace_jax.core import body
 
 
 def joint_error_mm(est, gt):
@@ -29,6 +32,20 @@ def joint_error_mm(est, gt):
     # constant)
     count = jnp.sum(scored, axis=-1).astype(d.dtype)
     return 1000.0 * (jnp.mean(jnp.where(scored, d, 0.0), axis=-1) * (d.shape[-1] / count))
+
+
+def joint_error_mm_f64(est, gt) -> np.ndarray:
+    """`joint_error_mm` in float64 whatever JAX's x64 setting, as a NumPy array: for
+    scores computed on the host from float64 joints.  est, gt (…,15,3) m -> (…,) mm."""
+    with jax.enable_x64(True):
+        return np.asarray(joint_error_mm(np.asarray(est, float), np.asarray(gt, float)))
+
+
+def root_relative(joints) -> np.ndarray:
+    """Joints (…,15,3) moved so that the pelvis is at the origin, float64 on the host:
+    the pose without its place (root-relative MPJPE)."""
+    j = np.asarray(joints, float)
+    return j - j[..., body.PELVIS : body.PELVIS + 1, :]
 
 
 def scored_joints(gt) -> np.ndarray:

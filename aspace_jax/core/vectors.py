@@ -1,5 +1,6 @@
-"""Unit vectors on the host (NumPy), for the learning and file-reading code that runs
-outside JAX; traced code uses `action_model.normalise` and `body.normalise_limbs`."""
+"""Host-side (NumPy) helpers for the learning and file-reading code that runs outside
+JAX: unit vectors, interpolation in time and a moving average.  Traced code uses
+`action_model.normalise` and `body.normalise_limbs`."""
 
 from __future__ import annotations
 
@@ -22,3 +23,21 @@ def lerp(x, i0, i1, w) -> np.ndarray:
     x = np.asarray(x, float)
     w = np.reshape(w, (-1,) + (1,) * (x.ndim - 1))
     return (1.0 - w) * x[i0] + w * x[i1]
+
+
+def odd_window(seconds: float, fps: float) -> int:
+    """The odd number of frames nearest ``seconds`` at ``fps`` (at least 1): an odd
+    window has a middle frame, so an average over it is centred."""
+    return max(1, int(round(seconds * fps)) | 1)
+
+
+def moving_average(signal, width: int) -> np.ndarray:
+    """Centred moving average over an odd ``width`` of frames, the edge values held.
+    (T,) -> (T,).  Width 1 returns the signal."""
+    signal = np.asarray(signal, float)
+    if width <= 1:
+        return signal
+    if width % 2 == 0:
+        raise ValueError(f"width: expected an odd number of frames, got {width}")
+    padded = np.pad(signal, width // 2, mode="edge")
+    return np.convolve(padded, np.ones(width) / width, mode="valid")

@@ -377,6 +377,19 @@ def test_frames(motion, spec) -> tuple[int, int]:
     return cyc[spec.first_cycle][0], cyc[last - 1][1]
 
 
+def named_test(name: str, action: str = "walk", cat: catalogue.Catalogue | None = None):
+    """The catalogue's test sequence called ``name`` (any case): of ``action``'s split,
+    else of another action's ("R1" of run).  -> `catalogue.SequenceSpec`, or None when
+    no test sequence has that name.  cat: the catalogue (default `catalogue.load`)."""
+    cat = catalogue.load() if cat is None else cat
+    named = {k.lower(): (k, action) for k in cat.splits.get(action, catalogue.Split((), {})).test}
+    for other, split in cat.splits.items():
+        for k in split.test:
+            named.setdefault(k.lower(), (k, other))
+    key = name.lower()
+    return cat.test_sequence(*named[key]) if key in named else None
+
+
 def test_sequence(
     spec: str,
     data: str | Path | None = None,
@@ -412,12 +425,8 @@ def test_sequence(
             mocap.to_performance_frame(m.joints[a:b]), "synthetic", m.name, (a, b), n, m.fps, "synthetic"
         )
     cat = catalogue.load()
-    named = {k.lower(): (k, action) for k in cat.splits.get(action, catalogue.Split((), {})).test}
-    for other, split in cat.splits.items():  # another action's test sequence ("R1" of run)
-        for k in split.test:
-            named.setdefault(k.lower(), (k, other))
-    if spec.lower() in named:
-        seq = cat.test_sequence(*named[spec.lower()])
+    seq = named_test(spec, action, cat)
+    if seq is not None:
         if cycles is not None:
             if cycles < 1 or cycles > seq.n_cycles:
                 raise ValueError(f"cycles: test sequence {seq.name} has {seq.n_cycles} cycles, asked for {cycles}")

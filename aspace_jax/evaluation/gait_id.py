@@ -306,11 +306,14 @@ def identification_report(
     (S,S) confusion matrices (percent, two decimals) and ``plot`` when one was saved;
     the `GaitResult` at full precision).  progress: optional callable(str) for each step."""
 
-    if b < 1 or d < 2 or repeats < 1 or not alpha >= 0:
-        raise ValueError(
-            f"--b must be >= 1, --d >= 2, --repeats >= 1 and --alpha >= 0; got b={b}, d={d}, "
-            f"repeats={repeats}, alpha={alpha}"
-        )
+    for name, value, ok, want in (
+        ("b", b, b >= 1, ">= 1"),
+        ("d", d, d >= 2, ">= 2"),
+        ("repeats", repeats, repeats >= 1, ">= 1"),
+        ("alpha", alpha, alpha >= 0, ">= 0"),
+    ):
+        if not ok:
+            raise ValueError(f"{name}: must be {want}, got {value}")
     if synthetic:
         cyc = datasets.synthetic_cycles()
     else:
@@ -319,7 +322,7 @@ def identification_report(
         )
     gs = prepare(cyc.joints, cyc.subject, b=b, names=cyc.names())
     if d > gs.X.shape[1]:
-        raise ValueError(f"--d {d} is longer than a cycle (F={gs.X.shape[1]})")
+        raise ValueError(f"d: {d} frames is longer than a cycle (F={gs.X.shape[1]})")
     res = identify(gs, d=d, repeats=repeats, key=jax.random.PRNGKey(seed), alpha=alpha, progress=progress)
     out = dict(
         source=cyc.source,

@@ -253,7 +253,7 @@ def run_row(seq, view: str, joints: str, config, runs: int, res) -> dict:
         "min_mm": s.min,
         "std_mm": s.std,
         "estimate_std_mm": s.estimate_std,
-        "acceptance": float(np.mean(res.outputs.predictions)),
+        "acceptance": float(np.mean(res.outputs.draws_per_accept)),
         "bound_hits": float(np.mean(res.outputs.hit_bound)),
         "frames": int(len(res.frames)),
     }

@@ -41,7 +41,7 @@ def run(cfg: config.TrackingConfig, out_dir, progress, data=None) -> dict:
             row, res, tim = common.track_cell(cfg, model, seq, variant, view, joints, particles=n)
             rows.append(row)
             timing.append({"tracker": variant, "particles": n} | tim)
-            curves[f"{variant}:{n}"] = np.asarray(res.outputs.predictions, np.float64).mean(0).tolist()
+            curves[f"{variant}:{n}"] = np.asarray(res.outputs.draws_per_accept, np.float64).mean(0).tolist()
             bar.update()
     bar.close()
     err = {v: [r["mean_mm"] for r in rows if r["tracker"] == v] for v in variants}

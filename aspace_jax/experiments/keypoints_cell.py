@@ -16,7 +16,6 @@ from aspace_jax.core import body
 from aspace_jax.core import camera as camera_mod
 from aspace_jax.experiments import common, config
 from aspace_jax.experiments.keypoints_metrics import (
-    hip_heading,
     joint_distance_mm,
     meets,
     root_relative_mm,
@@ -26,6 +25,7 @@ from aspace_jax.experiments.keypoints_metrics import (
 )
 from aspace_jax.experiments.keypoints_scene import FPS_IN, camera_in_performance_frame, view_camera
 from aspace_jax.io import keypoints, mocap
+from aspace_jax.io.mocap.frames import hip_heading
 from aspace_jax.prior import frame_rate
 from aspace_jax.tracker import TrackerConfig, sequence
 

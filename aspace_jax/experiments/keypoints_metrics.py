@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from aspace_jax.core import body
+from aspace_jax.core import body, metrics, vectors
+from aspace_jax.io.mocap.frames import hip_heading
 
 #: what the harness must show (mm, degrees, ratios); `keypoints.markdown` marks each number
 TARGETS = {
@@ -20,25 +21,11 @@ TARGETS = {
 }
 
 
-def hip_heading(joints):
-    """Heading θ (rad) of each frame's hip line: forward x′ = y × (r_hip − l_hip) on the
-    ground, x′ = (cos θ, 0, −sin θ) (as `world`).  joints (…,15,3) -> (…,)."""
-
-    j = np.asarray(joints, float)
-    h = j[..., body.R_HIP, :] - j[..., body.L_HIP, :]
-    # x′ = (h_z, 0, −h_x), so cos θ ∝ h_z and sin θ ∝ h_x
-    return np.arctan2(h[..., 0], h[..., 2])
-
-
 def smooth_heading(heading, fps: float, smooth_s: float):
     """The heading (T,) rad unwrapped and averaged over a centred window of ``smooth_s``
-    seconds (an odd number of frames, edges held): over one stride the pelvis's own swing
+    seconds (`vectors.odd_window`, edges held): over one stride the pelvis's own swing
     averages out and the walking direction is left.  -> (T,) rad."""
-    h = np.unwrap(np.asarray(heading, float))
-    w = max(1, int(round(smooth_s * fps)))
-    w += 1 - w % 2  # odd, so the average is centred
-    pad = np.pad(h, w // 2, mode="edge")
-    return np.convolve(pad, np.ones(w) / w, mode="valid")
+    return vectors.moving_average(np.unwrap(np.asarray(heading, float)), vectors.odd_window(smooth_s, fps))
 
 
 def turn_frames(heading, fps: float, threshold_deg_s: float, smooth_s: float):
@@ -55,14 +42,9 @@ def _wrap_deg(a):
 
 
 def root_relative_mm(est, gt):
-    """Root-relative MPJPE per frame: both pelvis-aligned, mean over the 15 joints of the
-    3D distance, mm.  est, gt (…,15,3) m -> (…,)."""
-
-    e = np.asarray(est, float)
-    g = np.asarray(gt, float)
-    e = e - e[..., body.PELVIS : body.PELVIS + 1, :]
-    g = g - g[..., body.PELVIS : body.PELVIS + 1, :]
-    return 1000.0 * np.linalg.norm(e - g, axis=-1).mean(axis=-1)
+    """Root-relative MPJPE per frame: eq. 6.1 (`metrics.joint_error_mm_f64`) with
+    both poses moved to a common pelvis.  est, gt (…,15,3) m -> (…,) mm."""
+    return metrics.joint_error_mm_f64(metrics.root_relative(est), metrics.root_relative(gt))
 
 
 def scores(res, truth, truth_heading, turn, truth_path_heading) -> dict:
@@ -92,8 +74,8 @@ def scores(res, truth, truth_heading, turn, truth_path_heading) -> dict:
 
 def joint_distance_mm(a, b):
     """Mean joint distance per frame between two tracked motions (`world.WorldResult`),
-    mm.  -> (T,)."""
-    return 1000.0 * np.linalg.norm(a.joints - b.joints, axis=-1).mean(axis=-1)
+    mm (eq. 6.1, one taken as the truth).  -> (T,)."""
+    return metrics.joint_error_mm_f64(a.joints, b.joints)
 
 
 def meets(row: dict) -> dict:

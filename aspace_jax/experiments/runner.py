@@ -97,7 +97,7 @@ def check_data(cfg: config_mod.ExperimentConfig, data=None, source: str = "confi
                     key = "data.test_cycles"
                 except (ValueError, FileNotFoundError):
                     pass
-            raise bad(key, str(exc).removeprefix("--cycles: ")) from None  # the key, not the option, here
+            raise bad(key, str(exc).removeprefix("cycles: ")) from None  # the key, not the option, here
     params_file = getattr(getattr(cfg, "tracker", None), "params_file", "")
     if params_file:
         try:

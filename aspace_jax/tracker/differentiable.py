@@ -130,12 +130,12 @@ def predict(
             carry = rejection.redraw_stage(carry, D, sample, res_cdf, limit, True)
         slots, ok, total, _ = carry
     phi, aux, parents, redrawn = slots
-    predictions, hit_bound = rejection.acceptance(ok, total, dtype)
+    draws, hit_bound = rejection.acceptance(ok, total, dtype)
     # redrawn slots drew their parent from π
     log_den = sg(log_pi[parents])
     if soft:
         log_den = jnp.where(redrawn, log_den, log_q(log_pi, N, gradient)[parents])
-    return Prediction(phi, aux, log_pi[parents] - log_den, predictions, hit_bound)
+    return Prediction(phi, aux, log_pi[parents] - log_den, draws, hit_bound)
 
 
 class DiffOutput(NamedTuple):
@@ -182,9 +182,8 @@ def reprojection_error(points2d, obs: Observation, ctx: Context, unlabeled: bool
     dist = likelihood.point_distances(points2d[None], obs, unlabeled)[0]
     valid = likelihood.valid_mask(obs).astype(dist.dtype)
     n = jnp.sum(valid)
-    return jnp.where(n > 0, jnp.sum(dist * valid) / jnp.maximum(n, 1.0), 0.0) * camera_mod.metres_per_pixel(
-        ctx.camera, ctx.root
-    )
+    mean = jnp.where(n > 0, likelihood.reduce_distances(jnp.sum(dist * valid), n, "mean"), 0.0)
+    return mean * camera_mod.metres_per_pixel(ctx.camera, ctx.root)
 
 
 @partial(jax.jit, static_argnames=("config", "grad"))

@@ -217,22 +217,22 @@ class Prediction(NamedTuple):
 
     particles: (N,b) φ′;  aux: the proposal's per-slot dict;  log_factor: (N,) the
     gradient mode's resampling factor added to the log weights (None in the fast filter);
-    predictions: () predictions drawn per accepted particle;  hit_bound: () share of slots
+    draws_per_accept: () predictions drawn per accepted particle;  hit_bound: () share of slots
     still rejected (`StepOutput`)."""
 
     particles: Any
     aux: dict
     log_factor: Any
-    predictions: Any
+    draws_per_accept: Any
     hit_bound: Any
 
 
-def checked_sample(key, parents, *, proposal: Proposal, state: TrackerState, context, frame, b: int):
+def checked_sample(key, parents, *, proposal: Proposal, state: TrackerState, context, tables, b: int):
     """One prediction per parent from the proposal's ``sample`` (`state.ProposalSample`),
     its outputs checked.  parents (M,) -> (φ′ (M,b), accepted (M,) bool, aux dict).
     ValueError naming the proposal when a shape, dtype or type is off."""
     dtype = state.particles.dtype
-    phi, ok, aux = proposal.sample(key, state, parents, context, frame)
+    phi, ok, aux = proposal.sample(key, state, parents, context, tables)
     M = parents.shape[0]
     phi = jnp.asarray(phi)
     if phi.shape != (M, b) or phi.dtype != dtype:
@@ -252,8 +252,8 @@ def first_round(key, parents, state: TrackerState, context, *, proposal: Proposa
     (N,): the proposal's per-frame tables (``prepare``), then one draw each.
     -> (sample (key, parents (M,)) -> draws, the `rejection` slots, accepted (N,),
     predictions drawn ())."""
-    frame = proposal.prepare(state, context)
-    sample = partial(checked_sample, proposal=proposal, state=state, context=context, frame=frame, b=b)
+    tables = proposal.prepare(state, context)
+    sample = partial(checked_sample, proposal=proposal, state=state, context=context, tables=tables, b=b)
     phi, ok, aux = sample(key, parents)
     N = parents.shape[0]
     return sample, (phi, aux, parents, jnp.zeros((N,), bool)), ok, jnp.asarray(N, jnp.int32)
@@ -272,8 +272,8 @@ def predict(key, state: TrackerState, context, *, proposal: Proposal, resample, 
     if proposal.can_reject and int(config.max_rounds) > 1:
         res_cdf = resampling.cumulative(lw)  # once per frame, reused by every stage
         slots, ok, total = rejection.redraw_until_accepted(slots, ok, total, k_loop, sample, res_cdf, config)
-    predictions, hit_bound = rejection.acceptance(ok, total, dtype)
-    return Prediction(slots[0], slots[1], None, predictions, hit_bound)
+    draws, hit_bound = rejection.acceptance(ok, total, dtype)
+    return Prediction(slots[0], slots[1], None, draws, hit_bound)
 
 
 def weigh(particles, aux, observation, context, *, log_likelihood, space, params: TrackerParams, n_particles: int):
@@ -356,7 +356,7 @@ def step(
     out = StepOutput(
         estimate=estimate,
         joints=joints,
-        predictions=pred.predictions,
+        draws_per_accept=pred.draws_per_accept,
         hit_bound=pred.hit_bound,
         ess=resampling.ess(logw),
         log_lik=resampling.log_mean_weight(logw),

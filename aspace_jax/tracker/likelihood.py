@@ -125,13 +125,31 @@ def _projected_xy(space: ASpace, particles, ctx):
 REDUCTIONS = ("sum", "mean")
 
 
-def _reduce(total, n, reduction: str):
-    """The sum of the observed points' distances, or their mean (``reduction``)."""
-    if reduction == "sum":
+#: the floor under the count of observed points in the mean: any count > 0 keeps its
+#: value (confidence weights may sum below 1), and a frame with none is zeroed anyway
+_MIN_COUNT = 1e-12
+
+
+def check_reduction(reduction: str) -> str:
+    """``reduction`` when it is one of `REDUCTIONS`, else ValueError."""
+    if reduction not in REDUCTIONS:
+        raise ValueError(f"reduction: expected one of {REDUCTIONS}, got {reduction!r}")
+    return reduction
+
+
+def reduce_distances(total, n, reduction: str):
+    """The distance term of eq. 5.10 from the (weighted) sum ``total`` of the observed
+    points' distances and their count (or summed weights) ``n``: the sum itself, or the
+    mean (``reduction="mean"``).  Any shapes that broadcast."""
+    if check_reduction(reduction) == "sum":
         return total
-    if reduction == "mean":
-        return total / jnp.maximum(n, 1.0)
-    raise ValueError(f"reduction: expected one of {REDUCTIONS}, got {reduction!r}")
+    return total / jnp.maximum(n, _MIN_COUNT)
+
+
+def log_weight(total, n, scale, gamma, reduction: str):
+    """Eq. 5.10 from the distances' sum: −γ · ``scale`` (metres per pixel) · the
+    distance term (`reduce_distances`); 0 where no point is observed (n = 0)."""
+    return jnp.where(n > 0, -gamma * scale * reduce_distances(total, n, reduction), 0.0)
 
 
 def log_likelihood(space: ASpace, particles, obs, ctx, gamma, unlabeled: bool = False, reduction: str = "sum"):
@@ -163,9 +181,7 @@ def log_likelihood(space: ASpace, particles, obs, ctx, gamma, unlabeled: bool = 
     n = jnp.sum(valid)
     # the masked sum over joints as a (J,)·(J,N) product: as a reduction over the leading
     # axis, XLA's CPU backend is slow for large N
-    d = _reduce(valid @ dist, n, reduction)
-    scale = camera_mod.metres_per_pixel(ctx.camera, ctx.root)
-    return jnp.where(n > 0, -gamma * scale * d, 0.0)
+    return log_weight(valid @ dist, n, camera_mod.metres_per_pixel(ctx.camera, ctx.root), gamma, reduction)
 
 
 def log_likelihood_joints(joints, obs, ctx, gamma, unlabeled: bool = False, reduction: str = "sum"):
@@ -176,9 +192,7 @@ def log_likelihood_joints(joints, obs, ctx, gamma, unlabeled: bool = False, redu
     dist = point_distances(proj, obs, unlabeled)  # (N,J)
     valid = valid_mask(obs).astype(dist.dtype)
     n = jnp.sum(valid)
-    d = _reduce(dist @ valid, n, reduction)
-    scale = camera_mod.metres_per_pixel(ctx.camera, ctx.root)
-    return jnp.where(n > 0, -gamma * scale * d, 0.0)
+    return log_weight(dist @ valid, n, camera_mod.metres_per_pixel(ctx.camera, ctx.root), gamma, reduction)
 
 
 class Likelihood(NamedTuple):
@@ -210,7 +224,7 @@ class StateLikelihood(NamedTuple):
 def eq_5_10(space: ASpace, unlabeled: bool = False, reduction: str = "sum") -> Likelihood:
     """The thesis's likelihood (eq. 5.10, the observed points' distances summed, or
     averaged with ``reduction="mean"``) as a tracker part; γ = params.gamma."""
-    _reduce(0.0, 1.0, reduction)  # a bad name fails here, not at the first frame
+    check_reduction(reduction)  # a bad name fails here, not at the first frame
     return Likelihood(
         on_joints=lambda j, o, c, p: log_likelihood_joints(j, o, c, p.gamma, unlabeled, reduction),
         on_particles=lambda x, o, c, p: log_likelihood(space, x, o, c, p.gamma, unlabeled, reduction),

@@ -4,7 +4,7 @@ A proposal is a `Proposal`, five parts the filter uses:
 
 - ``cache(state) -> pytree``: what the proposal precomputes from the history for the
   next frame (carried in `TrackerState.cache`);
-- ``prepare(state, context) -> frame``: tables shared by every draw of one frame (the
+- ``prepare(state, context) -> tables``: tables shared by every draw of one frame (the
   PFT's N×F match table), computed once per frame and reused by every rejection stage;
 - ``sample``, a `state.ProposalSample`: one prediction per parent index (M,).  Its
   ``aux`` is a dict of per-prediction arrays (leading axis M) that the filter keeps per
@@ -66,7 +66,7 @@ def from_function(fn: ProposalFunction, can_reject: bool = True) -> Proposal:
     return Proposal(cache=_nothing, prepare=_nothing, sample=partial(sample_function, fn=fn), can_reject=can_reject)
 
 
-def sample_function(key, state, parents, context, frame, *, fn: ProposalFunction):
+def sample_function(key, state, parents, context, tables, *, fn: ProposalFunction):
     """The draw of a `from_function` proposal: ``fn``'s, its aux checked ({} or
     {"log_weight": (M,)}; None counts as {})."""
     phi, ok, aux = fn(key, state, parents, context)
@@ -205,20 +205,20 @@ def initial_windows(state, *, rates: tuple) -> dict:
     return aux
 
 
-def draw_match(key_u, key_z, state, parents, frame, model: ActionModel):
+def draw_match(key_u, key_z, state, parents, tables, model: ActionModel):
     """Each parent's matched window i ~ s_i (eq. 5.5, from the frame's table), the
     standard normals of its noise and its posture.  parents (M,) -> (i (M,) int32,
     z (M,b), φ_parent (M,b))."""
     dtype = state.particles.dtype
     M = parents.shape[0]
     i = dynamics.sample_weights(
-        frame[0], frame[1], parents, jax.random.uniform(key_u, (M,), dtype=dtype), n_valid=model.mean.shape[-2]
+        tables[0], tables[1], parents, jax.random.uniform(key_u, (M,), dtype=dtype), n_valid=model.mean.shape[-2]
     )
     z = dynamics.draw_normals(key_z, (M, state.particles.shape[1]), dtype)
     return i, z, state.particles[parents]
 
 
-def switch_actions(key, state, parents, frame, i, parent_phi, model: ActionModel):
+def switch_actions(key, state, parents, tables, i, parent_phi, model: ActionModel):
     """The action-switch moves of a model of several actions: with probability
     ACTION_SWITCH a prediction moves to another action than its parent's (its window's,
     else the one just drawn), to that action's window of largest s for the parent
@@ -239,7 +239,7 @@ def switch_actions(key, state, parents, frame, i, parent_phi, model: ActionModel
     prev = state.aux["window"][parents] if state.aux is not None and "window" in state.aux else i
     cur = frame_index.frame_action(model, jnp.where(prev >= 0, prev, i))
     new_a = (cur + 1 + jax.random.randint(k_act, (M,), 0, A - 1)) % A
-    i, sw = switch_windows(model, frame[0], parents, sw, new_a, i)
+    i, sw = switch_windows(model, tables[0], parents, sw, new_a, i)
     return i, jnp.where(sw[:, None], model.mean[i].astype(dtype), parent_phi)
 
 
@@ -326,20 +326,20 @@ def draw_keys(key, settings: LearntSettings):
     return ku, kz, kr
 
 
-def sample_fast(key, state, parents, context, frame, *, settings: LearntSettings):
+def sample_fast(key, state, parents, context, tables, *, settings: LearntSettings):
     """The learnt proposals' draw, fast path (`state.ProposalSample`): match, action
     switch (a model of several actions), step at rate 1 or at a drawn rate, posture
     filter."""
     model = settings.model
     ku, kz, kr = draw_keys(key, settings)
-    i, z, parent_phi = draw_match(ku, kz, state, parents, frame, model)
+    i, z, parent_phi = draw_match(ku, kz, state, parents, tables, model)
     if model.n_actions > 1:
-        i, parent_phi = switch_actions(kz, state, parents, frame, i, parent_phi, model)
+        i, parent_phi = switch_actions(kz, state, parents, tables, i, parent_phi, model)
     phi, _, accept, aux, _, _ = move(kr, state, parents, parent_phi, i, z, settings)
     return phi, accept(), aux
 
 
-def sample_differentiable(key, state, parents, context, frame, *, settings: LearntSettings, gradient):
+def sample_differentiable(key, state, parents, context, tables, *, settings: LearntSettings, gradient):
     """The learnt proposals' draw in the differentiable mode (`state.ProposalSample`):
     the fast path's draws without the action switch (its moves have no score term), with
     aux["log_weight"] the zero-valued score of the match (and rate) choice, log p −
@@ -350,7 +350,7 @@ def sample_differentiable(key, state, parents, context, frame, *, settings: Lear
     ku, kz, kr = draw_keys(key, settings)
     dtype = state.particles.dtype
     M = parents.shape[0]
-    i, z, parent_phi = draw_match(ku, kz, state, parents, frame, model)
+    i, z, parent_phi = draw_match(ku, kz, state, parents, tables, model)
     phi, nxt, accept, aux, rate_logits, ri = move(kr, state, parents, parent_phi, i, z, settings)
     ok = jnp.ones((M,), bool) if soft else accept()
     log_f = jnp.zeros((M,), dtype)
@@ -387,7 +387,7 @@ def generic(model: ActionModel, params: TrackerParams) -> Proposal:
     return Proposal(cache=_nothing, prepare=_nothing, sample=sample, can_reject=False)
 
 
-def sample_generic(key, state, parents, context, frame, *, chol, params: TrackerParams):
+def sample_generic(key, state, parents, context, tables, *, chol, params: TrackerParams):
     """The generic PF's draw: constant velocity of the last two estimates plus
     noise_scale·η(Σ_generic), chol (b,b) its Cholesky factor; nothing rejected."""
     dtype = state.particles.dtype

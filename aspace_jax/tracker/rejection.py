@@ -130,8 +130,8 @@ def redraw_until_accepted(slots, ok, total, key, sample, res_cdf, config: Tracke
 def acceptance(ok, total, dtype):
     """The frame's diagnostics of the redraws: predictions drawn per accepted particle
     (fig. 6.5b's prediction acceptance ratio) and the share of slots still rejected.
-    ok (N,) bool, total () -> (predictions (), hit_bound ())."""
+    ok (N,) bool, total () -> (draws per accepted particle (), hit_bound ())."""
     n_ok = jnp.sum(ok)
-    predictions = total.astype(dtype) / jnp.maximum(n_ok, 1).astype(dtype)
+    draws = total.astype(dtype) / jnp.maximum(n_ok, 1).astype(dtype)
     hit_bound = jnp.mean((~ok).astype(dtype))
-    return predictions, hit_bound
+    return draws, hit_bound

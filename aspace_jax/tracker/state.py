@@ -224,7 +224,7 @@ class StepOutput(NamedTuple):
     """Per-frame diagnostics (stacked over frames by `run`).
 
     estimate: (b,) φ̂_t (eq. 5.3);  joints: (15,3) its 3D joints (reconstruct + FK with
-    the context's lengths and root);  predictions: () predictions drawn per accepted
+    the context's lengths and root);  draws_per_accept: () predictions drawn per accepted
     particle (the thesis's 'prediction acceptance ratio', fig. 6.5b);  hit_bound: ()
     share of slots still rejected when the frame's max_rounds·N predictions are spent;
     ess: () effective sample size 1/Σπ²;  log_lik: () log of the mean unnormalised
@@ -240,7 +240,7 @@ class StepOutput(NamedTuple):
 
     estimate: jnp.ndarray
     joints: jnp.ndarray
-    predictions: jnp.ndarray
+    draws_per_accept: jnp.ndarray
     hit_bound: jnp.ndarray
     ess: jnp.ndarray
     log_lik: jnp.ndarray
@@ -293,7 +293,7 @@ class ProposalSample(Protocol):
     """The draw of a `proposals.Proposal` (its ``sample``): a `ProposalFunction` that also
     gets the frame's tables (``prepare(state, context)``, computed once per frame)."""
 
-    def __call__(self, key, state: TrackerState, parents, context: Context, frame: Any) -> tuple[Any, Any, dict]:
+    def __call__(self, key, state: TrackerState, parents, context: Context, tables: Any) -> tuple[Any, Any, dict]:
         """-> (predictions (M,b), accepted (M,) bool, aux: a dict of (M,…) per-prediction
         arrays, kept per slot through the redraws; "log_weight" (M,) is added to the log
         weights, the other entries become `TrackerState.aux`)."""

@@ -43,6 +43,7 @@ from aspace_jax.core.aspace import complement
 from aspace_jax.prior.action_model import ActionModel
 from aspace_jax.tracker import build, likelihood, sequence
 from aspace_jax.tracker.state import Observation, StepOutput, TrackerConfig, TrackerParams
+from aspace_jax.tuning import descent
 
 
 class AdaptConfig(NamedTuple):
@@ -112,20 +113,11 @@ def offset_objective(delta, model: ActionModel, estimates, seen, observations: O
 
 def fit_offset(delta, model, estimates, seen, observations, contexts, gamma, adapt: AdaptConfig):
     """``adapt.steps`` Adam steps on `offset_objective` from ``delta``.  -> (36,)."""
-    opt = optax.adam(float(adapt.lr))
     f = lambda d: offset_objective(
         d, model, jax.lax.stop_gradient(estimates), seen, observations, contexts, gamma, float(adapt.prior_std)
     )
-
-    def body_fn(carry, _):
-        d, st = carry
-        g = jax.grad(f)(d)
-        g = jnp.where(jnp.isfinite(g), g, 0.0)
-        upd, st = opt.update(g, st, d)
-        return (_constrain(model.space, optax.apply_updates(d, upd), adapt), st), None
-
-    (d, _), _ = jax.lax.scan(body_fn, (delta, opt.init(delta)), None, length=int(adapt.steps))
-    return d
+    project = lambda d: _constrain(model.space, d, adapt)
+    return descent.descend(f, delta, optax.adam(float(adapt.lr)), int(adapt.steps), project)[0]
 
 
 class AdaptiveOutput(NamedTuple):

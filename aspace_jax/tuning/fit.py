@@ -28,6 +28,7 @@ from aspace_jax.prior.action_model import ActionModel
 from aspace_jax.tracker import differentiable as diff
 from aspace_jax.tracker import make_contexts, observe, track_sequence
 from aspace_jax.tracker.state import Context, Observation, TrackerConfig, TrackerParams
+from aspace_jax.tuning import descent
 from aspace_jax.tuning.refine import RefineConfig, run_refined
 
 OBJECTIVES = ("reprojection", "marginal_likelihood", "heldout_joints")
@@ -252,11 +253,7 @@ def fit_tracker_params(
         _loss, model=model, seqs=train_sequences, config=config, grad=grad, objective_name=objective, use_3d=use_3d
     )
 
-    @jax.jit
-    def update(theta, state):
-        val, g = jax.value_and_grad(loss)(theta, keys)
-        upd, state = opt.update(g, state, theta)
-        return optax.apply_updates(theta, upd), state, val
+    update = jax.jit(descent.step(lambda theta: loss(theta, keys), opt))
 
     vals, trace = [], []
     for s in range(int(steps)):

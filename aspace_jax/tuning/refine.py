@@ -22,6 +22,7 @@ from aspace_jax.prior.frame_index import successor
 from aspace_jax.tracker import likelihood
 from aspace_jax.tracker.sequence import protocol, track_sequence
 from aspace_jax.tracker.state import Context, Observation, TrackerConfig, TrackerParams
+from aspace_jax.tuning import descent
 
 
 class RefineConfig(NamedTuple):
@@ -76,16 +77,7 @@ def refine_estimate(
     prec = jnp.linalg.inv(prior_cov)
     prec = 0.5 * (prec + prec.T)
     f = lambda p: -log_posterior(p, obs, ctx, model, prior_mean, prec, params.gamma, unlabeled, reduction)
-    opt = optax.adam(lr)
-
-    def body_fn(carry, _):
-        p, st = carry
-        val, g = jax.value_and_grad(f)(p)
-        g = jnp.where(jnp.isfinite(g), g, 0.0)
-        upd, st = opt.update(g, st, p)
-        return (optax.apply_updates(p, upd), st), val
-
-    (p, _), _ = jax.lax.scan(body_fn, (estimate, opt.init(estimate)), None, length=int(steps))
+    p, _ = descent.descend(f, estimate, optax.adam(lr), int(steps))
     ok = jnp.isfinite(f(p))
     return jnp.where(ok, p, estimate)
 

@@ -74,9 +74,9 @@ def proposal(base: proposals.Proposal, initial, dt: float, wp: WorldParams, lag:
     of the oldest entry is the fixed-lag smoother's estimate of frame t − L + 1 given
     the evidence up to t (path-space smoothing)."""
 
-    def sample(key, state, parents, ctx, frame):
+    def sample(key, state, parents, ctx, tables):
         k_b, k_g = jax.random.split(key)
-        phi, ok, aux = base.sample(k_b, state, parents, ctx, frame)
+        phi, ok, aux = base.sample(k_b, state, parents, ctx, tables)
         glob = advance_global_pose(k_g, {k: state.aux[k][parents] for k in GLOBAL_KEYS}, dt, wp)
         if lag > 1:
             now = {"lag_ground": glob["ground"], "lag_heading": glob["heading"], "lag_phi": phi}

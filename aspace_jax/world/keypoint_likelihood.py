@@ -35,11 +35,8 @@ def weighted_log_lik(joints, obs: WorldObservation, camera, gamma, reduction: st
     proj = camera_mod.project(camera, joints)
     dist = likelihood_mod.point_distances(proj, Observation(obs.points2d, obs.weight > 0))
     w = keypoint_weights(obs)
-    n = jnp.sum(w)
-    total = jnp.sum(w * dist, -1)
-    d = total if reduction == "sum" else total / jnp.maximum(n, 1e-12)
     scale = camera_mod.depth(camera, joints[..., body.PELVIS, :]) / camera.f
-    return jnp.where(n > 0, -gamma * scale * d, 0.0)
+    return likelihood_mod.log_weight(jnp.sum(w * dist, -1), jnp.sum(w), scale, gamma, reduction)
 
 
 def likelihood(space, lengths, foot_height, reduction: str = "sum") -> likelihood_mod.StateLikelihood:

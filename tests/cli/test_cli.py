@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from aspace_jax.cli import build_parser, main
+from aspace_jax.cli import as_flags, build_parser, main
 
 REPO = Path(__file__).resolve().parents[2]
 COMMANDS = {
@@ -497,9 +497,20 @@ def test_json_output_is_strict(capsys):
     assert json.loads(line) == {"a": None, "b": [1.0, None], "c": 2.5, "d": 3.0}
 
 
+def test_library_errors_become_flags_only_where_the_command_has_them():
+    """The library names its arguments ("static: …", "static=FILE"); the command's error
+    line names the option instead, and leaves alone a name it has no option for."""
+    args = argparse.Namespace(static=None, joint_map=None, b=3)
+    assert as_flags("b: must be >= 1, got 0", args) == "--b: must be >= 1, got 0"
+    assert as_flags("x.trc: the static trial (static=FILE)", args) == "x.trc: the static trial (--static FILE)"
+    assert as_flags("a map (joint_map=FILE.toml: …)", args) == "a map (--joint-map FILE.toml: …)"
+    assert as_flags("d: too long; markerset=FILE.toml", args) == "d: too long; markerset=FILE.toml"
+
+
 @pytest.mark.parametrize(
     "argv,named",
     [
+        (["gait-id", "--synthetic", "--b", "0"], "--b: must be >= 1, got 0"),
         (["train", "--synthetic", "--d", "2", "-o", "{tmp}/m.npz"], "--d"),
         (["train", "--synthetic", "-o", "{tmp}/model_noext"], "model_noext.npz"),
         (["gait-id", "--synthetic", "--repeats", "0"], "--repeats"),

@@ -184,6 +184,16 @@ def test_named_test_sequences(cat, data_root):
     assert by_id.trial == spec.trial and by_id.cycles == 1
 
 
+def test_named_test_looks_in_every_split(cat):
+    """A test sequence's name resolves in its action's split first, then in the others';
+    anything else (a trial id, a path) is not a name."""
+    assert datasets.named_test("s2") == cat.test_sequence("S2")
+    assert datasets.named_test("R1") == cat.test_sequence("R1", "run")  # asked for walk
+    assert datasets.named_test("r1", "run") == cat.test_sequence("R1", "run")
+    assert datasets.named_test(cat.test_sequence("S1").trial) is None
+    assert datasets.named_test("S9") is None
+
+
 def test_trials_rejects_unknown(cat):
     with pytest.raises(ValueError, match="swim"):
         cat.trials("swim")

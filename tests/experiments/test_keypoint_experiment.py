@@ -13,6 +13,7 @@ from aspace_jax.experiments import keypoints as harness
 from aspace_jax.experiments import keypoints_metrics as metrics
 from aspace_jax.experiments import keypoints_scene as scene
 from aspace_jax.io import keypoints
+from aspace_jax.io.mocap import frames
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -49,7 +50,7 @@ def test_hip_heading_follows_the_world_convention():
         z = np.cross(x, [0.0, 1.0, 0.0])
         J = np.zeros((1, body.N_JOINTS, 3))
         J[0, body.L_HIP], J[0, body.R_HIP] = -0.1 * z, 0.1 * z
-        assert metrics.hip_heading(J)[0] == pytest.approx(theta)
+        assert frames.hip_heading(J)[0] == pytest.approx(theta)
 
 
 def test_turn_frames_ignore_the_stride_sway_and_find_a_turn():
@@ -85,12 +86,12 @@ def test_body_and_path_headings_are_each_scored_against_their_like():
     res = SimpleNamespace(joints=J, root=J[:, body.PELVIS], heading=np.full(T, walk), scale=1.0)
     turn = np.zeros(T, bool)
     turn[inner] = True
-    s = metrics.scores(res, J, metrics.hip_heading(J), turn, path)
+    s = metrics.scores(res, J, frames.hip_heading(J), turn, path)
     assert s["heading_deg"] == pytest.approx(0.0, abs=1e-9) and s["heading_turn_max_deg"] == pytest.approx(
         0.0, abs=1e-9
     )
     assert s["path_turn_max_deg"] < 0.3 and s["mpjpe_mm"] == 0.0 and s["pelvis_mm"] == 0.0
-    raw = np.degrees(np.abs(res.heading - metrics.hip_heading(J)))
+    raw = np.degrees(np.abs(res.heading - frames.hip_heading(J)))
     assert raw[turn].max() > 7.5  # what the old, mixed comparison reported
 
 

@@ -302,7 +302,7 @@ def test_cluster_calibration_exact_on_rigid_motion():
     with pytest.raises(
         ValueError,
         match=r"walk\.trc: l_knee: found by cluster seg calibrated on a static trial.*"
-        r"static= or --static",
+        r"static=FILE",
     ):
         marker_joints.solve_joints(dyn, ms, None)
     lacking = static._replace(positions=static.positions[:, :5], names=tuple(names[:5]))

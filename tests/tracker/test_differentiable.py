@@ -206,7 +206,7 @@ def test_hard_filter_with_redraws_forward_equals_fast_filter(case):
     p = TrackerParams.defaults(k=2.0)
     trk = tracker.build(model, cfg, p)
     _, fast = jax.jit(trk.run)(trk.init(jax.random.PRNGKey(4), ip), obs, ctx)
-    assert float(jnp.max(fast.predictions)) > 1.0  # slots were redrawn
+    assert float(jnp.max(fast.draws_per_accept)) > 1.0  # slots were redrawn
     out = diff.run(jax.random.PRNGKey(4), model, ip, obs, ctx, cfg, p, diff.GradConfig(filter="hard"))
     np.testing.assert_allclose(out.log_lik, fast.log_lik, atol=1e-10)
     np.testing.assert_allclose(out.estimate, fast.estimate, atol=1e-10)

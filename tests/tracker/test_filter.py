@@ -154,7 +154,7 @@ def test_playback_rates_in_the_filter(walks):
     want_post, want_rate = _weight_shares(final, 40, rates)
     np.testing.assert_allclose(post[-1], want_post, atol=1e-12)
     np.testing.assert_allclose(rate[-1], want_rate, atol=1e-12)
-    assert float(out.predictions.max()) >= 1.0
+    assert float(out.draws_per_accept.max()) >= 1.0
     err = np.abs(np.asarray(out.estimate) - xs[D_E2E:]) / np.sqrt(np.asarray(bm.space.eigvals))
     assert err.mean() < 0.5, err.mean()
 
@@ -204,7 +204,7 @@ def test_build_with_rates_under_jit(pair):
         np.testing.assert_array_equal(final.aux[k], want_final.aux[k], err_msg=k)
     for k in ("shared", "per_rate"):
         np.testing.assert_allclose(final.cache[k], want_final.cache[k], rtol=1e-12, err_msg=k)
-    assert float(outs.predictions.max()) > 1.0  # rejections were redrawn
+    assert float(outs.draws_per_accept.max()) > 1.0  # rejections were redrawn
 
 
 def test_action_posterior_of_one_action_is_one(walks):

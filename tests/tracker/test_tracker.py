@@ -185,10 +185,10 @@ def test_step_equals_reference(setup, variant, resampling_):
     np.testing.assert_allclose(new.log_weights, lw, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(new.history, hist)
     np.testing.assert_allclose(new.estimate, est, atol=1e-9)
-    assert float(out.predictions) == pytest.approx(pred)
+    assert float(out.draws_per_accept) == pytest.approx(pred)
     assert float(out.hit_bound) == pytest.approx(hit)
     if variant == "pft":
-        assert float(out.predictions) > 1.0  # some predictions were rejected and redrawn
+        assert float(out.draws_per_accept) > 1.0  # some predictions were rejected and redrawn
 
 
 def test_accepted_predictions_satisfy_eq_5_7(setup):
@@ -220,7 +220,7 @@ def test_no_nan_when_every_prediction_is_rejected(setup):
     obs, ctx = _frame(setup, 41)
     new, out = jstep(st, obs, ctx, model, cfg, TrackerParams.defaults(k=1e-9))
     assert float(out.hit_bound) == 1.0
-    assert float(out.predictions) == pytest.approx(32 * cfg.max_rounds)
+    assert float(out.draws_per_accept) == pytest.approx(32 * cfg.max_rounds)
     assert _finite(new.particles) and _finite(out)
 
 
@@ -322,7 +322,7 @@ def test_run_is_a_scan_of_step_and_batches(setup):
     for a, b in zip(jax.tree_util.tree_leaves(final), jax.tree_util.tree_leaves(st)):
         if jnp.issubdtype(a.dtype, jnp.floating) or jnp.issubdtype(a.dtype, jnp.integer):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
-    assert float(outs.predictions.mean()) > 1.0  # rejections happened
+    assert float(outs.draws_per_accept.mean()) > 1.0  # rejections happened
 
     keys = jax.random.split(jax.random.key(3), 3)
     _, bouts = jax.jit(trk.run_batch)(keys, x[:D], obs, ctxs)
@@ -344,7 +344,7 @@ def test_accepted_predictions_lie_in_their_matched_band(setup):
     st = _state(setup, 50, 32, spread=0.02)
     obs, ctx = _frame(setup, 51)
     new, out = jstep(st, obs, ctx, model, cfg, params)
-    assert float(out.hit_bound) == 0.0 and float(out.predictions) > 1.0
+    assert float(out.hit_bound) == 0.0 and float(out.draws_per_accept) > 1.0
     nxt = np.asarray(new.aux["window"])
     mean, sigma = np.asarray(model.mean), np.asarray(model.sigma)
     dev = np.abs(np.asarray(new.particles)[:, :3] - mean[nxt, :3])

@@ -306,7 +306,7 @@ def detect(names, where: str = "") -> Match:
         f"{where}missing joint(s) {lack} of the nearest convention, {near.convention!r} "
         f"({len(near.names)} of {len(MAPPED_JOINTS)} joints found); no built-in convention "
         f"({', '.join(CONVENTIONS)}) names all 13 joints the body model needs. Joints in the file: "
-        f"{', '.join(names)}. Pass a joint map (joint_map= or --joint-map FILE.toml: "
+        f"{', '.join(names)}. Pass a joint map (joint_map=FILE.toml: "
         f'[joints] l_hip = "…" for each of {", ".join(MAPPED_JOINTS)})'
     )
 

@@ -25,12 +25,19 @@ class Motion(NamedTuple):
     source: str
 
 
+def ground_hip_axis(l_hip, r_hip):
+    """The hip line L-hip → R-hip projected on the ground (world Y up), not normalised.
+    (…,3) -> (…,3), a new array."""
+    z = np.asarray(r_hip, float) - np.asarray(l_hip, float)  # a new array
+    z[..., 1] = 0.0
+    return z
+
+
 def heading_axes(l_hip, r_hip):
     """Unit ground-plane hip axis z′ and forward axis x′ = y′ × z′.  (…,3) -> (…,3), (…,3).
 
     Raises ValueError when the hip axis is vertical (no heading can be read from it)."""
-    z = np.asarray(r_hip, float) - np.asarray(l_hip, float)  # a new array
-    z[..., 1] = 0.0  # project on the ground (world Y is up)
+    z = ground_hip_axis(l_hip, r_hip)
     n = np.linalg.norm(z, axis=-1, keepdims=True)
     if np.any(n < 1e-9):
         raise ValueError("performance frame: the hip axis is vertical, no heading can be defined")
@@ -38,6 +45,16 @@ def heading_axes(l_hip, r_hip):
     y = np.broadcast_to(np.array([0.0, 1.0, 0.0]), z.shape)
     x = np.cross(y, z)
     return x, z
+
+
+def hip_heading(joints):
+    """Heading θ (rad) of each frame's hip line: the forward axis x′ of `heading_axes` is
+    (cos θ, 0, −sin θ), the convention of the world tracker's heading.
+    joints (…,15,3) -> (…,)."""
+    j = np.asarray(joints, float)
+    z = ground_hip_axis(j[..., body.L_HIP, :], j[..., body.R_HIP, :])
+    # x′ = y × z = (z_z, 0, −z_x), so cos θ ∝ z_z and sin θ ∝ z_x
+    return np.arctan2(z[..., 0], z[..., 2])
 
 
 def performance_rotation(joints_world):
@@ -107,15 +124,6 @@ def thigh_angle_np(joints):
     return np.arctan2(rt[..., 0], -rt[..., 1]) - np.arctan2(lt[..., 0], -lt[..., 1])
 
 
-def _smooth(signal, width):
-    """Moving average of odd `width` with edge replication.  (T,) -> (T,)."""
-    if width <= 1:
-        return signal
-    pad = width // 2
-    padded = np.pad(signal, pad, mode="edge")
-    return np.convolve(padded, np.ones(width) / width, mode="valid")
-
-
 def cycle_peaks(motion_or_joints, fps=None, *, min_gap_s=0.4, smooth_s=0.05):
     """Frames of the maxima of the thigh angle with the left leg behind (§4.1.2).
 
@@ -130,8 +138,7 @@ def cycle_peaks(motion_or_joints, fps=None, *, min_gap_s=0.4, smooth_s=0.05):
     if joints.shape[0] < 3:
         return np.zeros(0, dtype=int)
     a = heading_thigh_angle(joints)
-    width = max(1, int(round(smooth_s * fps)) | 1)
-    s = _smooth(a, width)
+    s = vectors.moving_average(a, vectors.odd_window(smooth_s, fps))
     interior = np.arange(1, len(s) - 1)
     if not np.isfinite(s).any():  # no frame with hips and knees
         return np.zeros(0, dtype=int)

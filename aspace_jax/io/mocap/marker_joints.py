@@ -234,7 +234,7 @@ def solve_joints(
         if static is None:
             raise ValueError(
                 f"{markers.source}: {joint}: found by cluster {seg} calibrated on a static trial "
-                f"({_describe(chosen['static'])}); give the static trial (static= or --static FILE)"
+                f"({_describe(chosen['static'])}); give the static trial (static=FILE)"
             )
         used = [m for m in ms.segments[seg] if m in have and m in static.names]
         if len(used) < 3:

@@ -191,5 +191,5 @@ def detect_markerset(markers: Markers) -> MarkerSet:
     raise ValueError(
         f"{markers.source}: no shipped marker set ({', '.join(s.name for s in sets)}) matches; the "
         f"nearest, {near.name}, lacks {', '.join(lack)}. Markers in the file: "
-        f"{', '.join(markers.names)}. Pass a marker-set TOML (markerset= or --markerset FILE.toml)"
+        f"{', '.join(markers.names)}. Pass a marker-set TOML (markerset=FILE.toml)"
     )
