@@ -11,6 +11,7 @@ import re
 import sys
 import warnings
 
+from aspace_jax import __version__
 from aspace_jax.cli._common import check_outputs
 
 #: subcommand modules, in the order ``--help`` lists them
@@ -33,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="aspace-jax",
         description="Action-specific motion priors for Bayesian 3D human body tracking.",
     )
+    parser.add_argument("--version", action="version", version=f"aspace-jax {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMANDS:
@@ -43,7 +45,17 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         mod.register(sub)
+    parser.subcommands = sub.choices  # name -> its parser, for errors in the subcommand's own usage
     return parser
+
+
+def parse(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> argparse.Namespace:
+    """``parser.parse_args``, except that an option the subcommand does not know is
+    refused with the subcommand's usage, not the top level's (exit status 2)."""
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        parser.subcommands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
+    return args
 
 
 def as_flags(message: str, args) -> str:
@@ -63,7 +75,7 @@ def _flag(name: str) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parse(parser, argv)
 
     def show(message, category, filename, lineno, file=None, line=None):
         # the library's warnings (a file's frames cut, …) as one line of the command's own,

@@ -118,7 +118,7 @@ def tracking_step(args, work: Path, model, real: bool) -> dict:
     for variant in ("pft", "npft"):
         res, full = track_report(model, seq, "frontal", "3", variant, args.particles, args.runs, args.seed)
         results[variant] = res
-        keys = ("mean_mm", "max_mm", "min_mm", "std_mm", "estimate_std_mm", "acceptance", "ms_per_frame")
+        keys = ("mean_mm", "max_mm", "min_mm", "std_mm", "estimate_std_mm", "draws_per_accept", "ms_per_frame")
         rows.append([variant.upper()] + [res[k] for k in keys])
         plots.tracking_figure(
             full,

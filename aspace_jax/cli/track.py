@@ -343,7 +343,7 @@ def report_text(args, seq, out, fit, rates) -> str:
             f"final offset norm {out['offset_norm']:.3f}"
         )
     lines.append(
-        f"predictions per accepted particle {out['acceptance']:.2f}, slots at the rejection bound "
+        f"predictions per accepted particle {out['draws_per_accept']:.2f}, slots at the rejection bound "
         f"{100 * out['bound_hits']:.2f} %, {out['frames']} frames, {out['ms_per_frame']:.2f} ms/frame "
         f"for {args.runs} runs (compile {out['compile_s']:.1f} s)"
     )

@@ -237,7 +237,8 @@ def _timed_call(key, model, seq, view, ids, config, params, runs, adapt, person)
 def run_row(seq, view: str, joints: str, config, runs: int, res) -> dict:
     """The Table 6.3 entry of one tracked test sequence (`TrackingRun.row`, without the
     adapt, person and refinement fields): the cell, the errors of ``res.summary``
-    (eq. 6.1, mm), acceptance, bound hits, frames, and the joints scored and the source
+    (eq. 6.1, mm), draws_per_accept (predictions drawn per accepted particle, fig. 6.5b;
+    also under its old name ``acceptance``), bound hits, frames, and the joints scored and the source
     rate when there is something to say (`scoring`, `at_model_rate`)."""
 
     s = res.summary
@@ -253,10 +254,11 @@ def run_row(seq, view: str, joints: str, config, runs: int, res) -> dict:
         "min_mm": s.min,
         "std_mm": s.std,
         "estimate_std_mm": s.estimate_std,
-        "acceptance": float(np.mean(res.outputs.draws_per_accept)),
+        "draws_per_accept": float(np.mean(res.outputs.draws_per_accept)),
         "bound_hits": float(np.mean(res.outputs.hit_bound)),
         "frames": int(len(res.frames)),
     }
+    row["acceptance"] = row["draws_per_accept"]  # its name before 0.2, kept one release for old readers
     row.update(scoring(seq.joints, res.frames))
     if getattr(seq, "resampled_from_fps", None) is not None:
         row["resampled_from_fps"] = float(seq.resampled_from_fps)

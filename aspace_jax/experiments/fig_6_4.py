@@ -72,7 +72,7 @@ def markdown(results: dict) -> str:
                 common.fmt(err),
                 common.fmt(t["mean_mm"]) if t else "–",
                 common.fmt(t["std_mm"]) if t else "–",
-                common.fmt(t["acceptance"]) if t else "–",
+                common.fmt(t["draws_per_accept"]) if t else "–",
             ]
         )
     t0 = results["tracking"][0]

@@ -106,7 +106,7 @@ def markdown(results: dict) -> str:
                 common.fmt(r["mean_mm"]),
                 thesis,
                 common.fmt(r["std_mm"]),
-                common.fmt(r["acceptance"]),
+                common.fmt(r["draws_per_accept"]),
                 common.fmt(100 * r["bound_hits"], ".3f"),
             ]
         )

@@ -207,7 +207,7 @@ def run(cfg: config.LosoConfig, out_dir, progress, data=None) -> dict:
                     "mean_mm": avg("mean_mm"),
                     "std_mm": avg("std_mm"),
                     "max_mm": max(r["max_mm"] for r in per),
-                    "acceptance": avg("acceptance"),
+                    "draws_per_accept": avg("draws_per_accept"),
                     "bound_hits": avg("bound_hits"),
                     "per_trial_mm": {r["sequence"]: r["mean_mm"] for r in per},
                     "person": variant != "pft-ceiling" and adapts(cfg, joints),
@@ -278,7 +278,7 @@ def markdown(results: dict) -> str:
         + [
             "PFT predictions per accepted particle (bound hits): "
             + "; ".join(
-                f"{r['subject']} {r['joints']}/{r['view']} {r['acceptance']:.2f} ({100 * r['bound_hits']:.1f} %)"
+                f"{r['subject']} {r['joints']}/{r['view']} {r['draws_per_accept']:.2f} ({100 * r['bound_hits']:.1f} %)"
                 for r in results["cells"]
                 if r["tracker"] == "pft"
             )

@@ -180,7 +180,7 @@ def markdown(results: dict) -> str:
     runs = results["runs"]
     n = rows[0]["particles"] if rows else 0
     acc = "; ".join(
-        f"{r['tracker'].upper()} {r['joints']}/{r['view']}/{r['sequence']} {r['acceptance']:.2f}"
+        f"{r['tracker'].upper()} {r['joints']}/{r['view']}/{r['sequence']} {r['draws_per_accept']:.2f}"
         for r in rows
         if r["tracker"] == "pft"
     )

@@ -46,6 +46,7 @@ TRACK_KEYS = {
     "min_mm",
     "std_mm",
     "estimate_std_mm",
+    "draws_per_accept",
     "acceptance",
     "bound_hits",
     "frames",
@@ -206,7 +207,7 @@ def test_track_synthetic_json(synthetic_model, capsys):
         "min_mm",
         "std_mm",
         "estimate_std_mm",
-        "acceptance",
+        "draws_per_accept",
         "bound_hits",
         "frames",
         "ms_per_frame",
@@ -221,7 +222,8 @@ def test_track_synthetic_json(synthetic_model, capsys):
         0,
     )
     assert out["min_mm"] <= out["mean_mm"] <= out["max_mm"]
-    assert out["acceptance"] >= 1.0 and 0.0 <= out["bound_hits"] <= 1.0
+    assert out["draws_per_accept"] >= 1.0 and 0.0 <= out["bound_hits"] <= 1.0
+    assert out["acceptance"] == out["draws_per_accept"]  # the old name, kept one release
     assert out["mean_mm"] < 80.0  # a tracked synthetic walk, not a lost one
     assert out["frames"] > 50
 
@@ -920,3 +922,18 @@ def test_experiment_progress_in_a_log_never_goes_quiet():
     assert any(l.startswith("exp: 0/2 (0.0 s)") for l in lines), lines
     assert any(l.startswith("exp: 0/2 (still running") for l in lines), lines
     assert "exp: 1/2" in text and "\r" not in text
+
+
+def test_version_and_a_subcommand_s_unknown_option(capsys):
+    """--version prints the package's version; an option the subcommand does not know is
+    refused with that subcommand's usage line, not the top-level one."""
+    from aspace_jax import __version__
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out.strip() == f"aspace-jax {__version__}"
+    with pytest.raises(SystemExit) as exc:
+        main(["info", "S1", "--no-such-option"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2
+    assert err.startswith("usage: aspace-jax info") and "unrecognized arguments: --no-such-option" in err, err
