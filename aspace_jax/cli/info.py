@@ -1,7 +1,8 @@
 """``aspace-jax info FILE…``: frames, fps, duration, walking cycles and limb lengths of
 motion files (.amc with its ASF, .bvh, .trc, .c3d), or of catalogued trial ids such as
 16_15; for BVH the detected naming convention, for marker files the marker set, and
-for every file the units, up axis and the joints found and missing."""
+for every file the units, up axis and the joints found and missing.  For action model
+files (.npz): what the model holds (`model_file.describe`)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from aspace_jax.core import body
 from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.io import mocap
 from aspace_jax.io.mocap import asf_amc
+from aspace_jax.prior import model_file
 
 
 def register(subparsers):
@@ -28,7 +30,12 @@ def register(subparsers):
         help="summarise motion-capture files (frames, fps, cycles, limb lengths, "
         "convention or marker set, units, joints found)",
     )
-    p.add_argument("files", nargs="+", metavar="FILE", help=".amc, .bvh, .trc or .c3d file, or a CMU trial id (16_15)")
+    p.add_argument(
+        "files",
+        nargs="+",
+        metavar="FILE",
+        help=".amc, .bvh, .trc or .c3d file, a CMU trial id (16_15), or an action model .npz",
+    )
     p.add_argument("--skeleton", help="ASF skeleton for .amc files (default: <subject>.asf beside the file)")
     add_motion_args(p)
     add_shared_args(p)
@@ -76,8 +83,37 @@ def summary(path, skeleton=None, **options) -> dict:
     }
 
 
+def run_models(args) -> int:
+    """``info MODEL.npz …``: what each action model holds (`model_file.describe`)."""
+    if not all(str(f).lower().endswith(".npz") for f in args.files):
+        raise ValueError("files: give either model files (.npz) or motion files, not both")
+    described = []
+    for f in args.files:
+        d = {"file": str(f), **model_file.describe(model_file.load(f))}
+        described.append(d)
+        acts = ", ".join(f"{a['name'] or '(one action)'} F={a['frames']} dims={a['dims']}" for a in d["actions"])
+        fps = "unknown" if d["fps"] is None else f"{d['fps']:g}"
+        print(f"{f}\n  action model: {acts}")
+        print(
+            f"  b {d['b']}  F {d['F']}  d {d['d']}  fps {fps}  aSpace keeps {100 * d['explained']:.1f} % of the "
+            f"variance  person prior {'yes' if d['person_prior'] else 'no'}"
+        )
+        if d["limb_lengths_mm"]:
+            print(
+                "  limb lengths mm (fraction of the leg): "
+                + ", ".join(
+                    f"{n} {d['limb_lengths_mm'][n]:.0f} ({d['limb_proportions'][n]:.2f})" for n in body.LIMB_NAMES
+                )
+            )
+    if args.json:
+        print_json({"models": described})
+    return 0
+
+
 def run(args) -> int:
 
+    if any(str(f).lower().endswith(".npz") for f in args.files):
+        return run_models(args)
     paths = [datasets.motion_path(f, args.data) for f in args.files]
     if args.skeleton:  # checked before a warning about whose skeleton it is
         skel = Path(args.skeleton)

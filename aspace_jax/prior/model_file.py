@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from aspace_jax.core import aspace as aspace_mod
+from aspace_jax.core import body
 from aspace_jax.core.files import atomic_write
 from aspace_jax.prior.action_model import ActionModel, Segments, make_segments
 
@@ -193,3 +194,38 @@ def _from_npz(z, path) -> ActionModel:
     if version != FORMAT_VERSION:
         raise ValueError(f"{path}: field 'format_version' is {version}, expected {FORMAT_VERSION}")
     return from_arrays(z, source=str(path))
+
+
+def describe(model: ActionModel) -> dict:
+    """What a model holds, JSON-ready: actions (name, frames F_a, cyclic, the aSpace
+    directions it moves in), b, F, d, fps (None when unknown), the variance its aSpace
+    keeps (eq. 4.7), whether it has a person prior (`person`), and the training bodies'
+    mean limb lengths (mm) with each limb as a fraction of the leg (thigh + lower leg,
+    the mean of both sides), or None for a model without lengths."""
+    seg = model.segments
+    if seg is None:
+        actions = [{"name": "", "frames": model.F, "cyclic": bool(model.cyclic), "dims": model.b}]
+    else:
+        dims = [model.b] * len(seg.names) if seg.dims is None else [int(x) for x in np.asarray(seg.dims)]
+        actions = [
+            {"name": n, "frames": int(f), "cyclic": bool(c), "dims": k}
+            for n, f, c, k in zip(seg.names, np.asarray(seg.length), np.asarray(seg.cyclic), dims)
+        ]
+    out = {
+        "actions": actions,
+        "b": model.b,
+        "F": model.F,
+        "d": int(model.d),
+        "fps": None if model.fps is None else float(model.fps),
+        "explained": float(model.space.explained),
+        "person_prior": model.person_cov is not None,
+        "limb_lengths_mm": None,
+        "limb_proportions": None,
+    }
+    if model.lengths is not None:
+        L = np.asarray(model.lengths, float)
+        idx = body.LIMB_INDEX
+        leg = 0.5 * sum(L[idx[f"{side}_{part}"]] for side in ("l", "r") for part in ("thigh", "leg"))
+        out["limb_lengths_mm"] = {n: round(1000.0 * float(v), 2) for n, v in zip(body.LIMB_NAMES, L)}
+        out["limb_proportions"] = {n: round(float(v / leg), 4) for n, v in zip(body.LIMB_NAMES, L)}
+    return out

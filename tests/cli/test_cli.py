@@ -937,3 +937,28 @@ def test_version_and_a_subcommand_s_unknown_option(capsys):
     err = capsys.readouterr().err
     assert exc.value.code == 2
     assert err.startswith("usage: aspace-jax info") and "unrecognized arguments: --no-such-option" in err, err
+
+
+def test_info_describes_a_model_file(synthetic_train, capsys):
+    """`info MODEL.npz` says what the model holds; the numbers are the file's own arrays
+    (b, F, d, fps, limb lengths) and the leg proportions computed here from them."""
+    from aspace_jax.prior import model_file
+
+    path, summary = synthetic_train
+    capsys.readouterr()
+    assert main(["info", str(path), "--json"]) == 0
+    out = capsys.readouterr().out
+    (d,) = json.loads(out.strip().splitlines()[-1])["models"]
+    with np.load(path) as z:
+        F, b = z["mean"].shape
+        lengths = z["lengths"]
+        assert (d["b"], d["F"], d["d"]) == (b, F, int(z["d"])) == (5, summary["F"], int(z["d"]))
+        assert d["fps"] == pytest.approx(float(z["fps"]))
+    assert d["actions"] == [{"name": "", "frames": F, "cyclic": True, "dims": 5}]
+    leg = (lengths[4] + lengths[6] + lengths[5] + lengths[7]) / 2.0  # thighs and lower legs
+    assert d["limb_proportions"]["l_thigh"] == pytest.approx(lengths[4] / leg, abs=1e-4)
+    assert d["limb_lengths_mm"]["torso"] == pytest.approx(1000 * lengths[1], abs=0.01)
+    assert "action model: (one action)" in out and "person prior no" in out
+    assert main(["info", str(path), "S1"]) == 2
+    assert "not both" in capsys.readouterr().err
+    assert model_file.describe(model_file.load(path)) == {k: v for k, v in d.items() if k != "file"}
