@@ -20,6 +20,7 @@ COMMANDS = (
     "sync_cmd",
     "train",
     "gait_id",
+    "gait",
     "track",
     "recognise",
     "fit_params",

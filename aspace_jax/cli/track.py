@@ -171,7 +171,14 @@ def check_args(args) -> None:
     (ValueError naming the option)."""
     if not args.test:
         raise ValueError("--test: give the test sequence to track (or --keypoints FILE)")
-    for value, option in ((args.output, "-o"), (args.csv, "--csv"), (args.bvh, "--bvh"), (args.camera, "--camera")):
+    given = (
+        (args.output, "-o"),
+        (args.csv, "--csv"),
+        (args.bvh, "--bvh"),
+        (args.camera, "--camera"),
+        (args.gait, "--gait"),
+    )
+    for value, option in given:
         if value:
             raise ValueError(f"{option}: goes with --keypoints, not with --test")
     if args.refine < 0 or not args.refine_lr > 0:

@@ -9,8 +9,10 @@ import jax
 import numpy as np
 
 from aspace_jax import world
+from aspace_jax.cli import gait as gait_cmd
 from aspace_jax.cli._common import check_output, print_json, progress, table, warn
 from aspace_jax.core import camera as camera_mod
+from aspace_jax.evaluation import gait_report
 from aspace_jax.io import keypoints
 from aspace_jax.io.mocap.bvh_write import write_bvh
 from aspace_jax.plots import world as plots_world
@@ -59,6 +61,11 @@ def add_args(p) -> None:
     g.add_argument("-o", "--output", metavar="JSON", default=None, help="the 3D motion as JSON (required)")
     g.add_argument("--csv", metavar="CSV", default=None, help="also the joints as frame,joint,x,y,z CSV")
     g.add_argument("--bvh", metavar="BVH", default=None, help="also the 15-joint skeleton as BVH")
+    g.add_argument(
+        "--gait",
+        action="store_true",
+        help="also the gait parameters of the motion found (as 'aspace-jax gait' gives them)",
+    )
 
 
 def check_args(args) -> None:
@@ -110,10 +117,16 @@ def run(args, rates=(1.0,)) -> int:
     res = track_with_progress(args, model, kp, spec, rates)
     write_outputs(args, res, kp, spec, rates)
     summary = motion_summary(args, res, kp.points.shape[0])
+    g = gait_cmd.gait_of(args, res.joints, args.fps, "the motion found") if args.gait else None
+    if args.gait:
+        summary["gait"] = None if g is None else gait_report.as_dict(g)
     if args.json:
         print_json(summary)
         return 0
     print(summary_text(args, summary))
+    if g is not None:
+        print(f"gait ({len(g.left.strides)} left, {len(g.right.strides)} right strides)")
+        print(gait_cmd.gait_table(g))
     return 0
 
 

@@ -22,7 +22,8 @@ them is given:
 - the output (`pipeline`): the model resampled to the input's frame rate, the posture
   tracker's proposal at ``config.rates``' playback paces, frame t read ``lag_s``
   seconds later from each particle's remembered path (fixed-lag smoothing);
-- files (`files`): a keypoint record and camera spec in, JSON and CSV out.
+- files (`files`): a keypoint record and camera spec in, JSON and CSV out, the JSON read
+  back (`read_json`).
 """
 
 from aspace_jax.world.dynamics import (
@@ -33,7 +34,7 @@ from aspace_jax.world.dynamics import (
     lagged_estimate,
     proposal,
 )
-from aspace_jax.world.files import result_dict, track_keypoints, write_csv, write_json
+from aspace_jax.world.files import read_json, result_dict, track_keypoints, write_csv, write_json
 from aspace_jax.world.geometry import body_height, heading_matrix, world_joints
 from aspace_jax.world.keypoint_likelihood import REDUCTION, likelihood, weighted_log_lik
 from aspace_jax.world.pipeline import WorldResult, WorldTrack, track, track_arrays
@@ -47,6 +48,7 @@ __all__ = [
     "lag_frames",
     "lagged_estimate",
     "proposal",
+    "read_json",
     "result_dict",
     "track_keypoints",
     "write_csv",

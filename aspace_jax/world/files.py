@@ -1,9 +1,11 @@
 """A world track from a keypoint file's record and a camera file's spec, and its output
-files: JSON (`result_dict`, `write_json`) and CSV (`write_csv`)."""
+files: JSON (`result_dict`, `write_json`, read back by `read_json`) and CSV (`write_csv`)."""
 
 from __future__ import annotations
 
 import json
+import math
+from pathlib import Path
 
 import numpy as np
 
@@ -11,6 +13,7 @@ from aspace_jax.core import body
 from aspace_jax.core import camera as camera_mod
 from aspace_jax.core.files import atomic_write
 from aspace_jax.io import keypoints as kp_mod
+from aspace_jax.io.mocap import Motion
 from aspace_jax.prior.action_model import ActionModel
 from aspace_jax.tracker.state import TrackerConfig, TrackerParams
 from aspace_jax.world.geometry import body_height
@@ -82,6 +85,39 @@ def write_json(path, res: WorldResult, frames=None, extra: dict | None = None) -
 
     obj = {**result_dict(res, frames), **(extra or {})}
     atomic_write(path, lambda fh: json.dump(obj, fh, allow_nan=False), binary=False)
+
+
+def read_json(path) -> Motion:
+    """The motion of a world track's JSON (`write_json`): its fields fps and joints
+    (T,15,3) world metres, Y up (joint_names, when present, must be `body.JOINTS`).
+    -> `mocap.Motion` named after the file.  ValueError naming the file and the field for
+    anything else (a partly valid file is refused whole); FileNotFoundError."""
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{p}: no such file")
+    try:
+        obj = json.loads(p.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{p}: not a JSON file ({exc})") from None
+    if not isinstance(obj, dict):
+        raise ValueError(f"{p}: expected a JSON object with fields fps and joints, got {type(obj).__name__}")
+    fps = obj.get("fps")
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not (math.isfinite(fps) and fps > 0):
+        raise ValueError(f"{p}: field 'fps': expected a positive frame rate, got {fps!r}")
+    names = obj.get("joint_names")
+    if names is not None and list(names) != list(body.JOINTS):
+        raise ValueError(f"{p}: field 'joint_names': expected the 15 joints {', '.join(body.JOINTS)}, got {names!r}")
+    try:
+        joints = np.array(obj.get("joints"), dtype=np.float64)
+    except (TypeError, ValueError):
+        joints = None  # ragged lists, strings or nulls: not an array of numbers
+    if joints is None or joints.ndim != 3 or joints.shape[1:] != (body.N_JOINTS, 3) or joints.shape[0] < 1:
+        got = "missing" if "joints" not in obj else ("not numbers" if joints is None else f"shape {joints.shape}")
+        raise ValueError(f"{p}: field 'joints': expected T×15×3 numbers (metres), got {got}")
+    if not np.isfinite(joints).all():
+        raise ValueError(f"{p}: field 'joints': holds a non-finite number")
+    return Motion(joints=joints, fps=float(fps), name=p.stem, source=str(p))
 
 
 def write_csv(path, res: WorldResult, frames=None) -> None:
