@@ -21,6 +21,7 @@ COMMANDS = (
     "sync_cmd",
     "train",
     "gait_id",
+    "gait",
     "track",
     "recognise",
     "fit_params",
