@@ -11,6 +11,7 @@ from pathlib import Path
 
 from aspace_jax.datasets.catalogued import LOAD_OPTIONS
 from aspace_jax.experiments.common import Progress, clean
+from aspace_jax.io.mocap import asf_paths
 
 
 def add_shared_args(
@@ -52,8 +53,16 @@ def add_shared_args(
 
 def add_motion_args(p) -> None:
     """Declare on parser ``p`` the options of reading motion files (`mocap.load`), the
-    same way in every command that reads them (info, train, track): --joint-map,
-    --units, --up, --markerset, --static.  `motion_options` collects them."""
+    same way in every command that reads them (info, train, track): --skeleton,
+    --joint-map, --units, --up, --markerset, --static.  `motion_options` collects them,
+    `check_skeleton` checks the first."""
+    p.add_argument(
+        "--skeleton",
+        metavar="ASF",
+        default=None,
+        help="ASF skeleton of .amc files (default: <subject>.asf beside the file, subject = its name "
+        "before the first '_', else the .asf there whose name is the longest that begins the file's)",
+    )
     p.add_argument(
         "--joint-map",
         metavar="TOML",
@@ -90,6 +99,7 @@ def add_motion_args(p) -> None:
 
 #: `add_motion_args`'s options: (attribute, option, `mocap.load` keyword)
 MOTION_OPTIONS = (
+    ("skeleton", "--skeleton", "skeleton"),
     ("joint_map", "--joint-map", "joint_map"),
     ("units", "--units", "units"),
     ("up", "--up", "up"),
@@ -115,6 +125,22 @@ def motion_options(args, paths=None) -> dict:
                     f"{option}: applies to {', '.join(takers)} files, not to {', '.join(str(p) for p in paths)}"
                 )
     return given
+
+
+def check_skeleton(args, paths) -> None:
+    """--skeleton, when given: ValueError / FileNotFoundError naming it for a folder or a
+    missing file (before a word about whose skeleton it is), and a warning for each AMC
+    of ``paths`` named after another subject (`asf_paths.subject_mismatch`)."""
+    if not getattr(args, "skeleton", None):
+        return
+    skel = Path(args.skeleton)
+    if skel.is_dir():
+        raise ValueError(f"--skeleton {skel}: is a directory, not an ASF skeleton file")
+    if not skel.is_file():
+        raise FileNotFoundError(f"--skeleton {skel}: no such ASF skeleton file")
+    for path in paths:
+        if (msg := asf_paths.subject_mismatch(path, skel)) is not None:
+            warn(args, msg)
 
 
 def print_json(obj) -> None:

@@ -5,21 +5,18 @@ for every file the units, up axis and the joints found and missing."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from aspace_jax.cli._common import (
     add_motion_args,
     add_shared_args,
+    check_skeleton,
     motion_options,
     print_json,
-    warn,
 )
 from aspace_jax.core import body
 from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.io import mocap
-from aspace_jax.io.mocap import asf_amc
 
 
 def register(subparsers):
@@ -29,7 +26,6 @@ def register(subparsers):
         "convention or marker set, units, joints found)",
     )
     p.add_argument("files", nargs="+", metavar="FILE", help=".amc, .bvh, .trc or .c3d file, or a CMU trial id (16_15)")
-    p.add_argument("--skeleton", help="ASF skeleton for .amc files (default: <subject>.asf beside the file)")
     add_motion_args(p)
     add_shared_args(p)
     p.set_defaults(func=run)
@@ -79,22 +75,9 @@ def summary(path, skeleton=None, **options) -> dict:
 def run(args) -> int:
 
     paths = [datasets.motion_path(f, args.data) for f in args.files]
-    if args.skeleton:  # checked before a warning about whose skeleton it is
-        skel = Path(args.skeleton)
-        if skel.is_dir():
-            raise ValueError(f"--skeleton {skel}: is a directory, not an ASF skeleton file")
-        if not skel.is_file():
-            raise FileNotFoundError(f"--skeleton {skel}: no such ASF skeleton file")
-        for path in paths:
-            if (msg := asf_amc.subject_mismatch(path, args.skeleton)) is not None:
-                warn(args, msg)
+    check_skeleton(args, paths)
     options = motion_options(args, paths)
-    summaries = []
-    for path in paths:
-        ext = Path(path).suffix.lower()
-        summaries.append(
-            summary(path, args.skeleton if ext == ".amc" else None, **datasets.load_options(path, options))
-        )
+    summaries = [summary(path, **datasets.load_options(path, options)) for path in paths]
     for s in summaries:
         print(f"{s['file']}")
         print(f"  frames {s['frames']}  fps {s['fps']:g}  duration {s['duration_s']:.2f} s  cycles {s['cycles']}")

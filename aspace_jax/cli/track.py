@@ -11,6 +11,7 @@ from aspace_jax.cli._common import (
     HEARTBEAT_S,
     add_motion_args,
     add_shared_args,
+    check_skeleton,
     motion_options,
     particle_warning,
     print_json,
@@ -202,6 +203,7 @@ def run(args) -> int:
             warn(args, msg)
         return track_keypoints.run(args, rates)
     check_args(args)
+    check_skeleton(args, [args.test])
     options = motion_options(args)
     if (msg := particle_warning(args.particles)) is not None:
         warn(args, msg)

@@ -165,7 +165,9 @@ def write_outputs(args, res, kp, spec, rates) -> None:
     if args.csv:
         world.write_csv(args.csv, res, kp.frames)
     if args.bvh:
-        write_bvh(args.bvh, res.joints, args.fps)
+        # the tracked limbs have the subject's fixed lengths (forward kinematics): rigid, so
+        # no joint but the root gets position channels for float32 rounding of its length
+        write_bvh(args.bvh, res.joints, args.fps, rigid=True)
     if args.plot:
         plots_world.keypoint_figure(res, kp, spec, args.plot)
 

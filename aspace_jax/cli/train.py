@@ -7,6 +7,7 @@ from aspace_jax.cli._common import (
     MOTION_OPTIONS,
     add_motion_args,
     add_shared_args,
+    check_skeleton,
     emit,
     motion_options,
     table,
@@ -136,7 +137,9 @@ def run(args) -> int:
     if files is not None:
         if args.synthetic:
             raise ValueError("--synthetic: trains on the synthetic walker; leave out the files")
-        options = motion_options(args, [datasets.motion_path(f, args.data) for f in files])
+        paths = [datasets.motion_path(f, args.data) for f in files]
+        check_skeleton(args, paths)
+        options = motion_options(args, paths)
     _, summary = train_report(
         args.action,
         args.data,

@@ -68,7 +68,7 @@ def trial_path(data_root: str | os.PathLike, trial_id: str) -> Path:
 
 #: the `mocap.load` options each motion file type takes (`load_options`)
 LOAD_OPTIONS = {
-    ".amc": (),
+    ".amc": ("skeleton",),
     ".bvh": ("joint_map", "units", "up"),
     ".trc": ("markerset", "static", "up"),
     ".c3d": ("markerset", "static", "up"),
@@ -76,8 +76,8 @@ LOAD_OPTIONS = {
 
 
 def load_options(path: str | os.PathLike, options: dict | None) -> dict:
-    """The options of ``options`` (`mocap.load`'s joint_map, units, up, markerset,
-    static; None values dropped) that the type of file ``path`` takes (`LOAD_OPTIONS`):
+    """The options of ``options`` (`mocap.load`'s skeleton, joint_map, units, up,
+    markerset, static; None values dropped) that the type of file ``path`` takes (`LOAD_OPTIONS`):
     one set of options can be given for files of several types."""
     takes = LOAD_OPTIONS.get(Path(path).suffix.lower(), ())
     return {k: v for k, v in (options or {}).items() if v is not None and k in takes}
@@ -404,14 +404,14 @@ def test_sequence(
     a trial or file gives its first ``cycles`` complete cycles (default 4, or as many as
     it has: the OpenSim walk has one).  "synthetic" gives a held-out synthetic trial of a
     subject of the synthetic training set (the demo's fallback when no data folder is
-    found).  options: `mocap.load`'s options for a file (joint_map, units, up, markerset,
-    static; None values are not given); a file's joints no marker or joint gives are NaN.
+    found).  options: `mocap.load`'s options for a file (skeleton, joint_map, units, up,
+    markerset, static; None values are not given); a file's joints no marker or joint gives are NaN.
     """
 
     given = {k: v for k, v in (options or {}).items() if v is not None}
     if given and (spec.lower() == "synthetic" or not Path(spec).suffix):
         raise ValueError(
-            f"{', '.join(k + '=' for k in given)}: apply to a motion file (.bvh, .trc, .c3d), "
+            f"{', '.join(k + '=' for k in given)}: apply to a motion file (.amc, .bvh, .trc, .c3d), "
             f"not to the test sequence {spec!r}"
         )
     if spec.lower() == "synthetic":

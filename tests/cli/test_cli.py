@@ -825,6 +825,52 @@ def test_skeleton_of_another_subject_warns(motion, skeleton, warned, tmp_path, c
     assert ("warning:" in err and "subject '16'" in err and "subject '02'" in err) == warned, err
 
 
+def test_train_and_track_take_skeleton(tmp_path, monkeypatch, capsys):
+    """train and track, like info, take --skeleton FILE.asf and pass it to the reader of
+    the AMC files (here the work after reading is replaced by a stop); without it the
+    skeleton is not found and the error names --skeleton; a skeleton of another subject
+    than the motion's name is warned about."""
+    from aspace_jax.cli import track, train
+    from aspace_jax.datasets import catalogued as datasets
+    from aspace_jax.io import mocap
+    from tests.test_fuzz import synthetic_amc, synthetic_asf
+
+    asf = tmp_path / "skeletons" / "16.asf"
+    asf.parent.mkdir()
+    asf.write_text(synthetic_asf())
+    amc = tmp_path / "02_01.amc"
+    amc.write_text(synthetic_amc(frames=5))
+    want = mocap.load(amc, asf, trim=False).joints
+    seen = {}
+
+    def read_then_stop(name, files, options):
+        for f in files:
+            seen[name] = mocap.load(f, trim=False, **datasets.load_options(f, options)).joints
+        raise ValueError("stop after reading")
+
+    monkeypatch.setattr(
+        train, "train_report", lambda *a, files=None, options=None, **k: read_then_stop("train", files, options)
+    )
+    monkeypatch.setattr(
+        track, "track_with_progress", lambda args, rates, options: read_then_stop("track", [args.test], options)
+    )
+    commands = {
+        "train": ["train", str(amc), "-o", str(tmp_path / "m.npz")],
+        "track": ["track", "--model", str(tmp_path / "m.npz"), "--test", str(amc), "--runs", "1"],
+    }
+    for name, argv in commands.items():
+        capsys.readouterr()
+        assert main(argv + ["--skeleton", str(asf)]) == 2
+        err = capsys.readouterr().err
+        assert "stop after reading" in err and "warning: " in err and "subject '16'" in err and "subject '02'" in err
+        np.testing.assert_array_equal(seen.pop(name), want)
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "skeleton not found" in err and "pass --skeleton FILE.asf" in err and name not in seen, err
+        assert main(argv + ["--skeleton", str(tmp_path / "none.asf")]) == 2
+        assert f"--skeleton {tmp_path / 'none.asf'}: no such ASF skeleton file" in capsys.readouterr().err
+
+
 # ----------------------------------------------------------------------------- issue #15 reproduction gaps
 
 

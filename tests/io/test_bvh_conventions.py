@@ -1,5 +1,6 @@
 """BVH naming conventions, units and up axes: files written by `bvh_write` in every
-convention read back to the same joints; hand-written files in the ASF naming; joint
+convention read back to the same joints; hand-written files in the ASF naming; CMU files
+renamed as cgspeed's 3dsMax-friendly release names them; the Bandai Namco files; joint
 maps; the error for an unknown skeleton; `aspace-jax info` on a BVH."""
 
 import json
@@ -16,7 +17,7 @@ from aspace_jax.io.mocap import conventions
 from aspace_jax.io.mocap.bvh_write import write_bvh
 from tests.helpers import walker_joints
 
-CONVENTIONS = ["cmu", "mixamo", "asf", "xsens", "thigh"]
+CONVENTIONS = ["cmu", "mixamo", "asf", "xsens", "thigh", "3dsmax", "bandai"]
 # metres per unit, written out here rather than taken from the module under test
 METRES = {"cm": 0.01, "m": 1.0, "mm": 0.001, "in": 0.0254, "cgspeed": 0.0254 / 0.45}
 
@@ -66,6 +67,8 @@ def test_names_really_differ(tmp_path, walker, convention):
         "asf": "lfemur",
         "xsens": "LeftUpperLeg",
         "thigh": "LeftThigh",
+        "3dsmax": "LeftHip",
+        "bandai": "UpperLeg_L",
     }[convention]
     assert expect in names
     if convention != "cmu":
@@ -424,3 +427,76 @@ def test_info_on_bvh(tmp_path, walker, capsys):
     assert s["convention"] == "xsens" and s["units"] == "cm" and s["up"] == "z"
     assert s["joints_missing"] == [] and len(s["joints_found"]) == 15
     assert s["fps"] == 120.0 and s["frames"] == len(walker)
+
+
+# cgspeed's renaming of the CMU (MotionBuilder-friendly) joints in its 3dsMax-friendly
+# release (3ds Max Biped names), written out here; the right side likewise
+MAX_NAMES = {
+    f"{side}{a}": f"{side}{b}"
+    for side in ("Left", "Right")
+    for a, b in (
+        ("UpLeg", "Hip"),
+        ("Leg", "Knee"),
+        ("Foot", "Ankle"),
+        ("ToeBase", "Toe"),
+        ("Shoulder", "Collar"),
+        ("Arm", "Shoulder"),
+        ("ForeArm", "Elbow"),
+        ("Hand", "Wrist"),
+    )
+} | {"Spine": "Chest", "Spine1": "Chest2"}
+
+
+def _renamed(src, dst, names):
+    """``src`` with the joints of its hierarchy renamed by ``names`` (all at once) -> ``dst``."""
+    text = open(src, "rb").read().decode("latin-1")
+    head, motion = text.split("MOTION", 1)
+    head = re.sub(r"\b(ROOT|JOINT)(\s+)(\S+)", lambda m: m[1] + m[2] + names.get(m[3], m[3]), head)
+    dst.write_bytes((head + "MOTION" + motion).encode("latin-1"))
+    return dst
+
+
+def test_3dsmax_names_renamed_by_hand(tmp_path, walker):
+    """A cmu-named file renamed as the 3dsMax-friendly release names its joints (LeftArm
+    becomes LeftShoulder, the clavicle LeftCollar) is read as '3dsmax', to the same joints."""
+    p = tmp_path / "walk.bvh"
+    write_bvh(p, walker, fps=120, units="cm")
+    q = _renamed(p, tmp_path / "max.bvh", MAX_NAMES)
+    assert {"LeftHip", "LeftCollar", "LeftShoulder", "LeftWrist", "Chest"} <= set(_joint_names(q))
+    assert not {"LeftUpLeg", "LeftArm", "LeftHand"} & set(_joint_names(q))
+    pr = mocap.probe(q)
+    assert (pr.convention, pr.units, pr.missing) == ("3dsmax", "cm", ())
+    np.testing.assert_allclose(pr.motion.joints, mocap.load_world(p).joints, atol=1e-12, rtol=0)
+    np.testing.assert_allclose(pr.motion.joints, walker, atol=1e-6, rtol=0)
+
+
+@pytest.mark.realdata
+def test_cmu_bvh_renamed_3dsmax(data_root, tmp_path):
+    """A real cgspeed CMU BVH (07_02) with its hierarchy renamed to the 3dsMax-friendly
+    names gives the joints of the original file."""
+    src = data_root / "cmu" / "07" / "07_02.bvh"
+    q = _renamed(src, tmp_path / "07_02.bvh", MAX_NAMES)
+    assert "LeftCollar" in _joint_names(q) and "Chest2" in _joint_names(q)
+    pr = mocap.probe(q, trim=False)
+    assert (pr.convention, pr.units, pr.missing) == ("3dsmax", "cgspeed", ())
+    np.testing.assert_allclose(pr.motion.joints, mocap.load_world(src, trim=False).joints, atol=1e-12, rtol=0)
+
+
+@pytest.mark.realdata
+def test_info_on_every_bandai_file(data_root, capsys):
+    """`aspace-jax info` on each Bandai Namco file: the bandai convention, in cm, Y up, all
+    15 joints; thigh and shank 0.3-0.55 m, left and right within 5 %."""
+    files = sorted((data_root / "other" / "bandai_namco").glob("*.bvh"))
+    assert len(files) == 35
+    capsys.readouterr()
+    assert cli.main(["info", *map(str, files), "--json"]) == 0
+    summaries = json.loads(capsys.readouterr().out.strip().split("\n")[-1])["files"]
+    assert len(summaries) == len(files)
+    for s in summaries:
+        assert (s["convention"], s["units"], s["up"]) == ("bandai", "cm", "y"), s["file"]
+        assert len(s["joints_found"]) == 15 and s["joints_missing"] == [], s["file"]
+        L = s["limb_lengths_mm"]
+        for limb in ("thigh", "leg"):
+            left, right = L[f"l_{limb}"], L[f"r_{limb}"]
+            assert 300 < left < 550 and 300 < right < 550, (s["file"], limb, left, right)
+            assert abs(left - right) < 0.05 * max(left, right), (s["file"], limb, left, right)

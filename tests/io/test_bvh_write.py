@@ -1,3 +1,4 @@
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -8,6 +9,7 @@ from aspace_jax.io import mocap
 from aspace_jax.io.mocap import bvh
 from aspace_jax.io.mocap.bvh_write import write_bvh
 from aspace_jax.io.mocap.frames import to_performance_frame
+from tests.reference import bvh_ref
 
 LENGTHS = np.array([0.24, 0.52, 0.36, 0.22, 0.44, 0.45, 0.43, 0.42, 0.29, 0.30, 0.27, 0.26])
 
@@ -166,3 +168,78 @@ def test_cmu_trial_read_back(data_root, tmp_path, tid):
     b = mocap.load_world(p)
     assert b.fps == m.fps == 120.0
     np.testing.assert_allclose(b.joints, J, atol=1e-6, rtol=0)
+    # the spine flexes: its joints' position channels hold their whole translation, which
+    # a reader taking them in place of the OFFSET reads to the same joints
+    assert len(_position_channels(p)) > 1
+    np.testing.assert_allclose(_reference_joints(p), J, atol=1e-6, rtol=0)
+
+
+# ---------------------------------------------------------------- read as other BVH readers do
+
+CGSPEED_M = 0.0254 / 0.45  # metres per cgspeed unit
+
+
+def _reference_joints(path):
+    """The 15 joints (T,15,3) m of a written file (cmu names, cgspeed unit) by the
+    independent reader `bvh_ref`, which takes position channels in place of the OFFSET."""
+    return bvh_ref.joints15(path, scale=CGSPEED_M)
+
+
+def _position_channels(path):
+    """{joint: its position channels} of the joints that have any (`bvh_ref.parse`)."""
+    b = bvh_ref.parse(path)
+    return {
+        n: [c for c in ch if c.endswith("position")]
+        for n, ch in zip(b["names"], b["channels"])
+        if "position" in "".join(ch)
+    }
+
+
+def test_independent_reader_reads_rigid_files(tmp_path):
+    """Rigid limbs: the root alone has position channels (all three, first), every other
+    joint rotation channels only, the OFFSETs carrying the bones; a reader that takes
+    position channels in place of the OFFSET (`bvh_ref`) reads the joints to 1e-6 m, and
+    so does the package's reader; float32 joints (what the tracker gives) too, to their
+    own rounding."""
+    J = _random_postures(4, T=30)
+    p = tmp_path / "rigid.bvh"
+    write_bvh(p, J, fps=30)
+    assert _position_channels(p) == {"Hips": ["xposition", "yposition", "zposition"]}
+    assert bvh_ref.parse(p)["channels"][0][:3] == ["xposition", "yposition", "zposition"]
+    np.testing.assert_allclose(_reference_joints(p), J, atol=1e-6, rtol=0)
+    np.testing.assert_allclose(mocap.load_world(p).joints, J, atol=1e-6, rtol=0)
+    # float32 joints by float32 kinematics: lengths vary by their rounding (~1e-6 m at 5 m),
+    # which is no stretch, so no position channels either
+    u = np.random.default_rng(8).normal(size=(30, body.N_LIMBS, 3)).astype(np.float32)
+    u /= np.linalg.norm(u, axis=-1, keepdims=True)
+    root = np.random.default_rng(9).normal(scale=3.0, size=(30, 3)).astype(np.float32)
+    J32 = np.asarray(body.forward(jnp.asarray(u.reshape(30, -1)), jnp.asarray(LENGTHS, jnp.float32), jnp.asarray(root)))
+    assert (
+        J32.dtype == np.float32 and np.ptp(np.linalg.norm(np.asarray(body.limb_vectors(J32)), axis=-1), 0).max() > 1e-7
+    )
+    write_bvh(p, J32, fps=30)
+    assert list(_position_channels(p)) == ["Hips"]
+    np.testing.assert_allclose(_reference_joints(p), J32, atol=1e-5, rtol=0)
+    np.testing.assert_allclose(mocap.load_world(p).joints, J32, atol=1e-5, rtol=0)
+
+
+def test_independent_reader_reads_stretching_limbs(tmp_path):
+    """Limbs that change length: their end joints' position channels hold the whole
+    translation from the parent (the offset plus the stretch), so the independent reader
+    gets every joint to 1e-6 m, as the package's does; a channel holding only the
+    change of length would make those bones about 0 m long there."""
+    rng = np.random.default_rng(6)
+    J = _random_postures(3, T=15) + rng.normal(scale=0.01, size=(15, 15, 3))
+    J[:, body.PELVIS] = 0.5 * (J[:, body.L_HIP] + J[:, body.R_HIP])
+    J[:, body.NECK] = 0.5 * (J[:, body.L_SHOULDER] + J[:, body.R_SHOULDER])
+    p = tmp_path / "stretch.bvh"
+    write_bvh(p, J, fps=100)
+    assert len(_position_channels(p)) > 1
+    np.testing.assert_allclose(_reference_joints(p), J, atol=1e-6, rtol=0)
+    np.testing.assert_allclose(mocap.load_world(p).joints, J, atol=1e-6, rtol=0)
+    # LeftLeg's position channels are the thigh vector (its length the thigh's), not its change
+    b = bvh_ref.parse(p)
+    k = b["names"].index("LeftLeg")
+    col = sum(len(c) for c in b["channels"][:k])
+    thigh = np.linalg.norm(b["frames"][:, col : col + 3], axis=-1) * CGSPEED_M
+    np.testing.assert_allclose(thigh, np.linalg.norm(J[:, body.L_KNEE] - J[:, body.L_HIP], axis=-1), atol=1e-6)

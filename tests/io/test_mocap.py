@@ -12,8 +12,8 @@ from aspace_jax.core import body
 from aspace_jax.datasets import catalogue, synthetic
 from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.io import mocap
-from aspace_jax.io.mocap import asf_amc
-from tests.reference import fk_ref
+from aspace_jax.io.mocap import asf_amc, bvh
+from tests.reference import bvh_ref, fk_ref
 
 WALK = "16_15"  # a straight Table 4.2 walk
 
@@ -252,6 +252,110 @@ def test_bvh_crlf_equals_lf(tmp_path):
     a = mocap.load_world(_write(tmp_path, "lf.bvh", text), scale=1.0)
     b = mocap.load_world(_write(tmp_path, "crlf.bvh", text, "\r\n"), scale=1.0)
     np.testing.assert_array_equal(a.joints, b.joints)
+
+
+# position channels replace the OFFSET: the root's (100 100 100 is never read), Mid's
+# (5 in the OFFSET, 7 in frame 1) and Side's Yposition alone (its X and Z from the OFFSET)
+REPLACING = """HIERARCHY
+ROOT Base
+{
+  OFFSET 100 100 100
+  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
+  JOINT Mid
+  {
+    OFFSET 0 5 0
+    CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
+    JOINT Tip
+    {
+      OFFSET 2 0 0
+      CHANNELS 3 Zrotation Xrotation Yrotation
+      End Site
+      {
+        OFFSET 0 1 0
+      }
+    }
+  }
+  JOINT Side
+  {
+    OFFSET 1 1 1
+    CHANNELS 2 Yposition Xrotation
+    End Site
+    {
+      OFFSET 0 0 1
+    }
+  }
+}
+MOTION
+Frames: 2
+Frame Time: 0.1
+1 2 3 0 0 0 0 5 0 0 0 0 0 0 0 4 0
+1 2 3 90 0 0 0 7 0 0 0 0 0 0 0 4 90
+"""
+
+
+def test_bvh_position_channels_replace_the_offset(tmp_path):
+    """By hand (Rz(90°): (x, y, z) -> (−y, x, z)): frame 0 Base (1,2,3), Mid (1,2,3)+(0,5,0),
+    Tip Mid+(2,0,0), Side t = (1,4,1); frame 1 the root turned 90° about Z and Mid's
+    channel 7: Mid (1,2,3)+(−7,0,0), Tip Mid+(0,2,0), Side (1,2,3)+(−4,1,1).  Adding the
+    channels to the OFFSETs would put the root at (101,102,103) and Mid 10 above it."""
+    b = bvh.read_bvh(_write(tmp_path, "replacing.bvh", REPLACING))
+    assert b.hierarchy.names == ("Base", "Mid", "Tip", "Side")
+    _, P = bvh.joint_transforms(b, 1.0)
+    want = [
+        [[1, 2, 3], [1, 7, 3], [3, 7, 3], [2, 6, 4]],
+        [[1, 2, 3], [-6, 2, 3], [-6, 4, 3], [-3, 3, 4]],
+    ]
+    np.testing.assert_allclose(P, want, atol=1e-12)
+    np.testing.assert_allclose(bvh.joint_transforms(b, 0.01)[1], np.asarray(want) * 0.01, atol=1e-14)
+
+
+def _cmu_bvh_files(root):
+    return sorted((root / "cmu").glob("*/*.bvh"))
+
+
+@pytest.mark.realdata
+def test_cmu_bvh_read_as_before(data_root):
+    """Every CMU (cgspeed) BVH has position channels on its root alone, with a zero root
+    OFFSET, so taking the channels in place of the OFFSET or adding them gives the same
+    joints; the reader's joints (frames 0, 1, 100, the last) are those of the independent
+    reader (`bvh_ref`) either way, to 1e-9 m."""
+    files = _cmu_bvh_files(data_root)
+    assert len(files) == 17
+    for path in files:
+        b = bvh_ref.parse(path)
+        with_pos = [n for n, ch in zip(b["names"], b["channels"]) if any(c.endswith("position") for c in ch)]
+        assert with_pos == ["Hips"] and b["offsets"][0] == [0.0, 0.0, 0.0], path
+        got = mocap.load_world(path, trim=False).joints
+        frames = [0, 1, 100, len(got) - 1]
+        for replace in (True, False):
+            want = bvh_ref.joints15(path, scale=0.0254 / 0.45, frames=frames, replace=replace)
+            np.testing.assert_allclose(got[frames], want, atol=1e-9, rtol=0, err_msg=str(path))
+
+
+@pytest.mark.realdata
+def test_bandai_bvh_bones_not_doubled(data_root):
+    """A Bandai Namco file repeats every joint's OFFSET in its position channels: its
+    joints are the independent reader's with the channels in place of the OFFSETs, and its
+    thigh is LowerLeg_L's OFFSET long (39.0811 cm in the file), where adding the channels
+    gives twice that."""
+    path = data_root / "other" / "bandai_namco" / "dataset-1_walk_normal_001.bvh"
+    names = {"head": "Head"} | {
+        f"{s}_{j}": f"{f}_{s.upper()}"
+        for s in "lr"
+        for j, f in (("hip", "UpperLeg"), ("knee", "LowerLeg"), ("heel", "Foot"))
+        + (("shoulder", "UpperArm"), ("elbow", "LowerArm"), ("wrist", "Hand"))
+    }
+    pr = mocap.probe(path, trim=False)
+    assert (pr.convention, pr.units, pr.up, pr.missing) == ("bandai", "cm", "y", ())
+    frames = [0, 50, len(pr.motion.joints) - 1]
+    want = bvh_ref.joints15(path, names, scale=0.01, frames=frames)
+    np.testing.assert_allclose(pr.motion.joints[frames], want, atol=1e-9, rtol=0)
+    thigh = np.linalg.norm(pr.motion.joints[:, body.L_KNEE] - pr.motion.joints[:, body.L_HIP], axis=-1)
+    np.testing.assert_allclose(thigh, 0.390811, atol=1e-5)
+    doubled = bvh_ref.joints15(path, names, scale=0.01, frames=frames, replace=False)
+    np.testing.assert_allclose(
+        np.linalg.norm(doubled[:, body.L_KNEE] - doubled[:, body.L_HIP], axis=-1), 0.781622, atol=2e-5
+    )
 
 
 # ---------------------------------------------------------------- malformed input

@@ -18,6 +18,7 @@ from aspace_jax.datasets import synthetic
 from aspace_jax.io import keypoints
 from aspace_jax.prior import frame_rate, from_motions, model_file
 from aspace_jax.tracker import TrackerConfig, TrackerParams
+from tests.reference import bvh_ref
 
 
 def yaw_ref(theta):
@@ -347,6 +348,10 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, tmp_path):
     assert rows[0] == "frame,joint,x,y,z" and len(rows) == 1 + 15 * len(truth)
     back = mocap.load_world(tmp_path / "out.bvh").joints
     assert np.abs(back - joints).max() < 1e-3
+    # the root alone has position channels (the tracked limbs are rigid), so a reader
+    # taking them in place of the OFFSETs reads the same joints
+    assert (tmp_path / "out.bvh").read_text().count("CHANNELS 6") == 1
+    assert np.abs(bvh_ref.joints15(tmp_path / "out.bvh", scale=0.0254 / 0.45) - joints).max() < 1e-3
     # a COCO file and the CSV of what it holds (pelvis and neck re-derived from the hips
     # and shoulders) give the same motion
     keypoints.write_csv(tmp_path / "coco.csv", keypoints.read(tmp_path / "kp.json"))

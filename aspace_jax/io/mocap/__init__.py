@@ -174,8 +174,9 @@ def probe(
 ) -> Probe:
     """Read a motion file into world-frame joints (T,15,3) m with its description (`Probe`).
 
-    AMC: the skeleton is ``skeleton`` or ``<subject>.asf`` beside the file (subject = name
-    before the first '_'); fps defaults to 120 (CMU).  BVH: fps from ``Frame Time``; the
+    AMC: the skeleton is ``skeleton`` or the ASF beside the file (`asf_paths.skeleton_path`:
+    ``<subject>.asf``, subject = name before the first '_', else the ``.asf`` with the
+    longest name that begins the file's); fps defaults to 120 (CMU).  BVH: fps from ``Frame Time``; the
     naming convention detected or given by ``joint_map`` (dict or TOML path); ``scale``
     (metres per unit) or ``units`` ('cm', 'm', 'mm', 'in', 'cgspeed') else inferred from
     the leg length; ``up`` ('y'/'z') else inferred.  TRC/C3D: the marker set detected or

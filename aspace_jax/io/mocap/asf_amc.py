@@ -27,6 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from aspace_jax.core import body
+from aspace_jax.io.mocap.asf_paths import skeleton_path
 from aspace_jax.io.mocap.rotations import compose_extrinsic
 from aspace_jax.io.text import ABSURD, cut_hint, floats, read_lines
 
@@ -446,45 +447,14 @@ def joints_from_bones(skel: Skeleton, starts, ends):
     return out
 
 
-def skeleton_path(amc_path: str | os.PathLike) -> Path:
-    """The ASF beside an AMC: ``<dir>/<subject>.asf``, subject = stem before the first '_'."""
-    p = Path(amc_path)
-    return p.with_name(p.stem.split("_")[0] + ".asf")
-
-
-def subject_of(amc_path: str | os.PathLike) -> str | None:
-    """The subject of a CMU-style motion file name ``<subject>_<trial>.amc`` (None for
-    another name)."""
-    stem = Path(amc_path).stem
-    return stem.split("_")[0] if "_" in stem and stem.split("_")[0] else None
-
-
-def subject_mismatch(amc_path, asf_path) -> str | None:
-    """A sentence when a skeleton file names another subject than the motion file
-    (``02_01.amc`` with ``16.asf``: the bone lengths and axes are someone else's, so
-    the joints come out wrong without any error); None when they agree or either name
-    says nothing.  Only AMC files take a skeleton."""
-    if Path(amc_path).suffix.lower() != ".amc":
-        return None
-    subject, skel = subject_of(amc_path), Path(asf_path).stem
-    if subject is None or not skel or subject == skel:
-        return None
-    return (
-        f"{asf_path}: skeleton of subject {skel!r}, but {Path(amc_path).name} is a motion of subject "
-        f"{subject!r}; its bone lengths and axes are not this performer's"
-    )
-
-
 def load_world_joints(path, skeleton=None):
-    """World-frame joints (T,15,3) metres of an AMC file and its skeleton path."""
+    """World-frame joints (T,15,3) metres of an AMC file and its skeleton (a path; None:
+    the one beside it, `asf_paths.skeleton_path`)."""
     asf = Path(skeleton) if skeleton is not None else skeleton_path(path)
     if asf.is_dir():
         raise ValueError(f"{path}: skeleton {asf} is a directory, not an ASF file")
     if not asf.is_file():
-        raise FileNotFoundError(
-            f"{path}: skeleton {asf} not found (expected <subject>.asf beside the AMC, "
-            f"subject = file name before '_'; or pass skeleton=)"
-        )
+        raise FileNotFoundError(f"{path}: skeleton {asf}: no such ASF file")
     skel = read_asf(asf)
     check_joint_bones(skel)
     amc = read_amc(path, skel)

@@ -1,12 +1,19 @@
 """BVH (Biovision hierarchy) reader and forward kinematics (§3.4).
 
 Conventions (those of the common BVH readers and of the CMU "cgspeed" conversions):
-- a joint's local transform is translation(OFFSET + its position channels) followed by
-  its rotation channels composed in the order they are listed, as intrinsic rotations
-  (``Zrotation Yrotation Xrotation`` -> R = Rz·Ry·Rx); world = parent_world · local;
+- a joint's local transform is a translation t followed by its rotation channels
+  composed in the order they are listed, as intrinsic rotations (``Zrotation Yrotation
+  Xrotation`` -> R = Rz·Ry·Rx); world = parent_world · local.  t is the OFFSET, except
+  that a position channel, when the joint has one, *replaces* the matching component of
+  the OFFSET (``Xposition`` gives t_x, and so on), for the root and for every other
+  joint, as MotionBuilder, Blender and bvhio read them: files exported from game tools
+  (the Bandai Namco dataset) repeat each joint's offset in its position channels, and
+  adding the two would double every bone.  The CMU/cgspeed files carry position
+  channels on the root only, whose OFFSET is zero, so both readings agree there;
 - a joint's position is the origin of its world transform; angles are degrees;
 - joint names: one of the built-in conventions of `conventions` (CMU LeftUpLeg …, ASF
-  lfemur …, Mixamo, Xsens, the LeftThigh family), detected from the names, or a user
+  lfemur …, Mixamo, Xsens, the LeftThigh family, 3ds Max Biped LeftHip …, Bandai Namco
+  UpperLeg_L …), detected from the names, or a user
   joint map; the body joint is the origin of its mapped joint (LeftUpLeg: l_hip,
   LeftLeg: l_knee, LeftFoot: the ankle l_heel, LeftArm, LeftForeArm, LeftHand: shoulder,
   elbow, wrist), the head is Head + half the offset of its End Site (or first child);
@@ -274,7 +281,11 @@ def read_bvh(path: str | os.PathLike) -> BVH:
 
 
 def joint_transforms(bvh: BVH, scale: float = CGSPEED_SCALE):
-    """World rotations (T,J,3,3) and origins (T,J,3) (metres) of every joint, all frames."""
+    """World rotations (T,J,3,3) and origins (T,J,3) (metres) of every joint, all frames.
+
+    Joint j: t_j = OFFSET_j with each component that a position channel gives replaced by
+    that channel's value; W_j = W_parent · R_j (R_j its rotation channels, intrinsic, in
+    file order), P_j = P_parent + W_parent · t_j · scale (the root: W = R, P = t · scale)."""
     h = bvh.hierarchy
     F = bvh.frames
     T, J = F.shape[0], len(h.names)
@@ -287,7 +298,7 @@ def joint_transforms(bvh: BVH, scale: float = CGSPEED_SCALE):
             kind, ax = _CHANNELS[c]
             col = F[:, h.first_channel[j] + k]
             if kind == "t":
-                t[:, ax] += col
+                t[:, ax] = col  # the channel replaces the OFFSET's component (module docstring)
             else:
                 rot = rot @ rotation(ax, np.deg2rad(col))  # intrinsic: post-multiply
         t *= scale

@@ -21,10 +21,13 @@ the CMU conversions; each offset is the corresponding distance in the first fram
 along its fixed rest axis.  In every frame the joint at a limb's start is rotated, in
 its parent's frame, by the smallest rotation that turns the rest offset onto the
 current limb (channels ``Zrotation Yrotation Xrotation``, degrees, R = Rz·Ry·Rx), and the
-root carries the pelvis position.  A limb whose length changes during the sequence
-(in motion capture the spine flexes, so pelvis-to-neck and neck-to-head are not
-rigid) also has ``Xposition Yposition Zposition`` channels on its end joint holding
-the change of length along the rest offset (``rigid=True`` leaves them out).
+root (6 channels) carries the pelvis position; every other joint has rotation channels
+only, its OFFSET carrying its bone vector.  A limb whose length changes during the
+sequence (in motion capture the spine flexes, so pelvis-to-neck and neck-to-head are
+not rigid) also has ``Xposition Yposition Zposition`` channels on its end joint holding
+that joint's whole translation from its parent in each frame (the rest offset plus the
+change of length along it), since position channels take the place of the OFFSET in
+the BVH readers (MotionBuilder, Blender, bvhio, and `bvh`); ``rigid=True`` leaves them out.
 
 What is kept: every joint position (to the printed precision, far below 1 mm), with
 the pelvis and neck as the midpoints of the hips and of the shoulders — how the reader
@@ -212,13 +215,24 @@ def _naming(convention: str, prefix):
     return conv.write_names, pre
 
 
-def _rest_offsets(pts, scale: float, rigid: bool):
+def _length_tol(joints, j) -> float:
+    """The change of length (m) that makes a limb stretch: `LENGTH_TOL`, or for joints of
+    less precision than float64 (float32, as JAX computes them) 16 roundings of the
+    largest coordinate, |Δl| ≤ 16·eps·max|x| (2e-6 m at 1 m), which rigid limbs stay within."""
+    dt = np.asarray(joints).dtype
+    eps = float(np.finfo(dt).eps) if np.issubdtype(dt, np.floating) else 0.0
+    return max(LENGTH_TOL, 16.0 * eps * float(np.abs(j).max()))
+
+
+def _rest_offsets(pts, scale: float, rigid: bool, tol: float = LENGTH_TOL):
     """Rest offsets (3,) of every joint (file units): the first frame's distance from its
     parent's point along its rest axis; and the position channels (T,3) of the joints
-    ending a limb whose length changes (none when ``rigid``)."""
+    ending a limb whose length changes (none when ``rigid``): the rest offset plus the
+    change of the limb's length along it, the joint's whole translation in each frame.
+    A limb changes length when it does so by more than ``tol`` m (`_length_tol`)."""
     by_name = {jt.name: jt for jt in _SKELETON}
     offsets = {}
-    stretch = {}  # joint -> (T,3) position channels (file units), for limbs that change length
+    stretch = {}  # joint -> (T,3) position channels (file units, in place of the OFFSET)
     for jt in _SKELETON:
         offsets[jt.name] = np.zeros(3)
         if jt.parent is None or not jt.rest_axis.any():
@@ -233,8 +247,8 @@ def _rest_offsets(pts, scale: float, rigid: bool):
         # the length that matters is the whole aimed limb's (for Head: neck to head, of
         # which Head sits half-way in the rest pose)
         L = np.linalg.norm(pts[par.aim] - pts[par.at], axis=-1)
-        if not rigid and float(np.abs(L - L[0]).max()) > LENGTH_TOL:
-            stretch[jt.name] = (L - L[0])[:, None] * jt.rest_axis / scale
+        if not rigid and float(np.abs(L - L[0]).max()) > tol:
+            stretch[jt.name] = offsets[jt.name] + (L - L[0])[:, None] * jt.rest_axis / scale
     return offsets, stretch
 
 
@@ -342,11 +356,13 @@ def write_bvh(
     """Write joints (T,15,3) metres (world frame, Y up, order `body.JOINTS`) at ``fps``
     frames per second as a BVH file (module docstring: skeleton, rest pose, units).
 
-    Limbs of constant length are rotation-only.  A limb whose length changes by more
-    than `LENGTH_TOL` m over the sequence (motion capture: the spine flexes, so
-    pelvis-to-neck is not rigid; nor is the neck-to-head distance) also gets
-    ``Xposition Yposition Zposition`` channels on its end joint, holding the change of
-    length along the rest offset, so the joints read back exactly whatever the input.
+    The root has 6 channels; limbs of constant length are rotation-only, their OFFSETs
+    the bone vectors.  A limb whose length changes over the sequence by more than
+    `LENGTH_TOL` m (float32 joints: by more than their rounding, 16·eps·max|x|; motion
+    capture: the spine flexes, so pelvis-to-neck is not rigid, nor is neck-to-head)
+    also gets ``Xposition Yposition Zposition`` channels on its end joint, holding its
+    whole translation from its parent (which replaces the OFFSET in a BVH reader), so
+    the joints read back exactly whatever the input.
     rigid=True leaves those channels out: every limb keeps the first frame's length
     and its own direction.
 
@@ -366,7 +382,7 @@ def write_bvh(
     j = _check(joints, fps, scale)
     T = j.shape[0]
     pts = _points(j)
-    offsets, stretch = _rest_offsets(pts, scale, rigid)
+    offsets, stretch = _rest_offsets(pts, scale, rigid, _length_tol(joints, j))
     end_sites = _end_sites(pts, scale)
     local = _local_rotations(pts, T)
     lay = _Layout(

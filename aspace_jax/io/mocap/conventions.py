@@ -14,6 +14,13 @@ that joint's End Site (or first child) offset.  Built in:
 - ``thigh``: the LeftThigh family: LeftThigh / LThigh / lThigh / thigh_l, the shin or
   calf, the upper arm (LUArm, lShldr, upperarm_l …): OptiTrack Motive, Daz / Poser,
   Unreal Engine rigs.
+- ``3dsmax``: the 3ds Max Biped (Character Studio) names of cgspeed's "3dsMax-friendly"
+  CMU release: LeftHip, LeftKnee, LeftAnkle, LeftShoulder (the upper arm; LeftCollar is
+  the clavicle), LeftElbow, LeftWrist, Head, or Biped's alternatives (LeftUpLeg,
+  LeftLowLeg, LeftFoot, LeftUpArm, LeftLowArm, LeftHand);
+- ``bandai``: the Bandai Namco Research motion dataset: UpperLeg_L, LowerLeg_L, Foot_L,
+  UpperArm_L, LowerArm_L, Hand_L, Head.  Its Head's End Site is at the Head joint, so
+  its head is the top of the neck.
 
 Names match without regard to case, behind one prefix shared by every mapped joint
 and ending in ':', '_' or '|' (``Character1_LeftUpLeg``, ``mixamorig:Hips``).  Any
@@ -44,26 +51,15 @@ CGSPEED_SCALE = INCH / 0.45
 #: metres per file unit
 UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": INCH, "cgspeed": CGSPEED_SCALE}
 _UNIT_ALIASES = {
-    "m": "m",
-    "meter": "m",
-    "meters": "m",
-    "metre": "m",
-    "metres": "m",
-    "cm": "cm",
-    "centimeter": "cm",
-    "centimeters": "cm",
-    "centimetre": "cm",
-    "centimetres": "cm",
-    "mm": "mm",
-    "millimeter": "mm",
-    "millimeters": "mm",
-    "millimetre": "mm",
-    "millimetres": "mm",
-    "in": "in",
-    "inch": "in",
-    "inches": "in",
-    "cgspeed": "cgspeed",
-    "cmu": "cgspeed",
+    alias: unit
+    for unit, aliases in {
+        "m": ("m", "meter", "meters", "metre", "metres"),
+        "cm": ("cm", "centimeter", "centimeters", "centimetre", "centimetres"),
+        "mm": ("mm", "millimeter", "millimeters", "millimetre", "millimetres"),
+        "in": ("in", "inch", "inches"),
+        "cgspeed": ("cgspeed", "cmu"),
+    }.items()
+    for alias in aliases
 }
 
 #: typical adult hip-to-ankle length (m); the unit that brings a file's leg closest to it
@@ -78,9 +74,9 @@ _SEPARATORS = (":", "_", "|")
 
 
 class Convention(NamedTuple):
-    """A naming convention: joints[j] = accepted names of the BVH joint at body joint j
-    (the first is the one `bvh_write` writes); write_names renames the writer's own
-    (cmu) joints; prefix: a regex the shared prefix must match (None: any prefix)."""
+    """A naming convention: joints[j] = accepted names of the BVH joint at body joint j,
+    tried in order (the first is the one a message names); write_names renames the
+    writer's own (cmu) joints; prefix: a regex the shared prefix must match (None: any)."""
 
     name: str
     description: str
@@ -97,6 +93,11 @@ def _sides(left: dict[str, tuple[str, ...]], swap) -> dict[str, tuple[str, ...]]
         out[j] = names
         out[body.twin(j)] = tuple(swap(n) for n in names)
     return out
+
+
+def _twins(left: dict[str, str]) -> dict[str, str]:
+    """Writer renames of left joints with their right twins (`_lr` of both names)."""
+    return {k: v for a, b in left.items() for k, v in ((a, b), (_lr(a), _lr(b)))}
 
 
 def _lr(n: str) -> str:
@@ -158,29 +159,19 @@ CONVENTIONS: dict[str, Convention] = {
         | {"head": ("head",)},
         0.5,
         None,
-        {
-            "Hips": "root",
-            "LHipJoint": "lhipjoint",
-            "LeftUpLeg": "lfemur",
-            "LeftLeg": "ltibia",
-            "LeftFoot": "lfoot",
-            "RHipJoint": "rhipjoint",
-            "RightUpLeg": "rfemur",
-            "RightLeg": "rtibia",
-            "RightFoot": "rfoot",
-            "LowerBack": "lowerback",
-            "Spine": "thorax",
-            "Neck": "lowerneck",
-            "Head": "head",
-            "LeftShoulder": "lclavicle",
-            "LeftArm": "lhumerus",
-            "LeftForeArm": "lradius",
-            "LeftHand": "lwrist",
-            "RightShoulder": "rclavicle",
-            "RightArm": "rhumerus",
-            "RightForeArm": "rradius",
-            "RightHand": "rwrist",
-        },
+        _twins(
+            {
+                "LHipJoint": "lhipjoint",
+                "LeftUpLeg": "lfemur",
+                "LeftLeg": "ltibia",
+                "LeftFoot": "lfoot",
+                "LeftShoulder": "lclavicle",
+                "LeftArm": "lhumerus",
+                "LeftForeArm": "lradius",
+                "LeftHand": "lwrist",
+            }
+        )
+        | {"Hips": "root", "LowerBack": "lowerback", "Spine": "thorax", "Neck": "lowerneck", "Head": "head"},
     ),
     "xsens": Convention(
         "xsens",
@@ -199,18 +190,15 @@ CONVENTIONS: dict[str, Convention] = {
         | {"head": ("Head",)},
         0.5,
         None,
-        {
-            "LHipJoint": "LeftPelvis",
-            "RHipJoint": "RightPelvis",
-            "LeftUpLeg": "LeftUpperLeg",
-            "RightUpLeg": "RightUpperLeg",
-            "LeftLeg": "LeftLowerLeg",
-            "RightLeg": "RightLowerLeg",
-            "LowerBack": "L5",
-            "Spine": "T8",
-            "LeftArm": "LeftUpperArm",
-            "RightArm": "RightUpperArm",
-        },
+        _twins(
+            {
+                "LHipJoint": "LeftPelvis",
+                "LeftUpLeg": "LeftUpperLeg",
+                "LeftLeg": "LeftLowerLeg",
+                "LeftArm": "LeftUpperArm",
+            }
+        )
+        | {"LowerBack": "L5", "Spine": "T8"},
     ),
     "thigh": Convention(
         "thigh",
@@ -230,18 +218,73 @@ CONVENTIONS: dict[str, Convention] = {
         | {"head": ("Head",)},
         0.5,
         None,
-        {
-            "LHipJoint": "LeftHip",
-            "RHipJoint": "RightHip",
-            "LeftUpLeg": "LeftThigh",
-            "RightUpLeg": "RightThigh",
-            "LeftLeg": "LeftShin",
-            "RightLeg": "RightShin",
-            "LowerBack": "Ab",
-            "Spine": "Chest",
-            "LeftArm": "LeftUpperArm",
-            "RightArm": "RightUpperArm",
-        },
+        _twins({"LHipJoint": "LeftHip", "LeftUpLeg": "LeftThigh", "LeftLeg": "LeftShin", "LeftArm": "LeftUpperArm"})
+        | {"LowerBack": "Ab", "Spine": "Chest"},
+    ),
+    "3dsmax": Convention(
+        "3dsmax",
+        "3ds Max Biped / Character Studio names, as in cgspeed's 3dsMax-friendly CMU release (LeftHip, "
+        "LeftKnee, LeftAnkle, LeftShoulder, LeftElbow, LeftWrist, Head; LeftCollar the clavicle; also "
+        "Biped's alternatives LeftUpLeg, LeftLowLeg, LeftFoot, LeftUpArm, LeftLowArm, LeftHand)",
+        _sides(
+            {
+                "l_hip": ("LeftHip", "LeftUpLeg"),
+                "l_knee": ("LeftKnee", "LeftLowLeg"),
+                "l_heel": ("LeftAnkle", "LeftFoot"),
+                # LeftUpArm first: beside it a LeftShoulder would be the clavicle (CMU's use)
+                "l_shoulder": ("LeftUpArm", "LeftShoulder"),
+                "l_elbow": ("LeftElbow", "LeftLowArm"),
+                "l_wrist": ("LeftWrist", "LeftHand"),
+            },
+            _lr,
+        )
+        | {"head": ("Head",)},
+        0.5,
+        None,
+        _twins(
+            {
+                "LeftUpLeg": "LeftHip",
+                "LeftLeg": "LeftKnee",
+                "LeftFoot": "LeftAnkle",
+                "LeftShoulder": "LeftCollar",
+                "LeftArm": "LeftShoulder",
+                "LeftForeArm": "LeftElbow",
+                "LeftHand": "LeftWrist",
+            }
+        )
+        | {"Spine": "Chest"},
+    ),
+    "bandai": Convention(
+        "bandai",
+        "Bandai Namco Research motion dataset (UpperLeg_L, LowerLeg_L, Foot_L, UpperArm_L, LowerArm_L, "
+        "Hand_L, Head; Shoulder_L the clavicle)",
+        _sides(
+            {
+                "l_hip": ("UpperLeg_L",),
+                "l_knee": ("LowerLeg_L",),
+                "l_heel": ("Foot_L",),
+                "l_shoulder": ("UpperArm_L",),
+                "l_elbow": ("LowerArm_L",),
+                "l_wrist": ("Hand_L",),
+            },
+            _lr,
+        )
+        | {"head": ("Head",)},
+        0.5,
+        None,
+        _twins(
+            {
+                "LHipJoint": "Pelvis_L",
+                "LeftUpLeg": "UpperLeg_L",
+                "LeftLeg": "LowerLeg_L",
+                "LeftFoot": "Foot_L",
+                "LeftShoulder": "Shoulder_L",
+                "LeftArm": "UpperArm_L",
+                "LeftForeArm": "LowerArm_L",
+                "LeftHand": "Hand_L",
+            }
+        )
+        | {"LowerBack": "Spine", "Spine": "Chest"},
     ),
 }
 
