@@ -6,21 +6,18 @@ files (.npz): what the model holds (`model_file.describe`)."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from aspace_jax.cli._common import (
     add_motion_args,
     add_shared_args,
+    check_skeleton,
     motion_options,
     print_json,
-    warn,
 )
 from aspace_jax.core import body
 from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.io import mocap
-from aspace_jax.io.mocap import asf_amc
 from aspace_jax.prior import model_file
 
 
@@ -36,7 +33,6 @@ def register(subparsers):
         metavar="FILE",
         help=".amc, .bvh, .trc or .c3d file, a CMU trial id (16_15), or an action model .npz",
     )
-    p.add_argument("--skeleton", help="ASF skeleton for .amc files (default: <subject>.asf beside the file)")
     add_motion_args(p)
     add_shared_args(p)
     p.set_defaults(func=run)
@@ -115,22 +111,9 @@ def run(args) -> int:
     if any(str(f).lower().endswith(".npz") for f in args.files):
         return run_models(args)
     paths = [datasets.motion_path(f, args.data) for f in args.files]
-    if args.skeleton:  # checked before a warning about whose skeleton it is
-        skel = Path(args.skeleton)
-        if skel.is_dir():
-            raise ValueError(f"--skeleton {skel}: is a directory, not an ASF skeleton file")
-        if not skel.is_file():
-            raise FileNotFoundError(f"--skeleton {skel}: no such ASF skeleton file")
-        for path in paths:
-            if (msg := asf_amc.subject_mismatch(path, args.skeleton)) is not None:
-                warn(args, msg)
+    check_skeleton(args, paths)
     options = motion_options(args, paths)
-    summaries = []
-    for path in paths:
-        ext = Path(path).suffix.lower()
-        summaries.append(
-            summary(path, args.skeleton if ext == ".amc" else None, **datasets.load_options(path, options))
-        )
+    summaries = [summary(path, **datasets.load_options(path, options)) for path in paths]
     for s in summaries:
         print(f"{s['file']}")
         print(f"  frames {s['frames']}  fps {s['fps']:g}  duration {s['duration_s']:.2f} s  cycles {s['cycles']}")
