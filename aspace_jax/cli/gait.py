@@ -7,7 +7,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from aspace_jax.cli._common import MOTION_OPTIONS, add_motion_args, add_shared_args, emit, motion_options, table, warn
+from aspace_jax.cli._common import (
+    MOTION_OPTIONS,
+    add_motion_args,
+    add_shared_args,
+    check_skeleton,
+    emit,
+    motion_options,
+    table,
+    warn,
+)
 from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.evaluation import gait_report
 from aspace_jax.evaluation.gait_parameters import gait_parameters
@@ -27,7 +36,6 @@ def register(sub) -> None:
         help="a tracked motion (.json of 'track --keypoints -o'), a motion file (.amc, .bvh, .trc, .c3d), "
         "a CMU trial id (16_16) or a test sequence (S1: its trial)",
     )
-    p.add_argument("--skeleton", help="ASF skeleton for an .amc file (default: <subject>.asf beside the file)")
     add_motion_args(p.add_argument_group("motion file (as for 'aspace-jax info')"))
     add_shared_args(p, plot="hip and knee flexion over the gait cycle, mean ± sd per side, with the events")
     p.set_defaults(func=run)
@@ -38,17 +46,12 @@ def read_motion(args) -> mocap.Motion:
     file, trial id or test sequence read by `mocap.load_world` with the motion options."""
     if Path(args.motion).suffix.lower() == ".json":
         given = [opt for attr, opt, _kw in MOTION_OPTIONS if getattr(args, attr, None) is not None]
-        if args.skeleton:
-            given.append("--skeleton")
         if given:
             raise ValueError(f"{', '.join(given)}: apply to motion files, not to the tracked motion {args.motion}")
         return read_json(args.motion)
     path = datasets.motion_path(args.motion, args.data)
-    options = datasets.load_options(path, motion_options(args, [path]))
-    skeleton = args.skeleton if path.suffix.lower() == ".amc" else None
-    if args.skeleton and skeleton is None:
-        raise ValueError(f"--skeleton: applies to .amc files, not to {path}")
-    return mocap.load_world(path, skeleton, **options)
+    check_skeleton(args, [path])
+    return mocap.load_world(path, **datasets.load_options(path, motion_options(args, [path])))
 
 
 def report_text(m: mocap.Motion, g) -> str:
