@@ -108,12 +108,13 @@ def test_partial_project_is_eq_4_8_on_the_components_present():
 
 @pytest.fixture(scope="module")
 def cmu(data_root):
-    """A walking model from two training trials and the first 40 frames of S1 (every
-    tracking below has 30 tracked frames, N = 64 and 2 runs: one compilation)."""
+    """A walking model from two training trials and the first 120 frames of S1.  Every
+    tracking below, the CLI's of the OpenSim walk included, is the PFT with N = 64 and 2
+    runs on 97-128 tracked frames, which the tracker pads to 128: one compilation."""
     cyc = datasets.motion_cycles(["16_15", "16_21"], data_root)
     model, _ = from_motions.learn_from_motions(cyc.joints, b=5, d=D)
     seq = datasets.test_sequence("S1", data_root)
-    return model, seq._replace(joints=seq.joints[:40])
+    return model, seq._replace(joints=seq.joints[:120])
 
 
 @pytest.mark.realdata
@@ -138,20 +139,20 @@ def test_test_sequence_at_the_model_rate(cmu):
     """A sequence at 100 fps is resampled to the model's 120 (linear, NaN stays NaN) and
     the row says so; one at the model's rate is left as it is."""
     model, s1 = cmu
-    j100 = s1.joints[:34].copy()  # relabelled 100 fps: 34 frames give ⌊33·1.2⌋ + 1 = 40 at 120
+    j100 = s1.joints[:100].copy()  # relabelled 100 fps: 100 frames give ⌊99·1.2⌋ + 1 = 119 at 120
     j100[:, body.HEAD] = np.nan
     seq = s1._replace(joints=j100, fps=100.0)
     at = at_model_rate(model, seq)
-    assert (at.fps, at.resampled_from_fps, len(at.joints)) == (120.0, 100.0, 40)
-    t = np.arange(40) / 1.2  # input frame of each output frame
-    i0 = np.minimum(np.floor(t).astype(int), 32)
+    assert (at.fps, at.resampled_from_fps, len(at.joints)) == (120.0, 100.0, 119)
+    t = np.arange(119) / 1.2  # input frame of each output frame
+    i0 = np.minimum(np.floor(t).astype(int), 98)
     w = (t - i0)[:, None, None]
     np.testing.assert_allclose(at.joints, (1 - w) * j100[i0] + w * j100[i0 + 1], rtol=1e-12)
     assert np.isnan(at.joints[:, body.HEAD]).all() and np.isfinite(np.delete(at.joints, body.HEAD, axis=1)).all()
     assert at_model_rate(model, at) is at and at_model_rate(model, s1) is s1
     cfg = TrackerConfig.defaults("pft", n_particles=64, d=D)
     row = track_test_sequence(model, seq, "lateral", "all", cfg, TrackerParams.defaults(), runs=2).row
-    assert row["resampled_from_fps"] == 100.0 and row["frames"] == 40 - D
+    assert row["resampled_from_fps"] == 100.0 and row["frames"] == 119 - D
     assert row["joints_missing"] == ["head"] and len(row["joints_scored"]) == 14 and np.isfinite(row["mean_mm"])
 
 
@@ -191,7 +192,8 @@ def test_missing_joint_is_an_unobserved_one(cmu):
 def test_joint_missing_everywhere(cmu):
     """r_wrist missing in every frame: its limb takes the model's length, scaled; the
     first postures come from the 11 limbs present, so the runs differ a little from the
-    complete ones, and the error is over the 14 joints scored."""
+    complete ones, and the error is over the 14 joints scored (measured over the 110
+    tracked frames, seeds 2-4: −0.5, 2.1 and −0.3 mm from the complete runs')."""
     model, seq = cmu
     hidden = seq.joints.copy()
     hidden[:, body.R_WRIST] = np.nan
@@ -224,13 +226,14 @@ def opensim_walk(data_root):
 @pytest.mark.slow
 def test_cli_tracks_the_opensim_walk(cmu, opensim_walk, tmp_path, capsys):
     """`track --test <the OpenSim .trc>` with a CMU model: one cycle at 100 Hz resampled
-    to 120, the head (no markers) neither observed nor scored."""
+    to 120, the head (no markers) neither observed nor scored.  The tracker of the tests
+    above (N = 64, 2 runs, 126 tracked frames padded to their 128)."""
     model, _ = cmu
     path = tmp_path / "walk.npz"
     model_file.save(model, path)
     capsys.readouterr()
     assert (
-        main(["track", "--model", str(path), "--test", str(opensim_walk), "--particles", "32", "--runs", "2", "--json"])
+        main(["track", "--model", str(path), "--test", str(opensim_walk), "--particles", "64", "--runs", "2", "--json"])
         == 0
     )
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -313,7 +316,10 @@ def test_train_cli_on_marker_files_names_what_it_leaves_out(tmp_path, capsys):
         + "".join(f'[[joints.{j}]]\nmidpoint = ["{j}.a", "{j}.b"]\n' for j in joints)
     )
     slow = synthetic.walker(seed=0, n_subjects=1, n_cycles=3, fps=100.0)[0]
-    fast = synthetic.walker(seed=1, n_subjects=1, n_cycles=3, fps=120.0)[0]
+    # another subject of the same seed: the 5 cycles trained here and their longest (127
+    # frames) are those `test_training_skips_cycles_with_a_missing_joint` trains, one
+    # compilation of the synchronisation for both
+    fast = synthetic.walker(seed=0, n_subjects=2, n_cycles=3, fps=120.0)[1]
     a, b = mocap.cycles(slow)[1]
     holed = _pair_trc(tmp_path / "holed.trc", slow.joints, 100.0, hide=("l_wrist.a", slice(a + 3, a + 13)))
     whole = _pair_trc(tmp_path / "whole.trc", fast.joints, 120.0)

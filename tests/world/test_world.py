@@ -4,8 +4,6 @@ resampling of a model (frame_rate.resample_rate) and the body fields of model fi
 NumPy references are written here from the definitions, independently of the code."""
 
 import json
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -13,6 +11,7 @@ import numpy as np
 import pytest
 
 from aspace_jax import world
+from aspace_jax.cli import main
 from aspace_jax.core import body, camera
 from aspace_jax.datasets import synthetic
 from aspace_jax.io import keypoints
@@ -163,12 +162,53 @@ def _truth_heading(J):
     return np.arctan2(-x[:, 2], x[:, 0])
 
 
-def test_tracks_a_held_out_walker_with_nothing_but_the_camera(walk_model):
+#: particles of the PFT the tracking tests below share (and give the CLI)
+N_WORLD = 200
+
+
+def _world_config(d, rates=(1.0,)):
+    """The PFT of the tracking tests: `track`'s (and the CLI's) likelihood, the mean over
+    the keypoints (`world.REDUCTION`), N = `N_WORLD`, at the playback ``rates``."""
+    return TrackerConfig.defaults("pft", n_particles=N_WORLD, d=d, reduction=world.REDUCTION, rates=rates)
+
+
+@pytest.fixture(scope="module")
+def fast_walker(walk_model):
+    """The held-out walker replayed 1.25x faster (linear between its frames) and its
+    scene; chunk: the frames its filter runs over (after the search's d, plus the lag's
+    readout), which `track` takes in one chunk.  Every world track in this module runs
+    its filter in chunks of that length, so the PFT at one rate and at three compiles
+    once each for the held-out walker, the faster one and the CLI alike."""
+    model, J = walk_model
+    t = np.arange(0.0, len(J) - 1, 1.25)
+    i0 = np.floor(t).astype(int)
+    w = (t - i0)[:, None, None]
+    fast = (1 - w) * J[i0] + w * J[i0 + 1]
+    cam, kp, truth = _scene(fast)
+    d = int(frame_rate.resample_rate(model, 30.0).d)
+    chunk = len(truth) - d + world.lag_frames(world.WorldParams(), 30.0) - 1
+    return {"cam": cam, "kp": kp, "truth": truth, "d": d, "chunk": chunk}
+
+
+def test_tracks_a_held_out_walker_with_nothing_but_the_camera(walk_model, fast_walker):
+    """`track`'s own likelihood (the mean over the keypoints), N = 200, the filter in
+    chunks (the last one padded).  Measured over keys 0-2: 28-31 mm relative joint
+    error, 207-215 mm pelvis error, 2.1-2.4° heading error, scale 0.046 off, the pelvis
+    error 8 % of the frozen root's."""
     model, J = walk_model
     cam, kp, truth = _scene(J)
-    m30 = frame_rate.resample_rate(model, 30.0)
-    cfg = TrackerConfig.defaults("pft", n_particles=200, d=int(m30.d))
-    res = world.track(jax.random.key(0), model, kp.points, kp.confidence, cam, 30.0, cfg, TrackerParams.defaults())
+    cfg = _world_config(fast_walker["d"])
+    res = world.track(
+        jax.random.key(0),
+        model,
+        kp.points,
+        kp.confidence,
+        cam,
+        30.0,
+        cfg,
+        TrackerParams.defaults(),
+        chunk_frames=fast_walker["chunk"],
+    )
     assert res.joints.shape == truth.shape and np.all(np.isfinite(res.joints))
     rel = lambda X: X - X[:, body.PELVIS : body.PELVIS + 1]  # noqa: E731
     mpjpe = 1000 * np.linalg.norm(rel(res.joints) - rel(truth), axis=-1).mean()
@@ -288,18 +328,14 @@ def test_track_refuses_bad_input(walk_model):
         world.track(jax.random.key(0), model, kp.points[:3], kp.confidence[:3], cam, 30.0)
 
 
-def _cli(*args, check=True):
-    r = subprocess.run([sys.executable, "-m", "aspace_jax", *map(str, args)], capture_output=True, text=True)
-    if check and r.returncode != 0:
-        raise AssertionError(r.stderr)
-    return r
-
-
-def test_cli_keypoints_to_json_csv_bvh(walk_model, tmp_path):
+def test_cli_keypoints_to_json_csv_bvh(walk_model, fast_walker, tmp_path, capsys):
+    """`track --keypoints` (in this process: the command's files and messages are what
+    is tested here, tests/cli crosses the process boundary) on the faster walker's
+    keypoints, with the tracker of the tracking tests above (N = 200)."""
     from aspace_jax.io import mocap
 
-    model, J = walk_model
-    cam, kp, truth = _scene(J)
+    model, _ = walk_model
+    cam, kp, truth = fast_walker["cam"], fast_walker["kp"], fast_walker["truth"]
     model_file.save(model, tmp_path / "walk.npz")
     camera.save_toml(tmp_path / "cam.toml", camera.CameraSpec(cam, 1280.0, 720.0, 1.0))
     keypoints.write_csv(tmp_path / "kp.csv", kp)
@@ -311,12 +347,17 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, tmp_path):
         "--camera",
         tmp_path / "cam.toml",
         "--particles",
-        100,
+        N_WORLD,
         "--min-confidence",
         0.0,
     ]
-    r = _cli(
-        *common,
+
+    def cli(*args):
+        capsys.readouterr()
+        code = main([str(a) for a in (*common, *args)])
+        return code, capsys.readouterr()
+
+    code, cap = cli(
         "--keypoints",
         tmp_path / "kp.csv",
         "-o",
@@ -331,7 +372,8 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, tmp_path):
         "--rates",
         "0.8,1,1.25",
     )
-    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert code == 0, cap.err
+    summary = json.loads(cap.out.strip().splitlines()[-1])
     assert summary["frames"] == len(truth)
     assert (tmp_path / "fit.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     out = json.loads((tmp_path / "out.json").read_text())
@@ -350,26 +392,28 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, tmp_path):
     # a COCO file and the CSV of what it holds (pelvis and neck re-derived from the hips
     # and shoulders) give the same motion
     keypoints.write_csv(tmp_path / "coco.csv", keypoints.read(tmp_path / "kp.json"))
-    _cli(*common, "--keypoints", tmp_path / "kp.json", "-o", tmp_path / "coco.json")
-    _cli(*common, "--keypoints", tmp_path / "coco.csv", "-o", tmp_path / "coco_csv.json")
+    assert cli("--keypoints", tmp_path / "kp.json", "-o", tmp_path / "coco.json")[0] == 0
+    assert cli("--keypoints", tmp_path / "coco.csv", "-o", tmp_path / "coco_csv.json")[0] == 0
     a, b = (np.asarray(json.loads((tmp_path / f).read_text())["joints"]) for f in ("coco.json", "coco_csv.json"))
     assert {r for r in json.loads((tmp_path / "coco.json").read_text())["rate"] if r is not None} == {1.0}
     assert 1000 * np.linalg.norm(a - b, axis=-1).max() < 5.0
     # an existing output is refused; a bad keypoint file is named, exit 2, nothing written
-    r = _cli(*common, "--keypoints", tmp_path / "kp.csv", "-o", tmp_path / "out.json", check=False)
-    assert r.returncode == 2 and "--force" in r.stderr
+    code, cap = cli("--keypoints", tmp_path / "kp.csv", "-o", tmp_path / "out.json")
+    assert code == 2 and "--force" in cap.err
     (tmp_path / "bad.csv").write_text("frame,joint,x,y,confidence\n0,nose,1,2,1\n")
-    r = _cli(*common, "--keypoints", tmp_path / "bad.csv", "-o", tmp_path / "bad.json", check=False)
-    assert r.returncode == 2 and "bad.csv" in r.stderr and "Traceback" not in r.stderr
+    code, cap = cli("--keypoints", tmp_path / "bad.csv", "-o", tmp_path / "bad.json")
+    assert code == 2 and "bad.csv" in cap.err and "Traceback" not in cap.err
     assert not (tmp_path / "bad.json").exists()
 
 
-@pytest.fixture(scope="module")
-def short_track(walk_model):
-    """The held-out walker's first 24 frames at 30 fps (two noise draws), the model at
-    30 fps and a small NPFT tracker (N = 64: the cheapest to compile; the PFT's redraw
-    loop under vmap is `run_batch`'s, tested with the tracker), for the traceable
-    pipeline's tests."""
+def test_track_arrays_under_jit_and_vmap_equals_track(walk_model):
+    """The traceable pipeline, jitted and vmapped with keys outside and sequences inside
+    (2 keys × 2 noise draws of the held-out walker's first 24 frames at 30 fps), gives
+    in every cell what `track` gives for that key and sequence: its checks, the same
+    pieces in chunks of 8 frames (the last one padded).  A small NPFT (N = 64: the
+    cheapest to compile; the PFT's redraw loop under vmap is `run_batch`'s, tested with
+    the tracker).  One batched program stands for the unbatched one: a cell of the
+    vmapped function is that function on the cell's inputs."""
     from functools import partial
 
     model, J = walk_model
@@ -378,62 +422,39 @@ def short_track(walk_model):
     m30 = frame_rate.resample_rate(model, 30.0)
     cfg = TrackerConfig.defaults("npft", n_particles=64, d=int(m30.d))
     params = TrackerParams.defaults()
+    seqs = (kp, kp2)
 
     def obs(k):
         pts, w = np.asarray(k.points[:24], float), np.asarray(k.confidence[:24], float)
         # what `track` feeds the pipeline: a missing point weighs 0
         return world.WorldObservation(jnp.asarray(pts), jnp.asarray(np.where(np.isfinite(pts).all(-1), w, 0.0)))
 
-    fn = jax.jit(partial(world.track_arrays, model=m30, fps=30.0, config=cfg, params=params))
-    return {"model": model, "cam": cam, "kp": kp, "obs": (obs(kp), obs(kp2)), "cfg": cfg, "params": params, "fn": fn}
-
-
-def test_track_arrays_under_jit_equals_track(short_track):
-    st = short_track
-    key = jax.random.key(3)
-    got = st["fn"](key, st["obs"][0], st["cam"])
-    assert got.joints.shape == (24, 15, 3) and got.estimate.shape == (24, 5) and got.scale.shape == ()
-    assert np.all(np.isfinite(np.asarray(got.joints)))
-    # track: checks, the same pieces in chunks of 8 frames (the last one padded)
-    ref = world.track(
-        key,
-        st["model"],
-        st["kp"].points[:24],
-        st["kp"].confidence[:24],
-        st["cam"],
-        30.0,
-        st["cfg"],
-        st["params"],
-        chunk_frames=8,
-    )
-    for name in ("joints", "root", "heading", "estimate", "log_lik", "ess", "rate", "lengths"):
-        np.testing.assert_allclose(np.asarray(getattr(got, name)), getattr(ref, name), rtol=0, atol=1e-9, err_msg=name)
-    assert float(got.scale) == ref.scale
-    assert int(got.search.phase) == int(ref.search.phase) and float(got.search.heading) == float(ref.search.heading)
-    d = ref.d
-    assert np.all(np.isnan(np.asarray(got.log_lik)[:d])) and np.all(np.isfinite(np.asarray(got.log_lik)[d:]))
-
-
-def test_track_arrays_vmaps_over_keys_and_sequences(short_track):
-    st = short_track
+    fn = partial(world.track_arrays, model=m30, fps=30.0, config=cfg, params=params)
     keys = jax.random.split(jax.random.key(5), 2)
-    batch = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), *st["obs"])
+    batch = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), *(obs(k) for k in seqs))
     # keys outside, sequences inside: (2 keys, 2 sequences, …)
-    over_seqs = jax.vmap(st["fn"], in_axes=(None, 0, None))
-    grid = jax.jit(jax.vmap(over_seqs, in_axes=(0, None, None)))(keys, batch, st["cam"])
-    assert grid.joints.shape == (2, 2, 24, 15, 3) and grid.scale.shape == (2, 2)
+    over_seqs = jax.vmap(fn, in_axes=(None, 0, None))
+    grid = jax.jit(jax.vmap(over_seqs, in_axes=(0, None, None)))(keys, batch, cam)
+    assert grid.joints.shape == (2, 2, 24, 15, 3) and grid.estimate.shape == (2, 2, 24, 5)
+    assert grid.scale.shape == (2, 2) and np.all(np.isfinite(np.asarray(grid.joints)))
     for i in range(2):
         for j in range(2):
-            one = st["fn"](keys[i], st["obs"][j], st["cam"])
-            for name in ("joints", "heading", "estimate", "log_lik", "ess", "rate", "lengths"):
+            ref = world.track(
+                keys[i], model, seqs[j].points[:24], seqs[j].confidence[:24], cam, 30.0, cfg, params, chunk_frames=8
+            )
+            for name in ("joints", "root", "heading", "estimate", "log_lik", "ess", "rate", "lengths"):
                 np.testing.assert_allclose(
                     np.asarray(getattr(grid, name))[i, j],
-                    np.asarray(getattr(one, name)),
+                    getattr(ref, name),
                     rtol=0,
                     atol=1e-9,
                     err_msg=f"{name} key {i} sequence {j}",
                 )
-            assert float(grid.search.scale[i, j]) == float(one.search.scale)
+            assert float(grid.scale[i, j]) == ref.scale and float(grid.search.scale[i, j]) == float(ref.search.scale)
+            assert int(grid.search.phase[i, j]) == int(ref.search.phase)
+            assert float(grid.search.heading[i, j]) == float(ref.search.heading)
+            ll = np.asarray(grid.log_lik)[i, j]
+            assert np.all(np.isnan(ll[: ref.d])) and np.all(np.isfinite(ll[ref.d :]))
     # two keys, two filters after the same search
     assert np.abs(np.asarray(grid.joints[0, 0]) - np.asarray(grid.joints[1, 0])).max() > 1e-3
 
@@ -483,27 +504,30 @@ def test_lag_window_follows_each_particle_s_parent():
     assert world.lag_frames(world.WorldParams(), 30.0) == 9  # 0.25 s at 30 fps, plus the frame itself
 
 
-def test_playback_rates_follow_a_faster_walker(walk_model):
+def test_playback_rates_follow_a_faster_walker(walk_model, fast_walker):
     """The held-out walker replayed 1.25x faster: with rates 0.8, 1, 1.25 the particles'
     mean rate moves to the fast one and the posture error falls; with the one rate the
     output rate is 1 on every tracked frame (and NaN on the search's)."""
-    model, J = walk_model
-    t = np.arange(0.0, len(J) - 1, 1.25)
-    i0 = np.floor(t).astype(int)
-    w = (t - i0)[:, None, None]
-    fast = (1 - w) * J[i0] + w * J[i0 + 1]
-    cam, kp, truth = _scene(fast)
-    m30 = frame_rate.resample_rate(model, 30.0)
-    d = int(m30.d)
+    model, _ = walk_model
+    cam, kp, truth, d = fast_walker["cam"], fast_walker["kp"], fast_walker["truth"], fast_walker["d"]
     rel = lambda X: X - X[:, body.PELVIS : body.PELVIS + 1]  # noqa: E731
     out = {}
     for rates in ((1.0,), (0.8, 1.0, 1.25)):
-        cfg = TrackerConfig.defaults("pft", n_particles=200, d=d, rates=rates)
-        res = world.track(jax.random.key(1), model, kp.points, kp.confidence, cam, 30.0, cfg, TrackerParams.defaults())
+        res = world.track(
+            jax.random.key(1),
+            model,
+            kp.points,
+            kp.confidence,
+            cam,
+            30.0,
+            _world_config(d, rates),
+            TrackerParams.defaults(),
+        )
         assert np.all(np.isnan(res.rate[:d])) and np.all(np.isfinite(res.rate[d:]))
         out[rates] = (res.rate[d:], 1000 * np.linalg.norm(rel(res.joints) - rel(truth), axis=-1).mean())
     one, several = out[(1.0,)], out[(0.8, 1.0, 1.25)]
     np.testing.assert_array_equal(one[0], 1.0)
+    # measured over keys 0-2: a mean rate of 1.20-1.21 with the three
     assert several[0].mean() > 1.1, several[0].mean()
-    # measured 71 mm at the one rate, 27 mm with the three
+    # measured over keys 0-2: 101-113 mm at the one rate, 39-44 mm with the three
     assert several[1] < 0.6 * one[1], (several[1], one[1])
