@@ -64,24 +64,69 @@ def test_config_refuses_bad_sequence_specs():
         config.override(cfg, data={"transition": ["S1"]})
 
 
+#: the frames of S1 the quick run below tracks: 106 from its frame 100, where the
+#: walk reaches the posture closest to R1's start about 40 frames before its end (the
+#: transition has a walk to join).  106 frames: S1 and S1 replayed 1.4x faster (75
+#: frames) both track within one padded length (`observations.pad_frames`), which
+#: R1's 97 frames and the misfit check's 106 of 16_36 share, so the walking model, its
+#: playback rates and the model of two actions compile once each
+S1_FRAMES = (100, 206)
+
+
+def _s1_cut(test_sequence):
+    """`datasets.test_sequence`, S1 cut to `S1_FRAMES` (in the performance frame of its
+    first frame kept, as every test sequence is); any other sequence as it is."""
+    from aspace_jax.io import mocap
+
+    def cut(name, *args, **kwargs):
+        seq = test_sequence(name, *args, **kwargs)
+        if name != "S1":
+            return seq
+        a, b = S1_FRAMES
+        return seq._replace(
+            joints=mocap.to_performance_frame(seq.joints[a:b]), frames=(seq.frames[0] + a, seq.frames[0] + b)
+        )
+
+    return cut
+
+
 @pytest.mark.realdata
 @pytest.mark.slow
-def test_actions_quick_run(data_root, tmp_path):
-    """The quick config end to end: the walk+run model labels the held-out run as run
-    and S1 as walk, playback rates follow S1 replayed 1.3× faster better than one rate,
-    and the walking model flags the run, not S1."""
-    cfg = config.apply_quick(config.load(REPO / "configs" / "actions.toml"))
+def test_actions_quick_run(data_root, tmp_path, monkeypatch):
+    """The quick config end to end on shorter sequences (the experiment has no frames
+    key: S1 is cut to `S1_FRAMES` where it is read; the misfit check reads 16_36's first
+    106 frames; S1 replayed 1.4× faster, the fastest replay within S1's padded length):
+    the walk+run model labels the held-out run as run and S1 as walk, and most frames
+    of the walk → run transition right (labelling all of it walk or all of it run
+    scores 0.26 or 0.74); playback rates follow the faster replay, with a lower error
+    than one rate; the walking model flags the run, not S1.
+
+    Seeds 0-7 gave accuracy 1.0 on S1 and R1 and 0.88-0.99 on the transition, the model
+    of two actions within 0.8 mm of the walking model on S1, a mean rate of 1.17-1.30
+    and 0.2-2.8 mm (1.5 on average) less error with rates than with one rate (seeds 0-5 on the
+    whole S1 replayed 1.3× faster: 0.15-1.6 mm), and 0 % of S1's frames flagged against
+    100 % of the run's."""
+    from aspace_jax.datasets import catalogued
+
+    monkeypatch.setattr(catalogued, "test_sequence", _s1_cut(catalogued.test_sequence))
+    cfg = config.override(
+        config.apply_quick(config.load(REPO / "configs" / "actions.toml")),
+        data={"paces": [1.4], "misfit": ["16_36:0:106"]},
+    )
     res = runner.run_experiment(cfg, tmp_path, data=data_root)
     acc = {r["sequence"]: r["accuracy"] for r in res["actions"]}
     assert acc["S1"] >= 0.95 and acc["R1"] >= 0.95, acc
     (s1,) = [r for r in res["actions"] if r["sequence"] == "S1"]
     assert abs(s1["multi_mm"] - s1["walk_mm"]) < 3.0, s1
-    fast = [r for r in res["pace"] if r["sequence"] == "S1 at 1.3"][0]
-    assert fast["rates_mm"] < fast["one_rate_mm"] and fast["mean_rate"] > 1.05, fast
+    (trans,) = res["transition"]["cells"]
+    assert trans["accuracy"] >= 0.85 and res["transition"]["frame"] > 40, res["transition"]
+    (fast,) = [r for r in res["pace"] if r["sequence"] == "S1 at 1.4"]
+    assert fast["rates_mm"] < fast["one_rate_mm"] and fast["mean_rate"] > 1.1, fast
     flagged = {r["sequence"]: r["flagged"] for r in res["misfit"]}
-    assert flagged["S1"] <= 0.02 and flagged["16_36"] >= 0.9, flagged
+    assert flagged["S1"] <= 0.02 and flagged["16_36:0:106"] >= 0.9, flagged
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved["model"]["actions"] == ["walk", "run"] and saved["model"]["b"] == 10
+    assert (tmp_path / "actions_transition.png").is_file()
 
 
 @pytest.mark.realdata
