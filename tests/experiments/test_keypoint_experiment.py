@@ -121,13 +121,60 @@ def test_the_kind_is_registered_and_in_the_report():
         config.override(cfg, tracker={"variants": ["generic"]})
 
 
+class _Reached(Exception):
+    """A stubbed tracker was called (what reached it is recorded)."""
+
+
+def test_a_cell_tracks_at_the_configs_rates_and_its_baseline_at_one(tmp_path, monkeypatch):
+    """The reduction and the playback rates of [tracker] reach `world.track`; the
+    ground-truth-root baseline tracks with the likelihood's default reduction (the sum)
+    at the one rate 1, whatever [tracker] sets.  Both trackers are stubbed (a synthetic
+    walker and a random model): this checks what reaches them; the quick run below
+    tracks for real, at the config's own rate 1."""
+    from aspace_jax import world
+    from aspace_jax.experiments import common
+    from aspace_jax.experiments import keypoints_cell as cell
+    from aspace_jax.prior import frame_rate
+    from aspace_jax.tracker import sequence
+    from tests.helpers import make_model, make_space, walker_joints
+
+    seen = {}
+
+    def stub(name, config_arg):
+        def call(*a, **k):
+            seen[name] = (a[config_arg].reduction, a[config_arg].rates)
+            raise _Reached(name)
+
+        return call
+
+    monkeypatch.setattr(world, "track", stub("world", 6))  # config: 7th argument
+    monkeypatch.setattr(sequence, "track_sequence", stub("base", 5))
+    cfg = config.override(
+        config.apply_quick(config.load(REPO / "configs" / "keypoints.toml")), tracker={"rates": [0.8, 1.0, 1.25]}
+    )
+    model = make_model(40, 5, 10, True, make_space(5), seed=0)
+    J = walker_joints(0, 2.0, 120.0)
+    with pytest.raises(_Reached, match="world"):
+        cell.track_cell(
+            cfg, model, {"name": "w", "trial": "w", "frames": (0, len(J)), "joints": J}, "lateral", "pft", tmp_path
+        )
+    m30 = frame_rate.resample_rate(model, cfg.eval.fps)
+    tconf, params = common.tracker_setup(cfg, "pft", int(m30.d))
+    tconf = tconf.replace(rates=tuple(cfg.tracker.rates))
+    spec, _ = scene.view_camera("lateral", J[:, body.PELVIS], cfg.camera)
+    with pytest.raises(_Reached, match="base"):
+        cell.gt_root_baseline(None, m30, J[::4], spec.camera, "lateral", cfg, tconf, params, "pft")
+    assert seen == {"world": ("mean", (0.8, 1.0, 1.25)), "base": ("sum", (1.0,))}
+
+
 @pytest.mark.realdata
 @pytest.mark.slow
 def test_quick_run_tracks_s1_from_its_files(data_root, tmp_path, monkeypatch):
     """The CI-sized run: the input files exist and read back, and the numbers are finite
     and within loose bounds.  The keypoint tracker averages eq. 5.10 over the keypoints
-    (the config's reduction) at the config's playback rates, the ground-truth-root
-    baseline sums them (the default) at the one rate."""
+    (the config's reduction), the ground-truth-root baseline sums them (the default);
+    both at the config's one rate (other rates reach the keypoint tracker alone:
+    `test_a_cell_tracks_at_the_configs_rates_and_its_baseline_at_one`)."""
     from aspace_jax import world
     from aspace_jax.tracker import sequence
 
@@ -142,9 +189,9 @@ def test_quick_run_tracks_s1_from_its_files(data_root, tmp_path, monkeypatch):
 
     monkeypatch.setattr(world, "track", spy("world", world.track, 6))  # config: 7th argument
     monkeypatch.setattr(sequence, "track_sequence", spy("base", sequence.track_sequence, 5))
-    cfg = config.override(config.load(REPO / "configs" / "keypoints.toml"), tracker={"rates": [0.8, 1.0, 1.25]})
+    cfg = config.load(REPO / "configs" / "keypoints.toml")
     res = runner.run_experiment(cfg, tmp_path, quick=True, data=data_root)
-    assert seen == {"world": ("mean", (0.8, 1.0, 1.25)), "base": ("sum", (1.0,))}
+    assert seen == {"world": ("mean", (1.0,)), "base": ("sum", (1.0,))}
     (row,) = res["cells"]
     assert (row["sequence"], row["view"], row["tracker"]) == ("S1", "lateral", "pft")
     for k in (
