@@ -12,6 +12,7 @@ stored file is skipped in that run and is checked by the next run without the va
 """
 
 import dataclasses
+import inspect
 import json
 import os
 from pathlib import Path
@@ -474,15 +475,34 @@ def test_report_assembles_from_existing_results(tiny_table, tmp_path):
     assert (tmp_path / "results" / "quick" / "REPORT.md") in written
 
 
+def _once(fn):
+    """``fn`` memoised on its arguments (defaults applied, so that a call naming a
+    default and one leaving it out share their result)."""
+    seen = {}
+
+    def call(*args, **kwargs):
+        bound = inspect.signature(fn).bind(*args, **kwargs)
+        bound.apply_defaults()
+        key = tuple(bound.arguments.items())
+        if key not in seen:
+            seen[key] = fn(*args, **kwargs)
+        return seen[key]
+
+    return call
+
+
 @pytest.mark.realdata
 @pytest.mark.slow
-def test_loso_leaves_the_subject_out(data_root, tmp_path):
+def test_loso_leaves_the_subject_out(data_root, tmp_path, monkeypatch):
     """Leave-one-subject-out: each fold trains on every other subject's straight cycles
     (mirror images of the subject left out included among what is left out) and tracks
     the subject's own trials; the quick run writes per-subject rows and the mean."""
     from aspace_jax.datasets import catalogued as datasets
     from aspace_jax.experiments import loso
 
+    # the same cycles are cut five times below (here, in each `folds` and in the run):
+    # read each set of files once
+    monkeypatch.setattr(datasets, "action_cycles", _once(datasets.action_cycles))
     cfg = config.load(REPO / "configs" / "loso.toml")
     cyc = datasets.action_cycles("walk", data_root, split=None, straight=True)
     folds, _ = loso.folds(cfg, data_root)
