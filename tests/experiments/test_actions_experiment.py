@@ -103,9 +103,9 @@ def test_actions_quick_run(data_root, tmp_path, monkeypatch):
 
     Seeds 0-7 gave accuracy 1.0 on S1 and R1 and 0.88-0.99 on the transition, the model
     of two actions within 0.8 mm of the walking model on S1, a mean rate of 1.17-1.30
-    and 0.2-2.8 mm (1.5 on average) less error with rates than with one rate (seeds 0-5 on the
-    whole S1 replayed 1.3× faster: 0.15-1.6 mm), and 0 % of S1's frames flagged against
-    100 % of the run's."""
+    and 0.2-2.8 mm (1.5 on average) less error with rates than with one rate (seeds 0-5
+    on the whole S1 replayed 1.3× faster: 0.15-1.6 mm), and 0 % of S1's frames flagged
+    against 100 % of the run's."""
     from aspace_jax.datasets import catalogued
 
     monkeypatch.setattr(catalogued, "test_sequence", _s1_cut(catalogued.test_sequence))
