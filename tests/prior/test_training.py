@@ -72,7 +72,8 @@ def test_cli_user_errors(capsys):
     err = capsys.readouterr().err
     assert "b: must be positive, got 0" in err and "Traceback" not in err, err
     assert main(["gait-id", "--d", "1"]) == 2
-    assert "d >= 2" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--d: must be >= 2, got 1" in err and "Traceback" not in err, err
 
 
 @pytest.mark.realdata
