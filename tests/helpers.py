@@ -1,5 +1,7 @@
 """Small helpers several test modules share."""
 
+import functools
+
 
 def walker_joints(seed: int, seconds: float, fps: float):
     """One synthetic walker (rigid limbs, Y up) for ``seconds`` at ``fps``: joints (T,15,3) m."""
@@ -11,6 +13,20 @@ def walker_joints(seed: int, seconds: float, fps: float):
     lengths = {k: v * g.scale for k, v in synthetic._BASE.items()}
     t = np.arange(0, seconds, 1 / fps)
     return synthetic.joints_from_phase(t / g.cycle_s, t, g, lengths)
+
+
+@functools.lru_cache(maxsize=None)
+def walking_case():
+    """(model, motions): a b=5, d=10 walking model learnt from synthetic subjects 0 and 2
+    (``synthetic.walker(seed=0, n_subjects=3, n_cycles=3, trials_per_subject=2)``, trials
+    0, 2, 4); motions[1] is a held-out trial of a training subject.  Learnt once per
+    process: the tracker's tests share it (learning it compiles many small programs)."""
+    from aspace_jax.datasets import synthetic
+    from aspace_jax.prior import from_motions
+
+    motions = synthetic.walker(seed=0, n_subjects=3, n_cycles=3, trials_per_subject=2)
+    model, _ = from_motions.learn_from_motions(motions[0::2], b=5, d=10)
+    return model, motions
 
 
 # ----------------------------------------------------------------------------- small models of actions

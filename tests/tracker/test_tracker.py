@@ -7,8 +7,7 @@ import pytest
 
 from aspace_jax import tracker
 from aspace_jax.core import aspace, body, camera
-from aspace_jax.datasets import synthetic
-from aspace_jax.prior import from_motions, matching
+from aspace_jax.prior import matching
 from aspace_jax.tracker import (
     Context,
     Observation,
@@ -19,13 +18,29 @@ from aspace_jax.tracker import (
     likelihood,
     observations,
     posture_filter,
+    proposals,
     resampling,
     sequence,
 )
+from aspace_jax.tracker import filter as filter_
 from aspace_jax.tracker.rejection import redraw_budgets
+from tests.helpers import walking_case
 from tests.reference import tracker_ref as ref
 
 D = 10
+
+# Compilation dominates these tests (every distinct config, shape and static argument is
+# one XLA compile of the whole step or scan), so they share a few programs:
+#: the PFT config of the step, run, batch and robustness tests: 6 particles, one redraw
+#: stage of 3 (round_stages=1: with 200 particles one stage too, a smaller program), at
+#: most 12 rounds of predictions per frame
+CFG = TrackerConfig.defaults("pft", n_particles=6, max_rounds=12, round_fraction=0.5, round_stages=1)
+#: the accuracy test's PFT: CFG with 200 particles (its bound is never reached at k=3)
+WALK = CFG.replace(n_particles=200)
+#: the sequence (frames of the held-out trial: 60 tracked, padded to 64) and the runs
+#: of every track_sequence and run_batch call below; run_batch is called on 64 tracked
+#: frames (D + 64 frames, no padding): the program of track_sequence on SEQ frames
+SEQ, RUNS, T64 = 70, 3, 64
 
 
 @functools.partial(jax.jit, static_argnames=("config",))
@@ -35,21 +50,27 @@ def jstep(state, obs, ctx, model, config, params):
 
 
 @functools.partial(jax.jit, static_argnames=("config",))
-def jrun(key, model, initial, obs, ctxs, config, params):
-    trk = tracker.build(model, config, params)
-    return trk.run(trk.init(key, initial), obs, ctxs)[1]
+def jrun(state, obs, ctxs, model, config, params):
+    """The default tracker's run from a state, compiled once per config."""
+    return tracker.build(model, config, params).run(state, obs, ctxs)
 
 
 @pytest.fixture(scope="module")
 def setup():
-    """A walking model from synthetic trials and a held-out trial of a training subject."""
-    motions = synthetic.walker(seed=0, n_subjects=3, n_cycles=3, trials_per_subject=2)
-    model, _ = from_motions.learn_from_motions(motions[0::2], b=5, d=D)
+    """A walking model from synthetic trials and a held-out trial of a training subject
+    (`helpers.walking_case`, the model test_differentiable uses)."""
+    model, motions = walking_case()
     gt = jnp.asarray(motions[1].joints)
     roots = gt[:, body.PELVIS]
-    cam = camera.lateral(np.asarray(roots))
+    # float64 leaves, as `protocol` makes them: a frame's context then has the avals of
+    # protocol's contexts, and CFG's step compiles once for the step and run tests
+    cam = jax.tree_util.tree_map(lambda a: jnp.asarray(a, gt.dtype), camera.lateral(np.asarray(roots)))
     x = aspace.project(model.space, body.directions(gt))
     return model, gt, cam, x
+
+
+#: the match table, compiled once for the kernel tests below (all on 9 particles)
+jmatch = jax.jit(dynamics.match_weights, static_argnames=("fast",))
 
 
 def _frame(setup, t, ids=None, unlabeled=False):
@@ -59,13 +80,20 @@ def _frame(setup, t, ids=None, unlabeled=False):
     return obs, ctx
 
 
-def _state(setup, t, N, key=0, spread=0.02):
+def _state(setup, t, N, key=0, spread=0.02, completed=False):
+    """A state made by hand at frame t: N particles around the ground truth's posture,
+    random weights.  completed: with the PFT's cache and aux filled in as `init` (or step
+    itself) fills them, so that CFG's step is the one program run_is_a_scan steps
+    through; else None, for step to complete."""
     model, gt, cam, x = setup
     parts = x[t] + spread * jax.random.normal(jax.random.key(key + 100), (N, x.shape[1]))
     lw = -jnp.abs(jax.random.normal(jax.random.key(key + 200), (N,)))
-    return tracker.TrackerState(
+    st = tracker.TrackerState(
         particles=parts, log_weights=lw, history=x[t - D + 1 : t], estimate=x[t], key=jax.random.key(key)
     )
+    if completed:
+        st = filter_.complete(st, proposals.pft(model, TrackerParams.defaults()))
+    return st
 
 
 # ----------------------------------------------------------------------------- kernels
@@ -74,14 +102,19 @@ def _state(setup, t, N, key=0, spread=0.02):
 def test_resampling_exact_and_frequencies():
     lw = jnp.log(jnp.asarray([0.1, 0.0, 0.5, 0.25, 0.15])) - 3.0
     u = jax.random.uniform(jax.random.key(0), (64,))
-    np.testing.assert_array_equal(resampling.multinomial_from_uniforms(lw, u), ref.multinomial(lw, u))
-    np.testing.assert_array_equal(resampling.systematic_from_uniform(lw, 0.37, 20), ref.systematic(lw, 0.37, 20))
+    np.testing.assert_array_equal(
+        resampling.multinomial_from_uniforms(lw, u), ref.multinomial(np.asarray(lw), np.asarray(u))
+    )
+    np.testing.assert_array_equal(
+        resampling.systematic_from_uniform(lw, 0.37, 20), ref.systematic(np.asarray(lw), 0.37, 20)
+    )
     p = np.array([0.1, 0.0, 0.5, 0.25, 0.15])
     n = 20000
+    resample = jax.jit(resampling.resample, static_argnums=(2, 3))
     for scheme in ("multinomial", "systematic"):
         counts = np.zeros(5)
         for s in range(5):
-            idx = resampling.resample(jax.random.key(s), lw, n, scheme)
+            idx = resample(jax.random.key(s), lw, n, scheme)
             counts += np.bincount(np.asarray(idx), minlength=5)
         freq = counts / (5 * n)
         se = np.sqrt(p * (1 - p) / (5 * n))
@@ -97,14 +130,14 @@ def test_match_table_agrees_with_primitive_and_reference(setup):
     primitive `matching.log_similarity_split` in another layout, and both equal the
     NumPy reference."""
     model, gt, cam, x = setup
-    st = _state(setup, 40, 7)
+    st = _state(setup, 40, 9)
     F = model.mean.shape[0]
-    log_s = matching.log_similarity_split(
-        model, matching.window_terms(model, st.history), st.history, st.particles, 30.0
+    log_s = jax.jit(lambda m, h, p: matching.log_similarity_split(m, matching.window_terms(m, h), h, p, 30.0))(
+        model, st.history, st.particles
     )
     want = np.asarray(jax.nn.softmax(log_s, axis=-1))
     for fast in (True, False):
-        w, _ = dynamics.match_weights(model, st.history, st.particles, 30.0, fast=fast)
+        w, _ = jmatch(model, st.history, st.particles, 30.0, fast=fast)
         p = np.asarray(w[:, :F]) / np.asarray(w[:, :F]).sum(1, keepdims=True)
         np.testing.assert_allclose(p, want, rtol=1e-9, atol=1e-12)
     for n in range(3):
@@ -130,6 +163,17 @@ def test_propagate_and_filter_match_reference(setup):
     assert bool(jnp.all(posture_filter.accept(model, new, nxt, 3.0, 0)))
 
 
+@functools.partial(jax.jit, static_argnames=("unlabeled", "reduction"))
+def _likelihoods(space, parts, obs, ctx, unlabeled, reduction):
+    """eq. 5.10 on aSpace particles, and its joints form (`log_likelihood_joints`)."""
+    return (
+        likelihood.log_likelihood(space, parts, obs, ctx, 80.0, unlabeled, reduction),
+        likelihood.log_likelihood_joints(
+            likelihood.particle_joints(space, parts, ctx), obs, ctx, 80.0, unlabeled, reduction
+        ),
+    )
+
+
 @pytest.mark.parametrize("unlabeled,reduction", [(False, "sum"), (True, "sum"), (False, "mean")])
 def test_likelihood_matches_reference(setup, unlabeled, reduction):
     model, gt, cam, x = setup
@@ -142,16 +186,13 @@ def test_likelihood_matches_reference(setup, unlabeled, reduction):
         pts[7] = np.nan
         obs = Observation(points2d=jnp.asarray(pts), mask=jnp.asarray(mask))
     parts = _state(setup, 30, 6, spread=0.1).particles
-    got = likelihood.log_likelihood(model.space, parts, obs, ctx, 80.0, unlabeled, reduction)
+    got, on_joints = _likelihoods(model.space, parts, obs, ctx, unlabeled, reduction)
     want = ref.log_likelihood(model.space, np.asarray(parts), obs, ctx, 80.0, unlabeled, reduction)
     np.testing.assert_allclose(got, want, rtol=1e-10)
     # the joints form of the same likelihood (what a user part receives) agrees
-    on_joints = likelihood.log_likelihood_joints(
-        likelihood.particle_joints(model.space, parts, ctx), obs, ctx, 80.0, unlabeled, reduction
-    )
     np.testing.assert_allclose(on_joints, want, rtol=1e-9)
     if reduction == "mean":  # the mean is the sum over the 13 points seen
-        total = likelihood.log_likelihood(model.space, parts, obs, ctx, 80.0, unlabeled, "sum")
+        total, _ = _likelihoods(model.space, parts, obs, ctx, unlabeled, "sum")
         np.testing.assert_allclose(np.asarray(got) * 13, total, rtol=1e-10)
 
 
@@ -175,9 +216,13 @@ def test_weighted_mean_matches_reference():
 def test_step_equals_reference(setup, variant, resampling_):
     model = setup[0]
     N = 6
-    cfg = TrackerConfig.defaults(variant, n_particles=N, resampling=resampling_, max_rounds=12, round_fraction=0.5)
+    cfg = TrackerConfig.defaults(
+        variant, n_particles=N, resampling=resampling_, max_rounds=12, round_fraction=0.5, round_stages=1
+    )
     params = TrackerParams.defaults(k=1.0)  # tight filter: exercises the rejection rounds
-    st = _state(setup, 40, N, spread=0.05)
+    # CFG's state completed (its step is the robustness and run tests' program); the
+    # others' states left for step to complete
+    st = _state(setup, 40, N, spread=0.05, completed=cfg == CFG)
     obs, ctx = _frame(setup, 41)
     new, out = jstep(st, obs, ctx, model, cfg, params)
     phi, lw, hist, est, _, pred, hit = ref.step(st, obs, ctx, model, cfg, params)
@@ -191,17 +236,23 @@ def test_step_equals_reference(setup, variant, resampling_):
         assert float(out.draws_per_accept) > 1.0  # some predictions were rejected and redrawn
 
 
+#: frames whose step the eq. 5.7 tests check (6 particles each: 36 accepted predictions)
+EQ57_FRAMES = (50, 53, 56, 59, 62, 65)
+
+
 def test_accepted_predictions_satisfy_eq_5_7(setup):
+    """Every accepted prediction (k=2, the bound never reached) lies inside the eq. 5.7
+    bounds of some successor ψ̄_{i+1}: 36 predictions, six frames of CFG's step."""
     model = setup[0]
-    cfg = TrackerConfig.defaults("pft", n_particles=32)  # the config of the NaN tests: one compilation
     params = TrackerParams.defaults(k=2.0)
-    st = _state(setup, 50, 32, spread=0.02)
-    obs, ctx = _frame(setup, 51)
-    new, out = jstep(st, obs, ctx, model, cfg, params)
-    assert float(out.hit_bound) == 0.0
     mean, sigma = np.asarray(model.mean), np.asarray(model.sigma)
-    dev = np.abs(np.asarray(new.particles)[:, None, :3] - mean[None, :, :3]) < 2.0 * sigma[None, :, :3]
-    assert np.all(dev.all(-1).any(-1))  # each lies inside the bounds of some successor ψ̄_{i+1}
+    for t in EQ57_FRAMES:
+        st = _state(setup, t, 6, key=t, spread=0.02, completed=True)
+        obs, ctx = _frame(setup, t + 1)
+        new, out = jstep(st, obs, ctx, model, CFG, params)
+        assert float(out.hit_bound) == 0.0
+        dev = np.abs(np.asarray(new.particles)[:, None, :3] - mean[None, :, :3]) < 2.0 * sigma[None, :, :3]
+        assert np.all(dev.all(-1).any(-1)), t  # each lies inside the bounds of some successor ψ̄_{i+1}
 
 
 # ----------------------------------------------------------------------------- robustness
@@ -215,12 +266,11 @@ def _finite(tree):
 
 def test_no_nan_when_every_prediction_is_rejected(setup):
     model = setup[0]
-    cfg = TrackerConfig.defaults("pft", n_particles=32)
-    st = _state(setup, 40, 32)
+    st = _state(setup, 40, 6, completed=True)
     obs, ctx = _frame(setup, 41)
-    new, out = jstep(st, obs, ctx, model, cfg, TrackerParams.defaults(k=1e-9))
+    new, out = jstep(st, obs, ctx, model, CFG, TrackerParams.defaults(k=1e-9))
     assert float(out.hit_bound) == 1.0
-    assert float(out.draws_per_accept) == pytest.approx(32 * cfg.max_rounds)
+    assert float(out.draws_per_accept) == pytest.approx(6 * CFG.max_rounds)
     assert _finite(new.particles) and _finite(out)
 
 
@@ -229,10 +279,9 @@ def test_no_nan_when_nothing_is_observed(setup):
     flagged as unobserved (`StepOutput.observed`); an observed frame is not."""
     model = setup[0]
     obs, ctx = _frame(setup, 41)
-    st = _state(setup, 40, 32)
-    cfg = TrackerConfig.defaults("pft", n_particles=32)
+    st, cfg = _state(setup, 40, 6, completed=True), CFG
     new, out = jstep(st, obs._replace(mask=jnp.zeros(15, bool)), ctx, model, cfg, TrackerParams.defaults())
-    assert float(out.log_lik) == 0.0 and float(out.ess) == pytest.approx(32.0)
+    assert float(out.log_lik) == 0.0 and float(out.ess) == pytest.approx(6.0)
     assert _finite(out) and _finite(new.log_weights)
     assert not bool(out.observed)
     _, seen = jstep(st, obs, ctx, model, cfg, TrackerParams.defaults())
@@ -246,8 +295,7 @@ def test_no_nan_when_nothing_is_observed(setup):
 def test_no_nan_with_nan_observations(setup):
     model = setup[0]
     obs, ctx = _frame(setup, 41)
-    st = _state(setup, 40, 32)
-    cfg = TrackerConfig.defaults("pft", n_particles=32)
+    st, cfg = _state(setup, 40, 6, completed=True), CFG
     nan_obs = obs._replace(points2d=obs.points2d.at[3].set(jnp.nan))
     new, out = jstep(st, nan_obs, ctx, model, cfg, TrackerParams.defaults())
     ref_new, ref_out = jstep(
@@ -263,17 +311,13 @@ def test_no_nan_with_nan_observations(setup):
 def test_no_nan_when_weights_underflow(setup):
     model = setup[0]
     obs, ctx = _frame(setup, 41)
-    st = _state(setup, 40, 32)
+    st = _state(setup, 40, 6, completed=True)
     for gamma in (1e6, 1e300):
-        new, out = jstep(
-            st, obs, ctx, model, TrackerConfig.defaults("pft", n_particles=32), TrackerParams.defaults(gamma=gamma)
-        )
+        new, out = jstep(st, obs, ctx, model, CFG, TrackerParams.defaults(gamma=gamma))
         assert _finite(out.estimate) and _finite(out.joints) and _finite(out.ess)
-        assert 1.0 <= float(out.ess) <= 32.0
-    new, out = jstep(
-        st, obs, ctx, model, TrackerConfig.defaults("pft", n_particles=32), TrackerParams.defaults(gamma=jnp.inf)
-    )  # every weight −inf
-    assert _finite(out.estimate) and float(out.ess) == pytest.approx(32.0)
+        assert 1.0 <= float(out.ess) <= 6.0
+    new, out = jstep(st, obs, ctx, model, CFG, TrackerParams.defaults(gamma=jnp.inf))  # every weight −inf
+    assert _finite(out.estimate) and float(out.ess) == pytest.approx(6.0)
 
 
 # ----------------------------------------------------------------------------- compilation, batching, accuracy
@@ -281,42 +325,42 @@ def test_no_nan_when_weights_underflow(setup):
 
 def test_n_is_static_one_compilation_per_n(setup):
     """track_sequence's compiled batch is reused for new params and keys; a new N
-    compiles once."""
+    compiles once.  (Its programs are the padding and accuracy tests': CFG and WALK,
+    which differ in N only, on the walk's sequence and runs.)"""
     model, gt, cam, x = setup
+    batch.default_batch.clear_cache()  # count from none, whatever this process traced before
     before = batch.trace_count()
-    for N in (8, 8, 16):
-        for seed in (0, 1):
-            cfg = TrackerConfig.defaults("npft", n_particles=N)
-            res = tracker.track_sequence(
-                jax.random.key(seed),
-                model,
-                gt[: D + 5],
-                "lateral",
-                None,
-                cfg,
-                TrackerParams.defaults(gamma=80.0 + seed),
-                runs=2,
-            )
-            assert res.estimates.shape == (2, 5, x.shape[1])
+    for N, seed in ((6, 0), (6, 1), (200, 0), (6, 2)):
+        res = tracker.track_sequence(
+            jax.random.key(seed),
+            model,
+            gt[:SEQ],
+            "lateral",
+            None,
+            CFG.replace(n_particles=N),
+            TrackerParams.defaults(gamma=80.0 + seed),
+            runs=RUNS,
+        )
+        assert res.estimates.shape == (RUNS, SEQ - D, x.shape[1])
     assert batch.trace_count() - before == 2
 
 
 def test_run_is_a_scan_of_step_and_batches(setup):
-    """run(state, …) equals a Python loop of step; run_batch equals single runs, over
-    keys and over stacked sequences."""
+    """run(state, …) equals a Python loop of step; run_batch (as track_sequence calls it,
+    `batch.batch_outputs`) equals single runs, over keys and over stacked sequences.
+    64 tracked frames, CFG, RUNS runs: the batch over keys is the program track_sequence
+    runs on the walk's sequence (padded to 64 frames)."""
     model, gt, cam, x = setup
-    T = 5
-    obs = tracker.observe(cam, gt[D : D + T])
-    ctxs = tracker.make_contexts(cam, gt[D : D + T, 0], body.limb_lengths(gt))
-    cfg = TrackerConfig.defaults("pft", n_particles=8, max_rounds=4)
     p = TrackerParams.defaults(k=1.5)
-    trk = tracker.build(model, cfg, p)
-    state0 = trk.init(jax.random.key(7), x[:D])
-    final, outs = jax.jit(trk.run)(state0, obs, ctxs)
-    step = jax.jit(trk.step)
+    inputs = sequence.protocol(jax.random.key(3), model, gt[: D + T64], "lateral", None, CFG, p, runs=RUNS)
+    obs, ctxs, keys = inputs.observations, inputs.contexts, inputs.keys
+    T = obs.mask.shape[0]
+    trk = tracker.build(model, CFG, p)
+    state0 = trk.init(jax.random.key(7), inputs.initial_postures)
+    final, outs = jrun(state0, obs, ctxs, model, CFG, p)
     st = state0
     for t in range(T):
-        st, out = step(st, *(jax.tree_util.tree_map(lambda a: a[t], v) for v in (obs, ctxs)))
+        st, out = jstep(st, *(jax.tree_util.tree_map(lambda a: a[t], v) for v in (obs, ctxs)), model, CFG, p)
         for f in out._fields:
             np.testing.assert_allclose(getattr(outs, f)[t], getattr(out, f), rtol=1e-12, atol=1e-12, err_msg=f)
     for a, b in zip(jax.tree_util.tree_leaves(final), jax.tree_util.tree_leaves(st)):
@@ -324,39 +368,48 @@ def test_run_is_a_scan_of_step_and_batches(setup):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
     assert float(outs.draws_per_accept.mean()) > 1.0  # rejections happened
 
-    keys = jax.random.split(jax.random.key(3), 3)
-    _, bouts = jax.jit(trk.run_batch)(keys, x[:D], obs, ctxs)
-    assert bouts.joints.shape == (3, T, 15, 3)
-    _, single = jax.jit(trk.run)(trk.init(keys[1], x[:D]), obs, ctxs)
+    bouts = batch.batch_outputs(keys, model, p, inputs.initial_postures, obs, ctxs, CFG)
+    assert bouts.joints.shape == (RUNS, T, 15, 3)
+    _, single = jrun(trk.init(keys[1], inputs.initial_postures), obs, ctxs, model, CFG, p)
     np.testing.assert_allclose(bouts.estimate[1], single.estimate, atol=1e-9)
-    stack = lambda t: jax.tree_util.tree_map(lambda a: jnp.stack([a] * 3), t)
-    _, bouts2 = jax.jit(functools.partial(trk.run_batch, batch_sequences=True))(
-        keys, stack(x[:D]), stack(obs), stack(ctxs)
+    stack = lambda t: jax.tree_util.tree_map(lambda a: jnp.stack([a] * RUNS), t)
+    bouts2 = batch.batch_outputs(
+        keys, model, p, stack(inputs.initial_postures), stack(obs), stack(ctxs), CFG, batch_sequences=True
     )
     np.testing.assert_allclose(bouts2.estimate, bouts.estimate, atol=1e-9)
 
 
 def test_accepted_predictions_lie_in_their_matched_band(setup):
-    """eq. 5.7 for the window each particle was matched to (state.aux['window'])."""
+    """eq. 5.7 for the window each particle was matched to (state.aux['window']), and
+    those windows are the reference's; the steps of the eq. 5.7 test (EQ57_FRAMES),
+    where some predictions are rejected and redrawn."""
     model = setup[0]
-    cfg = TrackerConfig.defaults("pft", n_particles=32)
     params = TrackerParams.defaults(k=2.0)
-    st = _state(setup, 50, 32, spread=0.02)
-    obs, ctx = _frame(setup, 51)
-    new, out = jstep(st, obs, ctx, model, cfg, params)
-    assert float(out.hit_bound) == 0.0 and float(out.draws_per_accept) > 1.0
-    nxt = np.asarray(new.aux["window"])
     mean, sigma = np.asarray(model.mean), np.asarray(model.sigma)
-    dev = np.abs(np.asarray(new.particles)[:, :3] - mean[nxt, :3])
-    assert np.all(dev < 2.0 * sigma[nxt, :3])
-    # and the matched windows are the reference's
-    ref_nxt = ref.step(st, obs, ctx, model, cfg, params, return_windows=True)[-1]
-    np.testing.assert_array_equal(nxt, ref_nxt)
+    draws = []
+    for t in EQ57_FRAMES:
+        st = _state(setup, t, 6, key=t, spread=0.02, completed=True)
+        obs, ctx = _frame(setup, t + 1)
+        new, out = jstep(st, obs, ctx, model, CFG, params)
+        assert float(out.hit_bound) == 0.0
+        draws.append(float(out.draws_per_accept))
+        nxt = np.asarray(new.aux["window"])
+        dev = np.abs(np.asarray(new.particles)[:, :3] - mean[nxt, :3])
+        assert np.all(dev < 2.0 * sigma[nxt, :3]), t
+        # and the matched windows are the reference's
+        ref_nxt = ref.step(st, obs, ctx, model, CFG, params, return_windows=True)[-1]
+        np.testing.assert_array_equal(nxt, ref_nxt)
+    assert max(draws) > 1.0, draws  # rejected predictions were redrawn
 
 
 def test_tracking_synthetic_walk_is_accurate_and_pft_beats_generic(setup):
+    """200 particles, 3 runs, 60 frames of the held-out trial.  The PFT (WALK) redraws in
+    one static stage (round_stages=1: the same in distribution as the default 3, a
+    smaller program) and its bound of 12 rounds is never reached (asserted), so its
+    runs are those of redrawing until accepted (the default bound of 100 gives the same
+    numbers)."""
     model, gt, cam, x = setup
-    seq = gt[:70]
+    seq = gt[:SEQ]
     errs = {}
     for variant, joints in (("pft", None), ("pft", "3"), ("generic", "3")):
         ids = None if joints is None else body.JOINT_SETS[joints]
@@ -366,13 +419,15 @@ def test_tracking_synthetic_walk_is_accurate_and_pft_beats_generic(setup):
             seq,
             "lateral",
             ids,
-            TrackerConfig.defaults(variant, n_particles=200),
+            WALK if variant == "pft" else TrackerConfig.defaults(variant, n_particles=200),
             TrackerParams.defaults(),
-            runs=3,
+            runs=RUNS,
         )
         assert res.errors.shape == (3, 60) and np.all(np.isfinite(res.errors))
+        assert float(np.max(res.outputs.hit_bound)) == 0.0
         errs[variant, joints] = res.summary.mean
-    assert errs["pft", None] < 10.0, errs  # measured 6.4 mm; from 3 joints PFT 9.0, generic 30.8 mm
+    # measured 6.2 mm (6.2-6.4 for keys 0-3); from 3 joints PFT 8.7, generic 30.8 mm
+    assert errs["pft", None] < 10.0, errs
     # from 3 joints the learnt prior is what fills in the rest of the body
     assert errs["pft", "3"] <= errs["generic", "3"], errs
 
@@ -418,7 +473,7 @@ def test_block_sampling_is_the_inverse_cdf(setup):
     model, gt, cam, x = setup
     st = _state(setup, 40, 9)
     F = model.mean.shape[0]
-    w, bcum = dynamics.match_weights(model, st.history, st.particles, 30.0)
+    w, bcum = jmatch(model, st.history, st.particles, 30.0)
     w = np.asarray(w).copy()
     w[8] = 0.0
     w[8, 20:23] = [0.2, 0.0, 0.5]  # mass in one block only
@@ -426,7 +481,8 @@ def test_block_sampling_is_the_inverse_cdf(setup):
     bcum = np.stack([w.reshape(9, -1, 16).sum(-1).cumsum(-1)[r] for r in range(9)])
     rows = np.random.default_rng(0).integers(0, 9, 4000)
     u = np.asarray(jax.random.uniform(jax.random.key(3), (4000,)))
-    got = np.asarray(dynamics.sample_weights(jnp.asarray(w), jnp.asarray(bcum), jnp.asarray(rows), jnp.asarray(u), F))
+    sample = jax.jit(dynamics.sample_weights, static_argnums=4)
+    got = np.asarray(sample(jnp.asarray(w), jnp.asarray(bcum), jnp.asarray(rows), jnp.asarray(u), F))
     for r, uu, g in zip(rows, u, got):
         want = int(np.floor(uu * F)) if r == 7 else ref.sample_index(w[r, :F], uu)
         assert g == want, (r, uu, g, want)
@@ -436,12 +492,12 @@ def test_block_sampling_is_the_inverse_cdf(setup):
 def test_batched_match_weights_equal_unbatched(setup):
     """The flat batching rule of the match table (R runs at once) gives each run's table."""
     model, gt, cam, x = setup
-    states = [_state(setup, 30 + 5 * r, 6, key=r) for r in range(3)]
+    states = [_state(setup, 30 + 5 * r, 9, key=r) for r in range(3)]
     hist = jnp.stack([s.history for s in states])
     parts = jnp.stack([s.particles for s in states])
-    wb, cb = jax.vmap(lambda h, p: dynamics.match_weights(model, h, p, 30.0))(hist, parts)
+    wb, cb = jax.jit(jax.vmap(dynamics.match_weights, in_axes=(None, 0, 0, None)))(model, hist, parts, 30.0)
     for r in range(3):
-        w1, c1 = dynamics.match_weights(model, hist[r], parts[r], 30.0)
+        w1, c1 = jmatch(model, hist[r], parts[r], 30.0)
         np.testing.assert_allclose(wb[r], w1, rtol=1e-10, atol=1e-14)
         np.testing.assert_allclose(cb[r], c1, rtol=1e-10, atol=1e-14)
 
@@ -449,17 +505,29 @@ def test_batched_match_weights_equal_unbatched(setup):
 def test_padded_frames_leave_the_real_frames_unchanged(setup):
     """track_sequence pads a sequence to a multiple of PAD_FRAMES unobserved frames (one
     compiled program for nearby lengths): the filter is causal, so the real frames'
-    outputs equal those of the unpadded run exactly."""
+    outputs are exactly those of a run without the padded frames, and so of a run that
+    goes on past them: here the same 60 frames followed by 4 real ones (protocol's
+    camera and limb lengths), 64 frames tracked unpadded by the same compiled program
+    (CFG's, which the compilation and batching tests compile too)."""
     model, gt, cam, x = setup
-    g = gt[: 10 + 45]  # 45 tracked frames: padded to 64
-    config, params = TrackerConfig.defaults("pft", n_particles=64), TrackerParams.defaults()
-    p = sequence.protocol(jax.random.PRNGKey(3), model, g, "lateral", body.JOINT_SETS["3"], config, params, runs=2)
+    g = gt[:SEQ]  # 60 tracked frames: padded to 64
+    config, params, ids = CFG, TrackerParams.defaults(), body.JOINT_SETS["3"]
+    p = sequence.protocol(jax.random.key(3), model, g, "lateral", ids, config, params, runs=RUNS)
     obs, ctxs = observations.pad_frames(p.observations, p.contexts)
-    assert obs.mask.shape[0] == 64 and not np.asarray(obs.mask[45:]).any()
-    plain = batch.batch_outputs(p.keys, model, params, p.initial_postures, p.observations, p.contexts, config)
-    res = tracker.track_sequence(
-        jax.random.PRNGKey(3), model, g, "lateral", body.JOINT_SETS["3"], config, params, runs=2
+    assert obs.mask.shape[0] == T64 and not np.asarray(obs.mask[60:]).any()
+    later = gt[SEQ : D + T64]
+    more = (
+        observations.observe(p.camera, later, ids),
+        observations.make_contexts(p.camera, later[:, body.PELVIS], p.contexts.lengths[0]),
     )
-    assert res.joints.shape[1] == 45
-    np.testing.assert_array_equal(res.joints, np.asarray(plain.joints))
-    np.testing.assert_array_equal(res.outputs.log_lik, np.asarray(plain.log_lik))
+    obs64, ctx64 = (
+        jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), real, extra)
+        for real, extra in zip((p.observations, p.contexts), more)
+    )
+    assert bool(obs64.mask[60:].any())  # the 4 later frames are observed
+    full = batch.batch_outputs(p.keys, model, params, p.initial_postures, obs64, ctx64, config)
+    res = tracker.track_sequence(jax.random.key(3), model, g, "lateral", ids, config, params, runs=RUNS)
+    assert res.joints.shape[1] == 60
+    np.testing.assert_array_equal(res.joints, np.asarray(full.joints[:, :60]))
+    np.testing.assert_array_equal(res.outputs.log_lik, np.asarray(full.log_lik[:, :60]))
+    assert not np.allclose(full.log_lik[:, 60:], 0.0)  # what the padded frames would not give
