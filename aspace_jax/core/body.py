@@ -11,6 +11,7 @@ pelvis and every other joint hangs off a parent already placed.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -99,6 +100,7 @@ def limb_vectors(joints):
     return joints[..., LIMB_END, :] - joints[..., LIMB_START, :]
 
 
+@jax.jit
 def directions(joints):
     """Direction cosines of the 12 limbs (eq. 3.1-3.3).  joints (…,15,3) -> ψ (…,36).
 
@@ -118,6 +120,7 @@ def limb_lengths(joints):
     return n.reshape((-1, N_LIMBS)).mean(axis=0)
 
 
+@jax.jit
 def normalise_limbs(psi):
     """Rescale each limb's 3-vector of ψ to unit norm (§5.4).  psi (…,36) -> (…,36)."""
     psi = jnp.asarray(psi)

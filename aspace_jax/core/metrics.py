@@ -11,6 +11,7 @@ import numpy as np
 from aspace_jax.core import body
 
 
+@jax.jit
 def joint_error_mm(est, gt):
     """Mean over the joints of the 3D Euclidean distance, in mm (eq. 6.1).
 

@@ -5,6 +5,8 @@ truth, and the padding that lets sequences of nearby lengths share one compiled 
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -14,6 +16,7 @@ from aspace_jax.core import camera as camera_mod
 from aspace_jax.tracker.state import Context, Observation
 
 
+@jax.jit
 def make_contexts(camera: camera_mod.Camera, roots, lengths):
     """Contexts for T frames: a fixed camera and limb lengths, per-frame roots (T,3)."""
     roots = jnp.asarray(roots)
@@ -53,6 +56,7 @@ def observe(
 PAD_FRAMES = 32
 
 
+@partial(jax.jit, static_argnames=("multiple",))
 def pad_frames(observations: Observation, contexts: Context, multiple: int = PAD_FRAMES):
     """Observations and contexts (leading T axis) padded at the end to a multiple of
     ``multiple`` frames: unobserved frames (mask False) with the last frame's context.

@@ -6,6 +6,7 @@ the default tracker (`batch.batch_outputs`) and `track_result` scores the runs.
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -243,4 +244,11 @@ def track_sequence(
     T = p.observations.mask.shape[0]
     obs, ctxs = observations_mod.pad_frames(p.observations, p.contexts)
     outs = batch.batch_outputs(p.keys, model, params, p.initial_postures, obs, ctxs, config, devices=devices)
-    return track_result(p, jax.tree_util.tree_map(lambda a: a[:, :T], outs))
+    return track_result(p, _real_frames(outs, T))
+
+
+@partial(jax.jit, static_argnums=1)
+def _real_frames(outs, T: int):
+    """The first T frames of each (R,T',…) output, in one program (slicing each leaf
+    eagerly compiles one program per leaf and shape)."""
+    return jax.tree_util.tree_map(lambda a: a[:, :T], outs)

@@ -8,8 +8,9 @@ one model shared with tests/tuning/test_learn.py and test_tracker (`synthetic_ca
 Every differentiable-mode run and gradient of the file (four reverse-mode gradients,
 the forward runs, the fast run they are compared with) is ONE compiled program
 (`derived`): XLA's fixed costs are paid once and the gradients' identical forward
-parts compiled once, about half the compilation of the pieces compiled apart.  The main tracker is compiled once per config (`_main_tracker_runs`; CFG1's
-also reused by run_refined and test_learn's compare_params test).  Everything is
+parts compiled once, about half the compilation of the pieces compiled apart.  The
+main tracker is compiled once per config (`_main_tracker_runs`; CFG1's also reused by
+run_refined and test_learn's compare_params test).  Everything is
 float64 (conftest): the FD check needs it, and one dtype lets test_learn reuse these
 compilations.
 """
