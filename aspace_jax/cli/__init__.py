@@ -22,6 +22,7 @@ COMMANDS = (
     "train",
     "gait_id",
     "gait",
+    "view",
     "track",
     "recognise",
     "fit_params",

@@ -12,9 +12,11 @@ from pathlib import Path
 
 from aspace_jax.cli import aspace_cmd, train
 from aspace_jax.cli._common import add_shared_args, particle_warning, print_json, table, warn
+from aspace_jax.core import body
 from aspace_jax.core.files import atomic_folder
 from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.evaluation.sequence_report import track_report
+from aspace_jax.plots import animation
 from aspace_jax.plots import figures as plots
 from aspace_jax.prior.training import aspace_report, train_report
 
@@ -114,10 +116,11 @@ def tracking_step(args, work: Path, model, real: bool) -> dict:
         f"\n== 3. tracking the held-out sequence {seq.name} ({seq.trial}, {seq.cycles} cycles, "
         f"{len(seq.joints)} frames) from head, left wrist and left heel, frontal view =="
     )
-    rows, results = [], {}
+    rows, results, full_pft = [], {}, None
     for variant in ("pft", "npft"):
         res, full = track_report(model, seq, "frontal", "3", variant, args.particles, args.runs, args.seed)
         results[variant] = res
+        full_pft = full if variant == "pft" else full_pft
         keys = ("mean_mm", "max_mm", "min_mm", "std_mm", "estimate_std_mm", "draws_per_accept", "ms_per_frame")
         rows.append([variant.upper()] + [res[k] for k in keys])
         plots.tracking_figure(
@@ -126,6 +129,10 @@ def tracking_step(args, work: Path, model, real: bool) -> dict:
             work / f"track_{variant}.png",
             title=f"{seq.name}: {variant.upper()}, frontal view, 3 joints, N={args.particles}",
         )
+    # the PFT's first run as an animation over the truth and the three joints it saw
+    animation.animate_tracked(
+        work / "track_pft.gif", full_pft, seq.joints, seq.fps, body.JOINT_SETS["3"], title=f"{seq.name}, PFT"
+    )
     head = ["tracker", "mean mm", "max mm", "min mm", "std mm", "std estimate mm", "predictions/accepted"]
     print(table(rows, head + [f"ms/frame ({args.runs} runs)"]))
     if real:

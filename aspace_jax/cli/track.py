@@ -178,6 +178,7 @@ def check_args(args) -> None:
         (args.bvh, "--bvh"),
         (args.camera, "--camera"),
         (args.gait, "--gait"),
+        (args.animate, "--animate"),
     )
     for value, option in given:
         if value:

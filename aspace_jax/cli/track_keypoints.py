@@ -4,6 +4,7 @@ ground truth (`aspace_jax.world`)."""
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -15,6 +16,7 @@ from aspace_jax.core import camera as camera_mod
 from aspace_jax.evaluation import gait_report
 from aspace_jax.io import keypoints
 from aspace_jax.io.mocap.bvh_write import write_bvh
+from aspace_jax.plots import animation
 from aspace_jax.plots import world as plots_world
 from aspace_jax.prior import frame_rate, model_file
 from aspace_jax.tracker import TrackerConfig, TrackerParams
@@ -62,6 +64,12 @@ def add_args(p) -> None:
     g.add_argument("--csv", metavar="CSV", default=None, help="also the joints as frame,joint,x,y,z CSV")
     g.add_argument("--bvh", metavar="BVH", default=None, help="also the 15-joint skeleton as BVH")
     g.add_argument(
+        "--animate",
+        metavar="GIF",
+        default=None,
+        help="also an animated GIF of the motion found over the keypoints (as 'aspace-jax view' draws it)",
+    )
+    g.add_argument(
         "--gait",
         action="store_true",
         help="also the gait parameters of the motion found (as 'aspace-jax gait' gives them)",
@@ -82,7 +90,9 @@ def check_args(args) -> None:
         raise ValueError(f"--min-confidence: expected a value in [0, 1), got {args.min_confidence}")
     if min(args.image_size) <= 0:
         raise ValueError(f"--image-size: expected positive pixels, got {args.image_size}")
-    for value, option in ((args.csv, "--csv"), (args.bvh, "--bvh")):
+    if args.animate and Path(args.animate).suffix.lower() != ".gif":
+        raise ValueError(f"--animate: expected a .gif file, got {args.animate}")
+    for value, option in ((args.csv, "--csv"), (args.bvh, "--bvh"), (args.animate, "--animate")):
         if value:
             check_output(value, option=option, force=args.force)
 
@@ -163,8 +173,9 @@ def track_with_progress(args, model, kp, spec, rates):
 
 
 def write_outputs(args, res, kp, spec, rates) -> None:
-    """The motion as JSON (-o, with the command's settings), and with --csv, --bvh and
-    --plot the joints as CSV, the skeleton as BVH and the figure of the 2D fit."""
+    """The motion as JSON (-o, with the command's settings), and with --csv, --bvh,
+    --plot and --animate the joints as CSV, the skeleton as BVH, the figure of the 2D
+    fit and the animation over the keypoints."""
     extra = {
         "keypoints": str(args.keypoints),
         "model": str(args.model),
@@ -183,6 +194,16 @@ def write_outputs(args, res, kp, spec, rates) -> None:
         write_bvh(args.bvh, res.joints, args.fps, rigid=True)
     if args.plot:
         plots_world.keypoint_figure(res, kp, spec, args.plot)
+    if args.animate:
+        animation.animate(
+            args.animate,
+            res.joints,
+            args.fps,
+            keypoints=kp.points,
+            camera=spec.camera,
+            fy_over_fx=float(spec.fy_over_fx),
+            title=Path(args.keypoints).stem,
+        )
 
 
 def motion_summary(args, res, T: int) -> dict:

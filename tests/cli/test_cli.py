@@ -25,6 +25,7 @@ COMMANDS = {
     "train",
     "gait-id",
     "gait",
+    "view",
     "track",
     "recognise",
     "fit-params",
@@ -600,6 +601,14 @@ def test_demo_without_data_says_how_to_get_it(tmp_path, monkeypatch, capsys):
     out = capsys.readouterr().out
     assert "--data DIR" in out and "ASPACE_DATA" in out
     assert "synthetic-walker results" in out and "thesis Table 6.3 (frontal" not in out
+    # the PFT's run as an animation: frames that move
+    from PIL import Image
+
+    gif = Image.open(tmp_path / "demo" / "track_pft.gif")
+    assert gif.n_frames > 20
+    first = np.asarray(gif.convert("RGB"))
+    gif.seek(gif.n_frames - 1)
+    assert np.abs(np.asarray(gif.convert("RGB")).astype(int) - first).sum() > 0
 
 
 # ----------------------------------------------------------------------------- overwrite policy

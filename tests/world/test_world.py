@@ -397,7 +397,14 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, fast_walker, tmp_path, capsys
     # a COCO file and the CSV of what it holds (pelvis and neck re-derived from the hips
     # and shoulders) give the same motion
     keypoints.write_csv(tmp_path / "coco.csv", keypoints.read(tmp_path / "kp.json"))
-    assert cli("--keypoints", tmp_path / "kp.json", "-o", tmp_path / "coco.json")[0] == 0
+    assert (
+        cli("--keypoints", tmp_path / "kp.json", "-o", tmp_path / "coco.json", "--animate", tmp_path / "c.gif")[0] == 0
+    )
+    # the animation over the keypoints: every second frame at 30 fps (`animation.MAX_GIF_FPS`)
+    from PIL import Image
+
+    gif = Image.open(tmp_path / "c.gif")
+    assert gif.n_frames == (len(truth) + 1) // 2 and gif.info["duration"] == 70
     assert cli("--keypoints", tmp_path / "coco.csv", "-o", tmp_path / "coco_csv.json")[0] == 0
     a, b = (np.asarray(json.loads((tmp_path / f).read_text())["joints"]) for f in ("coco.json", "coco_csv.json"))
     assert {r for r in json.loads((tmp_path / "coco.json").read_text())["rate"] if r is not None} == {1.0}

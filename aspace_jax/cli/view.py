@@ -1,0 +1,102 @@
+"""``aspace-jax view MOTION -o OUT.gif``: an animated GIF of a tracked motion (the JSON
+of ``track --keypoints -o``) or a motion-capture file (`plots.animation.animate`): the
+skeleton in 3D over its ground path, with ``--keypoints``/``--camera`` the 2D keypoints
+and the reprojected estimate, with ``--truth`` a ground truth and the per-frame error."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from aspace_jax.cli import gait as gait_cmd
+from aspace_jax.cli._common import add_motion_args, add_shared_args, emit, warn
+from aspace_jax.core import camera as camera_mod
+from aspace_jax.io import keypoints as kp_mod
+from aspace_jax.io.mocap import frames as frames_mod
+from aspace_jax.plots import animation
+
+#: the output formats `view` writes
+FORMATS = (".gif",)
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "view",
+        help="an animated GIF of a tracked motion or a motion file: the skeleton in 3D, the keypoints and "
+        "the reprojected estimate, the truth and the per-frame error",
+    )
+    p.add_argument(
+        "motion",
+        metavar="MOTION",
+        help="a tracked motion (.json of 'track --keypoints -o'), a motion file (.amc, .bvh, .trc, .c3d), "
+        "a CMU trial id (16_16) or a test sequence (S1: its trial)",
+    )
+    add_motion_args(p.add_argument_group("motion file (as for 'aspace-jax info')"))
+    add_shared_args(p, output=("OUT.gif", "the animation (.gif)"))
+    p.add_argument("--truth", metavar="MOTION", default=None, help="a ground truth in the motion's world frame")
+    p.add_argument("--keypoints", metavar="FILE", default=None, help="the 2D keypoints the motion was tracked from")
+    p.add_argument("--camera", metavar="TOML", default=None, help="the camera of --keypoints (required with it)")
+    p.add_argument("--every", type=int, default=1, help="show every N-th frame (default 1)")
+    p.set_defaults(func=run)
+
+
+def check_args(args) -> None:
+    """Refuse bad options before any work (ValueError naming the option)."""
+    if Path(args.output).suffix.lower() not in FORMATS:
+        raise ValueError(f"-o: expected an output ending in {', '.join(FORMATS)}, got {args.output}")
+    if args.every < 1:
+        raise ValueError(f"--every: expected a whole number >= 1, got {args.every}")
+    if (args.keypoints is None) != (args.camera is None):
+        raise ValueError("--keypoints and --camera: give both (the camera reprojects the estimate) or neither")
+
+
+def read_truth(args, motion):
+    """The --truth motion at the motion's frame rate (linear in time) and length: T×15×3,
+    NaN where it is shorter; a warning when the lengths differ by more than a frame."""
+    truth = gait_cmd.read_motion(argparse.Namespace(**{**vars(args), "motion": args.truth}))
+    G = truth.joints if truth.fps == motion.fps else frames_mod.resample(truth.joints, truth.fps, motion.fps)
+    T = motion.joints.shape[0]
+    n = min(T, G.shape[0])
+    if abs(G.shape[0] - T) > 1:
+        warn(args, f"--truth: {G.shape[0]} frames at {motion.fps:g} fps against the motion's {T}: compared over {n}")
+    out = np.full(motion.joints.shape, np.nan)
+    out[:n] = G[:n]
+    return out
+
+
+def run(args) -> int:
+    check_args(args)
+    motion = gait_cmd.read_motion(args)
+    T = motion.joints.shape[0]
+    truth = read_truth(args, motion) if args.truth else None
+    kp = spec = None
+    if args.keypoints:
+        kp = kp_mod.read(args.keypoints)
+        if kp.points.shape[0] != T:
+            raise ValueError(f"{args.keypoints}: {kp.points.shape[0]} frames of keypoints against the motion's {T}")
+        spec = camera_mod.load_toml(args.camera)
+    a = animation.animate(
+        args.output,
+        motion.joints,
+        motion.fps,
+        truth=truth,
+        keypoints=None if kp is None else kp.points,
+        camera=None if spec is None else spec.camera,
+        fy_over_fx=1.0 if spec is None else float(spec.fy_over_fx),
+        every=args.every,
+        title=motion.name,
+    )
+    summary = {
+        "motion": motion.source,
+        "output": str(args.output),
+        "frames": int(len(a.frames)),
+        "gif_fps": a.fps,
+        "mean_error_mm": None if a.error_mm is None else float(np.nanmean(a.error_mm)),
+    }
+    text = f"view: {args.output}: {len(a.frames)} of {T} frames at {a.fps:g} fps" + (
+        "" if a.error_mm is None else f", mean error {summary['mean_error_mm']:.1f} mm (root-relative)"
+    )
+    emit(args, summary, text)
+    return 0
