@@ -220,7 +220,9 @@ def _assemble(model, begin: _Begin, out) -> WorldTrack:
     return WorldTrack(
         joints=joints,
         root=joints[:, body.PELVIS],
-        heading=jnp.concatenate([jnp.full((d,), search.heading), theta]),
+        # the search's heading in the filter's range (arctan2's [−π, π]): the grid it
+        # searched is [0, 2π)
+        heading=jnp.concatenate([jnp.full((d,), jnp.arctan2(jnp.sin(search.heading), jnp.cos(search.heading))), theta]),
         estimate=jnp.concatenate([begin.postures, est]),
         log_lik=jnp.concatenate([nan, ll]),
         ess=jnp.concatenate([nan, ess]),

@@ -211,6 +211,10 @@ def test_tracks_a_held_out_walker_with_nothing_but_the_camera(walk_model, fast_w
         chunk_frames=fast_walker["chunk"],
     )
     assert res.joints.shape == truth.shape and np.all(np.isfinite(res.joints))
+    # one range for the heading, the search's frames (its grid is [0, 2π)) and the filter's
+    h0 = float(res.search.heading)
+    np.testing.assert_allclose(res.heading[: fast_walker["d"]], np.arctan2(np.sin(h0), np.cos(h0)), atol=1e-12)
+    assert np.all(np.abs(res.heading) <= np.pi)
     rel = lambda X: X - X[:, body.PELVIS : body.PELVIS + 1]  # noqa: E731
     mpjpe = 1000 * np.linalg.norm(rel(res.joints) - rel(truth), axis=-1).mean()
     pelvis = 1000 * np.linalg.norm(res.root - truth[:, body.PELVIS], axis=-1).mean()
