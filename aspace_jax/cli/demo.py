@@ -16,7 +16,7 @@ from aspace_jax.core import body
 from aspace_jax.core.files import atomic_folder
 from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.evaluation.sequence_report import track_report
-from aspace_jax.plots import animation
+from aspace_jax.plots import animation, html_viewer
 from aspace_jax.plots import figures as plots
 from aspace_jax.prior.training import aspace_report, train_report
 
@@ -132,6 +132,14 @@ def tracking_step(args, work: Path, model, real: bool) -> dict:
     # the PFT's first run as an animation over the truth and the three joints it saw
     animation.animate_tracked(
         work / "track_pft.gif", full_pft, seq.joints, seq.fps, body.JOINT_SETS["3"], title=f"{seq.name}, PFT"
+    )
+    # and as a page to turn around in a browser, with the truth
+    html_viewer.write_html(
+        work / "track_pft.html",
+        full_pft.joints[0],
+        seq.fps,
+        truth=seq.joints[full_pft.frames],
+        title=f"{seq.name}, PFT",
     )
     head = ["tracker", "mean mm", "max mm", "min mm", "std mm", "std estimate mm", "predictions/accepted"]
     print(table(rows, head + [f"ms/frame ({args.runs} runs)"]))

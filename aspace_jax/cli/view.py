@@ -1,7 +1,9 @@
-"""``aspace-jax view MOTION -o OUT.gif``: an animated GIF of a tracked motion (the JSON
-of ``track --keypoints -o``) or a motion-capture file (`plots.animation.animate`): the
-skeleton in 3D over its ground path, with ``--keypoints``/``--camera`` the 2D keypoints
-and the reprojected estimate, with ``--truth`` a ground truth and the per-frame error."""
+"""``aspace-jax view MOTION -o OUT.gif|OUT.html``: an animated GIF of a tracked motion
+(the JSON of ``track --keypoints -o``) or a motion-capture file
+(`plots.animation.animate`): the skeleton in 3D over its ground path, with
+``--keypoints``/``--camera`` the 2D keypoints and the reprojected estimate, with
+``--truth`` a ground truth and the per-frame error; or a self-contained HTML viewer of
+the motion and its truth (`plots.html_viewer`: play, scrub, orbit, toggles)."""
 
 from __future__ import annotations
 
@@ -15,10 +17,10 @@ from aspace_jax.cli._common import add_motion_args, add_shared_args, emit, warn
 from aspace_jax.core import camera as camera_mod
 from aspace_jax.io import keypoints as kp_mod
 from aspace_jax.io.mocap import frames as frames_mod
-from aspace_jax.plots import animation
+from aspace_jax.plots import animation, html_viewer
 
 #: the output formats `view` writes
-FORMATS = (".gif",)
+FORMATS = (".gif", ".html")
 
 
 def register(sub) -> None:
@@ -34,7 +36,7 @@ def register(sub) -> None:
         "a CMU trial id (16_16) or a test sequence (S1: its trial)",
     )
     add_motion_args(p.add_argument_group("motion file (as for 'aspace-jax info')"))
-    add_shared_args(p, output=("OUT.gif", "the animation (.gif)"))
+    add_shared_args(p, output=("OUT", "the animation (.gif) or the viewer page (.html)"))
     p.add_argument("--truth", metavar="MOTION", default=None, help="a ground truth in the motion's world frame")
     p.add_argument("--keypoints", metavar="FILE", default=None, help="the 2D keypoints the motion was tracked from")
     p.add_argument("--camera", metavar="TOML", default=None, help="the camera of --keypoints (required with it)")
@@ -71,6 +73,14 @@ def run(args) -> int:
     motion = gait_cmd.read_motion(args)
     T = motion.joints.shape[0]
     truth = read_truth(args, motion) if args.truth else None
+    if Path(args.output).suffix.lower() == ".html":
+        if args.keypoints:
+            raise ValueError("--keypoints: the HTML viewer draws the motion in 3D only; give them with a .gif")
+        html_viewer.write_html(args.output, motion.joints, motion.fps, truth=truth, title=motion.name)
+        emit(
+            args, {"motion": motion.source, "output": str(args.output), "frames": T}, f"view: {args.output}: {T} frames"
+        )
+        return 0
     kp = spec = None
     if args.keypoints:
         kp = kp_mod.read(args.keypoints)

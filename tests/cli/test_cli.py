@@ -609,6 +609,7 @@ def test_demo_without_data_says_how_to_get_it(tmp_path, monkeypatch, capsys):
     first = np.asarray(gif.convert("RGB"))
     gif.seek(gif.n_frames - 1)
     assert np.abs(np.asarray(gif.convert("RGB")).astype(int) - first).sum() > 0
+    assert "const D = {" in (tmp_path / "demo" / "track_pft.html").read_text()  # and the viewer page
 
 
 # ----------------------------------------------------------------------------- overwrite policy

@@ -120,8 +120,16 @@ def test_view_command(walk, tmp_path, capsys):
         (["-o", str(tmp_path / "w.gif"), "--keypoints", str(tmp_path / "k.csv")], "--camera"),
         (["-o", str(tmp_path / "w.gif"), "--every", "0"], "--every"),
         (["-o", str(tmp_path / "v.gif")], "--force"),
+        (["-o", str(tmp_path / "w.html"), "--keypoints", str(tmp_path / "k.csv"), "--camera", "c.toml"], "--keypoints"),
     ):
         assert main(["view", str(tmp_path / "m.json"), *argv]) == 2
         err = capsys.readouterr().err
         assert named in err and "Traceback" not in err, err
-    assert not (tmp_path / "w.gif").exists()
+    assert not (tmp_path / "w.gif").exists() and not (tmp_path / "w.html").exists()
+    # the viewer page of the same motion and truth
+    assert (
+        main(["view", str(tmp_path / "m.json"), "--truth", str(tmp_path / "t.json"), "-o", str(tmp_path / "v.html")])
+        == 0
+    )
+    page = (tmp_path / "v.html").read_text()
+    assert page.startswith("<!doctype html>") and '"truth":[[[' in page
