@@ -123,12 +123,7 @@ def _edit_cell(lines, row, col, value):
 
 
 MALFORMED = {
-    "truncated": lambda L: (
-        L[:-2] + [""],
-        9,
-        r"frames: header NumFrames \(line 3\) says 4 but the file has 3 frame "
-        r"lines \(file truncated\?\)",
-    ),
+    "no_frames": lambda L: (L[:6], 6, r"frames: no frame lines \(the header's NumFrames says 4\)"),
     "cut_mid_line": lambda L: (
         L[:9] + [L[9][: len(L[9]) // 2]],
         10,
@@ -177,6 +172,26 @@ MALFORMED = {
     "blank_inside": lambda L: (L[:8] + [""] + L[8:], 9, r"frames: blank line inside the data"),
     "header_only": lambda L: (L[:3], 3, r"TRC header: expected 5 header lines .* \(file truncated\?\)"),
 }
+
+
+@pytest.mark.parametrize("lines_kept,said", [(-2, "3 frame lines: reading the 3 (file truncated?)"), (None, "")])
+def test_trc_frame_lines_other_than_the_header_says_are_read_with_a_warning(tmp_path, lines_kept, said):
+    """A header whose NumFrames disagrees with the frame lines (fewer: the last line
+    dropped; more: the header says one frame less): the lines are read, with a warning
+    naming the file, the last line and both counts."""
+    p, lines = _small(tmp_path)
+    whole = mocap.load_markers(p).positions
+    if lines_kept is None:  # the header says one frame less than the file holds
+        head = lines[2].split("\t")
+        head[2] = str(int(head[2]) - 1)
+        new, n, said = lines[:2] + ["\t".join(head)] + lines[3:], len(whole), f"says {len(whole) - 1} but"
+    else:
+        new, n = lines[:lines_kept], len(whole) - 1
+    p.write_text("\n".join(new))
+    with pytest.warns(UserWarning, match=re.escape(str(p)) + r":\d+: header NumFrames \(line 3\) ") as rec:
+        got = mocap.load_markers(p).positions
+    assert said in str(rec[0].message)
+    np.testing.assert_array_equal(got, whole[:n])
 
 
 @pytest.mark.parametrize("case", sorted(MALFORMED))
@@ -354,6 +369,10 @@ def test_harrington_regression_by_hand():
         (lambda t: t | {"joints": {"pelvis": [{"marker": "A"}]}}, r"joints\.pelvis: the pelvis is the midpoint"),
         (lambda t: t | {"joints": {"l_ankle": [{"marker": "A"}]}}, r"joints\.l_ankle: not a joint"),
         (lambda t: t | {"joints": {"l_knee": [{"marker": "A", "mean": ["B"]}]}}, r"expected exactly one of"),
+        (
+            lambda t: t | {"joints": {"l_knee": [{"markr": "A"}]}},
+            r"joints\.l_knee\[0\]: expected exactly one of .*, got none \(unknown key\(s\) markr\)",
+        ),
         (
             lambda t: t | {"joints": {"l_knee": [{"regression": "harrington2007", "asis": ["A", "B"], "sacrum": "S"}]}},
             r"regression: the regressions give hip joint centres, not l_knee",

@@ -70,7 +70,10 @@ def _check_way(src, joint, k, way, segments, nested=False):
         raise ValueError(f"{where}: expected a table (one of {', '.join(_WAY_KINDS)})")
     kinds = [w for w in _WAY_KINDS if w in way]
     if len(kinds) != 1:
-        raise ValueError(f"{where}: expected exactly one of {', '.join(_WAY_KINDS)}, got {', '.join(kinds) or 'none'}")
+        # a misspelt kind (markr = "LKNE") is the usual cause of none: name what is there
+        unknown = sorted(set(way) - set(_WAY_KINDS) - {"note", "asis", "psis", "sacrum", "static"})
+        got = ", ".join(kinds) or "none" + (f" (unknown key(s) {', '.join(unknown)})" if unknown else "")
+        raise ValueError(f"{where}: expected exactly one of {', '.join(_WAY_KINDS)}, got {got}")
     kind = kinds[0]
     allowed = (
         {kind, "note"}

@@ -128,11 +128,16 @@ def _trc_rows(path: str, lines: list, head: _TrcHeader) -> list:
                 f"{n_markers} markers), got {len(cells)}" + cut_hint(lines, lineno)
             )
         rows.append((lineno, cells))
+    if not rows:
+        raise ValueError(f"{path}:6: frames: no frame lines (the header's NumFrames says {head.n_frames})")
     if len(rows) != head.n_frames:
-        last = rows[-1][0] if rows else 5
-        raise ValueError(
-            f"{path}:{last}: frames: header NumFrames (line 3) says {head.n_frames} but the file has "
-            f"{len(rows)} frame lines" + (" (file truncated?)" if len(rows) < head.n_frames else "")
+        # real files disagree with their headers (an exporter that counted before
+        # trimming): the frame lines are what there is; a cut mid-line is refused above
+        warnings.warn(
+            f"{path}:{rows[-1][0]}: header NumFrames (line 3) says {head.n_frames} but the file has "
+            f"{len(rows)} frame lines: reading the {len(rows)}"
+            + (" (file truncated?)" if len(rows) < head.n_frames else ""),
+            stacklevel=3,
         )
     return rows
 
@@ -182,14 +187,15 @@ def read_trc(path: str | os.PathLike) -> Markers:
     """Parse a TRC file (module docstring).  ValueError naming file, line and field for
     a missing or inconsistent header field, a wrong cell count, a non-numeric or
     non-finite value (a missing marker is three empty cells, not NaN), a partly empty
-    triple, frame numbers or times out of step, or a frame count the header does not give."""
+    triple, frame numbers or times out of step, or no frame line.  Frame lines more or
+    fewer than the header's NumFrames are read as they are, with a warning."""
     path = str(path)
     lines = read_lines(path)
     while lines and not lines[-1].strip():
         lines.pop()
     head = _trc_header(path, lines)
     rows = _trc_rows(path, lines, head)
-    pos = _trc_positions(path, lines, head, rows)
+    pos = _trc_positions(path, lines, head._replace(n_frames=len(rows)), rows)
     return Markers(pos * head.scale, head.names, float(head.rate), head.unit, path)
 
 
