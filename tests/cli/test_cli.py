@@ -409,7 +409,8 @@ def test_track_adapt_option(synthetic_model, capsys):
 
 def test_cli_and_experiments_track_through_one_function(synthetic_model, capsys):
     """`aspace-jax track --json` is `tracking.track_test_sequence`'s row plus trial, seed
-    and timings; a second equal call compiles nothing and skips the timing pass."""
+    and timings; a second equal call compiles nothing and skips the timing pass.  (The
+    tracker of test_track_synthetic_json, whose programs the file has compiled.)"""
     from aspace_jax.datasets import catalogued as datasets
     from aspace_jax.evaluation.protocol import track_test_sequence
     from aspace_jax.prior import model_file
@@ -427,12 +428,10 @@ def test_cli_and_experiments_track_through_one_function(synthetic_model, capsys)
         "frontal",
         "--joints",
         "3",
-        "--tracker",
-        "npft",
         "--particles",
-        "48",
+        "64",
         "--runs",
-        "2",
+        "3",
         "--seed",
         "3",
         "--json",
@@ -442,8 +441,8 @@ def test_cli_and_experiments_track_through_one_function(synthetic_model, capsys)
     cli = _last_json(capsys)
     model = model_file.load(synthetic_model)
     seq = datasets.test_sequence("synthetic", cycles=1)
-    config = TrackerConfig.defaults("npft", n_particles=48, d=int(model.d))
-    run = track_test_sequence(model, seq, "frontal", "3", config, TrackerParams.defaults(), seed=3, runs=2)
+    config = TrackerConfig.defaults("pft", n_particles=64, d=int(model.d))
+    run = track_test_sequence(model, seq, "frontal", "3", config, TrackerParams.defaults(), seed=3, runs=3)
     # the row names the joints scored and a resampling only when there is something to
     # say (complete data at the model's rate here); the command always does
     assert set(cli) == set(run.row) | {
@@ -464,7 +463,7 @@ def test_cli_and_experiments_track_through_one_function(synthetic_model, capsys)
         assert cli[k] == v, k  # the same key and program: the same numbers
     assert run.timing["compiled"] is False and run.timing["compile_s"] is None  # compiled by the CLI call
     assert run.timing["steady_s"] == run.timing["seconds"]
-    assert run.result.errors.shape[0] == 2
+    assert run.result.errors.shape[0] == 3
 
 
 @pytest.mark.parametrize("make", ["text", "toml_renamed", "truncated", "directory", "other_npz"])

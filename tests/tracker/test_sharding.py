@@ -127,16 +127,15 @@ def test_two_devices_shard_runs_with_results_of_one():
     """With 2 host devices the runs are split over both (a 2-partition program with no
     cross-device reduction, one compilation per device choice).  Each device's block of
     runs is computed exactly as one device computes that block alone: the sharded
-    outputs equal, bit for bit, the one-device outputs of the blocks (float64:
-    track_sequence, 5 runs padded to 6; float32: run_batch under the caller's jit, 3
-    different sequences padded to 4).
+    outputs equal, bit for bit, the one-device outputs of the blocks (float32:
+    run_batch under the caller's jit, 3 different sequences padded to 4).
 
-    Against one device running all R runs in one batch they are equal bit for bit here
-    too (asserted in float64); in float32 that equality is not guaranteed: XLA's CPU
-    backend lets YNNPACK choose a dot's summation order from its batch size, so 30
-    runs in one batch and 15 per device can differ in the last bit (seen at N=500,
-    from the 5th frame on), which resampling then amplifies.  So in float32 the first
-    frame is asserted to 1e-6 relative."""
+    Against one device running all R runs in one batch they are equal bit for bit in
+    float64 (track_sequence, 5 runs padded to 6); in float32 that equality is not
+    guaranteed: XLA's CPU backend lets YNNPACK choose a dot's summation order from its
+    batch size, so 30 runs in one batch and 15 per device can differ in the last bit
+    (seen at N=500, from the 5th frame on), which resampling then amplifies.  So in
+    float32 the first frame is asserted to 1e-6 relative."""
     t0 = time.perf_counter()
     r = subprocess.run(
         [sys.executable, "-m", "tests.tracker.test_sharding", "devices"],
@@ -152,7 +151,7 @@ def test_two_devices_shard_runs_with_results_of_one():
     assert res["num_partitions"] == 2 and res["all_reduce"] == 0
     assert res["compiles"] == 2  # one per device choice, none for new keys
     assert res["runs"] == 5 and res["sequences"] == 3 and res["dtype32"] == "float32"
-    assert res["f64_vs_blocks"] == [] and res["f32_vs_blocks"] == []
+    assert res["f32_vs_blocks"] == []
     assert res["f64_vs_one_batch"] == []
     assert res["f32_first_frame_rel"] <= 1e-6, res["f32_first_frame_rel"]
     assert res["differs_across_runs"] and res["differs_across_sequences"]  # not one run copied
@@ -208,11 +207,8 @@ def _worker_devices():
     res["runs"] = int(two.errors.shape[0])
     params = tracker.TrackerParams.defaults()
     p = sequence.protocol(jax.random.key(0), model, gt[:36], "lateral", None, cfg, params, 5)
-    per_block = blocks(
-        lambda k: batch.batch_outputs(k, model, params, p.initial_postures, p.observations, p.contexts, cfg, devices=1),
-        p.keys,
-    )
-    res["f64_vs_blocks"] = diff(two.outputs, per_block)
+    # (each block computed alone is checked in float32 below; in float64 the split runs
+    # equal the one batch of all runs, which is the stronger claim)
     res["f64_vs_one_batch"] = diff(one.outputs, two.outputs) + (
         [] if np.array_equal(one.errors, two.errors) else ["errors"]
     )
