@@ -30,6 +30,14 @@ def register(sub) -> None:
         help="gait parameters of a walk: speed, cadence, stride and step length, step width, stance and swing, "
         "hip and knee angles over the gait cycle, left/right symmetry",
     )
+    add_motion_input(p)
+    add_shared_args(p, plot="hip and knee flexion over the gait cycle, mean ± sd per side, with the events")
+    p.set_defaults(func=run)
+
+
+def add_motion_input(p) -> None:
+    """Declare on parser ``p`` the MOTION argument and the motion-file options that
+    `read_motion` reads (gait, view)."""
     p.add_argument(
         "motion",
         metavar="MOTION",
@@ -37,8 +45,6 @@ def register(sub) -> None:
         "a CMU trial id (16_16) or a test sequence (S1: its trial)",
     )
     add_motion_args(p.add_argument_group("motion file (as for 'aspace-jax info')"))
-    add_shared_args(p, plot="hip and knee flexion over the gait cycle, mean ± sd per side, with the events")
-    p.set_defaults(func=run)
 
 
 def read_motion(args) -> mocap.Motion:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from aspace_jax.cli import gait as gait_cmd
-from aspace_jax.cli._common import add_motion_args, add_shared_args, emit, warn
+from aspace_jax.cli._common import add_shared_args, emit, warn
 from aspace_jax.core import camera as camera_mod
 from aspace_jax.io import keypoints as kp_mod
 from aspace_jax.io.mocap import frames as frames_mod
@@ -26,16 +26,10 @@ FORMATS = (".gif", ".html")
 def register(sub) -> None:
     p = sub.add_parser(
         "view",
-        help="an animated GIF of a tracked motion or a motion file: the skeleton in 3D, the keypoints and "
-        "the reprojected estimate, the truth and the per-frame error",
+        help="an animated GIF (or an HTML viewer) of a tracked motion or a motion file: the skeleton in 3D, "
+        "the keypoints and the reprojected estimate, the truth and the per-frame error",
     )
-    p.add_argument(
-        "motion",
-        metavar="MOTION",
-        help="a tracked motion (.json of 'track --keypoints -o'), a motion file (.amc, .bvh, .trc, .c3d), "
-        "a CMU trial id (16_16) or a test sequence (S1: its trial)",
-    )
-    add_motion_args(p.add_argument_group("motion file (as for 'aspace-jax info')"))
+    gait_cmd.add_motion_input(p)
     add_shared_args(p, output=("OUT", "the animation (.gif) or the viewer page (.html)"))
     p.add_argument("--truth", metavar="MOTION", default=None, help="a ground truth in the motion's world frame")
     p.add_argument("--keypoints", metavar="FILE", default=None, help="the 2D keypoints the motion was tracked from")
