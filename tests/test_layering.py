@@ -28,7 +28,7 @@ FLOORS = {
     "cli": 8,
 }
 #: dependencies a function may import where it needs them (install extras)
-OPTIONAL = {"c3d", "scipy"}
+OPTIONAL = {"c3d", "scipy", "imageio_ffmpeg"}
 
 
 def _modules():

@@ -65,9 +65,10 @@ def add_args(p) -> None:
     g.add_argument("--bvh", metavar="BVH", default=None, help="also the 15-joint skeleton as BVH")
     g.add_argument(
         "--animate",
-        metavar="GIF",
+        metavar="GIF|MP4",
         default=None,
-        help="also an animated GIF of the motion found over the keypoints (as 'aspace-jax view' draws it)",
+        help="also an animation (.gif, or .mp4 with the video extra) of the motion found over the keypoints "
+        "(as 'aspace-jax view' draws it)",
     )
     g.add_argument(
         "--gait",
@@ -90,8 +91,8 @@ def check_args(args) -> None:
         raise ValueError(f"--min-confidence: expected a value in [0, 1), got {args.min_confidence}")
     if min(args.image_size) <= 0:
         raise ValueError(f"--image-size: expected positive pixels, got {args.image_size}")
-    if args.animate and Path(args.animate).suffix.lower() != ".gif":
-        raise ValueError(f"--animate: expected a .gif file, got {args.animate}")
+    if args.animate and Path(args.animate).suffix.lower() not in animation.FORMATS:
+        raise ValueError(f"--animate: expected a file ending in {', '.join(animation.FORMATS)}, got {args.animate}")
     for value, option in ((args.csv, "--csv"), (args.bvh, "--bvh"), (args.animate, "--animate")):
         if value:
             check_output(value, option=option, force=args.force)

@@ -1,4 +1,4 @@
-"""``aspace-jax view MOTION -o OUT.gif|OUT.html``: an animated GIF of a tracked motion
+"""``aspace-jax view MOTION -o OUT.gif|OUT.mp4|OUT.html``: an animation of a tracked motion
 (the JSON of ``track --keypoints -o``) or a motion-capture file
 (`plots.animation.animate`): the skeleton in 3D over its ground path, with
 ``--keypoints``/``--camera`` the 2D keypoints and the reprojected estimate, with
@@ -20,7 +20,7 @@ from aspace_jax.io.mocap import frames as frames_mod
 from aspace_jax.plots import animation, html_viewer
 
 #: the output formats `view` writes
-FORMATS = (".gif", ".html")
+FORMATS = (*animation.FORMATS, ".html")
 
 
 def register(sub) -> None:
@@ -30,7 +30,7 @@ def register(sub) -> None:
         "the keypoints and the reprojected estimate, the truth and the per-frame error",
     )
     gait_cmd.add_motion_input(p)
-    add_shared_args(p, output=("OUT", "the animation (.gif) or the viewer page (.html)"))
+    add_shared_args(p, output=("OUT", "the animation (.gif, or .mp4 with the video extra) or the viewer page (.html)"))
     p.add_argument("--truth", metavar="MOTION", default=None, help="a ground truth in the motion's world frame")
     p.add_argument("--keypoints", metavar="FILE", default=None, help="the 2D keypoints the motion was tracked from")
     p.add_argument("--camera", metavar="TOML", default=None, help="the camera of --keypoints (required with it)")
@@ -69,7 +69,7 @@ def run(args) -> int:
     truth = read_truth(args, motion) if args.truth else None
     if Path(args.output).suffix.lower() == ".html":
         if args.keypoints:
-            raise ValueError("--keypoints: the HTML viewer draws the motion in 3D only; give them with a .gif")
+            raise ValueError("--keypoints: the HTML viewer draws the motion in 3D only; give them with a .gif or .mp4")
         html_viewer.write_html(args.output, motion.joints, motion.fps, truth=truth, title=motion.name)
         emit(
             args, {"motion": motion.source, "output": str(args.output), "frames": T}, f"view: {args.output}: {T} frames"

@@ -25,6 +25,16 @@ def atomic_write(path, write, binary: bool = True) -> None:
     which then replaces ``path`` (os.replace), so a failed or interrupted run never
     leaves a partial file.  Missing parent folders are created."""
 
+    with atomic_path(path) as tmp, open(tmp, "wb" if binary else "w") as fh:
+        write(fh)
+
+
+@contextlib.contextmanager
+def atomic_path(path):
+    """`atomic_write` for a writer that opens its file by name (ffmpeg): yields a
+    temporary path beside ``path``, which replaces ``path`` when the block ends without
+    an error and is removed otherwise."""
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -32,8 +42,8 @@ def atomic_write(path, write, binary: bool = True) -> None:
         # mkstemp makes the file private (0600); the result gets the mode any new file
         # gets here, 0666 less the umask
         os.fchmod(fd, 0o666 & ~current_umask())
-        with os.fdopen(fd, "wb" if binary else "w") as fh:
-            write(fh)
+        os.close(fd)
+        yield Path(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

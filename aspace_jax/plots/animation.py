@@ -1,8 +1,9 @@
-"""An animated GIF of a 3D motion: the 15-joint skeleton in 3D over its ground path,
-beside it the 2D keypoints with the estimate reprojected on the image plane, below it a
-time strip (the per-frame error against a ground truth, else the pelvis speed) with a
-cursor (matplotlib, Agg backend; the GIF is written by Pillow, which matplotlib itself
-requires).
+"""An animation of a 3D motion, GIF or MP4: the 15-joint skeleton in 3D over its ground
+path, beside it the 2D keypoints with the estimate reprojected on the image plane, below
+it a time strip (the per-frame error against a ground truth, else the pelvis speed) with
+a cursor (matplotlib, Agg backend).  The GIF is written by Pillow, which matplotlib
+itself requires; the MP4 by the ffmpeg that the optional ``imageio-ffmpeg`` package
+(``pip install 'aspace_jax[video]'``) ships.
 
 The figure is built once and each frame only moves its artists (every skeleton is one
 line with NaN breaks between limbs), so a frame costs one canvas draw.
@@ -10,6 +11,7 @@ line with NaN breaks between limbs), so a frame costs one canvas draw.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import NamedTuple
 
 import matplotlib
@@ -22,12 +24,18 @@ from PIL import Image  # noqa: E402
 
 from aspace_jax.core import body  # noqa: E402
 from aspace_jax.core import camera as camera_mod  # noqa: E402
-from aspace_jax.core.files import atomic_write  # noqa: E402
+from aspace_jax.core.files import atomic_path, atomic_write  # noqa: E402
 from aspace_jax.core.metrics import joint_error_mm_f64, root_relative  # noqa: E402
 
 #: GIF frame delays are whole hundredths of a second and browsers draw delays under
 #: 20 ms slower than asked: faster motions are shown at this rate, frames skipped
 MAX_GIF_FPS = 25.0
+
+#: the fastest an MP4 is shown (its frame rate is free)
+MAX_MP4_FPS = 60.0
+
+#: the formats `animate` writes
+FORMATS = (".gif", ".mp4")
 
 #: half the side of the 3D box that follows the pelvis (m)
 BOX_HALF_M = 1.1
@@ -35,8 +43,9 @@ BOX_HALF_M = 1.1
 
 class Animation(NamedTuple):
     """What `animate` wrote: the motion frames shown (indices into the motion), the
-    GIF's frame rate and its frame delay (ms, the nearest whole 10 ms), and the per-frame error (mm) against the
-    truth (root-relative, eq. 6.1 on the joints moved to a common pelvis) or None."""
+    animation's frame rate and frame delay (ms; a GIF's to the nearest whole 10 ms),
+    and the per-frame error (mm) against the truth (root-relative, eq. 6.1 on the
+    joints moved to a common pelvis) or None."""
 
     frames: np.ndarray
     fps: float
@@ -193,18 +202,23 @@ def animate(
     title: str = "",
     dpi: int = 72,
 ) -> Animation:
-    """Write an animated GIF of a motion to ``path``.
+    """Write an animation of a motion to ``path``: a GIF (.gif) or an H.264 MP4 (.mp4, the
+    video extra).
 
     joints: (T,15,3) world metres, Y up, at ``fps``; truth: (T,15,3) ground truth in the
     same frame (drawn in orange, with the per-frame root-relative error in the strip
     below), NaN joints skipped; keypoints: (T,15,2) observed pixels (NaN where missing),
     drawn with the estimate reprojected by ``camera`` (required with them; the tracker's
     square pixels are brought back to the file's with ``fy_over_fx``).  Every
-    ``every``-th frame is shown, and frames are skipped beyond `MAX_GIF_FPS`.
+    ``every``-th frame is shown, and frames are skipped beyond `MAX_GIF_FPS` (a GIF) or
+    `MAX_MP4_FPS`.
     -> `Animation`.  ValueError on inconsistent shapes."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in FORMATS:
+        raise ValueError(f"path: expected a file ending in {', '.join(FORMATS)}, got {path}")
     J, G, K = _checked(joints, truth, keypoints, camera)
     T = J.shape[0]
-    idx, gif_fps = shown_frames(T, fps, every)
+    idx, gif_fps = shown_frames(T, fps, every, MAX_GIF_FPS if suffix == ".gif" else MAX_MP4_FPS)
     err = None if G is None else joint_error_mm_f64(root_relative(J), root_relative(G))
 
     fig = plt.figure(figsize=(9.6 if K is not None else 6.4, 6.0), dpi=dpi)
@@ -233,15 +247,45 @@ def animate(
         fig.canvas.restore_region(background)
         for a in moving:
             fig.draw_artist(a)
-        images.append(Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()))
+        images.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
     plt.close(fig)
+    if suffix == ".mp4":
+        _write_mp4(path, images, gif_fps)
+        return Animation(frames=idx, fps=gif_fps, delay_ms=int(round(1000.0 / gif_fps)), error_mm=err)
     # GIF delays are whole hundredths of a second
     delay = 10 * max(1, int(round(100.0 / gif_fps)))
+    pil = [Image.fromarray(a) for a in images]
     atomic_write(
-        path,
-        lambda fh: images[0].save(fh, format="GIF", save_all=True, append_images=images[1:], duration=delay, loop=0),
+        path, lambda fh: pil[0].save(fh, format="GIF", save_all=True, append_images=pil[1:], duration=delay, loop=0)
     )
     return Animation(frames=idx, fps=gif_fps, delay_ms=delay, error_mm=err)
+
+
+def _write_mp4(path, images: list, fps: float) -> None:
+    """H.264 MP4 of the RGB frames (H,W,3) at ``fps``, padded with white to even sizes
+    (yuv420p needs them), written whole (`core.files.atomic_path`)."""
+    try:
+        import imageio_ffmpeg  # optional: the video extra
+    except ModuleNotFoundError:
+        raise ValueError(f"{path}: MP4 output needs the video extra: pip install 'aspace_jax[video]'") from None
+    H, W = images[0].shape[:2]
+    pad = ((0, H % 2), (0, W % 2), (0, 0))
+
+    with atomic_path(path) as tmp:
+        # ffmpeg writes the temporary file itself, by name (its suffix says nothing)
+        out = imageio_ffmpeg.write_frames(
+            str(tmp),
+            (W + W % 2, H + H % 2),
+            fps=fps,
+            codec="libx264",
+            macro_block_size=1,
+            output_params=["-f", "mp4"],
+            ffmpeg_log_level="error",
+        )
+        out.send(None)
+        for a in images:
+            out.send(np.ascontiguousarray(np.pad(a, pad, constant_values=255)))
+        out.close()
 
 
 def animate_tracked(path, result, truth, fps: float, joint_ids=None, run: int = 0, title: str = "") -> Animation:

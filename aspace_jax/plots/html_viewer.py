@@ -174,16 +174,20 @@ function draw() {
   label.textContent = D.title + ": frame " + frame + " of " + T + ", " + (frame / D.fps).toFixed(2) + " s";
 }
 
-function tick(now) {
+// playback by timers, one a frame (timers, unlike animation frames, also run in a
+// headless browser's virtual time, which the tests use)
+let timer = null;
+function tick() {
   if (!playing) return;
-  frame = (f0 + Math.floor((now - t0) * D.fps / 1000)) % T;
+  frame = (f0 + Math.floor((performance.now() - t0) * D.fps / 1000)) % T;
   draw();
-  requestAnimationFrame(tick);
+  timer = setTimeout(tick, 1000 / D.fps);
 }
 
 function setPlaying(on) {
   playing = on; playBtn.textContent = on ? "pause" : "play";
-  if (on) { t0 = performance.now(); f0 = frame; requestAnimationFrame(tick); }
+  clearTimeout(timer);
+  if (on) { t0 = performance.now(); f0 = frame; tick(); }
 }
 
 playBtn.onclick = () => setPlaying(!playing);

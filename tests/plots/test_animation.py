@@ -116,7 +116,7 @@ def test_view_command(walk, tmp_path, capsys):
     assert summary["frames"] == _gif_frames(tmp_path / "v.gif")[0].shape[0] == 30
     assert summary["mean_error_mm"] == pytest.approx(0.5 * 100.0 / 15, rel=1e-6)
     for argv, named in (
-        (["-o", str(tmp_path / "v.mp4")], "-o"),
+        (["-o", str(tmp_path / "v.avi")], "-o"),
         (["-o", str(tmp_path / "w.gif"), "--keypoints", str(tmp_path / "k.csv")], "--camera"),
         (["-o", str(tmp_path / "w.gif"), "--every", "0"], "--every"),
         (["-o", str(tmp_path / "v.gif")], "--force"),
@@ -133,3 +133,24 @@ def test_view_command(walk, tmp_path, capsys):
     )
     page = (tmp_path / "v.html").read_text()
     assert page.startswith("<!doctype html>") and '"truth":[[[' in page
+
+
+def test_mp4_of_a_motion(walk, tmp_path):
+    """With the video extra: an H.264 MP4 at the motion's own rate (every frame up to
+    `MAX_MP4_FPS`), read back frame by frame by ffmpeg: the count, the size (even) and
+    frames that differ.  An unknown suffix is refused naming it."""
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
+    J, G = walk
+    a = animation.animate(tmp_path / "w.mp4", J, 30.0, truth=G, every=2)
+    assert len(a.frames) == 30 and a.fps == 15.0
+    reader = imageio_ffmpeg.read_frames(str(tmp_path / "w.mp4"))
+    meta = next(reader)
+    W, H = meta["size"]
+    frames = np.stack([np.frombuffer(f, np.uint8).reshape(H, W, 3) for f in reader])
+    assert frames.shape[0] == 30 and W % 2 == 0 and H % 2 == 0 and meta["fps"] == 15.0
+    step = np.abs(frames[1:].astype(int) - frames[:-1]).max(-1) > 30  # beyond H.264's rounding
+    assert step.reshape(len(step), -1).mean(-1).min() > 1e-4
+    full = animation.animate(tmp_path / "all.mp4", J[:20], 30.0)
+    assert len(full.frames) == 20 and full.fps == 30.0  # no GIF cap
+    with pytest.raises(ValueError, match="path: expected a file ending in .gif, .mp4"):
+        animation.animate(tmp_path / "w.avi", J, 30.0)
