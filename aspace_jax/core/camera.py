@@ -408,3 +408,13 @@ def square_pixels(points, spec: CameraSpec):
     out = p.copy()
     out[..., 1] = cy + (p[..., 1] - cy) / ratio
     return out
+
+
+def file_pixels(points, camera: Camera, fy_over_fx: float):
+    """The inverse of `square_pixels`: points in the square pixels of ``camera`` (what
+    ``project(camera, X)`` gives) as the file's camera with fy = fy_over_fx·fx sees
+    them, v = c_y + (v − c_y)·fy/fx.  points (…,2) -> (…,2), a new array."""
+    out = np.array(points, dtype=np.float64)
+    cy = float(np.asarray(camera.c)[1])
+    out[..., 1] = cy + (out[..., 1] - cy) * float(fy_over_fx)
+    return out

@@ -128,9 +128,7 @@ def _image_panel(fig, cell, J, K, camera, fy_over_fx):
     """The image plane: the keypoints ``K`` and the estimate projected by ``camera``
     (back to the file's pixels with ``fy_over_fx``).  -> (moving artists, update(k))."""
     ax2 = fig.add_subplot(cell)
-    proj = np.array(camera_mod.project(camera, J))
-    cy = float(np.asarray(camera.c)[1])
-    proj[..., 1] = cy + (proj[..., 1] - cy) * float(fy_over_fx)
+    proj = camera_mod.file_pixels(camera_mod.project(camera, J), camera, fy_over_fx)
     seen = np.concatenate([K[np.isfinite(K).all(-1)], proj.reshape(-1, 2)])
     mid, half = 0.5 * (seen.min(0) + seen.max(0)), 0.55 * (seen.max(0) - seen.min(0)).max() + 1.0
     ax2.set_xlim(mid[0] - half, mid[0] + half)

@@ -22,10 +22,8 @@ def keypoint_figure(res, kp, spec, path, frames: int = 4) -> None:
 
     T = res.joints.shape[0]
     idx = np.unique(np.linspace(0, T - 1, frames).round().astype(int))
-    proj = np.array(camera_mod.project(spec.camera, res.joints))  # a writable copy
     # back to the file's pixels when fx != fy (the tracker works in square pixels)
-    cy = float(np.asarray(spec.camera.c)[1])
-    proj[..., 1] = cy + (proj[..., 1] - cy) * float(spec.fy_over_fx)
+    proj = camera_mod.file_pixels(camera_mod.project(spec.camera, res.joints), spec.camera, spec.fy_over_fx)
     fig = plt.figure(figsize=(3.2 * len(idx), 7.5))
     for k, t in enumerate(idx):
         ax = fig.add_subplot(2, len(idx), k + 1)

@@ -396,6 +396,9 @@ def test_square_pixels():
     assert not np.allclose(sq, uv, atol=1.0)
     np.testing.assert_array_equal(sq[:, 0], uv[:, 0])
     assert np.isnan(camera.square_pixels(np.array([np.nan, np.nan]), spec)).all()
+    # file_pixels takes the projection back to the file's non-square pixels
+    back = camera.file_pixels(camera.project(spec.camera, X), spec.camera, spec.fy_over_fx)
+    np.testing.assert_allclose(back, uv, atol=1e-9)
 
 
 # ---------------------------------------------------------------- project_sequence
