@@ -13,6 +13,7 @@ import warnings
 
 from aspace_jax import __version__
 from aspace_jax.cli._common import check_outputs
+from aspace_jax.core import compile_cache
 
 #: subcommand modules, in the order ``--help`` lists them
 COMMANDS = (
@@ -37,6 +38,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="Action-specific motion priors for Bayesian 3D human body tracking.",
     )
     parser.add_argument("--version", action="version", version=f"aspace-jax {__version__}")
+    parser.add_argument(
+        "--no-compile-cache",
+        action="store_true",
+        help=f"do not keep compiled programs between calls (default: kept in {compile_cache.default_dir()}, "
+        f"or the folder named by ${compile_cache.ENV}; ${compile_cache.ENV}=off also switches it off)",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMANDS:
@@ -87,6 +94,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.showwarning = show
+            if not getattr(args, "no_compile_cache", False):
+                # before any JAX work: a second call of the same tracker skips compiling
+                compile_cache.enable()
             check_outputs(args)
             return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError) as exc:
