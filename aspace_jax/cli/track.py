@@ -354,7 +354,9 @@ def report_text(args, seq, out, fit, rates) -> str:
         )
     lines.append(
         f"predictions per accepted particle {out['draws_per_accept']:.2f}, slots at the rejection bound "
-        f"{100 * out['bound_hits']:.2f} %, {out['frames']} frames, {out['ms_per_frame']:.2f} ms/frame "
+        f"{100 * out['bound_hits']:.2f} % (in {100 * out['bound_frames']:.1f} % of frames; each took the "
+        f"nearest admissible posture), "
+        f"{out['frames']} frames, {out['ms_per_frame']:.2f} ms/frame "
         f"for {args.runs} runs (compile {out['compile_s']:.1f} s)"
     )
     if len(rates) > 1:

@@ -238,7 +238,9 @@ def run_row(seq, view: str, joints: str, config, runs: int, res) -> dict:
     """The Table 6.3 entry of one tracked test sequence (`TrackingRun.row`, without the
     adapt, person and refinement fields): the cell, the errors of ``res.summary``
     (eq. 6.1, mm), draws_per_accept (predictions drawn per accepted particle, fig. 6.5b;
-    also under its old name ``acceptance``), bound hits, frames, and the joints scored and the source
+    also under its old name ``acceptance``), bound hits (the share of slots left rejected
+    when a frame's redraws were spent) and bound frames (the share of frames with any),
+    frames, and the joints scored and the source
     rate when there is something to say (`scoring`, `at_model_rate`)."""
 
     s = res.summary
@@ -256,6 +258,7 @@ def run_row(seq, view: str, joints: str, config, runs: int, res) -> dict:
         "estimate_std_mm": s.estimate_std,
         "draws_per_accept": float(np.mean(res.outputs.draws_per_accept)),
         "bound_hits": float(np.mean(res.outputs.hit_bound)),
+        "bound_frames": float(np.mean(np.asarray(res.outputs.hit_bound) > 0)),
         "frames": int(len(res.frames)),
     }
     row["acceptance"] = row["draws_per_accept"]  # its name before 0.2, kept one release for old readers

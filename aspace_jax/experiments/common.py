@@ -126,6 +126,7 @@ def tracker_setup(cfg, variant: str, d: int, particles: int | None = None):
         n_particles=int(particles or t.particles),
         d=int(d),
         max_rounds=t.max_rounds,
+        fallback=t.fallback,
         resampling=t.resampling,
         reduction=t.reduction,
         b_filt=t.b_filt if variant == "pft" else 0,

@@ -4,22 +4,21 @@ Every parameter of an experiment lives in its file: data selection and split, aS
 model sizes, tracker settings, runs, seed, views and joint sets.  Each table of the file
 is a section structure below (`Experiment`, `Data`, `Model`, `Tracker`, `Eval`, `Gait`,
 `GaitData`, `Sync`, `Learn`) and each ``experiment.kind`` reads one top-level structure
-of the sections it uses (`KINDS`: `TrackingConfig`, `LearnConfig`, `GaitConfig`,
-`SyncConfig`, `KeypointsConfig`).  `load` / `validate` check a file against the structure's own field annotations
-(`files.parse_table`, the project's one typed-TOML check): an unknown section or key, a wrong type, a missing
-required key and a value out of range (a field's ``min``, a ``Literal``'s choices) are
+of the sections it uses (`KINDS`: `TrackingConfig`, `LearnConfig`, `GaitConfig`, `SyncConfig`,
+`KeypointsConfig`).  `load` / `validate` check a file against the structure's own field annotations
+(`files.parse_table`, the project's one typed-TOML check): an unknown section or key, a wrong type, a
+missing required key and a value out of range (a field's ``min``, a ``Literal``'s choices) are
 ``ValueError`` naming the file and the key (``configs/x.toml: key 'eval.runs' ...``).
 
 A ``[quick]`` table overrides values for the reduced end-to-end check (``--quick``),
 section by section (``[quick.eval] runs = 2``); `apply_quick` gives the config with them.
 
-Conventions where TOML has no null: ``model.max_disparity = 0`` and
-``sync.max_disparity = 0`` mean the synchroniser's default (unbounded, `sync`);
-``files.test_cycles = 0`` means the catalogue's own cycle count of a named test
-sequence; ``files.frames = 0`` means every frame of it (a positive value keeps the
-first ``frames`` frames, for quick runs); ``tracker.params_file = ""`` means the
-[tracker] values of α, γ, k, noise_scale (else a TOML file of `aspace-jax fit-params`,
-relative to the working directory, replaces them).
+Conventions where TOML has no null: ``model.max_disparity = 0`` and ``sync.max_disparity = 0``
+mean the synchroniser's default (unbounded, `sync`); ``files.test_cycles = 0`` means the
+catalogue's own cycle count of a named test sequence; ``files.frames = 0`` means every frame of
+it (a positive value keeps the first ``frames`` frames, for quick runs); ``tracker.params_file =
+""`` means the [tracker] values of α, γ, k, noise_scale (else a TOML file of `aspace-jax
+fit-params`, relative to the working directory, replaces them).
 """
 
 from __future__ import annotations
@@ -119,7 +118,8 @@ class Tracker:
     k: float = 3.0
     noise_scale: float = 1.0
     b_filt: int = toml_key(3, min=0)
-    max_rounds: int = toml_key(100, min=1)
+    max_rounds: int = toml_key(8, min=1)  # the redraws' bound (`TrackerConfig`), and what a
+    fallback: Literal["nearest", "keep"] = "nearest"  # slot they could not fill holds
     resampling: Resampling = "multinomial"
     reduction: Reduction = "sum"  # eq. 5.10 over the observed points: summed or averaged
     variants: tuple[Variant, ...] = toml_key(("pft", "npft"), nonempty=True)

@@ -43,7 +43,7 @@ import jax.numpy as jnp
 from aspace_jax.core import camera as camera_mod
 from aspace_jax.prior.action_model import ActionModel
 from aspace_jax.tracker import likelihood, rejection, resampling
-from aspace_jax.tracker.filter import Prediction, build, first_round
+from aspace_jax.tracker.filter import Prediction, build, fall_back, first_round
 from aspace_jax.tracker.proposals import Proposal
 from aspace_jax.tracker.state import Context, Observation, TrackerConfig, TrackerParams, TrackerState
 
@@ -109,7 +109,8 @@ def predict(
     """Steps 1-4 of the differentiable mode for all N slots: parents resampled on
     stop-gradient weights (from q = λ·π + (1−λ)/N under 'soft'), the proposal's draw,
     the rejection stages of `rejection.redraw_budgets` run unconditionally (no fallback
-    loop: reverse mode needs a static number of them), and the resampling factor of each
+    loop: reverse mode needs a static number of them; the slots left rejected take
+    `filter.fall_back`'s posture), and the resampling factor of each
     slot's parent, π_a / sg(π_a) (value 1; DiffPF) or π_a / q_a (soft), in log_factor.
     -> filter.Prediction."""
     dtype = state.particles.dtype
@@ -129,6 +130,7 @@ def predict(
         for D in rejection.redraw_budgets(config):
             carry = rejection.redraw_stage(carry, D, sample, res_cdf, limit, True)
         slots, ok, total, _ = carry
+        slots = fall_back(slots, ok, proposal, config)
     phi, aux, parents, redrawn = slots
     draws, hit_bound = rejection.acceptance(ok, total, dtype)
     # redrawn slots drew their parent from π

@@ -259,6 +259,20 @@ def first_round(key, parents, state: TrackerState, context, *, proposal: Proposa
     return sample, (phi, aux, parents, jnp.zeros((N,), bool)), ok, jnp.asarray(N, jnp.int32)
 
 
+def fall_back(slots, ok, proposal: Proposal, config: TrackerConfig):
+    """The slots still rejected after the redraws (ok (N,) False) take the nearest posture
+    the proposal admits (its ``admissible``, with the aux it gives) under
+    `TrackerConfig.fallback` 'nearest'; unchanged under 'keep' or for a proposal without
+    one.  -> slots."""
+    if config.fallback != "nearest" or proposal.admissible is None:
+        return slots
+    near = proposal.admissible(slots[0], slots[1])
+    kept = jax.tree_util.tree_map(
+        lambda new, old: jnp.where(ok.reshape(ok.shape + (1,) * (old.ndim - 1)), old, new), near, tuple(slots[:2])
+    )
+    return kept + tuple(slots[2:])
+
+
 def predict(key, state: TrackerState, context, *, proposal: Proposal, resample, config: TrackerConfig, b: int):
     """Steps 1-4 of the fast filter for all N slots: resample parents, draw from the
     proposal, redraw the rejected slots (`rejection.redraw_until_accepted`).
@@ -272,6 +286,7 @@ def predict(key, state: TrackerState, context, *, proposal: Proposal, resample, 
     if proposal.can_reject and int(config.max_rounds) > 1:
         res_cdf = resampling.cumulative(lw)  # once per frame, reused by every stage
         slots, ok, total = rejection.redraw_until_accepted(slots, ok, total, k_loop, sample, res_cdf, config)
+        slots = fall_back(slots, ok, proposal, config)
     draws, hit_bound = rejection.acceptance(ok, total, dtype)
     return Prediction(slots[0], slots[1], None, draws, hit_bound)
 

@@ -63,3 +63,26 @@ def accept_at(model: ActionModel, phi, position, k, b_filt: int):
     mean = at_position(model.mean[:, :b_filt], i0, i1, w)
     sigma = at_position(model.sigma[:, :b_filt], i0, i1, w)
     return _all_inside(model, jnp.abs(phi[..., :b_filt] - mean) < k * sigma, i0, b_filt)
+
+
+def nearest_inside(model: ActionModel, phi, nxt, k, b_filt: int):
+    """The posture nearest to each prediction that eq. 5.7 bounds: the checked
+    coordinates moved into the band ψ̄_{i+1,j} ± k·σ_{i+1,j} (a few ulps inside, the
+    inequality being strict), the others as they are.  The fallback of a slot the redraws
+    could not fill (`rejection.redraw_until_accepted`): a posture the prior admits, so a
+    frame that rejects nearly everything does not hand on predictions the next frame's
+    filter rejects again.  phi (M,b); nxt (M,) frames.  -> (M,b).  A direction with σ = 0
+    clamps to ψ̄ (which the strict inequality still rejects); NaN stays NaN."""
+    b_filt = int(b_filt)
+    if b_filt == 0:
+        return phi
+    mean = model.mean[nxt, :b_filt]
+    width = k * model.sigma[nxt, :b_filt]
+    # a margin of a few ulps of the numbers involved, so that ψ̄ ± half, once rounded,
+    # still passes eq. 5.7's strict test
+    half = jnp.maximum(width - 8 * jnp.finfo(phi.dtype).eps * (jnp.abs(mean) + width), 0)
+    moved = jnp.clip(phi[..., :b_filt], mean - half, mean + half)
+    free = free_dims(model, nxt)
+    if free is not None:  # directions the frame's action does not move in are not checked
+        moved = jnp.where(free[..., :b_filt], moved, phi[..., :b_filt])
+    return phi.at[..., :b_filt].set(moved)

@@ -15,7 +15,11 @@ A proposal is a `Proposal`, five parts the filter uses:
 - ``can_reject``: a static bool; False skips the rejection stages altogether;
 - ``init_aux(state) -> dict``: that per-particle state before the first frame (the
   keys, shapes and dtypes that ``sample`` returns for N particles, without
-  "log_weight").
+  "log_weight");
+- ``admissible(predictions (M,b), aux) -> (predictions, aux)`` or None: the nearest
+  posture the proposal would accept (and its aux to match), for the slots still
+  rejected when a frame's redraws are spent (`TrackerConfig.fallback` "nearest"); None
+  keeps the rejected prediction.
 
 A plain function, a `state.ProposalFunction`, is a proposal too (`from_function`: no
 cache, no per-frame tables; aux may hold only "log_weight").  One that never rejects should say so, ``from_function(fn,
@@ -49,6 +53,7 @@ class Proposal(NamedTuple):
     sample: ProposalSample
     can_reject: bool = True
     init_aux: Callable = None
+    admissible: Callable = None
 
     def initial_aux(self, state) -> dict:
         """`init_aux(state)`, or {} when the proposal keeps no per-particle state."""
@@ -139,6 +144,7 @@ def learnt(model: ActionModel, params: TrackerParams, b_filt: int, gradient=None
         sample=sample,
         can_reject=b_filt > 0 and not soft,
         init_aux=partial(initial_windows, rates=rates),
+        admissible=partial(nearest_admissible, settings=settings),
     )
 
 
@@ -158,6 +164,14 @@ class LearntSettings(NamedTuple):
     def plain(self) -> bool:
         """Whether the one rate is the thesis's (1.0,)."""
         return self.rates == (1.0,)
+
+
+def nearest_admissible(phi, aux, *, settings: LearntSettings):
+    """The posture filter's nearest admissible posture of each prediction, in the band
+    of the frame it reached (aux "window"; with rates the nearest frame, where the
+    filter interpolates).  phi (M,b) -> (phi′ (M,b), aux unchanged)
+    (`posture_filter.nearest_inside`)."""
+    return posture_filter.nearest_inside(settings.model, phi, aux["window"], settings.params.k, settings.b_filt), aux
 
 
 def window_cache(state, *, model: ActionModel, rates: tuple):

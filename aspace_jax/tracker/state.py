@@ -23,6 +23,8 @@ from aspace_jax.core.files import read_toml
 
 VARIANTS = ("pft", "npft", "generic")
 RESAMPLING = ("multinomial", "systematic")
+#: what a slot the rejection redraws could not fill holds (`TrackerConfig.fallback`)
+FALLBACKS = ("nearest", "keep")
 
 
 @dataclass(frozen=True)
@@ -33,8 +35,13 @@ class TrackerConfig:
     n_particles: N (thesis default 500);  b_filt: dimensions checked by the posture
     filter (eq. 5.7; default 3 for the PFT; the NPFT and generic PF have none, 0);  max_rounds: bounds the rejection
     redraws of one frame to max_rounds·N predictions in all, max_rounds per slot on
-    average (the thesis redraws until accepted; a slot still rejected when the frame's
-    total is spent keeps a rejected prediction and is counted in `StepOutput.hit_bound`);
+    average, so a frame the prior does not fit costs a bounded multiple of one that it
+    fits (default 8; the thesis redraws until accepted: 100 with fallback 'keep' comes
+    close);  fallback: what a slot still rejected when the frame's total is spent
+    holds, 'nearest' (the nearest posture the proposal admits, its ``admissible``:
+    eq. 5.7's band edge; a rejected prediction handed on would be rejected again next
+    frame, and the particles drift off the prior) or 'keep' (its last rejected
+    prediction); either way it is counted in `StepOutput.hit_bound`;
     resampling: the scheme of `build`'s default resampler, 'multinomial' (thesis)
     or 'systematic';  variant: 'pft' | 'npft' | 'generic' (§6.3.4), the default proposal of
     `build`;  unlabeled: observed points carry no joint labels and are matched to the
@@ -54,7 +61,8 @@ class TrackerConfig:
 
     n_particles: int = 500
     b_filt: int | None = None
-    max_rounds: int = 100
+    max_rounds: int = 8
+    fallback: str = "nearest"
     resampling: str = "multinomial"
     variant: str = "pft"
     unlabeled: bool = False
@@ -79,6 +87,8 @@ class TrackerConfig:
             raise ValueError(f"variant: expected one of {VARIANTS}, got {self.variant!r}")
         if self.reduction not in ("sum", "mean"):
             raise ValueError(f"reduction: expected 'sum' or 'mean', got {self.reduction!r}")
+        if self.fallback not in FALLBACKS:
+            raise ValueError(f"fallback: expected one of {FALLBACKS}, got {self.fallback!r}")
         if self.resampling not in RESAMPLING:
             raise ValueError(f"resampling: expected one of {RESAMPLING}, got {self.resampling!r}")
         if self.b_filt is None:  # the variant's own: the PFT filters 3 dimensions, the others none
@@ -226,7 +236,8 @@ class StepOutput(NamedTuple):
     estimate: (b,) φ̂_t (eq. 5.3);  joints: (15,3) its 3D joints (reconstruct + FK with
     the context's lengths and root);  draws_per_accept: () predictions drawn per accepted
     particle (the thesis's 'prediction acceptance ratio', fig. 6.5b);  hit_bound: ()
-    share of slots still rejected when the frame's max_rounds·N predictions are spent;
+    share of slots still rejected when the frame's max_rounds·N predictions are spent
+    (under `TrackerConfig.fallback` 'nearest' they hold the nearest admissible posture);
     ess: () effective sample size 1/Σπ²;  log_lik: () log of the mean unnormalised
     weight, log (1/N) Σ p(I_t|φ_n) (0 when nothing is observed);  observed: () bool,
     False when the frame had no valid observation (every point masked or non-finite):

@@ -95,6 +95,18 @@ def proposal(base: proposals.Proposal, initial, dt: float, wp: WorldParams, lag:
             out.update({k: jnp.repeat(v[:, None], lag, axis=1) for k, v in now.items()})
         return out
 
+    def admissible(phi, aux):
+        # the base's posture, and the path's newest posture to match it
+        phi, aux = base.admissible(phi, aux)
+        if lag > 1:
+            aux = {**aux, "lag_phi": aux["lag_phi"].at[:, -1].set(phi)}
+        return phi, aux
+
     return proposals.Proposal(
-        cache=base.cache, prepare=base.prepare, sample=sample, can_reject=base.can_reject, init_aux=init_aux
+        cache=base.cache,
+        prepare=base.prepare,
+        sample=sample,
+        can_reject=base.can_reject,
+        init_aux=init_aux,
+        admissible=None if base.admissible is None else admissible,
     )

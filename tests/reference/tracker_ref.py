@@ -109,6 +109,19 @@ def accept(model, phi, nxt, k, b_filt):
     return True
 
 
+def nearest_admissible(model, phi, nxt, k, b_filt):
+    """The point of eq. 5.7's box nearest to phi, 8 eps·(|mean| + width) inside each
+    bound (one particle, one action)."""
+    mean, sigma = np.asarray(model.mean), np.asarray(model.sigma)
+    out = np.array(phi, float)
+    eps = np.finfo(out.dtype).eps
+    for j in range(b_filt):
+        width = k * sigma[nxt, j]
+        half = max(width - 8 * eps * (abs(mean[nxt, j]) + width), 0.0)
+        out[j] = min(max(out[j], mean[nxt, j] - half), mean[nxt, j] + half)
+    return out
+
+
 # --------------------------------------------------------------------------- likelihood
 
 
@@ -228,6 +241,10 @@ def step(state, obs, ctx, model, config, params, return_windows=False):
                 for n, j in zip(pending, accepted):
                     phi[n], ok[n], windows[n] = res[j][0], True, res[j][2]
                 total += accepted[len(pending) - 1] + 1 if len(accepted) >= len(pending) else budget
+            if config.fallback == "nearest":
+                for n in range(N):
+                    if not ok[n]:
+                        phi[n] = nearest_admissible(model, phi[n], windows[n], k, b_filt)
         predictions = total / max(ok.sum(), 1)
         hit = float(np.mean(~ok))
 

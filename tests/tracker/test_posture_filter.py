@@ -79,3 +79,39 @@ def test_accept_at_matches_reference(pair):
         np.testing.assert_array_equal(got[b_filt], want, err_msg=f"b_filt={b_filt}")
         assert 0 < want.sum() < M and not got[b_filt][0]  # both outcomes, and NaN rejected
     assert got[0].all()
+
+
+def test_nearest_inside_moves_only_what_eq_5_7_rejects(pair):
+    """`nearest_inside` (the fallback of a slot the redraws could not fill): each checked
+    coordinate outside ψ̄ ± kσ moves onto the band, a few ulps inside so that eq. 5.7
+    accepts it; an accepted prediction, the walk's unchecked directions and the
+    directions past b_filt are untouched; NaN stays NaN (and rejected)."""
+    walk, reach, _, segs = pair
+    m = prior.combine([walk, reach], ["walk", "reach"], dims=[1, 3])
+    rng = np.random.default_rng(15)
+    M, k = 400, 1.5
+    mean, sigma = np.asarray(m.mean), np.asarray(m.sigma)
+    i = rng.integers(0, 12, size=M)
+    nx = np.array([ref_offset(a, 1, segs) for a in i])
+    phi = mean[nx] + 2.0 * sigma[nx] * rng.normal(size=(M, B))
+    phi[0] = np.nan
+    got = np.asarray(
+        jax.jit(posture_filter.nearest_inside, static_argnums=4)(m, jnp.asarray(phi), jnp.asarray(nx), k, 3)
+    )
+    eps = np.finfo(float).eps
+    want = phi.copy()
+    for n in range(M):
+        checked = 1 if nx[n] < 7 else 3  # the walk moves in its first direction only
+        for j in range(checked):
+            width = k * sigma[nx[n], j]
+            half = max(width - 8 * eps * (abs(mean[nx[n], j]) + width), 0.0)
+            want[n, j] = min(max(phi[n, j], mean[nx[n], j] - half), mean[nx[n], j] + half)
+    np.testing.assert_array_equal(got, want)
+    accepted = np.asarray(posture_filter.accept(m, jnp.asarray(phi), jnp.asarray(nx), k, 3))
+    now = np.asarray(posture_filter.accept(m, jnp.asarray(got), jnp.asarray(nx), k, 3))
+    assert now[1:].all() and not now[0] and 0.2 < accepted.mean() < 0.9
+    np.testing.assert_array_equal(got[accepted], phi[accepted])
+    assert np.isnan(got[0]).all()
+    np.testing.assert_array_equal(got[:, 3:], phi[:, 3:])
+    moved = np.any(got[1:] != phi[1:], axis=1)
+    assert moved.sum() == (~accepted[1:]).sum()

@@ -274,6 +274,29 @@ def test_no_nan_when_every_prediction_is_rejected(setup):
     assert _finite(new.particles) and _finite(out)
 
 
+@pytest.mark.parametrize("fallback", ["nearest", "keep"])
+def test_slots_left_rejected_take_the_nearest_admissible_posture(setup, fallback):
+    """A tight filter (k = 1) and a small budget (max_rounds = 2) leave slots rejected:
+    under 'nearest' they hold the nearest posture inside eq. 5.7's band of the frame
+    they reached, under 'keep' their last rejected prediction; both equal the NumPy
+    reference's step draw for draw."""
+    model = setup[0]
+    cfg = CFG.replace(max_rounds=2, fallback=fallback)
+    params = TrackerParams.defaults(k=1.0)
+    st = _state(setup, 40, 6, spread=0.05, completed=True)
+    obs, ctx = _frame(setup, 41)
+    new, out = jstep(st, obs, ctx, model, cfg, params)
+    phi, lw, _, est, _, pred, hit, win = ref.step(st, obs, ctx, model, cfg, params, return_windows=True)
+    np.testing.assert_allclose(new.particles, phi, atol=1e-9)
+    np.testing.assert_allclose(new.log_weights, lw, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(new.estimate, est, atol=1e-9)
+    np.testing.assert_array_equal(new.aux["window"], win)
+    assert float(out.hit_bound) == pytest.approx(hit) and 0 < hit < 1
+    dev = np.abs(np.asarray(new.particles)[:, :3] - np.asarray(model.mean)[win, :3])
+    inside = np.all(dev < 1.0 * np.asarray(model.sigma)[win, :3], axis=1)  # eq. 5.7, strict
+    assert inside.all() if fallback == "nearest" else inside.mean() == pytest.approx(1 - hit)
+
+
 def test_no_nan_when_nothing_is_observed(setup):
     """A frame with no valid observation: uniform weights, finite outputs, and the frame
     flagged as unobserved (`StepOutput.observed`); an observed frame is not."""
