@@ -5,7 +5,7 @@ admissible posture (`TrackerConfig.fallback`).
 The reference is S1 tracked with the default walking model (Table 6.3's training set).
 The inputs the prior fits worst are the leave-one-subject-out folds (each subject's
 first straight walk, tracked with the model of the other subjects) and a gait-lab walk
-(BTK's Plug-in Gait sample, tracked with the default model).  Each cell runs the tracker
+(OpenSim's Rajagopal 2016 walk, tracked with the default model).  Each cell runs the tracker
 twice with the same settings and times the second call (steady state), and prints its
 ms per frame and run, the ratio to S1's in the same view and joint set, the share of
 frames where some slot hit the bound and of slots that did, and the joint error; with
@@ -37,8 +37,8 @@ from aspace_jax.experiments import common, loso  # noqa: E402
 from aspace_jax.experiments import config as xconfig  # noqa: E402
 from aspace_jax.tracker import TrackerConfig  # noqa: E402
 
-#: the gait-lab walk of the last row (full Plug-in Gait marker set, 100 Hz)
-LAB_WALK = "other/btk_pig/BELT_C_walk.c3d"
+#: the gait-lab walk of the last row (OpenSim's Rajagopal 2016 walk, TRC at 100 Hz)
+LAB_WALK = "other/opensim/rajagopal_motion_capture_walk.trc"
 CELLS = (("lateral", "3"), ("frontal", "3"), ("lateral", "all"), ("frontal", "all"))
 
 

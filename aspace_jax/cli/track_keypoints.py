@@ -209,10 +209,13 @@ def write_outputs(args, res, kp, spec, rates) -> None:
 
 def motion_summary(args, res, T: int) -> dict:
     """The --json summary of the motion found over ``T`` frames: its body height, scale,
-    ground path length (m), mean log-likelihood, ESS and playback rate, the files."""
+    ground path length (m), mean log-likelihood, ESS and playback rate (over the tracked
+    frames with a keypoint: one with none is no evidence), the frames without keypoints,
+    the files."""
     path = np.linalg.norm(np.diff(res.root[:, [0, 2]], axis=0), axis=-1).sum()
     return {
         "frames": T,
+        "frames_unobserved": int(np.sum(np.isnan(res.log_lik[res.d :]))),
         "fps": args.fps,
         "height_m": float(world.body_height(res.lengths)),
         "scale": res.scale,
@@ -239,6 +242,11 @@ def summary_text(args, summary: dict) -> str:
         summary["mean_ess"],
     ]
     lines = [table([row], ["frames", "seconds", "height m", "path m", "mean log-lik", "mean ESS"])]
+    if summary["frames_unobserved"]:
+        lines.append(
+            f"{summary['frames_unobserved']} tracked frames had no keypoint: the prior alone carries them, "
+            "and they are left out of the mean log-likelihood and ESS"
+        )
     for what, value in (("motion", args.output), ("csv", args.csv), ("bvh", args.bvh), ("plot", args.plot)):
         if value:
             lines.append(f"{what}: {value}")

@@ -40,11 +40,12 @@ class WorldResult(NamedTuple):
     """`track`'s output, every leading axis T the input frames.
 
     joints: (T,15,3) world metres; root: (T,3) pelvis; heading: (T,) rad; estimate:
-    (T,b) aSpace posture; log_lik: (T,) log mean weight; ess: (T,); rate: (T,) the
-    particles' weighted mean playback rate (`TrackerConfig.rates`; 1 with the one
-    rate); scale: () body scale; lengths: (12,) limb lengths (m); fps: () the rate
-    tracked at; search: the `Search`; d: () frames taken by the initial search (their
-    outputs come from it; log_lik, ess and rate NaN there)."""
+    (T,b) aSpace posture; log_lik: (T,) log mean weight; ess: (T,) (both NaN on a
+    frame with no keypoint, which is no evidence); rate: (T,) the particles' weighted
+    mean playback rate (`TrackerConfig.rates`; 1 with the one rate); scale: () body
+    scale; lengths: (12,) limb lengths (m); fps: () the rate tracked at; search: the
+    `Search`; d: () frames taken by the initial search (their outputs come from it;
+    log_lik, ess and rate NaN there)."""
 
     joints: np.ndarray
     root: np.ndarray
@@ -65,8 +66,8 @@ class WorldTrack(NamedTuple):
     axis T the input frames (a vmap adds its own in front).
 
     joints: (T,15,3) world metres; root: (T,3) pelvis; heading: (T,) rad; estimate:
-    (T,b) aSpace posture; log_lik: (T,) log mean weight (NaN on frames 0..d−1); ess:
-    (T,) (NaN likewise); rate: (T,) the particles' weighted mean playback rate (NaN
+    (T,b) aSpace posture; log_lik: (T,) log mean weight (NaN on frames 0..d−1 and on
+    frames with no keypoint); ess: (T,) (NaN likewise); rate: (T,) the particles' weighted mean playback rate (NaN
     likewise); scale: () body scale; lengths: (12,) limb lengths (m); search: the
     `Search` (frames 0..d−1 come from it)."""
 
@@ -176,7 +177,11 @@ def _chunk(state, model, params, initial, obs, camera, lengths, foot_height, con
             ground = jnp.sum(w[:, None] * st.aux["ground"], 0)
             theta = weighted_circular_mean(w, st.aux["heading"])
         J = world_joints(posture_joints(model.space, est, lengths), ground, theta, foot_height)
-        return st, (est, J, theta, out.log_lik, out.ess, out.rate)
+        # a frame with no keypoint is no evidence: its log-likelihood (0) and ESS (N) would
+        # flatter the fit statistics, so they are NaN, as on the search's frames
+        seen = jnp.any((o.weight > 0) & jnp.all(jnp.isfinite(o.points2d), axis=-1))
+        nan = jnp.asarray(jnp.nan, out.log_lik.dtype)
+        return st, (est, J, theta, jnp.where(seen, out.log_lik, nan), jnp.where(seen, out.ess, nan), out.rate)
 
     return jax.lax.scan(step, state, obs)
 

@@ -398,6 +398,22 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, fast_walker, tmp_path, capsys
     # taking them in place of the OFFSETs reads the same joints
     assert (tmp_path / "out.bvh").read_text().count("CHANNELS 6") == 1
     assert np.abs(bvh_ref.joints15(tmp_path / "out.bvh", scale=0.0254 / 0.45) - joints).max() < 1e-3
+    # frames with no keypoint are no evidence: null log-likelihood and ESS, left out of
+    # the summary's means (the same program: same frames, particles and rates)
+    gap = slice(30, 40)
+    pts, conf = np.array(kp.points, float), np.array(kp.confidence, float)
+    pts[gap], conf[gap] = np.nan, 0.0
+    keypoints.write_csv(tmp_path / "gap.csv", kp._replace(points=pts, confidence=conf))
+    code, cap = cli("--keypoints", tmp_path / "gap.csv", "-o", tmp_path / "gap.json", "--json", "--rates", "0.8,1,1.25")
+    assert code == 0, cap.err
+    summary = json.loads(cap.out.strip().splitlines()[-1])
+    ll = json.loads((tmp_path / "gap.json").read_text())["log_likelihood"]
+    ess = json.loads((tmp_path / "gap.json").read_text())["ess"]
+    tracked = range(out["initial_frames"], len(truth))
+    assert all(ll[t] is None and ess[t] is None for t in range(30, 40))
+    assert all(ll[t] is not None for t in tracked if not 30 <= t < 40)
+    assert summary["frames_unobserved"] == 10 and "10 of" in cap.err
+    assert summary["mean_log_likelihood"] == pytest.approx(np.mean([v for v in ll if v is not None]), rel=1e-12)
     # a COCO file and the CSV of what it holds (pelvis and neck re-derived from the hips
     # and shoulders) give the same motion
     keypoints.write_csv(tmp_path / "coco.csv", keypoints.read(tmp_path / "kp.json"))
