@@ -17,6 +17,7 @@ callback, returning NumPy.  Both give world joints (T,15,3) for every frame."""
 
 from __future__ import annotations
 
+import warnings
 from typing import NamedTuple
 
 import jax
@@ -32,7 +33,7 @@ from aspace_jax.tracker.state import Context, TrackerConfig, TrackerParams
 from aspace_jax.world.dynamics import lag_frames, lagged_estimate, proposal, weighted_circular_mean
 from aspace_jax.world.geometry import posture_joints, world_joints
 from aspace_jax.world.keypoint_likelihood import REDUCTION, likelihood
-from aspace_jax.world.search import Search, initial_search, search_length
+from aspace_jax.world.search import Search, edge_notes, initial_search, search_length
 from aspace_jax.world.state import WorldObservation, WorldParams
 
 
@@ -370,6 +371,8 @@ def track(
     obs = WorldObservation(jnp.asarray(pts, dtype), jnp.asarray(w, dtype))
     h = None if height is None else jnp.asarray(height, dtype)
     begin = _begin_jit(key, m, _head(obs, config, fps), cam, params, h, config=config, wp=wp, fps=fps)
+    for note in edge_notes(jax.device_get(begin.search), camera, height is not None):
+        warnings.warn(f"start search: {note}", stacklevel=2)
     lag = lag_frames(wp, fps)
     tracked = _pad(jax.tree_util.tree_map(lambda x: x[d:], obs), lag - 1)
     out = _chunked(begin, m, params, tracked, cam, config, wp, fps, chunk_frames, progress)

@@ -23,6 +23,13 @@ from aspace_jax.world.geometry import body_height, heading_matrix, posture_joint
 from aspace_jax.world.keypoint_likelihood import keypoint_weights, weighted_log_lik
 from aspace_jax.world.state import WorldObservation, WorldParams
 
+#: the body scales stage 2 searches (`initial_search`, unless the height is given)
+SCALE_RANGE = (0.85, 1.15)
+#: the depths (m) stage 1 searches
+DEPTH_RANGE = (1.0, 40.0)
+#: a walker's pelvis height (m), where `edge_notes` measures the depth
+PELVIS_HEIGHT = 1.0
+
 
 class Search(NamedTuple):
     """The initial search's best hypothesis.
@@ -173,6 +180,36 @@ def _speed_line(ground, seen, theta, fps, dtype):
     return mean + ((t - tm) * v / fps)[:, None] * fwd, v
 
 
+def edge_notes(search: Search, camera, height_given: bool) -> list[str]:
+    """Where a `Search` (of `initial_search` at the default ranges) ended at the edge of
+    what it searched, as sentences for a warning: a body scale at or past `SCALE_RANGE`'s
+    ends (stage 3 refines one stage-2 step past them), or a searched frame's depth from
+    the camera within 10 % of `DEPTH_RANGE`'s ends.  Either means the best hypothesis may
+    lie outside: the size and depth found are not to be trusted.  Host-side (floats).
+    camera: the `Camera`; height_given: the search was given the height (no scale
+    search).  -> [] when neither."""
+    notes = []
+    lo, hi = SCALE_RANGE
+    s = float(search.scale)
+    if not height_given and not lo < s < hi:
+        notes.append(
+            f"the body scale {s:.3f} is at the edge of the search's range {lo:g}-{hi:g} (the model's body "
+            f"times that: {'smaller' if s <= lo else 'larger'} may fit better); check the camera's focal "
+            f"length and image size, or give the height"
+        )
+    g = np.asarray(search.ground, float)
+    # the depth the search placed the body at is its centroid's: about pelvis height
+    world = np.stack([g[:, 0], np.full(len(g), PELVIS_HEIGHT), g[:, 1]], axis=1)
+    z = world @ np.asarray(camera.R, float).T[:, 2] + float(np.asarray(camera.t, float)[2])
+    near, far = DEPTH_RANGE
+    if z.size and (z.min() < 1.1 * near or z.max() > far / 1.1):
+        notes.append(
+            f"the person's depth from the camera ({z.min():.1f}-{z.max():.1f} m) is at the edge of the "
+            f"search's range {near:g}-{far:g} m; check the camera"
+        )
+    return notes
+
+
 def initial_search(
     model: ActionModel,
     obs: WorldObservation,
@@ -185,8 +222,8 @@ def initial_search(
     n_headings: int = 36,
     n_depths: int = 48,
     n_scales: int = 13,
-    depth_range=(1.0, 40.0),
-    scale_range=(0.85, 1.15),
+    depth_range=DEPTH_RANGE,
+    scale_range=SCALE_RANGE,
     seconds: float = _SEARCH_SECONDS,
     n_refine: int = 11,
     d: int | None = None,

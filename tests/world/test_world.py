@@ -256,6 +256,30 @@ def test_initial_search_finds_heading_and_phase(walk_model):
     assert float(s.score) >= float(s2.score) and int(s.phase) == int(s2.phase)
 
 
+def test_search_edges_are_named():
+    """`edge_notes`: a body scale at or past the scale range's ends, unless the height was
+    given, and a depth within 10 % of the depth range's ends; nothing inside."""
+    from aspace_jax.world.search import DEPTH_RANGE, SCALE_RANGE, Search, edge_notes
+
+    cam = camera.look_at(np.array([0.0, 1.0, 6.0]), np.array([0.0, 1.0, 0.0]), c=(640.0, 360.0))
+
+    def found(scale, z):  # the pelvis ground path 0.5 m long, depth z from the camera
+        g = np.stack([np.linspace(-0.25, 0.25, 5), np.full(5, 6.0 - z)], axis=1)
+        return Search(*(np.asarray(v) for v in (3, 0.0, scale, g, 1.2, -5.0)))
+
+    assert edge_notes(found(1.0, 6.0), cam, False) == []
+    lo, hi = SCALE_RANGE
+    for sc in (lo, lo - 0.01, hi, hi + 0.02):
+        (note,) = edge_notes(found(sc, 6.0), cam, False)
+        assert f"body scale {sc:.3f} is at the edge" in note and ("smaller" if sc <= lo else "larger") in note
+        assert edge_notes(found(sc, 6.0), cam, True) == []  # the height given: no scale search
+    assert edge_notes(found(lo + 0.01, 6.0), cam, False) == []
+    near, far = DEPTH_RANGE
+    for z, edge in ((1.05 * near, True), (1.2 * near, False), (far / 1.05, True), (far / 1.2, False)):
+        notes = edge_notes(found(1.0, z), cam, False)
+        assert bool(notes) == edge and (not edge or "depth from the camera" in notes[0]), (z, notes)
+
+
 def test_search_hypotheses_equal_placing_each_body_and_scoring_it():
     """The search's shortcut (rotate each posture once per heading, translate per depth)
     gives what placing every hypothesis by the definition gives: the centroid of the
@@ -398,14 +422,29 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, fast_walker, tmp_path, capsys
     # taking them in place of the OFFSETs reads the same joints
     assert (tmp_path / "out.bvh").read_text().count("CHANNELS 6") == 1
     assert np.abs(bvh_ref.joints15(tmp_path / "out.bvh", scale=0.0254 / 0.45) - joints).max() < 1e-3
+    assert "start search" not in cap.err  # the right camera: the search ends inside its ranges
     # frames with no keypoint are no evidence: null log-likelihood and ESS, left out of
-    # the summary's means (the same program: same frames, particles and rates)
+    # the summary's means; and a camera whose focal length is 0.6x the true one puts the
+    # search's body at the edge of what it searches, which is said (the same program:
+    # same frames, particles and rates, and the camera is traced)
     gap = slice(30, 40)
     pts, conf = np.array(kp.points, float), np.array(kp.confidence, float)
     pts[gap], conf[gap] = np.nan, 0.0
     keypoints.write_csv(tmp_path / "gap.csv", kp._replace(points=pts, confidence=conf))
-    code, cap = cli("--keypoints", tmp_path / "gap.csv", "-o", tmp_path / "gap.json", "--json", "--rates", "0.8,1,1.25")
+    camera.save_toml(tmp_path / "short.toml", camera.CameraSpec(cam._replace(f=0.6 * cam.f), 1280.0, 720.0, 1.0))
+    code, cap = cli(
+        "--keypoints",
+        tmp_path / "gap.csv",
+        "-o",
+        tmp_path / "gap.json",
+        "--json",
+        "--rates",
+        "0.8,1,1.25",
+        "--camera",
+        tmp_path / "short.toml",
+    )
     assert code == 0, cap.err
+    assert "warning: start search: the " in cap.err and "at the edge of the search's range" in cap.err, cap.err
     summary = json.loads(cap.out.strip().splitlines()[-1])
     ll = json.loads((tmp_path / "gap.json").read_text())["log_likelihood"]
     ess = json.loads((tmp_path / "gap.json").read_text())["ess"]
