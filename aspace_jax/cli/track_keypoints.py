@@ -43,8 +43,9 @@ def add_args(p) -> None:
         nargs=2,
         type=float,
         metavar=("W", "H"),
-        default=(1920.0, 1080.0),
-        help="image size in pixels for the default camera (default 1920 1080)",
+        default=None,
+        help="image size in pixels, required for the default camera (keypoint files do not record it: "
+        "the default camera's focal length and centre come from it)",
     )
     g.add_argument("--fps", type=float, default=30.0, help="frame rate of the keypoints (default 30)")
     g.add_argument(
@@ -89,13 +90,40 @@ def check_args(args) -> None:
         raise ValueError(f"--height: expected metres between 0.5 and 3, got {args.height}")
     if not 0.0 <= args.min_confidence < 1.0:
         raise ValueError(f"--min-confidence: expected a value in [0, 1), got {args.min_confidence}")
-    if min(args.image_size) <= 0:
+    if args.image_size is None and not args.camera:
+        raise ValueError(
+            "--image-size: give the image's size in pixels (--image-size W H) for the default camera, or a "
+            "calibrated --camera; keypoint files do not record it, and a wrong size puts the person at the "
+            "wrong depth and size"
+        )
+    if args.image_size is not None and min(args.image_size) <= 0:
         raise ValueError(f"--image-size: expected positive pixels, got {args.image_size}")
     if args.animate and Path(args.animate).suffix.lower() not in animation.FORMATS:
         raise ValueError(f"--animate: expected a file ending in {', '.join(animation.FORMATS)}, got {args.animate}")
     for value, option in ((args.csv, "--csv"), (args.bvh, "--bvh"), (args.animate, "--animate")):
         if value:
             check_output(value, option=option, force=args.force)
+
+
+def check_inside_image(args, kp, spec) -> None:
+    """Refuse keypoints that reach well outside the image the camera was given for (more
+    than 5 % of its size past an edge): the image size, or the camera, is not that of
+    the clip.  ValueError naming the option; nothing is checked for a camera file that
+    gives no image size."""
+    if spec.width is None or spec.height is None:
+        return
+    pts = np.asarray(kp.points, float)
+    seen = np.isfinite(pts).all(-1)
+    if not seen.any():
+        return
+    u, v = pts[seen][:, 0], pts[seen][:, 1]
+    W, H = float(spec.width), float(spec.height)
+    if u.min() < -0.05 * W or u.max() > 1.05 * W or v.min() < -0.05 * H or v.max() > 1.05 * H:
+        option = "--camera" if args.camera else "--image-size"
+        raise ValueError(
+            f"{option}: the keypoints reach u {u.min():.0f}..{u.max():.0f}, v {v.min():.0f}..{v.max():.0f} px, "
+            f"outside the {W:g}x{H:g} image; give the clip's own image size"
+        )
 
 
 def run(args, rates=(1.0,)) -> int:
@@ -113,6 +141,9 @@ def run(args, rates=(1.0,)) -> int:
     )
     kp = keypoints.read(args.keypoints)
     spec = camera_mod.load_toml(args.camera) if args.camera else camera_mod.default_camera(*args.image_size)
+    if args.camera and args.image_size is not None:
+        warn(args, "--image-size is not used with --camera (the camera file gives the image)")
+    check_inside_image(args, kp, spec)
     if not args.camera:
         warn(
             args,

@@ -77,6 +77,7 @@ def _fake_track(monkeypatch, tmp_path, T):
     monkeypatch.setattr(track_keypoints.model_file, "load", lambda path: SimpleNamespace(lengths=1, fps=FPS))
     monkeypatch.setattr(track_keypoints, "track_with_progress", lambda *a: world_result(J, FPS))
     argv = ["track", "--model", "m.npz", "--keypoints", str(tmp_path / "kp.csv"), "--fps", str(FPS)]
+    argv += ["--image-size", "1920", "1080"]
     return J, argv + ["-o", str(tmp_path / "out.json"), "--gait"]
 
 

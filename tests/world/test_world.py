@@ -475,6 +475,15 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, fast_walker, tmp_path, capsys
     code, cap = cli("--keypoints", tmp_path / "bad.csv", "-o", tmp_path / "bad.json")
     assert code == 2 and "bad.csv" in cap.err and "Traceback" not in cap.err
     assert not (tmp_path / "bad.json").exists()
+    # without a camera the image size is required, and keypoints well outside it are refused
+    base = ["track", "--model", str(tmp_path / "walk.npz"), "--keypoints", str(tmp_path / "kp.csv")]
+    base += ["-o", str(tmp_path / "nocam.json")]
+    capsys.readouterr()
+    assert main(base) == 2 and "--image-size: give the image's size" in capsys.readouterr().err
+    assert main(base + ["--image-size", "320", "240"]) == 2
+    err = capsys.readouterr().err
+    assert "--image-size: the keypoints reach u " in err and "outside the 320x240 image" in err, err
+    assert not (tmp_path / "nocam.json").exists()
 
 
 def test_track_arrays_under_jit_and_vmap_equals_track(walk_model):
