@@ -157,8 +157,17 @@ def run(args, rates=(1.0,)) -> int:
             "'fps'); retrain it with 'aspace-jax train'"
         )
     res = track_with_progress(args, model, kp, spec, rates)
-    write_outputs(args, res, kp, spec, rates)
-    summary = motion_summary(args, res, kp.points.shape[0])
+    fit = world.keypoint_fit(res.log_lik, float(tracker_params(args).gamma), args.fps)
+    write_outputs(args, res, kp, spec, rates, fit)
+    summary = motion_summary(args, res, kp.points.shape[0], fit)
+    if fit.flagged.any():
+        spans = ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in world.flagged_runs(fit.flagged)[:5])
+        warn(
+            args,
+            f"{100 * summary['flagged_share']:.0f} % of the tracked frames flagged (frames {spans}"
+            f"{', …' if len(world.flagged_runs(fit.flagged)) > 5 else ''}): the skeleton fits the keypoints far "
+            "worse there than elsewhere (a lost track, another person, or a motion the model does not know)",
+        )
     g = gait_cmd.gait_of(args, res.joints, args.fps, "the motion found") if args.gait else None
     if args.gait:
         summary["gait"] = None if g is None else gait_report.as_dict(g)
@@ -172,6 +181,11 @@ def run(args, rates=(1.0,)) -> int:
     return 0
 
 
+def tracker_params(args):
+    """The command's TrackerParams: --params, else the defaults."""
+    return TrackerParams.from_toml(args.params) if args.params else TrackerParams.defaults()
+
+
 def track_with_progress(args, model, kp, spec, rates):
     """`world.track_keypoints` of the keypoints ``kp`` seen by camera ``spec`` with the
     command's tracker (the model resampled to --fps for the config's d), a bar over the
@@ -180,7 +194,7 @@ def track_with_progress(args, model, kp, spec, rates):
     config = TrackerConfig.defaults(
         args.tracker, n_particles=args.particles, d=int(m.d), reduction=world.REDUCTION, rates=rates
     )
-    params = TrackerParams.from_toml(args.params) if args.params else TrackerParams.defaults()
+    params = tracker_params(args)
     T = kp.points.shape[0]
     empty = int(np.sum(~np.any(kp.confidence >= max(args.min_confidence, 1e-12), axis=1)))
     if empty:
@@ -204,11 +218,13 @@ def track_with_progress(args, model, kp, spec, rates):
     return res
 
 
-def write_outputs(args, res, kp, spec, rates) -> None:
-    """The motion as JSON (-o, with the command's settings), and with --csv, --bvh,
-    --plot and --animate the joints as CSV, the skeleton as BVH, the figure of the 2D
-    fit and the animation over the keypoints."""
+def write_outputs(args, res, kp, spec, rates, fit) -> None:
+    """The motion as JSON (-o, with the command's settings and the per-frame fit,
+    `world.keypoint_fit`), and with --csv, --bvh, --plot and --animate the joints as CSV, the
+    skeleton as BVH, the figure of the 2D fit and the animation over the keypoints."""
     extra = {
+        "fit_distance_m": [None if not np.isfinite(v) else float(v) for v in fit.distance],
+        "flagged": [bool(v) for v in fit.flagged],
         "keypoints": str(args.keypoints),
         "model": str(args.model),
         "camera": args.camera,
@@ -238,15 +254,18 @@ def write_outputs(args, res, kp, spec, rates) -> None:
         )
 
 
-def motion_summary(args, res, T: int) -> dict:
+def motion_summary(args, res, T: int, fit) -> dict:
     """The --json summary of the motion found over ``T`` frames: its body height, scale,
     ground path length (m), mean log-likelihood, ESS and playback rate (over the tracked
     frames with a keypoint: one with none is no evidence), the frames without keypoints,
-    the files."""
+    the share of tracked frames flagged and the median fit distance (`world.keypoint_fit`), the
+    files."""
     path = np.linalg.norm(np.diff(res.root[:, [0, 2]], axis=0), axis=-1).sum()
     return {
         "frames": T,
         "frames_unobserved": int(np.sum(np.isnan(res.log_lik[res.d :]))),
+        "flagged_share": float(np.mean(fit.flagged[res.d :])) if T > res.d else 0.0,
+        "median_fit_distance_m": None if not np.isfinite(fit.median) else fit.median,
         "fps": args.fps,
         "height_m": float(world.body_height(res.lengths)),
         "scale": res.scale,

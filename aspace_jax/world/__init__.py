@@ -23,7 +23,9 @@ them is given:
   tracker's proposal at ``config.rates``' playback paces, frame t read ``lag_s``
   seconds later from each particle's remembered path (fixed-lag smoothing);
 - files (`files`): a keypoint record and camera spec in, JSON and CSV out, the JSON read
-  back (`read_json`).
+  back (`read_json`);
+- the fit (`fit`): each frame's implied fit distance and the frames where the skeleton
+  has left the person (`keypoint_fit`).
 """
 
 from aspace_jax.world.dynamics import (
@@ -35,10 +37,11 @@ from aspace_jax.world.dynamics import (
     proposal,
 )
 from aspace_jax.world.files import read_json, result_dict, track_keypoints, write_csv, write_json
+from aspace_jax.world.fit import Fit, flagged_runs, keypoint_fit
 from aspace_jax.world.geometry import body_height, heading_matrix, world_joints
 from aspace_jax.world.keypoint_likelihood import REDUCTION, likelihood, weighted_log_lik
 from aspace_jax.world.pipeline import WorldResult, WorldTrack, track, track_arrays
-from aspace_jax.world.search import Search, hypotheses, initial_search
+from aspace_jax.world.search import Search, edge_notes, hypotheses, initial_search
 from aspace_jax.world.state import WorldObservation, WorldParams
 
 __all__ = [
@@ -53,6 +56,9 @@ __all__ = [
     "track_keypoints",
     "write_csv",
     "write_json",
+    "Fit",
+    "flagged_runs",
+    "keypoint_fit",
     "body_height",
     "heading_matrix",
     "world_joints",
@@ -64,6 +70,7 @@ __all__ = [
     "track",
     "track_arrays",
     "Search",
+    "edge_notes",
     "hypotheses",
     "initial_search",
     "WorldObservation",

@@ -430,6 +430,7 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, fast_walker, tmp_path, capsys
     gap = slice(30, 40)
     pts, conf = np.array(kp.points, float), np.array(kp.confidence, float)
     pts[gap], conf[gap] = np.nan, 0.0
+    pts[50:66, :, 0] += 250.0  # the detector jumps to someone else for half a second
     keypoints.write_csv(tmp_path / "gap.csv", kp._replace(points=pts, confidence=conf))
     camera.save_toml(tmp_path / "short.toml", camera.CameraSpec(cam._replace(f=0.6 * cam.f), 1280.0, 720.0, 1.0))
     code, cap = cli(
@@ -445,6 +446,14 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, fast_walker, tmp_path, capsys
     )
     assert code == 0, cap.err
     assert "warning: start search: the " in cap.err and "at the edge of the search's range" in cap.err, cap.err
+    gap_out = json.loads((tmp_path / "gap.json").read_text())
+    # the track left the person where the keypoints jumped, and never quite came back:
+    # flagged there and after (most frames), not before; the right camera's track never is
+    flags = gap_out["flagged"]
+    assert not any(flags[:50]) and np.mean(flags[52:]) > 0.9, world.flagged_runs(flags)
+    assert "of the tracked frames flagged (frames 5" in cap.err
+    assert out["flagged"] == [False] * len(truth) and summary["flagged_share"] == 0.0
+    assert 0.03 < summary["median_fit_distance_m"] < 0.1
     summary = json.loads(cap.out.strip().splitlines()[-1])
     ll = json.loads((tmp_path / "gap.json").read_text())["log_likelihood"]
     ess = json.loads((tmp_path / "gap.json").read_text())["ess"]
