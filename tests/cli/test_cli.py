@@ -51,6 +51,7 @@ TRACK_KEYS = {
     "draws_per_accept",
     "acceptance",
     "bound_hits",
+    "bound_frames",
     "frames",
     "ms_per_frame",
     "compile_s",
@@ -225,7 +226,7 @@ def test_track_synthetic_json(synthetic_model, capsys):
         0,
     )
     assert out["min_mm"] <= out["mean_mm"] <= out["max_mm"]
-    assert out["draws_per_accept"] >= 1.0 and 0.0 <= out["bound_hits"] <= 1.0
+    assert out["draws_per_accept"] >= 1.0 and 0.0 <= out["bound_hits"] <= out["bound_frames"] <= 1.0
     assert out["acceptance"] == out["draws_per_accept"]  # the old name, kept one release
     assert out["mean_mm"] < 80.0  # a tracked synthetic walk, not a lost one
     assert out["frames"] > 50
