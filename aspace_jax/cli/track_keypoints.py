@@ -161,11 +161,12 @@ def run(args, rates=(1.0,)) -> int:
     write_outputs(args, res, kp, spec, rates, fit)
     summary = motion_summary(args, res, kp.points.shape[0], fit)
     if fit.flagged.any():
-        spans = ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in world.flagged_runs(fit.flagged)[:5])
+        runs = world.flagged_runs(fit.flagged)
+        spans = ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in runs[:5])
         warn(
             args,
             f"{100 * summary['flagged_share']:.0f} % of the tracked frames flagged (frames {spans}"
-            f"{', …' if len(world.flagged_runs(fit.flagged)) > 5 else ''}): the skeleton fits the keypoints far "
+            f"{', …' if len(runs) > 5 else ''}): the skeleton fits the keypoints far "
             "worse there than elsewhere (a lost track, another person, or a motion the model does not know)",
         )
     g = gait_cmd.gait_of(args, res.joints, args.fps, "the motion found") if args.gait else None

@@ -1,6 +1,6 @@
 """Proposals: how particles move from frame t−1 to frame t (Algorithm 5.1 steps 2-4).
 
-A proposal is a `Proposal`, five parts the filter uses:
+A proposal is a `Proposal`, six parts the filter uses:
 
 - ``cache(state) -> pytree``: what the proposal precomputes from the history for the
   next frame (carried in `TrackerState.cache`);

@@ -41,7 +41,8 @@ class TrackerConfig:
     holds, 'nearest' (the nearest posture the proposal admits, its ``admissible``:
     eq. 5.7's band edge; a rejected prediction handed on would be rejected again next
     frame, and the particles drift off the prior) or 'keep' (its last rejected
-    prediction); either way it is counted in `StepOutput.hit_bound`;
+    prediction); either way it is counted in `StepOutput.hit_bound`.  max_rounds 1 draws
+    no redraws and so no fallback: the first round as drawn;
     resampling: the scheme of `build`'s default resampler, 'multinomial' (thesis)
     or 'systematic';  variant: 'pft' | 'npft' | 'generic' (§6.3.4), the default proposal of
     `build`;  unlabeled: observed points carry no joint labels and are matched to the
