@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from aspace_jax.core.camera import depth as camera_depth
 from aspace_jax.prior.action_model import ActionModel
 from aspace_jax.world.geometry import body_height, heading_matrix, posture_joints, world_joints
 from aspace_jax.world.keypoint_likelihood import keypoint_weights, weighted_log_lik
@@ -200,7 +201,7 @@ def edge_notes(search: Search, camera, height_given: bool) -> list[str]:
     g = np.asarray(search.ground, float)
     # the depth the search placed the body at is its centroid's: about pelvis height
     world = np.stack([g[:, 0], np.full(len(g), PELVIS_HEIGHT), g[:, 1]], axis=1)
-    z = world @ np.asarray(camera.R, float).T[:, 2] + float(np.asarray(camera.t, float)[2])
+    z = np.asarray(camera_depth(camera, world), float)
     near, far = DEPTH_RANGE
     if z.size and (z.min() < 1.1 * near or z.max() > far / 1.1):
         notes.append(
