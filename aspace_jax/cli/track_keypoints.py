@@ -224,7 +224,7 @@ def write_outputs(args, res, kp, spec, rates, fit) -> None:
     `world.keypoint_fit`), and with --csv, --bvh, --plot and --animate the joints as CSV, the
     skeleton as BVH, the figure of the 2D fit and the animation over the keypoints."""
     extra = {
-        "fit_distance_m": [None if not np.isfinite(v) else float(v) for v in fit.distance],
+        "fit_distance_m": world.json_floats(fit.distance),
         "flagged": [bool(v) for v in fit.flagged],
         "keypoints": str(args.keypoints),
         "model": str(args.model),

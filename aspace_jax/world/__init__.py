@@ -36,7 +36,7 @@ from aspace_jax.world.dynamics import (
     lagged_estimate,
     proposal,
 )
-from aspace_jax.world.files import read_json, result_dict, track_keypoints, write_csv, write_json
+from aspace_jax.world.files import json_floats, read_json, result_dict, track_keypoints, write_csv, write_json
 from aspace_jax.world.fit import Fit, flagged_runs, keypoint_fit
 from aspace_jax.world.geometry import body_height, heading_matrix, world_joints
 from aspace_jax.world.keypoint_likelihood import REDUCTION, likelihood, weighted_log_lik
@@ -51,6 +51,7 @@ __all__ = [
     "lag_frames",
     "lagged_estimate",
     "proposal",
+    "json_floats",
     "read_json",
     "result_dict",
     "track_keypoints",

@@ -56,13 +56,17 @@ def track_keypoints(
     )
 
 
+def json_floats(a) -> list:
+    """A (T,) array as a JSON list: floats, None where not finite."""
+    return [None if not np.isfinite(v) else float(v) for v in np.asarray(a, float)]
+
+
 def result_dict(res: WorldResult, frames=None) -> dict:
     """The JSON output of a world track: fps, joint_names, frames, joints (T,15,3) world
     metres, root (T,3), heading (T,) rad, log_likelihood and ess per frame (None for the
     initial search's frames), the body scale, its height and limb lengths."""
     T = res.joints.shape[0]
     frames = np.arange(T) if frames is None else np.asarray(frames)
-    none_nan = lambda a: [None if not np.isfinite(v) else float(v) for v in np.asarray(a, float)]  # noqa: E731
     return {
         "fps": float(res.fps),
         "joint_names": list(body.JOINTS),
@@ -70,9 +74,9 @@ def result_dict(res: WorldResult, frames=None) -> dict:
         "joints": np.round(res.joints, 6).tolist(),
         "root": np.round(res.root, 6).tolist(),
         "heading": np.round(res.heading, 6).tolist(),
-        "log_likelihood": none_nan(res.log_lik),
-        "ess": none_nan(res.ess),
-        "rate": none_nan(res.rate),
+        "log_likelihood": json_floats(res.log_lik),
+        "ess": json_floats(res.ess),
+        "rate": json_floats(res.rate),
         "scale": float(res.scale),
         "height_m": float(body_height(res.lengths)),
         "lengths": dict(zip(body.LIMB_NAMES, np.round(res.lengths, 6).tolist())),
