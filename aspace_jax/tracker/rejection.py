@@ -113,7 +113,9 @@ def redraw_until_accepted(slots, ok, total, key, sample, res_cdf, config: Tracke
         return lambda c: redraw_stage(c, D, sample, res_cdf, limit, False)
 
     carry = (slots, ok, total, key)
-    for D in budgets:
+    # the last stage runs at the loop's budget: "once if pending, then while pending" is
+    # the loop alone, which spares the program a copy of the proposal
+    for D in budgets[:-1]:
         # run the stage only if some slot is pending: a while_loop of at most one
         # iteration, which (unlike lax.cond) is also skipped inside vmap when no run
         # needs it
