@@ -14,6 +14,7 @@ import warnings
 from aspace_jax import __version__
 from aspace_jax.cli._common import check_outputs
 from aspace_jax.core import compile_cache
+from aspace_jax.tracker import watchdog
 
 #: subcommand modules, in the order ``--help`` lists them
 COMMANDS = (
@@ -98,10 +99,14 @@ def main(argv: list[str] | None = None) -> int:
                 # before any JAX work: a second call of the same tracker skips compiling
                 compile_cache.enable()
             check_outputs(args)
-            return int(args.func(args) or 0)
+            code = int(args.func(args) or 0)
     except (ValueError, FileNotFoundError) as exc:
         print(f"aspace-jax {args.command}: error: {as_flags(str(exc), args)}", file=sys.stderr)
-        return 2
+        code = 2
+    if code:
+        # in a multi-process run the other processes end at once instead of waiting here
+        watchdog.mark_failed()
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

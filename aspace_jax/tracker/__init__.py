@@ -14,8 +14,9 @@ The modules: `filter` (`build` and the kernel's functions), `proposals`, `dynami
 `posture_filter` and `rejection` (steps 2-4), `likelihood` (step 5), `resampling`
 (step 1), `differentiable` (the gradient mode), `state` (the types and the parts'
 `typing.Protocol`s), `observations` (synthetic observations), `sequence` (the §6.3.4
-protocol), `batch` (its compiled batch of runs), `sharding` (devices), `person` (the
-person's offset).
+protocol), `batch` (its compiled batch of runs), `sharding` (devices and processes),
+`watchdog` (a multi-process run that loses a process ends), `person` (the person's
+offset).
 """
 
 from aspace_jax.tracker import proposals

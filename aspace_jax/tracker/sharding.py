@@ -36,8 +36,11 @@ from typing import Sequence
 
 import jax
 import numpy as np
+from jax._src import distributed as jax_distributed  # JAX keeps its distributed client there only
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
+
+from aspace_jax.tracker import watchdog
 
 #: the name of the mesh axis the runs are split over
 AXIS = "runs"
@@ -217,6 +220,7 @@ def initialize(
     process_id: int | None = None,
     *,
     timeout_s: int = 300,
+    watch: bool = True,
 ) -> tuple[int, int]:
     """Start multi-process JAX (`jax.distributed.initialize`); call it first, before any
     JAX computation.
@@ -226,8 +230,11 @@ def initialize(
     (0 … num_processes−1): default $ASPACE_NUM_PROCESSES / $ASPACE_PROCESS_ID.  With
     none of them given (or one process) it does nothing: a single process.  Values still
     missing are left to JAX's cluster detection (SLURM, Open MPI), which raises when it
-    finds none.  timeout_s bounds the wait for the other processes.  Calling it again
-    once initialised does nothing.  -> (process index, process count).
+    finds none.  timeout_s bounds the wait for the other processes.  watch: end this
+    process with a one-line error when another process of the run dies
+    (`watchdog.start`; without it the survivors wait up to JAX's heartbeat timeout,
+    `watchdog.HEARTBEAT_TIMEOUT_S`, then abort).  Calling it again once initialised does
+    nothing.  -> (process index, process count).
     Raises ValueError for a malformed value, naming the argument or variable."""
     if jax.distributed.is_initialized():
         return jax.process_index(), jax.process_count()
@@ -244,7 +251,15 @@ def initialize(
         raise ValueError(
             f"process_id: expected 0 to {num_processes - 1} (num_processes={num_processes}), got {process_id}"
         )
-    jax.distributed.initialize(coordinator, num_processes, process_id, initialization_timeout=int(timeout_s))
+    jax.distributed.initialize(
+        coordinator,
+        num_processes,
+        process_id,
+        initialization_timeout=int(timeout_s),
+        heartbeat_timeout_seconds=watchdog.HEARTBEAT_TIMEOUT_S,
+    )
+    if watch:
+        watchdog.start(jax_distributed.global_state.client, jax.process_index(), jax.process_count())
     return jax.process_index(), jax.process_count()
 
 

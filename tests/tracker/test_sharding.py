@@ -276,6 +276,26 @@ def _digest(results: dict) -> str:
     return hashlib.sha1(json.dumps(common.clean(results), sort_keys=True).encode()).hexdigest()
 
 
+def _start_processes(tmp_path, data_root) -> list:
+    """The two processes of the tiny run (`_worker_process`), joined on a free port of
+    127.0.0.1, each writing (process 0 only) under tmp_path/p<i>; pipes for their
+    outputs."""
+    port = _free_port()
+    return [
+        subprocess.Popen(
+            [sys.executable, "-m", "tests.tracker.test_sharding", "process", "--coordinator", f"127.0.0.1:{port}"]
+            + ["--num-processes", "2", "--process-id", str(i), "--out", str(tmp_path / f"p{i}")]
+            + ["--data", str(data_root)],
+            cwd=REPO,
+            env=_env(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(2)
+    ]
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -292,33 +312,7 @@ def test_two_processes_write_the_results_of_one(data_root, tmp_path):
     from aspace_jax.experiments import runner
 
     t0 = time.perf_counter()
-    port = _free_port()
-    procs = [
-        subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "tests.tracker.test_sharding",
-                "process",
-                "--coordinator",
-                f"127.0.0.1:{port}",
-                "--num-processes",
-                "2",
-                "--process-id",
-                str(i),
-                "--out",
-                str(tmp_path / f"p{i}"),
-                "--data",
-                str(data_root),
-            ],
-            cwd=REPO,
-            env=_env(),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for i in range(2)
-    ]
+    procs = _start_processes(tmp_path, data_root)
     outs = []
     try:
         for p in procs:
@@ -345,6 +339,38 @@ def test_two_processes_write_the_results_of_one(data_root, tmp_path):
     print(f"2 processes: {t_two:.1f} s, then 1 process: {time.perf_counter() - t0 - t_two:.1f} s")
 
 
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_a_process_that_dies_ends_the_other_without_results(data_root, tmp_path):
+    """Process 1 of the two-process run above is killed once both have joined: process
+    0 ends about `watchdog.STALE_S` later, not at JAX's heartbeat timeout or in a
+    collective, with one line naming the dead process, exit status `FAULT_EXIT`, and
+    no output written."""
+    import threading
+
+    from aspace_jax.tracker import watchdog
+
+    procs = _start_processes(tmp_path, data_root)
+    try:
+        ready = threading.Event()
+        threading.Thread(target=lambda: procs[1].stdout.readline() == "ready\n" and ready.set(), daemon=True).start()
+        assert ready.wait(120), procs[1].stderr.read()[-3000:] if procs[1].poll() is not None else "no ready line"
+        procs[1].kill()
+        t_kill = time.perf_counter()
+        _, err = procs[0].communicate(timeout=90)
+        ended = time.perf_counter() - t_kill
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+            p.wait()
+    assert procs[0].returncode == watchdog.FAULT_EXIT, err[-3000:]
+    assert err.strip().splitlines()[-1] == watchdog.fault_message(0, 2, [1])
+    # the last beat process 0 saw came up to two beats before the kill
+    assert watchdog.STALE_S - 2 * watchdog.EVERY_S <= ended < watchdog.STALE_S + 10, ended  # the bound asked: 60 s
+    assert not (tmp_path / "p0").exists() or not any((tmp_path / "p0").iterdir())
+
+
 def _worker_process(argv):
     ap = argparse.ArgumentParser()
     _devices.add_device_args(ap)
@@ -352,6 +378,7 @@ def _worker_process(argv):
     ap.add_argument("--data", required=True)
     args = ap.parse_args(argv)
     writer = _devices.apply_device_args(args)  # before any JAX work
+    print("ready", flush=True)  # every process has joined (the fault test waits for it)
     jax.config.update("jax_enable_x64", True)  # as the test process (conftest)
     from aspace_jax.experiments import runner
 
