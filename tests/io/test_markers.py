@@ -378,8 +378,49 @@ def test_harrington_regression_by_hand():
             r"regression: the regressions give hip joint centres, not l_knee",
         ),
         (
-            lambda t: t | {"joints": {"l_hip": [{"regression": "davis1991", "asis": ["A", "B"], "sacrum": "S"}]}},
-            r"regression: unknown 'davis1991'",
+            lambda t: t | {"joints": {"l_hip": [{"regression": "davis1990", "asis": ["A", "B"], "sacrum": "S"}]}},
+            r"regression: unknown 'davis1990'",
+        ),
+        (
+            lambda t: t | {"joints": {"l_knee": [{"chord": "K", "wand": "T", "proximal": "r_knee", "width": "KW"}]}},
+            r"proximal: expected a joint found before l_knee \(l_hip, .*\), got 'r_knee'",
+        ),
+        (
+            lambda t: t | {"joints": {"l_knee": [{"chord": "K", "wand": "T", "proximal": "l_hip"}]}},
+            r"width: expected the name of a subject parameter, got None",
+        ),
+        (
+            lambda t: t | {"joints": {"l_knee": [{"plugin_gait": "shoulder"}]}},
+            r"plugin_gait: gives the shoulders, elbows and wrists, not l_knee",
+        ),
+        (
+            lambda t: t | {"joints": {"l_elbow": [{"plugin_gait": "wrist"}]}},
+            r'plugin_gait: on joints.l_elbow it is "elbow", got \'wrist\'',
+        ),
+        (
+            lambda t: t | {"joints": {"l_knee": [{"chord": "K", "wand": "T", "proximal": "pelvis", "width": "W"}]}},
+            r"proximal: expected a joint found before l_knee \(l_hip, r_hip, head, .*\), got 'pelvis'",
+        ),
+        (
+            lambda t: (
+                t
+                | {
+                    "segments": {"s": ["A", "B", "C"]},
+                    "joints": {
+                        "l_knee": [
+                            {
+                                "cluster": "s",
+                                "static": {"chord": "K", "wand": "T", "proximal": "l_hip", "width": "W"},
+                            }
+                        ]
+                    },
+                }
+            ),
+            r"joints\.l_knee\[0\]\.static: a static way cannot be a chord",
+        ),
+        (
+            lambda t: t | {"joints": {"l_knee": [{"chord": "K", "wand": "T", "proximal": "l_hip", "widht": "W"}]}},
+            r"unknown key\(s\) widht for a chord way",
         ),
         (
             lambda t: t | {"joints": {"l_knee": [{"cluster": "thigh", "static": {"marker": "A"}}]}},
@@ -463,6 +504,54 @@ def test_c3d_same_as_trc(tmp_path, walker):
     np.testing.assert_allclose(
         pc.motion.joints, mocap.load_world(t, markerset=pair_markerset()).joints, atol=1e-6, equal_nan=True
     )
+
+
+def test_c3d_label_written_twice_keeps_its_copy_with_data(tmp_path, walker):
+    """A second copy of a label that is missing in every frame is dropped with a warning
+    (c3d.org's sample 10); two copies with data are refused, naming the points."""
+    names, pos = pair_markers(walker[:30])
+    empty = np.full_like(pos[:, :1], np.nan)
+    c = _write_c3d(tmp_path / "twice.c3d", names + [names[2]], np.concatenate([pos, empty], axis=1) * 1000)
+    with pytest.warns(UserWarning, match=re.escape(names[2]) + r" more than once; the copies missing in every"):
+        mk = mocap.load_markers(c)
+    assert mk.names == tuple(names)
+    np.testing.assert_allclose(mk.positions, pos, atol=1e-6)
+    both = _write_c3d(tmp_path / "both.c3d", names + [names[2]], np.concatenate([pos, pos[:, 2:3]], axis=1) * 1000)
+    with pytest.raises(ValueError, match=rf"names {re.escape(names[2])} 2 times, 2 of them with data \(points 3, "):
+        mocap.load_markers(both)
+
+
+def test_a_chord_without_its_proximal_joint_falls_through_to_the_cluster():
+    """`needs_static` follows `solve_joints`' order: a knee's chord whose hip no marker
+    gives is not usable, so the cluster way after it needs the static trial."""
+    names = ("K", "T", "A", "B", "C", "H2")
+    mk = markers.Markers(np.zeros((2, len(names), 3)), names, 100.0, "m", "w.trc", {"KW": 100.0})
+    chord = {"chord": "K", "wand": "T", "proximal": "l_hip", "width": "KW"}
+    ms = {
+        "name": "x",
+        "segments": {"s": ["A", "B", "C"]},
+        "joints": {"l_hip": [{"marker": "H"}], "l_knee": [chord, {"cluster": "s", "static": {"marker": "K"}}]},
+    }
+    assert marker_joints.needs_static(mk, ms)
+    ms["joints"]["l_hip"] = [{"marker": "H2"}]  # with its hip the chord is used, no static trial
+    assert not marker_joints.needs_static(mk, ms)
+
+
+def test_missing_hips_name_what_each_way_lacks(tmp_path, walker):
+    """Plug-in Gait markers without the back of the pelvis: the read stops at the hips,
+    naming each way's absent markers and parameters (not at "no frame has both hips")."""
+    J = walker[:20]
+    names = ["LASI", "RASI", "LKNE", "RKNE", "LANK", "RANK", "LTOE", "RTOE"]
+    at = ["l_hip", "r_hip", "l_knee", "r_knee", "l_heel", "r_heel", "l_heel", "r_heel"]
+    pos = np.stack([J[:, body.JOINT_INDEX[j]] for j in at], axis=1)
+    t = write_trc(tmp_path / "front.trc", names, pos * 1000)
+    with pytest.raises(
+        ValueError,
+        match=re.escape(str(t)) + r": l_hip and r_hip missing with marker set plugin_gait: l_hip missing "
+        r"\(davis1991 regression from RASI, LASI, RPSI, LPSI and the leg lengths: lacks RPSI, LPSI, LLEGLENGTH, "
+        r"RLEGLENGTH; .*harrington2007 regression from RASI, LASI, SACR: lacks SACR\)",
+    ):
+        mocap.load(t)
 
 
 def test_c3d_malformed(tmp_path, walker):

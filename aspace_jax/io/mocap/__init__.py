@@ -152,6 +152,13 @@ def _probe_markers(p: Path, ext: str, fps, up, markerset, static) -> Probe:
         beside = find_static(p)
         static_mk = load_markers(beside) if beside is not None else None
     r = marker_joints.solve_joints(mk, markerset, static_mk, up=up)
+    hips = [j for j in ("l_hip", "r_hip") if j in r.missing]
+    if hips:
+        # the hips define the body's frame: say why they are missing before anything needs them
+        raise ValueError(
+            f"{p}: {' and '.join(hips)} missing with marker set {r.markerset}: "
+            + "; ".join(f"{j} {r.methods[j]}" for j in hips)
+        )
     m = Motion(joints=r.joints, fps=mk.rate if fps is None else float(fps), name=p.stem, source=str(p))
     found, missing = _split(r.joints)
     return Probe(

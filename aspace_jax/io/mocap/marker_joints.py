@@ -8,6 +8,22 @@ its marker set (`marker_set`; the ways of finding each joint are described there
   Harrington et al. 2007 (J Biomech 40:595-602, the PW/PD equations):
   x = −0.24 PD − 9.9, y = −0.30 PW − 10.9, z = ±(0.33 PW + 7.3);
   Bell, Pedersen & Brand 1990 (Hum Mov Sci 9:3-16): x = −0.19 PW, y = −0.30 PW, z = ±0.36 PW;
+- Plug-in Gait's hip (`davis_hip`, Davis et al. 1991 as Vicon implements it): in the
+  pelvis frame (origin mid-ASIS, y to the left ASIS, x anterior, z = x × y), with the
+  mean leg length L, the ASIS-trochanter distance A (the subject's, else 0.1288 L −
+  48.56), C = 0.115 L − 15.3, θ = 0.5 rad, β = 0.314 rad and r the marker radius (all
+  mm): x = C cos θ sin β − (A + r) cos β, y = ±(C sin θ − d/2) with d the ASIS distance,
+  z = −C cos θ cos β − (A + r) sin β;
+- Plug-in Gait's chord function (`chord_joint`): the knee from the hip, the thigh wand
+  and the knee marker, the ankle from the knee, the tibia wand and the ankle marker;
+- Plug-in Gait's upper body (`pig_arm`): the thorax frame from CLAV, C7, STRN and T10
+  (z down from the mid-CLAV-C7 to the mid-STRN-T10, x forward, origin a marker radius
+  behind CLAV); the shoulder centre by the chord function from the SHO marker, the
+  thorax origin and a wand perpendicular to both, the shoulder offset plus a marker
+  radius from SHO; the elbow by the chord function from ELB, the shoulder centre and a
+  point off the plane of shoulder, elbow and wrist bar, half the elbow width plus a
+  marker radius from ELB; the wrist half the wrist width plus a radius from the wrist
+  bar's midpoint, across the bar and the forearm;
 - a cluster: the joint found in the static calibration trial, fixed in the frame of the
   segment's marker cluster (a least-squares rigid fit of the cluster's static shape to
   each frame, `rigid_fit`, Söderkvist & Wedin 1993).
@@ -57,7 +73,109 @@ def _way_markers(way) -> list[str]:
         return list(way["midpoint"])
     if "regression" in way:
         return list(way["asis"]) + (list(way["psis"]) if "psis" in way else [way["sacrum"]])
+    if "chord" in way:
+        return [way["chord"], way["wand"]]
+    if "plugin_gait" in way:
+        return _pig_markers(way["plugin_gait"], way["side"])
     return []
+
+
+#: the markers and the subject parameter of each Plug-in Gait arm construction
+#: (`pig_arm`), "{s}" the side's letter
+PIG_ARM = {
+    "shoulder": (("CLAV", "C7", "STRN", "T10", "{s}SHO"), "{s}SHOULDEROFFSET"),
+    "elbow": (("{s}ELB", "{s}WRA", "{s}WRB"), "{s}ELBOWWIDTH"),
+    "wrist": (("{s}WRA", "{s}WRB"), "{s}WRISTWIDTH"),
+}
+
+
+def _pig_markers(part: str, side: str) -> list[str]:
+    return [m.format(s=side) for m in PIG_ARM[part][0]]
+
+
+#: Plug-in Gait's default marker diameter (mm); a C3D's MARKERDIAMETER overrides it
+PIG_MARKER_DIAMETER_MM = 14.0
+
+
+def _marker_radius_mm(params) -> float:
+    return 0.5 * float(params.get("MARKERDIAMETER") or PIG_MARKER_DIAMETER_MM)
+
+
+def _lacking(way, have, params, ms, joint: str) -> str:
+    """A way that cannot be used and what it lacks: markers, subject parameters, the
+    joints it builds on (as missing too)."""
+    if "cluster" in way:
+        present = sum(m in have for m in ms.segments[way["cluster"]])
+        return f"{_describe(way)}: has {present} of its markers, needs 3"
+    absent = [m for m in _way_markers(way) if m not in have] + _params_missing(way, params)
+    what = ", ".join(absent) if absent else f"the {', '.join(_needs_joints(way, joint))}"
+    return f"{_describe(way)}: lacks {what}"
+
+
+def _needs_joints(way, joint: str) -> list[str]:
+    """The joints a way builds on (found before it)."""
+    if "chord" in way:
+        return [way["proximal"]]
+    if way.get("plugin_gait") in ("elbow", "wrist"):
+        return [joint[:2] + ("shoulder" if way["plugin_gait"] == "elbow" else "elbow")]
+    return []
+
+
+def _usable(way, have, params) -> bool:
+    """Whether a non-cluster way has its markers (``have``, a set of names) and subject
+    parameters."""
+    return all(m in have for m in _way_markers(way)) and not _params_missing(way, params)
+
+
+def _params_missing(way, params) -> list[str]:
+    """The subject parameters a way needs that the trial does not carry."""
+    if way.get("regression") == "davis1991":
+        return [p for p in ("LLEGLENGTH", "RLEGLENGTH") if not params.get(p)]
+    if "chord" in way:
+        return [] if params.get(way["width"]) else [way["width"]]
+    if "plugin_gait" in way:
+        name = PIG_ARM[way["plugin_gait"]][1].format(s=way["side"])
+        return [] if params.get(name) else [name]
+    return []
+
+
+def thorax_frame(clav, c7, strn, t10, radius):
+    """Plug-in Gait's thorax: origin (T,3) a marker ``radius`` behind CLAV and the unit
+    axes x (forward), y, z (down) (T,3) each, from the four trunk markers (T,3)."""
+    z = _unit(0.5 * (strn + t10) - 0.5 * (clav + c7))
+    x0 = _unit(0.5 * (clav + strn) - 0.5 * (t10 + c7))
+    y = _unit(np.cross(z, x0))
+    x = _unit(np.cross(y, z))
+    return clav - radius * x, x, y, z
+
+
+def pig_arm(part: str, side: str, markers: Markers, found):
+    """A Plug-in Gait arm joint centre (T,3) m (module docstring): part 'shoulder',
+    'elbow' or 'wrist', side 'L' or 'R', from the trial's markers and subject parameters
+    (mm) and, for the elbow and wrist, the shoulder and elbow centres already in
+    ``found`` (T,15,3)."""
+    g = lambda name: _get(markers, name.format(s=side))  # noqa: E731
+    r = _marker_radius_mm(markers.params) / 1000.0
+    width = float(markers.params[PIG_ARM[part][1].format(s=side)]) / 1000.0
+    left = side == "L"
+    lower = "l" if left else "r"
+    if part == "shoulder":
+        origin, x, _, _ = thorax_frame(g("CLAV"), g("C7"), g("STRN"), g("T10"), r)
+        sho = g("{s}SHO")
+        out = _unit(sho - origin)
+        # a wand perpendicular to the thorax's forward axis and the shoulder marker's direction
+        wand = origin + _unit(np.cross(x, out) if left else np.cross(out, x))
+        return chord_joint(wand, origin, sho, width + r)
+    wri = 0.5 * (g("{s}WRA") + g("{s}WRB"))
+    if part == "elbow":
+        elb, sjc = g("{s}ELB"), found[:, body.JOINT_INDEX[f"{lower}_shoulder"]]
+        normal = _unit(np.cross(_unit(sjc - elb), _unit(wri - elb)))
+        # the construction point off the arm's plane; on the right the centre lies on its side
+        point = elb + (0.5 if left else -0.5) * normal
+        return chord_joint(point, sjc, elb, 0.5 * width + r)
+    ejc = found[:, body.JOINT_INDEX[f"{lower}_elbow"]]
+    across = _unit(np.cross(_unit(ejc - wri), _unit(g("{s}WRA") - g("{s}WRB"))))
+    return wri + (-1.0 if left else 1.0) * (0.5 * width + r) * across
 
 
 def _get(markers: Markers, name):
@@ -89,19 +207,69 @@ def hip_regression(asis_r, asis_l, psis_mid, side: str, model: str = "harrington
     return origin + (hx * x + hy * y + hz * z) / 1000.0
 
 
-def _eval(way, markers: Markers, joint: str):
-    """Positions (T,3) of a non-cluster way on a trial that has its markers."""
+def davis_hip(asis_r, asis_l, back, side: str, params):
+    """Plug-in Gait's hip joint centre (T,3) m of ``side`` ('right'/'left') from the ASIS
+    (T,3), the PSIS midpoint or sacrum (T,3), metres, and the subject's parameters (mm:
+    LLEGLENGTH and RLEGLENGTH, optionally INTERASISDISTANCE, L/RASISTROCANTERDISTANCE and
+    MARKERDIAMETER) (module docstring: frame and equations).  A zero parameter counts as
+    absent, as Vicon writes it."""
+    origin = 0.5 * (asis_r + asis_l)
+    y = _unit(asis_l - asis_r)
+    a = origin - back
+    x = _unit(a - np.sum(a * y, axis=-1, keepdims=True) * y)
+    z = np.cross(x, y)
+    p = "R" if side == "right" else "L"
+    leg = 0.5 * (float(params["LLEGLENGTH"]) + float(params["RLEGLENGTH"]))
+    asis_d = params.get("INTERASISDISTANCE") or 1000.0 * np.linalg.norm(asis_r - asis_l, axis=-1, keepdims=True)
+    troch = params.get(f"{p}ASISTROCANTERDISTANCE") or 0.1288 * float(params[f"{p}LEGLENGTH"]) - 48.56
+    r = _marker_radius_mm(params)
+    C = 0.115 * leg - 15.3
+    theta, beta = 0.5, 0.314
+    hx = C * np.cos(theta) * np.sin(beta) - (troch + r) * np.cos(beta)
+    hy = (C * np.sin(theta) - 0.5 * asis_d) * (1.0 if side == "right" else -1.0)
+    hz = -C * np.cos(theta) * np.cos(beta) - (troch + r) * np.sin(beta)
+    return origin + (hx * x + hy * y + hz * z) / 1000.0
+
+
+def chord_joint(wand, proximal, marker, delta):
+    """Plug-in Gait's chord function: the joint centre J (T,3) at distance ``delta`` from
+    ``marker``, in the plane of ``wand``, ``proximal`` and ``marker`` on the side away
+    from the wand, with the angle proximal-J-marker a right angle (J on the circle whose
+    diameter is proximal-marker).  All (T,3) in one unit, delta () or (T,1) in it; NaN
+    where the three points are collinear or delta exceeds |proximal − marker|."""
+    u = proximal - marker
+    L = np.linalg.norm(u, axis=-1, keepdims=True)
+    u = _unit(u)
+    v = wand - marker
+    w = -_unit(v - np.sum(v * u, axis=-1, keepdims=True) * u)
+    c = delta / L
+    with np.errstate(invalid="ignore"):
+        return marker + delta * (c * u + np.sqrt(1.0 - c**2) * w)
+
+
+def _eval(way, markers: Markers, joint: str, found=None):
+    """Positions (T,3) of a non-cluster way on a trial that has its markers and
+    parameters; found: the joints (T,15,3) found so far (a chord's proximal joint)."""
     if "marker" in way:
         return _get(markers, way["marker"]).copy()
     if "mean" in way or "midpoint" in way:
         return np.mean([_get(markers, m) for m in _way_markers(way)], axis=0)
+    if "plugin_gait" in way:
+        return pig_arm(way["plugin_gait"], way["side"], markers, found)
+    if "chord" in way:
+        delta = (0.5 * float(markers.params[way["width"]]) + _marker_radius_mm(markers.params)) / 1000.0
+        prox = found[:, body.JOINT_INDEX[way["proximal"]]]
+        return chord_joint(_get(markers, way["wand"]), prox, _get(markers, way["chord"]), delta)
     ar, al = (_get(markers, m) for m in way["asis"])
     back = (
         0.5 * (_get(markers, way["psis"][0]) + _get(markers, way["psis"][1]))
         if "psis" in way
         else _get(markers, way["sacrum"])
     )
-    return hip_regression(ar, al, back, "right" if joint == "r_hip" else "left", way["regression"])
+    side = "right" if joint == "r_hip" else "left"
+    if way["regression"] == "davis1991":
+        return davis_hip(ar, al, back, side, markers.params)
+    return hip_regression(ar, al, back, side, way["regression"])
 
 
 def rigid_fit(ref, pts):
@@ -151,6 +319,7 @@ def _calibrate(segment, markers_used, way, joint, static: Markers):
     """Position (3,) of the joint in the static cluster shape (K,3), and that shape,
     from the static trial.  -> (local (3,), ref (K,3), spread m)."""
     need = [m for m in _way_markers(way["static"]) if m not in static.names]
+    need += _params_missing(way["static"], static.params)
     if need:
         raise ValueError(
             f"{static.source}: static trial lacks marker(s) {', '.join(need)} needed to calibrate "
@@ -186,7 +355,14 @@ def _describe(way) -> str:
         kind = "midpoint" if "midpoint" in way else "mean"
         return f"{kind} of {', '.join(_way_markers(way))}"
     if "regression" in way:
-        return f"{way['regression']} regression from {', '.join(_way_markers(way))}"
+        return f"{way['regression']} regression from {', '.join(_way_markers(way))}" + (
+            " and the leg lengths" if way["regression"] == "davis1991" else ""
+        )
+    if "chord" in way:
+        return f"chord from {way['chord']}, {way['wand']} and the {way['proximal']}, width {way['width']}"
+    if "plugin_gait" in way:
+        markers_, param = _pig_markers(way["plugin_gait"], way["side"]), PIG_ARM[way["plugin_gait"]][1]
+        return f"Plug-in Gait {way['plugin_gait']} from {', '.join(markers_)}, {param.format(s=way['side'])}"
     return f"cluster {way['cluster']}"
 
 
@@ -217,17 +393,19 @@ def solve_joints(
                 if len(used) >= 3:
                     chosen = way
                     break
-            elif all(m in have for m in _way_markers(way)):
+            elif _usable(way, have, markers.params) and all(
+                np.isfinite(out[:, body.JOINT_INDEX[j]]).any() for j in _needs_joints(way, joint)
+            ):
                 chosen = way
                 break
         if chosen is None:
             missing.append(joint)
-            need = "; ".join(_describe(w) for w in ways) or "no way in the marker set"
+            need = "; ".join(_lacking(w, have, markers.params, ms, joint) for w in ways) or "no way in the marker set"
             methods[joint] = f"missing ({need})"
             continue
         k = body.JOINT_INDEX[joint]
         if "cluster" not in chosen:
-            out[:, k] = _eval(chosen, markers, joint)
+            out[:, k] = _eval(chosen, markers, joint, out)
             methods[joint] = _describe(chosen)
             continue
         seg = chosen["cluster"]
@@ -278,15 +456,18 @@ def joints_from_markers(markers: Markers, markerset=None, static: Markers | None
 
 
 def needs_static(markers: Markers, markerset=None) -> bool:
-    """Whether some joint of this trial would be found by a cluster way (needs a static trial)."""
+    """Whether some joint of this trial would be found by a cluster way (needs a static
+    trial): the ways tried in `solve_joints`' order, a way that builds on joints usable
+    only when those would be found."""
     markers = unprefixed(markers)
     ms = detect_markerset(markers) if markerset is None else load_markerset(markerset)
-    have = set(markers.names)
-    for ways in ms.joints.values():
-        for way in ways:
+    have, found = set(markers.names), set()
+    for joint in body.JOINTS:
+        for way in ms.joints.get(joint, ()):
             if "cluster" in way:
                 if sum(m in have for m in ms.segments[way["cluster"]]) >= 3:
                     return True
-            elif all(m in have for m in _way_markers(way)):
+            elif _usable(way, have, markers.params) and all(j in found for j in _needs_joints(way, joint)):
+                found.add(joint)
                 break
     return False

@@ -10,6 +10,19 @@ first whose markers the trial has being used (`marker_joints`):
 - ``regression = "harrington2007"`` or ``"bell1990"`` (hips only, `REGRESSIONS`), with
   ``asis = [right, left]`` and ``psis = [right, left]`` or ``sacrum = "S2"``: the hip
   joint centre from the pelvis markers (`marker_joints.hip_regression`);
+  ``"davis1991"``, Plug-in Gait's, also needs the subject's leg lengths (a C3D's
+  LLEGLENGTH and RLEGLENGTH, `markers.Markers.params`; without them the next way is
+  tried) (`marker_joints.davis_hip`);
+- ``chord = "LKNE"`` with ``wand = "LTHI"``, ``proximal = "l_hip"`` and ``width =
+  "LKNEEWIDTH"``: Plug-in Gait's chord function (`marker_joints.chord_joint`), the joint
+  centre half the joint's width plus a marker radius medial of the marker, in the plane
+  of the marker, the wand and the proximal joint (found before it), at a right angle
+  between them; the width is the subject parameter of that name (without it the next
+  way is tried);
+- ``plugin_gait = "shoulder"`` (``"elbow"``, ``"wrist"``; on that joint): Plug-in Gait's
+  construction of the arm's joint centres from its own marker names (CLAV, C7, STRN,
+  T10, SHO, ELB, WRA, WRB of the joint's side) and the subject's shoulder offset, elbow
+  and wrist widths (`marker_joints.pig_arm`; without them the next way is tried);
 - ``cluster = "r_thigh"`` with ``static = {way}``: the joint found by ``static`` in the
   static calibration trial, fixed in the frame of a segment's marker cluster (the
   ``segments`` table names each cluster's markers), for walking trials that carry only
@@ -32,9 +45,10 @@ from aspace_jax.core.files import read_toml
 from aspace_jax.io.mocap.markers import Markers, unprefixed
 
 #: regressions of the hip joint centre (`marker_joints.hip_regression`)
-REGRESSIONS = ("harrington2007", "bell1990")
+REGRESSIONS = ("harrington2007", "bell1990", "davis1991")
 
-_WAY_KINDS = ("marker", "mean", "midpoint", "regression", "cluster")
+_WAY_KINDS = ("marker", "mean", "midpoint", "regression", "chord", "plugin_gait", "cluster")
+_CHORD_KEYS = {"wand", "proximal", "width"}
 
 
 class MarkerSet(NamedTuple):
@@ -71,7 +85,7 @@ def _check_way(src, joint, k, way, segments, nested=False):
     kinds = [w for w in _WAY_KINDS if w in way]
     if len(kinds) != 1:
         # a misspelt kind (markr = "LKNE") is the usual cause of none: name what is there
-        unknown = sorted(set(way) - set(_WAY_KINDS) - {"note", "asis", "psis", "sacrum", "static"})
+        unknown = sorted(set(way) - set(_WAY_KINDS) - {"note", "asis", "psis", "sacrum", "static"} - _CHORD_KEYS)
         got = ", ".join(kinds) or "none" + (f" (unknown key(s) {', '.join(unknown)})" if unknown else "")
         raise ValueError(f"{where}: expected exactly one of {', '.join(_WAY_KINDS)}, got {got}")
     kind = kinds[0]
@@ -79,6 +93,7 @@ def _check_way(src, joint, k, way, segments, nested=False):
         {kind, "note"}
         | ({"asis", "psis", "sacrum"} if kind == "regression" else set())
         | ({"static"} if kind == "cluster" else set())
+        | (_CHORD_KEYS if kind == "chord" else set())
     )
     extra = sorted(set(way) - allowed)
     if extra:
@@ -102,6 +117,28 @@ def _check_way(src, joint, k, way, segments, nested=False):
             _check_names(where, way, "psis", 2)
         elif not (isinstance(way["sacrum"], str) and way["sacrum"]):
             raise ValueError(f"{where}: sacrum: expected a marker name, got {way['sacrum']!r}")
+    if kind == "chord":
+        if nested:
+            raise ValueError(f"{where}: a static way cannot be a chord (it builds on joints the static trial lacks)")
+        for key in ("chord", "wand", "width"):
+            if not (isinstance(way.get(key), str) and way[key]):
+                what = "the name of a subject parameter" if key == "width" else "a marker name"
+                raise ValueError(f"{where}: {key}: expected {what}, got {way.get(key)!r}")
+        prox = way.get("proximal")
+        # the pelvis and neck are the hips' and shoulders' midpoints, found after the others
+        before = [j for j in body.JOINTS[: body.JOINT_INDEX[joint]] if j not in ("pelvis", "neck")]
+        if prox not in before:
+            raise ValueError(
+                f"{where}: proximal: expected a joint found before {joint} ({', '.join(before)}), got {prox!r}"
+            )
+    if kind == "plugin_gait":
+        part = joint[2:]
+        if part not in ("shoulder", "elbow", "wrist"):
+            raise ValueError(f"{where}: plugin_gait: gives the shoulders, elbows and wrists, not {joint}")
+        if way["plugin_gait"] != part:
+            raise ValueError(f'{where}: plugin_gait: on joints.{joint} it is "{part}", got {way["plugin_gait"]!r}')
+        if nested:
+            raise ValueError(f"{where}: a static way cannot be plugin_gait")
     if kind == "cluster":
         if nested:
             raise ValueError(f"{where}: a static way cannot itself be a cluster")
@@ -145,7 +182,8 @@ def parse_markerset(table: dict, src: str) -> MarkerSet:
             raise ValueError(f"{src}: joints.{j}: expected a list of ways ([[joints.{j}]] tables)")
         for k, w in enumerate(ways):
             _check_way(src, j, k, w, segments)
-        out[j] = tuple(ways)
+        # a Plug-in Gait construction reads the markers of its joint's side
+        out[j] = tuple(w | {"side": j[0].upper()} if "plugin_gait" in w else w for w in ways)
     detect = table.get("detect", [])
     if not isinstance(detect, list) or not all(isinstance(m, str) for m in detect):
         raise ValueError(f"{src}: detect: expected a list of marker names")

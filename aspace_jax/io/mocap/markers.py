@@ -8,8 +8,10 @@ optional ``c3d`` package).  The marker set that names what the markers are is
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import threading
 import warnings
 from pathlib import Path
 from typing import NamedTuple
@@ -25,13 +27,17 @@ TRC_REQUIRED = ("DataRate", "NumFrames", "NumMarkers", "Units")
 
 class Markers(NamedTuple):
     """Marker trajectories: positions (T,M,3) metres in the lab frame (NaN: missing),
-    names (M,), rate (frames/s), units (the file's unit name), source (the file)."""
+    names (M,), rate (frames/s), units (the file's unit name), source (the file),
+    params (the subject's measurements a C3D file carries in its PROCESSING group, name
+    -> number as written, mm for lengths: Plug-in Gait's LLEGLENGTH, LKNEEWIDTH, …; empty
+    for TRC)."""
 
     positions: np.ndarray
     names: tuple[str, ...]
     rate: float
     units: str
     source: str
+    params: dict = {}  # (never changed in place: a new dict per file read)
 
 
 # ---------------------------------------------------------------- TRC
@@ -201,10 +207,53 @@ def read_trc(path: str | os.PathLike) -> Markers:
 
 # ---------------------------------------------------------------- C3D
 
+_C3D_PATCH = threading.Lock()  # one read at a time while the parameter rule is relaxed
+
+
+@contextlib.contextmanager
+def _first_of_duplicate_parameters(c3d_module, skipped: list):
+    """While reading, a parameter that a group already holds keeps its first value and
+    the repeat is recorded in ``skipped`` as (name, whether its value differs).  Vicon
+    Nexus writes some parameters twice (PROCESSING:BODYMASS in Plug-in Gait trials),
+    which the ``c3d`` package refuses with a KeyError; the pure-Python reader is kept
+    (no compiled dependency for one rule) and this rule relaxed around it."""
+    group = c3d_module.c3d.Group
+    original = group.add_param
+
+    def add_param(self, name, **kwargs):
+        if isinstance(name, str) and name.upper() in self._params:
+            first, again = self._params[name.upper()], c3d_module.c3d.Param(name.upper(), self._dtypes, **kwargs)
+            skipped.append((name.upper(), first.bytes_value != again.bytes_value))
+            return None
+        return original(self, name, **kwargs)
+
+    with _C3D_PATCH:
+        group.add_param = add_param
+        try:
+            yield
+        finally:
+            group.add_param = original
+
+
+def _processing_numbers(reader) -> dict:
+    """The single numbers of a C3D's PROCESSING group (where Vicon keeps the subject's
+    measurements), name -> float; an empty dict without the group."""
+    group = reader.get("PROCESSING")
+    if group is None:
+        return {}
+    out = {}
+    for name, par in group.param_items():
+        if par.dimensions in ([], [1]) and par.bytes_per_element in (2, 4) and par.total_bytes in (2, 4):
+            v = float(par.float_value if par.bytes_per_element == 4 else par.int16_value)
+            if math.isfinite(v):
+                out[name.upper()] = v
+    return out
+
 
 def read_c3d(path: str | os.PathLike) -> Markers:
     """Read the 3D points of a C3D file with the ``c3d`` package (pip install
-    'aspace_jax[c3d]'); points flagged invalid (negative residual) are missing.
+    'aspace_jax[c3d]'); points flagged invalid (negative residual) are missing.  A
+    parameter written twice keeps its first value, with a warning.
     ValueError naming the file (and frame) for an unreadable file or bad values."""
     path = str(path)
     with open(path, "rb") as fh:
@@ -219,9 +268,9 @@ def read_c3d(path: str | os.PathLike) -> Markers:
             f"{path}: reading C3D files needs the 'c3d' package: pip install c3d (or pip install 'aspace_jax[c3d]')"
         ) from None
 
-    frames = []
+    frames, repeated = [], []
     try:
-        with open(path, "rb") as fh, warnings.catch_warnings():
+        with open(path, "rb") as fh, warnings.catch_warnings(), _first_of_duplicate_parameters(c3d, repeated):
             warnings.simplefilter("ignore")  # the package warns about files without analog data
             reader = c3d.Reader(fh)
             labels = tuple(s.strip() for s in reader.point_labels)
@@ -229,11 +278,20 @@ def read_c3d(path: str | os.PathLike) -> Markers:
             par = reader.get("POINT:UNITS")
             units = (par.string_value.strip() if par is not None else "") or "mm"  # C3D's default unit
             n_expected = reader.last_frame - reader.first_frame + 1
+            params = _processing_numbers(reader)
             for _, points, _ in reader.read_frames(copy=True, check_nan=False):
                 frames.append(points)
     except Exception as exc:  # the package raises many kinds on a corrupt file; all mean unreadable
         where = f" frame {len(frames) + 1}" if frames else ""
         raise ValueError(f"{path}: C3D{where}: unreadable ({type(exc).__name__}: {exc})") from None
+    if repeated:
+        differ = sorted({n for n, d in repeated if d})
+        warnings.warn(
+            f"{path}: C3D: {len(repeated)} parameter(s) written twice ({', '.join(n for n, _ in repeated[:3])}"
+            f"{', …' if len(repeated) > 3 else ''}); the first value of each is kept"
+            + (f" (the second differs for {', '.join(differ)})" if differ else ""),
+            stacklevel=2,
+        )
     if len(frames) != n_expected or not frames:
         raise ValueError(
             f"{path}: C3D frame {len(frames) + 1}: missing; the header says {n_expected} frames, the "
@@ -255,10 +313,36 @@ def read_c3d(path: str | os.PathLike) -> Markers:
             f"{xyz[t, m].tolist()} (a missing marker is flagged by a negative residual)"
         )
     xyz[~valid] = np.nan
+    xyz, labels = _drop_empty_duplicates(path, xyz, labels)
+    return Markers(xyz * scale, labels, rate, unit, path, params)
+
+
+def _drop_empty_duplicates(path: str, xyz, labels: tuple):
+    """A label the file names more than once keeps its one copy with data: copies that
+    are missing in every frame are dropped, with a warning (c3d.org's sample 10 lists
+    four knee and ankle labels a second time, empty).  ValueError when two copies hold
+    data (which is the marker is then not known)."""
     dup = sorted({n for n in labels if labels.count(n) > 1})
-    if dup:
-        raise ValueError(f"{path}: C3D: POINT:LABELS names {', '.join(dup)} twice")
-    return Markers(xyz * scale, labels, rate, unit, path)
+    if not dup:
+        return xyz, labels
+    has_data = np.isfinite(xyz).all(axis=-1).any(axis=0)
+    keep = np.ones(len(labels), bool)
+    for name in dup:
+        copies = [i for i, n in enumerate(labels) if n == name]
+        full = [i for i in copies if has_data[i]]
+        if len(full) > 1:
+            raise ValueError(
+                f"{path}: C3D: POINT:LABELS names {name} {len(copies)} times, {len(full)} of them with data "
+                f"(points {', '.join(str(i + 1) for i in full)}): which is the marker is not known"
+            )
+        for i in copies:
+            keep[i] = i == (full[0] if full else copies[0])
+    warnings.warn(
+        f"{path}: C3D: POINT:LABELS names {', '.join(dup)} more than once; the copies missing in every "
+        f"frame are dropped",
+        stacklevel=3,
+    )
+    return xyz[:, keep], tuple(n for n, k in zip(labels, keep) if k)
 
 
 def load_markers(path: str | os.PathLike) -> Markers:
