@@ -72,7 +72,7 @@ import numpy as np
 
 from aspace_jax.experiments import common, config
 from aspace_jax.experiments.keypoints_cell import track_cell
-from aspace_jax.experiments.keypoints_metrics import TARGETS
+from aspace_jax.experiments.keypoints_metrics import GAIT_TARGETS, TARGETS
 from aspace_jax.experiments.keypoints_scene import FPS_IN, load_truth
 from aspace_jax.plots import figures as plots
 
@@ -107,6 +107,7 @@ def run(cfg: config.KeypointsConfig, out_dir, progress, data=None) -> dict:
         "train": train,
         "cells": rows,
         "targets": TARGETS,
+        "gait_targets": GAIT_TARGETS,
         "figures": figures,
         "sequences": [
             {
@@ -224,9 +225,46 @@ def markdown(results: dict) -> str:
             f"{T['coco_csv_mm']:g} mm; real-time factor ≥ {T['realtime']:g} (timing table).  Met: "
             f"{n_checks - len(failed)} of {n_checks}" + (f"; missed: {', '.join(failed)}." if failed else "."),
             "",
+            gait_markdown(rows, results.get("gait_targets", GAIT_TARGETS)),
+            "",
             f"![truth vs estimate: pelvis path and heading]({results['figures'][0]})",
         ]
     )
+
+
+def gait_markdown(rows: list, targets: dict) -> str:
+    """The gait parameters of the tracked walks against the truth's
+    (`keypoints_metrics.gait_errors`), one line per cell that has them, with the cells
+    too short for them named."""
+    have = [r for r in rows if r.get("gait")]
+    short = [f"{r['sequence']}/{r['view']}" for r in rows if not r.get("gait")]
+    head = ["sequence", "view", "runs", "speed (%)", "cadence (%)", "stride (%)", "knee RMSE (°)", "hip RMSE (°)"]
+    head.append("truth")
+    body = []
+    for r in have:
+        g, m = r["gait"], r["gait"]["meets"]
+        t = g["truth"]
+        body.append(
+            [r["sequence"], r["view"], f"{g['runs']} of {len(r['runs'])}"]
+            + [_mark(f"{g[k]:+.1f}", m[k]) for k in ("speed_pct", "cadence_pct", "stride_pct")]
+            + [_mark(g[k], m[k]) for k in ("knee_rmse_deg", "hip_rmse_deg")]
+            + [f"{t['speed']:.2f} m/s, {t['cadence']:.0f} steps/min, {t['stride_length']:.2f} m"]
+        )
+    lines = [
+        "Gait parameters from the keypoints (`evaluation.gait_parameters` of the tracked joints and of the truth, "
+        "each with its own events; mean of the runs whose tracked heels give two strides per foot): speed, "
+        "cadence and stride length as signed % of the truth's, and the RMSE over the normalised cycle between "
+        "the mean sagittal knee and hip angle curves "
+        f"(mean of the two sides).  Targets: |speed| ≤ {targets['speed_pct']:g} %, |cadence| ≤ "
+        f"{targets['cadence_pct']:g} %, |stride| ≤ {targets['stride_pct']:g} %, knee ≤ {targets['knee_rmse_deg']:g}°, "
+        f"hip ≤ {targets['hip_rmse_deg']:g}°.",
+        "",
+    ]
+    if body:
+        lines.append(common.md_table(body, head))
+    if short:
+        lines.append(("\n" if body else "") + f"Too few strides of each foot for the parameters: {', '.join(short)}.")
+    return "\n".join(lines)
 
 
 def cells_table(rows: list, by_tracker: bool) -> tuple:

@@ -16,7 +16,9 @@ from aspace_jax.core import body
 from aspace_jax.core import camera as camera_mod
 from aspace_jax.experiments import common, config
 from aspace_jax.experiments.keypoints_metrics import (
+    gait_errors,
     joint_distance_mm,
+    mean_gait,
     meets,
     root_relative_mm,
     scores,
@@ -182,6 +184,7 @@ def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant
     keys = jax.random.split(k_track, int(ev.runs))
     results, first_s, second_s = track_runs(track, keys, csv, ev.timing_pass, stem)
     per_run = [scores(r, truth, th, turn, th_path) for r in results]
+    gait = mean_gait([gait_errors(r.joints, truth, fps) for r in results])
     from_coco, coco_mm = coco_against_csv(track, keys[0], coco, out_dir, stem)
     # the same distance between two seeds on the CSV: what the tracker's own randomness gives
     seeds_mm = joint_distance_mm(results[1], results[0]) if len(results) > 1 else None
@@ -221,6 +224,7 @@ def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant
         "seeds_max_mm": None if seeds_mm is None else float(seeds_mm.max()),
         "coco_csv_tracked_max_mm": float(coco_mm[int(m30.d) :].max()),
         "runs": per_run,
+        "gait": gait,
     }
     row["meets"] = meets(row)
     timing = {

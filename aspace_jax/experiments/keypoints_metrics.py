@@ -1,12 +1,13 @@
 """The scores of the keypoint-tracking harness (`experiments.keypoints`, step 4): body
-and path headings, turn frames, root-relative MPJPE, one run's numbers, and the
-targets a cell must meet."""
+and path headings, turn frames, root-relative MPJPE, one run's numbers, the gait
+parameters against the truth's, and the targets a cell must meet."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from aspace_jax.core import body, metrics, vectors
+from aspace_jax.evaluation.gait_parameters import gait_parameters
 from aspace_jax.io.mocap.frames import hip_heading
 
 #: what the harness must show (mm, degrees, ratios); `keypoints.markdown` marks each number
@@ -19,6 +20,57 @@ TARGETS = {
     "coco_csv_mm": 5.0,
     "realtime": 1.0,  # seconds of video per second of compute (timing.json)
 }
+
+#: what the gait parameters from keypoints must show against the truth's (%, degrees);
+#: reported, not among a cell's targets (a short sequence may hold too few strides)
+GAIT_TARGETS = {"speed_pct": 5.0, "cadence_pct": 3.0, "stride_pct": 5.0, "knee_rmse_deg": 7.0, "hip_rmse_deg": 6.0}
+
+
+def gait_errors(joints, truth, fps: float) -> dict | None:
+    """The gait parameters of a tracked walk against those of its truth
+    (`evaluation.gait_parameters`, each computed from its own joints and events):
+    speed, cadence and stride length as signed % of the truth's, and the RMSE over the
+    normalised cycle (0-100 %) between the mean sagittal knee and hip angle curves, the
+    mean of the two sides (degrees).  joints, truth (T,15,3) m, y up.  -> dict, or None
+    when either motion has too few strides for the parameters."""
+    try:
+        g_true = gait_parameters(truth, fps)
+        g_est = gait_parameters(joints, fps)
+    except ValueError:
+        return None
+
+    def pct(name):
+        return float(100.0 * (getattr(g_est, name) / getattr(g_true, name) - 1.0))
+
+    def rmse(curve):
+        per_side = [
+            np.sqrt(np.mean((getattr(getattr(g_est, s), curve).mean - getattr(getattr(g_true, s), curve).mean) ** 2))
+            for s in ("left", "right")
+        ]
+        return float(np.mean(per_side))
+
+    return {
+        "speed_pct": pct("speed"),
+        "cadence_pct": pct("cadence"),
+        "stride_pct": pct("stride_length"),
+        "knee_rmse_deg": rmse("knee"),
+        "hip_rmse_deg": rmse("hip"),
+        "truth": {"speed": g_true.speed, "cadence": g_true.cadence, "stride_length": g_true.stride_length},
+    }
+
+
+def mean_gait(per_run: list) -> dict | None:
+    """The `gait_errors` of the runs that have them, averaged (signed % and RMSE), with
+    the truth's values and how many runs they are ("runs"); None when no run has them
+    (a run whose tracked heels give too few strides has none)."""
+    have = [g for g in per_run if g is not None]
+    if not have:
+        return None
+    out = {k: float(np.mean([g[k] for g in have])) for k in GAIT_TARGETS}
+    out["truth"] = have[0]["truth"]
+    out["runs"] = len(have)
+    out["meets"] = {k: abs(out[k]) <= v for k, v in GAIT_TARGETS.items()}
+    return out
 
 
 def smooth_heading(heading, fps: float, smooth_s: float):

@@ -226,3 +226,27 @@ def test_quick_run_tracks_s1_from_its_files(data_root, tmp_path, monkeypatch):
         assert (tmp_path / f).is_file(), f
     md = (tmp_path / "table.md").read_text()
     assert "| S1 | lateral |" in md and "real-time factor" in md
+
+
+def test_gait_errors_of_a_walk_scaled_against_itself():
+    """`keypoints_metrics.gait_errors` on a walk of known gait: against itself every error
+    is 0; the same walk scaled by 1.1 about the origin (a body 10 % larger walking the
+    same way) is 10 % faster with 10 % longer strides, at the same cadence and with the
+    same joint angles.  `mean_gait` averages the runs that have them, None when none has."""
+    from aspace_jax.experiments import keypoints_metrics as km
+    from tests.helpers import PLANTED, planted_walk
+
+    J, _, _ = planted_walk()
+    same = km.gait_errors(J, J, PLANTED["fps"])
+    assert {k: same[k] for k in km.GAIT_TARGETS} == dict.fromkeys(km.GAIT_TARGETS, 0.0)
+    big = km.gait_errors(1.1 * J, J, PLANTED["fps"])
+    np.testing.assert_allclose([big["speed_pct"], big["stride_pct"]], [10.0, 10.0], atol=1e-9)
+    np.testing.assert_allclose([big["cadence_pct"], big["knee_rmse_deg"], big["hip_rmse_deg"]], 0.0, atol=1e-9)
+    both = km.mean_gait([same, big])
+    np.testing.assert_allclose(both["speed_pct"], 5.0, atol=1e-9)
+    assert both["truth"]["stride_length"] == pytest.approx(PLANTED["S"])
+    assert all(km.mean_gait([same])["meets"].values())
+    missed = {k for k, ok in km.mean_gait([big])["meets"].items() if not ok}
+    assert missed == {"speed_pct", "stride_pct"}
+    assert km.mean_gait([big, None])["runs"] == 1 and km.mean_gait([big, None])["speed_pct"] == big["speed_pct"]
+    assert km.mean_gait([None]) is None and km.gait_errors(J[:60], J[:60], PLANTED["fps"]) is None
