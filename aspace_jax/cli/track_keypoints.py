@@ -22,6 +22,36 @@ from aspace_jax.prior import frame_rate, model_file
 from aspace_jax.tracker import TrackerConfig, TrackerParams
 
 
+def _add_default_camera_args(g) -> None:
+    """The options that describe the default camera (`camera_spec`) on argument group g."""
+    g.add_argument(
+        "--camera-height",
+        type=float,
+        default=None,
+        metavar="M",
+        help="the default camera's height above the floor, metres (default 1)",
+    )
+    g.add_argument(
+        "--tilt",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="the default camera's pitch, degrees down from level (negative: up; default 0)",
+    )
+    lens = g.add_mutually_exclusive_group()
+    lens.add_argument(
+        "--focal", type=float, default=None, metavar="PX", help="the default camera's focal length, pixels"
+    )
+    lens.add_argument(
+        "--fov",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="the default camera's field of view across the image's longer side, degrees (default about 53: "
+        "f = the longer side)",
+    )
+
+
 def add_args(p) -> None:
     """The keypoint options of ``track``."""
     g = p.add_argument_group("keypoint input (no ground truth; replaces --test)")
@@ -36,7 +66,8 @@ def add_args(p) -> None:
         metavar="TOML",
         default=None,
         help="calibrated camera ([camera] f or fx/fy, c, R, t; world Y up, floor y = 0); default: a "
-        "level camera 1 m above the floor, f = the image's longer side",
+        "level camera 1 m above the floor, f = the image's longer side (--camera-height, --tilt, --focal "
+        "or --fov change it)",
     )
     g.add_argument(
         "--image-size",
@@ -44,9 +75,10 @@ def add_args(p) -> None:
         type=float,
         metavar=("W", "H"),
         default=None,
-        help="image size in pixels, required for the default camera (keypoint files do not record it: "
-        "the default camera's focal length and centre come from it)",
+        help="image size in pixels, required for the default camera unless the keypoint file records it "
+        "(a COCO dataset file's images do; the default camera's focal length and centre come from it)",
     )
+    _add_default_camera_args(g)
     g.add_argument("--fps", type=float, default=30.0, help="frame rate of the keypoints (default 30)")
     g.add_argument(
         "--height",
@@ -90,12 +122,6 @@ def check_args(args) -> None:
         raise ValueError(f"--height: expected metres between 0.5 and 3, got {args.height}")
     if not 0.0 <= args.min_confidence < 1.0:
         raise ValueError(f"--min-confidence: expected a value in [0, 1), got {args.min_confidence}")
-    if args.image_size is None and not args.camera:
-        raise ValueError(
-            "--image-size: give the image's size in pixels (--image-size W H) for the default camera, or a "
-            "calibrated --camera; keypoint files do not record it, and a wrong size puts the person at the "
-            "wrong depth and size"
-        )
     if args.image_size is not None and min(args.image_size) <= 0:
         raise ValueError(f"--image-size: expected positive pixels, got {args.image_size}")
     if args.animate and Path(args.animate).suffix.lower() not in animation.FORMATS:
@@ -103,6 +129,67 @@ def check_args(args) -> None:
     for value, option in ((args.csv, "--csv"), (args.bvh, "--bvh"), (args.animate, "--animate")):
         if value:
             check_output(value, option=option, force=args.force)
+
+
+#: the options that describe the default camera (`camera_spec`): attribute, flag
+DEFAULT_CAMERA_OPTIONS = (
+    ("camera_height", "--camera-height"),
+    ("tilt", "--tilt"),
+    ("focal", "--focal"),
+    ("fov", "--fov"),
+)
+
+
+#: `core.camera.default_camera`'s arguments and the options that give them
+LIBRARY_ARGUMENTS = (
+    ("camera_height", "--camera-height"),
+    ("tilt_deg", "--tilt"),
+    ("focal", "--focal"),
+    ("fov_deg", "--fov"),
+)
+
+
+def _height(args) -> float:
+    return 1.0 if args.camera_height is None else float(args.camera_height)
+
+
+def image_size(args, kp=None):
+    """The image size of the default camera: ``--image-size``, else the keypoint file's
+    own (``kp.image_size``, a COCO dataset file records it).  ValueError naming the
+    option when neither gives it."""
+    if args.image_size is not None:
+        return tuple(args.image_size)
+    if kp is not None and kp.image_size is not None:
+        return tuple(kp.image_size)
+    raise ValueError(
+        "--image-size: give the image's size in pixels (--image-size W H) for the default camera, or a "
+        "calibrated --camera; this keypoint file does not record it, and a wrong size puts the person at "
+        "the wrong depth and size"
+    )
+
+
+def camera_spec(args, kp=None):
+    """The camera of a ``track --keypoints`` run: the ``--camera`` file, else the default
+    camera (`core.camera.default_camera`) of the image size (`image_size`) with
+    ``--camera-height``, ``--tilt`` and ``--focal`` or ``--fov``.  kp: the keypoints read
+    (their file's image size).  -> `core.camera.CameraSpec`.  ValueError naming the
+    option for a default-camera option given with ``--camera``, no image size, or a
+    value out of range."""
+    if args.camera:
+        given = [flag for name, flag in DEFAULT_CAMERA_OPTIONS if getattr(args, name, None) is not None]
+        if given:
+            raise ValueError(f"{given[0]}: describes the default camera; the --camera file gives its own")
+        return camera_mod.load_toml(args.camera)
+    kw = {"tilt_deg": args.tilt or 0.0, "focal": args.focal, "fov_deg": args.fov}
+    size = image_size(args, kp)
+    try:
+        return camera_mod.default_camera(*size, camera_height=_height(args), **kw)
+    except ValueError as exc:
+        # the library names its arguments; the user gave options
+        msg = str(exc).replace("default_camera: ", "")
+        for name, flag in LIBRARY_ARGUMENTS:
+            msg = msg.replace(name, flag)
+        raise ValueError(msg) from None
 
 
 def check_inside_image(args, kp, spec) -> None:
@@ -140,15 +227,17 @@ def run(args, rates=(1.0,)) -> int:
         flush=True,
     )
     kp = keypoints.read(args.keypoints)
-    spec = camera_mod.load_toml(args.camera) if args.camera else camera_mod.default_camera(*args.image_size)
+    spec = camera_spec(args, kp)
     if args.camera and args.image_size is not None:
         warn(args, "--image-size is not used with --camera (the camera file gives the image)")
     check_inside_image(args, kp, spec)
     if not args.camera:
+        tilt = args.tilt or 0.0
+        pose = "level" if not tilt else f"{abs(tilt):g}° {'down' if tilt > 0 else 'up'}"
         warn(
             args,
-            "no --camera: assuming a level camera 1 m above the floor with f = "
-            f"{max(args.image_size):g} px; the root, depth and height are only as good as that guess",
+            f"no --camera: assuming a camera {pose}, {_height(args):g} m above the floor, "
+            f"f = {float(spec.camera.f):.0f} px; the root, depth and height are only as good as that guess",
         )
     model = model_file.load(args.model)
     if model.lengths is None or model.fps is None:

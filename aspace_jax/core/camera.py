@@ -367,26 +367,52 @@ def save_toml(path, spec: CameraSpec) -> None:
 
 
 def default_camera(
-    width: float, height: float, camera_height: float = 1.0, distance: float | None = None
+    width: float,
+    height: float,
+    camera_height: float = 1.0,
+    distance: float | None = None,
+    *,
+    tilt_deg: float = 0.0,
+    focal: float | None = None,
+    fov_deg: float | None = None,
 ) -> CameraSpec:
     """The camera assumed when no camera file is given.  -> `CameraSpec`.
 
-    A level camera (optical axis horizontal) looking along world +x, its centre
-    ``camera_height`` m above the ground (world y = 0) at (−distance, camera_height, 0)
-    — on the vertical through the world origin when ``distance`` is None, else
-    ``distance`` m behind it, so that the origin is that far in front.  Image right is
-    world +z, image down world −y (Y up).  Focal length max(width, height) pixels, i.e.
-    a field of view of 2·atan(1/2) ≈ 53° across the longer image side, about that of a
-    normal lens; principal point at the image centre (width/2, height/2); square pixels.
-    """
+    A camera looking along world +x, pitched ``tilt_deg`` degrees down from level
+    (negative: up), its centre ``camera_height`` m above the ground (world y = 0) at
+    (−distance, camera_height, 0) — on the vertical through the world origin when
+    ``distance`` is None, else ``distance`` m behind it, so that the origin is that far
+    in front.  Image right is world +z, image down world −y (Y up) for a level camera.
+    Focal length ``focal`` pixels, or that of a field of view of ``fov_deg`` degrees
+    across the longer image side (f = max(width, height)/2 / tan(fov/2)); by default
+    max(width, height), a field of view of 2·atan(1/2) ≈ 53°, about that of a normal
+    lens.  Principal point at the image centre (width/2, height/2); square pixels.
+    ValueError naming the argument for a non-positive size, camera height or focal length, a tilt
+    outside (−90°, 90°), a field of view outside (0°, 180°), or both focal and fov_deg."""
     w = _number("default_camera", "width", width, positive=True, where="argument")
     h = _number("default_camera", "height", height, positive=True, where="argument")
-    ch = _number("default_camera", "camera_height", camera_height, where="argument")
+    ch = _number("default_camera", "camera_height", camera_height, positive=True, where="argument")
     d = 0.0 if distance is None else _number("default_camera", "distance", distance, where="argument")
     if d < 0:
         raise ValueError(f"default_camera: distance must be >= 0 m, got {distance!r}")
+    tilt = _number("default_camera", "tilt_deg", tilt_deg, where="argument")
+    if not -90.0 < tilt < 90.0:
+        raise ValueError(f"default_camera: tilt_deg must be within (-90, 90) degrees, got {tilt_deg!r}")
+    if focal is not None and fov_deg is not None:
+        raise ValueError("default_camera: give focal or fov_deg, not both")
+    f = max(w, h)
+    if focal is not None:
+        f = _number("default_camera", "focal", focal, positive=True, where="argument")
+    elif fov_deg is not None:
+        fov = _number("default_camera", "fov_deg", fov_deg, positive=True, where="argument")
+        if not fov < 180.0:
+            raise ValueError(f"default_camera: fov_deg must be within (0, 180) degrees, got {fov_deg!r}")
+        f = 0.5 * max(w, h) / np.tan(np.radians(fov) / 2.0)
     position = np.array([-d, ch, 0.0])
-    cam = look_at(position, position + np.array([1.0, 0.0, 0.0]), f=max(w, h), c=(w / 2.0, h / 2.0))
+    t = np.radians(tilt)
+    # (level: exactly +x, the camera this function has always given)
+    ahead = np.array([np.cos(t), -np.sin(t), 0.0]) if tilt else np.array([1.0, 0.0, 0.0])
+    cam = look_at(position, position + ahead, f=float(f), c=(w / 2.0, h / 2.0))
     return CameraSpec(camera=cam, width=w, height=h, fy_over_fx=1.0)
 
 

@@ -9,6 +9,7 @@ import json
 import re
 import subprocess
 import sys
+import types
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -1020,3 +1021,40 @@ def test_info_describes_a_model_file(synthetic_train, capsys):
     assert main(["info", str(path), "S1"]) == 2
     assert "not both" in capsys.readouterr().err
     assert model_file.describe(model_file.load(path)) == {k: v for k, v in d.items() if k != "file"}
+
+
+def test_track_keypoints_camera_options_make_the_default_camera(tmp_path):
+    """``--camera-height``, ``--tilt`` and ``--fov``/``--focal`` give the default camera
+    (`core.camera.default_camera`); with a ``--camera`` file they are refused, and a bad
+    value is named by its option."""
+    from aspace_jax.cli import track_keypoints
+    from aspace_jax.core import camera
+
+    p = build_parser()
+
+    def spec(*extra):
+        args = p.parse_args(["track", "--model", "m.npz", "--keypoints", "k.csv", "-o", "o.json", *extra])
+        return track_keypoints.camera_spec(args)
+
+    got = spec("--image-size", "1280", "720", "--camera-height", "1.5", "--tilt", "20", "--fov", "90").camera
+    want = camera.default_camera(1280, 720, camera_height=1.5, tilt_deg=20.0, fov_deg=90.0).camera
+    for a, b in zip(got, want):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert float(spec("--image-size", "640", "480", "--focal", "800").camera.f) == 800.0
+    plain = spec("--image-size", "640", "480").camera  # no option: the level camera 1 m up
+    np.testing.assert_array_equal(np.asarray(plain.t), np.asarray(camera.default_camera(640, 480).camera.t))
+    camera.save_toml(tmp_path / "cam.toml", camera.default_camera(640, 480))
+    with pytest.raises(ValueError, match="--tilt: describes the default camera"):
+        spec("--camera", str(tmp_path / "cam.toml"), "--tilt", "10")
+    with pytest.raises(ValueError, match=r"^--tilt must be within \(-90, 90\)"):
+        spec("--image-size", "640", "480", "--tilt", "95")
+    with pytest.raises(ValueError, match=r"argument '--camera-height' must be positive"):
+        spec("--image-size", "640", "480", "--camera-height", "-1")
+    with pytest.raises(SystemExit):  # argparse: --focal and --fov exclude each other
+        spec("--image-size", "640", "480", "--focal", "800", "--fov", "60")
+    # without --image-size: the keypoint file's own size (a COCO dataset file), else refused
+    args = p.parse_args(["track", "--model", "m.npz", "--keypoints", "k.json", "-o", "o.json"])
+    kp = types.SimpleNamespace(image_size=(1920.0, 1080.0))
+    assert float(track_keypoints.camera_spec(args, kp).camera.f) == 1920.0
+    with pytest.raises(ValueError, match=r"^--image-size: give the image's size"):
+        track_keypoints.camera_spec(args, types.SimpleNamespace(image_size=None))

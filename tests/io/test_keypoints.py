@@ -1,4 +1,5 @@
 import json
+import re
 
 import jax
 import jax.numpy as jnp
@@ -142,7 +143,7 @@ def _coco_cases():
     no_cat = {k: v for k, v in ok.items() if k != "category_id"}
     return [
         ("invalid json", '[{"image_id": 1,', ["not valid JSON"]),
-        ("not a list", '{"annotations": []}', ["expected a list"]),
+        ("not a list", '{"detections": []}', ["expected a list", "'annotations'"]),
         ("empty list", "[]", ["empty"]),
         ("entry not an object", "[3]", ["entry 0", "object"]),
         ("missing keypoints", [ok, no_kp], ["entry 1", "'keypoints'"]),
@@ -253,6 +254,26 @@ def test_csv_round_trip_exact(tmp_path):
     np.testing.assert_array_equal(back.frames, kp.frames)
     np.testing.assert_array_equal(back.confidence, kp.confidence)
     np.testing.assert_array_equal(back.points, kp.points)  # NaN in the same places, values bit-exact
+
+
+def test_coco_dataset_layout_gives_the_image_size(tmp_path):
+    """The COCO dataset layout (images + annotations) reads as its annotations would in
+    the results layout, with the images' size; images of two sizes are refused."""
+    kp = _observed(1)
+    results = tmp_path / "kp.json"
+    keypoints.write_coco(results, kp)
+    entries = json.loads(results.read_text())
+    images = [{"id": e["image_id"], "file_name": f"{e['image_id']}.jpg", "width": 640, "height": 480} for e in entries]
+    data = tmp_path / "data.json"
+    data.write_text(json.dumps({"images": images, "annotations": entries, "categories": [{"id": 1}]}))
+    a, b = keypoints.read(results), keypoints.read(data)
+    assert a.image_size is None and b.image_size == (640.0, 480.0)
+    np.testing.assert_array_equal(a.points, b.points)
+    np.testing.assert_array_equal(a.frames, b.frames)
+    images[3]["width"] = 1280
+    data.write_text(json.dumps({"images": images, "annotations": entries}))
+    with pytest.raises(ValueError, match=re.escape(str(data)) + r": images of different sizes"):
+        keypoints.read(data)
 
 
 def test_coco_round_trip(tmp_path):
@@ -379,6 +400,34 @@ def test_default_camera():
     np.testing.assert_allclose(-np.asarray(c0.R).T @ np.asarray(c0.t), [0, 1.0, 0], atol=1e-12)
     with pytest.raises(ValueError, match="width"):
         camera.default_camera(0, 480)
+
+
+def test_default_camera_tilted_and_with_a_lens():
+    """A camera pitched 20° down sees the floor point on its optical axis at the image
+    centre and a point level with it f·tan 20° above the centre; a field of view of 90°
+    across the 1280 px side is f = 640 px; focal and fov together are refused."""
+    spec = camera.default_camera(1280, 720, camera_height=1.5, tilt_deg=20.0, fov_deg=90.0)
+    cam = spec.camera
+    np.testing.assert_allclose(float(cam.f), 640.0, rtol=1e-12)
+    t = np.radians(20.0)
+    on_axis = np.array([1.5 / np.tan(t), 0.0, 0.0])  # where the optical axis meets the floor
+    level = np.array([5.0, 1.5, 0.0])
+    uv = np.asarray(camera.project(cam, np.stack([on_axis, level])))
+    np.testing.assert_allclose(uv[0], [640.0, 360.0], atol=1e-9)
+    np.testing.assert_allclose(uv[1], [640.0, 360.0 - 640.0 * np.tan(t)], atol=1e-9)
+    np.testing.assert_allclose(-np.asarray(cam.R).T @ np.asarray(cam.t), [0.0, 1.5, 0.0], atol=1e-12)
+    assert float(camera.default_camera(640, 480, focal=900.0).camera.f) == 900.0
+    # a level camera is the one this function always gave
+    level_cam = camera.default_camera(640, 480, tilt_deg=0.0).camera
+    np.testing.assert_array_equal(np.asarray(level_cam.R), np.asarray(camera.default_camera(640, 480).camera.R))
+    for kw, match in (
+        ({"focal": 900.0, "fov_deg": 60.0}, "focal or fov_deg, not both"),
+        ({"tilt_deg": 90.0}, r"tilt_deg must be within \(-90, 90\)"),
+        ({"fov_deg": 180.0}, r"fov_deg must be within \(0, 180\)"),
+        ({"focal": -1.0}, "focal"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            camera.default_camera(640, 480, **kw)
 
 
 def test_square_pixels():

@@ -4,7 +4,10 @@ back, and the COCO results JSON layout that 2D pose detectors write.
 The file (`read_coco`, `write_coco`): a list of ``{"image_id": <frame index>,
 "category_id": 1, "keypoints": [x1, y1, c1, …, x17, y17, c17], "score": s}``, one entry
 per frame (one person), the 17 keypoints in COCO order (`COCO_KEYPOINTS`).  ``score``
-is optional; other fields (``bbox``, …) are ignored.  A keypoint with c = 0 is missing
+is optional; other fields (``bbox``, …) are ignored.  `read_coco` also reads the COCO
+dataset layout, ``{"images": [{"id", "width", "height"}, …], "annotations": [entries as
+above]}``: the entries are its annotations (image_id still the frame index) and the
+images' common size is the record's ``image_size``.  A keypoint with c = 0 is missing
 (its x, y are ignored but must still be numbers).  c holds detector confidences in
 [0, 1] — or COCO visibility flags 0/1/2, recognised when every c in the file is 0, 1 or
 2 and at least one is 2: then 0 is missing and 1 and 2 are confidence 1.
@@ -224,9 +227,14 @@ def read_coco(path) -> Keypoints:
         raw = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ValueError(f"{p}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+    size = None
+    if isinstance(raw, dict) and "annotations" in raw:
+        size = _image_size(p, raw.get("images", []))
+        raw = raw["annotations"]
     if not isinstance(raw, list):
         raise ValueError(
-            f"{p}: expected a list of COCO result entries (the results layout), got a JSON {type(raw).__name__}"
+            f"{p}: expected a list of COCO result entries (the results layout) or an object with "
+            f"'annotations' (the dataset layout), got a JSON {type(raw).__name__}"
         )
     if not raw:
         raise ValueError(f"{p}: the list of entries is empty; no frame has keypoints")
@@ -246,7 +254,28 @@ def read_coco(path) -> Keypoints:
         p17[k - first] = a[:, :2]
         c17[k - first] = np.minimum(a[:, 2], 1.0) if flags else a[:, 2]
     pts, cf = from_coco(p17, c17)
-    return Keypoints(points=pts, confidence=cf, frames=np.arange(first, last + 1, dtype=np.int64), source=str(p))
+    frames = np.arange(first, last + 1, dtype=np.int64)
+    return Keypoints(points=pts, confidence=cf, frames=frames, source=str(p), image_size=size)
+
+
+def _image_size(p, images) -> tuple | None:
+    """The one (width, height) of a COCO dataset file's ``images`` (None when they give
+    none); ValueError naming the image for a size that is not positive or differs."""
+    if not isinstance(images, list):
+        raise ValueError(f"{p}: field 'images' must be a list of image objects, got {type(images).__name__}")
+    sizes = set()
+    for i, im in enumerate(images):
+        if not isinstance(im, dict) or "width" not in im or "height" not in im:
+            continue
+        w, h = im["width"], im["height"]
+        if any(isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 for v in (w, h)):
+            raise ValueError(f"{p}: images[{i}]: width and height must be positive numbers, got {w!r}, {h!r}")
+        sizes.add((float(w), float(h)))
+    if len(sizes) > 1:
+        raise ValueError(
+            f"{p}: images of different sizes {sorted(sizes)}; the frames of one clip share one camera and size"
+        )
+    return sizes.pop() if sizes else None
 
 
 def write_coco(path, kp: Keypoints) -> None:

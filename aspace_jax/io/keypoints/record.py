@@ -30,13 +30,16 @@ class Keypoints(NamedTuple):
     points: (T,15,2) float64 pixels (u right, v down), NaN where missing;
     confidence: (T,15) float64 in [0,1], 0 where missing;
     frames: (T,) int64 frame indices, consecutive;
-    source: the file it was read from (or what generated it).
+    source: the file it was read from (or what generated it);
+    image_size: (width, height) pixels when the file records it (a COCO dataset file's
+    ``images``), else None.
     """
 
     points: np.ndarray
     confidence: np.ndarray
     frames: np.ndarray
     source: str
+    image_size: tuple | None = None
 
 
 def check(kp: Keypoints, what: str = "keypoints") -> Keypoints:
@@ -69,7 +72,7 @@ def check(kp: Keypoints, what: str = "keypoints") -> Keypoints:
             "with confidence > 0; a present keypoint needs finite pixels"
         )
     p = np.where(present[..., None], p, np.nan)
-    return Keypoints(points=p, confidence=c, frames=f, source=str(kp.source))
+    return Keypoints(points=p, confidence=c, frames=f, source=str(kp.source), image_size=kp.image_size)
 
 
 def frame_range(path, frames_seen: list[int]) -> tuple[int, int]:
