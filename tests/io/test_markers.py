@@ -428,6 +428,39 @@ def test_harrington_regression_by_hand():
         ),
         (lambda t: t | {"segments": {"s": ["A", "B"]}}, r"segments\.s: expected a list of at least 3 marker names"),
         (lambda t: t | {"joints": {"l_knee": [{"midpoint": ["A"]}]}}, r"midpoint: expected a list of 2 marker names"),
+        (
+            lambda t: t | {"segments": {"s": {"markers": ["A"], "words": ["th"], "side": "left"}}},
+            r"segments\.s: expected \{markers = \[\.\.\.\], words = \[\.\.\.\], side = \"L\" or \"R\"\}",
+        ),
+        (
+            lambda t: t | {"segments": {"s": {"words": ["th.1"], "side": "L"}}},
+            r"segments\.s: words must be letters and digits",
+        ),
+        (
+            lambda t: (
+                t | {"joints": {"l_knee": [{"lateral": "K", "along": ["K", "A"], "across": ["R", "L"], "ratio": 1.5}]}}
+            ),
+            r"ratio: expected a number between 0 and 1, got 1\.5",
+        ),
+        (
+            lambda t: (
+                t | {"joints": {"head": [{"lateral": "K", "along": ["K", "A"], "across": ["R", "L"], "ratio": 0.3}]}}
+            ),
+            r"lateral: gives a joint of one side, not head",
+        ),
+        (
+            lambda t: (
+                t
+                | {
+                    "joints": {
+                        "l_knee": [
+                            {"chord": "K", "wand": "T", "proximal": "l_hip", "width": "W", "estimate": {"along": ["K"]}}
+                        ]
+                    }
+                }
+            ),
+            r"estimate: expected \{along = \[a, b\], ratio = r\}",
+        ),
     ],
 )
 def test_markerset_errors(tmp_path, edit, match):

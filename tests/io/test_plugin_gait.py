@@ -1,5 +1,5 @@
-"""Plug-in Gait's joint centres (`marker_joints.davis_hip`, `marker_joints.chord_joint`,
-`marker_joints.pig_arm`) against the published construction on made-up points, and
+"""Plug-in Gait's joint centres (`joint_centres.davis_hip`, `joint_centres.chord_joint`,
+`joint_centres.pig_arm`) against the published construction on made-up points, and
 against Vicon's own joint centres in the Plug-in Gait C3D files of the data folder; and
 the C3D parameters they read (`markers.read_c3d`)."""
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from aspace_jax.core import body
-from aspace_jax.io.mocap import conventions, marker_joints, markers
+from aspace_jax.io.mocap import conventions, joint_centres, marker_joints, markers
 
 RNG = np.random.default_rng(3)
 
@@ -22,7 +22,7 @@ def test_chord_joint_is_the_right_angle_point_at_the_width_away_from_the_wand():
     K = H + RNG.normal(size=(50, 3)) * 0.4 + [0.0, -0.4, 0.0]
     W = K + RNG.normal(size=(50, 3)) * 0.1
     delta = 0.05
-    J = marker_joints.chord_joint(W, H, K, delta)
+    J = joint_centres.chord_joint(W, H, K, delta)
     np.testing.assert_allclose(np.linalg.norm(J - K, axis=-1), delta, rtol=1e-12)
     np.testing.assert_allclose(np.sum((J - K) * (J - H), axis=-1), 0.0, atol=1e-12)
     normal = np.cross(W - K, H - K)
@@ -31,7 +31,7 @@ def test_chord_joint_is_the_right_angle_point_at_the_width_away_from_the_wand():
     side = np.sum(np.cross(H - K, J - K) * np.cross(H - K, W - K), axis=-1)
     assert np.all(side < 0)
     # no such point when the joint is wider than the hip is far: NaN, not a guess
-    assert np.isnan(marker_joints.chord_joint(W[:1], K[:1] + [0.0, 0.01, 0.0], K[:1], delta)).all()
+    assert np.isnan(joint_centres.chord_joint(W[:1], K[:1] + [0.0, 0.01, 0.0], K[:1], delta)).all()
 
 
 def test_davis_hip_by_hand():
@@ -52,7 +52,7 @@ def test_davis_hip_by_hand():
             x = C * np.cos(0.5) * np.sin(0.314) - (A + 7.0) * np.cos(0.314)
             y = s * (-(C * np.sin(0.5) - d / 2))
             z = -C * np.cos(0.5) * np.cos(0.314) - (A + 7.0) * np.sin(0.314)
-            got = marker_joints.davis_hip(ar, al, back, side, params)
+            got = joint_centres.davis_hip(ar, al, back, side, params)
             # the back marker is 2 cm up, so the pelvis tilts forward: x points 0.02/0.15
             # down, z as far back
             c, sn = np.cos(np.arctan2(0.02, 0.15)), np.sin(np.arctan2(0.02, 0.15))
@@ -65,7 +65,7 @@ def test_thorax_frame_is_right_handed_with_z_down_and_the_origin_behind_clav():
     z down, y = z × x (to the right), and the origin a marker radius behind CLAV."""
     clav, strn = np.array([[0.10, 0.0, 1.40]]), np.array([[0.12, 0.0, 1.25]])
     c7, t10 = np.array([[-0.05, 0.0, 1.45]]), np.array([[-0.08, 0.0, 1.20]])
-    origin, x, y, z = marker_joints.thorax_frame(clav, c7, strn, t10, 0.007)
+    origin, x, y, z = joint_centres.thorax_frame(clav, c7, strn, t10, 0.007)
     axes = np.stack([x[0], y[0], z[0]])
     np.testing.assert_allclose(axes @ axes.T, np.eye(3), atol=1e-12)
     np.testing.assert_allclose(np.cross(z[0], x[0]), y[0], atol=1e-12)

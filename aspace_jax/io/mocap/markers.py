@@ -102,7 +102,9 @@ def _trc_header(path: str, lines: list) -> _TrcHeader:
     if dup:
         raise ValueError(f"{path}:4: marker names: {', '.join(dup)} named twice")
     labels = lines[4].split()
-    if len(labels) != 3 * n_markers:
+    # some exporters (AddBiomechanics) leave line 5 empty: the columns keep the format's
+    # X/Y/Z order; labels that are there must all be
+    if labels and len(labels) != 3 * n_markers:
         raise ValueError(
             f"{path}:5: coordinate labels: expected {3 * n_markers} (X1 Y1 Z1 … for "
             f"{n_markers} markers), got {len(labels)}"
