@@ -7,7 +7,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test report bench docs clean
+.PHONY: demo test report bench docs clean video-env
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -35,6 +35,18 @@ test: $(STAMP)
 docs: $(STAMP)
 	$(PY) -m pip install -q -e '.[docs]'
 	MPLBACKEND=Agg $(PY) -m pdoc --docformat markdown -o docs/api aspace_jax
+
+# MediaPipe Pose for `aspace-jax detect` in an environment of its own: mediapipe 0.10.21
+# (the release that carries its pose model, so it runs offline) needs numpy < 2 and this
+# package's JAX numpy >= 2.  `detect` and the video tests find it at .venv-video.
+VIDEO_VENV := .venv-video
+video-env: $(VIDEO_VENV)/.installed
+
+$(VIDEO_VENV)/.installed:
+	test -x $(VIDEO_VENV)/bin/python || $(PYTHON) -m venv $(VIDEO_VENV)
+	$(VIDEO_VENV)/bin/pip install -q --upgrade pip
+	$(VIDEO_VENV)/bin/pip install -q 'mediapipe==0.10.21'
+	touch $@
 
 report: $(STAMP)
 	$(VENV)/bin/aspace-jax report --force --report REPORT.md

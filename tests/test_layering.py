@@ -28,7 +28,7 @@ FLOORS = {
     "cli": 8,
 }
 #: dependencies a function may import where it needs them (install extras)
-OPTIONAL = {"c3d", "scipy", "imageio_ffmpeg"}
+OPTIONAL = {"c3d", "scipy", "imageio_ffmpeg", "cv2", "mediapipe"}
 
 
 def _modules():

@@ -25,6 +25,7 @@ COMMANDS = (
     "gait_id",
     "gait",
     "view",
+    "detect",
     "track",
     "recognise",
     "fit_params",

@@ -79,7 +79,12 @@ def add_args(p) -> None:
         "(a COCO dataset file's images do; the default camera's focal length and centre come from it)",
     )
     _add_default_camera_args(g)
-    g.add_argument("--fps", type=float, default=30.0, help="frame rate of the keypoints (default 30)")
+    g.add_argument(
+        "--fps",
+        type=float,
+        default=None,
+        help="frame rate of the keypoints (default: the file's, as 'detect' writes it, else 30)",
+    )
     g.add_argument(
         "--height",
         type=float,
@@ -110,13 +115,17 @@ def add_args(p) -> None:
     )
 
 
+#: the keypoints' frame rate when neither --fps nor the file gives one
+DEFAULT_FPS = 30.0
+
+
 def check_args(args) -> None:
     """Refuse bad keypoint options before any work (ValueError naming the option)."""
     if args.test:
         raise ValueError("--keypoints and --test: give one of them (--test tracks a mocap file's own projection)")
     if not args.output:
         raise ValueError("-o: --keypoints needs an output file, -o OUT.json")
-    if not args.fps > 0:
+    if args.fps is not None and not args.fps > 0:
         raise ValueError(f"--fps: expected a positive frame rate, got {args.fps}")
     if args.height is not None and not 0.5 < args.height < 3.0:
         raise ValueError(f"--height: expected metres between 0.5 and 3, got {args.height}")
@@ -219,6 +228,11 @@ def run(args, rates=(1.0,)) -> int:
 
     check_args(args)
     rates = tuple(rates)
+    kp = keypoints.read(args.keypoints)
+    if args.fps is None:
+        args.fps = kp.fps or DEFAULT_FPS
+    elif kp.fps is not None and abs(args.fps - kp.fps) > 1e-6 * kp.fps:
+        warn(args, f"--fps {args.fps:g}: the keypoint file says {kp.fps:g} fps; tracking at {args.fps:g}")
     print(
         f"track: keypoints {args.keypoints} at {args.fps:g} fps with model {args.model}, "
         f"{args.tracker.upper()}, N={args.particles}, camera {args.camera or 'default'}, seed {args.seed}"
@@ -226,7 +240,6 @@ def run(args, rates=(1.0,)) -> int:
         file=sys.stderr,
         flush=True,
     )
-    kp = keypoints.read(args.keypoints)
     spec = camera_spec(args, kp)
     if args.camera and args.image_size is not None:
         warn(args, "--image-size is not used with --camera (the camera file gives the image)")
@@ -318,6 +331,8 @@ def write_outputs(args, res, kp, spec, rates, fit) -> None:
         "keypoints": str(args.keypoints),
         "model": str(args.model),
         "camera": args.camera,
+        # the camera tracked with, the default one included: 'view' reprojects with it
+        "camera_used": camera_mod.spec_table(spec),
         "tracker": args.tracker,
         "particles": args.particles,
         "seed": args.seed,

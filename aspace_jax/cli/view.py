@@ -8,6 +8,7 @@ the motion and its truth (`plots.html_viewer`: play, scrub, orbit, toggles)."""
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +34,12 @@ def register(sub) -> None:
     add_shared_args(p, output=("OUT", "the animation (.gif, or .mp4 with the video extra) or the viewer page (.html)"))
     p.add_argument("--truth", metavar="MOTION", default=None, help="a ground truth in the motion's world frame")
     p.add_argument("--keypoints", metavar="FILE", default=None, help="the 2D keypoints the motion was tracked from")
-    p.add_argument("--camera", metavar="TOML", default=None, help="the camera of --keypoints (required with it)")
+    p.add_argument(
+        "--camera",
+        metavar="TOML",
+        default=None,
+        help="the camera of --keypoints (default: the one a track's JSON records)",
+    )
     p.add_argument("--every", type=int, default=1, help="show every N-th frame (default 1)")
     p.set_defaults(func=run)
 
@@ -44,8 +50,21 @@ def check_args(args) -> None:
         raise ValueError(f"-o: expected an output ending in {', '.join(FORMATS)}, got {args.output}")
     if args.every < 1:
         raise ValueError(f"--every: expected a whole number >= 1, got {args.every}")
-    if (args.keypoints is None) != (args.camera is None):
-        raise ValueError("--keypoints and --camera: give both (the camera reprojects the estimate) or neither")
+    if args.camera is not None and args.keypoints is None:
+        raise ValueError("--camera: goes with --keypoints (the camera reprojects the estimate over them)")
+
+
+def recorded_camera(args):
+    """The camera a track's JSON records (``camera_used``, written by ``track
+    --keypoints``), for --keypoints without --camera; ValueError when it has none."""
+    raw = {}
+    if Path(args.motion).suffix.lower() == ".json":
+        raw = json.loads(Path(args.motion).read_text(encoding="utf-8"))
+    if not isinstance(raw, dict) or not isinstance(raw.get("camera_used"), dict):
+        raise ValueError(
+            f"--keypoints: {args.motion} records no camera (a track's JSON does): give the camera (--camera TOML)"
+        )
+    return camera_mod.spec_from_table(raw["camera_used"], f"{args.motion}: camera_used")
 
 
 def read_truth(args, motion):
@@ -80,7 +99,7 @@ def run(args) -> int:
         kp = kp_mod.read(args.keypoints)
         if kp.points.shape[0] != T:
             raise ValueError(f"{args.keypoints}: {kp.points.shape[0]} frames of keypoints against the motion's {T}")
-        spec = camera_mod.load_toml(args.camera)
+        spec = camera_mod.load_toml(args.camera) if args.camera else recorded_camera(args)
     a = animation.animate(
         args.output,
         motion.joints,

@@ -246,8 +246,9 @@ def _vector(source, key, value, n):
     return np.array([_number(source, f"{key}[{i}]", v) for i, v in enumerate(value)])
 
 
-def _spec_from_table(table, source) -> CameraSpec:
-    """Validate a ``[camera]`` table (dict) and build the `CameraSpec` (see `load_toml`)."""
+def spec_from_table(table, source) -> CameraSpec:
+    """Validate a ``[camera]`` table (dict, as `spec_table` gives it) and build the
+    `CameraSpec` (see `load_toml` for the keys); ValueError naming ``source`` and the key."""
     if not isinstance(table, dict):
         raise ValueError(f"{source}: 'camera' must be a table ([camera]), got {type(table).__name__}")
     unknown = [k for k in table if k not in CAMERA_KEYS]
@@ -330,7 +331,7 @@ def load_toml(path) -> CameraSpec:
             f"{path}: unknown top-level key(s) {', '.join(map(repr, other))}; "
             "a camera file holds only the [camera] table"
         )
-    return _spec_from_table(raw["camera"], str(path))
+    return spec_from_table(raw["camera"], str(path))
 
 
 def _toml_float(v: float) -> str:
@@ -339,11 +340,10 @@ def _toml_float(v: float) -> str:
     return repr(float(v))
 
 
-def save_toml(path, spec: CameraSpec) -> None:
-    """Write ``spec`` in the `load_toml` layout (``f`` when fy_over_fx is 1, else ``fx``
-    and ``fy``); it reads back to the same numbers.  Validated as `load_toml` validates
-    (ValueError naming the file), then written all at once (`files.atomic_write`)."""
-
+def spec_table(spec: CameraSpec) -> dict:
+    """The ``[camera]`` table of a spec, plain floats and lists (``f`` when fy_over_fx is
+    1, else ``fx`` and ``fy``; ``width``/``height`` when known): what `save_toml` writes
+    and a track's JSON records, `spec_from_table` reads it back."""
     cam = spec.camera
     fx = float(np.asarray(cam.f))
     ratio = float(spec.fy_over_fx)
@@ -353,9 +353,17 @@ def save_toml(path, spec: CameraSpec) -> None:
     table["t"] = [float(v) for v in np.asarray(cam.t).reshape(-1)]
     for k in ("width", "height"):
         if getattr(spec, k) is not None:
-            table[k] = getattr(spec, k)
-    _spec_from_table(table, str(path))  # refuse to write a file that load_toml would refuse
-    table = {k: (v if isinstance(v, list) else float(v)) for k, v in table.items()}
+            table[k] = float(getattr(spec, k))
+    return table
+
+
+def save_toml(path, spec: CameraSpec) -> None:
+    """Write ``spec`` in the `load_toml` layout (``f`` when fy_over_fx is 1, else ``fx``
+    and ``fy``); it reads back to the same numbers.  Validated as `load_toml` validates
+    (ValueError naming the file), then written all at once (`files.atomic_write`)."""
+
+    table = spec_table(spec)
+    spec_from_table(table, str(path))  # refuse to write a file that load_toml would refuse
 
     def fmt(v):
         if isinstance(v, list):

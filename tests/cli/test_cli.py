@@ -27,6 +27,7 @@ COMMANDS = {
     "gait-id",
     "gait",
     "view",
+    "detect",
     "track",
     "recognise",
     "fit-params",

@@ -274,6 +274,16 @@ def test_coco_dataset_layout_gives_the_image_size(tmp_path):
     data.write_text(json.dumps({"images": images, "annotations": entries}))
     with pytest.raises(ValueError, match=re.escape(str(data)) + r": images of different sizes"):
         keypoints.read(data)
+    # the rate, when info gives it (as `detect` writes)
+    data.write_text(json.dumps({"images": images[:3], "annotations": entries, "info": {"fps": 25}}))
+    assert keypoints.read(data).fps == 25.0 and a.fps is None
+    for bad in (0, "25", True, None):
+        data.write_text(json.dumps({"annotations": entries, "info": {"fps": bad}}))
+        if bad is None:
+            assert keypoints.read(data).fps is None
+            continue
+        with pytest.raises(ValueError, match=re.escape(str(data)) + r": info\.fps: expected a positive frame rate"):
+            keypoints.read(data)
 
 
 def test_coco_round_trip(tmp_path):

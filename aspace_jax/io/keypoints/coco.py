@@ -6,8 +6,9 @@ The file (`read_coco`, `write_coco`): a list of ``{"image_id": <frame index>,
 per frame (one person), the 17 keypoints in COCO order (`COCO_KEYPOINTS`).  ``score``
 is optional; other fields (``bbox``, …) are ignored.  `read_coco` also reads the COCO
 dataset layout, ``{"images": [{"id", "width", "height"}, …], "annotations": [entries as
-above]}``: the entries are its annotations (image_id still the frame index) and the
-images' common size is the record's ``image_size``.  A keypoint with c = 0 is missing
+above], "info": {"fps": …}}``: the entries are its annotations (image_id still the frame
+index), the images' common size is the record's ``image_size`` and ``info.fps``, when
+given, its ``fps``.  A keypoint with c = 0 is missing
 (its x, y are ignored but must still be numbers).  c holds detector confidences in
 [0, 1] — or COCO visibility flags 0/1/2, recognised when every c in the file is 0, 1 or
 2 and at least one is 2: then 0 is missing and 1 and 2 are confidence 1.
@@ -227,9 +228,10 @@ def read_coco(path) -> Keypoints:
         raw = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ValueError(f"{p}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
-    size = None
+    size = fps = None
     if isinstance(raw, dict) and "annotations" in raw:
         size = _image_size(p, raw.get("images", []))
+        fps = _info_fps(p, raw.get("info"))
         raw = raw["annotations"]
     if not isinstance(raw, list):
         raise ValueError(
@@ -255,7 +257,18 @@ def read_coco(path) -> Keypoints:
         c17[k - first] = np.minimum(a[:, 2], 1.0) if flags else a[:, 2]
     pts, cf = from_coco(p17, c17)
     frames = np.arange(first, last + 1, dtype=np.int64)
-    return Keypoints(points=pts, confidence=cf, frames=frames, source=str(p), image_size=size)
+    return Keypoints(points=pts, confidence=cf, frames=frames, source=str(p), image_size=size, fps=fps)
+
+
+def _info_fps(p, info) -> float | None:
+    """A COCO dataset file's ``info.fps`` (None when absent); ValueError naming the file
+    when it is not a positive number."""
+    if not isinstance(info, dict) or info.get("fps") is None:
+        return None
+    v = info["fps"]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < math.inf:
+        raise ValueError(f"{p}: info.fps: expected a positive frame rate, got {v!r}")
+    return float(v)
 
 
 def _image_size(p, images) -> tuple | None:

@@ -9,6 +9,7 @@ the file names; a frame the file skips is a row with every joint missing.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import NamedTuple
 
@@ -32,7 +33,9 @@ class Keypoints(NamedTuple):
     frames: (T,) int64 frame indices, consecutive;
     source: the file it was read from (or what generated it);
     image_size: (width, height) pixels when the file records it (a COCO dataset file's
-    ``images``), else None.
+    ``images``), else None;
+    fps: the frame rate when the file records it (a COCO dataset file's ``info.fps``, as
+    `detect` writes), else None.
     """
 
     points: np.ndarray
@@ -40,6 +43,7 @@ class Keypoints(NamedTuple):
     frames: np.ndarray
     source: str
     image_size: tuple | None = None
+    fps: float | None = None
 
 
 def check(kp: Keypoints, what: str = "keypoints") -> Keypoints:
@@ -72,7 +76,10 @@ def check(kp: Keypoints, what: str = "keypoints") -> Keypoints:
             "with confidence > 0; a present keypoint needs finite pixels"
         )
     p = np.where(present[..., None], p, np.nan)
-    return Keypoints(points=p, confidence=c, frames=f, source=str(kp.source), image_size=kp.image_size)
+    fps = kp.fps
+    if fps is not None and (isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0 < fps < math.inf):
+        raise ValueError(f"{what}: fps must be a positive frame rate or None, got {fps!r}")
+    return Keypoints(p, c, f, str(kp.source), kp.image_size, None if fps is None else float(fps))
 
 
 def frame_range(path, frames_seen: list[int]) -> tuple[int, int]:
