@@ -98,6 +98,14 @@ def add_args(p) -> None:
         default=0.1,
         help="keypoints below this confidence count as missing (default 0.1)",
     )
+    g.add_argument(
+        "--leg-swap",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="the probability that the detector swapped a frame's left and right legs, as detectors do when "
+        "the legs cross in a side view (default 0: none); the likelihood then weighs both labellings",
+    )
     g.add_argument("-o", "--output", metavar="JSON", default=None, help="the 3D motion as JSON (required)")
     g.add_argument("--csv", metavar="CSV", default=None, help="also the joints as frame,joint,x,y,z CSV")
     g.add_argument("--bvh", metavar="BVH", default=None, help="also the 15-joint skeleton as BVH")
@@ -129,6 +137,8 @@ def check_args(args) -> None:
         raise ValueError(f"--fps: expected a positive frame rate, got {args.fps}")
     if args.height is not None and not 0.5 < args.height < 3.0:
         raise ValueError(f"--height: expected metres between 0.5 and 3, got {args.height}")
+    if not 0.0 <= args.leg_swap < 1.0:
+        raise ValueError(f"--leg-swap: expected a probability in [0, 1), got {args.leg_swap}")
     if not 0.0 <= args.min_confidence < 1.0:
         raise ValueError(f"--min-confidence: expected a value in [0, 1), got {args.min_confidence}")
     if args.image_size is not None and min(args.image_size) <= 0:
@@ -313,6 +323,7 @@ def track_with_progress(args, model, kp, spec, rates):
         args.fps,
         config,
         params,
+        world.WorldParams(leg_swap=args.leg_swap),
         height=args.height,
         min_confidence=args.min_confidence,
         progress=lambda done, total: bar.set(done + (T - total)),
@@ -333,6 +344,7 @@ def write_outputs(args, res, kp, spec, rates, fit) -> None:
         "camera": args.camera,
         # the camera tracked with, the default one included: 'view' reprojects with it
         "camera_used": camera_mod.spec_table(spec),
+        "leg_swap": args.leg_swap,
         "tracker": args.tracker,
         "particles": args.particles,
         "seed": args.seed,

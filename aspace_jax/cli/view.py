@@ -96,10 +96,11 @@ def run(args) -> int:
         return 0
     kp = spec = None
     if args.keypoints:
+        # the camera first: without one there is nothing to draw the keypoints against
+        spec = camera_mod.load_toml(args.camera) if args.camera else recorded_camera(args)
         kp = kp_mod.read(args.keypoints)
         if kp.points.shape[0] != T:
             raise ValueError(f"{args.keypoints}: {kp.points.shape[0]} frames of keypoints against the motion's {T}")
-        spec = camera_mod.load_toml(args.camera) if args.camera else recorded_camera(args)
     a = animation.animate(
         args.output,
         motion.joints,

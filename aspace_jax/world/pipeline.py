@@ -117,7 +117,7 @@ def _tracker(model, params, initial, lengths, foot_height, config, wp, fps):
         config,
         params,
         proposal=prop,
-        log_likelihood=likelihood(model.space, lengths, foot_height, config.reduction),
+        log_likelihood=likelihood(model.space, lengths, foot_height, config.reduction, wp.leg_swap),
     )
 
 

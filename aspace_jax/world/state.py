@@ -19,7 +19,9 @@ class WorldParams(NamedTuple):
     init_pos_std, init_heading_std, init_speed_std: spread of the particles around the
     initial search's best hypothesis; max_turn: bound of |ω| (rad/s); lag_s: the
     fixed lag of the output (s; `dynamics.lag_frames`): frame t is estimated from the
-    evidence up to t + lag_s, 0 gives the filter's own estimate at t."""
+    evidence up to t + lag_s, 0 gives the filter's own estimate at t; leg_swap: the
+    probability that the detector swapped a frame's left and right legs, 0 for none
+    (`keypoint_likelihood.weighted_log_lik`)."""
 
     pos_std: float = 0.1
     speed_std: float = 0.5
@@ -32,6 +34,7 @@ class WorldParams(NamedTuple):
     init_speed_std: float = 0.5
     max_turn: float = 5.0
     lag_s: float = 0.25
+    leg_swap: float = 0.0
 
 
 class WorldObservation(NamedTuple):

@@ -1059,3 +1059,21 @@ def test_track_keypoints_camera_options_make_the_default_camera(tmp_path):
     assert float(track_keypoints.camera_spec(args, kp).camera.f) == 1920.0
     with pytest.raises(ValueError, match=r"^--image-size: give the image's size"):
         track_keypoints.camera_spec(args, types.SimpleNamespace(image_size=None))
+
+
+def test_track_keypoints_leg_swap_and_fps_options():
+    """--leg-swap is a probability in [0, 1) (named when not); --fps defaults to None,
+    the keypoint file's rate or 30 (`track_keypoints.DEFAULT_FPS`), and a bad one is
+    named."""
+    from aspace_jax.cli import track_keypoints
+
+    p = build_parser()
+    base = ["track", "--model", "m.npz", "--keypoints", "k.csv", "-o", "o.json"]
+    args = p.parse_args(base)
+    assert args.leg_swap == 0.0 and args.fps is None and track_keypoints.DEFAULT_FPS == 30.0
+    track_keypoints.check_args(args)
+    for bad in ("1", "-0.2"):
+        with pytest.raises(ValueError, match=rf"^--leg-swap: expected a probability in \[0, 1\), got {bad}"):
+            track_keypoints.check_args(p.parse_args(base + ["--leg-swap", bad]))
+    with pytest.raises(ValueError, match=r"^--fps: expected a positive frame rate"):
+        track_keypoints.check_args(p.parse_args(base + ["--fps", "0"]))

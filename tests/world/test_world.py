@@ -75,6 +75,38 @@ def test_weighted_log_lik_matches_the_definition():
     assert np.all(np.asarray(world.weighted_log_lik(jnp.asarray(J), empty, cam, gamma)) == 0.0)
 
 
+def test_leg_swap_likelihood_is_the_mixture_over_the_detectors_labels():
+    """With leg_swap p: log((1 − p) L(keypoints) + p L(keypoints with the legs' hips,
+    knees and heels exchanged)), from the definition; p = 0 is eq. 5.10 to the bit; at
+    p = 1/2 the labels do not matter; a bad p is refused."""
+    rng = np.random.default_rng(2)
+    cam = camera.look_at([0.0, 1.2, 6.0], [0.0, 0.9, 0.0])
+    J = rng.normal(scale=0.3, size=(4, 15, 3)) + [0, 0.9, 0]
+    pts = np.asarray(camera.project(cam, J[0])) + rng.normal(scale=4, size=(15, 2))
+    w = rng.uniform(0.2, 1, size=15)
+    obs = world.WorldObservation(jnp.asarray(pts), jnp.asarray(w))
+    names = list(body.JOINTS)
+    twin = [names.index(body.twin(n)) if n[2:] in ("hip", "knee", "heel") else i for i, n in enumerate(names)]
+    assert twin != list(range(15)) and sorted(twin) == list(range(15))
+    swapped = world.WorldObservation(jnp.asarray(pts[twin]), jnp.asarray(w[twin]))
+    gamma, p = 80.0, 0.2
+    for red in ("sum", "mean"):
+        plain = np.asarray(world.weighted_log_lik(jnp.asarray(J), obs, cam, gamma, red))
+        other = np.asarray(world.weighted_log_lik(jnp.asarray(J), swapped, cam, gamma, red))
+        got = np.asarray(world.weighted_log_lik(jnp.asarray(J), obs, cam, gamma, red, leg_swap=p))
+        ref = np.log((1 - p) * np.exp(plain) + p * np.exp(other))
+        np.testing.assert_allclose(got, ref, rtol=1e-10)
+        same = np.asarray(world.weighted_log_lik(jnp.asarray(J), obs, cam, gamma, red, leg_swap=0.0))
+        assert np.array_equal(same, plain)
+        half = [
+            np.asarray(world.weighted_log_lik(jnp.asarray(J), o, cam, gamma, red, leg_swap=0.5)) for o in (obs, swapped)
+        ]
+        np.testing.assert_allclose(half[0], half[1], rtol=1e-12)
+    for bad in (-0.1, 1.0):
+        with pytest.raises(ValueError, match="leg_swap"):
+            world.weighted_log_lik(jnp.asarray(J), obs, cam, gamma, "mean", leg_swap=bad)
+
+
 @pytest.fixture(scope="module")
 def walk_model():
     """A walking model of synthetic subjects 0, 2, 4 at 120 fps, and a held-out trial of
