@@ -30,6 +30,9 @@ READ = {
     "SACR": "SACR",
     "V.Sacral": "SACR",
     "VSAC": "SACR",
+    "Daniel:LFWT": "LASI",  # Vicon's 41-marker set: front and back waist over the spines
+    "RBWT": "RPSI",
+    "LSHN": "LTIB",
     # knee
     "LKNE": "LKNE",
     "L.Knee": "LKNE",
@@ -317,8 +320,6 @@ ASYMMETRIC = {
     "c3d_org/sample09_42798_walk.c3d": "markers",
     "c3d_org/sample10_unknown_walk.c3d": "markers",
 }
-# marker files with no pelvis landmark at all (HDM05's c3d: front and back waist markers)
-NO_PELVIS = {"hdm05/HDM_dg_06-03_03_120.c3d", "hdm05/HDM_mm_01-02_03_120.c3d"}
 # what a lab's lower-body or leg-only marker set may lack
 UPPER = {"head", "neck", "l_shoulder", "r_shoulder", "l_elbow", "r_elbow", "l_wrist", "r_wrist"}
 
@@ -330,8 +331,8 @@ def _motion_files(root):
 @pytest.mark.realdata
 def test_every_motion_file_of_the_data_gives_its_joints(data_root):
     """Every motion file under other/ (70): read, with each joint found or named
-    missing with what it lacks, plausible legs (thigh and shank 0.3-0.55 m, left and
-    right within 5 %), or refused naming the markers it lacks."""
+    missing with what it lacks (only the head and arms of sets without their markers),
+    and plausible legs (thigh and shank 0.3-0.55 m, left and right within 5 %)."""
     files = _motion_files(data_root)
     assert len(files) >= 70
     J = body.JOINT_INDEX
@@ -339,10 +340,6 @@ def test_every_motion_file_of_the_data_gives_its_joints(data_root):
         rel = p.relative_to(data_root / "other").as_posix()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            if rel in NO_PELVIS:
-                with pytest.raises(ValueError, match=r"lacks LASI, RASI"):
-                    mocap.probe(p)
-                continue
             pr = mocap.probe(p)
         x = pr.motion.joints
         for j in pr.missing:
@@ -395,3 +392,22 @@ def test_asymmetric_legs_are_explained(data_root, rel):
     pos = {n: named.positions[:, i] for i, n in enumerate(named.names)}
     mark = [np.nanmedian(np.linalg.norm(pos[s + "KNE"] - pos[s + "ANK"], axis=-1)) for s in "LR"]
     assert abs(shank[0] / shank[1] - mark[0] / mark[1]) < 0.03, (shank, mark)
+
+
+@pytest.mark.realdata
+def test_marker_joints_against_the_skeleton_of_the_same_take(data_root):
+    """HDM05's dg run exists as C3D markers and as its AMC skeleton: after one rigid
+    alignment of the two labs' frames (a quarter turn about the vertical), the joints
+    the markers give lie where the skeleton's are up to the two conventions' offsets
+    (the hips within 30 mm, every joint within 80 mm, mean over frames)."""
+    a = mocap.probe(data_root / "other" / "hdm05" / "HDM_dg_06-03_03_120.c3d").motion.joints
+    b = mocap.probe(data_root / "other" / "hdm05" / "HDM_dg_06-03_03_120.amc").motion.joints
+    assert a.shape == b.shape and np.isfinite(a).all() and np.isfinite(b).all()
+    X, Y = b.reshape(-1, 3), a.reshape(-1, 3)
+    mx, my = X.mean(0), Y.mean(0)
+    U, _, Vt = np.linalg.svd((X - mx).T @ (Y - my))
+    R = (U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt).T
+    assert np.degrees(np.arccos((np.trace(R) - 1) / 2)) == pytest.approx(90.0, abs=1.0)
+    err = np.linalg.norm(a - ((b - mx) @ R.T + my), axis=-1).mean(axis=0) * 1000
+    J = body.JOINT_INDEX
+    assert err[J["l_hip"]] < 30 and err[J["r_hip"]] < 30 and err.max() < 80, np.round(err)

@@ -48,40 +48,12 @@ ENV = "ASPACE_JAX_DETECT_PYTHON"
 VIDEO_ENV = ".venv-video"
 
 #: MediaPipe Pose's 33 landmarks, in its order
-BLAZEPOSE: tuple[str, ...] = (
-    "nose",
-    "left_eye_inner",
-    "left_eye",
-    "left_eye_outer",
-    "right_eye_inner",
-    "right_eye",
-    "right_eye_outer",
-    "left_ear",
-    "right_ear",
-    "mouth_left",
-    "mouth_right",
-    "left_shoulder",
-    "right_shoulder",
-    "left_elbow",
-    "right_elbow",
-    "left_wrist",
-    "right_wrist",
-    "left_pinky",
-    "right_pinky",
-    "left_index",
-    "right_index",
-    "left_thumb",
-    "right_thumb",
-    "left_hip",
-    "right_hip",
-    "left_knee",
-    "right_knee",
-    "left_ankle",
-    "right_ankle",
-    "left_heel",
-    "right_heel",
-    "left_foot_index",
-    "right_foot_index",
+BLAZEPOSE: tuple[str, ...] = tuple(
+    """nose left_eye_inner left_eye left_eye_outer right_eye_inner right_eye right_eye_outer
+    left_ear right_ear mouth_left mouth_right left_shoulder right_shoulder left_elbow
+    right_elbow left_wrist right_wrist left_pinky right_pinky left_index right_index
+    left_thumb right_thumb left_hip right_hip left_knee right_knee left_ankle right_ankle
+    left_heel right_heel left_foot_index right_foot_index""".split()
 )
 N_BLAZEPOSE = len(BLAZEPOSE)
 

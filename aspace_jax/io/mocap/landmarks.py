@@ -29,13 +29,15 @@ import re
 
 #: landmark code -> (what it is, its names: lower case, words joined without separators)
 LANDMARKS = {
-    "ASI": ("anterior superior iliac spine", ("asi", "asis", "ias", "antsupiliacspine")),
-    "PSI": ("posterior superior iliac spine", ("psi", "psis", "ips", "postsupiliacspine")),
+    # Vicon's 41-marker set (CMU, HDM05) puts its front and back waist markers (FWT,
+    # BWT) over the iliac spines: close enough for a hip regression, not exact
+    "ASI": ("anterior superior iliac spine", ("asi", "asis", "ias", "antsupiliacspine", "fwt")),
+    "PSI": ("posterior superior iliac spine", ("psi", "psis", "ips", "postsupiliacspine", "bwt")),
     "SACR": ("sacrum", ("sacr", "sacrum", "sacral", "vsacral", "vsac", "sac")),
     "THI": ("thigh wand", ("thi", "thigh", "thighwand")),
     "KNE": ("lateral femoral epicondyle", ("kne", "knee", "lepi", "latepi", "lfe", "fle", "lfc", "kneelat")),
     "KNM": ("medial femoral epicondyle", ("knm", "kneemed", "mepi", "medepi", "mfe", "fme", "mfc", "mknee")),
-    "TIB": ("tibia wand", ("tib", "tibia", "tibiawand", "shankwand")),
+    "TIB": ("tibia wand", ("tib", "tibia", "tibiawand", "shankwand", "shn")),
     "ANK": ("lateral malleolus", ("ank", "ankle", "mal", "lmal", "latmal", "malleolus", "lm", "fal", "anklelat")),
     "MED": ("medial malleolus", ("med", "mmal", "medmal", "mm", "tam", "mankle", "anklemed", "malleolusmed")),
     "HEE": ("heel (calcaneus)", ("hee", "heel", "cal", "calc", "fcc", "calcaneus")),
