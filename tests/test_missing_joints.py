@@ -270,6 +270,10 @@ def test_training_skips_cycles_with_a_missing_joint():
         match=re.escape(f"{walkers[0].name}, {lost.name}: 0 complete cycle(s)") + ".*joint\\(s\\) head missing",
     ):
         training.train_report(files=[walkers[0]._replace(joints=w0), lost._replace(joints=j)])
+    # a motion too short for a cycle is named among those left out, not dropped silently
+    short = walkers[0]._replace(joints=walkers[0].joints[:20], name="short")
+    model, summary = training.train_report(files=[walkers[0], short])
+    assert summary["skipped"] == ["short: no complete gait cycle in it (too short, or no heel strikes found)"]
 
 
 def _pair_trc(path, joints, rate, skip=(), hide=None):

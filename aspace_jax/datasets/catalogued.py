@@ -149,7 +149,8 @@ def load_action(
 
 class Skipped(NamedTuple):
     """A complete cycle left out of training because joints are missing in it: the
-    trial (file stem or trial id), its [start, stop) frames, the joints missing (names)."""
+    trial (file stem or trial id), its [start, stop) frames, the joints missing (names);
+    or, with frames () and no joints, a motion in which no complete cycle was found."""
 
     trial: str
     frames: tuple
@@ -200,6 +201,8 @@ def _cut_cycles(motions, subjects, source: str, spans=None, fps: float | None = 
     spans = spans if spans is not None else [()] * len(motions)
     for m, s, keep in zip(motions, subjects, spans):
         perf, cyc = cycle_performances(m)
+        if not cyc:
+            out.skipped.append(Skipped(m.name, (), ()))
         inside = set(in_spans(cyc, keep))
         for joints, (a, b) in zip(perf, cyc):
             if (a, b) not in inside:
@@ -228,6 +231,9 @@ def skipped_messages(skipped) -> list:
         by.setdefault(s.trial, []).append(s)
     out = []
     for trial, items in by.items():
+        if not items[0].frames:
+            out.append(f"{trial}: no complete gait cycle in it (too short, or no heel strikes found)")
+            continue
         joints = sorted({j for s in items for j in s.joints}, key=body.JOINT_INDEX.get)
         frames = ", ".join(f"{a}-{b}" for a, b in (s.frames for s in items))
         out.append(
