@@ -90,7 +90,9 @@ def add_args(p) -> None:
         type=float,
         default=None,
         metavar="METRES",
-        help="the person's height, heel to head joint (about stature − 0.1 m); default: estimated",
+        help="the person's height, heel joint to head joint (about standing height − 0.1 m), as a prior: the "
+        "start search keeps within ±6 %% of it (sd 3 %%) and warns when the keypoints fit best at that edge; "
+        "default: estimated",
     )
     g.add_argument(
         "--min-confidence",

@@ -31,7 +31,7 @@ from aspace_jax.tracker import filter as filter_mod
 from aspace_jax.tracker import proposals, resampling
 from aspace_jax.tracker.state import Context, TrackerConfig, TrackerParams
 from aspace_jax.world.dynamics import lag_frames, lagged_estimate, proposal, weighted_circular_mean
-from aspace_jax.world.geometry import posture_joints, world_joints
+from aspace_jax.world.geometry import body_height, posture_joints, world_joints
 from aspace_jax.world.keypoint_likelihood import REDUCTION, likelihood
 from aspace_jax.world.search import Search, edge_notes, initial_search, search_length
 from aspace_jax.world.state import WorldObservation, WorldParams
@@ -349,7 +349,8 @@ def track(
     be the resampled model's, `frame_rate.resample_rate`; its rates are the match's
     playback rates; default PFT with the mean over the keypoints, `REDUCTION`, at the
     one rate); height: the person's
-    `body_height` in metres, or None to estimate it; chunk_frames: frames per jitted
+    `body_height` in metres, a prior of relative sd ``wp.height_sd`` (a warning when the
+    keypoints fit best at the edge of its ±2 sd), or None to estimate it; chunk_frames: frames per jitted
     call (progress(done, total) is called after each).  The same pieces as
     `track_arrays`, whose result it equals for the same key, checked and in chunks.
     -> WorldResult (frames 0..d−1 from the initial search, the rest filtered).
@@ -371,7 +372,8 @@ def track(
     obs = WorldObservation(jnp.asarray(pts, dtype), jnp.asarray(w, dtype))
     h = None if height is None else jnp.asarray(height, dtype)
     begin = _begin_jit(key, m, _head(obs, config, fps), cam, params, h, config=config, wp=wp, fps=fps)
-    for note in edge_notes(jax.device_get(begin.search), camera, height is not None):
+    given = None if height is None else float(height) / float(body_height(np.asarray(m.lengths, float)))
+    for note in edge_notes(jax.device_get(begin.search), camera, height is not None, given, float(wp.height_sd)):
         warnings.warn(f"start search: {note}", stacklevel=2)
     lag = lag_frames(wp, fps)
     tracked = _pad(jax.tree_util.tree_map(lambda x: x[d:], obs), lag - 1)

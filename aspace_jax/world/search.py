@@ -24,6 +24,8 @@ from aspace_jax.world.geometry import body_height, heading_matrix, posture_joint
 from aspace_jax.world.keypoint_likelihood import keypoint_weights, weighted_log_lik
 from aspace_jax.world.state import WorldObservation, WorldParams
 
+#: the body scales stage 2 searches about a given height (±2 sd, `WorldParams.height_sd`)
+HEIGHT_STEPS = 9
 #: the body scales stage 2 searches (`initial_search`, unless the height is given)
 SCALE_RANGE = (0.85, 1.15)
 #: the depths (m) stage 1 searches
@@ -150,14 +152,16 @@ def search_length(T: int, d: int, fps: float, seconds: float = _SEARCH_SECONDS) 
     return max(int(d), min(int(round(seconds * fps)), int(T) - 1))
 
 
-def _best_scale_heading(model, obs, camera, lengths, phase, scales, headings, depths, gamma, foot, n):
+def _best_scale_heading(model, obs, camera, lengths, phase, scales, headings, depths, gamma, foot, n, log_prior=None):
     """The best of phase () × scales (S,) × headings (K,) on frames 0..n−1 of obs, at
-    the depths (n,Z) a row per frame (`_scores`).  -> (scale, heading, its summed
-    score)."""
+    the depths (n,Z) a row per frame (`_scores`), plus ``log_prior`` (S,) of the scales
+    when given.  -> (scale, heading, its summed score)."""
     frames = jnp.arange(n)
     score = _scores(
         model, obs, camera, lengths, jnp.reshape(phase, (1,)), scales, headings, depths, frames, gamma, foot
     )
+    if log_prior is not None:
+        score = score + log_prior[:, None, None]
     s, _, k = jnp.unravel_index(jnp.argmax(score), score.shape)
     return scales[s], headings[k], score[s, 0, k]
 
@@ -181,17 +185,26 @@ def _speed_line(ground, seen, theta, fps, dtype):
     return mean + ((t - tm) * v / fps)[:, None] * fwd, v
 
 
-def edge_notes(search: Search, camera, height_given: bool) -> list[str]:
+def edge_notes(search: Search, camera, height_given: bool, given_scale=None, height_sd: float = 0.0) -> list[str]:
     """Where a `Search` (of `initial_search` at the default ranges) ended at the edge of
     what it searched, as sentences for a warning: a body scale at or past `SCALE_RANGE`'s
     ends (stage 3 refines one stage-2 step past them), or a searched frame's depth from
     the camera within 10 % of `DEPTH_RANGE`'s ends.  Either means the best hypothesis may
     lie outside: the size and depth found are not to be trusted.  Host-side (floats).
     camera: the `Camera`; height_given: the search was given the height (no scale
-    search).  -> [] when neither."""
+    search over `SCALE_RANGE`); given_scale, height_sd: that height as a body scale and
+    its relative sd, when the search moved within ±2 sd of it: a scale found at that
+    window's edge (beyond 1.9 sd) says the height fits badly.  -> [] when none."""
     notes = []
     lo, hi = SCALE_RANGE
     s = float(search.scale)
+    if height_given and given_scale is not None and height_sd > 0:
+        r = s / float(given_scale) - 1.0
+        if abs(r) >= 1.9 * height_sd:
+            notes.append(
+                f"the given height fits badly: the keypoints fit best at {100 * r:+.1f} % of it, the edge of the "
+                f"±{200 * height_sd:g} % searched; check the height (heel to head joint) and the camera"
+            )
     if not height_given and not lo < s < hi:
         notes.append(
             f"the body scale {s:.3f} is at the edge of the search's range {lo:g}-{hi:g} (the model's body "
@@ -209,6 +222,22 @@ def edge_notes(search: Search, camera, height_given: bool) -> list[str]:
             f"search's range {near:g}-{far:g} m; check the camera"
         )
     return notes
+
+
+def _scale_grid(s0, given: bool, sd: float, scale_range, n_scales: int, cast):
+    """Stage 2's body scales, stage 3's offsets about the best (a function of their
+    count; None: no stage 3) and the scales' log prior (a function; None for flat): over
+    ``scale_range`` when no height is given; the given height's scale ``s0`` alone when
+    ``sd`` is 0; else `HEIGHT_STEPS` scales within ±2 sd of it, Gaussian."""
+    if not given:
+        ds = (scale_range[1] - scale_range[0]) / (n_scales - 1)
+        grid = cast(np.linspace(scale_range[0], scale_range[1], n_scales))
+        return grid, lambda k: cast(np.linspace(-ds, ds, k)), lambda sc: None
+    if sd <= 0:
+        return jnp.reshape(s0, (1,)), None, lambda sc: None
+    ds = 4.0 * sd / (HEIGHT_STEPS - 1)
+    scales = s0 * (1.0 + cast(np.linspace(-2.0 * sd, 2.0 * sd, HEIGHT_STEPS)))
+    return scales, lambda k: s0 * cast(np.linspace(-ds, ds, k)), lambda sc: -0.5 * ((sc / s0 - 1.0) / sd) ** 2
 
 
 def initial_search(
@@ -238,21 +267,21 @@ def initial_search(
     headings × ``n_depths`` geometric depths over ``depth_range`` metres, at the model
     body's size (or ``height``), on up to 6 of the frames, a frame's posture being the
     phase plus its index (one model frame per input frame); (2) at the best phase,
-    ``n_scales`` body scales over ``scale_range`` (unless ``height`` is given) × headings
+    ``n_scales`` body scales over ``scale_range`` (with ``height`` given: `HEIGHT_STEPS`
+    scales within ±2 ``wp.height_sd`` of it, each scored with its Gaussian log prior;
+    ``height_sd`` 0: the height alone) × headings
     within half a step of the best × ``n_window`` depths within ×/÷ ``depth_window`` of
     each frame's best depth of stage 1's hypothesis (about 8× finer than stage 1's
     steps; the scales move the best depth by their own ratio, well inside), on all n
     frames: size and depth, alike in the image, are told apart by the floor contact;
-    (3) unless ``height`` is given or ``n_refine`` < 2, ``n_refine`` scales within one
-    stage-2 step of its best × 5 headings within half a stage-2 heading step of its
-    best, the same frames and depths.  The best hypothesis's per-frame pelvis positions
-    give its speed (a line fitted along the heading, `_speed_line`).
-    obs: WorldObservation with a leading axis of frames; lengths (12,) the model
-    body's; height: None or the person's `body_height` (m, () array or number); d: the
-    model's history length (default int(model.d); give it when the model is traced).
-    Every argument but model, obs, camera, lengths, gamma and height is static.  -> Search
-    (ground over the n frames).
-    """
+    (3) unless ``n_refine`` < 2 or the height is held, ``n_refine`` scales within a
+    stage-2 step of its best (the same prior) × 5 headings within half a stage-2
+    heading step of its best, the same frames and depths.  The best hypothesis's
+    pelvis positions give its speed (a line along the heading, `_speed_line`).
+    obs: WorldObservation, frames first; lengths (12,) the model body's; height: None or
+    the person's `body_height` (m); d: the model's history length (default
+    int(model.d); give it when the model is traced).  All but model, obs, camera,
+    lengths, gamma and height are static.  -> Search (ground over the n frames)."""
     d = int(model.d) if d is None else int(d)
     n = search_length(obs.weight.shape[0], d, fps, seconds)
     dtype = model.mean.dtype
@@ -267,23 +296,26 @@ def initial_search(
     headings = cast(np.arange(n_headings) * (2 * np.pi / n_headings))
     score = _scores(model, obs_n, cam, lengths, jnp.arange(model.F), s_model, headings, depths, frames, gamma, foot)
     _, f, k = jnp.unravel_index(jnp.argmax(score), score.shape)
-    # 2. scale × heading near the best × fine depth, on every frame; size and depth are
-    # told apart by the floor contact
+    # 2. scale × heading near the best × fine depth, on every frame (floor contact tells size from depth)
     step = 2 * np.pi / n_headings
     near = headings[k] + cast(np.linspace(-0.5, 0.5, 9) * step)
-    scales = s_model if height is not None else cast(np.linspace(scale_range[0], scale_range[1], n_scales))
+    sd = float(wp.height_sd)
+    scales, offsets, prior = _scale_grid(s_model[0], height is not None, sd, scale_range, n_scales, cast)
     # each frame's depth window, centred on its best depth for stage 1's hypothesis
     _, z1, _ = _fine(model, obs_n, cam, lengths, f, headings[k], s_model[0], depths, gamma, foot, n)
     fine = z1[:, None] * cast(np.geomspace(1.0 / depth_window, depth_window, n_window))  # (n,Zw)
-    scale, theta, best = _best_scale_heading(model, obs_n, cam, lengths, f, scales, near, fine, gamma, foot, n)
-    if height is None and n_refine > 1:
-        # 3. the scale 2.5 % apart is too coarse: ``n_refine`` scales within one step of
-        # the best × headings within half a stage-2 step of its best (the same frames
-        # and depths); the grid holds stage 2's best, so the score never drops
-        ds = (scale_range[1] - scale_range[0]) / (n_scales - 1)
-        scales3 = scale + cast(np.linspace(-ds, ds, n_refine))
+    scale, theta, best = _best_scale_heading(
+        model, obs_n, cam, lengths, f, scales, near, fine, gamma, foot, n, prior(scales)
+    )
+    if offsets is not None and n_refine > 1:
+        # 3. the scale a stage-2 step apart is too coarse: ``n_refine`` scales within one
+        # step of the best × headings within half a stage-2 step of its best (the same
+        # frames and depths); the grid holds stage 2's best, so the score never drops
+        scales3 = scale + offsets(n_refine)
         near3 = theta + cast(np.linspace(-0.5, 0.5, 5) * step / 8)
-        scale, theta, best = _best_scale_heading(model, obs_n, cam, lengths, f, scales3, near3, fine, gamma, foot, n)
+        scale, theta, best = _best_scale_heading(
+            model, obs_n, cam, lengths, f, scales3, near3, fine, gamma, foot, n, prior(scales3)
+        )
     ground, _, seen = _fine(model, obs_n, cam, lengths, f, theta, scale, fine, gamma, foot, n)
     line, v = _speed_line(ground, seen, theta, fps, dtype)
     return Search(phase=f, heading=theta, scale=scale, ground=line, speed=v, score=best)

@@ -21,7 +21,9 @@ class WorldParams(NamedTuple):
     fixed lag of the output (s; `dynamics.lag_frames`): frame t is estimated from the
     evidence up to t + lag_s, 0 gives the filter's own estimate at t; leg_swap: the
     probability that the detector swapped a frame's left and right legs, 0 for none
-    (`keypoint_likelihood.weighted_log_lik`)."""
+    (`keypoint_likelihood.weighted_log_lik`); height_sd: the relative standard deviation
+    of a height given to the tracker (`search.initial_search` searches the body scale
+    within ±2 sd of it under that Gaussian prior; 0 holds the height exactly)."""
 
     pos_std: float = 0.1
     speed_std: float = 0.5
@@ -35,6 +37,8 @@ class WorldParams(NamedTuple):
     max_turn: float = 5.0
     lag_s: float = 0.25
     leg_swap: float = 0.0
+    # a tape measure's and the model's heel-to-head mapping's uncertainty together
+    height_sd: float = 0.03
 
 
 class WorldObservation(NamedTuple):

@@ -310,6 +310,33 @@ def test_search_edges_are_named():
     for z, edge in ((1.05 * near, True), (1.2 * near, False), (far / 1.05, True), (far / 1.2, False)):
         notes = edge_notes(found(1.0, z), cam, False)
         assert bool(notes) == edge and (not edge or "depth from the camera" in notes[0]), (z, notes)
+    # a given height the keypoints fit best at the edge of its ±2 sd window fits badly
+    (note,) = edge_notes(found(0.97 * 1.06, 6.0), cam, True, given_scale=0.97, height_sd=0.03)
+    assert "the given height fits badly" in note and "+6.0 %" in note and "±6 %" in note
+    assert edge_notes(found(0.97 * 1.05, 6.0), cam, True, given_scale=0.97, height_sd=0.03) == []
+    assert edge_notes(found(0.97 * 0.94, 6.0), cam, True, given_scale=0.97, height_sd=0.0) == []
+
+
+def test_a_given_height_is_a_prior_the_search_moves_within(walk_model):
+    """With the height given, the start search scores body scales within ±2 sd of it
+    (`WorldParams.height_sd`) under a Gaussian prior: given 6 % too tall, the scale found
+    moves towards the truth (the free search's) and stays inside the window; with sd 0
+    the height is held exactly."""
+    model, J = walk_model
+    cam, kp, truth = _scene(J)
+    m30 = frame_rate.resample_rate(model, 30.0)
+    obs = world.WorldObservation(jnp.asarray(kp.points), jnp.asarray(kp.confidence))
+    free = float(world.initial_search(m30, obs, cam, m30.lengths, 80.0, world.WorldParams(), 30.0).scale)
+    h_model = float(world.body_height(m30.lengths))
+    given = 1.06 * free
+    held = world.initial_search(
+        m30, obs, cam, m30.lengths, 80.0, world.WorldParams(height_sd=0.0), 30.0, height=given * h_model
+    )
+    assert float(held.scale) == pytest.approx(given, rel=1e-12)
+    moved = world.initial_search(m30, obs, cam, m30.lengths, 80.0, world.WorldParams(), 30.0, height=given * h_model)
+    s = float(moved.scale)
+    assert given * (1 - 0.06 - 1e-9) <= s < given - 0.02 * given, (free, given, s)
+    assert abs(s - free) < abs(given - free)
 
 
 def test_search_hypotheses_equal_placing_each_body_and_scoring_it():
