@@ -64,7 +64,8 @@ def json_floats(a) -> list:
 def result_dict(res: WorldResult, frames=None) -> dict:
     """The JSON output of a world track: fps, joint_names, frames, joints (T,15,3) world
     metres, root (T,3), heading (T,) rad, log_likelihood and ess per frame (None for the
-    initial search's frames), the body scale, its height and limb lengths."""
+    initial search's frames), the body scale, its height and limb lengths, and the root's
+    spread per frame (``root_std_m``: [depth, across] m, null for the search's frames)."""
     T = res.joints.shape[0]
     frames = np.arange(T) if frames is None else np.asarray(frames)
     return {
@@ -81,6 +82,8 @@ def result_dict(res: WorldResult, frames=None) -> dict:
         "height_m": float(body_height(res.lengths)),
         "lengths": dict(zip(body.LIMB_NAMES, np.round(res.lengths, 6).tolist())),
         "initial_frames": int(res.d),
+        # per frame [along the camera's line of sight, across it]: a weak depth shows here
+        "root_std_m": [json_floats(r) for r in res.root_std] if res.root_std is not None else None,
     }
 
 

@@ -46,7 +46,9 @@ class WorldResult(NamedTuple):
     mean playback rate (`TrackerConfig.rates`; 1 with the one rate); scale: () body
     scale; lengths: (12,) limb lengths (m); fps: () the rate tracked at; search: the
     `Search`; d: () frames taken by the initial search (their outputs come from it;
-    log_lik, ess and rate NaN there)."""
+    log_lik, ess and rate NaN there); root_std: (T,2) the particles' spread (weighted
+    standard deviation, m) of the pelvis ground position along the camera's horizontal
+    line of sight (depth) and across it (`root_spread`; NaN on the search's frames)."""
 
     joints: np.ndarray
     root: np.ndarray
@@ -60,6 +62,7 @@ class WorldResult(NamedTuple):
     fps: float
     search: Search
     d: int
+    root_std: np.ndarray | None = None
 
 
 class WorldTrack(NamedTuple):
@@ -70,7 +73,9 @@ class WorldTrack(NamedTuple):
     (T,b) aSpace posture; log_lik: (T,) log mean weight (NaN on frames 0..d−1 and on
     frames with no keypoint); ess: (T,) (NaN likewise); rate: (T,) the particles' weighted mean playback rate (NaN
     likewise); scale: () body scale; lengths: (12,) limb lengths (m); search: the
-    `Search` (frames 0..d−1 come from it)."""
+    `Search` (frames 0..d−1 come from it); root_cov: (T,2,2) the particles' weighted
+    covariance of the pelvis ground position (x, z) about the estimate, m² (NaN on
+    frames 0..d−1)."""
 
     joints: jnp.ndarray
     root: jnp.ndarray
@@ -82,6 +87,7 @@ class WorldTrack(NamedTuple):
     scale: jnp.ndarray
     lengths: jnp.ndarray
     search: Search
+    root_cov: jnp.ndarray | None = None
 
 
 class _Begin(NamedTuple):
@@ -162,7 +168,8 @@ def _begin(key, model, obs: WorldObservation, camera, params, height, config, wp
 def _chunk(state, model, params, initial, obs, camera, lengths, foot_height, config, wp, fps):
     """`lax.scan` of the world tracker's step over frames obs (leading axis K).  ->
     (state, (estimate (K,b), joints (K,15,3), heading (K,), log_lik (K,), ess (K,),
-    rate (K,)))."""
+    rate (K,), the particles' weighted covariance of the pelvis ground position about
+    the estimate (K,2,2))))."""
     trk = _tracker(model, params, initial, lengths, foot_height, config, wp, fps)
     ctx = Context(camera=camera, root=jnp.zeros(3, lengths.dtype), lengths=lengths)
 
@@ -170,19 +177,24 @@ def _chunk(state, model, params, initial, obs, camera, lengths, foot_height, con
 
     def step(st, o):
         st, out = trk.step(st, o, ctx)
+        w = resampling.normalise(st.log_weights)
         if lag > 1:
             est, ground, theta = lagged_estimate(st, 0)  # frame t − L + 1
+            cloud = st.aux["lag_ground"][:, 0]
         else:
-            w = resampling.normalise(st.log_weights)
             est = out.estimate
             ground = jnp.sum(w[:, None] * st.aux["ground"], 0)
             theta = weighted_circular_mean(w, st.aux["heading"])
+            cloud = st.aux["ground"]
+        # the particles' spread about the estimate: how well the evidence pins the root
+        dev = cloud - ground
+        cov = jnp.einsum("n,ni,nj->ij", w, dev, dev)
         J = world_joints(posture_joints(model.space, est, lengths), ground, theta, foot_height)
         # a frame with no keypoint is no evidence: its log-likelihood (0) and ESS (N) would
         # flatter the fit statistics, so they are NaN, as on the search's frames
         seen = jnp.any((o.weight > 0) & jnp.all(jnp.isfinite(o.points2d), axis=-1))
         nan = jnp.asarray(jnp.nan, out.log_lik.dtype)
-        return st, (est, J, theta, jnp.where(seen, out.log_lik, nan), jnp.where(seen, out.ess, nan), out.rate)
+        return st, (est, J, theta, jnp.where(seen, out.log_lik, nan), jnp.where(seen, out.ess, nan), out.rate, cov)
 
     return jax.lax.scan(step, state, obs)
 
@@ -200,18 +212,18 @@ def _pad(obs: WorldObservation, k: int) -> WorldObservation:
 
 
 def _unlag(out, lag: int, n: int):
-    """`_chunk`'s outputs over n + lag − 1 steps -> n frames: step t's posture, joints
-    and heading are those of frame t − lag + 1, its log-likelihood, ESS and rate its
-    own."""
-    est, J, theta, ll, ess, rate = out
+    """`_chunk`'s outputs over n + lag − 1 steps -> n frames: step t's posture, joints,
+    heading and root spread are those of frame t − lag + 1, its log-likelihood, ESS and
+    rate its own."""
+    est, J, theta, ll, ess, rate, cov = out
     k = lag - 1
-    return est[k : k + n], J[k : k + n], theta[k : k + n], ll[:n], ess[:n], rate[:n]
+    return est[k : k + n], J[k : k + n], theta[k : k + n], ll[:n], ess[:n], rate[:n], cov[k : k + n]
 
 
 def _assemble(model, begin: _Begin, out) -> WorldTrack:
     """Frames 0..d−1 from the search, the rest from the filter's outputs ``out``
     (`_chunk`'s, T−d frames).  -> WorldTrack."""
-    est, J, theta, ll, ess, rate = out
+    est, J, theta, ll, ess, rate, cov = out
     d = begin.postures.shape[0]
     dtype = begin.lengths.dtype
     search = begin.search
@@ -236,6 +248,7 @@ def _assemble(model, begin: _Begin, out) -> WorldTrack:
         scale=search.scale,
         lengths=begin.lengths,
         search=search,
+        root_cov=jnp.concatenate([jnp.full((d, 2, 2), jnp.nan, dtype), cov]),
     )
 
 
@@ -392,4 +405,19 @@ def track(
         fps=fps,
         search=begin.search,
         d=d,
+        root_std=root_spread(res.root_cov, camera),
     )
+
+
+def root_spread(cov, camera) -> np.ndarray:
+    """Standard deviations (T,2) m of ground-position covariances cov (T,2,2) over (x,
+    z): along the camera's line of sight projected on the floor (the depth a single
+    camera pins worst) and across it.  A camera looking straight down has no such line:
+    x and z are taken then."""
+    R = np.asarray(camera.R, float)
+    f = np.array([R[2, 0], R[2, 2]])
+    f = f / np.linalg.norm(f) if np.linalg.norm(f) > 1e-9 else np.array([1.0, 0.0])
+    s = np.array([-f[1], f[0]])
+    C = np.asarray(cov, float)
+    var = lambda u: np.einsum("i,tij,j->t", u, C, u)  # noqa: E731
+    return np.sqrt(np.maximum(np.stack([var(f), var(s)], axis=1), 0.0))

@@ -259,6 +259,12 @@ def test_tracks_a_held_out_walker_with_nothing_but_the_camera(walk_model, fast_w
     assert pelvis < 250.0, pelvis
     assert head_err.mean() < 10.0, head_err.mean()
     assert abs(res.scale - scale_true) < 0.08
+    # the particles' spread of the root: none on the search's frames, then finite and
+    # (a single camera) wider along its line of sight than across it on most frames
+    d = fast_walker["d"]
+    assert res.root_std.shape == (len(truth), 2) and np.isnan(res.root_std[:d]).all()
+    assert np.isfinite(res.root_std[d:]).all() and (res.root_std[d:] > 0).all() and res.root_std[d:].max() < 0.5
+    assert np.mean(res.root_std[d:, 0] > res.root_std[d:, 1]) > 0.5, res.root_std[d:].mean(0)
     # the same walker with the root held at the first frame's search is far worse: the
     # global pose is tracked, not fixed
     frozen = (
@@ -286,6 +292,25 @@ def test_initial_search_finds_heading_and_phase(walk_model):
     steps = (float(s.scale) - float(s2.scale)) / 0.005
     assert abs(steps) <= 5 + 1e-9 and steps == pytest.approx(round(steps), abs=1e-9)
     assert float(s.score) >= float(s2.score) and int(s.phase) == int(s2.phase)
+
+
+def test_root_spread_is_the_covariance_along_and_across_the_line_of_sight():
+    from aspace_jax.world.pipeline import root_spread
+
+    C = np.array([[[0.04, 0.0], [0.0, 0.09]], [[0.01, 0.0], [0.0, 0.01]]])
+    # looking along −z: the depth is z, across is x
+    along_z = camera.look_at(np.array([0.0, 1.0, 6.0]), np.array([0.0, 1.0, 0.0]))
+    np.testing.assert_allclose(root_spread(C, along_z), [[0.3, 0.2], [0.1, 0.1]], atol=1e-12)
+    # looking along +x (and pitched down, which changes nothing on the floor): depth is x
+    along_x = camera.look_at(np.array([-6.0, 2.0, 0.0]), np.array([0.0, 1.0, 0.0]))
+    np.testing.assert_allclose(root_spread(C, along_x), [[0.2, 0.3], [0.1, 0.1]], atol=1e-9)
+    # a rotated covariance: variance along the line u is uᵀ C u
+    th = 0.4
+    u = np.array([np.cos(th), np.sin(th)])
+    Q = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    Cr = Q @ np.diag([0.16, 0.01]) @ Q.T
+    diag = camera.look_at(np.array([-6.0 * u[0], 1.0, -6.0 * u[1]]), np.array([0.0, 1.0, 0.0]))
+    np.testing.assert_allclose(root_spread(Cr[None], diag), [[0.4, 0.1]], atol=1e-9)
 
 
 def test_search_edges_are_named():
