@@ -5,12 +5,9 @@ the video's size and rate.  MediaPipe runs in a Python of its own (``--python``,
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
 from aspace_jax.cli._common import add_shared_args, emit, table, warn
-from aspace_jax.core.files import atomic_write
 from aspace_jax.io.keypoints import detect
 
 
@@ -47,9 +44,7 @@ def run(args) -> int:
     det = detect.run_detector(args.video, args.python, min_confidence=args.min_confidence)
     detect.write_keypoints(args.output, det, args.min_visibility)
     if args.landmarks:
-        raw = {"image": det.image.tolist(), "world": det.world.tolist(), "fps": det.fps, "image_size": det.image_size}
-        text = json.dumps(raw).replace("NaN", "null")
-        atomic_write(args.landmarks, lambda fh: fh.write(text.encode("utf-8")))
+        detect.write_detection(args.landmarks, det)
     found = np.isfinite(det.image[:, 0, 0])
     if not found.all():
         idx = np.flatnonzero(found)

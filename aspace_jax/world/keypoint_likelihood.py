@@ -39,12 +39,6 @@ LEG_SWAP = tuple(
 )
 
 
-def swapped_legs(obs: WorldObservation) -> WorldObservation:
-    """The frame's keypoints with the legs' left and right exchanged (`LEG_SWAP`)."""
-    idx = jnp.asarray(LEG_SWAP)
-    return WorldObservation(obs.points2d[..., idx, :], obs.weight[..., idx])
-
-
 def keypoint_weights(obs: WorldObservation):
     """The keypoints' weights (15,): confidences in [0,1], 0 where missing or non-finite."""
     valid = likelihood_mod.valid_mask(Observation(obs.points2d, obs.weight > 0))
@@ -59,19 +53,23 @@ def weighted_log_lik(joints, obs: WorldObservation, camera, gamma, reduction: st
     p = float(leg_swap)
     if not 0.0 <= p < 1.0:
         raise ValueError(f"leg_swap: expected a probability in [0, 1), got {leg_swap!r}")
-    ll = _log_lik(joints, obs, camera, gamma, reduction)
-    if p == 0.0:
-        return ll
-    ll_swapped = _log_lik(joints, swapped_legs(obs), camera, gamma, reduction)
-    return jnp.logaddexp(math.log1p(-p) + ll, math.log(p) + ll_swapped)
-
-
-def _log_lik(joints, obs: WorldObservation, camera, gamma, reduction: str):
     proj = camera_mod.project(camera, joints)
-    dist = likelihood_mod.point_distances(proj, Observation(obs.points2d, obs.weight > 0))
+    seen = Observation(obs.points2d, obs.weight > 0)
     w = keypoint_weights(obs)
     scale = camera_mod.depth(camera, joints[..., body.PELVIS, :]) / camera.f
-    return likelihood_mod.log_weight(jnp.sum(w * dist, -1), jnp.sum(w), scale, gamma, reduction)
+
+    def log_lik(p2d):
+        return likelihood_mod.log_weight(
+            jnp.sum(w * likelihood_mod.point_distances(p2d, seen), -1), jnp.sum(w), scale, gamma, reduction
+        )
+
+    ll = log_lik(proj)
+    if p == 0.0:
+        return ll
+    # the swap is its own inverse: keypoint k labelled σ(k) is compared with joint σ(k),
+    # so the projections are permuted instead of projecting the joints again
+    ll_swapped = log_lik(proj[..., jnp.asarray(LEG_SWAP), :])
+    return jnp.logaddexp(math.log1p(-p) + ll, math.log(p) + ll_swapped)
 
 
 def likelihood(

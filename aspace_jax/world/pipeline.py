@@ -169,7 +169,7 @@ def _chunk(state, model, params, initial, obs, camera, lengths, foot_height, con
     """`lax.scan` of the world tracker's step over frames obs (leading axis K).  ->
     (state, (estimate (K,b), joints (K,15,3), heading (K,), log_lik (K,), ess (K,),
     rate (K,), the particles' weighted covariance of the pelvis ground position about
-    the estimate (K,2,2))))."""
+    the estimate (K,2,2)))."""
     trk = _tracker(model, params, initial, lengths, foot_height, config, wp, fps)
     ctx = Context(camera=camera, root=jnp.zeros(3, lengths.dtype), lengths=lengths)
 

@@ -78,6 +78,15 @@ def test_detection_to_coco_file_and_back(tmp_path):
         np.testing.assert_allclose(kp.confidence[row, J["r_wrist"]], 0.5 + 16 / 100)
 
 
+def test_a_detection_written_reads_back(tmp_path):
+    det = detect.read_detection(_write_canned(tmp_path / "lm.json"))
+    detect.write_detection(tmp_path / "again.json", det)
+    back = detect.read_detection(tmp_path / "again.json")
+    np.testing.assert_array_equal(back.image, det.image)
+    np.testing.assert_array_equal(back.world, det.world)
+    assert (back.fps, back.image_size, back.detector) == (det.fps, det.image_size, det.detector)
+
+
 def test_min_visibility_drops_keypoints(tmp_path):
     det = detect.read_detection(_write_canned(tmp_path / "lm.json"))
     pts, conf = detect.coco_keypoints(det, min_visibility=0.6)

@@ -411,3 +411,38 @@ def test_marker_joints_against_the_skeleton_of_the_same_take(data_root):
     err = np.linalg.norm(a - ((b - mx) @ R.T + my), axis=-1).mean(axis=0) * 1000
     J = body.JOINT_INDEX
     assert err[J["l_hip"]] < 30 and err[J["r_hip"]] < 30 and err.max() < 80, np.round(err)
+
+
+def test_a_lateral_marker_moves_towards_the_midline():
+    """`joint_centres.lateral_joint` by hand: left at +z, the shank vertical, the left knee
+    marker 0.14 m out moves 0.05 m in (−z), the right one out at −0.14 m moves +z; a
+    tilted shank keeps the move perpendicular to it."""
+    from aspace_jax.io.mocap import joint_centres
+
+    right, left = np.array([[0.0, 1.0, -0.12]]), np.array([[0.0, 1.0, 0.12]])
+    knee_l, ankle_l = np.array([[0.0, 0.5, 0.14]]), np.array([[0.0, 0.1, 0.14]])
+    got = joint_centres.lateral_joint(knee_l, right, left, knee_l, ankle_l, 0.05, "left")
+    np.testing.assert_allclose(got, [[0.0, 0.5, 0.09]], atol=1e-12)
+    knee_r, ankle_r = knee_l * [1, 1, -1], ankle_l * [1, 1, -1]
+    got = joint_centres.lateral_joint(knee_r, right, left, knee_r, ankle_r, 0.05, "right")
+    np.testing.assert_allclose(got, [[0.0, 0.5, -0.09]], atol=1e-12)
+    tilted = np.array([[0.0, 0.1, 0.14 + 0.4 * np.tan(0.2)]])  # the shank leaning 0.2 rad outwards
+    got = joint_centres.lateral_joint(knee_l, right, left, knee_l, tilted, 0.05, "left")
+    axis = (tilted - knee_l) / np.linalg.norm(tilted - knee_l)
+    move = got - knee_l
+    assert abs(float(np.sum(move * axis))) < 1e-12 and np.linalg.norm(move) == pytest.approx(0.05)
+    assert move[0, 2] < 0
+
+
+@pytest.mark.realdata
+def test_a_set_that_estimates_joints_loses_to_one_that_measures_them(data_root):
+    """pyCGM's Plug-in Gait walk with a top-of-head marker added: `anatomical` would find
+    one joint more (the head at that marker) but estimate the knees and ankles that
+    Plug-in Gait finds from the subject's widths; Plug-in Gait is chosen."""
+    mk = markers.unprefixed(markers.read_c3d(data_root / "other" / "pycgm_sample" / "pyCGM_Test_walk.c3d"))
+    head = mk.positions[:, mk.names.index("LFHD")] + [0.0, 0.0, 0.1]
+    more = mk._replace(positions=np.concatenate([mk.positions, head[:, None]], axis=1), names=(*mk.names, "HEAD"))
+    assert marker_joints.choose_markerset(more, static=False).name == "plugin_gait"
+    res = marker_joints.solve_joints(more)
+    knee = res.methods["l_knee"]
+    assert res.markerset == "plugin_gait" and knee.startswith("chord") and "estimated" not in knee

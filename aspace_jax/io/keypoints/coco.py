@@ -291,6 +291,19 @@ def _image_size(p, images) -> tuple | None:
     return sizes.pop() if sizes else None
 
 
+def coco_entry(frame: int, points17, conf17) -> dict:
+    """One frame's COCO result entry: keypoints [x, y, c] × 17 (a missing one 0, 0, 0
+    as given), score the mean confidence of the keypoints present (0 when none)."""
+    trip = np.concatenate([np.asarray(points17, float), np.asarray(conf17, float)[:, None]], axis=1).reshape(-1)
+    have = np.asarray(conf17) > 0
+    return {
+        "image_id": int(frame),
+        "category_id": 1,
+        "keypoints": [float(x) for x in trip],
+        "score": float(np.asarray(conf17)[have].mean()) if have.any() else 0.0,
+    }
+
+
 def write_coco(path, kp: Keypoints) -> None:
     """Write ``kp`` as COCO results JSON, one entry per frame (`to_coco`'s slots; a
     missing keypoint is 0, 0, 0; score = mean confidence of the keypoints written, 0
@@ -298,17 +311,6 @@ def write_coco(path, kp: Keypoints) -> None:
 
     kp = check(kp, f"write_coco({path})")
     p17, c17 = to_coco(kp.points, kp.confidence)
-    entries = []
-    for t, frame in enumerate(kp.frames):
-        trip = np.concatenate([p17[t], c17[t, :, None]], axis=1).reshape(-1)
-        have = c17[t] > 0
-        entries.append(
-            {
-                "image_id": int(frame),
-                "category_id": 1,
-                "keypoints": [float(x) for x in trip],
-                "score": float(c17[t][have].mean()) if have.any() else 0.0,
-            }
-        )
+    entries = [coco_entry(int(frame), p17[t], c17[t]) for t, frame in enumerate(kp.frames)]
     text = json.dumps(entries, allow_nan=False)
     atomic_write(path, lambda fh: fh.write(text.encode("utf-8")))

@@ -29,6 +29,7 @@ import importlib.util
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -40,7 +41,7 @@ import numpy as np
 from aspace_jax.core import body
 from aspace_jax.core.files import atomic_write
 from aspace_jax.io.keypoints import mediapipe_pose
-from aspace_jax.io.keypoints.coco import COCO_KEYPOINTS
+from aspace_jax.io.keypoints.coco import COCO_KEYPOINTS, coco_entry
 
 #: environment variable naming the detector's Python
 ENV = "ASPACE_JAX_DETECT_PYTHON"
@@ -100,9 +101,10 @@ def detector_python(python=None) -> str:
     ValueError saying how to make one when none is found."""
     chosen = python or os.environ.get(ENV)
     if chosen:
-        if not Path(chosen).is_file():
-            raise ValueError(f"detector python {chosen}: no such file")
-        return str(chosen)
+        found = chosen if Path(chosen).is_file() else shutil.which(str(chosen))
+        if not found:
+            raise ValueError(f"detector python {chosen}: no such file (nor a command on PATH)")
+        return str(found)
     if importlib.util.find_spec("mediapipe") is not None:
         return sys.executable
     beside = Path(VIDEO_ENV) / "bin" / "python"
@@ -132,11 +134,17 @@ def run_detector(
         cmd += ["--min-confidence", repr(float(min_confidence))]
         # the detector's environment is its own: this package's paths must not leak into it
         env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
-        done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+        try:
+            done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+        except subprocess.TimeoutExpired:
+            raise ValueError(f"{video}: the detector ({exe}) ran past its {timeout:g} s") from None
         if done.returncode != 0 or not out.is_file():
             said = [ln for ln in done.stderr.splitlines() if ln.strip()][-3:]
             raise ValueError(f"{video}: the detector ({exe}) failed: {' / '.join(said) or 'no message'}")
-        return read_detection(out, source=str(video))
+        try:
+            return read_detection(out, source=str(video))
+        except ValueError as exc:  # named after the video: the file it wrote is gone with tmp
+            raise ValueError(f"{video}: the detector's output: {str(exc).split(': ', 1)[-1]}") from None
 
 
 def _frames(path, raw, key: str, n: int) -> np.ndarray:
@@ -181,6 +189,17 @@ def read_detection(path, source: str | None = None) -> Detection:
     )
 
 
+def write_detection(path, det: Detection) -> None:
+    """Write a detection in the detector script's layout (`mediapipe_pose`), which
+    `read_detection` reads back: null for a frame without a person."""
+    rows = lambda a: [None if np.isnan(f[0, 0]) else f.tolist() for f in a]  # noqa: E731
+    w, h = det.image_size
+    raw = {"video": det.source, "fps": det.fps, "width": w, "height": h, "frames": len(det.image)}
+    raw |= {"detector": det.detector, "image": rows(det.image), "world": rows(det.world)}
+    text = json.dumps(raw, allow_nan=False)
+    atomic_write(path, lambda fh: fh.write(text.encode("utf-8")))
+
+
 def coco_keypoints(det: Detection, min_visibility: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """The COCO-17 keypoints of a detection: (points (T,17,2) px, confidence (T,17)),
     confidence = visibility, 0 (missing) below ``min_visibility``, off the image, or
@@ -202,22 +221,8 @@ def write_keypoints(path, det: Detection, min_visibility: float = 0.0) -> None:
     pts, conf = coco_keypoints(det, min_visibility)
     w, h = det.image_size
     images = [{"id": t, "width": int(w), "height": int(h), "frame_index": t} for t in range(len(pts))]
-    anns = []
-    for t in range(len(pts)):
-        have = conf[t] > 0
-        if not have.any():
-            continue
-        trip = np.concatenate([pts[t], conf[t, :, None]], axis=1).reshape(-1)
-        anns.append(
-            {
-                "id": len(anns),
-                "image_id": t,
-                "category_id": 1,
-                "keypoints": [float(x) for x in trip],
-                "num_keypoints": int(have.sum()),
-                "score": float(conf[t][have].mean()),
-            }
-        )
+    anns = [coco_entry(t, pts[t], conf[t]) for t in range(len(pts)) if (conf[t] > 0).any()]
+    anns = [{"id": i, **a, "num_keypoints": int(np.count_nonzero(a["keypoints"][2::3]))} for i, a in enumerate(anns)]
     if not anns:
         raise ValueError(f"{det.source}: the detector found no person in any frame")
     info = {"fps": det.fps, "source": det.source, "detector": det.detector}

@@ -35,6 +35,8 @@ def detect(video: str, complexity: int = 1, min_confidence: float = 0.5) -> dict
         raise ValueError(f"{video}: OpenCV cannot open the video")
     fps = float(cap.get(cv2.CAP_PROP_FPS))
     width, height = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+    if not (fps > 0 and width > 0 and height > 0):
+        raise ValueError(f"{video}: OpenCV gives no frame rate or size ({fps:g} fps, {width}x{height})")
     image, world = [], []
     with mp.solutions.pose.Pose(
         static_image_mode=False,

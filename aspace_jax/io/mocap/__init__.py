@@ -146,11 +146,14 @@ def _probe_markers(p: Path, ext: str, fps, up, markerset, static) -> Probe:
     """`probe` of a TRC or C3D file: its markers, the static trial, the joints solved."""
     mk = load_markers(p)
     static_mk = None
+    beside = find_static(p) if static is None else None
+    if markerset is None:
+        # the set is chosen once, knowing whether a static trial can calibrate its clusters
+        markerset = marker_joints.choose_markerset(mk, static not in (None, False) or beside is not None)
     if static not in (None, False):
         static_mk = load_markers(static)
-    elif static is None and marker_joints.needs_static(mk, markerset):
-        beside = find_static(p)
-        static_mk = load_markers(beside) if beside is not None else None
+    elif beside is not None and marker_joints.needs_static(mk, markerset):
+        static_mk = load_markers(beside)
     r = marker_joints.solve_joints(mk, markerset, static_mk, up=up)
     hips = [j for j in ("l_hip", "r_hip") if j in r.missing]
     if hips:

@@ -118,8 +118,8 @@ def landmark(label: str) -> str | None:
         return None
     code = None
     if not side and word[0] in "lr" and word[1:] in ALIASES:
-        # LLEPI, RSH: a side letter glued to a name; tried first, since some names
-        # (lmal, lepi) are themselves an unsided name with an l
+        # LLEPI, RSH: a side letter glued to a name; tried first, since a name may itself
+        # start with an l (lmal: l + mal reads as the same landmark)
         side, code = word[0].upper(), ALIASES[word[1:]]
     elif word in ALIASES:
         code = ALIASES[word]

@@ -196,6 +196,42 @@ def _cluster_track(ref, pts):
     return R, t, rms
 
 
+def _first_way(ms, joint: str, markers: Markers, static: Markers | None, out):
+    """The joint by the first of its ways the trial can use.  -> (found: (positions
+    (T,3), description) or None, the errors of cluster ways a given static trial cannot
+    calibrate, whether a cluster way was passed over for want of a static trial).  A
+    way whose result is NaN in every frame (an estimate without the frames it needs)
+    is passed over too."""
+    have = set(markers.names)
+    unmet, skipped = [], False
+    for way in ms.joints.get(joint, ()):
+        if "cluster" in way:
+            if len(cluster_markers(ms, way["cluster"], markers.names)) < 3:
+                continue
+            if static is None:
+                skipped = True
+                continue
+            try:
+                return _cluster_joint(ms, way, joint, markers, static), unmet, skipped
+            except ValueError as exc:  # the static trial cannot calibrate it: try the next way
+                unmet.append(exc)
+        elif _usable(way, have, markers.params) and all(
+            np.isfinite(out[:, body.JOINT_INDEX[j]]).any() for j in _needs_joints(way, joint)
+        ):
+            pos = _eval(way, markers, joint, out)
+            if np.isfinite(pos).any():
+                return (pos, _describe(way) + _estimate_note(way, markers)), unmet, skipped
+    if skipped and not unmet:
+        seg = next(w["cluster"] for w in ms.joints[joint] if "cluster" in w)
+        unmet.append(
+            ValueError(
+                f"{markers.source}: {joint}: found by cluster {seg} calibrated on a static trial; give the static "
+                "trial (static=FILE)"
+            )
+        )
+    return None, unmet, skipped
+
+
 def _cluster_joint(ms, way, joint: str, markers: Markers, static: Markers | None):
     """A joint by a cluster way: calibrated in the static trial, carried by the cluster.
     -> (positions (T,3), description); ValueError when the static trial is not given or
@@ -288,47 +324,42 @@ def solve_joints(
 
     markerset: name, TOML path, dict or `MarkerSet` (None: `choose_markerset`); static:
     the static calibration trial (`Markers`), needed by cluster ways; up: the lab's up
-    axis 'y' or 'z' (None: inferred).  A cluster way whose static trial is not given or
-    lacks its markers gives way to the joint's next way, with a warning, and is a
-    ValueError naming the joint when no later way finds it."""
+    axis 'y' or 'z' (None: inferred).  Without a static trial the cluster ways give way
+    to the joints' next ways (one warning names the joints); a given static trial that
+    cannot calibrate a joint gives way likewise, with a warning; either is a ValueError
+    naming the joint when no later way finds it."""
     markers = unprefixed(markers)
     static = None if static is None else unprefixed(static)
-    ms = choose_markerset(markers) if markerset is None else load_markerset(markerset)
+    ms = choose_markerset(markers, static is not None) if markerset is None else load_markerset(markerset)
     markers, labels = in_set_names(markers, ms)
     static, static_labels = (None, {}) if static is None else in_set_names(static, ms)
-    have = set(markers.names)
     T = markers.positions.shape[0]
     out = np.full((T, body.N_JOINTS, 3), np.nan)
-    methods, missing = {}, []
+    methods, missing, uncalibrated = {}, [], []
     for joint in body.JOINTS:
         if joint in ("pelvis", "neck"):
             continue
-        ways = ms.joints.get(joint, ())
-        found, unmet = None, []
-        for way in ways:
-            if "cluster" in way:
-                if len(cluster_markers(ms, way["cluster"], markers.names)) < 3:
-                    continue
-                try:
-                    found = _cluster_joint(ms, way, joint, markers, static)
-                    break
-                except ValueError as exc:  # the static trial cannot calibrate it: try the next way
-                    unmet.append(exc)
-            elif _usable(way, have, markers.params) and all(
-                np.isfinite(out[:, body.JOINT_INDEX[j]]).any() for j in _needs_joints(way, joint)
-            ):
-                found = _eval(way, markers, joint, out), _describe(way) + _estimate_note(way, markers)
-                break
+        found, unmet, skipped = _first_way(ms, joint, markers, static, out)
         if found is None and unmet:
             raise unmet[0]
         if found is None:
             missing.append(joint)
+            have, ways = set(markers.names), ms.joints.get(joint, ())
             need = "; ".join(_lacking(w, have, markers.params, ms, joint) for w in ways) or "no way in the marker set"
             methods[joint] = f"missing ({need})"
             continue
         for exc in unmet:
             warnings.warn(f"{exc}; {joint} found by the next way: {found[1]}", stacklevel=2)
+        if skipped:
+            uncalibrated.append(joint)
         out[:, body.JOINT_INDEX[joint]], methods[joint] = found
+    if uncalibrated:
+        # one line for the trial, not one per joint: the static trial is what is missing
+        warnings.warn(
+            f"{markers.source}: no static trial: {', '.join(uncalibrated)} found by later ways of marker set "
+            f"{ms.name} instead of their clusters (give the static trial, static=FILE)",
+            stacklevel=2,
+        )
     out[:, body.PELVIS] = 0.5 * (out[:, body.L_HIP] + out[:, body.R_HIP])
     out[:, body.NECK] = 0.5 * (out[:, body.L_SHOULDER] + out[:, body.R_SHOULDER])
     for joint, twins in (("pelvis", "hips"), ("neck", "shoulders")):
@@ -363,19 +394,21 @@ def joints_from_markers(markers: Markers, markerset=None, static: Markers | None
     return Motion(joints=res.joints, fps=markers.rate, name=Path(markers.source).stem, source=markers.source)
 
 
-def _found_joints(markers: Markers, ms) -> tuple[set, set, bool]:
+def _found_joints(markers: Markers, ms, static: bool = True) -> tuple[set, set, bool]:
     """(the joints a marker set finds in this trial, those of them found by an estimate
-    (a lateral way, a chord without the subject's width), whether one is found by a
-    cluster way): the ways tried in `solve_joints`' order, a way that builds on joints
-    usable only when those are found.  The markers are spelt as the set spells them."""
+    (a lateral way, a chord without the subject's width), whether one of them would be
+    found by a cluster way): the ways tried in `solve_joints`' order, a way that builds
+    on joints usable only when those are found; a cluster way counts only with a static
+    trial (``static``).  The markers are spelt as the set spells them."""
     have, found, estimated, cluster = set(markers.names), set(), set(), False
     for joint in body.JOINTS:
         for way in ms.joints.get(joint, ()):
             if "cluster" in way:
                 if len(cluster_markers(ms, way["cluster"], markers.names)) >= 3:
-                    found.add(joint)
                     cluster = True
-                    break
+                    if static:
+                        found.add(joint)
+                        break
             elif _usable(way, have, markers.params) and all(j in found for j in _needs_joints(way, joint)):
                 found.add(joint)
                 if "lateral" in way or ("chord" in way and not markers.params.get(way["width"])):
@@ -384,15 +417,16 @@ def _found_joints(markers: Markers, ms) -> tuple[set, set, bool]:
     return found, estimated, cluster
 
 
-def choose_markerset(markers: Markers):
+def choose_markerset(markers: Markers, static: bool = True):
     """The shipped marker set for a trial: of those it matches (`detect_markersets`),
-    the one that finds most of its joints, then the one that estimates fewest of them,
-    then the one with most ``detect`` markers."""
+    the one that finds most joints without an estimate, then most joints, then the one
+    with most ``detect`` markers; cluster ways count only with a static trial
+    (``static``: one is given or lies beside the trial)."""
     markers = unprefixed(markers)
 
     def score(ms):
-        found, estimated, _ = _found_joints(in_set_names(markers, ms)[0], ms)
-        return len(found), -len(estimated)
+        found, estimated, _ = _found_joints(in_set_names(markers, ms)[0], ms, static)
+        return len(found - estimated), len(found)
 
     return max(detect_markersets(markers), key=score)
 

@@ -331,7 +331,7 @@ def detect_markersets(markers: Markers) -> list[MarkerSet]:
 
 
 #: the markers and the subject parameter of each Plug-in Gait arm construction
-#: (`pig_arm`), "{s}" the side's letter
+#: (`joint_centres.pig_arm`), "{s}" the side's letter
 PIG_ARM = {
     "shoulder": (("CLAV", "C7", "STRN", "T10", "{s}SHO"), "{s}SHOULDEROFFSET"),
     "elbow": (("{s}ELB", "{s}WRA", "{s}WRB"), "{s}ELBOWWIDTH"),
@@ -340,10 +340,13 @@ PIG_ARM = {
 
 
 def pig_markers(part: str, side: str) -> list[str]:
+    """The markers of a Plug-in Gait arm construction ('shoulder', 'elbow', 'wrist') of a
+    side ('L', 'R')."""
     return [m.format(s=side) for m in PIG_ARM[part][0]]
 
 
 def way_markers(way) -> list[str]:
+    """The markers a way reads (a cluster way: none of its own; `cluster_markers`)."""
     if "marker" in way:
         return [way["marker"]]
     if "mean" in way:
@@ -392,7 +395,8 @@ def in_set_names(markers: Markers, ms) -> tuple[Markers, dict]:
         # "Matt:LANK" is LANK though "Matt:LMAL" reads as the same landmark
         labels = [n for n in labels if n.rsplit(":", 1)[-1] == name] or labels
         if len(labels) > 1:
-            warnings.warn(f"{markers.source}: {', '.join(labels)} could each be {name}; none is read so", stacklevel=3)
+            # stacklevel 1: one warning however many times a trial is matched to the set
+            warnings.warn(f"{markers.source}: {', '.join(labels)} could each be {name}; none is read so", stacklevel=1)
         elif labels:
             rename[labels[0]] = name
             taken.add(labels[0])
