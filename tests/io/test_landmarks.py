@@ -80,6 +80,8 @@ READ = {
     "LELB": "LELB",
     "R_elbow_lat": "RELB",
     "RLEL": "RELB",
+    "LEL": "LELB",  # a glued side before "el": the left elbow, as REL is the right
+    "REL": "RELB",
     "LMEL": "LELM",
     "R_elbow_med": "RELM",
     "LWRA": "LWRA",
@@ -137,7 +139,7 @@ def test_no_name_is_two_landmarks():
     # "l" + a name read as a side letter and that name (tried first) must be the same
     # landmark as the whole name: lmal is the lateral malleolus either way
     glued = {n: (landmarks.ALIASES[n], landmarks.ALIASES[n[1:]]) for n in names if n[0] in "lr" and n[1:] in names}
-    assert glued == {"lmal": ("ANK", "ANK")}, glued
+    assert glued == {"lmal": ("ANK", "ANK"), "lel": ("ELB", "ELB")}, glued
 
 
 def _rename(names, style):

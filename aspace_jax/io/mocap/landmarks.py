@@ -45,7 +45,7 @@ LANDMARKS = {
     "MT1": ("first metatarsal head", ("mt1", "met1", "p1mt", "fm1", "mh1", "1meta", "meta1", "1mt")),
     "MT5": ("fifth metatarsal head", ("mt5", "met5", "p5mt", "fm5", "mh5", "5meta", "meta5", "5mt", "vmt")),
     "SHO": ("acromion", ("sho", "shoulder", "acromion", "acromium", "acr", "sh", "sae")),
-    "ELB": ("lateral humeral epicondyle", ("elb", "elbow", "lhe", "lel", "elbowlat", "latelb")),
+    "ELB": ("lateral humeral epicondyle", ("elb", "elbow", "el", "lhe", "lel", "elbowlat", "latelb")),
     "ELM": ("medial humeral epicondyle", ("elm", "melb", "mhe", "mel", "melbow", "elbowmed", "medelb")),
     "WRA": ("radial styloid (wrist, thumb side)", ("wra", "rs", "rsp", "radstyl", "radialstyloid", "wristlat")),
     "WRB": ("ulnar styloid (wrist, little-finger side)", ("wrb", "us", "usp", "ulnstyl", "ulnarstyloid", "wristmed")),
