@@ -115,8 +115,10 @@ def _estimate_note(way, markers: Markers) -> str:
     """What an estimated width came to, for the joint's description ('' when none)."""
     if "lateral" in way:
         half = estimated_half_width(*(marker_at(markers, m) for m in way["along"]), way["ratio"])
-    elif "chord" in way and _chord_delta(way, markers)[1]:
-        half = _chord_delta(way, markers)[0]
+    elif "chord" in way:
+        half, estimated = _chord_delta(way, markers)
+        if not estimated:
+            return ""
     else:
         return ""
     return f" (estimated: the centre {half * 1000:.0f} mm medial of the marker)"
