@@ -1,24 +1,22 @@
 """Experiment configurations: TOML files in ``configs/``, read into typed, frozen structures.
 
-Every parameter of an experiment lives in its file: data selection and split, aSpace and
-model sizes, tracker settings, runs, seed, views and joint sets.  Each table of the file
-is a section structure below (`Experiment`, `Data`, `Model`, `Tracker`, `Eval`, `Gait`,
-`GaitData`, `Sync`, `Learn`) and each ``experiment.kind`` reads one top-level structure
-of the sections it uses (`KINDS`: `TrackingConfig`, `LearnConfig`, `GaitConfig`, `SyncConfig`,
-`KeypointsConfig`).  `load` / `validate` check a file against the structure's own field annotations
-(`files.parse_table`, the project's one typed-TOML check): an unknown section or key, a wrong type, a
-missing required key and a value out of range (a field's ``min``, a ``Literal``'s choices) are
-``ValueError`` naming the file and the key (``configs/x.toml: key 'eval.runs' ...``).
+Every parameter of an experiment lives in its file: data selection and split, aSpace and model sizes, tracker
+settings, runs, seed, views and joint sets. Each table of the file is a section structure below (`Experiment`,
+`Data`, `Model`, `Tracker`, `Eval`, `Gait`, `GaitData`, `Sync`, `Learn`) and each ``experiment.kind`` reads one
+top-level structure of the sections it uses (`KINDS`: `TrackingConfig`, `LearnConfig`, `GaitConfig`, `SyncConfig`,
+`KeypointsConfig`). `load` / `validate` check a file against the structure's own field annotations
+(`files.parse_table`, the project's one typed-TOML check): an unknown section or key, a wrong type, a missing
+required key and a value out of range (a field's ``min``, a ``Literal``'s choices) are ``ValueError`` naming the
+file and the key (``configs/x.toml: key 'eval.runs' ...``).
 
 A ``[quick]`` table overrides values for the reduced end-to-end check (``--quick``),
 section by section (``[quick.eval] runs = 2``); `apply_quick` gives the config with them.
 
-Conventions where TOML has no null: ``model.max_disparity = 0`` and ``sync.max_disparity = 0``
-mean the synchroniser's default (unbounded, `sync`); ``files.test_cycles = 0`` means the
-catalogue's own cycle count of a named test sequence; ``files.frames = 0`` means every frame of
-it (a positive value keeps the first ``frames`` frames, for quick runs); ``tracker.params_file =
-""`` means the [tracker] values of α, γ, k, noise_scale (else a TOML file of `aspace-jax
-fit-params`, relative to the working directory, replaces them).
+Conventions where TOML has no null: ``model.max_disparity = 0`` and ``sync.max_disparity = 0`` mean the
+synchroniser's default (unbounded, `sync`); ``files.test_cycles = 0`` means the catalogue's own cycle count of a
+named test sequence; ``files.frames = 0`` means every frame of it (a positive value keeps the first ``frames``
+frames, for quick runs); ``tracker.params_file = ""`` means the [tracker] values of α, γ, k, noise_scale (else a
+TOML file of `aspace-jax fit-params`, relative to the working directory, replaces them).
 """
 
 from __future__ import annotations
@@ -76,12 +74,13 @@ class Data:
 
 @dataclass(frozen=True)
 class LosoData:
-    """[data] of leave-one-subject-out: the subjects left out in turn (empty: every
-    subject with complete straight cycles of ``action``), frames tracked per trial."""
+    """[data] of leave-one-subject-out: the subjects left out in turn (empty: all with complete straight
+    cycles of ``action``), frames tracked per trial; files: more people, a motion file each, left out too."""
 
     action: str = "walk"
     subjects: tuple[str, ...] = ()
     frames: int = toml_key(0, min=0)
+    files: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -263,13 +262,14 @@ class LosoConfig(TrackingConfig):
 
 @dataclass(frozen=True)
 class KeypointsData:
-    """[data] of the keypoint harness: the action whose model tracks, its training split,
-    and the sequences scored — a catalogue test sequence ("S1") is its catalogued frames
-    of its trial, a trial id ("16_17") the whole trial."""
+    """[data] of the keypoint harness: the action whose model tracks, its training split, and the sequences
+    scored — a catalogue test sequence ("S1") is its catalogued frames, a trial id ("16_17") the whole trial;
+    leave_subject_out: each sequence's model trains on the straight cycles of every other subject instead."""
 
     action: str = "walk"
     train_split: str = "train"
     sequences: tuple[str, ...] = toml_key(("S1", "S2", "16_17", "16_27"), nonempty=True)
+    leave_subject_out: bool = False
 
 
 @dataclass(frozen=True)

@@ -70,11 +70,14 @@ from pathlib import Path
 
 import numpy as np
 
+from aspace_jax.datasets import catalogue
+from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.experiments import common, config
 from aspace_jax.experiments.keypoints_cell import track_cell
 from aspace_jax.experiments.keypoints_metrics import GAIT_TARGETS, TARGETS
 from aspace_jax.experiments.keypoints_scene import FPS_IN, load_truth
 from aspace_jax.plots import figures as plots
+from aspace_jax.prior import from_motions
 
 
 def run(cfg: config.KeypointsConfig, out_dir, progress, data=None) -> dict:
@@ -89,14 +92,18 @@ def run(cfg: config.KeypointsConfig, out_dir, progress, data=None) -> dict:
             seqs.append(load_truth(name, data, cfg.data.action))
         except (ValueError, FileNotFoundError) as exc:
             raise ValueError(f"key 'data.sequences': {name!r}: {exc}") from None
-    model, train = common.train_model(cfg, data)
-    if model.lengths is None:
+    if cfg.data.leave_subject_out:
+        models, train = left_out_models(cfg, [s["trial"] for s in seqs], data)
+    else:
+        model, train = common.train_model(cfg, data)
+        models = {s["trial"]: model for s in seqs}
+    if any(m.lengths is None for m in models.values()):
         raise ValueError("the trained model has no body proportions (ActionModel.lengths)")
     grid = [(s, v, t) for s in seqs for v in cfg.eval.views for t in cfg.tracker.variants]
     bar = progress(len(grid), cfg.experiment.name)
     rows, timing, curves = [], [], {}
     for seq, view, variant in grid:
-        row, tim, cur = track_cell(cfg, model, seq, view, variant, out_dir)
+        row, tim, cur = track_cell(cfg, models[seq["trial"]], seq, view, variant, out_dir)
         rows.append(row)
         timing.append(tim)
         curves[(seq["name"], view, variant)] = cur
@@ -142,6 +149,26 @@ def run(cfg: config.KeypointsConfig, out_dir, progress, data=None) -> dict:
         },
         "timing": {"cells": timing, "timing_pass": cfg.eval.timing_pass},
     }
+
+
+def left_out_models(cfg: config.KeypointsConfig, trials, data=None) -> tuple[dict, dict]:
+    """[data] leave_subject_out: for each trial's subject, the model of the straight
+    cycles of every other subject (the training set of a leave-one-subject-out fold).
+    -> ({trial: ActionModel}, summary: the cycles each subject's model trained on)."""
+
+    cyc = datasets.action_cycles(cfg.data.action, data, split=None, straight=True)
+    m = cfg.model
+    by_subject, cycles = {}, {}
+    for trial in trials:
+        s = catalogue.trial_subject(trial, "key 'data.sequences'")
+        if s not in by_subject:
+            train = [j for j, sub in zip(cyc.joints, cyc.subject) if sub != s]
+            by_subject[s] = from_motions.learn_from_motions(
+                train, b=m.b, d=m.d, max_disparity=common.sync_disparity(m.max_disparity), mu=m.mu
+            )[0]
+            cycles[s] = len(train)
+    models = {t: by_subject[catalogue.trial_subject(t)] for t in trials}
+    return models, {"leave_subject_out": True, "source": common.source_label(cyc.source), "cycles": cycles}
 
 
 def figure(curves: dict, rows: list, fps: float, path) -> str:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -23,6 +24,7 @@ from aspace_jax.core import aspace, body
 from aspace_jax.datasets import catalogue
 from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.experiments import common, config
+from aspace_jax.io.mocap import resample
 from aspace_jax.prior import from_motions, population
 from aspace_jax.tracker import person
 from aspace_jax.tracker.person import PersonConfig
@@ -37,13 +39,20 @@ FLOOR_BS = (5, 10, 15)
 
 
 def folds(cfg: config.LosoConfig, data=None):
-    """(subject, training cycles, the subject's trial ids, the training cycles'
-    subjects) for each subject left out."""
+    """(subject, training cycles, the subject's trial ids — or motion files, for the
+    people of [data] files —, the training cycles' subjects) for each subject left out."""
 
     cyc = datasets.action_cycles(cfg.data.action, data, split=None, straight=True, mirror=cfg.model.mirror)
-    person = [sub.split("~")[0] for sub in cyc.subject]  # a mirror image is its subject's
-    real = sorted({sub for sub in cyc.subject if "~" not in sub})
-    count = {s: list(cyc.subject).count(s) for s in real}  # the subject's own cycles, not their mirror images
+    joints, subject_of, trial_of = list(cyc.joints), list(cyc.subject), list(cyc.trial)
+    if cfg.data.files:
+        extra, specs = file_cycles(cfg, data, cyc.fps)
+        by_name = {Path(p).stem: spec for p, spec in zip(specs[0], specs[1])}
+        joints += list(extra.joints)
+        subject_of += list(extra.subject)
+        trial_of += [by_name[s.split("~")[0]] for s in extra.subject]
+    person = [sub.split("~")[0] for sub in subject_of]  # a mirror image is its subject's
+    real = sorted({sub for sub in subject_of if "~" not in sub})
+    count = {s: subject_of.count(s) for s in real}  # the subject's own cycles, not their mirror images
     subjects = list(cfg.data.subjects) or [s for s in real if count[s] >= MIN_TEST_CYCLES]
     out = []
     for s in subjects:
@@ -52,22 +61,56 @@ def folds(cfg: config.LosoConfig, data=None):
                 f"key 'data.subjects': subject {s!r} has no complete straight {cfg.data.action} cycle; "
                 f"expected some of {real}"
             )
-        train = [j for j, p in zip(cyc.joints, person) if p != s]
+        train = [j for j, p in zip(joints, person) if p != s]
         if len(train) < 2:
             raise ValueError(f"leaving subject {s!r} out leaves {len(train)} training cycle(s); need 2")
         out.append(
-            (s, train, sorted({t for t, sub in zip(cyc.trial, cyc.subject) if sub == s}), [p for p in person if p != s])
+            (s, train, sorted({t for t, sub in zip(trial_of, subject_of) if sub == s}), [p for p in person if p != s])
         )
     return out, cyc.source
+
+
+def file_cycles(cfg: config.LosoConfig, data, fps):
+    """The complete cycles of the [data] files (`datasets.motion_cycles`, with their
+    mirror images under [model] mirror), resampled in time to ``fps`` (the catalogued
+    cycles' rate) so that every cycle counts frames alike; each file is a person named by
+    its file.  -> (Cycles, (the paths read, the specs as given))."""
+
+    root = datasets.data_dir(data, required=False)
+    paths = [str(resolved(f, root)) for f in cfg.data.files]
+    try:
+        cyc = datasets.motion_cycles(paths, mirror=cfg.model.mirror, min_cycles=1)
+    except ValueError as e:
+        raise ValueError(f"key 'data.files': {e}") from None
+    if fps is not None and cyc.fps is not None and abs(float(cyc.fps) - float(fps)) > 1e-9:
+        cyc = cyc._replace(joints=[resample(j, float(cyc.fps), float(fps)) for j in cyc.joints], fps=float(fps))
+    return cyc, (paths, list(cfg.data.files))
+
+
+def resolved(spec: str, root) -> Path:
+    """A motion file as given when it exists (or no data folder is known), else under
+    the data folder."""
+    p = Path(spec)
+    return p if p.exists() or root is None or p.is_absolute() else Path(root) / p
+
+
+def sequences(trial: str, data=None) -> list:
+    """The test sequences of a trial left out: a catalogued trial's
+    (`datasets.trial_sequences`), or a motion file's (`datasets.test_sequence`)."""
+
+    if trial in catalogue.load().entries:
+        return datasets.trial_sequences(trial, data)
+    return [datasets.test_sequence(str(resolved(trial, datasets.data_dir(data, required=False))), data)]
 
 
 def floors_mm(train, owners, joints, bs=FLOOR_BS) -> dict:
     """The reconstruction floors of one sequence (T,15,3) at each b of ``bs`` (mm): plain
     (an aSpace of the training postures) and offset-free (an aSpace of the training
     postures freed of their subjects' offsets, the sequence freed of its own mean
-    offset: what a tracker that knew the person's offset could reach).
-    -> {"plain": {b: mm}, "offset_free": {b: mm}}."""
+    offset: what a tracker that knew the person's offset could reach).  Over the frames
+    that give every joint.  -> {"plain": {b: mm}, "offset_free": {b: mm}}."""
 
+    joints = complete_frames(joints)
     psi_train = [np.asarray(body.directions(j)) for j in train]
     offs = population.subject_offsets(psi_train, owners)
     flat = np.concatenate(psi_train)
@@ -87,9 +130,18 @@ def cycle_frames(cfg: config.LosoConfig, train) -> int | None:
     return None if cfg.model.pace == "longest" else int(np.median([len(j) for j in train]))
 
 
-def floor_mm(model, joints) -> float:
-    """Reconstruction floor of one sequence (T,15,3) at the model's b (mm)."""
+def complete_frames(joints) -> np.ndarray:
+    """The frames of (T,15,3) joints that give every joint (a gait-lab file may miss a
+    marker for a while); an aSpace takes no posture with a missing joint."""
+    joints = np.asarray(joints)
+    return joints[np.isfinite(joints).all(axis=(1, 2))]
 
+
+def floor_mm(model, joints) -> float:
+    """Reconstruction floor of one sequence (T,15,3) at the model's b (mm), over the
+    frames that give every joint."""
+
+    joints = complete_frames(joints)
     psi = body.directions(joints)
     return float(
         np.mean(aspace.reconstruction_error_mm(model.space, psi, body.limb_lengths(joints), joints[:, body.PELVIS]))
@@ -169,9 +221,7 @@ def run(cfg: config.LosoConfig, out_dir, progress, data=None) -> dict:
         jax.clear_caches()
         models, info = fold_models(cfg, train, owners)
         model = models["plain"]
-        seqs = [
-            common.first_frames(seq, cfg.data.frames) for tid in trials for seq in datasets.trial_sequences(tid, data)
-        ]
+        seqs = [common.first_frames(seq, cfg.data.frames) for tid in trials for seq in sequences(tid, data)]
         floors = [floor_mm(model, np.asarray(s.joints)) for s in seqs]
         w = np.asarray([len(s.joints) for s in seqs], float)
         per_b = [floors_mm(train, owners, np.asarray(s.joints)) for s in seqs]

@@ -33,7 +33,9 @@ ORDER = (
     "fig_6_6_7",
     "learnt_vs_thesis",
     "loso",
+    "loso_lab",
     "keypoints",
+    "keypoints_loso",
     "actions",
 )
 TITLES = {
@@ -46,7 +48,9 @@ TITLES = {
     "fig_6_6_7": "Error per frame (§6.3.4, figs. 6.6 and 6.7)",
     "learnt_vs_thesis": "Learnt vs thesis-tuned tracker parameters (differentiable tracking)",
     "loso": "Leave-one-subject-out: people the model has never seen",
+    "loso_lab": "Leave-one-subject-out with two gait-lab people (marker joint centres) added",
     "keypoints": "Tracking from 2D keypoint files in the world, no ground truth given",
+    "keypoints_loso": "Keypoint tracking and gait parameters of people never trained on",
     "actions": 'Several actions: walk and run in one aSpace, recognition, pace, "not my action"',
 }
 _IMG = re.compile(r"!\[([^\]]*)\]\(([^)/]+)\)")

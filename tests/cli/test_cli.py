@@ -180,6 +180,31 @@ def test_train_json(synthetic_train):
     assert summary["cycles"] == 32 and 0.5 < summary["explained"] <= 1.0
 
 
+@pytest.mark.realdata
+def test_train_on_a_cmu_trial_and_a_gait_lab_file(data_root, tmp_path, capsys):
+    """One model from a CMU skeleton walk (120 Hz) and a Plug-in Gait C3D walk (100 Hz,
+    marker joint centres): the lab file's cycles are resampled to the highest rate, its
+    cycle with the head markers missing is left out and said so, and the two cycles of
+    each file train."""
+    from aspace_jax.prior import model_file
+
+    out = tmp_path / "mix.npz"
+    capsys.readouterr()
+    lab = data_root / "other" / "btk_pig" / "BELT_C_walk.c3d"
+    assert main(["train", "16_15", str(lab), "-o", str(out), "--json", "--data", str(data_root)]) == 0
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out.strip().splitlines()[-1])
+    assert summary["trials"] == ["16_15", "BELT_C_walk"] and summary["fps"] == 120.0
+    assert summary["cycles"] == 4 and summary["source"] == "files"
+    assert summary["skipped"] == [
+        "BELT_C_walk: 1 cycle(s) skipped (frames 7-110): joint(s) head missing in them "
+        "(an aSpace takes no posture with a missing joint)"
+    ]
+    assert "cycle(s) left out of training: BELT_C_walk" in captured.err
+    model = model_file.load(out)
+    assert float(model.fps) == 120.0 and np.isfinite(np.asarray(model.mean)).all()
+
+
 def test_track_synthetic_json(synthetic_model, capsys):
     capsys.readouterr()
     assert (

@@ -497,8 +497,12 @@ def test_loso_leaves_the_subject_out(data_root, tmp_path, monkeypatch):
     """Leave-one-subject-out: each fold trains on every other subject's straight cycles
     (mirror images of the subject left out included among what is left out) and tracks
     the subject's own trials; the quick run writes per-subject rows and the mean."""
+    import types
+
+    from aspace_jax.core import body
     from aspace_jax.datasets import catalogued as datasets
     from aspace_jax.experiments import loso
+    from aspace_jax.tracker import person
 
     # the same cycles are cut five times below (here, in each `folds` and in the run):
     # read each set of files once
@@ -520,6 +524,31 @@ def test_loso_leaves_the_subject_out(data_root, tmp_path, monkeypatch):
     for (s, train, _, _), (_, train_m, _, _) in zip(folds, mirrored):
         # the others and their mirror images; neither the subject nor its mirror image
         assert len(train_m) == sum(sub.split("~")[0] != s for sub in cyc_m.subject) > len(train)
+    # people of motion files (configs/loso_lab.toml): each trains every fold that does
+    # not leave it out, and is left out in turn, tracked on its own file
+    files = ["other/btk_pig/BELT_C_walk.c3d", "other/pycgm_sample/pyCGM_Test_walk.c3d"]
+    labbed, _ = loso.folds(config.override(cfg, data={"files": files}), data_root)
+    by = {f[0]: f for f in labbed}
+    assert list(by) == [f[0] for f in folds] + ["BELT_C_walk", "pyCGM_Test_walk"]
+    for subject, train, _, owners in folds:
+        assert by[subject][3] == owners + ["BELT_C_walk"] * 2 + ["pyCGM_Test_walk"] * 2
+        assert len(by[subject][1]) == len(train) + 4
+    _, train, trials, owners = by["BELT_C_walk"]
+    # every catalogued cycle and the other lab person's two
+    assert trials == [files[0]] and len(train) == len(owners) == len(cyc.joints) + 2
+    assert owners == list(cyc.subject) + ["pyCGM_Test_walk"] * 2
+    # BELT_C's 100 Hz cycles at the catalogue's 120 Hz: (its 98 and 101 frames) x 1.2
+    assert [len(j) for j, o in zip(by["02"][1], by["02"][3]) if o == "BELT_C_walk"] == [117, 121]
+    (seq,) = loso.sequences(files[0], data_root)
+    missing = np.isnan(seq.joints).any(axis=2)
+    assert missing[:, body.HEAD].any() and not np.delete(missing, body.HEAD, axis=1).any()
+    whole = seq.joints[~missing.any(axis=1)]
+    floors = loso.floors_mm(train, owners, seq.joints, bs=(5,))
+    assert floors == loso.floors_mm(train, owners, whole, bs=(5,)) and np.isfinite(floors["plain"][5])
+    stub = types.SimpleNamespace(space=types.SimpleNamespace(mean=np.zeros(36)))
+    np.testing.assert_allclose(
+        person.oracle_offset(stub, seq.joints), np.asarray(body.directions(whole)).mean(axis=0), rtol=1e-12
+    )
     quick = config.override(
         cfg,
         data={"subjects": ["35"], "frames": 40},

@@ -250,3 +250,31 @@ def test_gait_errors_of_a_walk_scaled_against_itself():
     assert missed == {"speed_pct", "stride_pct"}
     assert km.mean_gait([big, None])["runs"] == 1 and km.mean_gait([big, None])["speed_pct"] == big["speed_pct"]
     assert km.mean_gait([None]) is None and km.gait_errors(J[:60], J[:60], PLANTED["fps"]) is None
+
+
+@pytest.mark.realdata
+def test_leave_subject_out_trains_each_sequence_without_its_subject(data_root, monkeypatch):
+    """configs/keypoints_loso.toml: each sequence is tracked with the model of every
+    other subject's straight cycles, trained once per subject (two trials of 16 share
+    one model)."""
+    from aspace_jax.datasets import catalogued as datasets
+    from aspace_jax.prior import from_motions
+
+    cyc = datasets.action_cycles("walk", data_root, split=None, straight=True)
+    trained = []
+
+    def learn(train, **kw):
+        trained.append(train)
+        return object(), {}
+
+    monkeypatch.setattr(from_motions, "learn_from_motions", learn)
+    cfg = config.load(REPO / "configs" / "keypoints_loso.toml")
+    assert cfg.data.leave_subject_out and len(cfg.data.sequences) == 8
+    models, summary = harness.left_out_models(cfg, ["16_32", "35_01", "16_15"], data_root)
+    assert len(trained) == 2 and models["16_32"] is models["16_15"] is not models["35_01"]
+    for subject, train in zip(("16", "35"), trained):
+        want = [j for j, s in zip(cyc.joints, cyc.subject) if s != subject]
+        assert len(train) == len(want) == summary["cycles"][subject] and all(
+            a is b or np.array_equal(a, b) for a, b in zip(train, want)
+        )
+    assert summary["leave_subject_out"] is True
