@@ -45,8 +45,7 @@ def folds(cfg: config.LosoConfig, data=None):
     cyc = datasets.action_cycles(cfg.data.action, data, split=None, straight=True, mirror=cfg.model.mirror)
     joints, subject_of, trial_of = list(cyc.joints), list(cyc.subject), list(cyc.trial)
     if cfg.data.files:
-        extra, specs = file_cycles(cfg, data, cyc.fps)
-        by_name = {Path(p).stem: spec for p, spec in zip(specs[0], specs[1])}
+        extra, by_name = file_cycles(cfg, data, cyc.fps)
         joints += list(extra.joints)
         subject_of += list(extra.subject)
         trial_of += [by_name[s.split("~")[0]] for s in extra.subject]
@@ -74,7 +73,8 @@ def file_cycles(cfg: config.LosoConfig, data, fps):
     """The complete cycles of the [data] files (`datasets.motion_cycles`, with their
     mirror images under [model] mirror), resampled in time to ``fps`` (the catalogued
     cycles' rate) so that every cycle counts frames alike; each file is a person named by
-    its file.  -> (Cycles, (the paths read, the specs as given))."""
+    its motion (the file's name).  -> (Cycles, {person: the file as given}).  ValueError
+    naming the key when two files are one person by name (two people's walk.c3d)."""
 
     root = datasets.data_dir(data, required=False)
     paths = [str(resolved(f, root)) for f in cfg.data.files]
@@ -82,9 +82,16 @@ def file_cycles(cfg: config.LosoConfig, data, fps):
         cyc = datasets.motion_cycles(paths, mirror=cfg.model.mirror, min_cycles=1)
     except ValueError as e:
         raise ValueError(f"key 'data.files': {e}") from None
+    names = cyc.read[: len(paths)]  # the motions in the files' order (their mirror images follow)
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ValueError(
+            f"key 'data.files': {', '.join(twice)} named by more than one file; each file is a person named "
+            "by its motion, so rename one"
+        )
     if fps is not None and cyc.fps is not None and abs(float(cyc.fps) - float(fps)) > 1e-9:
         cyc = cyc._replace(joints=[resample(j, float(cyc.fps), float(fps)) for j in cyc.joints], fps=float(fps))
-    return cyc, (paths, list(cfg.data.files))
+    return cyc, dict(zip(names, cfg.data.files))
 
 
 def resolved(spec: str, root) -> Path:

@@ -539,6 +539,8 @@ def test_loso_leaves_the_subject_out(data_root, tmp_path, monkeypatch):
     assert owners == list(cyc.subject) + ["pyCGM_Test_walk"] * 2
     # BELT_C's 100 Hz cycles at the catalogue's 120 Hz: (its 98 and 101 frames) x 1.2
     assert [len(j) for j, o in zip(by["02"][1], by["02"][3]) if o == "BELT_C_walk"] == [117, 121]
+    with pytest.raises(ValueError, match=r"data\.files.*BELT_C_walk named by more than one file"):
+        loso.folds(config.override(cfg, data={"files": [files[0], str(data_root / files[0])]}), data_root)
     (seq,) = loso.sequences(files[0], data_root)
     missing = np.isnan(seq.joints).any(axis=2)
     assert missing[:, body.HEAD].any() and not np.delete(missing, body.HEAD, axis=1).any()
