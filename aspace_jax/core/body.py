@@ -114,6 +114,13 @@ def directions(joints):
     return u.reshape(u.shape[:-2] + (N_PARAMS,))
 
 
+def complete_frames(joints) -> np.ndarray:
+    """The frames of joints (T,15,3) that give every joint (a gait-lab file may miss a
+    marker for a while; an aSpace takes no posture with a missing joint), on the host."""
+    joints = np.asarray(joints)
+    return joints[np.isfinite(joints).all(axis=(1, 2))]
+
+
 def limb_lengths(joints):
     """Per-limb length averaged over all leading (time) axes.  joints (…,15,3) -> (12,)."""
     n = jnp.linalg.norm(limb_vectors(joints), axis=-1)

@@ -3,7 +3,9 @@ motion capture the keypoints were made from: the evaluation harness of keypoint 
 
 For each sequence of [data] (a catalogue test sequence: its catalogued frames of its
 trial; a trial id: the whole trial), in the capture's world frame (Y up, floor y = 0)
-at 120 fps, and each view of [eval]:
+at 120 fps, and each view of [eval], tracked with the model of the [data] training
+split, or with [data] leave_subject_out with the model of every other subject's
+straight cycles (`left_out_models`: people never trained on):
 
 1. **The camera** (`camera.look_at`, f and image size of [camera], principal point at
    the image centre) stands ``camera.distance`` m from the pelvis path and
@@ -242,6 +244,9 @@ def markdown(results: dict) -> str:
             f"{cam['image'][0]}×{cam['image'][1]}, camera {cam['distance_m']:g} m from the path, "
             f"{cam['above_pelvis_m']:g} m above the mean pelvis height (≈ {first['camera_height_m']:.2f} m for "
             f"{first['sequence']}).",
+        ]
+        + left_out_note(results.get("train", {}))
+        + [
             "",
             common.md_table(*cells_table(rows, len(variants) > 1)),
             "",
@@ -257,6 +262,19 @@ def markdown(results: dict) -> str:
             f"![truth vs estimate: pelvis path and heading]({results['figures'][0]})",
         ]
     )
+
+
+def left_out_note(train: dict) -> list:
+    """The line that says each sequence's model left its subject out ([data]
+    leave_subject_out), with the cycles each trained on; [] for the one model."""
+    if not train.get("leave_subject_out"):
+        return []
+    per = ", ".join(f"{s}: {n}" for s, n in train["cycles"].items())
+    return [
+        "",
+        "Each sequence is tracked with the model of every other subject's straight cycles (its own subject "
+        f"left out; cycles trained on, by the subject left out: {per}).",
+    ]
 
 
 def gait_markdown(rows: list, targets: dict) -> str:

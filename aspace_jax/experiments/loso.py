@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import warnings
 from pathlib import Path
 
 import jax
@@ -45,10 +46,11 @@ def folds(cfg: config.LosoConfig, data=None):
     cyc = datasets.action_cycles(cfg.data.action, data, split=None, straight=True, mirror=cfg.model.mirror)
     joints, subject_of, trial_of = list(cyc.joints), list(cyc.subject), list(cyc.trial)
     if cfg.data.files:
-        extra, by_name = file_cycles(cfg, data, cyc.fps)
+        # the catalogued cycles carry no rate of their own: they are at the catalogue's
+        extra, by_name = file_cycles(cfg, data, catalogue.load().fps, set(subject_of))
         joints += list(extra.joints)
         subject_of += list(extra.subject)
-        trial_of += [by_name[s.split("~")[0]] for s in extra.subject]
+        trial_of += [by_name[t.split("~")[0]] for t in extra.trial]
     person = [sub.split("~")[0] for sub in subject_of]  # a mirror image is its subject's
     real = sorted({sub for sub in subject_of if "~" not in sub})
     count = {s: subject_of.count(s) for s in real}  # the subject's own cycles, not their mirror images
@@ -69,18 +71,23 @@ def folds(cfg: config.LosoConfig, data=None):
     return out, cyc.source
 
 
-def file_cycles(cfg: config.LosoConfig, data, fps):
+def file_cycles(cfg: config.LosoConfig, data, fps, catalogued=()):
     """The complete cycles of the [data] files (`datasets.motion_cycles`, with their
     mirror images under [model] mirror), resampled in time to ``fps`` (the catalogued
     cycles' rate) so that every cycle counts frames alike; each file is a person named by
-    its motion (the file's name).  -> (Cycles, {person: the file as given}).  ValueError
-    naming the key when two files are one person by name (two people's walk.c3d)."""
+    its motion (the file's name).  -> (Cycles, {person: the file as given}).
+
+    ValueError naming the key for a file that cannot be read, a catalogued trial or a
+    person named as a catalogued subject (``catalogued``: they are in the folds already),
+    and two files that are one person by name (two people's walk.c3d); a warning for a
+    file with fewer than MIN_TEST_CYCLES complete cycles (it trains, or with none is not
+    used, but is never left out)."""
 
     root = datasets.data_dir(data, required=False)
     paths = [str(resolved(f, root)) for f in cfg.data.files]
     try:
         cyc = datasets.motion_cycles(paths, mirror=cfg.model.mirror, min_cycles=1)
-    except ValueError as e:
+    except (ValueError, FileNotFoundError, OSError) as e:
         raise ValueError(f"key 'data.files': {e}") from None
     names = cyc.read[: len(paths)]  # the motions in the files' order (their mirror images follow)
     twice = sorted({n for n in names if names.count(n) > 1})
@@ -89,16 +96,35 @@ def file_cycles(cfg: config.LosoConfig, data, fps):
             f"key 'data.files': {', '.join(twice)} named by more than one file; each file is a person named "
             "by its motion, so rename one"
         )
+    known = sorted(
+        {s for s in cyc.subject if s.split("~")[0] in catalogued} | set(names) & set(catalogue.load().entries)
+    )
+    if known:
+        raise ValueError(
+            f"key 'data.files': {', '.join(known)}: catalogued trials or subjects, in the folds already; "
+            "give files of other people"
+        )
+    for name, spec in zip(names, cfg.data.files):
+        n = list(cyc.subject).count(name)
+        if n < MIN_TEST_CYCLES:
+            use = "not used" if n == 0 else "it trains every fold but is never left out"
+            warnings.warn(
+                f"key 'data.files': {spec} has {n} complete cycle(s) with every joint, fewer than "
+                f"{MIN_TEST_CYCLES}: {use}",
+                stacklevel=2,
+            )
     if fps is not None and cyc.fps is not None and abs(float(cyc.fps) - float(fps)) > 1e-9:
         cyc = cyc._replace(joints=[resample(j, float(cyc.fps), float(fps)) for j in cyc.joints], fps=float(fps))
     return cyc, dict(zip(names, cfg.data.files))
 
 
 def resolved(spec: str, root) -> Path:
-    """A motion file as given when it exists (or no data folder is known), else under
-    the data folder."""
+    """A motion file of [data] files: a relative path under the data folder when it is
+    there, else as given (relative to the working directory)."""
     p = Path(spec)
-    return p if p.exists() or root is None or p.is_absolute() else Path(root) / p
+    if p.is_absolute() or root is None or not (Path(root) / p).exists():
+        return p
+    return Path(root) / p
 
 
 def sequences(trial: str, data=None) -> list:
@@ -117,7 +143,7 @@ def floors_mm(train, owners, joints, bs=FLOOR_BS) -> dict:
     offset: what a tracker that knew the person's offset could reach).  Over the frames
     that give every joint.  -> {"plain": {b: mm}, "offset_free": {b: mm}}."""
 
-    joints = complete_frames(joints)
+    joints = body.complete_frames(joints)
     psi_train = [np.asarray(body.directions(j)) for j in train]
     offs = population.subject_offsets(psi_train, owners)
     flat = np.concatenate(psi_train)
@@ -137,18 +163,11 @@ def cycle_frames(cfg: config.LosoConfig, train) -> int | None:
     return None if cfg.model.pace == "longest" else int(np.median([len(j) for j in train]))
 
 
-def complete_frames(joints) -> np.ndarray:
-    """The frames of (T,15,3) joints that give every joint (a gait-lab file may miss a
-    marker for a while); an aSpace takes no posture with a missing joint."""
-    joints = np.asarray(joints)
-    return joints[np.isfinite(joints).all(axis=(1, 2))]
-
-
 def floor_mm(model, joints) -> float:
     """Reconstruction floor of one sequence (T,15,3) at the model's b (mm), over the
     frames that give every joint."""
 
-    joints = complete_frames(joints)
+    joints = body.complete_frames(joints)
     psi = body.directions(joints)
     return float(
         np.mean(aspace.reconstruction_error_mm(model.space, psi, body.limb_lengths(joints), joints[:, body.PELVIS]))

@@ -254,8 +254,9 @@ def oracle_offset(model: ActionModel, joints) -> np.ndarray:
     (T,15,3), best over complete cycles, minus the model's aSpace mean (the mean over
     the training subjects of offset-free postures).  -> (36,).  For the ceiling of an
     offset estimate, not for tracking: it needs the 3D truth.  Frames that miss a joint
-    are left out of the mean."""
-    joints = np.asarray(joints)
-    joints = joints[np.isfinite(joints).all(axis=(1, 2))]
+    are left out of the mean; ValueError when none gives every joint."""
+    joints = body.complete_frames(joints)
+    if not len(joints):
+        raise ValueError("joints: no frame gives every joint; the person's mean posture needs some")
     psi = np.asarray(body.directions(jnp.asarray(joints)), np.float64)
     return psi.mean(axis=0) - np.asarray(model.space.mean, np.float64)

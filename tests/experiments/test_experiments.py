@@ -539,6 +539,15 @@ def test_loso_leaves_the_subject_out(data_root, tmp_path, monkeypatch):
     assert owners == list(cyc.subject) + ["pyCGM_Test_walk"] * 2
     # BELT_C's 100 Hz cycles at the catalogue's 120 Hz: (its 98 and 101 frames) x 1.2
     assert [len(j) for j, o in zip(by["02"][1], by["02"][3]) if o == "BELT_C_walk"] == [117, 121]
+    # alone, the 100 Hz file is still resampled to the catalogue's rate
+    alone, _ = loso.folds(config.override(cfg, data={"files": files[:1], "subjects": ["35"]}), data_root)
+    assert [len(j) for j, o in zip(alone[0][1], alone[0][3]) if o == "BELT_C_walk"] == [117, 121]
+    for bad, match in (
+        (["other/none.c3d"], r"data\.files.*none\.c3d"),
+        (["cmu/16/16_15.amc"], r"data\.files.*catalogued trials or subjects"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            loso.folds(config.override(cfg, data={"files": bad}), data_root)
     with pytest.raises(ValueError, match=r"data\.files.*BELT_C_walk named by more than one file"):
         loso.folds(config.override(cfg, data={"files": [files[0], str(data_root / files[0])]}), data_root)
     (seq,) = loso.sequences(files[0], data_root)

@@ -2,6 +2,7 @@
 their own (keypoints_scene, keypoints_metrics), and the quick config end to end on the
 real data (S1, lateral camera, 1 run, N = 100)."""
 
+import types
 from pathlib import Path
 
 import numpy as np
@@ -278,3 +279,28 @@ def test_leave_subject_out_trains_each_sequence_without_its_subject(data_root, m
             a is b or np.array_equal(a, b) for a, b in zip(train, want)
         )
     assert summary["leave_subject_out"] is True
+
+
+@pytest.mark.realdata
+def test_leave_subject_out_tracks_each_sequence_with_its_own_model(data_root, monkeypatch):
+    """`run` under [data] leave_subject_out hands each sequence the model that left its
+    subject out (and the one model of the split without it)."""
+    models = {"16_32": types.SimpleNamespace(lengths=1), "35_01": types.SimpleNamespace(lengths=2)}
+    monkeypatch.setattr(harness, "left_out_models", lambda cfg, trials, data: (models, {"leave_subject_out": True}))
+    seen = []
+
+    def cell(cfg, model, seq, view, variant, out_dir):
+        seen.append((seq["trial"], model))
+        if len(seen) == 2:
+            raise _Reached
+        return {}, {}, {}
+
+    monkeypatch.setattr(harness, "track_cell", cell)
+    cfg = config.override(
+        config.load(REPO / "configs" / "keypoints_loso.toml"),
+        data={"sequences": ["16_32", "35_01"]},
+        eval={"views": ["lateral"]},
+    )
+    with pytest.raises(_Reached):
+        harness.run(cfg, "/nonexistent", lambda n, label: types.SimpleNamespace(update=lambda: None), data=data_root)
+    assert seen == [("16_32", models["16_32"]), ("35_01", models["35_01"])]
