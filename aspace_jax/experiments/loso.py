@@ -46,8 +46,7 @@ def folds(cfg: config.LosoConfig, data=None):
     cyc = datasets.action_cycles(cfg.data.action, data, split=None, straight=True, mirror=cfg.model.mirror)
     joints, subject_of, trial_of = list(cyc.joints), list(cyc.subject), list(cyc.trial)
     if cfg.data.files:
-        # the catalogued cycles carry no rate of their own: they are at the catalogue's
-        extra, by_name = file_cycles(cfg, data, catalogue.load().fps, set(subject_of))
+        extra, by_name = file_cycles(cfg, data, set(subject_of))
         joints += list(extra.joints)
         subject_of += list(extra.subject)
         trial_of += [by_name[t.split("~")[0]] for t in extra.trial]
@@ -71,11 +70,11 @@ def folds(cfg: config.LosoConfig, data=None):
     return out, cyc.source
 
 
-def file_cycles(cfg: config.LosoConfig, data, fps, catalogued=()):
+def file_cycles(cfg: config.LosoConfig, data, catalogued=()):
     """The complete cycles of the [data] files (`datasets.motion_cycles`, with their
-    mirror images under [model] mirror), resampled in time to ``fps`` (the catalogued
-    cycles' rate) so that every cycle counts frames alike; each file is a person named by
-    its motion (the file's name).  -> (Cycles, {person: the file as given}).
+    mirror images under [model] mirror), resampled in time to the catalogue's rate (the
+    catalogued cycles' own, which they do not carry) so that every cycle counts frames
+    alike; each file is a person named by its motion (the file's name).  -> (Cycles, {person: the file as given}).
 
     ValueError naming the key for a file that cannot be read, a catalogued trial or a
     person named as a catalogued subject (``catalogued``: they are in the folds already),
@@ -83,6 +82,7 @@ def file_cycles(cfg: config.LosoConfig, data, fps, catalogued=()):
     file with fewer than MIN_TEST_CYCLES complete cycles (it trains, or with none is not
     used, but is never left out)."""
 
+    cat = catalogue.load()
     root = datasets.data_dir(data, required=False)
     paths = [str(resolved(f, root)) for f in cfg.data.files]
     try:
@@ -96,9 +96,7 @@ def file_cycles(cfg: config.LosoConfig, data, fps, catalogued=()):
             f"key 'data.files': {', '.join(twice)} named by more than one file; each file is a person named "
             "by its motion, so rename one"
         )
-    known = sorted(
-        {s for s in cyc.subject if s.split("~")[0] in catalogued} | set(names) & set(catalogue.load().entries)
-    )
+    known = sorted({s for s in cyc.subject if s.split("~")[0] in catalogued} | set(names) & set(cat.entries))
     if known:
         raise ValueError(
             f"key 'data.files': {', '.join(known)}: catalogued trials or subjects, in the folds already; "
@@ -113,8 +111,9 @@ def file_cycles(cfg: config.LosoConfig, data, fps, catalogued=()):
                 f"{MIN_TEST_CYCLES}: {use}",
                 stacklevel=2,
             )
-    if fps is not None and cyc.fps is not None and abs(float(cyc.fps) - float(fps)) > 1e-9:
-        cyc = cyc._replace(joints=[resample(j, float(cyc.fps), float(fps)) for j in cyc.joints], fps=float(fps))
+    fps = float(cat.fps)
+    if cyc.fps is not None and abs(float(cyc.fps) - fps) > 1e-9:
+        cyc = cyc._replace(joints=[resample(j, float(cyc.fps), fps) for j in cyc.joints], fps=fps)
     return cyc, dict(zip(names, cfg.data.files))
 
 
