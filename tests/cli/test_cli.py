@@ -733,7 +733,8 @@ def test_track_shows_progress_before_the_result_and_tracks_once(synthetic_model,
         monkeypatch.setattr(mod, "track_sequence", lambda *a, **k: calls.append(1) or real(*a, **k))
     log = io.StringIO()  # stdout and stderr in one stream, as in `cmd > log 2>&1`
     with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
-        # N=24 compiles here (no other test tracks with it): the timing splits a compiling call
+        # N=24 compiles here (no other test tracks with it): the timing splits a compiling
+        # call; the NPFT, whose program compiles in less than half the PFT's time
         assert (
             main(
                 [
@@ -744,6 +745,8 @@ def test_track_shows_progress_before_the_result_and_tracks_once(synthetic_model,
                     "synthetic",
                     "--cycles",
                     "1",
+                    "--tracker",
+                    "npft",
                     "--particles",
                     "24",
                     "--runs",
