@@ -255,7 +255,8 @@ def _worker_devices():
 
 
 def _tiny_cfg():
-    """configs/table_6_3.toml's [quick] table shrunk: S1, PFT, lateral, all joints, 24
+    """configs/table_6_3.toml's [quick] table shrunk: S1, NPFT (whose program compiles in
+    less than half the PFT's time: each process compiles it), lateral, all joints, 24
     frames, N=30, 3 runs (an odd count: the two processes pad it to 4)."""
     from aspace_jax.core.files import read_toml
     from aspace_jax.experiments import config
@@ -263,7 +264,7 @@ def _tiny_cfg():
     raw = read_toml(REPO / "configs" / "table_6_3.toml")
     q = raw.setdefault("quick", {})
     q.setdefault("data", {}).update(tests=["S1"], frames=24)
-    q.setdefault("tracker", {}).update(particles=30, variants=["pft"])
+    q.setdefault("tracker", {}).update(particles=30, variants=["npft"])
     q.setdefault("eval", {}).update(runs=3, views=["lateral"], joint_sets=["all"], timing_pass=False)
     return config.validate(raw, "table_6_3 (sharding test)")
 
