@@ -19,8 +19,7 @@ demo: $(STAMP)
 	$(VENV)/bin/aspace-jax demo --out results/demo --force
 
 # test files are spread over TEST_WORKERS processes (pytest-xdist), each file whole on one
-# so its module fixtures are built once, the longest files first (tests/conftest.py);
-# TEST_WORKERS=0 runs everything in this process
+# so its module fixtures are built once; TEST_WORKERS=0 runs everything in this process
 TEST_WORKERS ?= 2
 
 # lint and format check first (ruff, configured in pyproject.toml), then the suite
