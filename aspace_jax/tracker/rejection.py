@@ -59,7 +59,7 @@ def fill(filled, idx, new, old):
     )
 
 
-def redraw_stage(carry, D: int, sample, res_cdf, max_total: int, track_parents: bool):
+def redraw_stage(carry, D: int, sample, res_cdf, max_total: int, track_parents: bool, budget=None):
     """One rejection stage with a static budget of D predictions.
 
     carry: (slots, ok (N,), predictions drawn so far (), key) with slots = (φ′ (N,b),
@@ -69,14 +69,16 @@ def redraw_stage(carry, D: int, sample, res_cdf, max_total: int, track_parents: 
     the one that filled the last pending slot (the rest were never needed), else all of
     them, and never draws past the frame's total of max_total.  track_parents: also
     record each filled slot's new parent and mark it redrawn (the gradient mode's
-    resampling factors need them).  Nothing changes when no slot is pending."""
+    resampling factors need them).  budget (traced int ≤ D, default D): only the first
+    ``budget`` of the D predictions take part, which is the stage of budget ``budget``
+    exactly (`redraw_until_accepted`).  Nothing changes when no slot is pending."""
     slots, ok, total, key = carry
     dtype = slots[0].dtype
     key, k_par, k_pred = jax.random.split(key, 3)
     pend = ~ok
     pos = jnp.cumsum(pend.astype(jnp.int32)) - 1  # rank of each pending slot
     n_pend = pos[-1] + 1
-    budget = jnp.minimum(D, max_total - total)
+    budget = jnp.minimum(D if budget is None else budget, max_total - total)
     # redrawn parents are always multinomial (the thesis's "a new particle is
     # stochastically selected")
     new_parents = resampling.multinomial_from_cdf(res_cdf, jax.random.uniform(k_par, (D,), dtype=dtype))
@@ -97,9 +99,9 @@ def redraw_stage(carry, D: int, sample, res_cdf, max_total: int, track_parents: 
 
 
 def redraw_until_accepted(slots, ok, total, key, sample, res_cdf, config: TrackerConfig):
-    """The fast filter's redraws: each static stage of `redraw_budgets` runs only if some
-    slot is pending, then a `lax.while_loop` at the last budget until every slot is
-    accepted or the frame's max_rounds·N predictions are spent.  Not reverse-mode
+    """The fast filter's redraws: each stage of `redraw_budgets` but the last runs once
+    if some slot is pending, then a `lax.while_loop` at the last budget until every slot
+    is accepted or the frame's max_rounds·N predictions are spent.  Not reverse-mode
     differentiable (the gradient mode runs the static stages alone).
     -> (slots, ok (N,), predictions drawn ())."""
     limit = max_total(config)
@@ -109,22 +111,29 @@ def redraw_until_accepted(slots, ok, total, key, sample, res_cdf, config: Tracke
         _, ok_, total_, _ = c
         return jnp.any(~ok_) & (total_ < limit)
 
-    def stage(D):
-        return lambda c: redraw_stage(c, D, sample, res_cdf, limit, False)
-
     carry = (slots, ok, total, key)
+    staged = budgets[:-1]
+    if staged:
+        # The stages before the last share one body that draws the first stage's D₁
+        # predictions and lets the first D_s of them take part: the program holds one
+        # copy of the proposal for all of them instead of one per stage, which compiles
+        # a third faster.  The draws are those of a stage of D_s: JAX's partitionable
+        # threefry (the default) draws each element from its own index, so the first
+        # D_s of D₁ draws are the D_s draws.  The loop stops at the first stage that
+        # finds no slot pending, as the stages do (inside vmap: when no run needs it).
+        sizes = jnp.asarray(staged, jnp.int32)
+
+        def stage(c):
+            s, inner = c
+            return s + 1, redraw_stage(inner, staged[0], sample, res_cdf, limit, False, budget=sizes[s])
+
+        carry = jax.lax.while_loop(
+            lambda c: (c[0] < len(staged)) & pending_any(c[1]), stage, (jnp.asarray(0, jnp.int32), carry)
+        )[1]
     # the last stage runs at the loop's budget: "once if pending, then while pending" is
     # the loop alone, which spares the program a copy of the proposal
-    for D in budgets[:-1]:
-        # run the stage only if some slot is pending: a while_loop of at most one
-        # iteration, which (unlike lax.cond) is also skipped inside vmap when no run
-        # needs it
-        carry = jax.lax.while_loop(
-            lambda c: c[0] & pending_any(c[1]),
-            lambda c, D=D: (jnp.asarray(False), stage(D)(c[1])),
-            (jnp.asarray(True), carry),
-        )[1]
-    carry = jax.lax.while_loop(pending_any, stage(budgets[-1]), carry)
+    last = budgets[-1]
+    carry = jax.lax.while_loop(pending_any, lambda c: redraw_stage(c, last, sample, res_cdf, limit, False), carry)
     slots, ok, total, _ = carry
     return slots, ok, total
 

@@ -489,6 +489,34 @@ def test_redraw_budgets_halve_to_a_floor():
     assert redraw_budgets(TrackerConfig.defaults(n_particles=6, round_fraction=0.5)) == (3,)
 
 
+def test_a_stage_drawn_larger_with_a_budget_is_the_stage_of_that_budget():
+    """`rejection.redraw_stage` drawing D = 20 predictions of which a traced budget of 7
+    take part is, bit for bit, the stage of D = 7 (what lets `redraw_until_accepted` run
+    all its stages but the last in one body): JAX's partitionable threefry draws the
+    first 7 of 20 as a draw of 7.  Without the budget the 20 fill more slots."""
+    from aspace_jax.tracker import rejection, resampling
+
+    def sample(key, parents):
+        k_phi, k_ok = jax.random.split(key)
+        phi = jax.random.normal(k_phi, (parents.shape[0], 2)) + parents[:, None]
+        return phi, jax.random.uniform(k_ok, parents.shape) < 0.4, {"z": phi[:, 0] ** 2}
+
+    N = 12
+    ok = jnp.arange(N) % 6 == 0  # 10 slots pending
+    slots = (jnp.zeros((N, 2)), {"z": jnp.zeros(N)}, jnp.arange(N), jnp.zeros(N, bool))
+    cdf = resampling.cumulative(jnp.log(jnp.linspace(1.0, 2.0, N)))
+    carry = (slots, ok, jnp.asarray(3, jnp.int32), jax.random.key(4))
+    # both under jit, as in the filter (eager and fused arithmetic may differ in the last bit)
+    small = jax.jit(lambda c: rejection.redraw_stage(c, 7, sample, cdf, 1000, False))(carry)
+    large = jax.jit(lambda c, b: rejection.redraw_stage(c, 20, sample, cdf, 1000, False, budget=b))(carry, 7)
+    for a, b in zip(jax.tree_util.tree_leaves(small), jax.tree_util.tree_leaves(large)):
+        a, b = (jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x for x in (a, b))
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert 0 < int(small[1].sum()) - int(ok.sum()) <= 7 and int(small[2]) == 3 + 7  # 7 drawn, slots left
+    whole = jax.jit(lambda c: rejection.redraw_stage(c, 20, sample, cdf, 1000, False))(carry)
+    assert int(whole[1].sum()) > int(small[1].sum())
+
+
 def test_block_sampling_is_the_inverse_cdf(setup):
     """`sample_weights` (block sums) draws the smallest i with cdf_i > u·cdf_F (NumPy's
     searchsorted on the full row cumsum), for rows of the real table and for a row with
