@@ -116,11 +116,12 @@ def redraw_until_accepted(slots, ok, total, key, sample, res_cdf, config: Tracke
     if staged:
         # The stages before the last share one body that draws the first stage's D₁
         # predictions and lets the first D_s of them take part: the program holds one
-        # copy of the proposal for all of them instead of one per stage, which compiles
-        # a third faster.  The draws are those of a stage of D_s: JAX's partitionable
-        # threefry (the default) draws each element from its own index, so the first
-        # D_s of D₁ draws are the D_s draws.  The loop stops at the first stage that
-        # finds no slot pending, as the stages do (inside vmap: when no run needs it).
+        # copy of the proposal for all of them instead of one per stage, so it is
+        # smaller and compiles faster.  The draws are those of a stage of D_s: JAX's
+        # partitionable threefry (the default) draws each element from its own index,
+        # so the first D_s of D₁ draws are the D_s draws (with it switched off they are
+        # other i.i.d. draws, as valid).  The loop stops at the first stage that finds
+        # no slot pending, as the stages do (inside vmap: when no run needs it).
         sizes = jnp.asarray(staged, jnp.int32)
 
         def stage(c):
