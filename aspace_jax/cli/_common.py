@@ -9,9 +9,11 @@ import os
 import sys
 from pathlib import Path
 
+from aspace_jax.core import body
 from aspace_jax.datasets.catalogued import LOAD_OPTIONS
 from aspace_jax.experiments.common import Progress, clean
 from aspace_jax.io.mocap import asf_paths
+from aspace_jax.tracker.person import PersonConfig, observes_enough
 
 
 def add_shared_args(
@@ -269,3 +271,20 @@ def check_outputs(args) -> None:
         if value:
             root = folder and getattr(args, "out_root", False)
             check_output(value, folder=folder, option=option, force=force or root)
+
+
+def person_choice(model, joints: str, choice: str, obs_std=None):
+    """The `person.PersonConfig` of --person and --person-obs-std for this model and
+    joint set, or None (not estimated).  ValueError for --person on with a model that
+    has no person prior."""
+
+    if choice == "off":
+        return None
+    if model.person_cov is None:
+        if choice == "on":
+            raise ValueError("--person on: the model has no person prior; train it with 'aspace-jax train --person'")
+        return None
+    if choice == "auto" and not observes_enough(body.parse_joint_set(joints)):
+        return None
+    cfg = PersonConfig() if obs_std is None else PersonConfig(obs_std=float(obs_std))
+    return cfg.validate()

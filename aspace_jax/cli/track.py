@@ -14,37 +14,19 @@ from aspace_jax.cli._common import (
     check_skeleton,
     motion_options,
     particle_warning,
+    person_choice,
     print_json,
     progress,
     table,
     warn,
 )
-from aspace_jax.core import body
 from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.evaluation.protocol import at_model_rate, unobserved_frames
 from aspace_jax.evaluation.sequence_report import prior_fit, track_report, tracked_outputs
 from aspace_jax.plots import figures as plots
 from aspace_jax.prior import model_file
 from aspace_jax.tracker import TrackerConfig, TrackerParams
-from aspace_jax.tracker.person import PersonConfig, observes_enough
 from aspace_jax.tuning.calibration import AdaptConfig
-
-
-def person_choice(model, joints: str, choice: str, obs_std=None):
-    """The `person.PersonConfig` of --person and --person-obs-std for this model and
-    joint set, or None (not estimated).  ValueError for --person on with a model that
-    has no person prior."""
-
-    if choice == "off":
-        return None
-    if model.person_cov is None:
-        if choice == "on":
-            raise ValueError("--person on: the model has no person prior; train it with 'aspace-jax train --person'")
-        return None
-    if choice == "auto" and not observes_enough(body.parse_joint_set(joints)):
-        return None
-    cfg = PersonConfig() if obs_std is None else PersonConfig(obs_std=float(obs_std))
-    return cfg.validate()
 
 
 def register(sub) -> None:
@@ -92,7 +74,8 @@ def register(sub) -> None:
         default="auto",
         help="estimate the person's static posture offset online (aspace_jax.tracker.person; the model needs "
         "a person prior, 'train --person'): auto (default) does so when the model has one and "
-        "--joints observes at least 8 joints, which fewer do not constrain",
+        "--joints observes at least 8 joints, which fewer do not constrain; with --keypoints only 'on' "
+        "does (from keypoints it did not help people left out of training, README)",
     )
     p.add_argument(
         "--person-obs-std",

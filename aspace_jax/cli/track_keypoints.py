@@ -11,7 +11,7 @@ import numpy as np
 
 from aspace_jax import world
 from aspace_jax.cli import gait as gait_cmd
-from aspace_jax.cli._common import check_output, print_json, progress, table, warn
+from aspace_jax.cli._common import check_output, person_choice, print_json, progress, table, warn
 from aspace_jax.core import camera as camera_mod
 from aspace_jax.evaluation import gait_report
 from aspace_jax.io import keypoints
@@ -296,6 +296,14 @@ def run(args, rates=(1.0,)) -> int:
     return 0
 
 
+def keypoint_person(args, model):
+    """The `PersonConfig` of --person with --keypoints: only 'on' estimates the offset
+    (ValueError when the model has no person prior); 'auto' and 'off' do not."""
+    if args.person != "on":
+        return None
+    return person_choice(model, "all", "on", args.person_obs_std)
+
+
 def tracker_params(args):
     """The command's TrackerParams: --params, else the defaults."""
     return TrackerParams.from_toml(args.params) if args.params else TrackerParams.defaults()
@@ -329,6 +337,7 @@ def track_with_progress(args, model, kp, spec, rates):
         height=args.height,
         min_confidence=args.min_confidence,
         progress=lambda done, total: bar.set(done + (T - total)),
+        person=keypoint_person(args, model),
     )
     bar.close()
     return res

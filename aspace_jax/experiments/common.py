@@ -26,6 +26,7 @@ from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.evaluation.protocol import track_test_sequence
 from aspace_jax.prior.training import train_report
 from aspace_jax.tracker import TrackerConfig, TrackerParams
+from aspace_jax.tracker.person import PersonConfig
 
 
 def sync_disparity(value: int):
@@ -114,6 +115,13 @@ def sequence_info(seq) -> dict:
         "cycles": int(seq.cycles),
         "source": seq.source,
     }
+
+
+def person_config(cfg) -> PersonConfig:
+    """The `person.PersonConfig` of a config's [person] section (`config.Person`)."""
+
+    p = cfg.person
+    return PersonConfig(obs_std=float(p.obs_std), prior_scale=float(p.prior_scale), in_span=bool(p.in_span))
 
 
 def tracker_setup(cfg, variant: str, d: int, particles: int | None = None):

@@ -9,8 +9,8 @@ top-level structure of the sections it uses (`KINDS`: `TrackingConfig`, `LearnCo
 required key and a value out of range (a field's ``min``, a ``Literal``'s choices) are ``ValueError`` naming the
 file and the key (``configs/x.toml: key 'eval.runs' ...``).
 
-A ``[quick]`` table overrides values for the reduced end-to-end check (``--quick``),
-section by section (``[quick.eval] runs = 2``); `apply_quick` gives the config with them.
+A ``[quick]`` table overrides values for the reduced end-to-end check (``--quick``), section by section
+(``[quick.eval] runs = 2``); `apply_quick` gives the config with them.
 
 Conventions where TOML has no null: ``model.max_disparity = 0`` and ``sync.max_disparity = 0`` mean the
 synchroniser's default (unbounded, `sync`); ``files.test_cycles = 0`` means the catalogue's own cycle count of a
@@ -38,7 +38,6 @@ View = Literal["lateral", "frontal"]
 Resampling = Literal["multinomial", "systematic"]
 Reduction = Literal["sum", "mean"]
 
-
 #: an aSpace has at most as many dimensions as a posture has coordinates
 _DIMS = {"max": N_PARAMS, "why": f"an aSpace has at most the {N_PARAMS} direction cosines of a posture"}
 
@@ -46,9 +45,6 @@ _DIMS = {"max": N_PARAMS, "why": f"an aSpace has at most the {N_PARAMS} directio
 def _section(cls):
     """A section field of a top-level structure: the section's defaults when the table is absent."""
     return field(default_factory=cls)
-
-
-# ----------------------------------------------------------------------------- sections
 
 
 @dataclass(frozen=True)
@@ -325,13 +321,14 @@ class KeypointsTracker(Tracker):
 @dataclass(frozen=True)
 class KeypointsConfig(ExperimentConfig):
     """Tracking from 2D keypoint files with no ground truth (`world.track`), scored
-    against the motion capture they were made from."""
+    against the motion capture they were made from; [person] as the LOSO's (no ceiling)."""
 
     data: KeypointsData = _section(KeypointsData)
     model: Model = _section(Model)
     tracker: KeypointsTracker = _section(KeypointsTracker)
     camera: KeypointsCamera = _section(KeypointsCamera)
     eval: KeypointsEval = _section(KeypointsEval)
+    person: Person = _section(Person)
 
     def check(self, source: str = "config") -> "KeypointsConfig":
         if self.model.b < self.tracker.b_filt:
@@ -344,6 +341,8 @@ class KeypointsConfig(ExperimentConfig):
                 f"{source}: key 'tracker.variants' must hold only 'pft' and 'npft' (the world "
                 f"tracker's proposals), got {bad}"
             )
+        if self.person.ceiling:
+            raise ValueError(f"{source}: key 'person.ceiling': the keypoint harness has none, expected false")
         return self
 
 

@@ -96,6 +96,8 @@ def run(cfg: config.KeypointsConfig, out_dir, progress, data=None) -> dict:
             raise ValueError(f"key 'data.sequences': {name!r}: {exc}") from None
     if cfg.data.leave_subject_out:
         models, train = left_out_models(cfg, [s["trial"] for s in seqs], data)
+    elif cfg.person.estimate:
+        raise ValueError("key 'person.estimate': the person prior needs the training subjects, data.leave_subject_out")
     else:
         model, train = common.train_model(cfg, data)
         models = {s["trial"]: model for s in seqs}
@@ -155,20 +157,26 @@ def run(cfg: config.KeypointsConfig, out_dir, progress, data=None) -> dict:
 
 def left_out_models(cfg: config.KeypointsConfig, trials, data=None) -> tuple[dict, dict]:
     """[data] leave_subject_out: for each trial's subject, the model of the straight
-    cycles of every other subject (the training set of a leave-one-subject-out fold).
+    cycles of every other subject (the training set of a leave-one-subject-out fold);
+    with [person] estimate, offset-free at person.b_observed dimensions with the person
+    prior (`learn_from_motions(..., subjects=)`), else the plain model at model.b.
     -> ({trial: ActionModel}, summary: the cycles each subject's model trained on)."""
 
     cyc = datasets.action_cycles(cfg.data.action, data, split=None, straight=True)
-    m = cfg.model
+    m, p = cfg.model, cfg.person
+    kw = dict(d=m.d, max_disparity=common.sync_disparity(m.max_disparity), mu=m.mu)
+    if p.estimate:
+        kw.update(b=p.b_observed, person_shrinkage=float(p.shrinkage))
+    else:
+        kw.update(b=m.b)
     by_subject, cycles = {}, {}
     for trial in trials:
         s = catalogue.trial_subject(trial, "key 'data.sequences'")
         if s not in by_subject:
-            train = [j for j, sub in zip(cyc.joints, cyc.subject) if sub != s]
-            by_subject[s] = from_motions.learn_from_motions(
-                train, b=m.b, d=m.d, max_disparity=common.sync_disparity(m.max_disparity), mu=m.mu
-            )[0]
-            cycles[s] = len(train)
+            keep = [i for i, sub in enumerate(cyc.subject) if sub != s]
+            owners = dict(subjects=[cyc.subject[i] for i in keep]) if p.estimate else {}
+            by_subject[s] = from_motions.learn_from_motions([cyc.joints[i] for i in keep], **kw, **owners)[0]
+            cycles[s] = len(keep)
     models = {t: by_subject[catalogue.trial_subject(t)] for t in trials}
     return models, {"leave_subject_out": True, "source": common.source_label(cyc.source), "cycles": cycles}
 

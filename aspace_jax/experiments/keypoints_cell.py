@@ -29,7 +29,7 @@ from aspace_jax.experiments.keypoints_scene import FPS_IN, camera_in_performance
 from aspace_jax.io import keypoints, mocap
 from aspace_jax.io.mocap.frames import hip_heading
 from aspace_jax.prior import frame_rate
-from aspace_jax.tracker import TrackerConfig, sequence
+from aspace_jax.tracker import TrackerConfig, person, sequence
 
 
 def cell_key(seed: int, sequence: str, view: str):
@@ -63,10 +63,11 @@ def read_inputs(out_dir, files: dict, stem: str, n_frames: int) -> tuple:
     return spec.camera, csv, coco
 
 
-def track_file(key, kp, *, model, camera, fps: float, config, params):
-    """`world.track` of one keypoint file's points and confidences.  -> `world.WorldResult`."""
+def track_file(key, kp, *, model, camera, fps: float, config, params, person=None):
+    """`world.track` of one keypoint file's points and confidences (person: a
+    `PersonConfig` or None).  -> `world.WorldResult`."""
 
-    return world.track(key, model, kp.points, kp.confidence, camera, fps, config, params)
+    return world.track(key, model, kp.points, kp.confidence, camera, fps, config, params, person=person)
 
 
 def track_runs(track, keys, csv, timing_pass: bool, stem: str) -> tuple:
@@ -106,6 +107,7 @@ def gt_root_baseline(key, model, truth, camera, view: str, cfg: config.Keypoints
     on the truth in its performance frame with ``model`` (at eval.fps), the likelihood's
     default reduction and the one rate 1, the keypoint camera carried into that frame
     (eval.baseline_camera "same") or `camera.viewpoint` of the frame ("named").
+    With [person] estimate the person's offset is estimated online there too.
     -> (TrackResult, root-relative MPJPE per run (R,) mm, seconds of the call)."""
 
     ev, cam = cfg.eval, cfg.camera
@@ -123,9 +125,15 @@ def gt_root_baseline(key, model, truth, camera, view: str, cfg: config.Keypoints
         )
     t0 = time.perf_counter()
     base_conf = tconf.replace(reduction=TrackerConfig.defaults(variant).reduction, rates=(1.0,))
-    base = sequence.track_sequence(
-        key, model, perf, base_cam, None, base_conf, params, int(ev.runs), float(ev.noise_px)
-    )
+    if cfg.person.estimate:
+        pc = common.person_config(cfg)
+        base = person.track_sequence(
+            key, model, perf, base_cam, None, base_conf, params, int(ev.runs), pc, float(ev.noise_px)
+        )[0]
+    else:
+        base = sequence.track_sequence(
+            key, model, perf, base_cam, None, base_conf, params, int(ev.runs), float(ev.noise_px)
+        )
     base_s = time.perf_counter() - t0
     return base, root_relative_mm(base.joints, perf[base.frames][None]).mean(axis=-1), base_s
 
@@ -180,7 +188,8 @@ def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant
     turn, rate = turn_frames(th, fps, ev.turn_deg_s, ev.turn_smooth_s)
     th_path = smooth_heading(th, fps, ev.turn_smooth_s)
 
-    track = functools.partial(track_file, model=model, camera=camera, fps=fps, config=tconf, params=params)
+    pc = common.person_config(cfg) if cfg.person.estimate else None
+    track = functools.partial(track_file, model=model, camera=camera, fps=fps, config=tconf, params=params, person=pc)
     keys = jax.random.split(k_track, int(ev.runs))
     results, first_s, second_s = track_runs(track, keys, csv, ev.timing_pass, stem)
     per_run = [scores(r, truth, th, turn, th_path) for r in results]

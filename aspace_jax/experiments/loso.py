@@ -28,7 +28,6 @@ from aspace_jax.experiments import common, config
 from aspace_jax.io.mocap import resample
 from aspace_jax.prior import from_motions, population
 from aspace_jax.tracker import person
-from aspace_jax.tracker.person import PersonConfig
 from aspace_jax.tuning.calibration import AdaptConfig
 
 #: a subject is left out in turn when it has at least this many complete straight cycles
@@ -173,13 +172,6 @@ def floor_mm(model, joints) -> float:
     )
 
 
-def person_config(cfg: config.LosoConfig):
-    """The `person.PersonConfig` of [person]."""
-
-    p = cfg.person
-    return PersonConfig(obs_std=float(p.obs_std), prior_scale=float(p.prior_scale), in_span=bool(p.in_span))
-
-
 def adapts(cfg: config.LosoConfig, joints: str) -> bool:
     """Whether a cell of joint set ``joints`` estimates the person's offset: [person]
     estimate is on and the set observes at least min_points joints (fewer do not
@@ -201,7 +193,7 @@ def track(cfg: config.LosoConfig, models: dict, seq, variant: str, view: str, jo
         row = common.track_cell(cfg, model, seq, "pft", view, joints)[0]
         return dict(row, tracker=variant)
     if adapts(cfg, joints):
-        return common.track_cell(cfg, models["free"], seq, variant, view, joints, person=person_config(cfg))[0]
+        return common.track_cell(cfg, models["free"], seq, variant, view, joints, person=common.person_config(cfg))[0]
     adapt = AdaptConfig(**dataclasses.asdict(cfg.adapt)) if cfg.adapt.steps else None
     return common.track_cell(cfg, models["plain"], seq, variant, view, joints, adapt=adapt)[0]
 

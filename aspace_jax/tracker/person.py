@@ -144,24 +144,40 @@ def update(
     docstring): the observed points (J = 15, labelled) against the projection of the
     estimate φ̂_t, in metres at the pelvis depth.  A frame with no observed point leaves
     the belief as it is (up to the drift).  -> PersonState."""
-    dtype = ps.mean.dtype
     if observation.points2d.shape[0] != body.N_JOINTS:
         raise ValueError(
             f"observation: the offset estimate needs labelled points, one per joint "
             f"({body.N_JOINTS}), got {observation.points2d.shape[0]}"
         )
+    s = camera_mod.metres_per_pixel(ctx.camera, ctx.root)
+    h = lambda d: projected_joints(space, estimate, d, ctx)  # noqa: E731
+    return kalman_step(ps, space, h, observation.points2d, likelihood.valid_mask(observation), s, cfg)
+
+
+def kalman_step(ps: PersonState, space, h, points2d, valid, metres_per_px, cfg: PersonConfig, point_weights=None):
+    """The extended Kalman step of `update` for any projection of the offset: h maps δ
+    (36,) to the 2D joints (15,2) of the frame's estimate; points2d (15,2) the
+    observations, valid (15,) which are observed, metres_per_px () the scale of pixels
+    at the subject's depth; point_weights (15,) confidences in [0,1] or None (each
+    observed point counts fully): a point of confidence c has its misfit's variance
+    obs_std² / c.  -> PersonState."""
+    dtype = ps.mean.dtype
     cov = ps.cov
     if cfg.drift_std > 0:
         cov = cov + float(cfg.drift_std) ** 2 * jnp.eye(body.N_PARAMS, dtype=dtype)
-    h = lambda d: projected_joints(space, estimate, d, ctx).reshape(-1)  # (30,)
-    y0, H = h(ps.mean), jax.jacfwd(h)(ps.mean)  # (30,), (30,36)
+    flat = lambda d: h(d).reshape(-1)  # noqa: E731  (30,)
+    y0, H = flat(ps.mean), jax.jacfwd(flat)(ps.mean)  # (30,), (30,36)
     if not cfg.in_span:
         H = complement(space, H)  # H (I − UUᵀ)
-    valid = jnp.repeat(likelihood.valid_mask(observation), 2)
-    s = camera_mod.metres_per_pixel(ctx.camera, ctx.root).astype(dtype)
-    y = jnp.where(valid, observation.points2d.reshape(-1).astype(dtype), 0.0)
+    valid = jnp.repeat(valid, 2)
+    s = jnp.asarray(metres_per_px).astype(dtype)
+    y = jnp.where(valid, points2d.reshape(-1).astype(dtype), 0.0)
     r = jnp.where(valid, y - y0, 0.0) * s
     H = jnp.where(valid[:, None], H, 0.0) * s
+    if point_weights is not None:
+        # whitening by √c: the point's noise variance obs_std² / c
+        w = jnp.sqrt(jnp.repeat(jnp.clip(jnp.asarray(point_weights, dtype), 0.0, 1.0), 2))
+        r, H = r * w, H * w[:, None]
     H = jnp.where(jnp.isfinite(H), H, 0.0)
     r = jnp.where(jnp.isfinite(r), r, 0.0)
     PHt = cov @ H.T  # (36,30)
@@ -232,16 +248,18 @@ def track_sequence(
     params: TrackerParams | None = None,
     runs: int = 30,
     cfg: PersonConfig = PersonConfig(),
+    noise_px: float = 0.0,
 ):
     """`tracker.track_sequence` (the thesis's protocol: ground-truth root, limb lengths
-    and first d postures) with the person's offset estimated online.  The same key gives
-    the same observations as `tracker.track_sequence`.
+    and first d postures) with the person's offset estimated online.  The same key (and
+    noise_px, the observations' pixel noise) gives the same observations as
+    `tracker.track_sequence`.
     -> (TrackResult, PersonOutput of the runs: offset (R,T,36), final beliefs)."""
 
     config = config or TrackerConfig.defaults()
     params = params or TrackerParams.defaults()
     cfg = cfg.validate()
-    p = sequence.protocol(key, model, joints_gt, camera, joint_ids, config, params, runs)
+    p = sequence.protocol(key, model, joints_gt, camera, joint_ids, config, params, runs, noise_px)
     T = p.observations.mask.shape[0]
     obs, ctxs = observations_mod.pad_frames(p.observations, p.contexts)  # causal: the real frames are unchanged
     out = _batch(p.keys, model, p.initial_postures, obs, ctxs, config, params, cfg)

@@ -25,9 +25,12 @@ them is given:
 - files (`files`): a keypoint record and camera spec in, JSON and CSV out, the JSON read
   back (`read_json`);
 - the fit (`fit`): each frame's implied fit distance and the frames where the skeleton
-  has left the person (`keypoint_fit`).
+  has left the person (`keypoint_fit`);
+- the person (`person_offset`): the person's static posture offset estimated online from
+  the keypoints (`track(..., person=)`, off by default).
 """
 
+from aspace_jax.world import person_offset
 from aspace_jax.world.dynamics import (
     GLOBAL_KEYS,
     LAG_KEYS,
@@ -76,4 +79,5 @@ __all__ = [
     "initial_search",
     "WorldObservation",
     "WorldParams",
+    "person_offset",
 ]

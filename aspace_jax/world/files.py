@@ -33,10 +33,12 @@ def track_keypoints(
     height=None,
     min_confidence: float = 0.0,
     progress=None,
+    person=None,
 ) -> WorldResult:
     """`track` on a `keypoints.Keypoints` record seen by a `camera.CameraSpec`: pixels
     brought to square pixels (`camera.square_pixels`), keypoints under
-    ``min_confidence`` masked, confidences as the likelihood's weights."""
+    ``min_confidence`` masked, confidences as the likelihood's weights; person: a
+    `PersonConfig` to estimate the person's posture offset, or None."""
 
     if min_confidence > 0:
         kp = kp_mod.mask_low_confidence(kp, min_confidence)
@@ -53,6 +55,7 @@ def track_keypoints(
         wp,
         height=height,
         progress=progress,
+        person=person,
     )
 
 
@@ -65,7 +68,9 @@ def result_dict(res: WorldResult, frames=None) -> dict:
     """The JSON output of a world track: fps, joint_names, frames, joints (T,15,3) world
     metres, root (T,3), heading (T,) rad, log_likelihood and ess per frame (None for the
     initial search's frames), the body scale, its height and limb lengths, and the root's
-    spread per frame (``root_std_m``: [depth, across] m, null for the search's frames)."""
+    spread per frame (``root_std_m``: [depth, across] m, null for the search's frames),
+    and with the person's offset estimated its final mean (``person_offset``, 36
+    direction cosines: the 12 limbs' x, y, z in the body frame)."""
     T = res.joints.shape[0]
     frames = np.arange(T) if frames is None else np.asarray(frames)
     return {
@@ -84,6 +89,7 @@ def result_dict(res: WorldResult, frames=None) -> dict:
         "initial_frames": int(res.d),
         # per frame [along the camera's line of sight, across it]: a weak depth shows here
         "root_std_m": [json_floats(r) for r in res.root_std] if res.root_std is not None else None,
+        **({} if res.person is None else {"person_offset": np.round(np.asarray(res.person.mean), 6).tolist()}),
     }
 
 

@@ -28,8 +28,11 @@ from aspace_jax.core import body
 from aspace_jax.prior import frame_rate
 from aspace_jax.prior.action_model import ActionModel
 from aspace_jax.tracker import filter as filter_mod
+from aspace_jax.tracker import person as person_mod
 from aspace_jax.tracker import proposals, resampling
+from aspace_jax.tracker.person import PersonConfig, PersonState
 from aspace_jax.tracker.state import Context, TrackerConfig, TrackerParams
+from aspace_jax.world import person_offset
 from aspace_jax.world.dynamics import lag_frames, lagged_estimate, proposal, weighted_circular_mean
 from aspace_jax.world.geometry import body_height, posture_joints, world_joints
 from aspace_jax.world.keypoint_likelihood import REDUCTION, likelihood
@@ -48,7 +51,9 @@ class WorldResult(NamedTuple):
     `Search`; d: () frames taken by the initial search (their outputs come from it;
     log_lik, ess and rate NaN there); root_std: (T,2) the particles' spread (weighted
     standard deviation, m) of the pelvis ground position along the camera's horizontal
-    line of sight (depth) and across it (`root_spread`; NaN on the search's frames)."""
+    line of sight (depth) and across it (`root_spread`; NaN on the search's frames);
+    person: the final belief about the person's posture offset (`PersonState`: mean
+    (36,), covariance (36,36)) when it was estimated, else None."""
 
     joints: np.ndarray
     root: np.ndarray
@@ -63,6 +68,7 @@ class WorldResult(NamedTuple):
     search: Search
     d: int
     root_std: np.ndarray | None = None
+    person: PersonState | None = None
 
 
 class WorldTrack(NamedTuple):
@@ -75,7 +81,8 @@ class WorldTrack(NamedTuple):
     likewise); scale: () body scale; lengths: (12,) limb lengths (m); search: the
     `Search` (frames 0..d−1 come from it); root_cov: (T,2,2) the particles' weighted
     covariance of the pelvis ground position (x, z) about the estimate, m² (NaN on
-    frames 0..d−1)."""
+    frames 0..d−1); person: the final belief about the person's offset (`PersonState`)
+    when it was estimated, else None."""
 
     joints: jnp.ndarray
     root: jnp.ndarray
@@ -88,12 +95,14 @@ class WorldTrack(NamedTuple):
     lengths: jnp.ndarray
     search: Search
     root_cov: jnp.ndarray | None = None
+    person: PersonState | None = None
 
 
 class _Begin(NamedTuple):
     """The search and the filter's start: search; lengths (12,) and foot () of the body
     found; postures (d,b) the first d; initial: the particles' global pose (dict of
-    (N,…)); state: the filter's state before frame d."""
+    (N,…)); state: the filter's state before frame d; belief: the prior belief about the
+    person's offset (`person.init`), None when it is not estimated."""
 
     search: Search
     lengths: jnp.ndarray
@@ -101,6 +110,7 @@ class _Begin(NamedTuple):
     postures: jnp.ndarray
     initial: dict
     state: object
+    belief: PersonState | None = None
 
 
 def _check_model(model: ActionModel) -> None:
@@ -136,10 +146,11 @@ def _head(obs: WorldObservation, config, fps) -> WorldObservation:
     return jax.tree_util.tree_map(lambda a: a[:k], obs)
 
 
-def _begin(key, model, obs: WorldObservation, camera, params, height, config, wp, fps) -> _Begin:
+def _begin(key, model, obs: WorldObservation, camera, params, height, config, wp, fps, person=None) -> _Begin:
     """The initial search on the first frames (`_head`) and the filter's state before
-    frame d, its particles spread around the search's global pose (``init_*`` of wp).
-    model: at fps; config, wp, fps static; d = config.d."""
+    frame d, its particles spread around the search's global pose (``init_*`` of wp),
+    and the prior belief about the person's offset (person: a `PersonConfig`, or None
+    for none).  model: at fps; config, wp, fps, person static; d = config.d."""
     d, N = int(config.d), int(config.n_particles)
     dtype = model.mean.dtype
     lengths0 = jnp.asarray(model.lengths, dtype)
@@ -162,41 +173,56 @@ def _begin(key, model, obs: WorldObservation, camera, params, height, config, wp
     aux["ground"] = aux["ground"] + wp.init_pos_std * jax.random.normal(ks[0], (N, 2), dtype)
     aux["heading"] = aux["heading"] + wp.init_heading_std * jax.random.normal(ks[1], (N,), dtype)
     aux["speed"] = jnp.maximum(aux["speed"] + wp.init_speed_std * jax.random.normal(ks[2], (N,), dtype), 0.0)
-    return _Begin(search, lengths, foot, postures, initial, state._replace(aux=aux))
+    belief = None if person is None else person_mod.init(model, person)
+    return _Begin(search, lengths, foot, postures, initial, state._replace(aux=aux), belief)
 
 
-def _chunk(state, model, params, initial, obs, camera, lengths, foot_height, config, wp, fps):
-    """`lax.scan` of the world tracker's step over frames obs (leading axis K).  ->
-    (state, (estimate (K,b), joints (K,15,3), heading (K,), log_lik (K,), ess (K,),
-    rate (K,), the particles' weighted covariance of the pelvis ground position about
-    the estimate (K,2,2)))."""
-    trk = _tracker(model, params, initial, lengths, foot_height, config, wp, fps)
+def _chunk(carry, model, params, initial, obs, camera, lengths, foot_height, config, wp, fps, person=None):
+    """`lax.scan` of the world tracker's step over frames obs (leading axis K), from
+    carry = (the filter's state, the belief about the person's offset or None).  With
+    person (a `PersonConfig`) each frame is tracked with the model shifted by the
+    belief's mean (`person.with_offset`), which is then updated on the frame's
+    keypoints (`person_offset.update`).  -> (carry, (estimate (K,b), joints (K,15,3),
+    heading (K,), log_lik (K,), ess (K,), rate (K,), the particles' weighted covariance
+    of the pelvis ground position about the estimate (K,2,2)))."""
+    fixed = _tracker(model, params, initial, lengths, foot_height, config, wp, fps)
     ctx = Context(camera=camera, root=jnp.zeros(3, lengths.dtype), lengths=lengths)
 
     lag = lag_frames(wp, fps)
 
-    def step(st, o):
+    def step(carry, o):
+        st, belief = carry
+        shifted = model if belief is None else person_mod.with_offset(model, belief.mean)
+        trk = fixed if belief is None else _tracker(shifted, params, initial, lengths, foot_height, config, wp, fps)
         st, out = trk.step(st, o, ctx)
         w = resampling.normalise(st.log_weights)
+        # the filter's own estimate of frame t's global pose (unused, and left out of the
+        # program, with the lag and no person)
+        ground_t = jnp.sum(w[:, None] * st.aux["ground"], 0)
+        theta_t = weighted_circular_mean(w, st.aux["heading"])
+        if belief is not None:
+            # on the filter's own estimate of frame t, not the lagged readout
+            belief = person_offset.update(
+                belief, model.space, out.estimate, ground_t, theta_t, lengths, foot_height, o, camera, person
+            )
         if lag > 1:
             est, ground, theta = lagged_estimate(st, 0)  # frame t − L + 1
             cloud = st.aux["lag_ground"][:, 0]
         else:
-            est = out.estimate
-            ground = jnp.sum(w[:, None] * st.aux["ground"], 0)
-            theta = weighted_circular_mean(w, st.aux["heading"])
+            est, ground, theta = out.estimate, ground_t, theta_t
             cloud = st.aux["ground"]
         # the particles' spread about the estimate: how well the evidence pins the root
         dev = cloud - ground
         cov = jnp.einsum("n,ni,nj->ij", w, dev, dev)
-        J = world_joints(posture_joints(model.space, est, lengths), ground, theta, foot_height)
+        J = world_joints(posture_joints(shifted.space, est, lengths), ground, theta, foot_height)
         # a frame with no keypoint is no evidence: its log-likelihood (0) and ESS (N) would
         # flatter the fit statistics, so they are NaN, as on the search's frames
         seen = jnp.any((o.weight > 0) & jnp.all(jnp.isfinite(o.points2d), axis=-1))
         nan = jnp.asarray(jnp.nan, out.log_lik.dtype)
-        return st, (est, J, theta, jnp.where(seen, out.log_lik, nan), jnp.where(seen, out.ess, nan), out.rate, cov)
+        outs = (est, J, theta, jnp.where(seen, out.log_lik, nan), jnp.where(seen, out.ess, nan), out.rate, cov)
+        return (st, belief), outs
 
-    return jax.lax.scan(step, state, obs)
+    return jax.lax.scan(step, carry, obs)
 
 
 def _pad(obs: WorldObservation, k: int) -> WorldObservation:
@@ -220,9 +246,10 @@ def _unlag(out, lag: int, n: int):
     return est[k : k + n], J[k : k + n], theta[k : k + n], ll[:n], ess[:n], rate[:n], cov[k : k + n]
 
 
-def _assemble(model, begin: _Begin, out) -> WorldTrack:
+def _assemble(model, begin: _Begin, out, belief=None) -> WorldTrack:
     """Frames 0..d−1 from the search, the rest from the filter's outputs ``out``
-    (`_chunk`'s, T−d frames).  -> WorldTrack."""
+    (`_chunk`'s, T−d frames); belief: the final belief about the person's offset, or
+    None.  -> WorldTrack."""
     est, J, theta, ll, ess, rate, cov = out
     d = begin.postures.shape[0]
     dtype = begin.lengths.dtype
@@ -249,10 +276,11 @@ def _assemble(model, begin: _Begin, out) -> WorldTrack:
         lengths=begin.lengths,
         search=search,
         root_cov=jnp.concatenate([jnp.full((d, 2, 2), jnp.nan, dtype), cov]),
+        person=belief,
     )
 
 
-_STATIC = ("config", "wp", "fps")
+_STATIC = ("config", "wp", "fps", "person")
 _begin_jit = jax.jit(_begin, static_argnames=_STATIC)
 _chunk_jit = jax.jit(_chunk, static_argnames=_STATIC)
 
@@ -268,6 +296,7 @@ def track_arrays(
     params: TrackerParams | None = None,
     wp: WorldParams = WorldParams(),
     height=None,
+    person: PersonConfig | None = None,
 ) -> WorldTrack:
     """The whole world track as one traceable function: initial search, start and a
     `lax.scan` over every frame (`track` without its checks, chunks and NumPy).
@@ -277,7 +306,9 @@ def track_arrays(
     model: the action model at ``fps`` (`frame_rate.resample_rate`), of one action
     with lengths, concrete (closed over); fps, config (its d the model's), wp: static;
     params: traced or closed over (default `TrackerParams.defaults`); height: None
-    (static: the scale is searched) or the person's `body_height` (() m).  Bind the
+    (static: the scale is searched) or the person's `body_height` (() m); person
+    (static): a `PersonConfig` to estimate the person's posture offset online (the
+    model needs a person prior, `train --person`), None (default) for none.  Bind the
     keyword arguments with `functools.partial` to jit it, vmap it over keys, over
     observations (and cameras) of equal T, or both.  -> WorldTrack."""
     _check_model(model)
@@ -292,13 +323,25 @@ def track_arrays(
     cast = lambda tree: jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), tree)  # noqa: E731
     obs, cam = cast(observations), cast(camera)
     height = None if height is None else jnp.asarray(height, dtype)
-    begin = _begin(key, model, _head(obs, config, float(fps)), cam, params, height, config, wp, float(fps))
+    person = None if person is None else person.validate()
+    begin = _begin(key, model, _head(obs, config, float(fps)), cam, params, height, config, wp, float(fps), person)
     lag = lag_frames(wp, fps)
     tracked = _pad(jax.tree_util.tree_map(lambda a: a[d:], obs), lag - 1)
-    _, out = _chunk(
-        begin.state, model, params, begin.initial, tracked, cam, begin.lengths, begin.foot, config, wp, float(fps)
+    (_, belief), out = _chunk(
+        (begin.state, begin.belief),
+        model,
+        params,
+        begin.initial,
+        tracked,
+        cam,
+        begin.lengths,
+        begin.foot,
+        config,
+        wp,
+        float(fps),
+        person,
     )
-    return _assemble(model, begin, _unlag(out, lag, T - d))
+    return _assemble(model, begin, _unlag(out, lag, T - d), belief)
 
 
 def _checked_inputs(points2d, weight, height):
@@ -318,25 +361,37 @@ def _checked_inputs(points2d, weight, height):
     return pts, w
 
 
-def _chunked(begin: _Begin, model, params, tracked, cam, config, wp, fps, chunk_frames, progress):
+def _chunked(begin: _Begin, model, params, tracked, cam, config, wp, fps, chunk_frames, progress, person=None):
     """`_chunk_jit` over the frames tracked (leading axis K) from begin's state, in
     chunks of a fixed length (one compilation), the last one padded with empty frames
     (after the last real one, so they change nothing before it); progress(done, K)
-    after each.  -> `_chunk`'s outputs over the K frames."""
+    after each.  -> (`_chunk`'s outputs over the K frames, the final belief about the
+    person's offset or None)."""
     total = tracked.weight.shape[0]
     chunk = int(min(chunk_frames, total))
-    state, outs = begin.state, []
+    carry, outs = (begin.state, begin.belief), []
     for a in range(0, total, chunk):
         o = jax.tree_util.tree_map(lambda x: x[a : a + chunk], tracked)
         k = o.weight.shape[0]
         o = _pad(o, chunk - k)
-        state, out = _chunk_jit(
-            state, model, params, begin.initial, o, cam, begin.lengths, begin.foot, config=config, wp=wp, fps=fps
+        carry, out = _chunk_jit(
+            carry,
+            model,
+            params,
+            begin.initial,
+            o,
+            cam,
+            begin.lengths,
+            begin.foot,
+            config=config,
+            wp=wp,
+            fps=fps,
+            person=person,
         )
         outs.append(jax.tree_util.tree_map(lambda x: x[:k], out))
         if progress is not None:
             progress(a + k, total)
-    return tuple(jnp.concatenate(parts) for parts in zip(*outs))
+    return tuple(jnp.concatenate(parts) for parts in zip(*outs)), carry[1]
 
 
 def track(
@@ -352,6 +407,7 @@ def track(
     height=None,
     chunk_frames: int = 256,
     progress=None,
+    person: PersonConfig | None = None,
 ) -> WorldResult:
     """Track 2D keypoints with nothing but the camera: root, heading, body size, first
     postures estimated (`aspace_jax.world`).
@@ -364,7 +420,8 @@ def track(
     one rate); height: the person's
     `body_height` in metres, a prior of relative sd ``wp.height_sd`` (a warning when the
     keypoints fit best at the edge of its ±2 sd), or None to estimate it; chunk_frames: frames per jitted
-    call (progress(done, total) is called after each).  The same pieces as
+    call (progress(done, total) is called after each); person: a `PersonConfig` to
+    estimate the person's posture offset online (`track_arrays`), None for none.  The same pieces as
     `track_arrays`, whose result it equals for the same key, checked and in chunks.
     -> WorldResult (frames 0..d−1 from the initial search, the rest filtered).
     """
@@ -384,14 +441,15 @@ def track(
     cam = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), camera)
     obs = WorldObservation(jnp.asarray(pts, dtype), jnp.asarray(w, dtype))
     h = None if height is None else jnp.asarray(height, dtype)
-    begin = _begin_jit(key, m, _head(obs, config, fps), cam, params, h, config=config, wp=wp, fps=fps)
+    person = None if person is None else person.validate()
+    begin = _begin_jit(key, m, _head(obs, config, fps), cam, params, h, config=config, wp=wp, fps=fps, person=person)
     given = None if height is None else float(height) / float(body_height(np.asarray(m.lengths, float)))
     for note in edge_notes(jax.device_get(begin.search), camera, height is not None, given, float(wp.height_sd)):
         warnings.warn(f"start search: {note}", stacklevel=2)
     lag = lag_frames(wp, fps)
     tracked = _pad(jax.tree_util.tree_map(lambda x: x[d:], obs), lag - 1)
-    out = _chunked(begin, m, params, tracked, cam, config, wp, fps, chunk_frames, progress)
-    res = jax.device_get(_assemble(m, begin, _unlag(out, lag, T - d)))
+    out, belief = _chunked(begin, m, params, tracked, cam, config, wp, fps, chunk_frames, progress, person)
+    res = jax.device_get(_assemble(m, begin, _unlag(out, lag, T - d), belief))
     return WorldResult(
         joints=res.joints,
         root=res.root,
@@ -406,6 +464,7 @@ def track(
         search=begin.search,
         d=d,
         root_std=root_spread(res.root_cov, camera),
+        person=res.person,
     )
 
 

@@ -282,6 +282,31 @@ def test_leave_subject_out_trains_each_sequence_without_its_subject(data_root, m
 
 
 @pytest.mark.realdata
+def test_leave_subject_out_with_the_person_trains_offset_free_with_the_owners(data_root, monkeypatch):
+    """configs/keypoints_loso_person.toml: each fold's model trains at person.b_observed
+    with the training cycles' subjects named (the person prior), and a config that
+    estimates the person without leave_subject_out is refused (no subjects to learn the
+    prior from)."""
+    from aspace_jax.datasets import catalogued as datasets
+    from aspace_jax.prior import from_motions
+
+    cyc = datasets.action_cycles("walk", data_root, split=None, straight=True)
+    calls = []
+    monkeypatch.setattr(from_motions, "learn_from_motions", lambda train, **kw: calls.append((train, kw)) or (1, {}))
+    cfg = config.load(REPO / "configs" / "keypoints_loso_person.toml")
+    assert cfg.person.estimate and cfg.person.b_observed == 10
+    harness.left_out_models(cfg, ["35_01"], data_root)
+    ((train, kw),) = calls
+    assert kw["b"] == 10 and kw["person_shrinkage"] == 0.5
+    assert kw["subjects"] == [s for s in cyc.subject if s != "35"] and len(train) == len(kw["subjects"])
+    plain = config.override(cfg, data={"leave_subject_out": False})
+    with pytest.raises(ValueError, match="person.estimate"):
+        harness.run(plain, "/nonexistent", lambda n, label: None, data=data_root)
+    with pytest.raises(ValueError, match="person.ceiling"):
+        config.override(cfg, person={"ceiling": True})
+
+
+@pytest.mark.realdata
 def test_leave_subject_out_tracks_each_sequence_with_its_own_model(data_root, monkeypatch):
     """`run` under [data] leave_subject_out hands each sequence the model that left its
     subject out (and the one model of the split without it)."""

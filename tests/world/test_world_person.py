@@ -1,0 +1,201 @@
+"""The person's posture offset in keypoint tracking (`world.person_offset`, `world.track(...,
+person=)`): the extended Kalman step on world joints against a NumPy reference written
+here (the stick figure placed by heading, ground position and floor contact, a
+finite-difference Jacobian, confidences as noise weights), and tracking that recovers an
+offset put into a synthetic walker from its keypoints alone."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from aspace_jax import world
+from aspace_jax.core import body, camera
+from aspace_jax.datasets import synthetic
+from aspace_jax.io import keypoints
+from aspace_jax.prior import frame_rate, from_motions
+from aspace_jax.tracker import TrackerConfig, person
+
+# ----------------------------------------------------------------------------- NumPy reference
+
+
+def np_unit_limbs(psi):
+    u = psi.reshape(12, 3)
+    return u / np.linalg.norm(u, axis=1, keepdims=True)
+
+
+def np_body_joints(psi, lengths):
+    """The 15 joints about the pelvis (body frame), limbs of ``lengths``: hips and
+    shoulders centred on pelvis and neck, every other limb from its start joint."""
+    u = np_unit_limbs(psi) * lengths[:, None]
+    J = np.zeros((15, 3))
+    J[body.L_HIP], J[body.R_HIP] = -0.5 * u[0], 0.5 * u[0]
+    J[body.NECK] = u[1]
+    J[body.L_SHOULDER], J[body.R_SHOULDER] = J[body.NECK] - 0.5 * u[2], J[body.NECK] + 0.5 * u[2]
+    for limb, (_, a, b) in enumerate(body.LIMBS):
+        if limb >= 3:
+            J[b] = J[a] + u[limb]
+    return J
+
+
+def np_place(J, ground, theta, foot):
+    """Yaw by θ about +y (forward x′ along (cos θ, 0, −sin θ)), the lower heel ``foot``
+    above the floor, the pelvis over ``ground`` (x, z)."""
+    c, s = np.cos(theta), np.sin(theta)
+    R = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    W = J @ R.T
+    lift = foot - min(W[body.L_HEEL, 1], W[body.R_HEEL, 1])
+    return W + np.array([ground[0], lift, ground[1]])
+
+
+def np_project(R, t, f, c, X):
+    Xc = X @ R.T + t
+    return f * Xc[:, :2] / Xc[:, 2:3] + c
+
+
+def np_world_ekf(m, P, mean, U, est, ground, theta, lengths, foot, y, conf, cam, obs_std):
+    R, t, f, c = (np.asarray(a, float) for a in (cam.R, cam.t, cam.f, cam.c))
+
+    def joints(d):
+        return np_place(np_body_joints(mean + d + U @ est, lengths), ground, theta, foot)
+
+    def h(d):
+        return np_project(R, t, float(f), c, joints(d)).ravel()
+
+    eps = 1e-6
+    H = np.stack([(h(m + eps * e) - h(m - eps * e)) / (2 * eps) for e in np.eye(36)], axis=1)
+    s = (R @ joints(m)[body.PELVIS] + t)[2] / float(f)  # metres per pixel at the pelvis
+    rows = np.repeat(conf > 0, 2)
+    sw = np.sqrt(np.repeat(conf, 2))[rows]
+    H, r = H[rows] * s * sw[:, None], (y.ravel() - h(m))[rows] * s * sw
+    S = H @ P @ H.T + obs_std**2 * np.eye(len(r))
+    K = P @ H.T @ np.linalg.inv(S)
+    return m + K @ r, P - K @ H @ P
+
+
+# ----------------------------------------------------------------------------- the update
+
+
+@pytest.fixture(scope="module")
+def walkers():
+    return synthetic.walker(seed=3, n_subjects=3, n_cycles=3, trials_per_subject=2)
+
+
+@pytest.fixture(scope="module")
+def free_model(walkers):
+    """Offset-free model of subjects 0 and 1 (two trials each), with the person prior."""
+    train = walkers[:4]
+    return from_motions.learn_from_motions(train, b=5, d=10, subjects=[m.name.split("_")[1] for m in train])[0]
+
+
+def test_world_update_matches_a_numpy_extended_kalman_step(free_model):
+    model = free_model
+    rng = np.random.default_rng(5)
+    lengths = 1.05 * np.asarray(model.lengths)
+    ground, theta, foot = np.array([0.4, -0.2]), 0.7, 0.08
+    cam = camera.look_at(np.array([0.5, 1.2, 6.0]), np.array([0.4, 0.9, -0.2]), c=(640.0, 360.0))
+    est = rng.normal(scale=0.3, size=5) * np.sqrt(np.asarray(model.space.eigvals))
+    m0 = rng.normal(scale=0.02, size=36)
+    P0 = np.asarray(model.person_cov)
+    mean, U = np.asarray(model.space.mean), np.asarray(model.space.basis)
+    true_d = m0 + rng.normal(scale=0.05, size=36)
+    R, t, f, c = (np.asarray(a, float) for a in (cam.R, cam.t, cam.f, cam.c))
+    y = np_project(R, t, float(f), c, np_place(np_body_joints(mean + true_d + U @ est, lengths), ground, theta, foot))
+    conf = rng.uniform(0.3, 1.0, size=15)
+    conf[[4, 11]] = 0.0  # two keypoints missing
+    pts = np.where(conf[:, None] > 0, y, np.nan)
+    cfg = person.PersonConfig(obs_std=0.03)
+    update = jax.jit(world.person_offset.update, static_argnames="cfg")  # one compilation, not one per op
+    pose = tuple(jnp.asarray(a) for a in (est, ground, theta, lengths, foot))
+
+    def step(ps, points, weights):
+        return update(
+            ps, model.space, *pose, world.WorldObservation(jnp.asarray(points), jnp.asarray(weights)), cam, cfg=cfg
+        )
+
+    prior = person.PersonState(jnp.asarray(m0), jnp.asarray(P0))
+    got = step(prior, pts, conf)
+    want_m, want_P = np_world_ekf(m0, P0, mean, U, est, ground, theta, lengths, foot, y, conf, cam, 0.03)
+    np.testing.assert_allclose(np.asarray(got.mean), want_m, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(got.cov), want_P, atol=1e-6)
+    assert np.linalg.norm(want_m - true_d) < np.linalg.norm(m0 - true_d)  # it learnt something
+    # the confidences count: every present keypoint at confidence 1 is another step
+    ones = np.where(conf > 0, 1.0, 0.0)
+    want_1, _ = np_world_ekf(m0, P0, mean, U, est, ground, theta, lengths, foot, y, ones, cam, 0.03)
+    np.testing.assert_allclose(np.asarray(step(prior, pts, ones).mean), want_1, atol=1e-6)
+    assert np.max(np.abs(want_1 - want_m)) > 1e-4
+    # a frame without keypoints leaves the belief as it is
+    none = step(got, np.full((15, 2), np.nan), np.zeros(15))
+    np.testing.assert_array_equal(np.asarray(none.mean), np.asarray(got.mean))
+    np.testing.assert_allclose(np.asarray(none.cov), np.asarray(got.cov), atol=1e-15)
+
+
+# ----------------------------------------------------------------------------- tracking
+
+
+def _bent_walker(walkers):
+    """Subject 02 (not trained on) with its arms carried further out and forward, in a
+    world frame (its heel joint 0.08 m above the floor in stance)."""
+    gt = np.asarray(walkers[4].joints, float)
+    bend = np.zeros(36)
+    for limb in (8, 9, 10, 11):
+        bend[3 * limb : 3 * limb + 3] = [0.15, 0.0, 0.25 if limb % 2 else -0.25]
+    psi = np.asarray(body.directions(jnp.asarray(gt))) + bend
+    psi = (psi.reshape(-1, 12, 3) / np.linalg.norm(psi.reshape(-1, 12, 3), axis=-1, keepdims=True)).reshape(-1, 36)
+    lengths = np.asarray(body.limb_lengths(jnp.asarray(gt)))
+    J = np.stack([np_body_joints(p, lengths) for p in psi]) + gt[:, None, body.PELVIS]
+    return J - [0.0, J[:, [body.L_HEEL, body.R_HEEL], 1].min() - 0.08, 0.0]
+
+
+def test_keypoint_tracking_estimates_the_offset_causally(free_model, walkers):
+    """A lateral camera 6 m away, 30 fps keypoints with 2 px noise and 10 % dropped: the
+    belief learns from the keypoints (its covariance shrinks, its mean leaves the
+    prior's 0 and points the way of the true offset), the offset is in force (the joints
+    differ from the track without it), and the first filtered frame is tracked with the
+    prior's offset 0, so its log-likelihood is that of the track without the estimate.
+    Measured over keys 0-3 (NPFT, N = 200): cosine to the true offset 0.32-0.37, the
+    covariance's trace 0.30 of the prior's (from keypoints the offset is far less
+    identifiable than with the root given, `tracker.person`)."""
+    model = free_model
+    J = _bent_walker(walkers)
+    root = J[:, body.PELVIS]
+    centre = root.mean(0)
+    fwd = (root[-1] - root[0]) * [1, 0, 1]
+    side = np.cross(fwd / np.linalg.norm(fwd), [0, 1, 0])
+    cam = camera.look_at(centre * [1, 0, 1] + [0, 1.3, 0] + 6.0 * side, centre, c=(640.0, 360.0))
+    kp, _ = keypoints.project_sequence(jax.random.key(0), J, cam, 120.0, 30.0, noise_px=2.0, drop=0.1)
+    d = int(frame_rate.resample_rate(model, 30.0).d)
+    # the NPFT: the estimate does not depend on the proposal, and its program compiles faster
+    cfg = TrackerConfig.defaults("npft", n_particles=200, d=d, reduction=world.REDUCTION)
+    pc = person.PersonConfig(obs_std=0.05, prior_scale=3.0)
+    key = jax.random.key(1)
+    off = world.track(key, model, kp.points, kp.confidence, cam, 30.0, cfg)
+    on = world.track(key, model, kp.points, kp.confidence, cam, 30.0, cfg, person=pc)
+    assert off.person is None and on.person.mean.shape == (36,)
+    prior = person.init(model, pc)
+    assert np.trace(np.asarray(on.person.cov)) < 0.5 * float(np.trace(np.asarray(prior.cov)))
+    final, true = np.asarray(on.person.mean), person.oracle_offset(model, J)
+    assert final @ true / (np.linalg.norm(final) * np.linalg.norm(true)) > 0.25
+    assert on.log_lik[d] == off.log_lik[d] and on.log_lik[d + 1] != off.log_lik[d + 1]
+    assert np.max(np.abs(on.joints[-10:] - off.joints[-10:])) > 0.01
+    # the JSON carries the final offset when it was estimated
+    np.testing.assert_allclose(world.result_dict(on)["person_offset"], final, atol=1e-6)
+    assert "person_offset" not in world.result_dict(off)
+    with pytest.raises(ValueError, match="person prior"):
+        world.track(key, model._replace(person_cov=None), kp.points, kp.confidence, cam, 30.0, cfg, person=pc)
+
+
+def test_keypoint_cli_estimates_the_offset_only_when_asked(free_model):
+    """`track --keypoints --person`: only 'on' estimates (the LOSO from keypoints found
+    no gain), with --person-obs-std; 'on' with a model without the prior is refused."""
+    import types
+
+    from aspace_jax.cli import track_keypoints
+
+    args = lambda choice, std=None: types.SimpleNamespace(person=choice, person_obs_std=std)  # noqa: E731
+    assert track_keypoints.keypoint_person(args("auto"), free_model) is None
+    assert track_keypoints.keypoint_person(args("off"), free_model) is None
+    assert track_keypoints.keypoint_person(args("on"), free_model) == person.PersonConfig()
+    assert track_keypoints.keypoint_person(args("on", 0.1), free_model).obs_std == 0.1
+    with pytest.raises(ValueError, match="person prior"):
+        track_keypoints.keypoint_person(args("on"), free_model._replace(person_cov=None))
