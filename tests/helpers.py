@@ -103,7 +103,7 @@ def world_result(J, fps=30.0):
     import numpy as np
 
     from aspace_jax.core import body
-    from aspace_jax.world.pipeline import WorldResult
+    from aspace_jax.world.results import WorldResult
 
     T = len(J)
     nan = np.full(T, np.nan)

@@ -108,6 +108,12 @@ def add_args(p) -> None:
         help="the probability that the detector swapped a frame's left and right legs, as detectors do when "
         "the legs cross in a side view (default 0: none); the likelihood then weighs both labellings",
     )
+    g.add_argument(
+        "--proportions",
+        action="store_true",
+        help="estimate the person's limb proportions from the keypoints as the track goes (aspace_jax.world."
+        "proportions), not only their size; the JSON's lengths are then the estimate's",
+    )
     g.add_argument("-o", "--output", metavar="JSON", default=None, help="the 3D motion as JSON (required)")
     g.add_argument("--csv", metavar="CSV", default=None, help="also the joints as frame,joint,x,y,z CSV")
     g.add_argument("--bvh", metavar="BVH", default=None, help="also the 15-joint skeleton as BVH")
@@ -338,6 +344,7 @@ def track_with_progress(args, model, kp, spec, rates):
         min_confidence=args.min_confidence,
         progress=lambda done, total: bar.set(done + (T - total)),
         person=keypoint_person(args, model),
+        proportions=world.ProportionsConfig() if args.proportions else None,
     )
     bar.close()
     return res

@@ -312,10 +312,11 @@ class GaitConfig(ExperimentConfig):
 
 @dataclass(frozen=True)
 class KeypointsTracker(Tracker):
-    """[tracker] of the keypoint harness plus ``rates``, the keypoint tracker's playback
-    rates (`TrackerConfig.rates`; the ground-truth-root baseline keeps the one rate)."""
+    """[tracker] of the keypoint harness plus ``rates`` (`TrackerConfig.rates`; the GT-root baseline keeps 1)
+    and ``proportions``: estimate the limb proportions (`world.proportions`, its defaults)."""
 
     rates: tuple[float, ...] = toml_key((1.0,), min=0.1, nonempty=True)
+    proportions: bool = False
 
 
 @dataclass(frozen=True)

@@ -150,6 +150,7 @@ def run(cfg: config.KeypointsConfig, out_dir, progress, data=None) -> dict:
             "variants": list(cfg.tracker.variants),
             "b_filt": cfg.tracker.b_filt,
             "rates": list(cfg.tracker.rates),
+            "proportions": bool(cfg.tracker.proportions),
         },
         "timing": {"cells": timing, "timing_pass": cfg.eval.timing_pass},
     }

@@ -63,11 +63,24 @@ def read_inputs(out_dir, files: dict, stem: str, n_frames: int) -> tuple:
     return spec.camera, csv, coco
 
 
-def track_file(key, kp, *, model, camera, fps: float, config, params, person=None):
+def track_file(key, kp, *, model, camera, fps: float, config, params, person=None, proportions=None):
     """`world.track` of one keypoint file's points and confidences (person: a
-    `PersonConfig` or None).  -> `world.WorldResult`."""
+    `PersonConfig`, proportions: a `ProportionsConfig`, each or None).
+    -> `world.WorldResult`."""
 
-    return world.track(key, model, kp.points, kp.confidence, camera, fps, config, params, person=person)
+    return world.track(
+        key, model, kp.points, kp.confidence, camera, fps, config, params, person=person, proportions=proportions
+    )
+
+
+def unknowns(cfg: config.KeypointsConfig) -> dict:
+    """What of the person the keypoint tracker estimates besides the body's size: the
+    posture offset ([person] estimate) and the limb proportions ([tracker] proportions),
+    as `world.track`'s keywords."""
+    return {
+        "person": common.person_config(cfg) if cfg.person.estimate else None,
+        "proportions": world.ProportionsConfig() if cfg.tracker.proportions else None,
+    }
 
 
 def track_runs(track, keys, csv, timing_pass: bool, stem: str) -> tuple:
@@ -188,8 +201,9 @@ def track_cell(cfg: config.KeypointsConfig, model, seq: dict, view: str, variant
     turn, rate = turn_frames(th, fps, ev.turn_deg_s, ev.turn_smooth_s)
     th_path = smooth_heading(th, fps, ev.turn_smooth_s)
 
-    pc = common.person_config(cfg) if cfg.person.estimate else None
-    track = functools.partial(track_file, model=model, camera=camera, fps=fps, config=tconf, params=params, person=pc)
+    track = functools.partial(
+        track_file, model=model, camera=camera, fps=fps, config=tconf, params=params, **unknowns(cfg)
+    )
     keys = jax.random.split(k_track, int(ev.runs))
     results, first_s, second_s = track_runs(track, keys, csv, ev.timing_pass, stem)
     per_run = [scores(r, truth, th, turn, th_path) for r in results]

@@ -155,8 +155,9 @@ def update(
 
 
 def kalman_step(ps: PersonState, space, h, points2d, valid, metres_per_px, cfg: PersonConfig, point_weights=None):
-    """The extended Kalman step of `update` for any projection of the offset: h maps δ
-    (36,) to the 2D joints (15,2) of the frame's estimate; points2d (15,2) the
+    """The extended Kalman step of `update` for any projection of the offset (or of
+    another static unknown of k numbers, the belief then N(mean (k,), cov (k,k))): h
+    maps δ (36,) to the 2D joints (15,2) of the frame's estimate; points2d (15,2) the
     observations, valid (15,) which are observed, metres_per_px () the scale of pixels
     at the subject's depth; point_weights (15,) confidences in [0,1] or None (each
     observed point counts fully): a point of confidence c has its misfit's variance
@@ -164,7 +165,7 @@ def kalman_step(ps: PersonState, space, h, points2d, valid, metres_per_px, cfg: 
     dtype = ps.mean.dtype
     cov = ps.cov
     if cfg.drift_std > 0:
-        cov = cov + float(cfg.drift_std) ** 2 * jnp.eye(body.N_PARAMS, dtype=dtype)
+        cov = cov + float(cfg.drift_std) ** 2 * jnp.eye(cov.shape[0], dtype=dtype)
     flat = lambda d: h(d).reshape(-1)  # noqa: E731  (30,)
     y0, H = flat(ps.mean), jax.jacfwd(flat)(ps.mean)  # (30,), (30,36)
     if not cfg.in_span:

@@ -26,11 +26,13 @@ them is given:
   back (`read_json`);
 - the fit (`fit`): each frame's implied fit distance and the frames where the skeleton
   has left the person (`keypoint_fit`);
-- the person (`person_offset`): the person's static posture offset estimated online from
-  the keypoints (`track(..., person=)`, off by default).
+- the person (`person_offset`, `proportions`): the person's static posture offset and
+  limb proportions estimated online from the keypoints (`track(..., person=,
+  proportions=)`, both off by default);
+- the results (`results`): `WorldResult` (`track`) and `WorldTrack` (`track_arrays`).
 """
 
-from aspace_jax.world import person_offset
+from aspace_jax.world import person_offset, proportions
 from aspace_jax.world.dynamics import (
     GLOBAL_KEYS,
     LAG_KEYS,
@@ -43,7 +45,9 @@ from aspace_jax.world.files import json_floats, read_json, result_dict, track_ke
 from aspace_jax.world.fit import Fit, flagged_runs, keypoint_fit
 from aspace_jax.world.geometry import body_height, heading_matrix, world_joints
 from aspace_jax.world.keypoint_likelihood import REDUCTION, likelihood, weighted_log_lik
-from aspace_jax.world.pipeline import WorldResult, WorldTrack, track, track_arrays
+from aspace_jax.world.pipeline import track, track_arrays
+from aspace_jax.world.proportions import ProportionsConfig
+from aspace_jax.world.results import WorldResult, WorldTrack
 from aspace_jax.world.search import Search, edge_notes, hypotheses, initial_search
 from aspace_jax.world.state import WorldObservation, WorldParams
 
@@ -80,4 +84,6 @@ __all__ = [
     "WorldObservation",
     "WorldParams",
     "person_offset",
+    "proportions",
+    "ProportionsConfig",
 ]

@@ -17,7 +17,8 @@ from aspace_jax.io.mocap import Motion
 from aspace_jax.prior.action_model import ActionModel
 from aspace_jax.tracker.state import TrackerConfig, TrackerParams
 from aspace_jax.world.geometry import body_height
-from aspace_jax.world.pipeline import WorldResult, track
+from aspace_jax.world.pipeline import track
+from aspace_jax.world.results import WorldResult
 from aspace_jax.world.state import WorldParams
 
 
@@ -34,11 +35,13 @@ def track_keypoints(
     min_confidence: float = 0.0,
     progress=None,
     person=None,
+    proportions=None,
 ) -> WorldResult:
     """`track` on a `keypoints.Keypoints` record seen by a `camera.CameraSpec`: pixels
     brought to square pixels (`camera.square_pixels`), keypoints under
     ``min_confidence`` masked, confidences as the likelihood's weights; person: a
-    `PersonConfig` to estimate the person's posture offset, or None."""
+    `PersonConfig` to estimate the person's posture offset, proportions: a
+    `ProportionsConfig` to estimate the limb proportions, each or None."""
 
     if min_confidence > 0:
         kp = kp_mod.mask_low_confidence(kp, min_confidence)
@@ -56,6 +59,7 @@ def track_keypoints(
         height=height,
         progress=progress,
         person=person,
+        proportions=proportions,
     )
 
 

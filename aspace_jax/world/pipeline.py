@@ -33,69 +33,13 @@ from aspace_jax.tracker import proposals, resampling
 from aspace_jax.tracker.person import PersonConfig, PersonState
 from aspace_jax.tracker.state import Context, TrackerConfig, TrackerParams
 from aspace_jax.world import person_offset
+from aspace_jax.world import proportions as proportions_mod
 from aspace_jax.world.dynamics import lag_frames, lagged_estimate, proposal, weighted_circular_mean
 from aspace_jax.world.geometry import body_height, posture_joints, world_joints
 from aspace_jax.world.keypoint_likelihood import REDUCTION, likelihood
+from aspace_jax.world.results import WorldResult, WorldTrack
 from aspace_jax.world.search import Search, edge_notes, initial_search, search_length
 from aspace_jax.world.state import WorldObservation, WorldParams
-
-
-class WorldResult(NamedTuple):
-    """`track`'s output, every leading axis T the input frames.
-
-    joints: (T,15,3) world metres; root: (T,3) pelvis; heading: (T,) rad; estimate:
-    (T,b) aSpace posture; log_lik: (T,) log mean weight; ess: (T,) (both NaN on a
-    frame with no keypoint, which is no evidence); rate: (T,) the particles' weighted
-    mean playback rate (`TrackerConfig.rates`; 1 with the one rate); scale: () body
-    scale; lengths: (12,) limb lengths (m); fps: () the rate tracked at; search: the
-    `Search`; d: () frames taken by the initial search (their outputs come from it;
-    log_lik, ess and rate NaN there); root_std: (T,2) the particles' spread (weighted
-    standard deviation, m) of the pelvis ground position along the camera's horizontal
-    line of sight (depth) and across it (`root_spread`; NaN on the search's frames);
-    person: the final belief about the person's posture offset (`PersonState`: mean
-    (36,), covariance (36,36)) when it was estimated, else None."""
-
-    joints: np.ndarray
-    root: np.ndarray
-    heading: np.ndarray
-    estimate: np.ndarray
-    log_lik: np.ndarray
-    ess: np.ndarray
-    rate: np.ndarray
-    scale: float
-    lengths: np.ndarray
-    fps: float
-    search: Search
-    d: int
-    root_std: np.ndarray | None = None
-    person: PersonState | None = None
-
-
-class WorldTrack(NamedTuple):
-    """`track_arrays`'s output (arrays only, so it maps under jit / vmap), every leading
-    axis T the input frames (a vmap adds its own in front).
-
-    joints: (T,15,3) world metres; root: (T,3) pelvis; heading: (T,) rad; estimate:
-    (T,b) aSpace posture; log_lik: (T,) log mean weight (NaN on frames 0..d−1 and on
-    frames with no keypoint); ess: (T,) (NaN likewise); rate: (T,) the particles' weighted mean playback rate (NaN
-    likewise); scale: () body scale; lengths: (12,) limb lengths (m); search: the
-    `Search` (frames 0..d−1 come from it); root_cov: (T,2,2) the particles' weighted
-    covariance of the pelvis ground position (x, z) about the estimate, m² (NaN on
-    frames 0..d−1); person: the final belief about the person's offset (`PersonState`)
-    when it was estimated, else None."""
-
-    joints: jnp.ndarray
-    root: jnp.ndarray
-    heading: jnp.ndarray
-    estimate: jnp.ndarray
-    log_lik: jnp.ndarray
-    ess: jnp.ndarray
-    rate: jnp.ndarray
-    scale: jnp.ndarray
-    lengths: jnp.ndarray
-    search: Search
-    root_cov: jnp.ndarray | None = None
-    person: PersonState | None = None
 
 
 class _Begin(NamedTuple):
@@ -111,6 +55,7 @@ class _Begin(NamedTuple):
     initial: dict
     state: object
     belief: PersonState | None = None
+    props: PersonState | None = None
 
 
 def _check_model(model: ActionModel) -> None:
@@ -146,11 +91,14 @@ def _head(obs: WorldObservation, config, fps) -> WorldObservation:
     return jax.tree_util.tree_map(lambda a: a[:k], obs)
 
 
-def _begin(key, model, obs: WorldObservation, camera, params, height, config, wp, fps, person=None) -> _Begin:
+def _begin(
+    key, model, obs: WorldObservation, camera, params, height, config, wp, fps, person=None, proportions=None
+) -> _Begin:
     """The initial search on the first frames (`_head`) and the filter's state before
     frame d, its particles spread around the search's global pose (``init_*`` of wp),
-    and the prior belief about the person's offset (person: a `PersonConfig`, or None
-    for none).  model: at fps; config, wp, fps, person static; d = config.d."""
+    and the prior beliefs about the person's offset (person: a `PersonConfig`, or None
+    for none) and limb proportions (proportions: a `ProportionsConfig` or None).  model:
+    at fps; config, wp, fps, person, proportions static; d = config.d."""
     d, N = int(config.d), int(config.n_particles)
     dtype = model.mean.dtype
     lengths0 = jnp.asarray(model.lengths, dtype)
@@ -174,15 +122,20 @@ def _begin(key, model, obs: WorldObservation, camera, params, height, config, wp
     aux["heading"] = aux["heading"] + wp.init_heading_std * jax.random.normal(ks[1], (N,), dtype)
     aux["speed"] = jnp.maximum(aux["speed"] + wp.init_speed_std * jax.random.normal(ks[2], (N,), dtype), 0.0)
     belief = None if person is None else person_mod.init(model, person)
-    return _Begin(search, lengths, foot, postures, initial, state._replace(aux=aux), belief)
+    props = None if proportions is None else proportions_mod.init(proportions, dtype)
+    return _Begin(search, lengths, foot, postures, initial, state._replace(aux=aux), belief, props)
 
 
-def _chunk(carry, model, params, initial, obs, camera, lengths, foot_height, config, wp, fps, person=None):
+def _chunk(
+    carry, model, params, initial, obs, camera, lengths, foot_height, config, wp, fps, person=None, proportions=None
+):
     """`lax.scan` of the world tracker's step over frames obs (leading axis K), from
-    carry = (the filter's state, the belief about the person's offset or None).  With
-    person (a `PersonConfig`) each frame is tracked with the model shifted by the
-    belief's mean (`person.with_offset`), which is then updated on the frame's
-    keypoints (`person_offset.update`).  -> (carry, (estimate (K,b), joints (K,15,3),
+    carry = (the filter's state, the beliefs about the person's offset and proportions,
+    each None when not estimated).  With person (a `PersonConfig`) each frame is tracked
+    with the model shifted by the belief's mean (`person.with_offset`), which is then
+    updated on the frame's keypoints (`person_offset.update`); with proportions (a
+    `ProportionsConfig`) likewise with the limb lengths of that belief's mean
+    (`proportions.update`; ``lengths`` are the search's L₀).  -> (carry, (estimate (K,b), joints (K,15,3),
     heading (K,), log_lik (K,), ess (K,), rate (K,), the particles' weighted covariance
     of the pelvis ground position about the estimate (K,2,2)))."""
     fixed = _tracker(model, params, initial, lengths, foot_height, config, wp, fps)
@@ -191,9 +144,11 @@ def _chunk(carry, model, params, initial, obs, camera, lengths, foot_height, con
     lag = lag_frames(wp, fps)
 
     def step(carry, o):
-        st, belief = carry
+        st, belief, props = carry
         shifted = model if belief is None else person_mod.with_offset(model, belief.mean)
-        trk = fixed if belief is None else _tracker(shifted, params, initial, lengths, foot_height, config, wp, fps)
+        L = lengths if props is None else proportions_mod.lengths(lengths, props.mean, proportions)
+        same = belief is None and props is None
+        trk = fixed if same else _tracker(shifted, params, initial, L, foot_height, config, wp, fps)
         st, out = trk.step(st, o, ctx)
         w = resampling.normalise(st.log_weights)
         # the filter's own estimate of frame t's global pose (unused, and left out of the
@@ -203,7 +158,11 @@ def _chunk(carry, model, params, initial, obs, camera, lengths, foot_height, con
         if belief is not None:
             # on the filter's own estimate of frame t, not the lagged readout
             belief = person_offset.update(
-                belief, model.space, out.estimate, ground_t, theta_t, lengths, foot_height, o, camera, person
+                belief, model.space, out.estimate, ground_t, theta_t, L, foot_height, o, camera, person
+            )
+        if props is not None:
+            props = proportions_mod.update(
+                props, shifted.space, out.estimate, ground_t, theta_t, lengths, foot_height, o, camera, proportions
             )
         if lag > 1:
             est, ground, theta = lagged_estimate(st, 0)  # frame t − L + 1
@@ -214,13 +173,13 @@ def _chunk(carry, model, params, initial, obs, camera, lengths, foot_height, con
         # the particles' spread about the estimate: how well the evidence pins the root
         dev = cloud - ground
         cov = jnp.einsum("n,ni,nj->ij", w, dev, dev)
-        J = world_joints(posture_joints(shifted.space, est, lengths), ground, theta, foot_height)
+        J = world_joints(posture_joints(shifted.space, est, L), ground, theta, foot_height)
         # a frame with no keypoint is no evidence: its log-likelihood (0) and ESS (N) would
         # flatter the fit statistics, so they are NaN, as on the search's frames
         seen = jnp.any((o.weight > 0) & jnp.all(jnp.isfinite(o.points2d), axis=-1))
         nan = jnp.asarray(jnp.nan, out.log_lik.dtype)
         outs = (est, J, theta, jnp.where(seen, out.log_lik, nan), jnp.where(seen, out.ess, nan), out.rate, cov)
-        return (st, belief), outs
+        return (st, belief, props), outs
 
     return jax.lax.scan(step, carry, obs)
 
@@ -246,10 +205,11 @@ def _unlag(out, lag: int, n: int):
     return est[k : k + n], J[k : k + n], theta[k : k + n], ll[:n], ess[:n], rate[:n], cov[k : k + n]
 
 
-def _assemble(model, begin: _Begin, out, belief=None) -> WorldTrack:
+def _assemble(model, begin: _Begin, out, belief=None, props=None, proportions=None) -> WorldTrack:
     """Frames 0..d−1 from the search, the rest from the filter's outputs ``out``
-    (`_chunk`'s, T−d frames); belief: the final belief about the person's offset, or
-    None.  -> WorldTrack."""
+    (`_chunk`'s, T−d frames); belief, props: the final beliefs about the person's
+    offset and proportions, or None; proportions: the `ProportionsConfig` of props.
+    -> WorldTrack."""
     est, J, theta, ll, ess, rate, cov = out
     d = begin.postures.shape[0]
     dtype = begin.lengths.dtype
@@ -273,14 +233,15 @@ def _assemble(model, begin: _Begin, out, belief=None) -> WorldTrack:
         ess=jnp.concatenate([nan, ess]),
         rate=jnp.concatenate([nan, jnp.asarray(rate, dtype)]),
         scale=search.scale,
-        lengths=begin.lengths,
+        lengths=begin.lengths if props is None else proportions_mod.lengths(begin.lengths, props.mean, proportions),
         search=search,
         root_cov=jnp.concatenate([jnp.full((d, 2, 2), jnp.nan, dtype), cov]),
         person=belief,
+        proportions=props,
     )
 
 
-_STATIC = ("config", "wp", "fps", "person")
+_STATIC = ("config", "wp", "fps", "person", "proportions")
 _begin_jit = jax.jit(_begin, static_argnames=_STATIC)
 _chunk_jit = jax.jit(_chunk, static_argnames=_STATIC)
 
@@ -297,6 +258,7 @@ def track_arrays(
     wp: WorldParams = WorldParams(),
     height=None,
     person: PersonConfig | None = None,
+    proportions: proportions_mod.ProportionsConfig | None = None,
 ) -> WorldTrack:
     """The whole world track as one traceable function: initial search, start and a
     `lax.scan` over every frame (`track` without its checks, chunks and NumPy).
@@ -308,7 +270,9 @@ def track_arrays(
     params: traced or closed over (default `TrackerParams.defaults`); height: None
     (static: the scale is searched) or the person's `body_height` (() m); person
     (static): a `PersonConfig` to estimate the person's posture offset online (the
-    model needs a person prior, `train --person`), None (default) for none.  Bind the
+    model needs a person prior, `train --person`), None (default) for none;
+    proportions (static): a `ProportionsConfig` to estimate the limb proportions online
+    (`aspace_jax.world.proportions`), None (default) for none.  Bind the
     keyword arguments with `functools.partial` to jit it, vmap it over keys, over
     observations (and cameras) of equal T, or both.  -> WorldTrack."""
     _check_model(model)
@@ -324,11 +288,14 @@ def track_arrays(
     obs, cam = cast(observations), cast(camera)
     height = None if height is None else jnp.asarray(height, dtype)
     person = None if person is None else person.validate()
-    begin = _begin(key, model, _head(obs, config, float(fps)), cam, params, height, config, wp, float(fps), person)
+    proportions = None if proportions is None else proportions.validate()
+    begin = _begin(
+        key, model, _head(obs, config, float(fps)), cam, params, height, config, wp, float(fps), person, proportions
+    )
     lag = lag_frames(wp, fps)
     tracked = _pad(jax.tree_util.tree_map(lambda a: a[d:], obs), lag - 1)
-    (_, belief), out = _chunk(
-        (begin.state, begin.belief),
+    (_, belief, props), out = _chunk(
+        (begin.state, begin.belief, begin.props),
         model,
         params,
         begin.initial,
@@ -340,8 +307,9 @@ def track_arrays(
         wp,
         float(fps),
         person,
+        proportions,
     )
-    return _assemble(model, begin, _unlag(out, lag, T - d), belief)
+    return _assemble(model, begin, _unlag(out, lag, T - d), belief, props, proportions)
 
 
 def _checked_inputs(points2d, weight, height):
@@ -361,15 +329,17 @@ def _checked_inputs(points2d, weight, height):
     return pts, w
 
 
-def _chunked(begin: _Begin, model, params, tracked, cam, config, wp, fps, chunk_frames, progress, person=None):
+def _chunked(
+    begin: _Begin, model, params, tracked, cam, config, wp, fps, chunk_frames, progress, person=None, proportions=None
+):
     """`_chunk_jit` over the frames tracked (leading axis K) from begin's state, in
     chunks of a fixed length (one compilation), the last one padded with empty frames
     (after the last real one, so they change nothing before it); progress(done, K)
-    after each.  -> (`_chunk`'s outputs over the K frames, the final belief about the
-    person's offset or None)."""
+    after each.  -> (`_chunk`'s outputs over the K frames, the final beliefs about the
+    person's offset and proportions, each None when not estimated)."""
     total = tracked.weight.shape[0]
     chunk = int(min(chunk_frames, total))
-    carry, outs = (begin.state, begin.belief), []
+    carry, outs = (begin.state, begin.belief, begin.props), []
     for a in range(0, total, chunk):
         o = jax.tree_util.tree_map(lambda x: x[a : a + chunk], tracked)
         k = o.weight.shape[0]
@@ -387,11 +357,12 @@ def _chunked(begin: _Begin, model, params, tracked, cam, config, wp, fps, chunk_
             wp=wp,
             fps=fps,
             person=person,
+            proportions=proportions,
         )
         outs.append(jax.tree_util.tree_map(lambda x: x[:k], out))
         if progress is not None:
             progress(a + k, total)
-    return tuple(jnp.concatenate(parts) for parts in zip(*outs)), carry[1]
+    return tuple(jnp.concatenate(parts) for parts in zip(*outs)), carry[1:]
 
 
 def track(
@@ -408,6 +379,7 @@ def track(
     chunk_frames: int = 256,
     progress=None,
     person: PersonConfig | None = None,
+    proportions: proportions_mod.ProportionsConfig | None = None,
 ) -> WorldResult:
     """Track 2D keypoints with nothing but the camera: root, heading, body size, first
     postures estimated (`aspace_jax.world`).
@@ -421,7 +393,9 @@ def track(
     `body_height` in metres, a prior of relative sd ``wp.height_sd`` (a warning when the
     keypoints fit best at the edge of its ±2 sd), or None to estimate it; chunk_frames: frames per jitted
     call (progress(done, total) is called after each); person: a `PersonConfig` to
-    estimate the person's posture offset online (`track_arrays`), None for none.  The same pieces as
+    estimate the person's posture offset online (`track_arrays`), None for none;
+    proportions: a `ProportionsConfig` to estimate the limb proportions online, None
+    for none.  The same pieces as
     `track_arrays`, whose result it equals for the same key, checked and in chunks.
     -> WorldResult (frames 0..d−1 from the initial search, the rest filtered).
     """
@@ -442,14 +416,34 @@ def track(
     obs = WorldObservation(jnp.asarray(pts, dtype), jnp.asarray(w, dtype))
     h = None if height is None else jnp.asarray(height, dtype)
     person = None if person is None else person.validate()
-    begin = _begin_jit(key, m, _head(obs, config, fps), cam, params, h, config=config, wp=wp, fps=fps, person=person)
+    proportions = None if proportions is None else proportions.validate()
+    begin = _begin_jit(
+        key,
+        m,
+        _head(obs, config, fps),
+        cam,
+        params,
+        h,
+        config=config,
+        wp=wp,
+        fps=fps,
+        person=person,
+        proportions=proportions,
+    )
     given = None if height is None else float(height) / float(body_height(np.asarray(m.lengths, float)))
     for note in edge_notes(jax.device_get(begin.search), camera, height is not None, given, float(wp.height_sd)):
         warnings.warn(f"start search: {note}", stacklevel=2)
     lag = lag_frames(wp, fps)
     tracked = _pad(jax.tree_util.tree_map(lambda x: x[d:], obs), lag - 1)
-    out, belief = _chunked(begin, m, params, tracked, cam, config, wp, fps, chunk_frames, progress, person)
-    res = jax.device_get(_assemble(m, begin, _unlag(out, lag, T - d), belief))
+    out, (belief, props) = _chunked(
+        begin, m, params, tracked, cam, config, wp, fps, chunk_frames, progress, person, proportions
+    )
+    res = jax.device_get(_assemble(m, begin, _unlag(out, lag, T - d), belief, props, proportions))
+    return _result(res, fps, begin.search, d, camera)
+
+
+def _result(res: WorldTrack, fps: float, search: Search, d: int, camera) -> WorldResult:
+    """`track`'s output from the assembled track ``res`` (NumPy)."""
     return WorldResult(
         joints=res.joints,
         root=res.root,
@@ -461,10 +455,11 @@ def track(
         scale=float(res.scale),
         lengths=res.lengths,
         fps=fps,
-        search=begin.search,
+        search=search,
         d=d,
         root_std=root_spread(res.root_cov, camera),
         person=res.person,
+        proportions=res.proportions,
     )
 
 

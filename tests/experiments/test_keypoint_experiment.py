@@ -144,6 +144,7 @@ def test_a_cell_tracks_at_the_configs_rates_and_its_baseline_at_one(tmp_path, mo
     def stub(name, config_arg):
         def call(*a, **k):
             seen[name] = (a[config_arg].reduction, a[config_arg].rates)
+            seen[f"{name} keywords"] = k
             raise _Reached(name)
 
         return call
@@ -165,7 +166,19 @@ def test_a_cell_tracks_at_the_configs_rates_and_its_baseline_at_one(tmp_path, mo
     spec, _ = scene.view_camera("lateral", J[:, body.PELVIS], cfg.camera)
     with pytest.raises(_Reached, match="base"):
         cell.gt_root_baseline(None, m30, J[::4], spec.camera, "lateral", cfg, tconf, params, "pft")
-    assert seen == {"world": ("mean", (0.8, 1.0, 1.25)), "base": ("sum", (1.0,))}
+    assert seen["world"] == ("mean", (0.8, 1.0, 1.25)) and seen["base"] == ("sum", (1.0,))
+    assert seen["world keywords"]["proportions"] is None and seen["world keywords"]["person"] is None
+    # [tracker] proportions = true reaches the keypoint tracker as the library's defaults
+    with pytest.raises(_Reached, match="world"):
+        cell.track_cell(
+            config.override(cfg, tracker={"proportions": True}),
+            model,
+            {"name": "w", "trial": "w", "frames": (0, len(J)), "joints": J},
+            "lateral",
+            "pft",
+            tmp_path,
+        )
+    assert seen["world keywords"]["proportions"] == world.ProportionsConfig()
 
 
 @pytest.mark.realdata

@@ -53,17 +53,17 @@ def np_project(R, t, f, c, X):
     return f * Xc[:, :2] / Xc[:, 2:3] + c
 
 
-def np_world_ekf(m, P, mean, U, est, ground, theta, lengths, foot, y, conf, cam, obs_std):
+def np_ekf(m, P, joints, y, conf, cam, obs_std):
+    """The extended Kalman step of a static unknown x (k,) whose world joints are
+    joints(x) (15,3): finite-difference Jacobian, metres per pixel at the pelvis,
+    confidences as noise weights (a point of confidence c: variance obs_std² / c)."""
     R, t, f, c = (np.asarray(a, float) for a in (cam.R, cam.t, cam.f, cam.c))
 
-    def joints(d):
-        return np_place(np_body_joints(mean + d + U @ est, lengths), ground, theta, foot)
-
-    def h(d):
-        return np_project(R, t, float(f), c, joints(d)).ravel()
+    def h(x):
+        return np_project(R, t, float(f), c, joints(x)).ravel()
 
     eps = 1e-6
-    H = np.stack([(h(m + eps * e) - h(m - eps * e)) / (2 * eps) for e in np.eye(36)], axis=1)
+    H = np.stack([(h(m + eps * e) - h(m - eps * e)) / (2 * eps) for e in np.eye(len(m))], axis=1)
     s = (R @ joints(m)[body.PELVIS] + t)[2] / float(f)  # metres per pixel at the pelvis
     rows = np.repeat(conf > 0, 2)
     sw = np.sqrt(np.repeat(conf, 2))[rows]
@@ -71,6 +71,15 @@ def np_world_ekf(m, P, mean, U, est, ground, theta, lengths, foot, y, conf, cam,
     S = H @ P @ H.T + obs_std**2 * np.eye(len(r))
     K = P @ H.T @ np.linalg.inv(S)
     return m + K @ r, P - K @ H @ P
+
+
+def np_world_ekf(m, P, mean, U, est, ground, theta, lengths, foot, y, conf, cam, obs_std):
+    """The offset δ's step: joints of ψ = mean + δ + U est placed in the world."""
+
+    def joints(d):
+        return np_place(np_body_joints(mean + d + U @ est, lengths), ground, theta, foot)
+
+    return np_ekf(m, P, joints, y, conf, cam, obs_std)
 
 
 # ----------------------------------------------------------------------------- the update
@@ -147,6 +156,18 @@ def _bent_walker(walkers):
     return J - [0.0, J[:, [body.L_HEEL, body.R_HEEL], 1].min() - 0.08, 0.0]
 
 
+def _side_scene(J):
+    """A camera 6 m to the side of the path's middle, 1.3 m high; 30 fps keypoints of J
+    (120 fps) with 2 px noise and 10 % dropped.  -> (camera, keypoints, truth at 30 fps)."""
+    root = J[:, body.PELVIS]
+    centre = root.mean(0)
+    fwd = (root[-1] - root[0]) * [1, 0, 1]
+    side = np.cross(fwd / np.linalg.norm(fwd), [0, 1, 0])
+    cam = camera.look_at(centre * [1, 0, 1] + [0, 1.3, 0] + 6.0 * side, centre, c=(640.0, 360.0))
+    kp, truth = keypoints.project_sequence(jax.random.key(0), J, cam, 120.0, 30.0, noise_px=2.0, drop=0.1)
+    return cam, kp, truth
+
+
 def test_keypoint_tracking_estimates_the_offset_causally(free_model, walkers):
     """A lateral camera 6 m away, 30 fps keypoints with 2 px noise and 10 % dropped: the
     belief learns from the keypoints (its covariance shrinks, its mean leaves the
@@ -158,12 +179,7 @@ def test_keypoint_tracking_estimates_the_offset_causally(free_model, walkers):
     identifiable than with the root given, `tracker.person`)."""
     model = free_model
     J = _bent_walker(walkers)
-    root = J[:, body.PELVIS]
-    centre = root.mean(0)
-    fwd = (root[-1] - root[0]) * [1, 0, 1]
-    side = np.cross(fwd / np.linalg.norm(fwd), [0, 1, 0])
-    cam = camera.look_at(centre * [1, 0, 1] + [0, 1.3, 0] + 6.0 * side, centre, c=(640.0, 360.0))
-    kp, _ = keypoints.project_sequence(jax.random.key(0), J, cam, 120.0, 30.0, noise_px=2.0, drop=0.1)
+    cam, kp, _ = _side_scene(J)
     d = int(frame_rate.resample_rate(model, 30.0).d)
     # the NPFT: the estimate does not depend on the proposal, and its program compiles faster
     cfg = TrackerConfig.defaults("npft", n_particles=200, d=d, reduction=world.REDUCTION)
@@ -199,3 +215,103 @@ def test_keypoint_cli_estimates_the_offset_only_when_asked(free_model):
     assert track_keypoints.keypoint_person(args("on", 0.1), free_model).obs_std == 0.1
     with pytest.raises(ValueError, match="person prior"):
         track_keypoints.keypoint_person(args("on"), free_model._replace(person_cov=None))
+
+
+# ----------------------------------------------------------------------------- proportions
+
+
+def test_proportions_update_matches_a_numpy_extended_kalman_step(free_model):
+    """`world.proportions.update`: the log ratios ρ of the limb lengths L₀ · exp(ρ), left
+    and right tied (8 unknowns) or not (12), against the NumPy step."""
+    model = free_model
+    rng = np.random.default_rng(6)
+    base = 1.02 * np.asarray(model.lengths)
+    ground, theta, foot = np.array([-0.3, 0.5]), -0.4, 0.08
+    cam = camera.look_at(np.array([6.0, 1.1, 0.5]), np.array([-0.3, 0.9, 0.5]), c=(640.0, 360.0))
+    est = rng.normal(scale=0.3, size=5) * np.sqrt(np.asarray(model.space.eigvals))
+    mean, U = np.asarray(model.space.mean), np.asarray(model.space.basis)
+    psi = mean + U @ est
+    conf = rng.uniform(0.3, 1.0, size=15)
+    conf[7] = 0.0
+    for symmetric in (True, False):
+        cfg = world.ProportionsConfig(sd=0.1, obs_std=0.03, symmetric=symmetric)
+        tie = np.asarray(world.proportions.SYMMETRIC) if symmetric else np.arange(12)
+        k = world.proportions.n_ratios(cfg)
+        assert k == (8 if symmetric else 12)
+        true_rho = rng.normal(scale=0.08, size=k)
+        joints = lambda r: np_place(np_body_joints(psi, base * np.exp(r[tie])), ground, theta, foot)  # noqa: E731
+        R, t, f, c = (np.asarray(a, float) for a in (cam.R, cam.t, cam.f, cam.c))
+        y = np_project(R, t, float(f), c, joints(true_rho))
+        prior = world.proportions.init(cfg)
+        np.testing.assert_allclose(np.asarray(prior.cov), 0.01 * np.eye(k), rtol=1e-12)
+        got = jax.jit(world.proportions.update, static_argnames="cfg")(
+            prior,
+            model.space,
+            *(jnp.asarray(a) for a in (est, ground, theta, base, foot)),
+            world.WorldObservation(jnp.asarray(np.where(conf[:, None] > 0, y, np.nan)), jnp.asarray(conf)),
+            cam,
+            cfg=cfg,
+        )
+        want_m, want_P = np_ekf(np.zeros(k), 0.01 * np.eye(k), joints, y, conf, cam, 0.03)
+        np.testing.assert_allclose(np.asarray(got.mean), want_m, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(got.cov), want_P, atol=1e-6)
+        assert np.linalg.norm(want_m - true_rho) < np.linalg.norm(true_rho)  # one frame: nearer, not there
+        np.testing.assert_allclose(
+            np.asarray(world.proportions.lengths(jnp.asarray(base), jnp.asarray(true_rho), cfg)),
+            base * np.exp(true_rho[tie]),
+            rtol=1e-12,
+        )
+    with pytest.raises(ValueError, match="sd"):
+        world.ProportionsConfig(sd=0.0).validate()
+
+
+def test_keypoint_tracking_learns_the_proportions_of_a_short_legged_walker(free_model, walkers):
+    """Subject 02 of the synthetic walkers with its torso 10 % longer and its thighs and
+    shins 8 % shorter, from the side: with the proportions estimated the root-relative
+    error falls against the track with the model's proportions at the person's scale,
+    and the limb lengths come nearer the truth's.  Measured over keys 0-2 (NPFT, N =
+    200): error 52.2-53.0 → 30.9-33.6 mm, limb lengths 5.9 % → 4.0-4.4 % off on
+    average (the neck and shoulders, which the image barely measures, stay off)."""
+    model = free_model
+    gt = np.asarray(walkers[4].joints, float)
+    psi = np.asarray(body.directions(jnp.asarray(gt)))
+    L = np.asarray(body.limb_lengths(jnp.asarray(gt))) * [1, 1.1, 1, 1, 0.92, 0.92, 0.92, 0.92, 1, 1, 1, 1]
+    J = np.stack([np_body_joints(p, L) for p in psi]) + gt[:, None, body.PELVIS]
+    J = J - [0.0, J[:, [body.L_HEEL, body.R_HEEL], 1].min() - 0.08, 0.0]
+    cam, kp, truth = _side_scene(J)
+    d = int(frame_rate.resample_rate(model, 30.0).d)
+    cfg = TrackerConfig.defaults("npft", n_particles=200, d=d, reduction=world.REDUCTION)
+    key = jax.random.key(1)
+    off = world.track(key, model, kp.points, kp.confidence, cam, 30.0, cfg)
+    on = world.track(key, model, kp.points, kp.confidence, cam, 30.0, cfg, proportions=world.ProportionsConfig())
+
+    def rel_mm(res):
+        return 1000 * np.mean(np.linalg.norm((res.joints - res.root[:, None]) - (truth - truth[:, :1]), axis=-1))
+
+    def limb_err(res):
+        return np.mean(np.abs(np.asarray(res.lengths) / L - 1))
+
+    assert off.proportions is None and on.proportions.mean.shape == (8,)
+    assert limb_err(on) < limb_err(off), (limb_err(on), limb_err(off))
+    assert rel_mm(on) < 0.75 * rel_mm(off), (rel_mm(on), rel_mm(off))
+    assert on.log_lik[d] == off.log_lik[d]  # causal: the first frame with the search's body
+
+
+def test_keypoint_cli_passes_proportions_and_person_to_the_tracker(free_model, monkeypatch):
+    """`track --keypoints --proportions --person on` hands world.track_keypoints a
+    `ProportionsConfig` and a `PersonConfig`; without the flags, neither."""
+    import types
+
+    from aspace_jax import cli
+    from aspace_jax.cli import track_keypoints
+
+    seen = []
+    monkeypatch.setattr(world, "track_keypoints", lambda *a, **kw: seen.append(kw))
+    kp = types.SimpleNamespace(points=np.zeros((20, 15, 2)), confidence=np.ones((20, 15)))
+    base = ["track", "--model", "m.npz", "--keypoints", "k.csv", "-o", "o.json", "--fps", "30"]
+    for extra, props, pers in (([], None, None), (["--proportions", "--person", "on"], True, True)):
+        args = cli.parse(cli.build_parser(), base + extra)
+        track_keypoints.track_with_progress(args, free_model, kp, None, (1.0,))
+        kw = seen.pop()
+        assert (kw["proportions"] == world.ProportionsConfig()) if props else kw["proportions"] is None
+        assert (kw["person"] == person.PersonConfig()) if pers else kw["person"] is None
