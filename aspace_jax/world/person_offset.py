@@ -21,6 +21,18 @@ from aspace_jax.world.keypoint_likelihood import keypoint_weights
 from aspace_jax.world.state import WorldObservation
 
 
+def keypoint_step(ps: PersonState, space, joints_of, obs: WorldObservation, camera, cfg: PersonConfig) -> PersonState:
+    """The extended Kalman step (`person.kalman_step`) of a static unknown x of the
+    person on one frame's keypoints: joints_of maps x (k,) to the frame's world joints
+    (15,3); obs (15,2) pixels and (15,) confidences (each keypoint's weight, 0 where
+    missing); camera the calibrated `Camera`; metres per pixel at the pelvis of
+    joints_of(belief mean); space and cfg as `kalman_step`'s.  -> PersonState."""
+    w = keypoint_weights(obs)
+    s = camera_mod.metres_per_pixel(camera, joints_of(ps.mean)[body.PELVIS])
+    h = lambda x: camera_mod.project(camera, joints_of(x))  # noqa: E731
+    return person_mod.kalman_step(ps, space, h, obs.points2d, w > 0, s, cfg, point_weights=w)
+
+
 def update(
     ps: PersonState,
     space,
@@ -33,22 +45,15 @@ def update(
     camera,
     cfg: PersonConfig = PersonConfig(),
 ) -> PersonState:
-    """One step of the offset belief on frame t's keypoints.  space: the model's
-    offset-free aSpace (the offset δ is added to its mean); estimate (b,) the filter's
-    estimate at t; ground (2,) and heading () its global pose; lengths (12,) the body's
-    limb lengths (m); foot_height () m; obs (15,2) pixels and (15,) confidences.  A
-    frame without keypoints leaves the belief as it is (up to the drift).
-    -> PersonState."""
+    """One step of the offset belief on frame t's keypoints (`keypoint_step`).  space:
+    the model's offset-free aSpace (the offset δ is added to its mean, `person.with_offset`);
+    estimate (b,) the filter's estimate at t; ground (2,) and heading () its global pose;
+    lengths (12,) the body's limb lengths (m); foot_height () m; obs (15,2) pixels and
+    (15,) confidences; camera: the calibrated `Camera`; cfg: the `PersonConfig`.  A frame
+    without keypoints leaves the belief as it is (up to the drift).  -> PersonState."""
 
-    def h(delta):
+    def joints_of(delta):
         shifted = space._replace(mean=space.mean + delta)
-        return camera_mod.project(
-            camera, world_joints(posture_joints(shifted, estimate, lengths), ground, heading, foot_height)
-        )
+        return world_joints(posture_joints(shifted, estimate, lengths), ground, heading, foot_height)
 
-    pelvis = world_joints(
-        posture_joints(space._replace(mean=space.mean + ps.mean), estimate, lengths), ground, heading, foot_height
-    )[body.PELVIS]
-    w = keypoint_weights(obs)
-    s = camera_mod.metres_per_pixel(camera, pelvis)
-    return person_mod.kalman_step(ps, space, h, obs.points2d, w > 0, s, cfg, point_weights=w)
+    return keypoint_step(ps, space, joints_of, obs, camera, cfg)

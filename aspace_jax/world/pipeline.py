@@ -45,8 +45,9 @@ from aspace_jax.world.state import WorldObservation, WorldParams
 class _Begin(NamedTuple):
     """The search and the filter's start: search; lengths (12,) and foot () of the body
     found; postures (d,b) the first d; initial: the particles' global pose (dict of
-    (N,…)); state: the filter's state before frame d; belief: the prior belief about the
-    person's offset (`person.init`), None when it is not estimated."""
+    (N,…)); state: the filter's state before frame d; belief, props: the prior beliefs
+    about the person's offset (`person.init`) and limb proportions (`proportions.init`),
+    each None when it is not estimated."""
 
     search: Search
     lengths: jnp.ndarray
@@ -135,9 +136,11 @@ def _chunk(
     with the model shifted by the belief's mean (`person.with_offset`), which is then
     updated on the frame's keypoints (`person_offset.update`); with proportions (a
     `ProportionsConfig`) likewise with the limb lengths of that belief's mean
-    (`proportions.update`; ``lengths`` are the search's L₀).  -> (carry, (estimate (K,b), joints (K,15,3),
-    heading (K,), log_lik (K,), ess (K,), rate (K,), the particles' weighted covariance
-    of the pelvis ground position about the estimate (K,2,2)))."""
+    (`proportions.update`; ``lengths`` are the search's L₀).  The lagged readout of frame
+    t − L + 1 places its posture with the beliefs in force at frame t (the latest).
+    -> (carry, (estimate (K,b), joints (K,15,3), heading (K,), log_lik (K,), ess (K,),
+    rate (K,), the particles' weighted covariance of the pelvis ground position about the
+    estimate (K,2,2)))."""
     fixed = _tracker(model, params, initial, lengths, foot_height, config, wp, fps)
     ctx = Context(camera=camera, root=jnp.zeros(3, lengths.dtype), lengths=lengths)
 
@@ -152,7 +155,7 @@ def _chunk(
         st, out = trk.step(st, o, ctx)
         w = resampling.normalise(st.log_weights)
         # the filter's own estimate of frame t's global pose (unused, and left out of the
-        # program, with the lag and no person)
+        # program, with the lag and neither estimate)
         ground_t = jnp.sum(w[:, None] * st.aux["ground"], 0)
         theta_t = weighted_circular_mean(w, st.aux["heading"])
         if belief is not None:

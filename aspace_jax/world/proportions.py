@@ -29,10 +29,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from aspace_jax.core import body
-from aspace_jax.core import camera as camera_mod
 from aspace_jax.tracker import person as person_mod
+from aspace_jax.world import person_offset
 from aspace_jax.world.geometry import posture_joints, world_joints
-from aspace_jax.world.keypoint_likelihood import keypoint_weights
 from aspace_jax.world.state import WorldObservation
 
 #: the ratio of each limb (`body.LIMB_NAMES`) with left and right tied: hip, torso,
@@ -91,23 +90,20 @@ def update(
     camera,
     cfg: ProportionsConfig = ProportionsConfig(),
 ) -> person_mod.PersonState:
-    """One step of the belief about ρ on frame t's keypoints.  space: the aSpace the
-    frame was tracked in (offset included); estimate (b,) the filter's estimate at t;
-    ground (2,), heading () its global pose; base_lengths (12,) L₀ (m); foot_height ();
-    obs (15,2) pixels and (15,) confidences.  -> the updated belief."""
+    """One step of the belief about ρ on frame t's keypoints (`person_offset.keypoint_step`),
+    its mean then held within ± bound · sd.  space: the aSpace the frame was tracked in
+    (offset included); estimate (b,) the filter's estimate at t; ground (2,), heading ()
+    its global pose; base_lengths (12,) L₀ (m); foot_height (); obs (15,2) pixels and
+    (15,) confidences; camera: the calibrated `Camera`; cfg: the `ProportionsConfig`.
+    -> the updated belief."""
 
-    def h(rho):
-        L = lengths(base_lengths, rho, cfg)
-        return camera_mod.project(
-            camera, world_joints(posture_joints(space, estimate, L), ground, heading, foot_height)
+    def joints_of(rho):
+        return world_joints(
+            posture_joints(space, estimate, lengths(base_lengths, rho, cfg)), ground, heading, foot_height
         )
 
-    L = lengths(base_lengths, ps.mean, cfg)
-    pelvis = world_joints(posture_joints(space, estimate, L), ground, heading, foot_height)[body.PELVIS]
-    w = keypoint_weights(obs)
-    s = camera_mod.metres_per_pixel(camera, pelvis)
     step_cfg = person_mod.PersonConfig(obs_std=float(cfg.obs_std))
-    new = person_mod.kalman_step(ps, space, h, obs.points2d, w > 0, s, step_cfg, point_weights=w)
+    new = person_offset.keypoint_step(ps, space, joints_of, obs, camera, step_cfg)
     # the linearised step trusts correlated frames as if independent: a limb the view
     # barely measures (the shoulders from the side) can run off with misfit that is not
     # its length, so the mean stays within the prior's plausible range

@@ -27,7 +27,8 @@ class WorldResult(NamedTuple):
     person: the final belief about the person's posture offset (`PersonState`: mean
     (36,), covariance (36,36)) when it was estimated, else None; proportions: the final
     belief about the log limb-length ratios (`proportions`) when they were estimated
-    (``lengths`` are then those of its mean), else None."""
+    (``lengths`` are then those of its final mean, while frames 0..d−1 keep the search's
+    body), else None."""
 
     joints: np.ndarray
     root: np.ndarray

@@ -235,7 +235,9 @@ def test_proportions_update_matches_a_numpy_extended_kalman_step(free_model):
     conf[7] = 0.0
     for symmetric in (True, False):
         cfg = world.ProportionsConfig(sd=0.1, obs_std=0.03, symmetric=symmetric)
-        tie = np.asarray(world.proportions.SYMMETRIC) if symmetric else np.arange(12)
+        # left and right limbs of one name share a ratio, in the order the names come
+        names = [n.split("_", 1)[-1] for n in body.LIMB_NAMES]
+        tie = np.asarray([list(dict.fromkeys(names)).index(n) for n in names]) if symmetric else np.arange(12)
         k = world.proportions.n_ratios(cfg)
         assert k == (8 if symmetric else 12)
         true_rho = rng.normal(scale=0.08, size=k)
