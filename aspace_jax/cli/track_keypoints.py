@@ -3,6 +3,7 @@ ground truth (`aspace_jax.world`)."""
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -110,9 +111,11 @@ def add_args(p) -> None:
     )
     g.add_argument(
         "--proportions",
-        action="store_true",
+        action=argparse.BooleanOptionalAction,
+        default=True,
         help="estimate the person's limb proportions from the keypoints as the track goes (aspace_jax.world."
-        "proportions), not only their size; the JSON's lengths are then the estimate's",
+        "proportions), not only their size; the JSON's lengths are then the estimate's (default on; "
+        "--no-proportions keeps the model's proportions at the searched size)",
     )
     g.add_argument("-o", "--output", metavar="JSON", default=None, help="the 3D motion as JSON (required)")
     g.add_argument("--csv", metavar="CSV", default=None, help="also the joints as frame,joint,x,y,z CSV")
@@ -372,9 +375,11 @@ def write_outputs(args, res, kp, spec, rates, fit) -> None:
     if args.csv:
         world.write_csv(args.csv, res, kp.frames)
     if args.bvh:
-        # the tracked limbs have the subject's fixed lengths (forward kinematics): rigid, so
-        # no joint but the root gets position channels for float32 rounding of its length
-        write_bvh(args.bvh, res.joints, args.fps, rigid=True)
+        # with the model's proportions the tracked limbs keep one length each (forward
+        # kinematics): rigid, so no joint but the root gets position channels for float32
+        # rounding of its length; estimated proportions change the lengths as the belief
+        # moves, which the stretching limbs' position channels carry
+        write_bvh(args.bvh, res.joints, args.fps, rigid=res.proportions is None)
     if args.plot:
         plots_world.keypoint_figure(res, kp, spec, args.plot)
     if args.animate:

@@ -313,10 +313,10 @@ class GaitConfig(ExperimentConfig):
 @dataclass(frozen=True)
 class KeypointsTracker(Tracker):
     """[tracker] of the keypoint harness plus ``rates`` (`TrackerConfig.rates`; the GT-root baseline keeps 1)
-    and ``proportions``: estimate the limb proportions (`world.proportions`, its defaults)."""
+    and ``proportions``: estimate the limb proportions (`world.proportions`, its defaults; false: the model's)."""
 
     rates: tuple[float, ...] = toml_key((1.0,), min=0.1, nonempty=True)
-    proportions: bool = False
+    proportions: bool = True
 
 
 @dataclass(frozen=True)

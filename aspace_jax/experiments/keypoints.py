@@ -245,8 +245,9 @@ def markdown(results: dict) -> str:
     first = rows[0]
     return "\n".join(
         [
-            f"Tracking from 2D keypoint files in the world (`world.track`: root, heading, body size and first postures "
-            f"estimated; no ground truth given), {'/'.join(v.upper() for v in variants)}, N = {trk['particles']}, "
+            f"Tracking from 2D keypoint files in the world (`world.track`: root, heading, body size, "
+            f"{'limb proportions ' if trk.get('proportions') else ''}and first postures estimated; no ground truth "
+            f"given), {'/'.join(v.upper() for v in variants)}, N = {trk['particles']}, "
             f"{ev['runs']} runs per cell (mean ± run std).  Inputs: CMU motion capture projected at {ev['fps']:g} fps "
             f"(from {ev['fps_in']:g}), {ev['noise_px']:g} px noise, {100 * ev['drop']:g} % of keypoints "
             f"dropped, written as CSV and COCO JSON with the camera TOML (`inputs/`); f = {cam['f_px']:g} px, "

@@ -28,7 +28,7 @@ them is given:
   has left the person (`keypoint_fit`);
 - the person (`person_offset`, `proportions`): the person's static posture offset and
   limb proportions estimated online from the keypoints (`track(..., person=,
-  proportions=)`, both off by default);
+  proportions=)`: the proportions by default, the offset when asked);
 - the results (`results`): `WorldResult` (`track`) and `WorldTrack` (`track_arrays`).
 """
 

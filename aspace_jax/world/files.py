@@ -18,6 +18,7 @@ from aspace_jax.prior.action_model import ActionModel
 from aspace_jax.tracker.state import TrackerConfig, TrackerParams
 from aspace_jax.world.geometry import body_height
 from aspace_jax.world.pipeline import track
+from aspace_jax.world.proportions import ProportionsConfig
 from aspace_jax.world.results import WorldResult
 from aspace_jax.world.state import WorldParams
 
@@ -35,13 +36,14 @@ def track_keypoints(
     min_confidence: float = 0.0,
     progress=None,
     person=None,
-    proportions=None,
+    proportions=ProportionsConfig(),
 ) -> WorldResult:
     """`track` on a `keypoints.Keypoints` record seen by a `camera.CameraSpec`: pixels
     brought to square pixels (`camera.square_pixels`), keypoints under
     ``min_confidence`` masked, confidences as the likelihood's weights; person: a
-    `PersonConfig` to estimate the person's posture offset, proportions: a
-    `ProportionsConfig` to estimate the limb proportions, each or None."""
+    `PersonConfig` to estimate the person's posture offset (default None: none),
+    proportions: the `ProportionsConfig` of the limb proportions (default its defaults;
+    None: the model's), as `track`."""
 
     if min_confidence > 0:
         kp = kp_mod.mask_low_confidence(kp, min_confidence)

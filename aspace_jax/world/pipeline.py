@@ -261,7 +261,7 @@ def track_arrays(
     wp: WorldParams = WorldParams(),
     height=None,
     person: PersonConfig | None = None,
-    proportions: proportions_mod.ProportionsConfig | None = None,
+    proportions: proportions_mod.ProportionsConfig | None = proportions_mod.ProportionsConfig(),
 ) -> WorldTrack:
     """The whole world track as one traceable function: initial search, start and a
     `lax.scan` over every frame (`track` without its checks, chunks and NumPy).
@@ -274,8 +274,9 @@ def track_arrays(
     (static: the scale is searched) or the person's `body_height` (() m); person
     (static): a `PersonConfig` to estimate the person's posture offset online (the
     model needs a person prior, `train --person`), None (default) for none;
-    proportions (static): a `ProportionsConfig` to estimate the limb proportions online
-    (`aspace_jax.world.proportions`), None (default) for none.  Bind the
+    proportions (static): the `ProportionsConfig` of the limb proportions estimated
+    online (`aspace_jax.world.proportions`; default its defaults), None for the model's
+    proportions at the searched scale.  Bind the
     keyword arguments with `functools.partial` to jit it, vmap it over keys, over
     observations (and cameras) of equal T, or both.  -> WorldTrack."""
     _check_model(model)
@@ -382,7 +383,7 @@ def track(
     chunk_frames: int = 256,
     progress=None,
     person: PersonConfig | None = None,
-    proportions: proportions_mod.ProportionsConfig | None = None,
+    proportions: proportions_mod.ProportionsConfig | None = proportions_mod.ProportionsConfig(),
 ) -> WorldResult:
     """Track 2D keypoints with nothing but the camera: root, heading, body size, first
     postures estimated (`aspace_jax.world`).
@@ -397,8 +398,9 @@ def track(
     keypoints fit best at the edge of its ±2 sd), or None to estimate it; chunk_frames: frames per jitted
     call (progress(done, total) is called after each); person: a `PersonConfig` to
     estimate the person's posture offset online (`track_arrays`), None for none;
-    proportions: a `ProportionsConfig` to estimate the limb proportions online, None
-    for none.  The same pieces as
+    proportions: the `ProportionsConfig` of the limb proportions estimated online
+    (default its defaults), None for the model's proportions at the searched scale.
+    The same pieces as
     `track_arrays`, whose result it equals for the same key, checked and in chunks.
     -> WorldResult (frames 0..d−1 from the initial search, the rest filtered).
     """

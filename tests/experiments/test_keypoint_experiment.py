@@ -167,18 +167,20 @@ def test_a_cell_tracks_at_the_configs_rates_and_its_baseline_at_one(tmp_path, mo
     with pytest.raises(_Reached, match="base"):
         cell.gt_root_baseline(None, m30, J[::4], spec.camera, "lateral", cfg, tconf, params, "pft")
     assert seen["world"] == ("mean", (0.8, 1.0, 1.25)) and seen["base"] == ("sum", (1.0,))
-    assert seen["world keywords"]["proportions"] is None and seen["world keywords"]["person"] is None
-    # [tracker] proportions = true reaches the keypoint tracker as the library's defaults
+    # the proportions estimated by default, as the library's defaults; no person offset
+    assert seen["world keywords"]["proportions"] == world.ProportionsConfig()
+    assert seen["world keywords"]["person"] is None
+    # [tracker] proportions = false reaches the keypoint tracker as None: the model's
     with pytest.raises(_Reached, match="world"):
         cell.track_cell(
-            config.override(cfg, tracker={"proportions": True}),
+            config.override(cfg, tracker={"proportions": False}),
             model,
             {"name": "w", "trial": "w", "frames": (0, len(J)), "joints": J},
             "lateral",
             "pft",
             tmp_path,
         )
-    assert seen["world keywords"]["proportions"] == world.ProportionsConfig()
+    assert seen["world keywords"]["proportions"] is None
 
 
 @pytest.mark.realdata

@@ -225,9 +225,10 @@ def fast_walker(walk_model):
 
 def test_tracks_a_held_out_walker_with_nothing_but_the_camera(walk_model, fast_walker):
     """`track`'s own likelihood (the mean over the keypoints), N = 200, the filter in
-    chunks (the last one padded).  Measured over keys 0-2: 28-31 mm relative joint
-    error, 207-215 mm pelvis error, 2.1-2.4° heading error, scale 0.046 off, the pelvis
-    error 8 % of the frozen root's."""
+    chunks (the last one padded), the limb proportions estimated (the default).
+    Measured over keys 0-2: 27-29 mm relative joint error, 160-269 mm pelvis error,
+    2.1-3.2° heading error, scale 0.046 off, the pelvis error 6-10 % of the frozen
+    root's (with the model's proportions: 28-31 mm, 207-215 mm, 2.1-2.4°, 8 %)."""
     model, J = walk_model
     cam, kp, truth = _scene(J)
     cfg = _world_config(fast_walker["d"])
@@ -256,7 +257,7 @@ def test_tracks_a_held_out_walker_with_nothing_but_the_camera(walk_model, fast_w
     # the synthetic walker's lowest heel moves up and down by ~0.1 m (it is not grounded
     # as a real walker is), which the floor contact cannot follow: real walks do far
     # better (the keypoints experiment), this bounds a broken depth or scale
-    assert pelvis < 250.0, pelvis
+    assert pelvis < 300.0, pelvis
     assert head_err.mean() < 10.0, head_err.mean()
     assert abs(res.scale - scale_true) < 0.08
     # the particles' spread of the root: none on the search's frames, then finite and
@@ -502,9 +503,10 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, fast_walker, tmp_path, capsys
     assert rows[0] == "frame,joint,x,y,z" and len(rows) == 1 + 15 * len(truth)
     back = mocap.load_world(tmp_path / "out.bvh").joints
     assert np.abs(back - joints).max() < 1e-3
-    # the root alone has position channels (the tracked limbs are rigid), so a reader
-    # taking them in place of the OFFSETs reads the same joints
-    assert (tmp_path / "out.bvh").read_text().count("CHANNELS 6") == 1
+    # the estimated proportions (the default) change the limbs' lengths as the belief
+    # moves: besides the root, the joints ending a limb that stretches have position
+    # channels, and a reader taking them in place of the OFFSETs reads the same joints
+    assert (tmp_path / "out.bvh").read_text().count("CHANNELS 6") > 1
     assert np.abs(bvh_ref.joints15(tmp_path / "out.bvh", scale=0.0254 / 0.45) - joints).max() < 1e-3
     assert "start search" not in cap.err  # the right camera: the search ends inside its ranges
     # frames with no keypoint are no evidence: null log-likelihood and ESS, left out of
@@ -700,7 +702,9 @@ def test_playback_rates_follow_a_faster_walker(walk_model, fast_walker):
         out[rates] = (res.rate[d:], 1000 * np.linalg.norm(rel(res.joints) - rel(truth), axis=-1).mean())
     one, several = out[(1.0,)], out[(0.8, 1.0, 1.25)]
     np.testing.assert_array_equal(one[0], 1.0)
-    # measured over keys 0-2: a mean rate of 1.20-1.21 with the three
+    # measured over keys 0-2: a mean rate of 1.19-1.20 with the three
     assert several[0].mean() > 1.1, several[0].mean()
-    # measured over keys 0-2: 101-113 mm at the one rate, 39-44 mm with the three
+    # measured over keys 0-2: 104-106 mm at the one rate, 46-78 mm with the three (key
+    # 0: the proportions took up misfit of the postures; with the model's proportions
+    # 101-110 and 35-43 mm)
     assert several[1] < 0.6 * one[1], (several[1], one[1])

@@ -185,8 +185,9 @@ def test_keypoint_tracking_estimates_the_offset_causally(free_model, walkers):
     cfg = TrackerConfig.defaults("npft", n_particles=200, d=d, reduction=world.REDUCTION)
     pc = person.PersonConfig(obs_std=0.05, prior_scale=3.0)
     key = jax.random.key(1)
-    off = world.track(key, model, kp.points, kp.confidence, cam, 30.0, cfg)
-    on = world.track(key, model, kp.points, kp.confidence, cam, 30.0, cfg, person=pc)
+    # the model's proportions in both, so the offset is all that differs
+    off = world.track(key, model, kp.points, kp.confidence, cam, 30.0, cfg, proportions=None)
+    on = world.track(key, model, kp.points, kp.confidence, cam, 30.0, cfg, person=pc, proportions=None)
     assert off.person is None and on.person.mean.shape == (36,)
     prior = person.init(model, pc)
     assert np.trace(np.asarray(on.person.cov)) < 0.5 * float(np.trace(np.asarray(prior.cov)))
@@ -284,8 +285,8 @@ def test_keypoint_tracking_learns_the_proportions_of_a_short_legged_walker(free_
     d = int(frame_rate.resample_rate(model, 30.0).d)
     cfg = TrackerConfig.defaults("npft", n_particles=200, d=d, reduction=world.REDUCTION)
     key = jax.random.key(1)
-    off = world.track(key, model, kp.points, kp.confidence, cam, 30.0, cfg)
-    on = world.track(key, model, kp.points, kp.confidence, cam, 30.0, cfg, proportions=world.ProportionsConfig())
+    off = world.track(key, model, kp.points, kp.confidence, cam, 30.0, cfg, proportions=None)
+    on = world.track(key, model, kp.points, kp.confidence, cam, 30.0, cfg)  # the default
 
     def rel_mm(res):
         return 1000 * np.mean(np.linalg.norm((res.joints - res.root[:, None]) - (truth - truth[:, :1]), axis=-1))
@@ -300,8 +301,8 @@ def test_keypoint_tracking_learns_the_proportions_of_a_short_legged_walker(free_
 
 
 def test_keypoint_cli_passes_proportions_and_person_to_the_tracker(free_model, monkeypatch):
-    """`track --keypoints --proportions --person on` hands world.track_keypoints a
-    `ProportionsConfig` and a `PersonConfig`; without the flags, neither."""
+    """`track --keypoints` hands world.track_keypoints a `ProportionsConfig` (the
+    default; --no-proportions: None) and with --person on a `PersonConfig`."""
     import types
 
     from aspace_jax import cli
@@ -311,7 +312,8 @@ def test_keypoint_cli_passes_proportions_and_person_to_the_tracker(free_model, m
     monkeypatch.setattr(world, "track_keypoints", lambda *a, **kw: seen.append(kw))
     kp = types.SimpleNamespace(points=np.zeros((20, 15, 2)), confidence=np.ones((20, 15)))
     base = ["track", "--model", "m.npz", "--keypoints", "k.csv", "-o", "o.json", "--fps", "30"]
-    for extra, props, pers in (([], None, None), (["--proportions", "--person", "on"], True, True)):
+    cases = (([], True, None), (["--no-proportions"], None, None), (["--proportions", "--person", "on"], True, True))
+    for extra, props, pers in cases:
         args = cli.parse(cli.build_parser(), base + extra)
         track_keypoints.track_with_progress(args, free_model, kp, None, (1.0,))
         kw = seen.pop()
