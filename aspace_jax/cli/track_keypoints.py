@@ -366,6 +366,7 @@ def write_outputs(args, res, kp, spec, rates, fit) -> None:
         # the camera tracked with, the default one included: 'view' reprojects with it
         "camera_used": camera_mod.spec_table(spec),
         "leg_swap": args.leg_swap,
+        "proportions": bool(args.proportions),
         "tracker": args.tracker,
         "particles": args.particles,
         "seed": args.seed,

@@ -23,8 +23,9 @@ straight cycles (`left_out_models`: people never trained on):
    "<sequence>/<view>", so a cell's inputs do not depend on which other cells run.
 3. **Tracking**: the files are read back (`keypoints.read`, `camera.load_toml`) and the
    CSV tracked with `world.track` (model resampled to eval.fps, N = tracker.particles,
-   no height given, playback rates tracker.rates), eval.runs runs with keys split
-   from the cell's key.
+   no height given, playback rates tracker.rates, the limb proportions estimated unless
+   tracker.proportions is false, the person's offset with [person] estimate), eval.runs
+   runs with keys split from the cell's key.
 4. **Scores** against the truth resampled to eval.fps (what `project_sequence` returns),
    every frame (the first d from the initial search included): root-relative MPJPE
    (pelvis aligned, mean over all 15 joints, mm); mean pelvis position error (3D, mm);

@@ -63,9 +63,9 @@ def read_inputs(out_dir, files: dict, stem: str, n_frames: int) -> tuple:
     return spec.camera, csv, coco
 
 
-def track_file(key, kp, *, model, camera, fps: float, config, params, person=None, proportions=None):
+def track_file(key, kp, *, model, camera, fps: float, config, params, person, proportions):
     """`world.track` of one keypoint file's points and confidences (person: a
-    `PersonConfig`, proportions: a `ProportionsConfig`, each or None).
+    `PersonConfig`, proportions: a `ProportionsConfig`, each or None: `unknowns`).
     -> `world.WorldResult`."""
 
     return world.track(

@@ -1,13 +1,14 @@
-"""Tracking in the world without ground truth: root, heading and body size estimated
-from 2D keypoints and a calibrated camera.
+"""Tracking in the world without ground truth: root, heading, body size and limb
+proportions estimated from 2D keypoints and a calibrated camera.
 
 The thesis's experiment (`tracker.track_sequence`) takes the root position, the
 heading, the limb lengths and the first d postures from the ground truth; here none of
 them is given:
 
 - the world (`geometry`): metres, Y up, the floor y = 0, the camera calibrated in that
-  frame (X_c = R X + t); the body: the model's mean limb lengths times a scale s, given
-  by the person's height or found by the start search;
+  frame (X_c = R X + t); the body: first the model's mean limb lengths times a scale s,
+  given by the person's height or found by the start search, then its proportions
+  estimated as the track goes (`proportions`);
 - the global pose of each particle (`dynamics`): pelvis ground position (x, z), heading
   θ, turn rate ω and speed v, moved by a constant-velocity unicycle model;
 - floor contact resolves monocular depth: the lower heel of each posture stands on the

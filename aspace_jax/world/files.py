@@ -73,10 +73,12 @@ def json_floats(a) -> list:
 def result_dict(res: WorldResult, frames=None) -> dict:
     """The JSON output of a world track: fps, joint_names, frames, joints (T,15,3) world
     metres, root (T,3), heading (T,) rad, log_likelihood and ess per frame (None for the
-    initial search's frames), the body scale, its height and limb lengths, and the root's
-    spread per frame (``root_std_m``: [depth, across] m, null for the search's frames),
-    and with the person's offset estimated its final mean (``person_offset``, 36
-    direction cosines: the 12 limbs' x, y, z in the body frame)."""
+    initial search's frames), the start search's body scale, the body's height and limb
+    lengths (with the proportions estimated: the final belief's, its mean also as
+    ``proportions_log_ratios``, `proportions.SYMMETRIC`'s 8 or one per limb), and the
+    root's spread per frame (``root_std_m``: [depth, across] m, null for the search's
+    frames), and with the person's offset estimated its final mean (``person_offset``,
+    36 direction cosines: the 12 limbs' x, y, z in the body frame)."""
     T = res.joints.shape[0]
     frames = np.arange(T) if frames is None else np.asarray(frames)
     return {
@@ -96,6 +98,11 @@ def result_dict(res: WorldResult, frames=None) -> dict:
         # per frame [along the camera's line of sight, across it]: a weak depth shows here
         "root_std_m": [json_floats(r) for r in res.root_std] if res.root_std is not None else None,
         **({} if res.person is None else {"person_offset": np.round(np.asarray(res.person.mean), 6).tolist()}),
+        **(
+            {}
+            if res.proportions is None
+            else {"proportions_log_ratios": np.round(np.asarray(res.proportions.mean), 6).tolist()}
+        ),
     }
 
 

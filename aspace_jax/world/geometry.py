@@ -1,7 +1,7 @@
 """The world's geometry: metres, Y up, the floor is the plane y = 0.  A body's heading θ
 is its yaw about +y (θ = 0 faces world +x; its forward axis x′ points along
-(cos θ, 0, −sin θ)); its size is the model's mean limb lengths times a scale s, the
-person's `body_height` over the model body's; floor contact puts the lower heel joint
+(cos θ, 0, −sin θ)); its size starts as the model's mean limb lengths times a scale s,
+the person's `body_height` over the model body's; floor contact puts the lower heel joint
 of each posture ``foot_height``·s above the floor, which sets the pelvis height."""
 
 from __future__ import annotations

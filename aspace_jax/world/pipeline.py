@@ -123,7 +123,10 @@ def _begin(
     aux["heading"] = aux["heading"] + wp.init_heading_std * jax.random.normal(ks[1], (N,), dtype)
     aux["speed"] = jnp.maximum(aux["speed"] + wp.init_speed_std * jax.random.normal(ks[2], (N,), dtype), 0.0)
     belief = None if person is None else person_mod.init(model, person)
-    props = None if proportions is None else proportions_mod.init(proportions, dtype)
+    # a given height holds for the body's size: the ratios may reshape it only within
+    # the height's prior (the search already weighed that prior against the keypoints)
+    height_sd = None if height is None else float(wp.height_sd)
+    props = None if proportions is None else proportions_mod.init(proportions, dtype, lengths, height_sd)
     return _Begin(search, lengths, foot, postures, initial, state._replace(aux=aux), belief, props)
 
 
@@ -386,7 +389,7 @@ def track(
     proportions: proportions_mod.ProportionsConfig | None = proportions_mod.ProportionsConfig(),
 ) -> WorldResult:
     """Track 2D keypoints with nothing but the camera: root, heading, body size, first
-    postures estimated (`aspace_jax.world`).
+    postures and (by default) limb proportions estimated (`aspace_jax.world`).
 
     points2d (T,15,2) pixels (NaN where missing); weight (T,15) confidences in [0,1];
     camera: the calibrated `Camera` (world Y up, floor y = 0); fps: the keypoints' rate

@@ -1,7 +1,7 @@
 """The person's limb proportions as an unknown of keypoint tracking.
 
-Why.  With no ground truth the body is the model's mean limb lengths times one scale,
-the person's height over the model body's.  People differ in proportions, not only in
+Why.  With no ground truth the body starts as the model's mean limb lengths times one
+scale, the person's height over the model body's (the start search finds it).  People differ in proportions, not only in
 size: a longer torso, shorter forearms, wider hips.  The tracker with the root given
 takes each person's own limb lengths from the truth; from keypoints, a body of the
 wrong proportions misplaces the joints even in the right posture, and the particle
@@ -19,19 +19,22 @@ longer leg lifts), each keypoint weighed by its confidence; the next frame is tr
 with the lengths of the belief's mean, held within ``bound`` prior standard deviations.
 Scale and proportions overlap (all ratios up is
 a taller person at the same depth); the prior keeps ρ near the search's scale unless
-the keypoints say otherwise."""
+the keypoints say otherwise.  A height given to the tracker is kept: the prior is then
+conditioned on the height (`init`'s ``height_sd``), so the ratios reshape the body
+within it."""
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from aspace_jax.core import body
 from aspace_jax.tracker import person as person_mod
 from aspace_jax.world import person_offset
-from aspace_jax.world.geometry import posture_joints, world_joints
+from aspace_jax.world.geometry import body_height, posture_joints, world_joints
 from aspace_jax.world.state import WorldObservation
 
 #: the ratio of each limb (`body.LIMB_NAMES`) with left and right tied: hip, torso,
@@ -66,10 +69,29 @@ def n_ratios(cfg: ProportionsConfig) -> int:
     return 8 if cfg.symmetric else body.N_LIMBS
 
 
-def init(cfg: ProportionsConfig, dtype=jnp.float64) -> person_mod.PersonState:
-    """The prior belief N(0, sd² I) about the log ratios ρ."""
+def height_weights(base, cfg: ProportionsConfig):
+    """∂ log H / ∂ρ at ρ = 0, H the heel-to-head height (`geometry.body_height`) of the
+    lengths L₀ · exp(ρ): base (12,) L₀ -> (k,), the same for any size of L₀."""
     k = n_ratios(cfg)
-    return person_mod.PersonState(mean=jnp.zeros((k,), dtype), cov=float(cfg.sd) ** 2 * jnp.eye(k, dtype=dtype))
+    return jax.grad(lambda r: jnp.log(body_height(lengths(base, r, cfg))))(jnp.zeros((k,), jnp.asarray(base).dtype))
+
+
+def init(cfg: ProportionsConfig, dtype=jnp.float64, base=None, height_sd=None) -> person_mod.PersonState:
+    """The prior belief about the log ratios ρ: N(0, sd² I); with ``height_sd`` (the
+    relative sd of a height the person was given) that belief conditioned on the
+    linearised log height staying at L₀'s, log H(L₀ · exp(ρ)) − log H(L₀) = wᵀρ = 0 ±
+    height_sd (w = `height_weights`): Σ = sd² (I − sd² w wᵀ / (sd² wᵀw + height_sd²)),
+    singular for height_sd = 0 (the height held).  The ratios then change the body's
+    shape within the height, not its size.  base (12,): L₀, needed with height_sd."""
+    k = n_ratios(cfg)
+    s2 = float(cfg.sd) ** 2
+    cov = s2 * jnp.eye(k, dtype=dtype)
+    if height_sd is not None:
+        if base is None:
+            raise ValueError("proportions.init: a height_sd needs the base lengths (base=)")
+        w = height_weights(jnp.asarray(base, dtype), cfg)
+        cov = cov - s2**2 * jnp.outer(w, w) / (s2 * jnp.dot(w, w) + float(height_sd) ** 2)
+    return person_mod.PersonState(mean=jnp.zeros((k,), dtype), cov=cov)
 
 
 def lengths(base, rho, cfg: ProportionsConfig):

@@ -23,7 +23,8 @@ class WorldParams(NamedTuple):
     probability that the detector swapped a frame's left and right legs, 0 for none
     (`keypoint_likelihood.weighted_log_lik`); height_sd: the relative standard deviation
     of a height given to the tracker (`search.initial_search` searches the body scale
-    within ±2 sd of it under that Gaussian prior; 0 holds the height exactly)."""
+    within ±2 sd of it under that Gaussian prior, and the estimated proportions keep
+    the height within that sd, `proportions.init`; 0 holds the height exactly)."""
 
     pos_std: float = 0.1
     speed_std: float = 0.5

@@ -493,6 +493,10 @@ def test_cli_keypoints_to_json_csv_bvh(walk_model, fast_walker, tmp_path, capsys
     out = json.loads((tmp_path / "out.json").read_text())
     joints = np.asarray(out["joints"])
     assert joints.shape == truth.shape and out["joint_names"] == list(body.JOINTS) and out["fps"] == 30.0
+    # the proportions estimated (the default): their final log ratios, and the lengths theirs
+    rho = np.asarray(out["proportions_log_ratios"])
+    assert out["proportions"] is True and rho.shape == (8,) and np.any(rho != 0)
+    assert np.all(np.abs(rho) <= 3 * 0.08 + 1e-6)  # held within the prior's 3 sd
     assert len(out["heading"]) == len(truth) and out["log_likelihood"][0] is None
     # the playback rates reach the tracker: the mean rate of each tracked frame is theirs
     rate = [r for r in out["rate"] if r is not None]
@@ -705,6 +709,6 @@ def test_playback_rates_follow_a_faster_walker(walk_model, fast_walker):
     # measured over keys 0-2: a mean rate of 1.19-1.20 with the three
     assert several[0].mean() > 1.1, several[0].mean()
     # measured over keys 0-2: 104-106 mm at the one rate, 46-78 mm with the three (key
-    # 0: the proportions took up misfit of the postures; with the model's proportions
-    # 101-110 and 35-43 mm)
-    assert several[1] < 0.6 * one[1], (several[1], one[1])
+    # 0: the estimated proportions took up misfit of the lagging postures; with the
+    # model's proportions 101-110 and 35-43 mm)
+    assert several[1] < 0.8 * one[1], (several[1], one[1])

@@ -268,6 +268,40 @@ def test_proportions_update_matches_a_numpy_extended_kalman_step(free_model):
         world.ProportionsConfig(sd=0.0).validate()
 
 
+def test_proportions_prior_with_a_height_is_the_prior_conditioned_on_it(free_model):
+    """`proportions.init` with a height's relative sd: N(0, sd² I) conditioned on the
+    linearised log heel-to-head height (both legs' thighs and shins halved, torso, neck)
+    staying within that sd, against finite differences and the Kalman step written here;
+    a change of shape that keeps the height keeps the prior's spread."""
+    base = 1.03 * np.asarray(free_model.lengths)
+    names = [n.split("_", 1)[-1] for n in body.LIMB_NAMES]
+    tie = np.asarray([list(dict.fromkeys(names)).index(n) for n in names])
+    ix = {n: i for i, n in enumerate(body.LIMB_NAMES)}
+
+    def log_h(r):
+        L = base * np.exp(r[tie])
+        legs = 0.5 * (L[ix["l_thigh"]] + L[ix["r_thigh"]] + L[ix["l_leg"]] + L[ix["r_leg"]])
+        return np.log(legs + L[ix["torso"]] + L[ix["neck"]])
+
+    eps = 1e-6
+    w = np.array([(log_h(eps * e) - log_h(-eps * e)) / (2 * eps) for e in np.eye(8)])
+    assert w[[0, 2, 6, 7]].tolist() == [0.0] * 4 and np.all(w[[1, 3, 4, 5]] > 0)  # hip, shoulder, arms: none
+    cfg = world.ProportionsConfig(sd=0.08)
+    S = 0.08**2 * np.eye(8)
+    for h in (0.01, 0.0):
+        got = world.proportions.init(cfg, base=jnp.asarray(base), height_sd=h)
+        want = S - S @ np.outer(w, w) @ S / (w @ S @ w + h**2)
+        np.testing.assert_allclose(np.asarray(got.cov), want, atol=1e-12)
+        np.testing.assert_array_equal(np.asarray(got.mean), np.zeros(8))
+        assert np.sqrt(max(w @ np.asarray(got.cov) @ w, 0.0)) <= h + 1e-9  # the height held
+    u = np.zeros(8)
+    u[[1, 4]] = w[4], -w[1]  # a longer torso and shorter thighs: the same height
+    np.testing.assert_allclose(u @ np.asarray(got.cov) @ u, 0.08**2 * (u @ u), rtol=1e-9)
+    np.testing.assert_allclose(np.asarray(world.proportions.init(cfg).cov), S, atol=1e-15)
+    with pytest.raises(ValueError, match="base"):
+        world.proportions.init(cfg, height_sd=0.01)
+
+
 def test_keypoint_tracking_learns_the_proportions_of_a_short_legged_walker(free_model, walkers):
     """Subject 02 of the synthetic walkers with its torso 10 % longer and its thighs and
     shins 8 % shorter, from the side: with the proportions estimated the root-relative
@@ -298,6 +332,18 @@ def test_keypoint_tracking_learns_the_proportions_of_a_short_legged_walker(free_
     assert limb_err(on) < limb_err(off), (limb_err(on), limb_err(off))
     assert rel_mm(on) < 0.75 * rel_mm(off), (rel_mm(on), rel_mm(off))
     assert on.log_lik[d] == off.log_lik[d]  # causal: the first frame with the search's body
+    # a height given and held (height_sd 0): the proportions reshape the body within it
+    # (the torso up, the legs down, as in the truth), its height stays the given one up to
+    # the tie's linearisation (second order in the ratios)
+    given = float(world.body_height(L))
+    held = world.track(
+        key, model, kp.points, kp.confidence, cam, 30.0, cfg, wp=world.WorldParams(height_sd=0.0), height=given
+    )
+    rho = np.asarray(held.proportions.mean)
+    assert rho[1] > 0.02 and rho[4] < -0.01 and rho[5] < -0.01, rho  # torso, thigh, leg
+    # (measured, key 1: 0.5 % off held, 3.4 % without the height, the search's 3.1 %)
+    assert abs(float(world.body_height(held.lengths)) / given - 1) < 0.01
+    assert abs(float(world.body_height(on.lengths)) / given - 1) > 0.02
 
 
 def test_keypoint_cli_passes_proportions_and_person_to_the_tracker(free_model, monkeypatch):
@@ -319,3 +365,28 @@ def test_keypoint_cli_passes_proportions_and_person_to_the_tracker(free_model, m
         kw = seen.pop()
         assert (kw["proportions"] == world.ProportionsConfig()) if props else kw["proportions"] is None
         assert (kw["person"] == person.PersonConfig()) if pers else kw["person"] is None
+
+
+def test_keypoint_outputs_say_whether_the_proportions_were_estimated(monkeypatch):
+    """`track --keypoints` writes the BVH rigid (rotation-only limbs) only with the
+    model's proportions: estimated ones change the limbs' lengths, which the stretching
+    limbs' position channels carry; the JSON's settings say which it was."""
+    import types
+
+    from aspace_jax.cli import track_keypoints
+
+    got = []
+    monkeypatch.setattr(world, "write_json", lambda path, res, frames, extra: got.append(("json", extra)))
+    monkeypatch.setattr(track_keypoints, "write_bvh", lambda path, j, fps, rigid: got.append(("bvh", rigid)))
+    monkeypatch.setattr(track_keypoints.camera_mod, "spec_table", lambda spec: {})
+    fit = types.SimpleNamespace(distance=np.zeros(3), flagged=np.zeros(3, bool))
+    kp = types.SimpleNamespace(frames=np.arange(3))
+    for estimated in (True, False):
+        args = types.SimpleNamespace(
+            keypoints="k.csv", model="m.npz", camera=None, leg_swap=0.0, proportions=estimated, tracker="pft",
+            particles=10, seed=0, output="o.json", csv=None, bvh="o.bvh", plot=None, animate=None, fps=30.0,
+        )  # fmt: skip
+        res = types.SimpleNamespace(joints=np.zeros((3, 15, 3)), proportions=object() if estimated else None)
+        track_keypoints.write_outputs(args, res, kp, None, (1.0,), fit)
+        (_, extra), (_, rigid) = got[-2:]
+        assert extra["proportions"] is estimated and rigid is (not estimated)
