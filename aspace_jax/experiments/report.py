@@ -51,6 +51,9 @@ TITLES = {
     "loso_lab": "Leave-one-subject-out with two gait-lab people (marker joint centres) added",
     "keypoints": "Tracking from 2D keypoint files in the world, no ground truth given",
     "keypoints_loso": "Keypoint tracking and gait parameters of people never trained on",
+    "keypoints_loso_model_proportions": "Keypoint tracking of people never trained on, the model's limb proportions",
+    "keypoints_loso_person": "Keypoint tracking of people never trained on, with their posture offset estimated",
+    "keypoints_loso_slow": "Keypoint tracking of slow walks of people never trained on",
     "actions": 'Several actions: walk and run in one aSpace, recognition, pace, "not my action"',
 }
 _IMG = re.compile(r"!\[([^\]]*)\]\(([^)/]+)\)")
