@@ -119,10 +119,14 @@ def init(model: ActionModel, cfg: PersonConfig = PersonConfig()) -> PersonState:
     return PersonState(mean=jnp.zeros((body.N_PARAMS,), model.mean.dtype), cov=C)
 
 
+def shifted_space(space: aspace_mod.ASpace, delta) -> aspace_mod.ASpace:
+    """The aSpace whose reconstruction adds the offset: mean ψ̄ + δ.  delta (36,)."""
+    return space._replace(mean=space.mean + jnp.asarray(delta, space.mean.dtype))
+
+
 def with_offset(model: ActionModel, delta) -> ActionModel:
-    """The model whose reconstruction adds the offset: aSpace mean ψ̄ + δ.  delta (36,)."""
-    space = model.space
-    return model._replace(space=space._replace(mean=space.mean + jnp.asarray(delta, space.mean.dtype)))
+    """The model whose reconstruction adds the offset (`shifted_space`).  delta (36,)."""
+    return model._replace(space=shifted_space(model.space, delta))
 
 
 def projected_joints(space: aspace_mod.ASpace, estimate, delta, ctx):

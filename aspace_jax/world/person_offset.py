@@ -46,14 +46,15 @@ def update(
     cfg: PersonConfig = PersonConfig(),
 ) -> PersonState:
     """One step of the offset belief on frame t's keypoints (`keypoint_step`).  space:
-    the model's offset-free aSpace (the offset δ is added to its mean, `person.with_offset`);
+    the model's offset-free aSpace (the offset δ is added to its mean, `person.shifted_space`);
     estimate (b,) the filter's estimate at t; ground (2,) and heading () its global pose;
     lengths (12,) the body's limb lengths (m); foot_height () m; obs (15,2) pixels and
     (15,) confidences; camera: the calibrated `Camera`; cfg: the `PersonConfig`.  A frame
     without keypoints leaves the belief as it is (up to the drift).  -> PersonState."""
 
     def joints_of(delta):
-        shifted = space._replace(mean=space.mean + delta)
-        return world_joints(posture_joints(shifted, estimate, lengths), ground, heading, foot_height)
+        return world_joints(
+            posture_joints(person_mod.shifted_space(space, delta), estimate, lengths), ground, heading, foot_height
+        )
 
     return keypoint_step(ps, space, joints_of, obs, camera, cfg)

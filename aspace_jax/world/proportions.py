@@ -1,8 +1,8 @@
 """The person's limb proportions as an unknown of keypoint tracking.
 
 Why.  With no ground truth the body starts as the model's mean limb lengths times one
-scale, the person's height over the model body's (the start search finds it).  People differ in proportions, not only in
-size: a longer torso, shorter forearms, wider hips.  The tracker with the root given
+scale, the person's height over the model body's (the start search finds it).  People
+differ in proportions, not only in size: a longer torso, shorter forearms, wider hips.  The tracker with the root given
 takes each person's own limb lengths from the truth; from keypoints, a body of the
 wrong proportions misplaces the joints even in the right posture, and the particle
 filter cannot remove that part of the error, since no posture of the aSpace changes a
