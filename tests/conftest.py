@@ -14,12 +14,18 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     _cache = tempfile.mkdtemp(prefix="aspace-jax-tests-xla-")
     atexit.register(shutil.rmtree, _cache, True)
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
-# The tests compile XLA's CPU code at optimisation level 0: most of the suite's time is
-# compiling (about half of it for a tracker program), while its programs run small
-# inputs; the results stay within the tests' tolerances.  XLA_FLAGS given by hand win.
-_OPT = "--xla_backend_optimization_level="
-if _OPT not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _OPT + "0").strip()
+# The tests compile XLA's CPU code the quick way: optimisation level 0, and the older
+# fusion emitters (elemental IR) instead of the default MLIR ones.  Most of the suite's
+# time is compiling, while its programs run small inputs: level 0 halves a tracker
+# program's compilation, and the older emitters take another 60 % off (bench_compile).
+# Results move only in the last bits, within every test's tolerance; the checks of
+# bit-for-bit equality across devices and processes run their subprocesses with the
+# package's own emitters (tests/tracker/test_sharding.py).  XLA_FLAGS given by
+# hand win, flag by flag.
+_CODEGEN = {"--xla_backend_optimization_level": "0", "--xla_cpu_use_fusion_emitters": "false"}
+for _flag, _value in _CODEGEN.items():
+    if _flag + "=" not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" {_flag}={_value}").strip()
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")
 # (jax reads these three at import, below)

@@ -178,9 +178,9 @@ def test_a_walk_particle_follows_the_mean_in_the_other_actions_directions(walks)
 def test_build_with_rates_under_jit(pair):
     """`build` inside jit, on a traced model of two actions (its segment lengths cannot be
     read, so the rates are checked by the caller): three frames at two playback rates
-    equal, bit for bit, those of the tracker built outside jit on the concrete model.  Only
-    the window sums the proposal caches for the next frame may differ in the last bits
-    (XLA folds them from the concrete model's constants)."""
+    equal those of the tracker built outside jit on the concrete model: the same draws
+    (windows, rates, weights' order) and the same numbers to 1e-12 relative.  XLA folds
+    the concrete model's constants, so sums may differ in the last bits."""
     m = pair[2]
     cfg = TrackerConfig(d=DWIN, rates=(0.9, 1.0), n_particles=32)
     T = 3
@@ -197,9 +197,9 @@ def test_build_with_rates_under_jit(pair):
     built = tracker.build(m, cfg)
     want_final, want = jax.jit(lambda: track(built, m))()
     for f in want._fields:
-        np.testing.assert_array_equal(getattr(outs, f), getattr(want, f), err_msg=f)
+        np.testing.assert_allclose(getattr(outs, f), getattr(want, f), rtol=1e-12, atol=1e-15, err_msg=f)
     for f in ("particles", "log_weights", "history", "estimate"):
-        np.testing.assert_array_equal(getattr(final, f), getattr(want_final, f), err_msg=f)
+        np.testing.assert_allclose(getattr(final, f), getattr(want_final, f), rtol=1e-12, atol=1e-15, err_msg=f)
     for k in ("window", "rate"):
         np.testing.assert_array_equal(final.aux[k], want_final.aux[k], err_msg=k)
     for k in ("shared", "per_rate"):

@@ -117,10 +117,17 @@ def test_devices_option_makes_host_devices_before_jax_starts():
     assert r.stdout.split() == ["True", "2", "2"]
 
 
+#: XLA flags the subprocesses drop: the device count is theirs to choose, and the claims
+#: of bit-for-bit equality are about the package's own fusion emitters (the suite
+#: compiles with the older ones, conftest.py, which do not keep every result equal
+#: across batch sizes)
+_DROPPED = ("--xla_force_host_platform_device_count", "--xla_cpu_use_fusion_emitters")
+
+
 def _env(**extra):
     env = {k: v for k, v in os.environ.items() if k != "JAX_NUM_CPU_DEVICES"}
-    # the session's other XLA flags are kept (results are compared with this process's)
-    flags = [f for f in env.get("XLA_FLAGS", "").split() if not f.startswith("--xla_force_host_platform_device_count")]
+    # the session's other XLA flags are kept (its optimisation level)
+    flags = [f for f in env.get("XLA_FLAGS", "").split() if not f.startswith(_DROPPED)]
     flags += extra.pop("XLA_FLAGS", "").split()
     env.update(JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO), XLA_FLAGS=" ".join(flags), **extra)
     return env
@@ -280,15 +287,15 @@ def _digest(results: dict) -> str:
     return hashlib.sha1(json.dumps(common.clean(results), sort_keys=True).encode()).hexdigest()
 
 
-def _start_processes(tmp_path, data_root) -> list:
-    """The two processes of the tiny run (`_worker_process`), joined on a free port of
-    127.0.0.1, each writing (process 0 only) under tmp_path/p<i>; pipes for their
+def _start_processes(tmp_path, data_root, n: int = 2, name: str = "p") -> list:
+    """The n processes of the tiny run (`_worker_process`), joined on a free port of
+    127.0.0.1, each writing (process 0 only) under tmp_path/<name><i>; pipes for their
     outputs."""
     port = _free_port()
     return [
         subprocess.Popen(
             [sys.executable, "-m", "tests.tracker.test_sharding", "process", "--coordinator", f"127.0.0.1:{port}"]
-            + ["--num-processes", "2", "--process-id", str(i), "--out", str(tmp_path / f"p{i}")]
+            + ["--num-processes", str(n), "--process-id", str(i), "--out", str(tmp_path / f"{name}{i}")]
             + ["--data", str(data_root)],
             cwd=REPO,
             env=_env(),
@@ -296,7 +303,7 @@ def _start_processes(tmp_path, data_root) -> list:
             stderr=subprocess.PIPE,
             text=True,
         )
-        for i in range(2)
+        for i in range(n)
     ]
 
 
@@ -311,16 +318,33 @@ def _free_port() -> int:
 def test_two_processes_write_the_results_of_one(data_root, tmp_path):
     """Two processes on localhost (coordinator 127.0.0.1, one CPU device each) run the
     tiny Table 6.3 experiment with its runs split over both; each gets every run:
-    process 0's results.json equals that of this one process byte for byte, and
-    process 1 returns the same results (whether or not it writes them)."""
-    from aspace_jax.experiments import runner
-
+    process 0's results.json equals that of one process alone byte for byte, and
+    process 1 returns the same results (whether or not it writes them).  The one
+    process is a third subprocess, so that all three compile alike (`_env`)."""
     t0 = time.perf_counter()
-    procs = _start_processes(tmp_path, data_root)
+    info = _finish(_start_processes(tmp_path, data_root), t0)
+    assert [i["process"] for i in info] == [[0, 2], [1, 2]]
+    assert all(i["devices"] == 2 and i["local_devices"] == 1 for i in info)
+    assert all(i["meshes"] == [[2, True]] for i in info)  # the one cell's runs split over both processes
+    assert [i["writer"] for i in info] == [True, False]
+    t_two = time.perf_counter() - t0
+
+    (alone,) = _finish(_start_processes(tmp_path, data_root, n=1, name="one"), time.perf_counter())
+    assert alone["process"] == [0, 1] and alone["devices"] == 1 and alone["writer"]
+    one = (tmp_path / "one0" / "results.json").read_bytes()
+    assert json.loads(one)["cells"][0]["runs"] == 3
+    assert (tmp_path / "p0" / "results.json").read_bytes() == one
+    assert [i["results"] for i in info] == [alone["results"]] * 2  # process 1 holds the same results
+    print(f"2 processes: {t_two:.1f} s, then 1 process: {time.perf_counter() - t0 - t_two:.1f} s")
+
+
+def _finish(procs: list, t0: float, limit_s: float = 120.0) -> list:
+    """Wait for procs (started at t0, `limit_s` for all), kill what is left, assert each
+    exited 0 -> the JSON line each printed last."""
     outs = []
     try:
         for p in procs:
-            outs.append(p.communicate(timeout=max(1.0, 120 - (time.perf_counter() - t0))))
+            outs.append(p.communicate(timeout=max(1.0, limit_s - (time.perf_counter() - t0))))
     finally:
         for p in procs:
             if p.poll() is None:
@@ -328,19 +352,7 @@ def test_two_processes_write_the_results_of_one(data_root, tmp_path):
                 p.wait()
     for p, (_so, se) in zip(procs, outs):
         assert p.returncode == 0, se[-3000:]
-    info = [json.loads(so.strip().splitlines()[-1]) for so, _ in outs]
-    assert [i["process"] for i in info] == [[0, 2], [1, 2]]
-    assert all(i["devices"] == 2 and i["local_devices"] == 1 for i in info)
-    assert all(i["meshes"] == [[2, True]] for i in info)  # the one cell's runs split over both processes
-    assert [i["writer"] for i in info] == [True, False]
-    t_two = time.perf_counter() - t0
-
-    res = runner.run_experiment(_tiny_cfg(), tmp_path / "one", quick=True, data=data_root)
-    one = (tmp_path / "one" / "results.json").read_bytes()
-    assert json.loads(one)["cells"][0]["runs"] == 3
-    assert (tmp_path / "p0" / "results.json").read_bytes() == one
-    assert [i["results"] for i in info] == [_digest(res)] * 2  # process 1 holds the same results
-    print(f"2 processes: {t_two:.1f} s, then 1 process: {time.perf_counter() - t0 - t_two:.1f} s")
+    return [json.loads(so.strip().splitlines()[-1]) for so, _ in outs]
 
 
 @pytest.mark.realdata

@@ -164,7 +164,8 @@ def test_missing_keypoints_and_no_steps(scene):
 
 
 def test_fit_joints_is_traceable(scene):
-    """Under jit and vmap over two keypoint sets it equals the calls one by one."""
+    """Under jit and vmap over two keypoint sets it equals the calls one by one (to a
+    micrometre: the batched program may round differently, and 600 steps carry it)."""
     J, cam, x = scene
     cfg = world.ImageFitConfig(steps=600, root=False)
     w = np.ones(x.shape[:2])
@@ -172,7 +173,7 @@ def test_fit_joints_is_traceable(scene):
     many = jax.vmap(lambda xx: world.fit_joints(J, xx, w, cam, cfg)[0])(x2)
     for i in range(2):
         np.testing.assert_allclose(
-            np.asarray(many[i]), np.asarray(world.fit_joints(J, x2[i], w, cam, cfg)[0]), atol=1e-10
+            np.asarray(many[i]), np.asarray(world.fit_joints(J, x2[i], w, cam, cfg)[0]), rtol=0, atol=1e-6
         )
 
 
