@@ -145,9 +145,9 @@ def add_estimate_args(g) -> None:
         "--image-fit",
         action=argparse.BooleanOptionalAction,
         default=True,
-        help="after the filter, fit the joints, the pelvis path and the body's scale to the keypoints: each "
-        "limb moves where the keypoints show it across the line of sight, the track holding it along it "
-        "(aspace_jax.world.image_fit; default on; --no-image-fit gives the filter's estimate)",
+        help="after the filter, fit the joints, the pelvis path, the body's scale and its limb proportions to the "
+        "keypoints: each limb moves where the keypoints show it across the line of sight, the track holding it "
+        "along it (aspace_jax.world.image_fit; default on; --no-image-fit gives the filter's estimate)",
     )
 
 

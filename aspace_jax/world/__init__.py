@@ -31,9 +31,10 @@ them is given:
   limb proportions estimated online from the keypoints (`track(..., person=,
   proportions=)`: the proportions by default, the offset when asked);
 - the results (`results`): `WorldResult` (`track`) and `WorldTrack` (`track_arrays`);
-- the image fit (`image_fit`): a track's joints, pelvis path and body scale fitted,
-  after the filter, to the keypoints across the line of sight (`image_fit.fit`; by
-  default in `track_keypoints` and ``track --keypoints``, not in `track`).
+- the image fit (`image_fit`): a track's joints, pelvis path, body scale and limb
+  proportions fitted, after the filter, to the keypoints across the line of sight
+  (`image_fit.fit`; by default in `track_keypoints` and ``track --keypoints``, not in
+  `track`).
 """
 
 from aspace_jax.world import image_fit, person_offset, proportions

@@ -27,19 +27,27 @@ that swaps the legs' labels as they cross (``leg_swap``) would pull the legs acr
 other: each frame's keypoints are then taken with the labelling, as given or with the
 legs exchanged (`keypoint_likelihood.LEG_SWAP`), that the track fits better.
 
-With ``ImageFitConfig.root`` (the default) the pelvis path and one body scale are fitted
-too: the pelvis J_t,0 = p_t + r_t and every length s·ℓ_tl, with p, ℓ the track's, and E
+With ``ImageFitConfig.root`` (the default) the pelvis path, one body scale and the
+limb proportions are fitted too: the pelvis J_t,0 = p_t + r_t and every length
+s·exp(ρ_k(l))·ℓ_tl, with p, ℓ the track's and ρ one log ratio per left-right pair of
+limbs along the body (6: torso, neck, thigh, leg, arm, forearm; `LENGTH_RATIO`), and E
 gains
 
          + ½ Σ_t (min(heel_t,L, heel_t,R) − h·s)² / σ_floor²                  (floor)
          + ½ Σ_t ‖r_t+1 − 2 r_t + r_t−1‖² / σ_r,acc² + ½ Σ_t ‖r_t‖² / σ_r² + ½ (log s)² / σ_s²
+         + ½ ‖ρ‖² / σ_ρ²
 
 (heel heights above the floor y = 0; h the heel joint's stance height for the track's
 body, `WorldParams.foot_height` × the track's scale). The filter weighs its particles by
 a likelihood tempered for the prior's sake, and its root moves by its constant-velocity
 dynamics, so its depth drifts where the keypoints would hold it; here the keypoints at
 their own noise, the floor under the lower heel and a smooth path pin the scale and the
-depth over the whole sequence instead of its first half second. With ``root`` False
+depth over the whole sequence instead of its first half second, and every frame's
+keypoints at once the proportions the filter's per-frame update left (σ_ρ = 0 holds
+them, so only the scale changes the lengths). The hip's and the shoulders' widths keep
+the track's ratio: seen from the side they lie along the line of sight, and a ratio the
+image hardly sees takes up whatever else misfits over a whole sequence of frames, which
+outweighs its one prior term. With ``root`` False
 the root, heading and body are the track's and only the joints change (`fit`)."""
 
 from __future__ import annotations
@@ -69,7 +77,9 @@ class ImageFitConfig(NamedTuple):
     pelvis path and the body scale (module docstring; False holds the track's);
     floor_sd: σ_floor (m), how far the lower heel strays from its stance height; root_sd:
     σ_r (m), how far the pelvis may leave the track; root_accel_sd: σ_r,acc (m per
-    frame²); scale_sd: σ_s, of log s;
+    frame²); scale_sd: σ_s, of log s; lengths_sd: σ_ρ, of each pair's log length ratio
+    (`LENGTH_RATIO`) to the track's (0.08: the spread of people's proportions, as
+    `proportions.ProportionsConfig.sd`; 0 holds the proportions);
     leg_swap: relabel each frame's legs as the track fits them better (module docstring),
     for detectors that swap them (`WorldParams.leg_swap` > 0)."""
 
@@ -84,6 +94,7 @@ class ImageFitConfig(NamedTuple):
     root_sd: float = 0.5
     root_accel_sd: float = 0.01
     scale_sd: float = 0.05
+    lengths_sd: float = 0.08
     leg_swap: bool = False
 
     def validate(self) -> "ImageFitConfig":
@@ -95,7 +106,17 @@ class ImageFitConfig(NamedTuple):
             v = float(getattr(self, name))
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"ImageFitConfig.{name}: expected a positive number, got {v}")
+        v = float(self.lengths_sd)
+        if not (np.isfinite(v) and v >= 0):
+            raise ValueError(f"ImageFitConfig.lengths_sd: expected a number >= 0, got {v}")
         return self
+
+
+#: each limb's log length ratio in (0, ρ): 0 for the hip's and the shoulders' widths, held
+#: (module docstring), then one ratio per pair along the body (torso, neck, thigh, leg,
+#: arm, forearm: ρ (6,))
+LENGTH_RATIO = np.array([0, 1, 0, 2, 3, 3, 4, 4, 5, 5, 6, 6])
+N_RATIOS = 6
 
 
 def _unit(u):
@@ -143,15 +164,17 @@ def track_labelling(joints, points2d, weight, camera):
     )
 
 
-def root_energy(r, log_s, joints, foot_height, config: ImageFitConfig):
+def root_energy(r, log_s, joints, foot_height, config: ImageFitConfig, rho=None):
     """The terms ``root`` adds to E (module docstring): floor, smooth path and the priors
-    of r and log s.  r (T,3) m the pelvis's move; log_s (); joints (T,15,3) the moved body;
-    foot_height () m, h.  -> ()."""
+    of r, log s and ρ.  r (T,3) m the pelvis's move; log_s (); joints (T,15,3) the moved
+    body; foot_height () m, h; rho (6,) the log length ratios ρ (None: held, no term).
+    -> ()."""
     heel = jnp.minimum(joints[:, body.L_HEEL, 1], joints[:, body.R_HEEL, 1])
     floor = jnp.sum((heel - foot_height * jnp.exp(log_s)) ** 2) / config.floor_sd**2
     acc = r[2:] - 2.0 * r[1:-1] + r[:-2]
     path = jnp.sum(acc * acc) / config.root_accel_sd**2 + jnp.sum(r * r) / config.root_sd**2
-    return 0.5 * (floor + path + log_s**2 / config.scale_sd**2)
+    shape = 0.0 if rho is None else jnp.sum(rho * rho) / config.lengths_sd**2
+    return 0.5 * (floor + path + log_s**2 / config.scale_sd**2 + shape)
 
 
 @partial(jax.jit, static_argnames=("config",))
@@ -177,22 +200,25 @@ def fit_joints(
     u0 = _unit(body.limb_vectors(joints))
     sight = lines_of_sight(joints, cam)
 
-    def placed(p):  # (joints, lengths, pelvis) of the unknowns p = (u, r, log s)
-        u, r, log_s = p
-        ell, pelvis = lengths * jnp.exp(log_s), root + r
+    shape = config.root and float(config.lengths_sd) > 0.0
+
+    def placed(p):  # (joints, lengths, pelvis) of the unknowns p = (u, r, log s, ρ)
+        u, r, log_s, rho = p
+        ratios = jnp.concatenate([jnp.zeros((1,), rho.dtype), rho])[jnp.asarray(LENGTH_RATIO)]
+        ell, pelvis = lengths * jnp.exp(log_s + ratios), root + r
         return body.forward(_unit(u).reshape(T, 36), ell, pelvis), ell, pelvis
 
     def objective(p):
         J, ell, pelvis = placed(p)
         e = energy(p[0], u0, sight, ell, pelvis, x, w, cam, config)
-        return e + (root_energy(p[1], p[2], J, foot_height, config) if config.root else 0.0)
+        return e + (root_energy(p[1], p[2], J, foot_height, config, p[3] if shape else None) if config.root else 0.0)
 
-    p0 = (u0, jnp.zeros_like(root), jnp.zeros((), joints.dtype))
-    if config.root:
-        p, values = descent.descend(objective, p0, optax.adam(config.lr), int(config.steps))
-    else:  # the pelvis and the lengths held: only the directions are unknowns
-        u, values = descent.descend(lambda u: objective((u,) + p0[1:]), u0, optax.adam(config.lr), int(config.steps))
-        p = (u,) + p0[1:]
+    p0 = (u0, jnp.zeros_like(root), jnp.zeros((), joints.dtype), jnp.zeros((N_RATIOS,), joints.dtype))
+    n_free = 4 if shape else 3 if config.root else 1  # the directions always, the root and scale, then ρ
+    free, values = descent.descend(
+        lambda q: objective(q + p0[n_free:]), p0[:n_free], optax.adam(config.lr), int(config.steps)
+    )
+    p = free + p0[n_free:]
     return placed(p)[0], jnp.exp(p[2]), values
 
 
@@ -202,8 +228,8 @@ def fit(
     """`world.track`'s result with its joints fitted to the keypoints it tracked
     (`fit_joints`; the same points2d (T,15,2), weight (T,15) and camera; wp: the
     `WorldParams` tracked with, for the heel's stance height).  With ``config.root`` its
-    root, lengths and scale are the fit's; heading, posture estimates and every other
-    field are the track's.  -> WorldResult."""
+    root, lengths (scale and proportions) and scale (the track's times s) are the fit's;
+    heading, posture estimates and every other field are the track's.  -> WorldResult."""
     config = config.validate()
     J = np.asarray(result.joints)
     pts = np.asarray(points2d, float)
@@ -219,9 +245,11 @@ def fit(
     joints, s = np.asarray(joints, J.dtype), float(s)
     if not config.root:
         return result._replace(joints=joints)
+    # the fit multiplies every frame's lengths by the same s·exp(ρ): its ratio at frame 0
+    ratio = np.linalg.norm(body.limb_vectors(joints[0]), axis=-1) / np.linalg.norm(body.limb_vectors(J[0]), axis=-1)
     return result._replace(
         joints=joints,
         root=joints[:, body.PELVIS],
-        lengths=np.asarray(result.lengths) * s,
+        lengths=np.asarray(result.lengths) * ratio,
         scale=float(result.scale) * s,
     )

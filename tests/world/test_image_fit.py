@@ -159,6 +159,8 @@ def test_missing_keypoints_and_no_steps(scene):
         world.image_fit.fit(res, x, w, cam, world.ImageFitConfig(along_sd=0.0))
     with pytest.raises(ValueError, match="ImageFitConfig.steps"):
         world.image_fit.fit(res, x, w, cam, world.ImageFitConfig(steps=-1))
+    with pytest.raises(ValueError, match="ImageFitConfig.lengths_sd: expected a number >= 0"):
+        world.image_fit.fit(res, x, w, cam, world.ImageFitConfig(lengths_sd=-0.1))
     with pytest.raises(ValueError, match="points2d, weight: expected shapes"):
         world.image_fit.fit(res, x[:-1], w[:-1], cam)
 
@@ -180,9 +182,9 @@ def test_fit_joints_is_traceable(scene):
 # ----------------------------------------------------------------------------- root and scale
 
 
-def np_root_energy(r, log_s, J, h, cfg):
+def np_root_energy(r, log_s, J, h, cfg, rho=()):
     """The terms ``root`` adds, with loops: the lower heel about h·s, second differences
-    of the pelvis's move, its size, and log s."""
+    of the pelvis's move, its size, log s and the log length ratios rho."""
     e = 0.0
     for t in range(len(J)):
         e += (min(J[t, body.L_HEEL, 1], J[t, body.R_HEEL, 1]) - h * np.exp(log_s)) ** 2 / cfg.floor_sd**2
@@ -190,6 +192,8 @@ def np_root_energy(r, log_s, J, h, cfg):
     for t in range(1, len(J) - 1):
         a = r[t + 1] - 2 * r[t] + r[t - 1]
         e += a @ a / cfg.root_accel_sd**2
+    for v in rho:
+        e += v**2 / cfg.lengths_sd**2
     return 0.5 * (e + log_s**2 / cfg.scale_sd**2)
 
 
@@ -201,13 +205,19 @@ def test_root_terms_equal_the_numpy_reference(scene):
     want = np_root_energy(r, 0.03, J, 0.07, cfg)
     got = world.image_fit.root_energy(jnp.asarray(r), jnp.asarray(0.03), jnp.asarray(J), 0.07, cfg)
     assert float(got) == pytest.approx(want, rel=1e-12)
+    rho = rng.normal(0, 0.05, world.image_fit.N_RATIOS)
+    cfg = cfg._replace(lengths_sd=0.06)
+    got = world.image_fit.root_energy(jnp.asarray(r), jnp.asarray(0.03), jnp.asarray(J), 0.07, cfg, jnp.asarray(rho))
+    assert float(got) == pytest.approx(np_root_energy(r, 0.03, J, 0.07, cfg, rho), rel=1e-12)
 
 
 def test_root_fit_undoes_the_trade_of_scale_and_depth(scene):
     """A track whose body is 4 % small and 4 % nearer the camera (the truth scaled about
     the camera's centre) projects exactly where the truth does; only the floor tells them
-    apart, its heels 4 cm too high.  With ``root`` the fit finds the scale to 1 % and
-    brings the pelvis from ~16 cm off to within 4 cm; without it the pelvis stays put."""
+    apart, its heels 4 cm too high.  With ``root`` the fit finds the body's size: the
+    scale to 1 % with the proportions held; with them, every limb along the body to
+    1.5 % (the hip's and shoulders' widths, held, follow the scale alone) and brings the pelvis from ~16 cm
+    off to within 4 cm; without it the pelvis stays put."""
     J, cam, x = scene
     centre = -np.asarray(cam.t) @ np.asarray(cam.R)
     track = centre + 0.96 * (J - centre)
@@ -215,11 +225,15 @@ def test_root_fit_undoes_the_trade_of_scale_and_depth(scene):
     h = 0.96 * float(np.median(J[:, [body.L_HEEL, body.R_HEEL], 1].min(1)))  # the track's body's stance height
     w = np.ones(x.shape[:2])
     cfg = world.ImageFitConfig(steps=600, root=True)
-    fitted, s, _ = world.fit_joints(track, x, w, cam, cfg, h)
-    fitted = np.asarray(fitted)
     off = lambda a: 1000 * np.linalg.norm(a[:, body.PELVIS] - J[:, body.PELVIS], axis=-1).mean()  # noqa: E731
     assert off(track) > 150.0
-    assert float(s) == pytest.approx(1 / 0.96, rel=0.01)
+    scale_only, s_held, _ = world.fit_joints(track, x, w, cam, cfg._replace(lengths_sd=0.0), h)
+    assert float(s_held) == pytest.approx(1 / 0.96, rel=0.01) and off(np.asarray(scale_only)) < 40.0
+    fitted, s, _ = world.fit_joints(track, x, w, cam, cfg, h)
+    fitted = np.asarray(fitted)
+    ratio = _lengths(fitted) / _lengths(J)
+    np.testing.assert_allclose(ratio[ALONG], 1.0, atol=0.015)
+    np.testing.assert_allclose(ratio[WIDTHS], 0.96 * float(s), rtol=1e-9)  # held: the scale alone
     assert off(fitted) < 40.0
     held = np.asarray(world.fit_joints(track, x, w, cam, cfg._replace(root=False), h)[0])
     np.testing.assert_allclose(held[:, body.PELVIS], track[:, body.PELVIS], atol=1e-12)
@@ -232,7 +246,42 @@ def test_root_fit_undoes_the_trade_of_scale_and_depth(scene):
     out = world.image_fit.fit(res, x, w, cam, cfg, world.WorldParams(foot_height=h / 0.96))
     np.testing.assert_allclose(out.joints, fitted, atol=1e-9)
     np.testing.assert_allclose(out.root, fitted[:, body.PELVIS])
-    assert out.scale == pytest.approx(0.96 * float(s)) and out.lengths == pytest.approx(np.full(12, float(s)))
+    assert out.scale == pytest.approx(0.96 * float(s)) and out.lengths == pytest.approx(
+        _lengths(fitted) / _lengths(track)
+    )
+
+
+#: limbs along the body, whose ratios the fit moves, and the two widths it holds
+WIDTHS = np.array([body.LIMB_INDEX["hip"], body.LIMB_INDEX["shoulder"]])
+ALONG = np.setdiff1d(np.arange(12), WIDTHS)
+
+
+def _lengths(J):
+    """(12,) limb lengths of joints (T,15,3) at frame 0."""
+    return np.linalg.norm(np.asarray(body.limb_vectors(J))[0], axis=-1)
+
+
+def test_root_fit_finds_limbs_longer_than_the_track_s(scene):
+    """The truth's shanks and forearms 10 % longer than the track's (the same directions
+    and pelvis): with the proportions free the fitted ones come within 3 % of the truth,
+    the other limbs along the body within 2 %; held (lengths_sd = 0), the scale alone cannot
+    lengthen two pairs of limbs and leave the rest, and they stay over 4 % short."""
+    J, cam, x = scene
+    long = np.array([body.LIMB_INDEX[n] for n in ("l_leg", "r_leg", "l_forearm", "r_forearm")])
+    k = np.ones(12)
+    k[long] = 1 / 1.1
+    u = np.asarray(body.limb_vectors(J))
+    L = np.linalg.norm(u, axis=-1)
+    track = np.asarray(body.forward((u / L[..., None]).reshape(len(J), 36), L * k, J[:, body.PELVIS]))
+    h = float(np.median(J[:, [body.L_HEEL, body.R_HEEL], 1].min(1)))  # the stance height, as WorldParams gives it
+    w = np.ones(x.shape[:2])
+    cfg = world.ImageFitConfig(steps=600, root=True)
+    rest = np.setdiff1d(ALONG, long)
+    fitted = _lengths(np.asarray(world.fit_joints(track, x, w, cam, cfg, h)[0])) / _lengths(J)
+    np.testing.assert_allclose(fitted[long], 1.0, atol=0.03)
+    np.testing.assert_allclose(fitted[rest], 1.0, atol=0.02)
+    held = _lengths(np.asarray(world.fit_joints(track, x, w, cam, cfg._replace(lengths_sd=0.0), h)[0])) / _lengths(J)
+    assert np.all(held[long] < 0.96), held
 
 
 def test_legs_swapped_by_the_detector_are_relabelled_with_leg_swap(scene):
