@@ -47,8 +47,8 @@ def track_keypoints(
     `PersonConfig` to estimate the person's posture offset (default None: none),
     proportions: the `ProportionsConfig` of the limb proportions (default its defaults;
     None: the model's), as `track`; image_fit: the `ImageFitConfig` of the fit of the
-    tracked joints, path and scale to the same keypoints afterwards (`image_fit.fit`;
-    default its defaults), None for the filter's estimate."""
+    tracked joints, path, scale and proportions to the same keypoints afterwards
+    (`image_fit.fit`; default its defaults), None for the filter's estimate."""
 
     if min_confidence > 0:
         kp = kp_mod.mask_low_confidence(kp, min_confidence)

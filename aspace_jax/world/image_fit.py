@@ -63,6 +63,7 @@ import optax
 from aspace_jax.core import body, descent
 from aspace_jax.core import camera as camera_mod
 from aspace_jax.world.keypoint_likelihood import LEG_SWAP
+from aspace_jax.world.proportions import ProportionsConfig
 from aspace_jax.world.results import WorldResult
 from aspace_jax.world.state import WorldParams
 
@@ -94,7 +95,7 @@ class ImageFitConfig(NamedTuple):
     root_sd: float = 0.5
     root_accel_sd: float = 0.01
     scale_sd: float = 0.05
-    lengths_sd: float = 0.08
+    lengths_sd: float = ProportionsConfig._field_defaults["sd"]
     leg_swap: bool = False
 
     def validate(self) -> "ImageFitConfig":
@@ -116,7 +117,7 @@ class ImageFitConfig(NamedTuple):
 #: (module docstring), then one ratio per pair along the body (torso, neck, thigh, leg,
 #: arm, forearm: ρ (6,))
 LENGTH_RATIO = np.array([0, 1, 0, 2, 3, 3, 4, 4, 5, 5, 6, 6])
-N_RATIOS = 6
+N_RATIOS = int(LENGTH_RATIO.max())
 
 
 def _unit(u):
