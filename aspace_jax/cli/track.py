@@ -74,7 +74,7 @@ def register(sub) -> None:
         default="auto",
         help="estimate the person's static posture offset online (aspace_jax.tracker.person; the model needs "
         "a person prior, 'train --person'): auto (default) does so when the model has one and "
-        "--joints observes at least 8 joints, which fewer do not constrain; with --keypoints only 'on' "
+        "--joints observes at least 3 joints; with --keypoints only 'on' "
         "does (from keypoints it did not help people left out of training, README)",
     )
     p.add_argument(

@@ -13,8 +13,10 @@ import shutil
 import tempfile
 import tomllib
 import typing
+from collections.abc import Mapping
 from dataclasses import field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Literal
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -138,11 +140,24 @@ def _scalar(tp, value):
     return value if isinstance(value, tp) else _BAD
 
 
+def _frozen(value):
+    """A TOML table as nested read-only mappings (lists as tuples)."""
+    if isinstance(value, dict):
+        return MappingProxyType({k: _frozen(v) for k, v in value.items()})
+    return tuple(_frozen(v) for v in value) if isinstance(value, list) else value
+
+
 def _value(tp, value, meta, source: str, key: str):
-    """One TOML value checked against its annotation and range.  -> the typed value."""
+    """One TOML value checked against its annotation and range.  -> the typed value.
+    A ``Mapping`` field holds a table of tables, read-only and checked by its owner
+    (e.g. a config's named override tables)."""
     if dataclasses.is_dataclass(tp):
         return parse_table(tp, value, source, key)
     where = f"{source}: key '{key}'"
+    if typing.get_origin(tp) is Mapping:
+        if not isinstance(value, dict) or not all(isinstance(v, dict) for v in value.values()):
+            raise ValueError(f"{where} must be a table of tables, got {value!r}")
+        return _frozen(value)
     if typing.get_origin(tp) is tuple:
         items = [_scalar(typing.get_args(tp)[0], v) for v in value] if isinstance(value, list) else [_BAD]
         if any(v is _BAD for v in items):
@@ -172,7 +187,8 @@ def _value(tp, value, meta, source: str, key: str):
 
 def parse_table(cls, raw, source: str, where: str = "", partial: bool = False):
     """A TOML table read into the frozen dataclass ``cls`` from its field annotations
-    (bool, int, float, str, Literal, tuple of those, nested dataclasses) and `key`
+    (bool, int, float, str, Literal, tuple of those, nested dataclasses, a Mapping of
+    tables) and `key`
     metadata: unknown keys, types, ranges and missing required keys are ValueError
     naming the file and the dotted key.  A field named ``quick`` is left to the caller.
     partial: -> a dict of the given keys only (overrides)."""

@@ -16,6 +16,7 @@ import shutil
 import sys
 import threading
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 import jax
@@ -181,8 +182,9 @@ def track_cell(
 
 
 def clean(obj):
-    """Plain-JSON copy: numpy scalars/arrays -> Python, tuples -> lists, NaN/inf -> None."""
-    if isinstance(obj, dict):
+    """Plain-JSON copy: numpy scalars/arrays -> Python, tuples -> lists, NaN/inf -> None,
+    read-only mappings (a config's tables) -> dicts."""
+    if isinstance(obj, Mapping):
         return {str(k): clean(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [clean(v) for v in obj]

@@ -198,28 +198,40 @@ def track(cfg: config.LosoConfig, models: dict, seq, variant: str, view: str, jo
     return common.track_cell(cfg, models["plain"], seq, variant, view, joints, adapt=adapt)[0]
 
 
-def fold_models(cfg: config.LosoConfig, train, owners) -> tuple[dict, dict]:
+def fold_models(cfg: config.LosoConfig, train, owners, F: int | None = None, cache=None) -> tuple[dict, dict]:
     """The fold's models: "plain" (model.b, the training cycles as they are) and, with
     [person] estimate or ceiling, "free" (person.b_observed, offset-free postures and
     the person prior), with the ceiling also "free_plain_b" (the same at model.b).
-    -> (models, info of the plain model)."""
+    F: the frames of Ψ̄ (None: `cycle_frames` of the training cycles); cache: a dict
+    kept between calls on the same training cycles, so that configs sharing a model
+    train it once.  -> (models, info of the plain model)."""
 
     m = cfg.model
-    kw = dict(d=m.d, max_disparity=common.sync_disparity(m.max_disparity), mu=m.mu, F=cycle_frames(cfg, train))
-    plain, info = from_motions.learn_from_motions(train, b=m.b, **kw)
+    F = cycle_frames(cfg, train) if F is None else int(F)
+    kw = dict(d=m.d, max_disparity=common.sync_disparity(m.max_disparity), mu=m.mu, F=F)
+    cache = {} if cache is None else cache
+    shrink = float(cfg.person.shrinkage)
+
+    def learn(b: int, free: bool):
+        key = (dataclasses.astuple(m), F, int(b), shrink if free else None)
+        if key not in cache:
+            extra = dict(subjects=owners, person_shrinkage=shrink) if free else {}
+            cache[key] = from_motions.learn_from_motions(train, b=b, **extra, **kw)
+        return cache[key]
+
+    plain, info = learn(m.b, False)
     models = {"plain": plain}
     if cfg.person.estimate or cfg.person.ceiling:
-        free = lambda b: from_motions.learn_from_motions(
-            train, b=b, subjects=owners, person_shrinkage=float(cfg.person.shrinkage), **kw
-        )[0]
-        models["free"] = free(cfg.person.b_observed)
+        models["free"] = learn(cfg.person.b_observed, True)[0]
         if cfg.person.ceiling and cfg.person.b_observed != m.b:
-            models["free_plain_b"] = free(m.b)
+            models["free_plain_b"] = learn(m.b, True)[0]
     return models, info
 
 
-def run(cfg: config.LosoConfig, out_dir, progress, data=None) -> dict:
-    """Every fold, every cell.  -> results with per-subject rows and the mean over subjects."""
+def run(cfg: config.LosoConfig, out_dir, progress, data=None, chosen=None) -> dict:
+    """Every fold, every cell.  chosen: {subject: {joint set: (name, config)}}, the
+    config each cell of a fold tracks with (`loso_nested`'s choice; absent: ``cfg``).
+    -> results with per-subject rows and the mean over subjects."""
 
     fold_list, source = folds(cfg, data)
     variants = list(cfg.tracker.variants) + (["pft-ceiling"] if cfg.person.ceiling else [])
@@ -236,50 +248,18 @@ def run(cfg: config.LosoConfig, out_dir, progress, data=None) -> dict:
         # again; freed, the compiled programs of many folds cannot exhaust the process's
         # memory mappings (each holds its own)
         jax.clear_caches()
-        models, info = fold_models(cfg, train, owners)
-        model = models["plain"]
+        cache = {}  # the models of the configs the cells track with, each trained once
+        models, info = fold_models(cfg, train, owners, cache=cache)
         seqs = [common.first_frames(seq, cfg.data.frames) for tid in trials for seq in sequences(tid, data)]
-        floors = [floor_mm(model, np.asarray(s.joints)) for s in seqs]
-        w = np.asarray([len(s.joints) for s in seqs], float)
-        per_b = [floors_mm(train, owners, np.asarray(s.joints)) for s in seqs]
-        floor_b = {
-            k: {str(b): float(np.average([f[k][b] for f in per_b], weights=w)) for b in FLOOR_BS}
-            for k in ("plain", "offset_free")
-        }
-        subjects.append(
-            {
-                "subject": subject,
-                "train_cycles": int(info["n_cycles"]),
-                "F": int(model.mean.shape[0]),
-                "explained": float(model.space.explained),
-                "trials": trials,
-                "frames": [int(len(s.joints)) for s in seqs],
-                "floor_mm": float(np.average(floors, weights=w)),
-                "floors_mm": floor_b,
-            }
-        )
+        subjects.append(fold_info(subject, train, owners, trials, info, models["plain"], seqs))
         for joints, view, variant in grid:
+            name, c = (chosen or {}).get(subject, {}).get(joints, (None, cfg))
+            cell_models = fold_models(c, train, owners, cache=cache)[0]
             per = []
             for seq in seqs:
-                per.append(track(cfg, models, seq, variant, view, joints))
+                per.append(track(c, cell_models, seq, variant, view, joints))
                 bar.update()
-            w = np.asarray([r["frames"] for r in per], float)
-            avg = lambda k: float(np.average([r[k] for r in per], weights=w))
-            rows.append(
-                {
-                    "subject": subject,
-                    "joints": joints,
-                    "view": view,
-                    "tracker": variant,
-                    "mean_mm": avg("mean_mm"),
-                    "std_mm": avg("std_mm"),
-                    "max_mm": max(r["max_mm"] for r in per),
-                    "draws_per_accept": avg("draws_per_accept"),
-                    "bound_hits": avg("bound_hits"),
-                    "per_trial_mm": {r["sequence"]: r["mean_mm"] for r in per},
-                    "person": variant != "pft-ceiling" and adapts(cfg, joints),
-                }
-            )
+            rows.append(cell_row(subject, joints, view, variant, per, c) | ({"candidate": name} if chosen else {}))
     bar.close()
     return {
         "source": common.source_label(source),
@@ -291,6 +271,46 @@ def run(cfg: config.LosoConfig, out_dir, progress, data=None) -> dict:
         "adapt": dataclasses.asdict(cfg.adapt),
         "person": dataclasses.asdict(cfg.person),
         "runs": cfg.eval.runs,
+    }
+
+
+def fold_info(subject, train, owners, trials, info, model, seqs) -> dict:
+    """A fold's row: its training cycles, F, the plain model's explained variance, the
+    trials and their frames, the reconstruction floor at model.b and at `FLOOR_BS`."""
+    floors = [floor_mm(model, np.asarray(s.joints)) for s in seqs]
+    w = np.asarray([len(s.joints) for s in seqs], float)
+    per_b = [floors_mm(train, owners, np.asarray(s.joints)) for s in seqs]
+    return {
+        "subject": subject,
+        "train_cycles": int(info["n_cycles"]),
+        "F": int(model.mean.shape[0]),
+        "explained": float(model.space.explained),
+        "trials": trials,
+        "frames": [int(len(s.joints)) for s in seqs],
+        "floor_mm": float(np.average(floors, weights=w)),
+        "floors_mm": {
+            k: {str(b): float(np.average([f[k][b] for f in per_b], weights=w)) for b in FLOOR_BS}
+            for k in ("plain", "offset_free")
+        },
+    }
+
+
+def cell_row(subject, joints, view, variant, per, cfg) -> dict:
+    """One cell of a fold: the per-trial rows ``per`` averaged with their frames as weights."""
+    w = np.asarray([r["frames"] for r in per], float)
+    avg = lambda k: float(np.average([r[k] for r in per], weights=w))
+    return {
+        "subject": subject,
+        "joints": joints,
+        "view": view,
+        "tracker": variant,
+        "mean_mm": avg("mean_mm"),
+        "std_mm": avg("std_mm"),
+        "max_mm": max(r["max_mm"] for r in per),
+        "draws_per_accept": avg("draws_per_accept"),
+        "bound_hits": avg("bound_hits"),
+        "per_trial_mm": {r["sequence"]: r["mean_mm"] for r in per},
+        "person": variant != "pft-ceiling" and adapts(cfg, joints),
     }
 
 

@@ -59,10 +59,12 @@ from aspace_jax.tracker import build, likelihood, sequence
 from aspace_jax.tracker import observations as observations_mod
 from aspace_jax.tracker.state import Observation, StepOutput, TrackerConfig, TrackerParams
 
-#: the fewest observed joints with which the offset is estimated by default: three joints
-#: (six numbers a frame) do not tell a 36-D static offset apart from the posture's own
-#: swing, and on people left out of training the estimate did not help there
-MIN_POINTS = 8
+#: the fewest observed joints with which the offset is estimated by default.  Three joints
+#: (six numbers a frame) pin only the part of the 36-D offset that moves them, and the
+#: prior keeps the rest near the population's; chosen by nested leave-one-subject-out
+#: over the nine straight-walking subjects, estimating with three joints beat the plain
+#: model in 8 of 9 folds' inner scores (REPORT.md).  Fewer than three were not measured
+MIN_POINTS = 3
 
 
 def observes_enough(joint_ids, min_points: int = MIN_POINTS) -> bool:

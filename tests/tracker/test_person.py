@@ -316,7 +316,8 @@ def test_cli_train_person_and_track_auto(tmp_path, capsys):
         assert cli.main(base + extra) == 0
         outs[" ".join(extra)] = json.loads(capsys.readouterr().out.strip().split("\n")[-1])
     assert outs[""]["person"] is True and outs[""]["offset_norm"] > 0
-    assert outs["--joints 3"]["person"] is False and outs["--person off"]["person"] is False
+    # three joints estimate the offset too (person.MIN_POINTS); off is off
+    assert outs["--joints 3"]["person"] is True and outs["--person off"]["person"] is False
     assert outs[""]["mean_mm"] != outs["--person off"]["mean_mm"]
     assert cli.main(["track", "--model", str(plain), "--test", "synthetic", "--person", "on", "--runs", "1"]) == 2
     assert "train --person" in capsys.readouterr().err
