@@ -162,6 +162,14 @@ def main(argv=None):
                 flush=True,
             )
 
+    # the same N, model and frames: the ratio is the PFT's cost per particle against the
+    # plain bootstrap filter's
+    ms_of = {(v, N): ms for v, N, _, ms, _ in rows}
+    for N in [int(n) for n in args.n.split(",")]:
+        if ("pft", N) in ms_of and ("generic", N) in ms_of:
+            ratio = ms_of[("pft", N)] / ms_of[("generic", N)]
+            print(f"# PFT / generic at N={N}: {ratio:.2f} (per particle, per frame)")
+
     if args.batch:
         bf = args.batch_frames or gt_all.shape[0] - d
         g = jnp.asarray(gt_all[: d + bf], jnp.float32)

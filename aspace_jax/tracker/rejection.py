@@ -4,11 +4,12 @@ A rejected slot redoes steps 1-3 with a new parent, match and noise until one is
 accepted, the frame drawing at most max_rounds·N predictions.  The first round covers
 all N slots (`filter.first_round`); then stages with static budgets D (`redraw_budgets`:
 ceil(round_fraction·N), halving, then a `lax.while_loop` at the last budget until no slot
-is pending) each draw D i.i.d. predictions, and the j-th accepted one fills the j-th
-pending slot.  Every redraw is an i.i.d. draw from the same proposal, so each rejected
-slot ends with a draw from the proposal restricted to the band, and the number of
-predictions drawn (counted up to the one that filled the last slot) has the
-distribution of the thesis's slot-by-slot redraw.  A slot still rejected when the
+is pending, each pass of it `redraw_stages`, several such stages drawn at once) each draw
+D i.i.d. predictions, and the j-th accepted one fills the j-th pending slot.  Every
+redraw is an i.i.d. draw from the same proposal, so each rejected slot ends with a draw
+from the proposal restricted to the band, and the number of predictions drawn (counted
+up to the one that filled the last slot) has the distribution of the thesis's
+slot-by-slot redraw.  A slot still rejected when the
 frame's total is spent keeps its rejected prediction; the share of such slots is
 reported (`StepOutput.hit_bound`).
 
@@ -28,6 +29,12 @@ import jax.numpy as jnp
 
 from aspace_jax.tracker import resampling
 from aspace_jax.tracker.state import TrackerConfig
+
+#: the most predictions one pass of the last redraw loop draws when it runs several of its
+#: stages at once (`redraw_stages`): below a few thousand a draw costs little more than
+#: the pass's own fixed work, above it the draws dominate and a pass that overshoots
+#: wastes them (benchmarks/README.md)
+PASS_PREDICTIONS = 4096
 
 
 def redraw_budgets(config: TrackerConfig):
@@ -75,14 +82,49 @@ def redraw_stage(carry, D: int, sample, res_cdf, max_total: int, track_parents: 
     slots, ok, total, key = carry
     dtype = slots[0].dtype
     key, k_par, k_pred = jax.random.split(key, 3)
-    pend = ~ok
-    pos = jnp.cumsum(pend.astype(jnp.int32)) - 1  # rank of each pending slot
-    n_pend = pos[-1] + 1
-    budget = jnp.minimum(D if budget is None else budget, max_total - total)
     # redrawn parents are always multinomial (the thesis's "a new particle is
     # stochastically selected")
     new_parents = resampling.multinomial_from_cdf(res_cdf, jax.random.uniform(k_par, (D,), dtype=dtype))
-    cand_phi, cand_ok, cand_aux = sample(k_pred, new_parents)
+    cand = sample(k_pred, new_parents)
+    budget = jnp.minimum(D if budget is None else budget, max_total - total)
+    return _fill_pending(slots, ok, total, cand, new_parents, budget, track_parents) + (key,)
+
+
+def redraw_stages(carry, D: int, K: int, sample, res_cdf, max_total: int):
+    """K consecutive stages of budget D (`redraw_stage`) drawn at once: the K stages'
+    keys are the chain the stages split one after another, their K·D predictions are
+    drawn together (the proposal vmapped over the stages' keys), and the j-th accepted
+    of them, in stage order, fills the j-th pending slot.  That is what the K stages do
+    in turn: each fills the lowest-numbered slots still pending with its accepted
+    predictions in order, and the count adds D for a stage that fills none of the last
+    and stops at the one that fills it.  A stage after that one, or past the frame's
+    max_total, is drawn and not used, as the stages in turn would not draw it.  Same
+    carry as `redraw_stage` (no parents tracked: the fast filter's loop)."""
+    slots, ok, total, key = carry
+    dtype = slots[0].dtype
+
+    def split(k, _):
+        k, k_par, k_pred = jax.random.split(k, 3)
+        return k, (k_par, k_pred)
+
+    key, (k_pars, k_preds) = jax.lax.scan(split, key, None, length=K)
+    u = jax.vmap(lambda k: jax.random.uniform(k, (D,), dtype=dtype))(k_pars)
+    new_parents = resampling.multinomial_from_cdf(res_cdf, u.reshape(K * D)).reshape(K, D)
+    cand = jax.vmap(sample)(k_preds, new_parents)
+    cand = jax.tree_util.tree_map(lambda a: a.reshape((K * D,) + a.shape[2:]), cand)
+    budget = jnp.minimum(K * D, max_total - total)
+    return _fill_pending(slots, ok, total, cand, new_parents.reshape(K * D), budget, False) + (key,)
+
+
+def _fill_pending(slots, ok, total, cand, new_parents, budget, track_parents: bool):
+    """The pending slots filled by the accepted candidates among the first ``budget`` of
+    cand = (φ′ (D,b), accepted (D,), aux) in order, and the count (`redraw_stage`).
+    -> (slots, ok (N,), total ())."""
+    cand_phi, cand_ok, cand_aux = cand
+    D = cand_ok.shape[0]
+    pend = ~ok
+    pos = jnp.cumsum(pend.astype(jnp.int32)) - 1  # rank of each pending slot
+    n_pend = pos[-1] + 1
     j = jnp.arange(D, dtype=jnp.int32)
     acc = cand_ok & (j < budget)
     rank = jnp.cumsum(acc.astype(jnp.int32)) - 1  # rank of each accepted prediction
@@ -95,7 +137,7 @@ def redraw_stage(carry, D: int, sample, res_cdf, max_total: int, track_parents: 
     else:
         slots = fill(filled, idx, (cand_phi, cand_aux), slots[:2]) + slots[2:]
     used = jnp.where(n_acc >= n_pend, which[jnp.clip(n_pend - 1, 0, D - 1)] + 1, budget)
-    return slots, ok | filled, total + jnp.where(n_pend > 0, used, 0), key
+    return slots, ok | filled, total + jnp.where(n_pend > 0, used, 0)
 
 
 def redraw_until_accepted(slots, ok, total, key, sample, res_cdf, config: TrackerConfig):
@@ -132,9 +174,17 @@ def redraw_until_accepted(slots, ok, total, key, sample, res_cdf, config: Tracke
             lambda c: (c[0] < len(staged)) & pending_any(c[1]), stage, (jnp.asarray(0, jnp.int32), carry)
         )[1]
     # the last stage runs at the loop's budget: "once if pending, then while pending" is
-    # the loop alone, which spares the program a copy of the proposal
+    # the loop alone, which spares the program a copy of the proposal.  Each pass runs K
+    # of its stages at once (`redraw_stages`: the same draws), as many as the first
+    # stage's size and PASS_PREDICTIONS hold: where the prior fits badly the loop runs
+    # many passes, and at small D one draw of K·D costs little more than one of D
     last = budgets[-1]
-    carry = jax.lax.while_loop(pending_any, lambda c: redraw_stage(c, last, sample, res_cdf, limit, False), carry)
+    K = max(1, min(budgets[0], PASS_PREDICTIONS) // last)
+    if K > 1:
+        body = lambda c: redraw_stages(c, last, K, sample, res_cdf, limit)  # noqa: E731
+    else:
+        body = lambda c: redraw_stage(c, last, sample, res_cdf, limit, False)  # noqa: E731
+    carry = jax.lax.while_loop(pending_any, body, carry)
     slots, ok, total, _ = carry
     return slots, ok, total
 

@@ -210,14 +210,20 @@ def test_weighted_mean_matches_reference():
 
 
 @pytest.mark.parametrize(
-    "variant,resampling_",
-    [("pft", "multinomial"), ("pft", "systematic"), ("npft", "multinomial"), ("generic", "systematic")],
+    "variant,resampling_,N,stages",
+    [
+        ("pft", "multinomial", 6, 1),
+        ("pft", "systematic", 6, 1),
+        ("npft", "multinomial", 6, 1),
+        ("generic", "systematic", 6, 1),
+        # budgets (6, 3, 2): the last loop runs K = 3 of its stages at once
+        ("pft", "multinomial", 12, 3),
+    ],
 )
-def test_step_equals_reference(setup, variant, resampling_):
+def test_step_equals_reference(setup, variant, resampling_, N, stages):
     model = setup[0]
-    N = 6
     cfg = TrackerConfig.defaults(
-        variant, n_particles=N, resampling=resampling_, max_rounds=12, round_fraction=0.5, round_stages=1
+        variant, n_particles=N, resampling=resampling_, max_rounds=12, round_fraction=0.5, round_stages=stages
     )
     params = TrackerParams.defaults(k=1.0)  # tight filter: exercises the rejection rounds
     # CFG's state completed (its step is the robustness and run tests' program); the
@@ -234,6 +240,10 @@ def test_step_equals_reference(setup, variant, resampling_):
     assert float(out.hit_bound) == pytest.approx(hit)
     if variant == "pft":
         assert float(out.draws_per_accept) > 1.0  # some predictions were rejected and redrawn
+    if stages == 3:
+        # the frame drew past the first round and the staged budgets 6 and 3: into the
+        # last loop, whose passes run K = 3 stages of 2 at once
+        assert pred * N * (1.0 - hit) > N + 6 + 3
 
 
 #: frames whose step the eq. 5.7 tests check (6 particles each: 36 accepted predictions)
@@ -515,6 +525,61 @@ def test_a_stage_drawn_larger_with_a_budget_is_the_stage_of_that_budget():
     assert 0 < int(small[1].sum()) - int(ok.sum()) <= 7 and int(small[2]) == 3 + 7  # 7 drawn, slots left
     whole = jax.jit(lambda c: rejection.redraw_stage(c, 20, sample, cdf, 1000, False))(carry)
     assert int(whole[1].sum()) > int(small[1].sum())
+
+
+def _toy_stage_inputs(n_ok_every: int = 6):
+    def sample(key, parents):
+        k_phi, k_ok = jax.random.split(key)
+        phi = jax.random.normal(k_phi, (parents.shape[0], 2)) + parents[:, None]
+        return phi, jax.random.uniform(k_ok, parents.shape) < 0.3, {"z": phi[:, 0] ** 2}
+
+    N = 12
+    ok = jnp.arange(N) % n_ok_every == 0
+    slots = (jnp.zeros((N, 2)), {"z": jnp.zeros(N)}, jnp.arange(N), jnp.zeros(N, bool))
+    cdf = resampling.cumulative(jnp.log(jnp.linspace(1.0, 2.0, N)))
+    return sample, (slots, ok, jnp.asarray(3, jnp.int32), jax.random.key(4)), cdf
+
+
+@pytest.mark.parametrize("limit", [1000, 3 + 4 + 2])
+@pytest.mark.parametrize("n_ok_every", [6, 2, 1])
+def test_stages_drawn_at_once_are_the_stages_in_turn(limit, n_ok_every):
+    """`rejection.redraw_stages` (K = 3 stages of D = 4 drawn together) is three
+    `redraw_stage` calls one after another: the same draws (which slot takes which
+    prediction, the acceptances, the count and the key, bit for bit) and the same values
+    to 1e-12 (the proposal vmapped over the stages' keys may round in the last bit); with
+    10 slots pending, with 6, with none, and with the frame's bound reached in the second
+    stage (limit 9: 3 drawn before, 4 in the first stage, 2 in the second)."""
+    from aspace_jax.tracker import rejection
+
+    sample, carry, cdf = _toy_stage_inputs(n_ok_every)
+    at_once = jax.jit(lambda c: rejection.redraw_stages(c, 4, 3, sample, cdf, limit))(carry)
+
+    def in_turn(c):
+        for _ in range(3):
+            # as the loop: a stage runs while a slot is pending and the bound is not spent
+            run = jnp.any(~c[1]) & (c[2] < limit)
+            new = rejection.redraw_stage(c, 4, sample, cdf, limit, False)
+            c = jax.tree_util.tree_map(lambda a, b: jnp.where(run, a, b), new[:3], c[:3]) + (new[3],)
+        return c
+
+    turn = jax.jit(in_turn)(carry)
+    for a, b in zip(jax.tree_util.tree_leaves(at_once), jax.tree_util.tree_leaves(turn)):
+        a, b = (jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x for x in (a, b))
+        if jnp.issubdtype(a.dtype, jnp.floating):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=0)
+        else:
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    filled = int(at_once[1].sum()) - int(carry[1].sum())
+    if n_ok_every == 1:
+        assert filled == 0 and int(at_once[2]) == 3
+    elif limit == 9:
+        assert int(at_once[2]) == 9 and not bool(at_once[1].all())
+    else:
+        assert filled > 0
+    if n_ok_every == 6 and limit == 1000:
+        # the case the test is for: the three stages fill slots past the first stage's
+        one = jax.jit(lambda c: rejection.redraw_stage(c, 4, sample, cdf, limit, False))(carry)
+        assert int(at_once[1].sum()) > int(one[1].sum())
 
 
 def test_block_sampling_is_the_inverse_cdf(setup):
