@@ -127,29 +127,52 @@ class NestedLosoConfig(LosoConfig):
         super().check(source)
         if not self.nested.candidates:
             raise ValueError(f"{source}: key 'nested.candidates' must name at least one candidate table")
-        if self.nested.frames and self.nested.frames <= self.model.d:
-            raise ValueError(
-                f"{source}: key 'nested.frames' must be 0 (all) or more than model.d={self.model.d}, "
-                f"got {self.nested.frames}"
-            )
         for name in self.nested.candidates:
-            candidate(self, name, source)
+            d = candidate(self, name, source).model.d
+            if self.nested.frames and self.nested.frames <= d:
+                where = "model.d" if d == self.model.d else f"nested.candidates.{name}.model.d"
+                raise ValueError(
+                    f"{source}: key 'nested.frames' must be 0 (all) or more than {where}={d}, got {self.nested.frames}"
+                )
         return self
+
+
+#: keys a nested candidate may not set: what the folds, the cells and the inner folds'
+#: pace are built from comes from the config itself, so a candidate's value would be
+#: scored as the config's
+NESTED_FIXED = {
+    "model": ("pace", "mirror", "bs"),
+    "tracker": ("variants", "particle_counts"),
+    "person": ("ceiling",),
+}
 
 
 def candidate(cfg: NestedLosoConfig, name: str, source: str = "config") -> LosoConfig:
     """The config with nested candidate ``name``'s overrides applied (checked like a file:
-    a section outside `NESTED_SECTIONS`, an unknown key, a wrong type are ValueError
-    naming ``nested.candidates.NAME...``); the result has no candidates of its own."""
+    a section outside `NESTED_SECTIONS`, a key of `NESTED_FIXED`, an unknown key, a wrong
+    type are ValueError naming ``nested.candidates.NAME...``); the result has no
+    candidates and no [quick] of its own (a candidate's value wins over [quick]'s)."""
     where = f"nested.candidates.{name}"
-    tables = {k: dict(v) for k, v in cfg.nested.candidates[name].items()}
-    for section in tables:
+    tables = {}
+    for section, vals in cfg.nested.candidates[name].items():
+        key = f"{where}.{section}"
         if section not in NESTED_SECTIONS:
             raise ValueError(
-                f"{source}: key '{where}.{section}': a candidate sets only {list(NESTED_SECTIONS)} "
+                f"{source}: key '{key}': a candidate sets only {list(NESTED_SECTIONS)} "
                 "(what the model and the tracker do, not what is scored)"
             )
-    base = LosoConfig(**{f.name: getattr(cfg, f.name) for f in dataclasses.fields(LosoConfig)})
+        if not isinstance(vals, Mapping):
+            raise ValueError(f"{source}: key '{key}' must be a table, got {type(vals).__name__} {vals!r}")
+        fixed = sorted(set(vals) & set(NESTED_FIXED.get(section, ())))
+        if fixed:
+            raise ValueError(
+                f"{source}: key '{key}.{fixed[0]}': a candidate may not set {section}.{fixed[0]} "
+                "(the folds, cells and pace are the config's own)"
+            )
+        # the read-only table holds lists as tuples; a file's list is a list
+        tables[section] = {k: list(v) if isinstance(v, tuple) else v for k, v in vals.items()}
+    fields_ = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(LosoConfig)}
+    base = LosoConfig(**dict(fields_, quick=MappingProxyType({})))
     return _replace(base, _overrides(base, tables, source, where), f"{source} [{where}]")
 
 

@@ -19,12 +19,14 @@ person's offset is identifiable from all joints and not from three), and the rul
 chosen is the data's, not the view's name.  Ties go to the earlier candidate, so the
 shipped setting, listed first, stays unless another does better.
 
-Nothing of s enters its choice: not its error, not its cycles.  One approximation: the
-inner models take the outer fold's pace F (the median cycle of every subject but s),
-so that the inner folds of one outer fold share their compiled programs; without s the
-median moves by a frame or so.  Two candidates that track a joint set alike (e.g. ones
-differing only in the person estimate, for a joint set that does not estimate it) are
-tracked once.
+Nothing of s enters its choice: not its error, not its cycles.  One approximation: with
+``model.pace = "median"`` the inner models take the outer fold's pace F (the median
+cycle of every subject but s, t's cycles among them), so that the inner folds of one
+outer fold share their compiled programs; without t the median moves by a frame or so.
+With "longest" each inner fold takes its own longest cycle.  A candidate therefore may
+not set the pace, nor what the folds and cells are built from (`config.NESTED_FIXED`).
+Two candidates that track a joint set alike (e.g. ones differing only in the person
+estimate, for a joint set that does not estimate it) are tracked once.
 """
 
 from __future__ import annotations
@@ -123,7 +125,9 @@ def choose(inner: dict, names) -> tuple[dict, dict]:
         for j in sets:
             m = {n: float(np.mean([per_t[t][j][n] for t in per_t])) for n in names}
             means[s][j] = m
-            choice[s][j] = min(names, key=lambda n: (m[n], list(names).index(n)))
+            # a candidate whose inner runs gave no number (NaN) is never the best
+            score = lambda n: (m[n] if np.isfinite(m[n]) else np.inf, list(names).index(n))  # noqa: E731
+            choice[s][j] = min(names, key=score)
     return choice, means
 
 
@@ -177,7 +181,8 @@ def markdown(results: dict) -> str:
             "Nested selection: each subject's cells tracked with the candidate whose mean error over the "
             f"inner folds of its training subjects was lowest, per joint set (inner folds: {nest['variant'].upper()}, "
             f"{nest['runs']} run(s), the first {nest['frames'] or 'all'} frames of each training subject's longest "
-            "trial, every view; the mean inner errors in mm below).",
+            "trial, every view; the mean inner errors in mm below). The settings line above is the config's "
+            "own; each fold's cells track with its choice.",
             "Candidates: " + "; ".join(f"{n}: {_overrides_text(t)}" for n, t in nest["candidates"].items()) + ".",
             "",
             common.md_table(rows, head),

@@ -4,7 +4,7 @@ A rejected slot redoes steps 1-3 with a new parent, match and noise until one is
 accepted, the frame drawing at most max_rounds·N predictions.  The first round covers
 all N slots (`filter.first_round`); then stages with static budgets D (`redraw_budgets`:
 ceil(round_fraction·N), halving, then a `lax.while_loop` at the last budget until no slot
-is pending, each pass of it `redraw_stages`, several such stages drawn at once) each draw
+is pending, each pass of it several such stages drawn at once, `redraw_stages`) each draw
 D i.i.d. predictions, and the j-th accepted one fills the j-th pending slot.  Every
 redraw is an i.i.d. draw from the same proposal, so each rejected slot ends with a draw
 from the proposal restricted to the band, and the number of predictions drawn (counted
@@ -99,7 +99,12 @@ def redraw_stages(carry, D: int, K: int, sample, res_cdf, max_total: int):
     predictions in order, and the count adds D for a stage that fills none of the last
     and stops at the one that fills it.  A stage after that one, or past the frame's
     max_total, is drawn and not used, as the stages in turn would not draw it.  Same
-    carry as `redraw_stage` (no parents tracked: the fast filter's loop)."""
+    carry as `redraw_stage` (no parents tracked: the fast filter's loop).
+
+    ``sample`` runs under `jax.vmap` over the K keys, so a proposal's sample must be
+    vmappable (as it must for `filter.run_batch`).  The draws are the stages' own; in
+    the last bit a vmapped proposal may round differently, which in float32 can move a
+    prediction lying on its band's edge across it."""
     slots, ok, total, key = carry
     dtype = slots[0].dtype
 

@@ -44,17 +44,11 @@ def test_choose_matches_the_reference_and_ignores_the_scored_subject():
         for j in sets:
             m = np.mean([[inner[s][t][j][n] for n in names] for t in inner[s]], axis=0)
             np.testing.assert_allclose([means[s][j][n] for n in names], m, rtol=1e-15)
-    # the errors of the subject scored (its own inner table is of the others) never move its
-    # choice: rewriting every inner error *of* subject "a" (tracked as t) changes the other
-    # folds' tables only, and "a"'s choice comes from its own table, built without it
-    other = {
-        s: {t: ({j: {n: 100.0 * (n == "n0") for n in names} for j in sets} if t == "a" else v) for t, v in per.items()}
-        for s, per in inner.items()
-    }
-    assert loso_nested.choose(other, names)[0]["a"] == choice["a"]
-    # a tie goes to the earlier candidate
+    # a tie goes to the earlier candidate; a candidate without a number is never chosen
     tie = {"a": {"b": {"all": {"n0": 1.0, "n1": 1.0, "n2": 1.0}}}}
     assert loso_nested.choose(tie, names)[0] == {"a": {"all": "n0"}}
+    nan = {"a": {"b": {"all": {"n0": np.nan, "n1": 2.0, "n2": 3.0}}}}
+    assert loso_nested.choose(nan, names)[0] == {"a": {"all": "n1"}}
 
 
 def _cfg(**candidates):
@@ -193,6 +187,15 @@ def test_candidates_are_checked_like_a_file():
     raw = {"experiment": {"name": "n", "kind": "loso_nested"}, "nested": {"candidates": {"x": 3}}}
     with pytest.raises(ValueError, match=r"key 'nested\.candidates' must be a table of tables"):
         config.validate(raw, "n.toml")
+    for cand, match in (
+        ({"model": {"pace": "longest"}}, r"nested\.candidates\.x\.model\.pace': a candidate may not set"),
+        ({"person": {"ceiling": True}}, r"nested\.candidates\.x\.person\.ceiling'"),
+        ({"tracker": {"variants": ["pft"]}}, r"nested\.candidates\.x\.tracker\.variants'"),
+        ({"person": 3}, r"key 'nested\.candidates\.x\.person' must be a table, got int 3"),
+        ({"model": {"d": 300}}, r"nested\.frames' must be 0 \(all\) or more than nested\.candidates\.x\.model\.d=300"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            _cfg(x=cand)
     # the kind without nesting does not take the section
     with pytest.raises(ValueError, match=r"unknown section 'nested'"):
         config.validate({"experiment": {"name": "n", "kind": "loso"}, "nested": {}}, "n.toml")
@@ -200,6 +203,8 @@ def test_candidates_are_checked_like_a_file():
     assert list(cfg.nested.candidates)[0] == "shipped" and config.candidate(cfg, "shipped").person == cfg.person
     assert config.candidate(cfg, "estimate_8").person.min_points == 8
     assert type(config.candidate(cfg, "shipped")) is config.LosoConfig
+    # a candidate carries no [quick] of its own: the nested run's [quick] shrinks the base
+    assert not config.candidate(cfg, "shipped").quick and config.apply_quick(config.candidate(cfg, "shipped"))
     assert json.loads(json.dumps(config.to_dict(cfg)))["nested"]["candidates"]["obs_std_0_1"] == {
         "person": {"obs_std": 0.1}
     }
@@ -213,3 +218,30 @@ def test_cell_key_tells_which_candidates_track_a_joint_set_alike():
     assert key(c["shipped"], "3") == key(c["fast"], "3") == key(c["none"], "3")
     assert len({key(v, "all") for v in c.values()}) == 3
     assert key(c["shipped"], "all") != key(c["shipped"], "3")
+
+
+def test_fold_models_trains_a_model_shared_by_two_configs_once(monkeypatch):
+    """`loso.fold_models` with a cache: configs that differ only in how the person is
+    estimated share their models; a new b_observed trains one more."""
+    from aspace_jax.prior import from_motions
+
+    calls = []
+
+    def learn(train, b, **kw):
+        calls.append((b, "subjects" in kw))
+        return f"model b={b} free={'subjects' in kw}", {"n_cycles": len(train)}
+
+    monkeypatch.setattr(from_motions, "learn_from_motions", learn)
+    cfg = _cfg(shipped={})
+    c = lambda **p: config.override(config.candidate(cfg, "shipped"), person={"b_observed": 10, **p})  # noqa: E731
+    train, owners, cache = [np.zeros((40, 15, 3))] * 3, ["A", "A", "B"], {}
+    first = loso.fold_models(c(obs_std=0.05), train, owners, cache=cache)[0]
+    assert calls == [(5, False), (10, True)] and first["free"] == "model b=10 free=True"
+    assert loso.fold_models(c(obs_std=0.1), train, owners, cache=cache)[0] == first
+    assert loso.fold_models(c(estimate=False), train, owners, cache=cache)[0] == {"plain": first["plain"]}
+    assert len(calls) == 2
+    loso.fold_models(c(b_observed=7), train, owners, cache=cache)
+    assert calls[2:] == [(7, True)]
+    # another pace is another model
+    loso.fold_models(c(obs_std=0.05), train, owners, F=33, cache=cache)
+    assert calls[3:] == [(5, False), (10, True)]

@@ -19,6 +19,7 @@ from aspace_jax.tracker import (
     observations,
     posture_filter,
     proposals,
+    rejection,
     resampling,
     sequence,
 )
@@ -216,8 +217,8 @@ def test_weighted_mean_matches_reference():
         ("pft", "systematic", 6, 1),
         ("npft", "multinomial", 6, 1),
         ("generic", "systematic", 6, 1),
-        # budgets (6, 3, 2): the last loop runs K = 3 of its stages at once
-        ("pft", "multinomial", 12, 3),
+        # budgets (64, 32): the last loop runs K = 2 of its stages at once
+        ("pft", "multinomial", 128, 2),
     ],
 )
 def test_step_equals_reference(setup, variant, resampling_, N, stages):
@@ -240,10 +241,11 @@ def test_step_equals_reference(setup, variant, resampling_, N, stages):
     assert float(out.hit_bound) == pytest.approx(hit)
     if variant == "pft":
         assert float(out.draws_per_accept) > 1.0  # some predictions were rejected and redrawn
-    if stages == 3:
-        # the frame drew past the first round and the staged budgets 6 and 3: into the
-        # last loop, whose passes run K = 3 stages of 2 at once
-        assert pred * N * (1.0 - hit) > N + 6 + 3
+    if stages == 2:
+        # the frame drew past the first round and the staged budget: into the last loop,
+        # whose passes run K = 2 stages of 32 at once
+        assert redraw_budgets(cfg) == (64, 32) and min(64, rejection.PASS_PREDICTIONS) // 32 == 2
+        assert pred * N * (1.0 - hit) > N + 64
 
 
 #: frames whose step the eq. 5.7 tests check (6 particles each: 36 accepted predictions)
