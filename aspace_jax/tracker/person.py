@@ -61,9 +61,9 @@ from aspace_jax.tracker.state import Observation, StepOutput, TrackerConfig, Tra
 
 #: the fewest observed joints with which the offset is estimated by default.  Three joints
 #: (six numbers a frame) pin only the part of the 36-D offset that moves them, and the
-#: prior keeps the rest near the population's; chosen by nested leave-one-subject-out
-#: over the nine straight-walking subjects, estimating with three joints beat the plain
-#: model in 8 of 9 folds' inner scores (REPORT.md).  Fewer than three were not measured
+#: prior keeps the rest near the population's.  Chosen over 8 by nested
+#: leave-one-subject-out on the straight-walking subjects (configs/loso_nested.toml, its
+#: numbers in REPORT.md); fewer than three joints were not tried
 MIN_POINTS = 3
 
 
