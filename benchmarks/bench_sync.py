@@ -5,9 +5,12 @@ dimensions, disparity range D, against NumPy baselines measured in the same run.
 
 Cells are counted as P² · F · (2D+1), the size of the full trellises; the JAX kernel
 skips the part of each trellis no valid path reaches, so its "ns per cell" is per
-nominal cell. The plain-loop reference (tests/reference/sync_ref.py) is timed on a few
-pairs and extrapolated to all P² - P pairs; a NumPy version vectorised over pairs and
-disparities (loop over p only) runs the full problem once. The spline resampling that
+nominal cell, and a second line gives ns per computed cell (the band's diamond,
+|d| ≤ min(p, F−1−p, D)).  With the benchmark extra (``pip install -e '.[bench]'``)
+dtaidistance's parallel C all-pairs DTW of the same sequences (float64, its only C type)
+runs in the same process.  The plain-loop reference (tests/reference/sync_ref.py) is
+timed on a few pairs and extrapolated to all P² - P pairs; a NumPy version vectorised
+over pairs and disparities (loop over p only) runs the full problem once. The spline resampling that
 precedes synchronisation (eq. 4.10) is timed on P performances of uneven length.
 """
 
@@ -49,6 +52,24 @@ def numpy_allpairs(X: np.ndarray, D: int, mu: float) -> np.ndarray:
     C = S[..., D]
     np.fill_diagonal(C, 0.0)
     return C
+
+
+def dtaidistance_s(X: np.ndarray, D: int, repeat: int):
+    """Seconds (min of ``repeat``) of dtaidistance's parallel C all-pairs DTW of the same
+    sequences with a Sakoe-Chiba window of D, or None when it is not installed (the
+    benchmark extra; a peer, not a dependency)."""
+    try:
+        from dtaidistance import dtw_ndim
+    except ImportError:
+        return None
+    series = [np.ascontiguousarray(x, dtype=np.double) for x in X]
+    dtw_ndim.distance_matrix_fast(series, window=D, parallel=True)  # its threads started
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        dtw_ndim.distance_matrix_fast(series, window=D, parallel=True)
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def timed(fn, repeat: int) -> tuple[float, float]:
@@ -127,6 +148,20 @@ def main(argv=None) -> int:
     ]
     for name, s in rows:
         print(f"{name:<44}{s:>10.4f}{1e3 * s / n_pairs:>10.4f}{1e9 * s / cells:>10.3f}{s / jax_s:>10.1f}")
+    # the cells a valid path reaches: |d| <= min(p, F-1-p, D) at each step p (the band's diamond)
+    Dd = min(D, F - 1)
+    diamond = n_pairs * sum(2 * min(p, F - 1 - p, Dd) + 1 for p in range(F))
+    print(f"jax pairwise_costs: {1e9 * jax_s / diamond:.3f} ns per computed cell ({diamond / 1e6:.1f}M, the diamonds)")
+    dtai = dtaidistance_s(X64, D, args.repeat)
+    if dtai is None:
+        print("dtaidistance: not installed (pip install -e '.[bench]')")
+    else:
+        half = n_pairs // 2
+        print(
+            f"dtaidistance dtw_ndim.distance_matrix_fast (parallel C, window={D}, float64): {dtai:.4f} s for its "
+            f"{half} unordered pairs (DTW is symmetric, DSI is not); jax all {n_pairs} ordered pairs "
+            f"{dtai / jax_s:.1f}x faster, {2 * dtai / jax_s:.1f}x per pair"
+        )
     print(f"compile pairwise_costs: {compile_s:.2f} s (first call, incl. run)")
     print(f"synchronise (all pairs + {P} aligned paths): {sync_s:.4f} s after compile; first call {first_sync:.2f} s")
     print(
