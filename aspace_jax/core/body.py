@@ -77,6 +77,22 @@ def twin(name: str) -> str:
     return side + name[2:] if side else name
 
 
+def mirror_matrix() -> np.ndarray:
+    """(36,36) M: the direction cosines of the left-right mirror image of a posture
+    (the joints' lateral coordinate z negated): left and right limbs swap; a limb between
+    a left and a right joint (hip, shoulder line) also reverses.  An involution (M² = I)
+    and symmetric, so (I ± M)/2 are the projectors onto the mirror-invariant postures and
+    their complement."""
+
+    M = np.zeros((N_PARAMS, N_PARAMS))
+    flip = np.diag([1.0, 1.0, -1.0])
+    for i, name in enumerate(LIMB_NAMES):
+        j = LIMB_INDEX[twin(name)]
+        sign = -1.0 if name in ("hip", "shoulder") else 1.0
+        M[3 * j : 3 * j + 3, 3 * i : 3 * i + 3] = sign * flip
+    return M
+
+
 def parse_joint_set(spec: str) -> tuple[int, ...]:
     """Joint indices from 'all', '3' or a comma list of joint names ('head,l_wrist')."""
     if spec in JOINT_SETS:

@@ -169,7 +169,7 @@ def left_out_models(cfg: config.KeypointsConfig, trials, data=None) -> tuple[dic
     m, p = cfg.model, cfg.person
     kw = dict(d=m.d, max_disparity=common.sync_disparity(m.max_disparity), mu=m.mu)
     if p.estimate:
-        kw.update(b=p.b_observed, person_shrinkage=float(p.shrinkage))
+        kw.update(b=p.b_observed, person_shrinkage=float(p.shrinkage), person_target=p.prior_target)
     else:
         kw.update(b=m.b)
     by_subject, cycles = {}, {}

@@ -180,6 +180,17 @@ def adapts(cfg: config.LosoConfig, joints: str) -> bool:
     return bool(cfg.person.estimate) and person.observes_enough(body.parse_joint_set(joints), cfg.person.min_points)
 
 
+def cell_config(cfg: config.LosoConfig, joints: str) -> config.LosoConfig:
+    """The config a cell of joint set ``joints`` tracks with: ``cfg``, with person.b_observed
+    replaced by b_many where the set observes at least person.many_points joints (and
+    many_points then 0, so that the result is its own fixed point)."""
+
+    p = cfg.person
+    if p.many_points and person.observes_enough(body.parse_joint_set(joints), p.many_points):
+        return dataclasses.replace(cfg, person=dataclasses.replace(p, b_observed=p.b_many, many_points=0))
+    return cfg
+
+
 def track(cfg: config.LosoConfig, models: dict, seq, variant: str, view: str, joints: str) -> dict:
     """One cell on one trial (`common.track_cell`): with the offset-free model and the
     person's offset estimated online where `adapts`, else the plain model, with online
@@ -210,12 +221,12 @@ def fold_models(cfg: config.LosoConfig, train, owners, F: int | None = None, cac
     F = cycle_frames(cfg, train) if F is None else int(F)
     kw = dict(d=m.d, max_disparity=common.sync_disparity(m.max_disparity), mu=m.mu, F=F)
     cache = {} if cache is None else cache
-    shrink = float(cfg.person.shrinkage)
+    prior = dict(person_shrinkage=float(cfg.person.shrinkage), person_target=cfg.person.prior_target)
 
     def learn(b: int, free: bool):
-        key = (dataclasses.astuple(m), F, int(b), shrink if free else None)
+        key = (dataclasses.astuple(m), F, int(b), tuple(prior.values()) if free else None)
         if key not in cache:
-            extra = dict(subjects=owners, person_shrinkage=shrink) if free else {}
+            extra = dict(subjects=owners, **prior) if free else {}
             cache[key] = from_motions.learn_from_motions(train, b=b, **extra, **kw)
         return cache[key]
 
@@ -254,6 +265,7 @@ def run(cfg: config.LosoConfig, out_dir, progress, data=None, chosen=None) -> di
         subjects.append(fold_info(subject, train, owners, trials, info, models["plain"], seqs))
         for joints, view, variant in grid:
             name, c = (chosen or {}).get(subject, {}).get(joints, (None, cfg))
+            c = cell_config(c, joints)
             cell_models = fold_models(c, train, owners, cache=cache)[0]
             per = []
             for seq in seqs:
@@ -311,6 +323,8 @@ def cell_row(subject, joints, view, variant, per, cfg) -> dict:
         "bound_hits": avg("bound_hits"),
         "per_trial_mm": {r["sequence"]: r["mean_mm"] for r in per},
         "person": variant != "pft-ceiling" and adapts(cfg, joints),
+        # the aSpace's dimensions the cell tracked in (the ceiling's too: `track`)
+        "b": int(cfg.person.b_observed if adapts(cfg, joints) else cfg.model.b),
     }
 
 
@@ -426,8 +440,11 @@ def settings_line(results: dict) -> str:
     person_line = (
         "the person's offset estimated online (obs_std "
         f"{pers.get('obs_std')} m, prior scale "
-        f"{pers.get('prior_scale')}, shrinkage {pers.get('shrinkage')}) in cells observing at least "
+        f"{pers.get('prior_scale')}, shrinkage {pers.get('shrinkage')}"
+        + (f" towards the {pers['prior_target']} target" if pers.get("prior_target", "identity") != "identity" else "")
+        + ") in cells observing at least "
         f"{pers.get('min_points')} joints, with the offset-free model at b = {pers.get('b_observed')}"
+        + (f" ({pers.get('b_many')} with at least {pers.get('many_points')} joints)" if pers.get("many_points") else "")
         if pers.get("estimate")
         else "the person's offset not estimated"
     )

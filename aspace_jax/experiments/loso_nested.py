@@ -52,13 +52,14 @@ def cell_key(cfg: config.LosoConfig, joints: str) -> tuple:
     """What a cell of joint set ``joints`` tracks with under ``cfg`` (`loso.track`): the
     joint set, the model, the tracker, and either the person estimate or the online
     calibration.  Two configs with the same key track that joint set alike."""
+    cfg = loso.cell_config(cfg, joints)
     est = loso.adapts(cfg, joints)
     p = cfg.person
     return (
         joints,
         dataclasses.astuple(cfg.model),
         dataclasses.astuple(cfg.tracker),
-        (p.obs_std, p.prior_scale, p.shrinkage, p.in_span, p.b_observed) if est else None,
+        (p.obs_std, p.prior_scale, p.shrinkage, p.prior_target, p.in_span, p.b_observed) if est else None,
         dataclasses.astuple(cfg.adapt) if not est and cfg.adapt.steps else None,
     )
 
@@ -104,10 +105,11 @@ def inner_fold(cfg, scored: dict, keys: dict, train, owners, F, seq, bar) -> dic
     for name, c in scored.items():
         for j in cfg.eval.joint_sets:
             if keys[(name, j)] not in done:
-                models = loso.fold_models(c, train, owners, F=F, cache=cache)[0]
+                cj = loso.cell_config(c, j)
+                models = loso.fold_models(cj, train, owners, F=F, cache=cache)[0]
                 errs = []
                 for view in cfg.eval.views:
-                    errs.append(loso.track(c, models, seq, cfg.nested.variant, view, j)["mean_mm"])
+                    errs.append(loso.track(cj, models, seq, cfg.nested.variant, view, j)["mean_mm"])
                     bar.update()
                 done[keys[(name, j)]] = float(np.mean(errs))
             out[j][name] = done[keys[(name, j)]]

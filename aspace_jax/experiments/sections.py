@@ -170,8 +170,10 @@ class Person:
     """[person]: the person's static posture offset as an unknown of the tracker
     (`person`; estimate = false: off).  Cells whose joint set observes at least
     min_points joints track with the offset-free model at b_observed dimensions and
-    estimate the offset (`person.PersonConfig`: obs_std, prior_scale, in_span, the
-    prior's shrinkage); cells with fewer points keep the plain model at model.b.
+    estimate the offset (`person.PersonConfig`: obs_std, prior_scale, in_span; the
+    prior's shrinkage and its target, `population.prior_cov`); cells with fewer points keep the plain model at model.b.
+    many_points (0: off): cells observing at least that many joints track at b_many
+    dimensions instead of b_observed, since more points constrain more directions.
     ceiling: also track the PFT with the person's true mean offset given (the ceiling
     of any offset estimate; it needs the 3D truth)."""
 
@@ -179,9 +181,12 @@ class Person:
     obs_std: float = toml_key(0.1, min=0)
     prior_scale: float = toml_key(1.0, min=0)
     shrinkage: float = toml_key(0.5, min=0, max=1)
+    prior_target: Literal["identity", "mirror"] = "identity"  # population.TARGETS
     in_span: bool = True
     min_points: int = toml_key(3, min=1, max=15)  # person.MIN_POINTS
     b_observed: int = toml_key(5, min=1, **_DIMS)
+    many_points: int = toml_key(0, min=0, max=15)
+    b_many: int = toml_key(15, min=1, **_DIMS)
     ceiling: bool = False
 
 

@@ -20,7 +20,7 @@ from aspace_jax.prior.action_model import DEFAULT_FPS, learn
 from aspace_jax.prior.combined import combine
 
 
-def _offset_free(postures, lengths, owners, shrinkage: float):
+def _offset_free(postures, lengths, owners, shrinkage: float, target: str):
     """Postures (M,36) of performances of ``lengths`` frames, freed of their subject's
     static offset (`population.subject_offsets`; owners: one subject per performance).
     -> (postures, {subject: offset (36,)}, prior covariance (36,36))."""
@@ -28,7 +28,7 @@ def _offset_free(postures, lengths, owners, shrinkage: float):
     per_perf = np.split(postures, np.cumsum(lengths)[:-1])
     offsets = population.subject_offsets(per_perf, owners)
     freed = postures - np.concatenate([np.broadcast_to(offsets[o], p.shape) for o, p in zip(owners, per_perf)])
-    return freed, offsets, population.prior_cov(np.stack(list(offsets.values())), shrinkage)
+    return freed, offsets, population.prior_cov(np.stack(list(offsets.values())), shrinkage, target)
 
 
 def _performances(motions, cyclic: bool, subjects=None):
@@ -85,6 +85,7 @@ def learn_from_motions(
     F: int | None = None,
     subjects=None,
     person_shrinkage: float = 0.5,
+    person_target: str = "identity",
     **learn_kw,
 ):
     """Train an action model from motions: directions → cycles → aSpace → project →
@@ -100,7 +101,7 @@ def learn_from_motions(
     subject's mean posture minus the mean over subjects), so the aSpace, Ψ̄, σ and Σ
     describe the motion and not who moves; the model keeps the offsets' spread as the
     prior of a new person's offset (``person_cov``, `population.prior_cov` with
-    ``person_shrinkage``), which the tracker then estimates (`person.track`).
+    ``person_shrinkage`` towards ``person_target``), which the tracker then estimates (`person.track`).
     -> (ActionModel, info dict with trials, cycles, F, b, explained, pattern, mean_sigma,
     sync (SyncResult), seconds; with subjects also person_offsets {subject: (36,)}).
     """
@@ -116,7 +117,7 @@ def learn_from_motions(
     postures = np.asarray(body.directions(np.concatenate(segments, axis=0)))
     person_offsets, person_cov = None, None
     if subjects is not None:
-        postures, person_offsets, person_cov = _offset_free(postures, lengths, owners, person_shrinkage)
+        postures, person_offsets, person_cov = _offset_free(postures, lengths, owners, person_shrinkage, person_target)
     if space is None:
         space = aspace_mod.fit(postures, b=b)
     proj = np.split(np.asarray(aspace_mod.project(space, postures)), np.cumsum(lengths)[:-1])

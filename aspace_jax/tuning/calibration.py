@@ -62,21 +62,11 @@ class AdaptConfig(NamedTuple):
 
 @functools.cache
 def _mirror_matrix():
-    """(36,36) M: the direction cosines of the left-right mirror image of a posture
-    (`mocap.mirror` with z′ negated): left and right limbs swap; a limb between a left
-    and a right joint (hip, shoulder line) also reverses."""
-
-    M = np.zeros((body.N_PARAMS, body.N_PARAMS))
-    flip = np.diag([1.0, 1.0, -1.0])
-    for i, name in enumerate(body.LIMB_NAMES):
-        j = body.LIMB_INDEX[body.twin(name)]
-        sign = -1.0 if name in ("hip", "shoulder") else 1.0
-        M[3 * j : 3 * j + 3, 3 * i : 3 * i + 3] = sign * flip
-    return M
+    return body.mirror_matrix()
 
 
 def symmetric(delta):
-    """The left-right symmetric part (δ + Mδ)/2 of an offset (`_mirror_matrix`).  A
+    """The left-right symmetric part (δ + Mδ)/2 of an offset (`body.mirror_matrix`).  A
     person's static carriage is symmetric to first order, while an asymmetric offset of
     one swinging limb is indistinguishable from an error in its gait phase, which the
     filter, not the calibration, must explain.  (…,36) -> (…,36)."""

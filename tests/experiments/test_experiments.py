@@ -572,6 +572,8 @@ def test_loso_leaves_the_subject_out(data_root, tmp_path, monkeypatch):
     assert (row["tracker"], ceiling["tracker"]) == ("pft", "pft-ceiling")
     assert row["subject"] == "35" and 5.0 < row["mean_mm"] < 80.0 and 5.0 < ceiling["mean_mm"] < 80.0
     assert row["person"] and not ceiling["person"] and res["person"]["b_observed"] == 10
+    # all joints: in the config's b_many directions (the ceiling too), not b_observed
+    assert row["b"] == ceiling["b"] == res["person"]["b_many"] == 15
     assert res["subjects"][0]["floor_mm"] > 0 and res["summary"][0]["mean_mm"] == pytest.approx(row["mean_mm"])
     assert (tmp_path / "table.md").read_text().count("| 35 |") == 2  # the errors and the floors
     floors = res["subjects"][0]["floors_mm"]

@@ -205,8 +205,8 @@ def test_candidates_are_checked_like_a_file():
     assert type(config.candidate(cfg, "shipped")) is config.LosoConfig
     # a candidate carries no [quick] of its own: the nested run's [quick] shrinks the base
     assert not config.candidate(cfg, "shipped").quick and config.apply_quick(config.candidate(cfg, "shipped"))
-    assert json.loads(json.dumps(config.to_dict(cfg)))["nested"]["candidates"]["obs_std_0_1"] == {
-        "person": {"obs_std": 0.1}
+    assert json.loads(json.dumps(config.to_dict(cfg)))["nested"]["candidates"]["one_b"] == {
+        "person": {"many_points": 0}
     }
 
 
@@ -227,8 +227,12 @@ def test_fold_models_trains_a_model_shared_by_two_configs_once(monkeypatch):
 
     calls = []
 
+    targets = []
+
     def learn(train, b, **kw):
         calls.append((b, "subjects" in kw))
+        if "subjects" in kw:
+            targets.append(kw["person_target"])
         return f"model b={b} free={'subjects' in kw}", {"n_cycles": len(train)}
 
     monkeypatch.setattr(from_motions, "learn_from_motions", learn)
@@ -245,3 +249,61 @@ def test_fold_models_trains_a_model_shared_by_two_configs_once(monkeypatch):
     # another pace is another model
     loso.fold_models(c(obs_std=0.05), train, owners, F=33, cache=cache)
     assert calls[3:] == [(5, False), (10, True)]
+    # another prior of the person is another offset-free model, trained with it
+    targets.clear()
+    loso.fold_models(c(prior_target="mirror"), train, owners, cache=cache)
+    assert calls[5:] == [(10, True)] and targets == ["mirror"]
+
+
+def test_a_cell_tracks_in_the_dimensions_of_its_joint_count(monkeypatch):
+    """[person] many_points: a joint set observing at least that many joints tracks at
+    b_many, one with fewer at b_observed, one under min_points at model.b; the outer run
+    trains and tracks each cell with its own b and says which in its row, and the nested
+    key counts a b_many cell alike with a b_observed one of the same b."""
+    cfg = _cfg(shipped={"person": {"min_points": 3, "b_observed": 10, "many_points": 8, "b_many": 15}})
+    c = config.candidate(cfg, "shipped")
+    assert loso.cell_config(c, "all").person.b_observed == 15
+    assert loso.cell_config(c, "3").person.b_observed == 10
+    assert loso.cell_config(loso.cell_config(c, "all"), "all") == loso.cell_config(c, "all")
+    # eight joints are enough, seven are not
+    seven = "head,l_wrist,r_wrist,l_heel,r_heel,l_knee,r_knee"
+    eight = seven + ",pelvis"
+    assert [loso.cell_config(c, j).person.b_observed for j in (eight, seven)] == [15, 10]
+    plain15 = config.override(c, person={"b_observed": 15, "many_points": 0})
+    assert loso_nested.cell_key(c, "all") == loso_nested.cell_key(plain15, "all")
+    assert loso_nested.cell_key(c, "3") != loso_nested.cell_key(plain15, "3")
+    off = config.override(c, person={"many_points": 0})
+    assert loso.cell_config(off, "all") is off
+
+    monkeypatch.setattr(
+        loso, "folds", lambda cfg_, data=None: ([("A", [np.zeros((40, 15, 3))], ["A_1"], ["B"])], "fake")
+    )
+    monkeypatch.setattr(loso, "sequences", lambda tid, data=None: [_Seq(np.zeros((30, 15, 3)), tid)])
+    monkeypatch.setattr(loso, "fold_models", lambda c_, *a, **k: ({"plain": 0, "free": c_.person.b_observed}, {}))
+    monkeypatch.setattr(loso, "fold_info", lambda s, *a: {"subject": s, "trials": [], "train_cycles": 0})
+    monkeypatch.setattr(common, "first_frames", lambda seq, n: seq)
+    seen = []
+
+    def track(c_, models, seq, variant, view, joints):
+        seen.append((joints, loso.adapts(c_, joints) and models["free"]))
+        return {
+            "mean_mm": 1.0,
+            "std_mm": 0.0,
+            "max_mm": 1.0,
+            "draws_per_accept": 1.0,
+            "bound_hits": 0.0,
+            "frames": 30,
+            "sequence": seq.name,
+        }
+
+    monkeypatch.setattr(loso, "track", track)
+    few = config.override(
+        c,
+        person={"min_points": 5},
+        eval={"views": ["lateral"], "joint_sets": ["all", "3"]},
+        tracker={"variants": ["pft"]},
+    )
+    res = loso.run(few, None, lambda *a, **k: _Bar(), data=None)
+    assert set(seen) == {("all", 15), ("3", False)}
+    assert {r["joints"]: r["b"] for r in res["cells"]} == {"all": 15, "3": few.model.b}
+    assert "(15 with at least 8 joints)" in loso.settings_line(res)

@@ -12,6 +12,7 @@ import pytest
 
 from aspace_jax.core import body, camera
 from aspace_jax.datasets import synthetic
+from aspace_jax.io import mocap
 from aspace_jax.prior import from_motions, model_file, population
 from aspace_jax.tracker import Observation, TrackerConfig, TrackerParams, person, track_sequence
 
@@ -85,6 +86,34 @@ def test_prior_cov_shrinks_towards_the_identity():
         population.prior_cov(o[:1])
     with pytest.raises(ValueError, match="shrinkage"):
         population.prior_cov(o, 1.5)
+
+
+def test_prior_cov_towards_the_mirror_target():
+    """The "mirror" target against a reference built another way: the mirror map fitted
+    by least squares to random postures and their mirror images (`mocap.mirror`), its
+    ±1 eigenvectors, and each part's mean variance under Ĉ on them."""
+    rng = np.random.default_rng(2)
+    joints = rng.normal(size=(200, 15, 3))
+    psi = np.asarray(body.directions(joints))
+    mirrored = np.asarray(body.directions(mocap.mirror(joints)))
+    M = np.linalg.lstsq(psi, mirrored, rcond=None)[0].T  # ψ' = M ψ
+    w, V = np.linalg.eigh(0.5 * (M + M.T))
+    parts = [V[:, w > 0], V[:, w < 0]]
+    assert sum(p.shape[1] for p in parts) == 36 and np.allclose(np.abs(w), 1.0, atol=1e-8)
+    o = rng.normal(size=(5, 36))
+    o = o + 2.0 * o @ M.T  # mostly mirror-invariant people
+    C = o.T @ o / 5
+    T = sum(np.mean(np.diag(Vp.T @ C @ Vp)) * Vp @ Vp.T for Vp in parts)
+    got = population.prior_cov(o, 0.4, target="mirror")
+    np.testing.assert_allclose(got, 0.6 * C + 0.4 * T, atol=1e-9)
+    assert np.trace(got) == pytest.approx(np.trace(C)) and np.min(np.linalg.eigvalsh(got)) > 0
+    # the target ties each limb to its twin: the left forearm's x with the right one's
+    a, b = (3 * body.LIMB_INDEX[n] for n in ("l_forearm", "r_forearm"))
+    plus, minus = (np.mean(np.diag(Vp.T @ C @ Vp)) for Vp in parts)
+    assert T[a, b] / T[a, a] == pytest.approx((plus - minus) / (plus + minus)) and plus > 3 * minus
+    assert population.prior_cov(o, 0.4) == pytest.approx(population.prior_cov(o, 0.4, "identity"))
+    with pytest.raises(ValueError, match=r"target: expected one of \['identity', 'mirror'\], got 'mirrored'"):
+        population.prior_cov(o, 0.4, target="mirrored")
 
 
 @pytest.fixture(scope="module")

@@ -135,7 +135,7 @@ def test_symmetric_offsets_are_mirror_invariant():
     """The mirror map of direction cosines is the one of `mocap.mirror` (an involution);
     `symmetric` keeps exactly the mirror-invariant part."""
     walk = synthetic.walker(seed=2, n_subjects=1, n_cycles=1, trials_per_subject=1)[0].joints[:20]
-    M = calibration._mirror_matrix()
+    M = body.mirror_matrix()
     np.testing.assert_allclose(
         np.asarray(body.directions(mocap.mirror(walk))), np.asarray(body.directions(walk)) @ M.T, atol=1e-12
     )
