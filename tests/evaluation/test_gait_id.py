@@ -66,15 +66,13 @@ def test_real_gait_identification(data_root):
     assert out["n_full_tests"] == sum(counts.values())
     assert out["n_subseq_tests"] == 2 * S * (out["F"] - 10 + 1)
     chance = 100.0 / S
-    # measured on the straight CMU walks (S02 3 cycles, S09 2, S10 2, S16 10, S35 2; seed 0,
-    # 2 repeats): 18 of the 19 full cycles right (94.7 %), 67.3 % of the subsequences; the
-    # diagonals of S02, S09 and S10 82-93 %. S35 is confused with S16 only (the same actor,
-    # §6.2): 18.8 % right, 100 % within the pair. Guessing the largest subject would give
-    # 53 % full cycles and a 0 % diagonal.
-    assert out["full_cycle_accuracy"] >= 90.0  # at most one of the 19 cycles wrong
-    assert out["subsequence_accuracy"] >= 62.0 > chance + 40
-    k16, k35 = out["subjects"].index("16"), out["subjects"].index("35")
-    others = [k for k in range(S) if k not in (k16, k35)]
-    assert np.diag(subseq)[others].min() > 3 * chance
-    assert subseq[k35, [k16, k35]].sum() > 95.0 and subseq[k16, [k16, k35]].sum() > 95.0
+    # measured on the straight CMU walks of nine subjects (02, 05, 06 3 cycles each, 07 12,
+    # 08 10, 09 2, 10 2, 16 10, 35 2; subject 26's one straight cycle cannot be held out;
+    # seed 0, 2 repeats): 46 of the 47 full cycles right (97.9 %, a cycle of 16 given to 35,
+    # the same actor in §6.2), 92.6 % of the subsequences, every diagonal 69-100 %.
+    # Guessing the largest subject would give 26 % full cycles and an 11 % diagonal.
+    assert S >= 9 and sum(counts.values()) >= 47
+    assert out["full_cycle_accuracy"] >= 95.0 and out["full_cycle_diag_mean"] >= 95.0  # the thesis: 81 %
+    assert out["subsequence_accuracy"] >= 88.0 and out["subsequence_diag_mean"] >= 88.0  # the thesis: 88 %
+    assert np.diag(subseq).min() > 5 * chance
     assert np.diag(full).min() >= 50.0
