@@ -21,13 +21,16 @@ from pathlib import Path
 
 import jax
 import numpy as np
+import optax
 
 from aspace_jax.core.files import atomic_write
 from aspace_jax.datasets import catalogued as datasets
 from aspace_jax.evaluation.protocol import track_test_sequence
 from aspace_jax.prior.training import train_report
 from aspace_jax.tracker import TrackerConfig, TrackerParams
+from aspace_jax.tracker.differentiable import GradConfig
 from aspace_jax.tracker.person import PersonConfig
+from aspace_jax.tuning import fit
 
 
 def sync_disparity(value: int):
@@ -145,6 +148,30 @@ def tracker_setup(cfg, variant: str, d: int, particles: int | None = None):
     else:
         params = TrackerParams.defaults(alpha=t.alpha, gamma=t.gamma, k=t.k, noise_scale=t.noise_scale)
     return config, params
+
+
+def fit_learnt(cfg, model, seqs, init: TrackerParams, seed: int):
+    """The tracker parameters ``learn.params`` of a config's [learn] section fitted from
+    ``init`` by optax Adam on ``seqs`` (`fit.TrainSequences`): `fit.fit_tracker_params`
+    with learn.objective, one common filter key (``PRNGKey(seed)``) and the PFT of
+    [tracker] at learn.particles particles.  -> (TrackerParams, history)."""
+
+    L = cfg.learn
+    fit_config, _ = tracker_setup(cfg, "pft", int(cfg.model.d), particles=L.particles)
+    return fit.fit_tracker_params(
+        model,
+        seqs,
+        init,
+        optax.adam(L.learning_rate),
+        L.steps,
+        jax.random.PRNGKey(seed),
+        config=fit_config,
+        grad=GradConfig(),
+        objective=L.objective,
+        use_3d=False,
+        n_keys=1,
+        learn=L.params,
+    )
 
 
 def track_cell(

@@ -41,6 +41,7 @@ from aspace_jax.experiments.sections import (  # noqa: F401  (the sections are p
     Experiment,
     Gait,
     GaitData,
+    Holdout,
     KeypointsCamera,
     KeypointsData,
     KeypointsEval,
@@ -114,6 +115,16 @@ class LosoConfig(TrackingConfig):
     data: LosoData = table_field(LosoData)
     adapt: Adapt = table_field(Adapt)
     person: Person = table_field(Person)
+
+
+@dataclass(frozen=True)
+class LosoFitConfig(LosoConfig):
+    """Leave-one-subject-out with tracker parameters learnt on each fold's training
+    subjects ([learn]) and kept only where they track held-out training subjects better
+    ([holdout])."""
+
+    learn: Learn = table_field(Learn)
+    holdout: Holdout = table_field(Holdout)
 
 
 @dataclass(frozen=True)
@@ -259,6 +270,7 @@ KINDS: dict[str, type[ExperimentConfig]] = {
     "learnt_vs_thesis": LearnConfig,
     "loso": LosoConfig,
     "loso_nested": NestedLosoConfig,
+    "loso_fit": LosoFitConfig,
     "keypoints": KeypointsConfig,
     "actions": ActionsConfig,
 }

@@ -18,13 +18,9 @@ from __future__ import annotations
 import dataclasses
 import itertools
 
-import jax
-import optax
-
 from aspace_jax.experiments import common, config
 from aspace_jax.plots import figures as plots
 from aspace_jax.tracker import TrackerParams
-from aspace_jax.tracker.differentiable import GradConfig
 from aspace_jax.tuning import fit as learn
 from aspace_jax.tuning.refine import RefineConfig
 
@@ -37,26 +33,12 @@ def run(cfg: config.LearnConfig, out_dir, progress, data=None) -> dict:
     seqs, trials = learn.load_train_sequences(
         model, data, cfg.data.action, L.train_frames, e.views, e.joint_sets, L.windows
     )
-    fit_config, _ = common.tracker_setup(cfg, "pft", model.d, particles=L.particles)
     configs = {v: common.tracker_setup(cfg, v, model.d)[0] for v in t.variants}
     seed = cfg.experiment.seed
     cells = list(itertools.product(t.variants, e.views, e.joint_sets))
     tests = common.test_sequences(cfg, data)
     bar = progress(1 + len(tests), cfg.experiment.name)
-    learnt, hist = learn.fit_tracker_params(
-        model,
-        seqs,
-        thesis,
-        optax.adam(L.learning_rate),
-        L.steps,
-        jax.random.PRNGKey(seed),
-        config=fit_config,
-        grad=GradConfig(),
-        objective=L.objective,
-        use_3d=False,
-        n_keys=1,
-        learn=L.params,
-    )
+    learnt, hist = common.fit_learnt(cfg, model, seqs, thesis, seed)
     bar.update()
     refine = RefineConfig(steps=L.refine_steps, lr=L.refine_lr) if L.refine_steps > 0 else None
     comparisons = {}

@@ -211,6 +211,19 @@ class Nested:
 
 
 @dataclass(frozen=True)
+class Holdout:
+    """[holdout]: how a leave-one-subject-out fold judges parameters learnt on its training
+    subjects (loso_fit): ``subjects`` of them are held out of the fit, and the learnt
+    parameters are kept only if they track those people better than the defaults (PFT,
+    ``runs`` runs per cell, the first ``frames`` frames of each one's longest trial, 0 =
+    all of it, every view and joint set)."""
+
+    subjects: int = toml_key(2, min=1)
+    runs: int = toml_key(2, min=1)
+    frames: int = toml_key(240, min=0)
+
+
+@dataclass(frozen=True)
 class KeypointsData:
     """[data] of the keypoint harness: the action whose model tracks, its training split, and the sequences
     scored — a catalogue test sequence ("S1") is its catalogued frames, a trial id ("16_17") the whole trial;

@@ -1,0 +1,260 @@
+"""Leave-one-subject-out with tracker parameters learnt on each fold's training subjects.
+
+What it answers: does ``aspace-jax fit-params`` help a person it has never seen?  The
+fit lowers the 2D reprojection error of its training windows; that need not lower the
+3D error of somebody else.  So, for every subject s left out (`loso.folds`):
+
+- ``holdout.subjects`` of the training subjects are held out of the fit: those that
+  follow s in the sorted list of the catalogue's subjects, cyclically, among those with
+  two cycles or more, so each judges about as many folds and none is chosen by its
+  own numbers;
+- an inner model trains on the cycles of every subject but s and the held-out ones (at
+  the outer fold's pace F) and the parameters ``learn.params`` are fitted from the
+  config's own (``[tracker]``) with optax Adam on windows of the remaining subjects'
+  trials (`fit.make_train_sequences`, `fit.fit_tracker_params`), PFT at
+  ``learn.particles`` particles;
+- the learnt and the config's parameters track each held-out subject (the first
+  ``holdout.frames`` frames of its longest trial, ``holdout.runs`` runs, every view and
+  joint set, PFT, with the inner model and the cells' own settings: `loso.track`); the
+  learnt ones are kept only if their mean error there is lower.  This is the rule of
+  ``fit-params --holdout``;
+- s is then tracked by the fold's model (every training subject) with the config's
+  parameters, the learnt ones and the kept ones (the output), in every cell of
+  ``tracker.variants`` x views x joint sets, ``eval.runs`` runs, exactly as `loso.run`
+  tracks it.
+
+Nothing of s enters its fit or its choice.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+import jax
+import numpy as np
+
+from aspace_jax.datasets import catalogue
+from aspace_jax.experiments import common, config, loso, loso_nested
+from aspace_jax.tracker import TrackerParams
+from aspace_jax.tuning import fit as learn
+
+#: the parameter sets every outer cell is tracked with ("output" is whichever the holdout kept)
+PARAM_SETS = ("defaults", "learnt", "output")
+
+
+def holdouts(subject: str, order, owners, k: int) -> list[str]:
+    """The ``k`` training subjects held out of fold ``subject``'s fit: those after it in
+    the sorted ``order`` (cyclically) with at least `loso.MIN_TEST_CYCLES` cycles among
+    ``owners`` (the fold's training cycles' subjects).  ValueError when the fold would
+    keep no subject to fit on."""
+
+    order = sorted(order)
+    start = order.index(subject) if subject in order else -1
+    cyclic = order[start + 1 :] + order[: max(start, 0)]
+    out = [t for t in cyclic if t != subject and owners.count(t) >= loso.MIN_TEST_CYCLES][: int(k)]
+    if not set(owners) - set(out):
+        raise ValueError(
+            f"holdout.subjects: fold {subject} has {len(set(owners))} training subject(s); holding out "
+            f"{len(out)} leaves none to fit on"
+        )
+    return out
+
+
+def subject_trials(action: str) -> dict:
+    """{subject: its straight trials of ``action`` in the catalogue, sorted}."""
+    cat = catalogue.load()
+    out = {}
+    for t in cat.trials(action, None, straight=True):
+        out.setdefault(cat.entries[t].subject, []).append(t)
+    return out
+
+
+def with_params(cfg: config.LosoFitConfig, params: TrackerParams) -> config.LosoFitConfig:
+    """``cfg`` tracking with ``params`` in place of its [tracker] α, γ, k and noise scale."""
+    p = {f: float(getattr(params, f)) for f in TrackerParams._fields}
+    return dataclasses.replace(cfg, tracker=dataclasses.replace(cfg.tracker, params_file="", **p))
+
+
+def defaults(cfg: config.LosoFitConfig) -> TrackerParams:
+    """The config's own tracker parameters (its [tracker] values or params_file)."""
+    return common.tracker_setup(cfg, "pft", int(cfg.model.d))[1]
+
+
+def fit_fold(cfg: config.LosoFitConfig, model, motions, seed: int):
+    """The parameters ``learn.params`` fitted from `defaults` on windows of ``motions``
+    ((T, 15, 3) each) with ``model``.  -> (TrackerParams, objective history (steps+1,))."""
+    L, e = cfg.learn, cfg.eval
+    seqs = learn.make_train_sequences(model, motions, L.train_frames, e.views, e.joint_sets, L.windows)
+    params, hist = common.fit_learnt(cfg, model, seqs, defaults(cfg), seed)
+    return params, [float(v) for v in hist["objective"]]
+
+
+def judge(cfg: config.LosoFitConfig, candidates: dict, train, owners, F: int, seqs: dict, bar, cache=None) -> dict:
+    """Mean PFT error (mm, over the held-out subjects, views and joint sets) of each of
+    ``candidates`` ({name: config}) on ``seqs`` ({held-out subject: sequence}), tracked
+    with the models of ``train`` / ``owners`` at pace F.  -> {name: mm}."""
+    cache, out = ({} if cache is None else cache), {}
+    for name, c in candidates.items():
+        c = dataclasses.replace(
+            c,
+            eval=dataclasses.replace(c.eval, runs=cfg.holdout.runs, timing_pass=False),
+            person=dataclasses.replace(c.person, ceiling=False),
+        )
+        errs = []
+        for j in cfg.eval.joint_sets:
+            cj = loso.cell_config(c, j)
+            models = loso.fold_models(cj, train, owners, F=F, cache=cache)[0]
+            for seq, view in itertools.product(seqs.values(), cfg.eval.views):
+                errs.append(loso.track(cj, models, seq, "pft", view, j)["mean_mm"])
+                bar.update()
+        out[name] = float(np.mean(errs))
+    return out
+
+
+def run(cfg: config.LosoFitConfig, out_dir, progress, data=None) -> dict:
+    """Every fold: the fit, the holdout's choice, the outer cells with each parameter set."""
+
+    fold_list, source = loso.folds(cfg, data)
+    trials_of = subject_trials(cfg.data.action)
+    cfg = dataclasses.replace(cfg, person=dataclasses.replace(cfg.person, ceiling=False))
+    grid = list(itertools.product(cfg.eval.joint_sets, cfg.eval.views, cfg.tracker.variants))
+    k = cfg.holdout.subjects
+    n_judge = 2 * k * len(cfg.eval.views) * len(cfg.eval.joint_sets)
+    outer = {
+        s: [common.first_frames(q, cfg.data.frames) for t in trials for q in loso.sequences(t, data)]
+        for s, _, trials, _ in fold_list
+    }
+    bar = progress(sum(1 + n_judge + 2 * len(grid) * len(q) for q in outer.values()), cfg.experiment.name)
+    folds, rows = [], []
+    base = defaults(cfg)
+    for i, (subject, train, _, owners) in enumerate(fold_list):
+        jax.clear_caches()  # as loso.run: nothing compiled for one fold's F serves the next
+        F = loso.cycle_frames(cfg, train)
+        held = holdouts(subject, trials_of, owners, k)
+        keep = [o not in held for o in owners]
+        itrain = [c for c, kk in zip(train, keep) if kk]
+        iowners = [o for o, kk in zip(owners, keep) if kk]
+        cache = {}  # the inner models, trained once for the fit and the judge
+        inner = loso.fold_models(cfg, itrain, iowners, F=F, cache=cache)[0]["plain"]
+        fit_subjects = sorted(set(iowners) & set(trials_of))
+        motions = [
+            np.asarray(q.joints) for t in fit_subjects for tid in trials_of[t] for q in loso.sequences(tid, data)
+        ]
+        learnt, objective = fit_fold(cfg, inner, motions, cfg.experiment.seed + i)
+        bar.update()
+        seqs = {t: loso_nested.inner_sequence(trials_of[t], cfg.holdout.frames, data) for t in held}
+        judged = judge(cfg, {"defaults": cfg, "learnt": with_params(cfg, learnt)}, itrain, iowners, F, seqs, bar, cache)
+        selected = "learnt" if judged["learnt"] < judged["defaults"] else "defaults"
+        folds.append(
+            {
+                "subject": subject,
+                "holdouts": held,
+                "fit_subjects": fit_subjects,
+                "learnt": {f: float(getattr(learnt, f)) for f in TrackerParams._fields},
+                "objective": objective,
+                "holdout_mm": judged,
+                "selected": selected,
+            }
+        )
+        rows += outer_cells(
+            cfg,
+            {"defaults": cfg, "learnt": with_params(cfg, learnt)},
+            selected,
+            subject,
+            train,
+            owners,
+            outer[subject],
+            grid,
+            bar,
+        )
+    bar.close()
+    return {
+        "source": common.source_label(source),
+        "defaults": {f: float(getattr(base, f)) for f in TrackerParams._fields},
+        "learn": dataclasses.asdict(cfg.learn),
+        "holdout": dataclasses.asdict(cfg.holdout),
+        "folds": folds,
+        "cells": rows,
+        "summary": summarise(rows),
+        "tracker": {"particles": cfg.tracker.particles, "variants": list(cfg.tracker.variants)},
+        "runs": cfg.eval.runs,
+    }
+
+
+def outer_cells(cfg, candidates: dict, selected: str, subject, train, owners, seqs, grid, bar) -> list:
+    """The fold's cells tracked with each of ``candidates`` ({"defaults", "learnt"}: config)
+    and the kept one copied as "output" (`loso.cell_row` rows with a "params" key)."""
+    cache, rows = {}, []
+    for name, c in candidates.items():
+        for joints, view, variant in grid:
+            cj = loso.cell_config(c, joints)
+            models = loso.fold_models(cj, train, owners, cache=cache)[0]
+            per = []
+            for seq in seqs:
+                per.append(loso.track(cj, models, seq, variant, view, joints))
+                bar.update()
+            rows.append(loso.cell_row(subject, joints, view, variant, per, cj) | {"params": name})
+    rows += [dict(r, params="output") for r in rows if r["params"] == selected]
+    return rows
+
+
+def summarise(rows) -> list:
+    """Per cell, variant and parameter set: the mean over subjects (`loso.summarise`), and
+    per cell the largest amount by which the output is worse than the defaults on a subject."""
+    out = []
+    for name in PARAM_SETS:
+        for r in loso.summarise([r for r in rows if r["params"] == name]):
+            out.append(r | {"params": name})
+    key = lambda r: (r["subject"], r["joints"], r["view"], r["tracker"])  # noqa: E731
+    base = {key(r): r["mean_mm"] for r in rows if r["params"] == "defaults"}
+    for r in out:
+        if r["params"] == "output":
+            worse = [
+                q["mean_mm"] - base[key(q)]
+                for q in rows
+                if q["params"] == "output"
+                and (q["joints"], q["view"], q["tracker"]) == (r["joints"], r["view"], r["tracker"])
+            ]
+            r["worst_gain_mm"] = float(max(worse))
+    return out
+
+
+def markdown(results: dict) -> str:
+    """The folds' fits and choices, then the mean error per cell for each parameter set."""
+    d = results["defaults"]
+    L, H = results["learn"], results["holdout"]
+    head = (
+        f"Leave-one-subject-out tracking error (eq. 6.1, mm, mean over subjects), {results['runs']} runs per cell, "
+        f"N = {results['tracker']['particles']}, with the config's parameters (defaults: "
+        + ", ".join(f"{k} {v:.3g}" for k, v in d.items())
+        + f"), with {', '.join(L['params'])} learnt on each fold's training subjects ({L['objective']} objective, "
+        f"{L['steps']} Adam steps at {L['learning_rate']:g}, {L['windows']} windows of {L['train_frames']} frames, "
+        f"N = {L['particles']}; {H['subjects']} training subjects held out of the fit), and with the output: the "
+        f"learnt parameters where they tracked the held-out subjects better (PFT, {H['runs']} run(s), the first "
+        f"{H['frames']} frames of each one's longest trial, every cell), else the defaults."
+    )
+    fold_rows = []
+    for f in results["folds"]:
+        fold_rows.append(
+            [f["subject"], ", ".join(f["holdouts"])]
+            + [common.fmt(f["learnt"][p], ".3g") for p in L["params"]]
+            + [common.fmt(f["holdout_mm"]["defaults"]), common.fmt(f["holdout_mm"]["learnt"]), f["selected"]]
+        )
+    fold_table = common.md_table(
+        fold_rows, ["subject", "held out of the fit", *L["params"], "holdout defaults", "holdout learnt", "kept"]
+    )
+    cells = list(dict.fromkeys((r["joints"], r["view"], r["tracker"]) for r in results["summary"]))
+    by = {(r["joints"], r["view"], r["tracker"], r["params"]): r for r in results["summary"]}
+    cell_rows = []
+    for j, v, t in cells:
+        out = by[(j, v, t, "output")]
+        cell_rows.append(
+            [f"{t.upper()} {j}/{v}"]
+            + [common.fmt(by[(j, v, t, n)]["mean_mm"]) for n in PARAM_SETS]
+            + [common.fmt(out["worst_gain_mm"], "+.2f"), common.fmt(out["max_std_mm"])]
+        )
+    cell_table = common.md_table(
+        cell_rows, ["cell", "defaults", "learnt", "output", "output − defaults, worst subject", "largest run std"]
+    )
+    return "\n\n".join([head, fold_table, cell_table])
