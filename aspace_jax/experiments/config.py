@@ -121,10 +121,23 @@ class LosoConfig(TrackingConfig):
 class LosoFitConfig(LosoConfig):
     """Leave-one-subject-out with tracker parameters learnt on each fold's training
     subjects ([learn]) and kept only where they track held-out training subjects better
-    ([holdout])."""
+    ([holdout]).  The fit is Adam alone: [learn] refine_steps and refine_lr are not used."""
 
     learn: Learn = table_field(Learn)
     holdout: Holdout = table_field(Holdout)
+
+    def check(self, source: str = "config") -> "LosoFitConfig":
+        super().check(source)
+        # the cells compare parameter sets, each tracked by the model alone: a ceiling cell
+        # would be scored as if the fit had found the person's offset
+        if self.person.ceiling:
+            raise ValueError(f"{source}: key 'person.ceiling' must be false for a loso_fit experiment")
+        if self.holdout.frames and self.holdout.frames <= self.model.d:
+            raise ValueError(
+                f"{source}: key 'holdout.frames' must be 0 (all) or more than model.d={self.model.d}, "
+                f"got {self.holdout.frames}"
+            )
+        return self
 
 
 @dataclass(frozen=True)

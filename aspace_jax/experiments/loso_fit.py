@@ -43,16 +43,18 @@ from aspace_jax.tuning import fit as learn
 PARAM_SETS = ("defaults", "learnt", "output")
 
 
-def holdouts(subject: str, order, owners, k: int) -> list[str]:
-    """The ``k`` training subjects held out of fold ``subject``'s fit: those after it in
+def holdouts(subject: str, order, owners, k: int, copies: int = 1) -> list[str]:
+    """Up to ``k`` training subjects held out of fold ``subject``'s fit: those after it in
     the sorted ``order`` (cyclically) with at least `loso.MIN_TEST_CYCLES` cycles among
-    ``owners`` (the fold's training cycles' subjects).  ValueError when the fold would
-    keep no subject to fit on."""
+    ``owners`` (the fold's training cycles' subjects, ``copies`` entries per cycle: 2 when
+    each cycle comes with its mirror image).  Fewer when fewer qualify.  ValueError when
+    the fold would keep no subject to fit on."""
 
     order = sorted(order)
     start = order.index(subject) if subject in order else -1
     cyclic = order[start + 1 :] + order[: max(start, 0)]
-    out = [t for t in cyclic if t != subject and owners.count(t) >= loso.MIN_TEST_CYCLES][: int(k)]
+    need = loso.MIN_TEST_CYCLES * int(copies)
+    out = [t for t in cyclic if t != subject and owners.count(t) >= need][: int(k)]
     if not set(owners) - set(out):
         raise ValueError(
             f"holdout.subjects: fold {subject} has {len(set(owners))} training subject(s); holding out "
@@ -113,25 +115,30 @@ def judge(cfg: config.LosoFitConfig, candidates: dict, train, owners, F: int, se
 
 
 def run(cfg: config.LosoFitConfig, out_dir, progress, data=None) -> dict:
-    """Every fold: the fit, the holdout's choice, the outer cells with each parameter set."""
+    """Every fold: the fit, the holdout's choice, the outer cells with each parameter set.
+    -> {"folds": per fold its held-out subjects, learnt values, objective history, holdout
+    errors and choice; "cells": `loso.cell_row` rows with "params"; "summary": `summarise`;
+    the defaults, [learn], [holdout], tracker settings and runs}."""
 
     fold_list, source = loso.folds(cfg, data)
     trials_of = subject_trials(cfg.data.action)
-    cfg = dataclasses.replace(cfg, person=dataclasses.replace(cfg.person, ceiling=False))
     grid = list(itertools.product(cfg.eval.joint_sets, cfg.eval.views, cfg.tracker.variants))
-    k = cfg.holdout.subjects
-    n_judge = 2 * k * len(cfg.eval.views) * len(cfg.eval.joint_sets)
+    copies = 2 if cfg.model.mirror else 1
+    held_of = {s: holdouts(s, trials_of, owners, cfg.holdout.subjects, copies) for s, _, _, owners in fold_list}
+    per_held = 2 * len(cfg.eval.views) * len(cfg.eval.joint_sets)
     outer = {
         s: [common.first_frames(q, cfg.data.frames) for t in trials for q in loso.sequences(t, data)]
         for s, _, trials, _ in fold_list
     }
-    bar = progress(sum(1 + n_judge + 2 * len(grid) * len(q) for q in outer.values()), cfg.experiment.name)
+    bar = progress(
+        sum(1 + per_held * len(held_of[s]) + 2 * len(grid) * len(q) for s, q in outer.items()), cfg.experiment.name
+    )
     folds, rows = [], []
     base = defaults(cfg)
     for i, (subject, train, _, owners) in enumerate(fold_list):
         jax.clear_caches()  # as loso.run: nothing compiled for one fold's F serves the next
         F = loso.cycle_frames(cfg, train)
-        held = holdouts(subject, trials_of, owners, k)
+        held = held_of[subject]
         keep = [o not in held for o in owners]
         itrain = [c for c, kk in zip(train, keep) if kk]
         iowners = [o for o, kk in zip(owners, keep) if kk]

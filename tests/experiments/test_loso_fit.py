@@ -34,7 +34,7 @@ def _cfg(subjects=1):
         "model": {"pace": "median"},
         "tracker": {"variants": ["pft"], "particles": 10, "alpha": 30.0, "noise_scale": 1.0},
         "eval": {"runs": 3, "views": ["lateral", "frontal"], "joint_sets": ["all", "3"], "timing_pass": False},
-        "person": {"estimate": True, "ceiling": True},
+        "person": {"estimate": True},
         "learn": {"steps": 3, "params": ["alpha", "noise_scale"]},
         "holdout": {"subjects": subjects, "runs": 1, "frames": 30},
     }
@@ -49,6 +49,25 @@ def test_holdouts_are_the_next_subjects_with_two_cycles():
     assert loso_fit.holdouts("D", "ABCDE", ["A", "A", "C", "C", "B"], 3) == ["A", "C"]
     with pytest.raises(ValueError, match=r"holdout\.subjects: fold C has 2 training subject\(s\); holding out 2"):
         loso_fit.holdouts("C", "ABCD", ["A", "A", "D", "D"], 2)
+    # with mirror images each cycle is there twice: B's one cycle and its image do not judge
+    mirrored = [o for o in owners for _ in range(2)]
+    assert loso_fit.holdouts("E", "ABCDE", mirrored, 2, copies=2) == ["A", "C"]
+    assert loso_fit.holdouts("A", "ABCDE", mirrored, 1, copies=2) == ["C"]
+    assert loso_fit.holdouts("A", "ABCDE", mirrored, 1) == ["B"]
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        ({"person": {"ceiling": True}}, r"fit\.toml: key 'person\.ceiling' must be false"),
+        ({"holdout": {"frames": 10}}, r"key 'holdout\.frames' must be 0 \(all\) or more than model\.d=10, got 10"),
+    ],
+)
+def test_config_refuses_what_the_experiment_cannot_score(change, match):
+    raw = {"experiment": {"name": "fit", "kind": "loso_fit"}, "model": {"d": 10}} | change
+    with pytest.raises(ValueError, match=match):
+        config.validate(raw, "fit.toml")
+    assert config.validate({"experiment": {"name": "fit", "kind": "loso_fit"}, "holdout": {"frames": 0}}, "f.toml")
 
 
 def test_the_fit_and_its_judge_never_see_the_subject_scored(monkeypatch):
@@ -112,6 +131,11 @@ def test_the_fit_and_its_judge_never_see_the_subject_scored(monkeypatch):
     assert [f[1] for f in fitted] == [2, 2, 3]  # C_1 + Z_1; A_1 + Z_1; B_1, B_2 + Z_1
     assert {f[2:] for f in fitted} == {(30.0, 3, ("alpha", "noise_scale"), cfg.learn.particles)}
     assert [f["fit_subjects"] for f in res["folds"]] == [["C", "Z"], ["A", "Z"], ["B", "Z"]]
+    # the models: the fit's and the judge's without s and its judge (1 + 2 parameter sets x
+    # 2 joint sets per fold), the scored cells' with every training subject (2 x 4 cells)
+    inner = [("C", "Z"), ("A", "Z"), ("B", "Z")]
+    fold_owners = [("B", "C", "Z"), ("A", "C", "Z"), ("A", "B", "Z")]
+    assert trained == [o for i, f in zip(inner, fold_owners) for o in [i] * 5 + [f] * 8]
     for s, f in folds_.items():
         assert s not in f["fit_subjects"] and not set(f["holdouts"]) & set(f["fit_subjects"])
     # learnt α: 22, 22, 23.  A's judge B (target 40) prefers the default 30: 10 < 18;
