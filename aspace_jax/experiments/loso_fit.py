@@ -17,9 +17,10 @@ fit lowers the 2D reprojection error of its training windows; that need not lowe
   ``holdout.frames`` frames of its longest trial, ``holdout.runs`` runs, every view and
   joint set, PFT, with the inner model and the cells' own settings: `loso.track`); the
   learnt ones are kept only if their mean error there is lower.  This is the rule of
-  ``fit-params --holdout``;
+  ``fit-params --holdout`` ("output"); the same rule applied to each joint set's cells
+  alone gives "per_joint_set";
 - s is then tracked by the fold's model (every training subject) with the config's
-  parameters, the learnt ones and the kept ones (the output), in every cell of
+  parameters, the learnt ones and both kept ones, in every cell of
   ``tracker.variants`` x views x joint sets, ``eval.runs`` runs, exactly as `loso.run`
   tracks it.
 
@@ -39,8 +40,11 @@ from aspace_jax.experiments import common, config, loso, loso_nested
 from aspace_jax.tracker import TrackerParams
 from aspace_jax.tuning import fit as learn
 
-#: the parameter sets every outer cell is tracked with ("output" is whichever the holdout kept)
-PARAM_SETS = ("defaults", "learnt", "output")
+#: the parameter sets every outer cell is tracked with: "output" is whichever the holdout
+#: kept over all its cells, "per_joint_set" whichever it kept for the cell's joint set
+PARAM_SETS = ("defaults", "learnt", "output", "per_joint_set")
+#: the sets chosen by the holdout, each scored against the defaults
+CHOSEN = ("output", "per_joint_set")
 
 
 def holdouts(subject: str, order, owners, k: int, copies: int = 1) -> list[str]:
@@ -95,8 +99,9 @@ def fit_fold(cfg: config.LosoFitConfig, model, motions, seed: int):
 def judge(cfg: config.LosoFitConfig, candidates: dict, train, owners, F: int, seqs: dict, bar, cache=None) -> dict:
     """Mean PFT error (mm, over the held-out subjects, views and joint sets) of each of
     ``candidates`` ({name: config}) on ``seqs`` ({held-out subject: sequence}), tracked
-    with the models of ``train`` / ``owners`` at pace F.  -> {name: mm}."""
-    cache, out = ({} if cache is None else cache), {}
+    with the models of ``train`` / ``owners`` at pace F.  -> ({name: mm}, {joint set:
+    {name: mm}}, the latter over the held-out subjects and views of that joint set)."""
+    cache, out, by_joints = ({} if cache is None else cache), {}, {j: {} for j in cfg.eval.joint_sets}
     for name, c in candidates.items():
         c = dataclasses.replace(
             c,
@@ -107,11 +112,20 @@ def judge(cfg: config.LosoFitConfig, candidates: dict, train, owners, F: int, se
         for j in cfg.eval.joint_sets:
             cj = loso.cell_config(c, j)
             models = loso.fold_models(cj, train, owners, F=F, cache=cache)[0]
+            per = []
             for seq, view in itertools.product(seqs.values(), cfg.eval.views):
-                errs.append(loso.track(cj, models, seq, "pft", view, j)["mean_mm"])
+                per.append(loso.track(cj, models, seq, "pft", view, j)["mean_mm"])
                 bar.update()
+            by_joints[j][name] = float(np.mean(per))
+            errs += per
         out[name] = float(np.mean(errs))
-    return out
+    return out, by_joints
+
+
+def better(judged: dict) -> str:
+    """ "learnt" where its holdout error ({"defaults": mm, "learnt": mm}) is strictly the
+    lower, else "defaults" (a tie, or a NaN, keeps the defaults)."""
+    return "learnt" if judged["learnt"] < judged["defaults"] else "defaults"
 
 
 def run(cfg: config.LosoFitConfig, out_dir, progress, data=None) -> dict:
@@ -151,8 +165,10 @@ def run(cfg: config.LosoFitConfig, out_dir, progress, data=None) -> dict:
         learnt, objective = fit_fold(cfg, inner, motions, cfg.experiment.seed + i)
         bar.update()
         seqs = {t: loso_nested.inner_sequence(trials_of[t], cfg.holdout.frames, data) for t in held}
-        judged = judge(cfg, {"defaults": cfg, "learnt": with_params(cfg, learnt)}, itrain, iowners, F, seqs, bar, cache)
-        selected = "learnt" if judged["learnt"] < judged["defaults"] else "defaults"
+        judged, by_joints = judge(
+            cfg, {"defaults": cfg, "learnt": with_params(cfg, learnt)}, itrain, iowners, F, seqs, bar, cache
+        )
+        selected = {"output": better(judged), "per_joint_set": {j: better(m) for j, m in by_joints.items()}}
         folds.append(
             {
                 "subject": subject,
@@ -161,7 +177,9 @@ def run(cfg: config.LosoFitConfig, out_dir, progress, data=None) -> dict:
                 "learnt": {f: float(getattr(learnt, f)) for f in TrackerParams._fields},
                 "objective": objective,
                 "holdout_mm": judged,
-                "selected": selected,
+                "holdout_by_joints_mm": by_joints,
+                "selected": selected["output"],
+                "selected_by_joints": selected["per_joint_set"],
             }
         )
         rows += outer_cells(
@@ -189,9 +207,11 @@ def run(cfg: config.LosoFitConfig, out_dir, progress, data=None) -> dict:
     }
 
 
-def outer_cells(cfg, candidates: dict, selected: str, subject, train, owners, seqs, grid, bar) -> list:
-    """The fold's cells tracked with each of ``candidates`` ({"defaults", "learnt"}: config)
-    and the kept one copied as "output" (`loso.cell_row` rows with a "params" key)."""
+def outer_cells(cfg, candidates: dict, selected: dict, subject, train, owners, seqs, grid, bar) -> list:
+    """The fold's cells tracked with each of ``candidates`` ({"defaults", "learnt"}: config),
+    and the kept ones copied: as "output" the set ``selected["output"]`` names, as
+    "per_joint_set" the set ``selected["per_joint_set"][joints]`` names for the cell's
+    joint set (`loso.cell_row` rows with a "params" key)."""
     cache, rows = {}, []
     for name, c in candidates.items():
         for joints, view, variant in grid:
@@ -202,13 +222,16 @@ def outer_cells(cfg, candidates: dict, selected: str, subject, train, owners, se
                 per.append(loso.track(cj, models, seq, variant, view, joints))
                 bar.update()
             rows.append(loso.cell_row(subject, joints, view, variant, per, cj) | {"params": name})
-    rows += [dict(r, params="output") for r in rows if r["params"] == selected]
+    made = list(rows)
+    rows += [dict(r, params="output") for r in made if r["params"] == selected["output"]]
+    rows += [dict(r, params="per_joint_set") for r in made if r["params"] == selected["per_joint_set"][r["joints"]]]
     return rows
 
 
 def summarise(rows) -> list:
     """Per cell, variant and parameter set: the mean over subjects (`loso.summarise`), and
-    per cell the largest amount by which the output is worse than the defaults on a subject."""
+    per cell the largest amount by which each chosen set (`CHOSEN`) is worse than the
+    defaults on a subject."""
     out = []
     for name in PARAM_SETS:
         for r in loso.summarise([r for r in rows if r["params"] == name]):
@@ -216,11 +239,11 @@ def summarise(rows) -> list:
     key = lambda r: (r["subject"], r["joints"], r["view"], r["tracker"])  # noqa: E731
     base = {key(r): r["mean_mm"] for r in rows if r["params"] == "defaults"}
     for r in out:
-        if r["params"] == "output":
+        if r["params"] in CHOSEN:
             worse = [
                 q["mean_mm"] - base[key(q)]
                 for q in rows
-                if q["params"] == "output"
+                if q["params"] == r["params"]
                 and (q["joints"], q["view"], q["tracker"]) == (r["joints"], r["view"], r["tracker"])
             ]
             r["worst_gain_mm"] = float(max(worse))
@@ -239,29 +262,34 @@ def markdown(results: dict) -> str:
         f"{L['steps']} Adam steps at {L['learning_rate']:g}, {L['windows']} windows of {L['train_frames']} frames, "
         f"N = {L['particles']}; {H['subjects']} training subjects held out of the fit), and with the output: the "
         f"learnt parameters where they tracked the held-out subjects better (PFT, {H['runs']} run(s), the first "
-        f"{H['frames']} frames of each one's longest trial, every cell), else the defaults."
+        f"{H['frames']} frames of each one's longest trial, every cell), else the defaults; per_joint_set: the "
+        "same rule on each joint set's cells alone."
     )
+    joint_sets = list(results["folds"][0]["holdout_by_joints_mm"]) if results["folds"] else []
     fold_rows = []
     for f in results["folds"]:
-        fold_rows.append(
-            [f["subject"], ", ".join(f["holdouts"])]
-            + [common.fmt(f["learnt"][p], ".3g") for p in L["params"]]
-            + [common.fmt(f["holdout_mm"]["defaults"]), common.fmt(f["holdout_mm"]["learnt"]), f["selected"]]
-        )
-    fold_table = common.md_table(
-        fold_rows, ["subject", "held out of the fit", *L["params"], "holdout defaults", "holdout learnt", "kept"]
-    )
+        row = [f["subject"], ", ".join(f["holdouts"])] + [common.fmt(f["learnt"][p], ".3g") for p in L["params"]]
+        for m, kept in [(f["holdout_mm"], f["selected"])] + [
+            (f["holdout_by_joints_mm"][j], f["selected_by_joints"][j]) for j in joint_sets
+        ]:
+            row += [common.fmt(m["defaults"]), common.fmt(m["learnt"]), kept]
+        fold_rows.append(row)
+    head_cols = [
+        f"{w}: {c}" for w in ["all cells", *(f"{j} joints" for j in joint_sets)] for c in ("defaults", "learnt", "kept")
+    ]
+    fold_table = common.md_table(fold_rows, ["subject", "held out of the fit", *L["params"], *head_cols])
     cells = list(dict.fromkeys((r["joints"], r["view"], r["tracker"]) for r in results["summary"]))
     by = {(r["joints"], r["view"], r["tracker"], r["params"]): r for r in results["summary"]}
     cell_rows = []
     for j, v, t in cells:
-        out = by[(j, v, t, "output")]
         cell_rows.append(
             [f"{t.upper()} {j}/{v}"]
             + [common.fmt(by[(j, v, t, n)]["mean_mm"]) for n in PARAM_SETS]
-            + [common.fmt(out["worst_gain_mm"], "+.2f"), common.fmt(out["max_std_mm"])]
+            + [common.fmt(by[(j, v, t, n)]["worst_gain_mm"], "+.2f") for n in CHOSEN]
+            + [common.fmt(max(by[(j, v, t, n)]["max_std_mm"] for n in PARAM_SETS))]
         )
     cell_table = common.md_table(
-        cell_rows, ["cell", "defaults", "learnt", "output", "output − defaults, worst subject", "largest run std"]
+        cell_rows,
+        ["cell", *PARAM_SETS, *(f"{n} − defaults, worst subject" for n in CHOSEN), "largest run std"],
     )
     return "\n\n".join([head, fold_table, cell_table])

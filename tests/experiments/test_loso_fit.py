@@ -72,9 +72,10 @@ def test_config_refuses_what_the_experiment_cannot_score(change, match):
 
 def test_the_fit_and_its_judge_never_see_the_subject_scored(monkeypatch):
     """Fakes in place of training, fitting and tracking.  The fit returns α = 20 + the
-    number of its motions; the error is |α − target| with a target per subject, so on
-    which folds the learnt α beats the default 30 is known; the output must be it there
-    and the defaults elsewhere."""
+    number of its motions; the error is |α − target| with a target per subject on all
+    joints and 1 + |α − 30| / 4 on three, so on which folds the learnt α beats the default
+    30 is known, over all cells and per joint set; each chosen set must be it there and
+    the defaults elsewhere."""
     cycles = {"A": 2, "B": 2, "C": 2, "Z": 1}  # Z: one cycle, trains only, never judges
     trials = {"A": ["A_1"], "B": ["B_1", "B_2"], "C": ["C_1"], "Z": ["Z_1"]}
     target = {"A": 22.0, "B": 40.0, "C": 21.0}
@@ -112,7 +113,8 @@ def test_the_fit_and_its_judge_never_see_the_subject_scored(monkeypatch):
 
     def track(c, models, seq, variant, view, joints):
         s = seq.name.split("_")[0]
-        mm = abs(c.tracker.alpha - target[s]) + (1.0 if joints == "3" else 0.0)
+        a = c.tracker.alpha
+        mm = 1.0 + abs(a - 30.0) / 4 if joints == "3" else abs(a - target[s])
         tracked.append((s, len(seq.joints), c.tracker.alpha, c.eval.runs, joints, view))
         r = {"mean_mm": mm, "std_mm": 0.1, "max_mm": mm, "draws_per_accept": 1.0, "bound_hits": 0.0}
         return r | {"frames": len(seq.joints), "sequence": seq.name}
@@ -138,11 +140,21 @@ def test_the_fit_and_its_judge_never_see_the_subject_scored(monkeypatch):
     assert trained == [o for i, f in zip(inner, fold_owners) for o in [i] * 5 + [f] * 8]
     for s, f in folds_.items():
         assert s not in f["fit_subjects"] and not set(f["holdouts"]) & set(f["fit_subjects"])
-    # learnt α: 22, 22, 23.  A's judge B (target 40) prefers the default 30: 10 < 18;
-    # B's judge C (21) the learnt 22; C's judge A (22) the learnt 23
+    # learnt α: 22, 22, 23.  Over all cells A's judge B (target 40) prefers the default 30:
+    # (10 + 1) / 2 < (18 + 3) / 2; B's judge C (21) the learnt 22: (1 + 3) / 2 < (9 + 1) / 2;
+    # C's judge A (22) the learnt 23.  On three joints alone the default is best everywhere
     assert {s: f["learnt"]["alpha"] for s, f in folds_.items()} == {"A": 22.0, "B": 22.0, "C": 23.0}
     assert {s: f["selected"] for s, f in folds_.items()} == {"A": "defaults", "B": "learnt", "C": "learnt"}
-    assert folds_["A"]["holdout_mm"] == {"defaults": pytest.approx(10.5), "learnt": pytest.approx(18.5)}
+    assert {s: f["selected_by_joints"] for s, f in folds_.items()} == {
+        "A": {"all": "defaults", "3": "defaults"},
+        "B": {"all": "learnt", "3": "defaults"},
+        "C": {"all": "learnt", "3": "defaults"},
+    }
+    assert folds_["A"]["holdout_mm"] == {"defaults": pytest.approx(5.5), "learnt": pytest.approx(10.5)}
+    assert folds_["B"]["holdout_by_joints_mm"] == {
+        "all": {"defaults": pytest.approx(9.0), "learnt": pytest.approx(1.0)},
+        "3": {"defaults": pytest.approx(1.0), "learnt": pytest.approx(3.0)},
+    }
     # the judge: the held-out subject's sequence cut to holdout.frames, holdout.runs runs
     judged = [t for t in tracked if t[1] == 30]
     assert {(t[0], t[3]) for t in judged} == {("B", 1), ("C", 1), ("A", 1)}
@@ -153,20 +165,24 @@ def test_the_fit_and_its_judge_never_see_the_subject_scored(monkeypatch):
     assert len(outer) == 2 * 2 * 2 * (1 + 2 + 1)  # parameter sets x cells x the folds' sequences
     rows = {(r["subject"], r["joints"], r["view"], r["params"]): r["mean_mm"] for r in res["cells"]}
     assert rows[("A", "all", "lateral", "output")] == rows[("A", "all", "lateral", "defaults")] == 8.0
-    assert rows[("B", "3", "frontal", "output")] == rows[("B", "3", "frontal", "learnt")] == 19.0
+    assert rows[("B", "3", "frontal", "output")] == rows[("B", "3", "frontal", "learnt")] == 3.0
+    assert rows[("B", "3", "frontal", "per_joint_set")] == rows[("B", "3", "frontal", "defaults")] == 1.0
+    assert rows[("B", "all", "frontal", "per_joint_set")] == rows[("B", "all", "frontal", "learnt")] == 18.0
     assert rows[("C", "all", "frontal", "output")] == rows[("C", "all", "frontal", "learnt")] == 2.0
     # the summary, against the rows: means over subjects and the output's worst change
     summ = {(r["joints"], r["view"], r["params"]): r for r in res["summary"]}
+    d = {"all": np.array([8.0, 10.0, 9.0]), "3": np.ones(3)}
+    o = {"all": np.array([8.0, 18.0, 2.0]), "3": np.array([1.0, 3.0, 2.75])}
+    per = {"all": o["all"], "3": d["3"]}
     for j in ("all", "3"):
-        extra = 1.0 if j == "3" else 0.0
-        d = np.array([8.0, 10.0, 9.0]) + extra
-        o = np.array([8.0, 18.0, 2.0]) + extra
-        assert summ[(j, "lateral", "defaults")]["mean_mm"] == pytest.approx(d.mean())
-        assert summ[(j, "lateral", "output")]["mean_mm"] == pytest.approx(o.mean())
-        assert summ[(j, "lateral", "output")]["worst_gain_mm"] == pytest.approx((o - d).max())
+        assert summ[(j, "lateral", "defaults")]["mean_mm"] == pytest.approx(d[j].mean())
+        for name, want in (("output", o[j]), ("per_joint_set", per[j])):
+            assert summ[(j, "lateral", name)]["mean_mm"] == pytest.approx(want.mean())
+            assert summ[(j, "lateral", name)]["worst_gain_mm"] == pytest.approx((want - d[j]).max())
     text = loso_fit.markdown(res)
-    assert "| A | B | 22 | 2 | 10.50 | 18.50 | defaults |" in text
-    assert "| PFT all/lateral | 9.00 | 6.67 | 9.33 | +8.00 | 0.10 |" in text
+    assert "| A | B | 22 | 2 | 5.50 | 10.50 | defaults | 10.00 | 18.00 | defaults | 1.00 | 3.00 | defaults |" in text
+    assert "| PFT all/lateral | 9.00 | 6.67 | 9.33 | 9.33 | +8.00 | +8.00 | 0.10 |" in text
+    assert "| PFT 3/lateral | 1.00 | 2.92 | 2.25 | 1.00 | +2.00 | +0.00 | 0.10 |" in text
     json.dumps(common.clean(res))
 
 
