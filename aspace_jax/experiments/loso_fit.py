@@ -96,18 +96,14 @@ def fit_fold(cfg: config.LosoFitConfig, model, motions, seed: int):
     return params, [float(v) for v in hist["objective"]]
 
 
-def judge(cfg: config.LosoFitConfig, candidates: dict, train, owners, F: int, seqs: dict, bar, cache=None) -> dict:
+def judge(cfg: config.LosoFitConfig, candidates: dict, train, owners, F: int, seqs: dict, bar, cache=None) -> tuple:
     """Mean PFT error (mm, over the held-out subjects, views and joint sets) of each of
     ``candidates`` ({name: config}) on ``seqs`` ({held-out subject: sequence}), tracked
     with the models of ``train`` / ``owners`` at pace F.  -> ({name: mm}, {joint set:
     {name: mm}}, the latter over the held-out subjects and views of that joint set)."""
     cache, out, by_joints = ({} if cache is None else cache), {}, {j: {} for j in cfg.eval.joint_sets}
     for name, c in candidates.items():
-        c = dataclasses.replace(
-            c,
-            eval=dataclasses.replace(c.eval, runs=cfg.holdout.runs, timing_pass=False),
-            person=dataclasses.replace(c.person, ceiling=False),
-        )
+        c = dataclasses.replace(c, eval=dataclasses.replace(c.eval, runs=cfg.holdout.runs, timing_pass=False))
         errs = []
         for j in cfg.eval.joint_sets:
             cj = loso.cell_config(c, j)
