@@ -157,7 +157,7 @@ def fit_learnt(cfg, model, seqs, init: TrackerParams, seed: int):
     [tracker] at learn.particles particles.  -> (TrackerParams, history)."""
 
     L = cfg.learn
-    fit_config, _ = tracker_setup(cfg, "pft", int(cfg.model.d), particles=L.particles)
+    fit_config, _ = tracker_setup(cfg, "pft", int(model.d), particles=L.particles)
     return fit.fit_tracker_params(
         model,
         seqs,

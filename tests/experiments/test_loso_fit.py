@@ -20,6 +20,12 @@ class _Seq(NamedTuple):
     name: str
 
 
+class _Model(tuple):
+    """A fake model: the subjects it was trained on, with a history length."""
+
+    d = 10
+
+
 class _Bar:
     def update(self, *a, **k):
         pass
@@ -96,7 +102,7 @@ def test_the_fit_and_its_judge_never_see_the_subject_scored(monkeypatch):
     def fold_models(c, train, owners, F=None, cache=None):
         assert not c.person.ceiling  # the experiment tracks no ceiling
         trained.append(tuple(sorted(set(owners))))
-        return {"plain": tuple(sorted(set(owners))), "free": "free"}, {"n_cycles": len(train)}
+        return {"plain": _Model(sorted(set(owners))), "free": "free"}, {"n_cycles": len(train)}
 
     monkeypatch.setattr(loso, "fold_models", fold_models)
     fitted = []
