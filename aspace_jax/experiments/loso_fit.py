@@ -161,9 +161,8 @@ def run(cfg: config.LosoFitConfig, out_dir, progress, data=None) -> dict:
         learnt, objective = fit_fold(cfg, inner, motions, cfg.experiment.seed + i)
         bar.update()
         seqs = {t: loso_nested.inner_sequence(trials_of[t], cfg.holdout.frames, data) for t in held}
-        judged, by_joints = judge(
-            cfg, {"defaults": cfg, "learnt": with_params(cfg, learnt)}, itrain, iowners, F, seqs, bar, cache
-        )
+        candidates = {"defaults": cfg, "learnt": with_params(cfg, learnt)}
+        judged, by_joints = judge(cfg, candidates, itrain, iowners, F, seqs, bar, cache)
         selected = {"output": better(judged), "per_joint_set": {j: better(m) for j, m in by_joints.items()}}
         folds.append(
             {
@@ -178,17 +177,7 @@ def run(cfg: config.LosoFitConfig, out_dir, progress, data=None) -> dict:
                 "selected_by_joints": selected["per_joint_set"],
             }
         )
-        rows += outer_cells(
-            cfg,
-            {"defaults": cfg, "learnt": with_params(cfg, learnt)},
-            selected,
-            subject,
-            train,
-            owners,
-            outer[subject],
-            grid,
-            bar,
-        )
+        rows += outer_cells(cfg, candidates, selected, subject, train, owners, outer[subject], grid, bar)
     bar.close()
     return {
         "source": common.source_label(source),
