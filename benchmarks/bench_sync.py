@@ -151,7 +151,8 @@ def main(argv=None) -> int:
     # the cells a valid path reaches: |d| <= min(p, F-1-p, D) at each step p (the band's diamond)
     Dd = min(D, F - 1)
     diamond = n_pairs * sum(2 * min(p, F - 1 - p, Dd) + 1 for p in range(F))
-    print(f"jax pairwise_costs: {1e9 * jax_s / diamond:.3f} ns per computed cell ({diamond / 1e6:.1f}M, the diamonds)")
+    ns_cell = 1e9 * jax_s / diamond
+    print(f"jax pairwise_costs: {ns_cell:.3f} ns per computed cell ({diamond / 1e6:.1f}M, the diamonds)")
     dtai = dtaidistance_s(X64, D, args.repeat)
     if dtai is None:
         print("dtaidistance: not installed (pip install -e '.[bench]')")
@@ -174,6 +175,9 @@ def main(argv=None) -> int:
         f"vs plain-loop reference (float64) {ref_err:.2e}"
     )
     print(f"target all-pairs <= 0.11 s: {'met' if jax_s <= 0.11 else 'NOT met'} ({jax_s:.4f} s)")
+    print(f"target <= 0.5 ns per computed cell: {'met' if ns_cell <= 0.5 else 'NOT met'} ({ns_cell:.3f})")
+    if dtai is not None:
+        print(f"target >= 5x dtaidistance, total: {'met' if dtai / jax_s >= 5 else 'NOT met'} ({dtai / jax_s:.1f}x)")
     return 0
 
 

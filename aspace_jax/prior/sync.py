@@ -334,26 +334,40 @@ def _segments(n_frames: int, d_eff: int, n_segments: int) -> list[tuple[int, int
     return segs
 
 
+#: the reference axis of the all-pairs carry is padded to a multiple of this, so the
+#: fused recursion over it vectorises with no remainder loop (16 float32 lanes of AVX-512,
+#: two registers of AVX2).
+_LANES = 16
+
+
 @partial(jax.jit, static_argnames=("d_eff", "n_segments"))
-def _pairwise_block(xm: jax.Array, Xn: jax.Array, mu: jax.Array, d_eff: int, n_segments: int) -> jax.Array:
+def _pairwise_block(
+    xm: jax.Array, sqm: jax.Array, Xn: jax.Array, sqn: jax.Array, mu: jax.Array, d_eff: int, n_segments: int
+) -> jax.Array:
     """S(F-1, 0) for one block of warped sequences against every reference (eq. 4.20).
 
-    xm: (b, B, F + 2 D_eff) the block's x_m, time axis padded with +inf; Xn: (F, b, P)
-    the references. Returns (B, P), entry [m, n] = D_{n,m}.
+    xm: (B, F + 2 D_eff, b) the block's x_m, time axis padded with zeros; sqm: (B, F + 2 D_eff)
+    their squared norms, padded with +inf; Xn: (F, b, Pn) the references; sqn: (F, Pn)
+    theirs. Returns (B, Pn), entry [m, n] = D_{n,m}.
+
+    E(p, d) = |x_n(p)|² + |x_m(p+d)|² − 2 x_n(p)·x_m(p+d): the b-dimensional part of a
+    step is then one matrix product (B·(2h+1), b) @ (b, Pn), which the CPU runs as a tuned
+    GEMM, and the recursion one fused loop over the carry. The +inf norms outside [0, F)
+    make E = +inf there, as the padding of the direct form did. The expansion can round a
+    zero distance to about −1e-7 of the norms (float32); a clamp of every E at 0 would add
+    a pass to the hottest loop, so :func:`pairwise_costs` clamps the sums instead.
     """
     F, b, P = Xn.shape
-    B = xm.shape[1]
+    B = xm.shape[0]
     D = d_eff
     dt = Xn.dtype
     inf = jnp.array(jnp.inf, dt)
 
-    def cost_rows(p, h):  # E(p, -h..h) for all (m, n): (B, 2h+1, P)
-        win = lax.dynamic_slice_in_dim(xm, p + D - h, 2 * h + 1, axis=2)  # (b, B, 2h+1)
-        xp = Xn[p]
-        acc = (win[0][:, :, None] - xp[0][None, None, :]) ** 2
-        for k in range(1, b):  # b is small and static: one fused loop, no reduction pass
-            acc = acc + (win[k][:, :, None] - xp[k][None, None, :]) ** 2
-        return acc
+    def cost_rows(p, h):  # E(p, -h..h) for all (m, n): (B, 2h+1, Pn)
+        win = lax.dynamic_slice_in_dim(xm, p + D - h, 2 * h + 1, axis=1)  # (B, 2h+1, b)
+        sq = lax.dynamic_slice_in_dim(sqm, p + D - h, 2 * h + 1, axis=1)  # (B, 2h+1)
+        cross = jnp.einsum("mwk,kn->mwn", win, -2 * Xn[p])
+        return sq[:, :, None] + sqn[p][None, None, :] + cross
 
     # Layout: the carry is (m, d, n) with the reference n minor, so every step is one
     # fused loop whose innermost axis is contiguous for x_n(p) and a broadcast for x_m.
@@ -378,12 +392,23 @@ def _pairwise_block(xm: jax.Array, Xn: jax.Array, mu: jax.Array, d_eff: int, n_s
 
 @partial(jax.jit, static_argnames=("d_eff", "block"))
 def _pairwise_layout(X: jax.Array, d_eff: int, block: int):
-    """(n_blocks, b, block, F + 2D) padded x_m blocks and (F, b, P) references."""
+    """Blocks of warped sequences and the references, as :func:`_pairwise_block` takes them.
+
+    Returns xm (n_blocks, block, F + 2D, b), sqm (n_blocks, block, F + 2D), Xn (F, b, Pn)
+    and sqn (F, Pn), Pn = P rounded up to a multiple of ``_LANES``. X is centred first
+    (distances do not change), which keeps the cancellation of the expanded square small.
+    Padded sequences are zeros with +inf norms (m) or zeros (n): their costs are dropped.
+    """
     P, F, b = X.shape
     n_blocks = -(-P // block)
-    Xm = jnp.pad(X, ((0, n_blocks * block - P), (d_eff, d_eff), (0, 0)), constant_values=jnp.inf)
-    Xm = jnp.transpose(Xm.reshape(n_blocks, block, F + 2 * d_eff, b), (0, 3, 1, 2))
-    return Xm, jnp.transpose(X, (1, 2, 0))
+    Pn = -(-P // _LANES) * _LANES
+    X = X - jnp.mean(X, axis=(0, 1))
+    sq = jnp.sum(X * X, axis=-1)  # (P, F)
+    xm = jnp.pad(X, ((0, n_blocks * block - P), (d_eff, d_eff), (0, 0)))
+    sqm = jnp.pad(sq, ((0, n_blocks * block - P), (d_eff, d_eff)), constant_values=jnp.inf)
+    Xn = jnp.pad(jnp.transpose(X, (1, 2, 0)), ((0, 0), (0, 0), (0, Pn - P)))
+    sqn = jnp.pad(sq.T, ((0, 0), (0, Pn - P)))
+    return xm.reshape(n_blocks, block, F + 2 * d_eff, b), sqm.reshape(n_blocks, block, F + 2 * d_eff), Xn, sqn
 
 
 def pairwise_costs(
@@ -407,11 +432,11 @@ def pairwise_costs(
     P, F, _ = X.shape
     block = max(1, min(P, chunk // P))
     d_eff = effective_disparity(max_disparity, F)
-    Xm, Xn = _pairwise_layout(X, d_eff, block)
+    xm, sqm, Xn, sqn = _pairwise_layout(X, d_eff, block)
     # A Python loop over blocks reuses one compiled kernel; lax.map over the blocks (a
     # nested while loop) measured about 2x slower on CPU for the same single block.
-    rows = [_pairwise_block(Xm[i], Xn, mu, d_eff, n_segments) for i in range(Xm.shape[0])]
-    costs = jnp.concatenate(rows, axis=0)[:P].T  # [n, m]
+    rows = [_pairwise_block(xm[i], sqm[i], Xn, sqn, mu, d_eff, n_segments) for i in range(xm.shape[0])]
+    costs = jnp.maximum(jnp.concatenate(rows, axis=0)[:P, :P].T, 0)  # [n, m]
     return jnp.where(jnp.eye(P, dtype=bool), jnp.zeros((), X.dtype), costs)
 
 

@@ -122,6 +122,20 @@ def test_pairwise_float32_close_to_float64():
     np.testing.assert_allclose(np.asarray(c32), c64, rtol=1e-4, atol=1e-5)
 
 
+def test_pairwise_float32_far_from_the_origin_and_duplicates():
+    # the kernel expands |x - y|² into norms and a product; far from the origin that
+    # cancels badly in float32 unless the data are centred first. Duplicated sequences
+    # must cost exactly 0 against each other up to rounding, never less.
+    rng = np.random.default_rng(12)
+    X = rng.standard_normal((19, 40, 6)).cumsum(axis=1) * 0.1
+    X[7] = X[3]
+    c64 = sync_ref.pairwise(X, 12, 0.05)
+    c32 = np.asarray(sync.pairwise_costs((X + 300.0).astype(np.float32), 12, 0.05))
+    np.testing.assert_allclose(c32, c64, rtol=1e-3, atol=1e-3)
+    assert np.all(c32 >= 0.0) and c32[3, 7] <= 1e-3 and c32[7, 3] <= 1e-3
+    assert c64[3, 7] == 0.0
+
+
 def test_synchronise_pattern_and_alignment():
     rng = np.random.default_rng(9)
     X = rng.standard_normal((6, 25, 3)).cumsum(axis=1)
