@@ -18,6 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from aspace_jax.core import body
+from aspace_jax.core.camera import MIN_DEPTH
 from aspace_jax.core.camera import depth as camera_depth
 from aspace_jax.prior.action_model import ActionModel
 from aspace_jax.world.geometry import body_height, heading_matrix, posture_joints, world_joints
@@ -78,6 +80,46 @@ def hypotheses(rel, o: WorldObservation, camera, headings, depths, sc, gamma, fo
     return weighted_log_lik(J, o, camera, gamma, "mean"), ground
 
 
+def depth_scores(rel, o: WorldObservation, camera, headings, depths, sc, gamma, foot_height):
+    """The log-likelihoods of `hypotheses` in the search's fast layout, (P,K,Z): postures
+    rel (P,15,3) × headings (K,) × depths (Z,), depth the minor axis.
+
+    Placed on the ray, a hypothesis's joints are X(z) = A + z·(ray_x, 0, ray_z): A, the
+    joints about their centroid turned to the heading, moved to the camera centre and
+    lifted to the floor, does not depend on the depth. So the camera coordinates are
+    a + z·β (a = R·A + t, β = R·(ray_x, 0, ray_z)), formed once per posture × heading,
+    and each depth costs a multiply-add per axis, the division and the distance, along a
+    long vectorised axis. The same sums as `hypotheses` in another order: equal to
+    rounding."""
+    ray, centre, _ = _centroid_rays(camera, o)
+    w = keypoint_weights(o)
+    n = jnp.sum(w)
+    rs = rel * sc
+    cen = jnp.sum(w[:, None] * rs, 1) / jnp.maximum(n, 1e-12)  # (P,3)
+    c, s = jnp.cos(headings)[None, :, None], jnp.sin(headings)[None, :, None]  # (1,K,1)
+    dx, dz = (rs[..., 0] - cen[:, 0:1])[:, None], (rs[..., 2] - cen[:, 2:3])[:, None]  # (P,1,15)
+    heel = jnp.minimum(rs[:, body.L_HEEL, 1], rs[:, body.R_HEEL, 1])  # a yaw leaves heights alone
+    A = (
+        c * dx + s * dz + centre[0],
+        (rs[..., 1] + (foot_height * sc - heel)[:, None])[:, None],
+        c * dz - s * dx + centre[2],
+    )
+    R, t = camera.R, camera.t
+    a = [R[i, 0] * A[0] + R[i, 1] * A[1] + R[i, 2] * A[2] + t[i] for i in range(3)]  # (P,K,15) each
+    beta = [R[i, 0] * ray[0] + R[i, 2] * ray[2] for i in range(3)]
+    z = depths  # (Z,)
+    xc = [a[i][..., None] + z * beta[i] for i in range(3)]  # (P,K,15,Z)
+    fz = camera.f / jnp.maximum(xc[2], MIN_DEPTH)
+    valid = w > 0
+    pts = jnp.where(valid[:, None] & jnp.isfinite(o.points2d), o.points2d, 0.0)
+    du = fz * xc[0] + camera.c[0] - pts[:, 0, None]
+    dv = fz * xc[1] + camera.c[1] - pts[:, 1, None]
+    dist = jnp.sqrt(jnp.maximum(du * du + dv * dv, 1e-30))
+    total = jnp.sum(w[:, None] * dist, axis=-2)  # (P,K,Z)
+    pelvis_depth = jnp.maximum(a[2][..., body.PELVIS, None] + z * beta[2], MIN_DEPTH)
+    return jnp.where(n > 0, -gamma * (pelvis_depth / camera.f) * (total / jnp.maximum(n, 1e-12)), 0.0)
+
+
 @jax.jit
 def _scores(
     model: ActionModel,
@@ -106,7 +148,7 @@ def _scores(
         z = depths[t] if depths.ndim == 2 else depths
         # a loop over scales bounds the memory (Z·P·K·15 points per scale)
         ll = jax.lax.map(
-            lambda sc: jnp.max(hypotheses(r, o, camera, headings, z, sc, gamma, foot_height)[0], axis=0), scales
+            lambda sc: jnp.max(depth_scores(r, o, camera, headings, z, sc, gamma, foot_height), axis=-1), scales
         )
         return jnp.where(seen, ll, 0.0)
 

@@ -17,6 +17,7 @@ from aspace_jax.datasets import synthetic
 from aspace_jax.io import keypoints
 from aspace_jax.prior import frame_rate, from_motions, model_file
 from aspace_jax.tracker import TrackerConfig, TrackerParams
+from aspace_jax.world import search as search_mod
 from tests.reference import bvh_ref
 
 
@@ -389,6 +390,22 @@ def test_search_hypotheses_equal_placing_each_body_and_scoring_it():
         gamma,
         foot,
     )
+    # the stages' fast layout (posture x heading x depth, depth minor) scores the same
+    fast = search_mod.depth_scores(
+        jnp.asarray(rel),
+        world.WorldObservation(jnp.asarray(pts), jnp.asarray(w)),
+        cam,
+        jnp.asarray(headings),
+        jnp.asarray(depths),
+        sc,
+        gamma,
+        foot,
+    )
+    assert fast.shape == (3, 2, 4)
+    none = world.WorldObservation(jnp.asarray(pts), jnp.zeros(15))  # a frame with no keypoint scores 0
+    args = (cam, jnp.asarray(headings), jnp.asarray(depths), sc, gamma, foot)
+    np.testing.assert_array_equal(np.asarray(search_mod.depth_scores(jnp.asarray(rel), none, *args)), 0.0)
+    np.testing.assert_array_equal(np.asarray(world.hypotheses(jnp.asarray(rel), none, *args)[0]), 0.0)
     R, t, f, c = (np.asarray(a, float) for a in (cam.R, cam.t, cam.f, cam.c))
     ok = w > 0
     uv = (w[ok, None] * pts[ok]).sum(0) / w[ok].sum()
@@ -408,6 +425,7 @@ def test_search_hypotheses_equal_placing_each_body_and_scoring_it():
                 ref = -gamma * (xc[body.PELVIS, 2] / f) * (w[ok] * dist).sum() / w[ok].sum()
                 np.testing.assert_allclose(np.asarray(ground)[z, p, k], g, atol=1e-9)
                 np.testing.assert_allclose(float(ll[z, p, k]), ref, rtol=1e-9)
+                np.testing.assert_allclose(float(fast[p, k, z]), ref, rtol=1e-9)
 
 
 def test_search_depth_windows_find_what_a_full_grid_finds(walk_model):
