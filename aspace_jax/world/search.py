@@ -7,7 +7,8 @@ frame per input frame; a hypothesis places the body's centroid of observed joint
 the camera ray through the keypoints' centroid, at each depth, its lower heel on the
 floor, so that a body too near or too far lands its feet at the wrong image rows.  The
 finer stages score each frame's depths only near that frame's best depth of the coarse
-stage, which keeps the search cheap."""
+stage, and every stage forms a posture × heading's camera coordinates once for all the
+depths it tries (`depth_scores`), which keeps the search cheap."""
 
 from __future__ import annotations
 
@@ -146,13 +147,14 @@ def _scores(
         seen = jnp.any(o.weight > 0)
         r = rel[(phases + t) % F]
         z = depths[t] if depths.ndim == 2 else depths
-        # a loop over scales bounds the memory (Z·P·K·15 points per scale)
-        ll = jax.lax.map(
-            lambda sc: jnp.max(depth_scores(r, o, camera, headings, z, sc, gamma, foot_height), axis=-1), scales
-        )
+        # frames and scales batched: `depth_scores` reduces over the joints in the same
+        # fusion, so what is held is one (P,K,Z) score table per frame and scale
+        ll = jax.vmap(
+            lambda sc: jnp.max(depth_scores(r, o, camera, headings, z, sc, gamma, foot_height), axis=-1)
+        )(scales)
         return jnp.where(seen, ll, 0.0)
 
-    return jnp.sum(jax.lax.map(frame, frames), axis=0)
+    return jnp.sum(jax.vmap(frame)(frames), axis=0)
 
 
 @partial(jax.jit, static_argnames=("n",))
