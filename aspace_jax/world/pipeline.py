@@ -248,6 +248,11 @@ def _assemble(model, begin: _Begin, out, belief=None, props=None, proportions=No
 
 
 _STATIC = ("config", "wp", "fps", "person", "proportions")
+#: frames per jitted call of `track`'s filter. Every clip runs in chunks of this length,
+#: the last one padded, so one compiled program serves clips of any length (a length of
+#: its own cost a compilation of several seconds per clip); the padding costs at most
+#: CHUNK_FRAMES − 1 empty steps, and a chunk of 16 costs no more per frame than longer ones.
+CHUNK_FRAMES = 16
 _begin_jit = jax.jit(_begin, static_argnames=_STATIC)
 _chunk_jit = jax.jit(_chunk, static_argnames=_STATIC)
 
@@ -340,12 +345,13 @@ def _chunked(
     begin: _Begin, model, params, tracked, cam, config, wp, fps, chunk_frames, progress, person=None, proportions=None
 ):
     """`_chunk_jit` over the frames tracked (leading axis K) from begin's state, in
-    chunks of a fixed length (one compilation), the last one padded with empty frames
-    (after the last real one, so they change nothing before it); progress(done, K)
-    after each.  -> (`_chunk`'s outputs over the K frames, the final beliefs about the
-    person's offset and proportions, each None when not estimated)."""
+    chunks of ``chunk_frames`` whatever K (one compilation for every length of clip), the
+    last one padded with empty frames (after the last real one, so they change nothing
+    before it); progress(done, K) after each.  -> (`_chunk`'s outputs over the K frames,
+    the final beliefs about the person's offset and proportions, each None when not
+    estimated)."""
     total = tracked.weight.shape[0]
-    chunk = int(min(chunk_frames, total))
+    chunk = int(chunk_frames)
     carry, outs = (begin.state, begin.belief, begin.props), []
     for a in range(0, total, chunk):
         o = jax.tree_util.tree_map(lambda x: x[a : a + chunk], tracked)
@@ -383,7 +389,7 @@ def track(
     params: TrackerParams | None = None,
     wp: WorldParams = WorldParams(),
     height=None,
-    chunk_frames: int = 256,
+    chunk_frames: int = CHUNK_FRAMES,
     progress=None,
     person: PersonConfig | None = None,
     proportions: proportions_mod.ProportionsConfig | None = proportions_mod.ProportionsConfig(),
@@ -399,7 +405,8 @@ def track(
     one rate); height: the person's
     `body_height` in metres, a prior of relative sd ``wp.height_sd`` (a warning when the
     keypoints fit best at the edge of its ±2 sd), or None to estimate it; chunk_frames: frames per jitted
-    call (progress(done, total) is called after each); person: a `PersonConfig` to
+    call, the clip padded to a whole number of them (`CHUNK_FRAMES`; progress(done, total)
+    is called after each); person: a `PersonConfig` to
     estimate the person's posture offset online (`track_arrays`), None for none;
     proportions: the `ProportionsConfig` of the limb proportions estimated online
     (default its defaults), None for the model's proportions at the searched scale.

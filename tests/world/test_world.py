@@ -669,6 +669,38 @@ def test_track_arrays_under_jit_and_vmap_equals_track(walk_model):
     assert np.abs(np.asarray(grid.joints[0, 0]) - np.asarray(grid.joints[1, 0])).max() > 1e-3
 
 
+def test_clips_of_any_length_run_the_filter_in_chunks_of_one_length(walk_model, monkeypatch):
+    """`track` pads every clip to whole chunks of ``chunk_frames`` (the last padded with
+    empty frames), so clips of different lengths, shorter than a chunk or not, call one
+    compiled filter; each frame's output is read from its own chunk, none from the padding."""
+    from aspace_jax.world import pipeline
+
+    model, J = walk_model
+    cam, kp, _ = _scene(J)
+    m30 = frame_rate.resample_rate(model, 30.0)
+    cfg = TrackerConfig.defaults("npft", n_particles=32, d=int(m30.d))
+    seen = []
+    real = pipeline._chunk_jit
+
+    def spy(carry, model, params, initial, obs, *args, **kw):
+        seen.append(obs.weight.shape[0])
+        return real(carry, model, params, initial, obs, *args, **kw)
+
+    monkeypatch.setattr(pipeline, "_chunk_jit", spy)
+    calls = [(11, {}), (14, {}), (30, {}), (11, {"chunk_frames": 64}), (30, {"chunk_frames": 64})]
+    for T, kw in calls:
+        res = world.track(
+            jax.random.key(1), model, kp.points[:T], kp.confidence[:T], cam, 30.0, cfg, TrackerParams.defaults(), **kw
+        )
+        assert res.joints.shape == (T, 15, 3) and np.all(np.isfinite(res.joints))
+        assert np.all(np.isfinite(res.log_lik[m30.d :]))
+    # each clip steps T - d frames and lag - 1 more to read the last ones out of the lag window
+    lag = pipeline.lag_frames(world.WorldParams(), 30.0)
+    steps = [(T - int(m30.d) + lag - 1, kw.get("chunk_frames", pipeline.CHUNK_FRAMES)) for T, kw in calls]
+    assert seen == [c for k, c in steps for _ in range(-(-k // c))], (steps, seen)
+    assert all(k < 64 for k, _ in steps[3:])  # shorter than one chunk, and still a whole one
+
+
 def test_lag_window_follows_each_particle_s_parent():
     """The fixed-lag smoother's memory (`world.proposal` with lag L): each prediction's
     window is its parent's shifted by one frame, its own new ground position, heading
