@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import jax
@@ -28,19 +27,7 @@ from aspace_jax.io import keypoints  # noqa: E402
 from aspace_jax.prior import frame_rate, from_motions  # noqa: E402
 from aspace_jax.world import search  # noqa: E402
 from aspace_jax.world.geometry import posture_joints  # noqa: E402
-
-
-def best_of(fn, repeat: int) -> tuple[float, float]:
-    """(first call incl. compilation, min of ``repeat`` later calls), seconds."""
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn())
-    first = time.perf_counter() - t0
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - t0)
-    return first, best
+from benchmarks.bench_sync import timed  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -70,8 +57,8 @@ def main(argv=None) -> int:
     placed = jax.jit(lambda: jnp.max(world.hypotheses(rel, o, cam, headings, depths, 1.0, gamma, foot)[0], axis=0))
     fast = jax.jit(lambda: jnp.max(search.depth_scores(rel, o, cam, headings, depths, 1.0, gamma, foot), axis=-1))
     a, b = np.asarray(placed()), np.asarray(fast())
-    _, placed_s = best_of(placed, args.repeat)
-    _, fast_s = best_of(fast, args.repeat)
+    _, placed_s = timed(placed, args.repeat)
+    _, fast_s = timed(fast, args.repeat)
     P, K, Z = rel.shape[0], args.headings, args.depths
     print(f"stage 1, one frame: {P} phases x {K} headings x {Z} depths = {P * K * Z} hypotheses, {dt}")
     print(f"  placed and scored (hypotheses):      {1e3 * placed_s:8.3f} ms")
@@ -81,7 +68,7 @@ def main(argv=None) -> int:
     print(f"  same best (phase, heading): {same}")
 
     run = lambda: world.initial_search(m30, obs, cam, lengths, gamma, world.WorldParams(), 30.0, d=int(m30.d))  # noqa: E731
-    first, whole_s = best_of(run, args.repeat)
+    first, whole_s = timed(run, args.repeat)
     print(
         f"initial_search (three stages, {search.search_length(obs.weight.shape[0], int(m30.d), 30.0)} frames): "
         f"{1e3 * whole_s:.1f} ms after compile; first call {first:.2f} s"

@@ -380,30 +380,13 @@ def test_search_hypotheses_equal_placing_each_body_and_scoring_it():
     w[[4, 9]] = 0.0
     pts[9] = np.nan
     headings, depths, sc, gamma, foot = np.array([0.3, -1.2]), np.array([5.0, 7.5, 9.0, 12.0]), 1.04, 80.0, 0.08
-    ll, ground = world.hypotheses(
-        jnp.asarray(rel),
-        world.WorldObservation(jnp.asarray(pts), jnp.asarray(w)),
-        cam,
-        jnp.asarray(headings),
-        jnp.asarray(depths),
-        sc,
-        gamma,
-        foot,
-    )
+    obs = world.WorldObservation(jnp.asarray(pts), jnp.asarray(w))
+    args = (cam, jnp.asarray(headings), jnp.asarray(depths), sc, gamma, foot)
+    ll, ground = world.hypotheses(jnp.asarray(rel), obs, *args)
     # the stages' fast layout (posture x heading x depth, depth minor) scores the same
-    fast = search_mod.depth_scores(
-        jnp.asarray(rel),
-        world.WorldObservation(jnp.asarray(pts), jnp.asarray(w)),
-        cam,
-        jnp.asarray(headings),
-        jnp.asarray(depths),
-        sc,
-        gamma,
-        foot,
-    )
+    fast = search_mod.depth_scores(jnp.asarray(rel), obs, *args)
     assert fast.shape == (3, 2, 4)
     none = world.WorldObservation(jnp.asarray(pts), jnp.zeros(15))  # a frame with no keypoint scores 0
-    args = (cam, jnp.asarray(headings), jnp.asarray(depths), sc, gamma, foot)
     np.testing.assert_array_equal(np.asarray(search_mod.depth_scores(jnp.asarray(rel), none, *args)), 0.0)
     np.testing.assert_array_equal(np.asarray(world.hypotheses(jnp.asarray(rel), none, *args)[0]), 0.0)
     R, t, f, c = (np.asarray(a, float) for a in (cam.R, cam.t, cam.f, cam.c))
