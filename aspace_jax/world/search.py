@@ -149,9 +149,9 @@ def _scores(
         z = depths[t] if depths.ndim == 2 else depths
         # frames and scales batched: `depth_scores` reduces over the joints in the same
         # fusion, so what is held is one (P,K,Z) score table per frame and scale
-        ll = jax.vmap(
-            lambda sc: jnp.max(depth_scores(r, o, camera, headings, z, sc, gamma, foot_height), axis=-1)
-        )(scales)
+        ll = jax.vmap(lambda sc: jnp.max(depth_scores(r, o, camera, headings, z, sc, gamma, foot_height), axis=-1))(
+            scales
+        )
         return jnp.where(seen, ll, 0.0)
 
     return jnp.sum(jax.vmap(frame)(frames), axis=0)
