@@ -415,6 +415,8 @@ def track(
     -> WorldResult (frames 0..d−1 from the initial search, the rest filtered).
     """
     _check_model(model)
+    if int(chunk_frames) < 1:
+        raise ValueError(f"chunk_frames: expected an int >= 1, got {chunk_frames!r}")
     pts, w = _checked_inputs(points2d, weight, height)
     m = frame_rate.resample_rate(model, fps)
     config = config or TrackerConfig.defaults("pft", d=int(m.d), reduction=REDUCTION)

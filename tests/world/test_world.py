@@ -682,6 +682,8 @@ def test_clips_of_any_length_run_the_filter_in_chunks_of_one_length(walk_model, 
     steps = [(T - int(m30.d) + lag - 1, kw.get("chunk_frames", pipeline.CHUNK_FRAMES)) for T, kw in calls]
     assert seen == [c for k, c in steps for _ in range(-(-k // c))], (steps, seen)
     assert all(k < 64 for k, _ in steps[3:])  # shorter than one chunk, and still a whole one
+    with pytest.raises(ValueError, match="chunk_frames: expected an int >= 1, got 0"):
+        world.track(jax.random.key(1), model, kp.points[:11], kp.confidence[:11], cam, 30.0, cfg, chunk_frames=0)
 
 
 def test_lag_window_follows_each_particle_s_parent():
