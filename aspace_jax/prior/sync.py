@@ -422,7 +422,11 @@ def pairwise_costs(
 
     Row n is the reference (x_n), column m the warped sequence; the diagonal is 0. Only
     costs are kept (O(D) trellis state per pair); pairs are processed in blocks of about
-    ``chunk`` so memory stays bounded for P in the hundreds.
+    ``chunk`` so memory stays bounded for P in the hundreds. The squared distances are
+    formed as norms and a product on centred data (`_pairwise_block`), so the costs equal
+    the direct sum of eq. 4.18 to rounding (about 1e-7 relative in float32 for data of
+    unit scale; up to 1.5e-5 on real walking cycles), not to the bit; `dsi` keeps the
+    direct form for the paths.
     """
     X = _as_float_array("X", X, 3, "(P, F, b)")
     max_disparity = _check_disparity(max_disparity)
