@@ -424,9 +424,8 @@ def pairwise_costs(
     costs are kept (O(D) trellis state per pair); pairs are processed in blocks of about
     ``chunk`` so memory stays bounded for P in the hundreds. The squared distances are
     formed as norms and a product on centred data (`_pairwise_block`), so the costs equal
-    the direct sum of eq. 4.18 to rounding (about 1e-7 relative in float32 for data of
-    unit scale; up to 1.5e-5 on real walking cycles), not to the bit; `dsi` keeps the
-    direct form for the paths.
+    the direct sum of eq. 4.18 to float rounding, not to the bit (benchmarks/README.md
+    gives the sizes measured); `dsi` keeps the direct form for the paths.
     """
     X = _as_float_array("X", X, 3, "(P, F, b)")
     max_disparity = _check_disparity(max_disparity)
