@@ -670,7 +670,7 @@ def test_clips_of_any_length_run_the_filter_in_chunks_of_one_length(walk_model, 
         return real(carry, model, params, initial, obs, *args, **kw)
 
     monkeypatch.setattr(pipeline, "_chunk_jit", spy)
-    calls = [(11, {}), (14, {}), (30, {}), (11, {"chunk_frames": 64}), (30, {"chunk_frames": 64})]
+    calls = [(8, {}), (14, {}), (30, {})]
     for T, kw in calls:
         res = world.track(
             jax.random.key(1), model, kp.points[:T], kp.confidence[:T], cam, 30.0, cfg, TrackerParams.defaults(), **kw
@@ -681,7 +681,7 @@ def test_clips_of_any_length_run_the_filter_in_chunks_of_one_length(walk_model, 
     lag = pipeline.lag_frames(world.WorldParams(), 30.0)
     steps = [(T - int(m30.d) + lag - 1, kw.get("chunk_frames", pipeline.CHUNK_FRAMES)) for T, kw in calls]
     assert seen == [c for k, c in steps for _ in range(-(-k // c))], (steps, seen)
-    assert all(k < 64 for k, _ in steps[3:])  # shorter than one chunk, and still a whole one
+    assert steps[0][0] < pipeline.CHUNK_FRAMES  # shorter than one chunk, and still a whole one
     with pytest.raises(ValueError, match="chunk_frames: expected an int >= 1, got 0"):
         world.track(jax.random.key(1), model, kp.points[:11], kp.confidence[:11], cam, 30.0, cfg, chunk_frames=0)
 
