@@ -362,11 +362,12 @@ def _pairwise_block(
     D = d_eff
     dt = Xn.dtype
     inf = jnp.array(jnp.inf, dt)
+    neg2 = -2 * Xn  # the product's factor, once (a power of two: the same bits as in each step)
 
     def cost_rows(p, h):  # E(p, -h..h) for all (m, n): (B, 2h+1, Pn)
         win = lax.dynamic_slice_in_dim(xm, p + D - h, 2 * h + 1, axis=1)  # (B, 2h+1, b)
         sq = lax.dynamic_slice_in_dim(sqm, p + D - h, 2 * h + 1, axis=1)  # (B, 2h+1)
-        cross = jnp.einsum("mwk,kn->mwn", win, -2 * Xn[p])
+        cross = jnp.einsum("mwk,kn->mwn", win, neg2[p])
         return sq[:, :, None] + sqn[p][None, None, :] + cross
 
     # Layout: the carry is (m, d, n) with the reference n minor, so every step is one

@@ -111,8 +111,7 @@ def depth_scores(rel, o: WorldObservation, camera, headings, depths, sc, gamma, 
     z = depths  # (Z,)
     xc = [a[i][..., None] + z * beta[i] for i in range(3)]  # (P,K,15,Z)
     fz = camera.f / jnp.maximum(xc[2], MIN_DEPTH)
-    valid = w > 0
-    pts = jnp.where(valid[:, None] & jnp.isfinite(o.points2d), o.points2d, 0.0)
+    pts = jnp.where((w > 0)[:, None], o.points2d, 0.0)  # a weight > 0 is a finite keypoint
     du = fz * xc[0] + camera.c[0] - pts[:, 0, None]
     dv = fz * xc[1] + camera.c[1] - pts[:, 1, None]
     dist = jnp.sqrt(jnp.maximum(du * du + dv * dv, 1e-30))
