@@ -48,7 +48,12 @@ them, so only the scale changes the lengths). The hip's and the shoulders' width
 the track's ratio: seen from the side they lie along the line of sight, and a ratio the
 image hardly sees takes up whatever else misfits over a whole sequence of frames, which
 outweighs its one prior term. With ``root`` False
-the root, heading and body are the track's and only the joints change (`fit`)."""
+the root, heading and body are the track's and only the joints change (`fit`).
+
+`fit` pads the sequence to `padded_length` frames (the last frame repeated, with no
+keypoints) and counts only the real ones (``frames``): every term of E that touches a
+padding frame is dropped, so the real frames move as in a fit of their own, and clips
+whose lengths share a bucket share one compiled program."""
 
 from __future__ import annotations
 
@@ -132,23 +137,46 @@ def lines_of_sight(joints, camera):
     return _unit(mid - centre)
 
 
-def energy(u, u0, sight, lengths, root, points2d, weight, camera, config: ImageFitConfig):
+def energy(u, u0, sight, lengths, root, points2d, weight, camera, config: ImageFitConfig, frames=None):
     """The module docstring's E.  u, u0 (T,12,3) limb directions (u unnormalised, u0
     unit); sight (T,12,3) the unit lines of sight a_tl (`lines_of_sight`); lengths (T,12)
     m; root (T,3) pelvis; points2d (T,15,2) pixels (finite: 0 where missing); weight
-    (T,15) confidences (0 where missing); camera: `Camera`.  -> ()."""
+    (T,15) confidences (0 where missing); camera: `Camera`; frames: () int, the first
+    frames that count (None: all T; the others are padding, `padded_length`, and add no
+    term).  -> ()."""
     T = u.shape[0]
+    real = _real_frames(T, frames, u.dtype)
     un = _unit(u)
     joints = body.forward(un.reshape(T, 36), lengths, root)
     r = camera_mod.project(camera, joints) - points2d
-    evidence = jnp.sum(weight * jnp.sum(r * r, axis=-1)) / config.obs_std_px**2
-    dev = un - u0
+    evidence = jnp.sum(real[:, None] * weight * jnp.sum(r * r, axis=-1)) / config.obs_std_px**2
+    dev = (un - u0) * real[:, None, None]
     along = jnp.sum(dev * sight, axis=-1)
     across2 = jnp.sum(dev * dev) - jnp.sum(along * along)
     track = across2 / config.across_sd**2 + jnp.sum(along * along) / config.along_sd**2
-    acc = un[2:] - 2.0 * un[1:-1] + un[:-2]
+    acc = (un[2:] - 2.0 * un[1:-1] + un[:-2]) * real[2:, None, None]
     smooth = jnp.sum(acc * acc) / config.accel_sd**2
     return 0.5 * (evidence + track + smooth)
+
+
+def _real_frames(T: int, frames, dtype):
+    """(T,) 1 for the frames that count, 0 for the padding after them (frames None: all)."""
+    if frames is None:
+        return jnp.ones((T,), dtype)
+    return (jnp.arange(T) < frames).astype(dtype)
+
+
+def padded_length(T: int) -> int:
+    """The length a sequence of T frames is fitted at: T rounded up to a multiple of
+    2^max(4, bit_length(T) − 3): multiples of 16 up to 64 frames, then at most a quarter
+    more frames than T (four buckets per doubling of the length).  The padded frames add
+    no term to E, and every length of a bucket shares one compiled fit, which for a clip
+    of a new length costs far more to compile than to run.  -> int."""
+    T = int(T)
+    if T < 1:
+        raise ValueError(f"padded_length: expected at least 1 frame, got {T}")
+    step = 1 << max(4, T.bit_length() - 3)
+    return -(-T // step) * step
 
 
 def track_labelling(joints, points2d, weight, camera):
@@ -165,29 +193,38 @@ def track_labelling(joints, points2d, weight, camera):
     )
 
 
-def root_energy(r, log_s, joints, foot_height, config: ImageFitConfig, rho=None):
+def root_energy(r, log_s, joints, foot_height, config: ImageFitConfig, rho=None, frames=None):
     """The terms ``root`` adds to E (module docstring): floor, smooth path and the priors
     of r, log s and ρ.  r (T,3) m the pelvis's move; log_s (); joints (T,15,3) the moved
-    body; foot_height () m, h; rho (6,) the log length ratios ρ (None: held, no term).
-    -> ()."""
+    body; foot_height () m, h; rho (6,) the log length ratios ρ (None: held, no term);
+    frames: as `energy`'s.  -> ()."""
+    real = _real_frames(r.shape[0], frames, r.dtype)
     heel = jnp.minimum(joints[:, body.L_HEEL, 1], joints[:, body.R_HEEL, 1])
-    floor = jnp.sum((heel - foot_height * jnp.exp(log_s)) ** 2) / config.floor_sd**2
-    acc = r[2:] - 2.0 * r[1:-1] + r[:-2]
-    path = jnp.sum(acc * acc) / config.root_accel_sd**2 + jnp.sum(r * r) / config.root_sd**2
+    floor = jnp.sum(real * (heel - foot_height * jnp.exp(log_s)) ** 2) / config.floor_sd**2
+    acc = (r[2:] - 2.0 * r[1:-1] + r[:-2]) * real[2:, None]
+    rr = r * real[:, None]
+    path = jnp.sum(acc * acc) / config.root_accel_sd**2 + jnp.sum(rr * rr) / config.root_sd**2
     shape = 0.0 if rho is None else jnp.sum(rho * rho) / config.lengths_sd**2
     return 0.5 * (floor + path + log_s**2 / config.scale_sd**2 + shape)
 
 
 @partial(jax.jit, static_argnames=("config",))
 def fit_joints(
-    joints, points2d, weight, camera, config: ImageFitConfig = ImageFitConfig(), foot_height=WorldParams().foot_height
+    joints,
+    points2d,
+    weight,
+    camera,
+    config: ImageFitConfig = ImageFitConfig(),
+    foot_height=WorldParams().foot_height,
+    frames=None,
 ):
     """The joints (T,15,3) world metres moved to minimise E (module docstring), their
     pelvis and limb lengths held unless ``config.root``; points2d (T,15,2) pixels (NaN
     where missing), weight (T,15) in [0,1]; camera: `Camera`; config static; foot_height
-    () m: h, the heel joint's stance height for this body (``root`` only).  -> (joints
-    (T,15,3), the body scale s found (() 1 without ``root``), E before each step
-    (steps,))."""
+    () m: h, the heel joint's stance height for this body (``root`` only); frames () int:
+    only the first frames count, the rest is padding that stays as it is given (None:
+    all; `fit` pads to `padded_length`).  -> (joints (T,15,3), the body scale s found
+    (() 1 without ``root``), E before each step (steps,))."""
     joints = jnp.asarray(joints)
     T = joints.shape[0]
     present = jnp.all(jnp.isfinite(points2d), axis=-1) & jnp.isfinite(weight)
@@ -211,8 +248,10 @@ def fit_joints(
 
     def objective(p):
         J, ell, pelvis = placed(p)
-        e = energy(p[0], u0, sight, ell, pelvis, x, w, cam, config)
-        return e + (root_energy(p[1], p[2], J, foot_height, config, p[3] if shape else None) if config.root else 0.0)
+        e = energy(p[0], u0, sight, ell, pelvis, x, w, cam, config, frames)
+        if not config.root:
+            return e
+        return e + root_energy(p[1], p[2], J, foot_height, config, p[3] if shape else None, frames)
 
     p0 = (u0, jnp.zeros_like(root), jnp.zeros((), joints.dtype), jnp.zeros((N_RATIOS,), joints.dtype))
     n_free = 4 if shape else 3 if config.root else 1  # the directions always, the root and scale, then ρ
@@ -242,8 +281,18 @@ def fit(
         )
     if int(config.steps) == 0:
         return result
-    joints, s, _ = fit_joints(J, pts, w, camera, config, float(wp.foot_height) * float(result.scale))
-    joints, s = np.asarray(joints, J.dtype), float(s)
+    T = J.shape[0]
+    pad = padded_length(T) - T  # padding frames: the last one repeated, with no keypoints
+    joints, s, _ = fit_joints(
+        np.concatenate([J, np.repeat(J[-1:], pad, axis=0)]),
+        np.concatenate([pts, np.full((pad,) + pts.shape[1:], np.nan)]),
+        np.concatenate([w, np.zeros((pad,) + w.shape[1:])]),
+        camera,
+        config,
+        float(wp.foot_height) * float(result.scale),
+        T,
+    )
+    joints, s = np.asarray(joints[:T], J.dtype), float(s)
     if not config.root:
         return result._replace(joints=joints)
     # the fit multiplies every frame's lengths by the same s·exp(ρ): its ratio at frame 0

@@ -244,11 +244,90 @@ def test_root_fit_undoes_the_trade_of_scale_and_depth(scene):
         fps=30.0, search=None, d=3,
     )  # fmt: skip
     out = world.image_fit.fit(res, x, w, cam, cfg, world.WorldParams(foot_height=h / 0.96))
+    # fit() pads the 12 frames to 16 (`padded_length`); exact keypoints leave the
+    # optimum a flat valley, where the sums' other rounding moves the joints by < 1 mm
+    n = world.image_fit.padded_length(len(J)) - len(J)
+    fitted, s, _ = world.fit_joints(_padded(track, n), _padded(x, n, np.nan), _padded(w, n, 0.0), cam, cfg, h, len(J))
+    fitted = np.asarray(fitted)[: len(J)]
     np.testing.assert_allclose(out.joints, fitted, atol=1e-9)
     np.testing.assert_allclose(out.root, fitted[:, body.PELVIS])
     assert out.scale == pytest.approx(0.96 * float(s)) and out.lengths == pytest.approx(
         _lengths(fitted) / _lengths(track)
     )
+
+
+def _padded(a, n, fill=None):
+    """a (T,...) with n frames after it: its last frame repeated, or ``fill``."""
+    tail = np.repeat(a[-1:], n, axis=0) if fill is None else np.full((n,) + a.shape[1:], fill)
+    return np.concatenate([a, tail])
+
+
+def test_padding_frames_add_nothing_to_the_energy(scene):
+    """Frames after ``frames`` (padding, here 4 of random content with keypoints and
+    weights) leave E and the root's terms as those of the unpadded sequence, which the
+    NumPy references above check; counted, they change both."""
+    J, cam, x = scene
+    rng = np.random.default_rng(2)
+    cfg = world.ImageFitConfig(root=True, floor_sd=0.03, root_sd=0.4, root_accel_sd=0.02, scale_sd=0.07)
+    T, n = len(J), 4
+    u0 = np.asarray(body.limb_vectors(J))
+    u0 = u0 / np.linalg.norm(u0, axis=-1, keepdims=True)
+    u = u0 + rng.normal(0, 0.05, u0.shape)
+    lengths = np.linalg.norm(np.asarray(body.limb_vectors(J)), axis=-1)
+    root, r = J[:, body.PELVIS], rng.normal(0, 0.05, (T, 3))
+    w = rng.uniform(0, 1, (T, 15))
+    sight = np.asarray(world.image_fit.lines_of_sight(jnp.asarray(J), cam))
+    args = (u, u0, sight, lengths, root, x, w)
+    padded = [np.concatenate([a, a[-1:] + rng.normal(0, 0.1, (n,) + a.shape[1:])]) for a in args]
+    e = lambda a, frames=None: float(world.image_fit.energy(*map(jnp.asarray, a), cam, cfg, frames))  # noqa: E731
+    assert e(padded, T) == pytest.approx(e(args), rel=1e-12)
+    assert abs(e(padded) - e(args)) > 1.0
+    rp, Jp = (np.concatenate([a, a[-1:] + rng.normal(0, 0.1, (n,) + a.shape[1:])]) for a in (r, J))
+    re = lambda r_, J_, frames=None: float(  # noqa: E731
+        world.image_fit.root_energy(jnp.asarray(r_), jnp.asarray(0.03), jnp.asarray(J_), 0.07, cfg, None, frames)
+    )
+    assert re(rp, Jp, T) == pytest.approx(np_root_energy(r, 0.03, J, 0.07, cfg), rel=1e-12)
+    assert abs(re(rp, Jp) - re(r, J)) > 1.0
+
+
+def test_a_padded_fit_equals_the_unpadded_one_and_a_bucket_compiles_once(scene):
+    """`fit_joints` of the sequence padded (its last frame repeated, no keypoints) with
+    ``frames`` = T moves the first T frames as the unpadded fit does (float64, to 1e-9 m);
+    `fit` pads every length of a bucket
+    (`padded_length`: 12 and 16 frames to 16) to one compiled program."""
+    J, cam, x = scene
+    T, n = len(J), 4
+    rng = np.random.default_rng(3)
+    xn = x + rng.normal(0, 2.0, x.shape)
+    w = np.ones(x.shape[:2])
+    h = float(np.median(J[:, [body.L_HEEL, body.R_HEEL], 1].min(1)))
+    cfg = world.ImageFitConfig(steps=150, root=True)
+    start = _rotate_shank(J, np.asarray(cam.R, float)[2], 10.0)
+    plain, s, _ = world.fit_joints(start, xn, w, cam, cfg, h)
+    padded, s_pad, _ = world.fit_joints(_padded(start, n), _padded(xn, n, np.nan), _padded(w, n, 0.0), cam, cfg, h, T)
+    assert np.abs(np.asarray(plain) - start).max() > 0.005  # the fit moved the joints
+    np.testing.assert_allclose(np.asarray(padded)[:T], np.asarray(plain), rtol=0, atol=1e-9)
+    assert float(s_pad) == pytest.approx(float(s), rel=1e-12)
+
+    assert [world.image_fit.padded_length(t) for t in (1, 12, 16, 17, 64, 65, 129, 1000)] == [
+        16, 16, 16, 32, 64, 80, 160, 1024,
+    ]  # fmt: skip
+    with pytest.raises(ValueError, match="padded_length: expected at least 1 frame"):
+        world.image_fit.padded_length(0)
+
+    def result(joints):
+        k = len(joints)
+        return world.WorldResult(
+            joints=joints, root=joints[:, 0], heading=np.zeros(k), estimate=np.zeros((k, 5)), log_lik=np.zeros(k),
+            ess=np.zeros(k), rate=np.ones(k), scale=1.0, lengths=np.ones(12), fps=30.0, search=None, d=3,
+        )  # fmt: skip
+
+    longer = np.concatenate([J, J[-4:] + [0.1, 0.0, 0.0]])  # 16 frames
+    xl = np.asarray(camera.project(cam, longer))
+    world.image_fit.fit(result(J), x, w, cam, cfg)
+    compiled = world.fit_joints._cache_size()
+    out = world.image_fit.fit(result(longer), xl, np.ones(xl.shape[:2]), cam, cfg)
+    assert world.fit_joints._cache_size() == compiled and out.joints.shape == longer.shape
 
 
 #: limbs along the body, whose ratios the fit moves, and the two widths it holds
