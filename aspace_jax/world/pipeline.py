@@ -196,9 +196,10 @@ def _pad(obs: WorldObservation, k: int) -> WorldObservation:
     if k <= 0:
         return obs
     dtype = obs.weight.dtype
+    xp = np if isinstance(obs.weight, np.ndarray) else jnp  # NumPy in `track`: no compilation per length
     return WorldObservation(
-        jnp.concatenate([obs.points2d, jnp.full((k, body.N_JOINTS, 2), jnp.nan, dtype)]),
-        jnp.concatenate([obs.weight, jnp.zeros((k, body.N_JOINTS), dtype)]),
+        xp.concatenate([obs.points2d, xp.full((k, body.N_JOINTS, 2), np.nan, dtype)]),
+        xp.concatenate([obs.weight, xp.zeros((k, body.N_JOINTS), dtype)]),
     )
 
 
@@ -215,8 +216,10 @@ def _assemble(model, begin: _Begin, out, belief=None, props=None, proportions=No
     """Frames 0..d−1 from the search, the rest from the filter's outputs ``out``
     (`_chunk`'s, T−d frames); belief, props: the final beliefs about the person's
     offset and proportions, or None; proportions: the `ProportionsConfig` of props.
-    -> WorldTrack."""
+    Outputs ``out`` as NumPy arrays (`track`) are joined in NumPy, so that no eager
+    operation compiles for the clip's length.  -> WorldTrack."""
     est, J, theta, ll, ess, rate, cov = out
+    xp = np if isinstance(J, np.ndarray) else jnp
     d = begin.postures.shape[0]
     dtype = begin.lengths.dtype
     search = begin.search
@@ -226,22 +229,22 @@ def _assemble(model, begin: _Begin, out, belief=None, props=None, proportions=No
         jnp.full((d,), search.heading),
         begin.foot,
     )
-    joints = jnp.concatenate([J0, J])
-    nan = jnp.full((d,), jnp.nan, dtype)
+    joints = xp.concatenate([xp.asarray(J0), J])
+    nan = xp.full((d,), np.nan, dtype)
+    # the search's heading in the filter's range (arctan2's [−π, π]): the grid it searched is [0, 2π)
+    heading0 = xp.asarray(jnp.full((d,), jnp.arctan2(jnp.sin(search.heading), jnp.cos(search.heading))))
     return WorldTrack(
         joints=joints,
         root=joints[:, body.PELVIS],
-        # the search's heading in the filter's range (arctan2's [−π, π]): the grid it
-        # searched is [0, 2π)
-        heading=jnp.concatenate([jnp.full((d,), jnp.arctan2(jnp.sin(search.heading), jnp.cos(search.heading))), theta]),
-        estimate=jnp.concatenate([begin.postures, est]),
-        log_lik=jnp.concatenate([nan, ll]),
-        ess=jnp.concatenate([nan, ess]),
-        rate=jnp.concatenate([nan, jnp.asarray(rate, dtype)]),
+        heading=xp.concatenate([heading0, theta]),
+        estimate=xp.concatenate([xp.asarray(begin.postures), est]),
+        log_lik=xp.concatenate([nan, ll]),
+        ess=xp.concatenate([nan, ess]),
+        rate=xp.concatenate([nan, xp.asarray(rate, dtype)]),
         scale=search.scale,
         lengths=begin.lengths if props is None else proportions_mod.lengths(begin.lengths, props.mean, proportions),
         search=search,
-        root_cov=jnp.concatenate([jnp.full((d, 2, 2), jnp.nan, dtype), cov]),
+        root_cov=xp.concatenate([xp.full((d, 2, 2), np.nan, dtype), cov]),
         person=belief,
         proportions=props,
     )
@@ -349,12 +352,13 @@ def _chunked(
     last one padded with empty frames (after the last real one, so they change nothing
     before it); progress(done, K) after each.  -> (`_chunk`'s outputs over the K frames,
     the final beliefs about the person's offset and proportions, each None when not
-    estimated)."""
+    estimated).  tracked and the outputs are NumPy arrays: slicing and joining them
+    eagerly in JAX would compile an operation for every new length."""
     total = tracked.weight.shape[0]
     chunk = int(chunk_frames)
     carry, outs = (begin.state, begin.belief, begin.props), []
     for a in range(0, total, chunk):
-        o = jax.tree_util.tree_map(lambda x: x[a : a + chunk], tracked)
+        o = jax.tree_util.tree_map(lambda x: np.asarray(x)[a : a + chunk], tracked)
         k = o.weight.shape[0]
         o = _pad(o, chunk - k)
         carry, out = _chunk_jit(
@@ -372,10 +376,12 @@ def _chunked(
             person=person,
             proportions=proportions,
         )
-        outs.append(jax.tree_util.tree_map(lambda x: x[:k], out))
+        outs.append((k, out))
         if progress is not None:
             progress(a + k, total)
-    return tuple(jnp.concatenate(parts) for parts in zip(*outs)), carry[1:]
+    # read back once the chunks are all dispatched, so that they run back to back
+    outs = [jax.tree_util.tree_map(lambda x: np.asarray(x)[:k], out) for k, out in jax.device_get(outs)]
+    return tuple(np.concatenate(parts) for parts in zip(*outs)), carry[1:]
 
 
 def track(
@@ -430,7 +436,7 @@ def track(
     dtype = m.mean.dtype
     fps = float(fps)
     cam = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), camera)
-    obs = WorldObservation(jnp.asarray(pts, dtype), jnp.asarray(w, dtype))
+    obs = WorldObservation(np.asarray(pts, dtype), np.asarray(w, dtype))  # NumPy: sliced and padded on the host
     h = None if height is None else jnp.asarray(height, dtype)
     person = None if person is None else person.validate()
     proportions = None if proportions is None else proportions.validate()

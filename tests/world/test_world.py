@@ -4,6 +4,7 @@ resampling of a model (frame_rate.resample_rate) and the body fields of model fi
 NumPy references are written here from the definitions, independently of the code."""
 
 import json
+import logging
 
 import jax
 import jax.numpy as jnp
@@ -652,10 +653,11 @@ def test_track_arrays_under_jit_and_vmap_equals_track(walk_model):
     assert np.abs(np.asarray(grid.joints[0, 0]) - np.asarray(grid.joints[1, 0])).max() > 1e-3
 
 
-def test_clips_of_any_length_run_the_filter_in_chunks_of_one_length(walk_model, monkeypatch):
+def test_clips_of_any_length_run_the_filter_in_chunks_of_one_length(walk_model, monkeypatch, caplog):
     """`track` pads every clip to whole chunks of ``chunk_frames`` (the last padded with
     empty frames), so clips of different lengths, shorter than a chunk or not, call one
-    compiled filter; each frame's output is read from its own chunk, none from the padding."""
+    compiled filter; each frame's output is read from its own chunk, none from the padding;
+    a clip of yet another length then compiles nothing."""
     from aspace_jax.world import pipeline
 
     model, J = walk_model
@@ -682,6 +684,11 @@ def test_clips_of_any_length_run_the_filter_in_chunks_of_one_length(walk_model, 
     steps = [(T - int(m30.d) + lag - 1, kw.get("chunk_frames", pipeline.CHUNK_FRAMES)) for T, kw in calls]
     assert seen == [c for k, c in steps for _ in range(-(-k // c))], (steps, seen)
     assert steps[0][0] < pipeline.CHUNK_FRAMES  # shorter than one chunk, and still a whole one
+    # nor does anything else compile for a length of its own: the host slices and joins
+    # the frames in NumPy (an eager JAX operation compiles for every new shape)
+    with jax.log_compiles(), caplog.at_level(logging.WARNING):
+        world.track(jax.random.key(1), model, kp.points[:23], kp.confidence[:23], cam, 30.0, cfg)
+    assert not [r.getMessage()[:80] for r in caplog.records if "ompil" in r.getMessage()]
     with pytest.raises(ValueError, match="chunk_frames: expected an int >= 1, got 0"):
         world.track(jax.random.key(1), model, kp.points[:11], kp.confidence[:11], cam, 30.0, cfg, chunk_frames=0)
 
