@@ -208,7 +208,12 @@ def root_energy(r, log_s, joints, foot_height, config: ImageFitConfig, rho=None,
     return 0.5 * (floor + path + log_s**2 / config.scale_sd**2 + shape)
 
 
-@partial(jax.jit, static_argnames=("config",))
+#: XLA options of the fit's compilation: the older CPU fusion emitters compile it in about
+#: half the time, and the program they make runs as fast (benchmarks/README.md)
+COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+
+@partial(jax.jit, static_argnames=("config",), compiler_options=COMPILER_OPTIONS)
 def fit_joints(
     joints,
     points2d,
