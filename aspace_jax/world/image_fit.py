@@ -208,8 +208,9 @@ def root_energy(r, log_s, joints, foot_height, config: ImageFitConfig, rho=None,
     return 0.5 * (floor + path + log_s**2 / config.scale_sd**2 + shape)
 
 
-#: XLA options of the fit's compilation: the older CPU fusion emitters compile it in about
-#: half the time, and the program they make runs as fast (benchmarks/README.md)
+#: XLA options of the fit's compilation: the older CPU fusion emitters compile it quicker,
+#: and the program they make runs as fast (benchmarks/README.md has the numbers); only the
+#: fit's last bits depend on the choice, the filter and the search keep XLA's defaults
 COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 
 
