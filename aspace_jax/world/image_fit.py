@@ -57,7 +57,7 @@ whose lengths share a bucket share one compiled program."""
 
 from __future__ import annotations
 
-from functools import partial
+import functools
 from typing import NamedTuple
 
 import jax
@@ -208,14 +208,27 @@ def root_energy(r, log_s, joints, foot_height, config: ImageFitConfig, rho=None,
     return 0.5 * (floor + path + log_s**2 / config.scale_sd**2 + shape)
 
 
-#: XLA options of the fit's compilation: the older CPU fusion emitters compile it quicker,
-#: and the program they make runs as fast (benchmarks/README.md has the numbers); only the
-#: fit's last bits depend on the choice, the filter and the search keep XLA's defaults
+#: XLA options of `fit`'s compilation of `fit_joints`: the older CPU fusion emitters
+#: compile it quicker, and the program they make runs as fast (benchmarks/README.md has the
+#: numbers); only the fit's last bits depend on the choice, the filter and the search keep
+#: XLA's defaults.  `fit_joints` itself is jitted plainly: JAX takes compiler options only
+#: on a top-level jit, and it may be called inside another (jit, vmap, grad).
 COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 
 
-@partial(jax.jit, static_argnames=("config",), compiler_options=COMPILER_OPTIONS)
-def fit_joints(
+@functools.cache
+def _compiled_fit():
+    """`fit_joints`' function jitted with `COMPILER_OPTIONS`, or plainly where this XLA
+    does not know them (an older jaxlib, another backend).  Built once, on first use."""
+    try:
+        jax.jit(lambda x: x + 1.0, compiler_options=COMPILER_OPTIONS).lower(1.0).compile()
+        options = COMPILER_OPTIONS
+    except Exception:  # noqa: BLE001 - XLA's error for an unknown option has no stable type
+        options = None
+    return jax.jit(_fit_joints, static_argnames=("config",), compiler_options=options)
+
+
+def _fit_joints(
     joints,
     points2d,
     weight,
@@ -228,8 +241,9 @@ def fit_joints(
     pelvis and limb lengths held unless ``config.root``; points2d (T,15,2) pixels (NaN
     where missing), weight (T,15) in [0,1]; camera: `Camera`; config static; foot_height
     () m: h, the heel joint's stance height for this body (``root`` only); frames () int:
-    only the first frames count, the rest is padding that stays as it is given (None:
-    all; `fit` pads to `padded_length`).  -> (joints (T,15,3), the body scale s found
+    only the first frames count, the rest is padding that no term of E touches (it moves
+    only with the body's scale and proportions; None: all; `fit` pads to
+    `padded_length`).  -> (joints (T,15,3), the body scale s found
     (() 1 without ``root``), E before each step (steps,))."""
     joints = jnp.asarray(joints)
     T = joints.shape[0]
@@ -268,6 +282,9 @@ def fit_joints(
     return placed(p)[0], jnp.exp(p[2]), values
 
 
+fit_joints = jax.jit(_fit_joints, static_argnames=("config",))
+
+
 def fit(
     result: WorldResult, points2d, weight, camera, config: ImageFitConfig = ImageFitConfig(), wp=WorldParams()
 ) -> WorldResult:
@@ -289,7 +306,7 @@ def fit(
         return result
     T = J.shape[0]
     pad = padded_length(T) - T  # padding frames: the last one repeated, with no keypoints
-    joints, s, _ = fit_joints(
+    joints, s, _ = _compiled_fit()(
         np.concatenate([J, np.repeat(J[-1:], pad, axis=0)]),
         np.concatenate([pts, np.full((pad,) + pts.shape[1:], np.nan)]),
         np.concatenate([w, np.zeros((pad,) + w.shape[1:])]),

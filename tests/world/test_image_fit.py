@@ -166,13 +166,14 @@ def test_missing_keypoints_and_no_steps(scene):
 
 
 def test_fit_joints_is_traceable(scene):
-    """Under jit and vmap over two keypoint sets it equals the calls one by one (to a
-    micrometre: the batched program may round differently, and 600 steps carry it)."""
+    """Inside another jit, under vmap over two keypoint sets, it equals the calls one by
+    one (to a micrometre: the batched program may round differently, and 600 steps carry
+    it)."""
     J, cam, x = scene
     cfg = world.ImageFitConfig(steps=600, root=False)
     w = np.ones(x.shape[:2])
     x2 = np.stack([x, x + 3.0])
-    many = jax.vmap(lambda xx: world.fit_joints(J, xx, w, cam, cfg)[0])(x2)
+    many = jax.jit(jax.vmap(lambda xx: world.fit_joints(J, xx, w, cam, cfg)[0]))(x2)
     for i in range(2):
         np.testing.assert_allclose(
             np.asarray(many[i]), np.asarray(world.fit_joints(J, x2[i], w, cam, cfg)[0]), rtol=0, atol=1e-6
@@ -325,9 +326,28 @@ def test_a_padded_fit_equals_the_unpadded_one_and_a_bucket_compiles_once(scene):
     longer = np.concatenate([J, J[-4:] + [0.1, 0.0, 0.0]])  # 16 frames
     xl = np.asarray(camera.project(cam, longer))
     world.image_fit.fit(result(J), x, w, cam, cfg)
-    compiled = world.fit_joints._cache_size()
+    compiled = world.image_fit._compiled_fit()._cache_size()
     out = world.image_fit.fit(result(longer), xl, np.ones(xl.shape[:2]), cam, cfg)
-    assert world.fit_joints._cache_size() == compiled and out.joints.shape == longer.shape
+    assert world.image_fit._compiled_fit()._cache_size() == compiled and out.joints.shape == longer.shape
+
+
+def test_the_fit_compiles_plainly_where_xla_lacks_its_options(scene, monkeypatch):
+    """`fit` compiles with `image_fit.COMPILER_OPTIONS`; an XLA that does not know them
+    (here a made-up option) gets the plain jit instead of an error."""
+    J, cam, x = scene
+    monkeypatch.setattr(world.image_fit, "COMPILER_OPTIONS", {"xla_no_such_option_here": True})
+    world.image_fit._compiled_fit.cache_clear()
+    try:
+        with pytest.raises(Exception, match="xla_no_such_option_here"):
+            jax.jit(lambda v: v + 1.0, compiler_options=world.image_fit.COMPILER_OPTIONS).lower(1.0).compile()
+        res = world.WorldResult(
+            joints=J, root=J[:, 0], heading=np.zeros(len(J)), estimate=np.zeros((len(J), 5)), log_lik=np.zeros(len(J)),
+            ess=np.zeros(len(J)), rate=np.ones(len(J)), scale=1.0, lengths=np.ones(12), fps=30.0, search=None, d=3,
+        )  # fmt: skip
+        out = world.image_fit.fit(res, x, np.ones(x.shape[:2]), cam, world.ImageFitConfig(steps=5))
+        assert out.joints.shape == J.shape and np.all(np.isfinite(out.joints))
+    finally:
+        world.image_fit._compiled_fit.cache_clear()
 
 
 #: limbs along the body, whose ratios the fit moves, and the two widths it holds
